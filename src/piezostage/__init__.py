@@ -1,0 +1,31 @@
+"""piezostage: identification, adaptive integral sliding-mode control and fast sampled-data
+simulation of piezo-driven nanopositioning stages.
+
+Units are SI everywhere in the Python API (m, s, N, V); the CLI and reports show um and per mille.
+"""
+
+from .controllers import PID, Controller, KernelController, OpenLoop, PIDGains
+from .errors import (ConfigError, DataError, DesignError, IdentificationError, ParameterError,
+                     PiezostageError, SimulationError)
+from .models import Mismatch, Realism, Stage, StageParams, digital_twin
+from .signals import (Chirp, Constant, Signal, Sines, Step, Triangle, multi_reference, multisine, seed_multi,
+                      seed_sine, sine_reference, transient_reference)
+from .simulation import BatchResult, SimulationResult, simulate, simulate_batch
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "__version__",
+    # models
+    "StageParams", "Stage", "Realism", "Mismatch", "digital_twin",
+    # signals
+    "Signal", "Sines", "Constant", "Chirp", "Step", "Triangle", "seed_sine", "seed_multi", "sine_reference",
+    "multi_reference", "transient_reference", "multisine",
+    # simulation
+    "simulate", "simulate_batch", "SimulationResult", "BatchResult",
+    # controllers
+    "Controller", "KernelController", "OpenLoop", "PID", "PIDGains",
+    # errors
+    "PiezostageError", "ParameterError", "DataError", "SimulationError", "DesignError", "IdentificationError",
+    "ConfigError",
+]

@@ -1,0 +1,68 @@
+"""Boundary validation helpers: every message names the argument, the rule and what was received."""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+from .errors import ParameterError
+
+
+def _describe(value) -> str:
+    if isinstance(value, np.ndarray):
+        return f"array of shape {value.shape} and dtype {value.dtype}"
+    return f"{value!r} ({type(value).__name__})"
+
+
+def real(name: str, value, *, positive: bool = False, nonnegative: bool = False,
+         low: float | None = None, high: float | None = None) -> float:
+    """Return ``value`` as a finite float, or raise :class:`ParameterError` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ParameterError(f"{name} must be a real number, got {_describe(value)}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(f"{name} must be finite, got {v!r}")
+    if positive and not v > 0:
+        raise ParameterError(f"{name} must be > 0, got {v!r}")
+    if nonnegative and not v >= 0:
+        raise ParameterError(f"{name} must be >= 0, got {v!r}")
+    if low is not None and v < low:
+        raise ParameterError(f"{name} must be >= {low:g}, got {v!r}")
+    if high is not None and v > high:
+        raise ParameterError(f"{name} must be <= {high:g}, got {v!r}")
+    return v
+
+
+def integer(name: str, value, *, low: int | None = None, high: int | None = None) -> int:
+    """Return ``value`` as an int, or raise :class:`ParameterError` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ParameterError(f"{name} must be an integer, got {_describe(value)}")
+    v = int(value)
+    if low is not None and v < low:
+        raise ParameterError(f"{name} must be >= {low}, got {v}")
+    if high is not None and v > high:
+        raise ParameterError(f"{name} must be <= {high}, got {v}")
+    return v
+
+
+def choice(name: str, value, options) -> str:
+    """Return ``value`` if it is one of ``options``."""
+    if value not in options:
+        raise ParameterError(f"{name} must be one of {', '.join(map(str, options))}; got {value!r}")
+    return value
+
+
+def finite_array(name: str, value, *, ndim: int | None = None) -> np.ndarray:
+    """Return ``value`` as a float64 array with only finite entries."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{name} must be numeric, got {_describe(value)}") from exc
+    if ndim is not None and arr.ndim != ndim:
+        raise ParameterError(f"{name} must be {ndim}-dimensional, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.flatnonzero(~np.isfinite(arr.ravel()))[0])
+        raise ParameterError(f"{name} must be finite; entry {bad} is {arr.ravel()[bad]!r}")
+    return arr

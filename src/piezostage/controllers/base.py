@@ -1,0 +1,107 @@
+"""The controller protocol and the kernel bundle behind every controller.
+
+Every controller in piezostage is a small Python object over a *kernel bundle*: a packed parameter
+vector, a state vector and one compiled pure function ``step(p, s, y, r, r_dot, r_ddot) -> u``.
+:meth:`KernelController.step` calls exactly that function, and the simulator's fused loop calls the
+same function, so the two can never drift apart.
+
+Units (SI): ``y`` and ``r`` in m, ``r_dot`` in m/s, ``r_ddot`` in m/s^2, the return value in V
+(DAC level). When ``r_dot`` / ``r_ddot`` are not given (``None``, passed to the kernel as NaN), the
+kernel derives them from the reference samples by backward differences (see
+:func:`~piezostage.controllers._common.ref_derivatives`).
+
+Safe action on a non-finite measurement: every kernel holds its last output voltage (the first
+sample's safe output is the controller's ``u_safe``) and leaves its state untouched.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from .._validation import real
+
+__all__ = ["Controller", "KernelBundle", "KernelController"]
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What a real-time loop needs from a controller."""
+
+    dt: float
+
+    def reset(self) -> None:
+        """return to the initial state (identical runs after every reset)"""
+
+    def step(self, y: float, r: float, r_dot: float | None = None, r_ddot: float | None = None) -> float:
+        """one control period: measurement y [m], reference r [m] (and derivatives) -> voltage [V]"""
+
+
+@dataclass(frozen=True)
+class KernelBundle:
+    """Packed parameters, initial state and the compiled step function of a controller."""
+
+    step: Any
+    """compiled ``step(p, s, y, r, r_dot, r_ddot) -> u`` (numba dispatcher)"""
+    params: np.ndarray
+    """packed parameters (float64, 1-D)"""
+    state0: np.ndarray
+    """initial state (float64, 1-D)"""
+    monitors: dict
+    """name -> index into the state of quantities worth recording (e.g. the adaptive gain)"""
+
+    def __post_init__(self):
+        p = np.ascontiguousarray(self.params, dtype=np.float64)
+        s = np.ascontiguousarray(self.state0, dtype=np.float64)
+        if p.ndim != 1 or s.ndim != 1:
+            raise ValueError("kernel params and state must be 1-D")
+        p.setflags(write=False)
+        s.setflags(write=False)
+        object.__setattr__(self, "params", p)
+        object.__setattr__(self, "state0", s)
+
+
+class KernelController:
+    """Base class: the :class:`Controller` protocol on top of a :class:`KernelBundle`.
+
+    Subclasses build the bundle from their gains and call ``super().__init__(bundle, dt)``.
+    """
+
+    kind: str = "controller"
+
+    def __init__(self, bundle: KernelBundle, dt: float):
+        self._bundle = bundle
+        self.dt = real("dt", dt, positive=True)
+        self._p = np.array(bundle.params)  # kernels never write p; a private copy keeps them honest
+        self._state = np.array(bundle.state0)
+
+    # -- protocol -------------------------------------------------------------------------------
+    def reset(self) -> None:
+        self._state[:] = self._bundle.state0
+
+    def step(self, y, r, r_dot=None, r_ddot=None) -> float:
+        rd = math.nan if r_dot is None else float(r_dot)
+        rdd = math.nan if r_ddot is None else float(r_ddot)
+        return float(self._bundle.step(self._p, self._state, float(y), float(r), rd, rdd))
+
+    # -- for the simulator ----------------------------------------------------------------------
+    @property
+    def kernel(self) -> KernelBundle:
+        """the compiled kernel bundle the simulator runs"""
+        return self._bundle
+
+    @property
+    def state(self) -> np.ndarray:
+        """a copy of the current state vector"""
+        return self._state.copy()
+
+    def monitor(self, name: str) -> float:
+        """current value of a monitored state quantity (see ``kernel.monitors``)"""
+        return float(self._state[self._bundle.monitors[name]])
+
+    def __repr__(self):
+        return f"{type(self).__name__}(dt={self.dt!r})"

@@ -1,0 +1,130 @@
+"""Discrete PID with filtered derivative, optional model feedforward and anti-windup (baseline B1).
+
+    e = r - y                                   (B1 uses the opposite sign of e = x - x_d inside)
+    I_k = I_{k-1} + T_s e_k                     (conditional integration while saturated)
+    D_k = (D_{k-1} + w_f (e_k - e_{k-1})) / (1 + w_f T_s)      (first-order filtered derivative)
+    u_k = u_ff + K_P e_k + K_I I_k + K_D D_k,   u_ff = [m r'' + c r' + k r + Psi(r)] / g_u
+    u_k <- clip(u_k, u_min, u_max)
+
+Units: K_P [V/m], K_I [V/(m s)], K_D [V s/m], cut-off [Hz].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from .._validation import real
+from ..errors import ParameterError
+from ..models.params import StageParams
+from ._common import clip, ref_derivatives
+from .base import KernelBundle, KernelController
+
+__all__ = ["PIDGains", "PID"]
+
+# packed parameters
+_DT, _KP, _KI, _KD, _WF, _UMIN, _UMAX, _FF, _M, _C, _K, _P1, _P3, _P5, _GU, _USAFE, _AW = range(17)
+# state
+_I, _D, _EP, _UP, _SAT, _N, _R0 = 0, 1, 2, 3, 4, 5, 6
+_N_STATE = 9
+
+
+@nb.njit(cache=True)
+def pid_step(p, s, y, r, r_dot, r_ddot):
+    dt = p[_DT]
+    if not math.isfinite(y) or not math.isfinite(r):
+        # safe action: hold the last output (u_safe before the first valid sample)
+        return s[_UP]
+    rd, rdd = ref_derivatives(s, _R0, r, r_dot, r_ddot, dt)
+    e = r - y
+    if s[_N] == 0.0:
+        s[_EP] = e
+    sat = s[_SAT]
+    if not (p[_AW] > 0.0 and ((sat > 0.0 and e > 0.0) or (sat < 0.0 and e < 0.0))):
+        s[_I] += dt * e
+    wf = p[_WF]
+    s[_D] = (s[_D] + wf * (e - s[_EP])) / (1.0 + wf * dt)
+    s[_EP] = e
+    u = p[_KP] * e + p[_KI] * s[_I] + p[_KD] * s[_D]
+    if p[_FF] > 0.0:
+        r2 = r * r
+        psi = r * (p[_P1] + r2 * (p[_P3] + r2 * p[_P5]))
+        u += (p[_M] * rdd + p[_C] * rd + p[_K] * r + psi) / p[_GU]
+    us = clip(u, p[_UMIN], p[_UMAX])
+    s[_SAT] = 1.0 if u > p[_UMAX] else (-1.0 if u < p[_UMIN] else 0.0)
+    s[_UP] = us
+    s[_N] += 1.0
+    return us
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PIDGains:
+    """Gains of the discrete PID (B1). ``feedforward`` is the nominal model used for u_ff (None = off)."""
+
+    fs: float
+    """sampling rate [Hz]"""
+    kp: float = 0.0
+    """proportional gain [V/m]"""
+    ki: float = 0.0
+    """integral gain [V/(m s)]"""
+    kd: float = 0.0
+    """derivative gain [V s/m]"""
+    derivative_cutoff: float = 3000.0
+    """first-order derivative filter corner [Hz]"""
+    feedforward: StageParams | None = None
+    """nominal model for the feedforward u_ff (no hysteresis); None switches it off"""
+    anti_windup: bool = True
+    """conditional integration while the output is saturated"""
+    u_min: float = 0.0
+    """lowest output voltage [V]"""
+    u_max: float = 7.5
+    """highest output voltage [V]"""
+    u_safe: float = 0.0
+    """output held when the first measurement is non-finite [V]"""
+
+    def __post_init__(self):
+        object.__setattr__(self, "fs", real("fs", self.fs, low=1.0, high=1e6))
+        for name in ("kp", "ki", "kd"):
+            object.__setattr__(self, name, real(name, getattr(self, name)))
+        object.__setattr__(self, "derivative_cutoff", real("derivative_cutoff", self.derivative_cutoff, positive=True))
+        if self.feedforward is not None and not isinstance(self.feedforward, StageParams):
+            raise ParameterError(f"feedforward must be a StageParams or None, got {type(self.feedforward).__name__}")
+        lo, hi = real("u_min", self.u_min), real("u_max", self.u_max)
+        if hi <= lo:
+            raise ParameterError(f"u_max must be > u_min, got u_min={lo}, u_max={hi}")
+        object.__setattr__(self, "u_safe", real("u_safe", self.u_safe, low=lo, high=hi))
+
+    def pack(self) -> np.ndarray:
+        p = np.zeros(17)
+        p[_DT] = 1.0 / self.fs
+        p[_KP], p[_KI], p[_KD] = self.kp, self.ki, self.kd
+        p[_WF] = 2 * math.pi * self.derivative_cutoff
+        p[_UMIN], p[_UMAX] = self.u_min, self.u_max
+        ff = self.feedforward
+        if ff is not None:
+            p[_FF] = 1.0
+            p[_M], p[_C], p[_K] = ff.m, ff.c, ff.k
+            p[_P1], p[_P3], p[_P5] = ff.psi
+            p[_GU] = ff.g_u
+        else:
+            p[_GU] = 1.0
+        p[_USAFE] = self.u_safe
+        p[_AW] = 1.0 if self.anti_windup else 0.0
+        return p
+
+
+class PID(KernelController):
+    """Discrete PID controller (see module docstring); implements the controller protocol."""
+
+    kind = "pid"
+
+    def __init__(self, gains: PIDGains):
+        if not isinstance(gains, PIDGains):
+            raise ParameterError(f"gains must be a PIDGains, got {type(gains).__name__}")
+        self.gains = gains
+        s0 = np.zeros(_N_STATE)
+        s0[_UP] = gains.u_safe
+        super().__init__(KernelBundle(pid_step, gains.pack(), s0, {"integral": _I}), 1.0 / gains.fs)

@@ -1,0 +1,134 @@
+"""Compiled plant kernels: Eq. (6) plus the realism items of METHOD §6.5, one axis per row.
+
+Packed plant row (float64, length N_PLANT_P): the 13 stage coefficients of ``params.IDX`` followed by
+the realism block below. Plant state (length N_PLANT_X): x, v, z, q, qd, ua, ys, c1, c2.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from .params import IDX, N_STAGE_P, StageParams, pack_stage
+from .twin import Realism
+
+# realism block of the plant row
+P_AMP_W = N_STAGE_P + 0      # amplifier corner [rad/s], 0 = off
+P_SENS_W = N_STAGE_P + 1     # sensor corner [rad/s], 0 = off
+P_W2 = N_STAGE_P + 2         # second mode [rad/s]
+P_ZETA2 = N_STAGE_P + 3
+P_KAPPA2 = N_STAGE_P + 4     # 0 = off
+P_CA1 = N_STAGE_P + 5        # creep amplitudes (relative to F/k)
+P_CA2 = N_STAGE_P + 6
+P_CT1 = N_STAGE_P + 7        # creep time constants [s]
+P_CT2 = N_STAGE_P + 8
+P_DAC_LSB = N_STAGE_P + 9    # [V], 0 = off
+P_ADC_LSB = N_STAGE_P + 10   # [m], 0 = off
+P_SLEW = N_STAGE_P + 11      # [V/s], 0 = off
+P_DELAY = N_STAGE_P + 12     # samples
+P_NOISE = N_STAGE_P + 13     # sensor noise RMS [m] (noise itself is passed as an array)
+N_PLANT_P = N_STAGE_P + 14
+
+SX, SV, SZ, SQ, SQD, SUA, SYS, SC1, SC2 = range(9)
+N_PLANT_X = 9
+STATE_NAMES = ("x", "v", "z", "q", "qd", "ua", "ys", "c1", "c2")
+
+_m, _c, _k, _gu = IDX["m"], IDX["c"], IDX["k"], IDX["g_u"]
+_p1, _p3, _p5 = IDX["psi1"], IDX["psi3"], IDX["psi5"]
+_s0, _s1, _b0, _b1 = IDX["sigma0"], IDX["sigma1"], IDX["beta0"], IDX["beta1"]
+
+
+def pack_plant(p: StageParams, realism: Realism) -> np.ndarray:
+    """one packed plant row for the true parameters ``p`` and the realism items ``realism``"""
+    row = np.zeros(N_PLANT_P)
+    row[:N_STAGE_P] = pack_stage(p)
+    row[P_AMP_W] = 2 * np.pi * realism.amp_bandwidth
+    row[P_SENS_W] = 2 * np.pi * realism.sensor_bandwidth
+    row[P_W2] = 2 * np.pi * realism.mode2_freq
+    row[P_ZETA2] = realism.mode2_zeta
+    row[P_KAPPA2] = realism.mode2_kappa
+    row[P_CA1] = row[P_CA2] = 0.5 * realism.creep_amplitude
+    row[P_CT1], row[P_CT2] = realism.creep_tau
+    row[P_DAC_LSB] = realism.dac_range / 2.0 ** realism.dac_bits if realism.dac_bits > 0 else 0.0
+    row[P_ADC_LSB] = realism.adc_range / 2.0 ** realism.adc_bits if realism.adc_bits > 0 else 0.0
+    row[P_SLEW] = realism.slew_rate
+    row[P_DELAY] = realism.delay_samples
+    row[P_NOISE] = realism.noise_rms
+    return row
+
+
+def fastest_rate(row: np.ndarray) -> float:
+    """largest magnitude eigenvalue (rad/s) the RK4 integrator must resolve for this plant row"""
+    m, k = row[_m], row[_k]
+    w1 = math.sqrt((k + 2 * row[_b0] * row[_s0]) / m)
+    rates = [w1, row[_c] / m]
+    if row[P_AMP_W] > 0:
+        rates.append(row[P_AMP_W])
+    if row[P_SENS_W] > 0:
+        rates.append(row[P_SENS_W])
+    if row[P_KAPPA2] > 0:
+        rates.append(row[P_W2])
+    return max(rates)
+
+
+@nb.njit(cache=True, inline="always")
+def psi_poly(p, x):
+    """Psi(x) = psi1 x + psi3 x^3 + psi5 x^5 [N] from a packed stage row"""
+    x2 = x * x
+    return x * (p[_p1] + x2 * (p[_p3] + x2 * p[_p5]))
+
+
+@nb.njit(cache=True, inline="always")
+def x_true(s):
+    """displacement at the sensor point: platform + second mode + creep [m]"""
+    return s[SX] + s[SQ] + s[SC1] + s[SC2]
+
+
+@nb.njit(cache=True, inline="always")
+def sensor_out(p, s):
+    """analogue sensor output before noise and ADC [m]"""
+    if p[P_SENS_W] > 0.0:
+        return s[SYS]
+    return s[SX] + s[SQ] + s[SC1] + s[SC2]
+
+
+@nb.njit(cache=True, inline="always")
+def plant_rhs(p, s, u, d, ds):
+    """time derivative ``ds`` of the plant state ``s`` under DAC voltage ``u`` [V] and external force ``d`` [N]"""
+    x = s[SX]
+    v = s[SV]
+    z = s[SZ]
+    ua = s[SUA] if p[P_AMP_W] > 0.0 else u
+    F = p[_gu] * ua
+    av = abs(v)
+    ds[SX] = v
+    ds[SV] = (F - p[_c] * v - p[_k] * x - psi_poly(p, x) - p[_b0] * z + p[_b1] * p[_s1] * av * z + d) / p[_m]
+    ds[SZ] = p[_s0] * v - p[_s1] * av * z
+    if p[P_KAPPA2] > 0.0:
+        w2 = p[P_W2]
+        ds[SQ] = s[SQD]
+        ds[SQD] = p[P_KAPPA2] * w2 * w2 * F / p[_k] - 2.0 * p[P_ZETA2] * w2 * s[SQD] - w2 * w2 * s[SQ]
+    else:
+        ds[SQ] = 0.0
+        ds[SQD] = 0.0
+    ds[SUA] = p[P_AMP_W] * (u - s[SUA]) if p[P_AMP_W] > 0.0 else 0.0
+    if p[P_CA1] > 0.0 or p[P_CA2] > 0.0:
+        fk = F / p[_k]
+        ds[SC1] = (p[P_CA1] * fk - s[SC1]) / p[P_CT1]
+        ds[SC2] = (p[P_CA2] * fk - s[SC2]) / p[P_CT2]
+    else:
+        ds[SC1] = 0.0
+        ds[SC2] = 0.0
+    if p[P_SENS_W] > 0.0:
+        ds[SYS] = p[P_SENS_W] * (s[SX] + s[SQ] + s[SC1] + s[SC2] - s[SYS])
+    else:
+        ds[SYS] = 0.0
+
+
+@nb.njit(cache=True, inline="always")
+def quantize(v, lsb):
+    if lsb > 0.0:
+        return math.floor(v / lsb + 0.5) * lsb
+    return v

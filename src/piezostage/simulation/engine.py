@@ -1,0 +1,254 @@
+"""The Python boundary of the sampled-data simulator: validation, packing, status checks."""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+from .._validation import integer, real
+from ..controllers.base import KernelController
+from ..controllers.openloop import OpenLoop
+from ..errors import ParameterError, SimulationError
+from ..models._kernels import N_PLANT_X, STATE_NAMES, SUA, SX, SYS, fastest_rate, pack_plant
+from ..models.params import StageParams
+from ..models.twin import AXES, Realism, Stage
+from ..signals.base import Signal
+from . import _kernels
+from .results import BatchResult, SimulationResult
+
+__all__ = ["simulate", "simulate_batch", "FS_RANGE", "DEFAULT_FS", "DEFAULT_SUBSTEPS"]
+
+FS_RANGE = (1e3, 1e5)
+DEFAULT_FS = 20e3
+DEFAULT_SUBSTEPS = 10
+#: |x| beyond this is reported as divergence [m]
+X_LIMIT = 0.01
+#: RK4 step times the fastest plant rate must stay below this (RK4's stability limit is 2.78)
+_RK4_MARGIN = 1.5
+
+
+def _as_stage(plant) -> Stage:
+    if isinstance(plant, Stage):
+        return plant
+    if isinstance(plant, StageParams):
+        return Stage(x=plant, y=plant, z=plant, realism=Realism.ideal(), name="user-params")
+    raise ParameterError(f"plant must be a Stage (e.g. piezostage.digital_twin()) or StageParams, got {type(plant).__name__}")
+
+
+def _axes(axis) -> tuple[str, ...]:
+    axes = (axis,) if isinstance(axis, str) else tuple(axis)
+    if not axes:
+        raise ParameterError("axis must name at least one of 'x', 'y', 'z'")
+    for a in axes:
+        if a not in AXES:
+            raise ParameterError(f"axis must be one of 'x', 'y', 'z', got {a!r}")
+    if len(set(axes)) != len(axes):
+        raise ParameterError(f"axis lists an axis twice: {axes}")
+    return axes
+
+
+def _per_axis(name, value, axes):
+    if isinstance(value, dict):
+        missing = [a for a in axes if a not in value]
+        if missing:
+            raise ParameterError(f"{name} has no entry for axis {missing[0]!r}; keys: {sorted(value)}")
+        return [value[a] for a in axes]
+    return [value] * len(axes)
+
+
+def _sample(name, sig, n_steps, dt) -> np.ndarray:
+    if isinstance(sig, Signal):
+        out = sig.sample(n_steps, dt)
+    elif isinstance(sig, numbers.Real):
+        out = np.zeros((n_steps, 3))
+        out[:, 0] = float(sig)
+    else:
+        arr = np.asarray(sig, dtype=float)
+        if arr.ndim == 1:
+            if arr.shape[0] < n_steps:
+                raise ParameterError(f"{name} has {arr.shape[0]} samples, the run needs {n_steps}")
+            out = np.zeros((n_steps, 3))
+            out[:, 0] = arr[:n_steps]
+        elif arr.ndim == 2 and arr.shape[1] == 3 and arr.shape[0] >= n_steps:
+            out = arr[:n_steps].copy()
+        else:
+            raise ParameterError(f"{name} must be a Signal, a number, an (n,) array or an (n, 3) array, got shape {arr.shape}")
+    if not np.all(np.isfinite(out)):
+        bad = int(np.flatnonzero(~np.isfinite(out).all(axis=1))[0])
+        raise ParameterError(f"{name} is not finite at sample {bad} (t = {bad * dt:g} s)")
+    return out
+
+
+def check_rate(fs, substeps, rows) -> None:
+    """raise if the RK4 step dt/substeps cannot resolve the fastest plant dynamics"""
+    h = 1.0 / fs / substeps
+    rate = max(fastest_rate(r) for r in rows)
+    if h * rate > _RK4_MARGIN:
+        need = math.ceil(rate / fs / _RK4_MARGIN)
+        raise ParameterError(f"substeps={substeps} at fs={fs:g} Hz gives an RK4 step of {h * 1e6:.3g} us, too long for the "
+                             f"plant's fastest dynamics ({rate / 2 / math.pi:.4g} Hz); use substeps >= {need}")
+
+
+def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | None = None,
+             controller=None, reference=None, excitation=None, axis="x", seed: int = 0,
+             external_force=None, u0: float | None = None, x0=None, progress=None) -> SimulationResult:
+    """Simulate the sampled-data loop on ``plant`` (a :class:`Stage` or :class:`StageParams`).
+
+    Open loop: give ``excitation`` (a voltage :class:`Signal`, number or per-sample array, V).
+    Closed loop: give ``controller`` (a :class:`KernelController`) and ``reference`` (m). For several
+    axes pass ``axis=("x", "y")`` and per-axis dicts for controller/reference/excitation; the axes are
+    co-simulated with the stage's cross-coupling. ``external_force`` is an optional (n, n_ax) force
+    [N] added to each axis (e.g. a proxy of an axis that is not simulated).
+
+    The controller runs at ``fs`` [Hz] (1-100 kHz) with zero-order hold; the plant is integrated by
+    RK4 with ``substeps`` steps per period (default 10). The run starts at rest (x = v = z = 0,
+    u = u0 = u_min) unless ``x0`` (n_ax, 9) is given; ``seed`` fixes the sensor noise.
+    """
+    stage = _as_stage(plant)
+    duration = real("duration", duration, positive=True)
+    fs = real("fs", fs, low=FS_RANGE[0], high=FS_RANGE[1])
+    substeps = DEFAULT_SUBSTEPS if substeps is None else integer("substeps", substeps, low=1, high=1000)
+    seed = integer("seed", seed, low=0)
+    axes = _axes(axis)
+    n_ax = len(axes)
+    dt = 1.0 / fs
+    n_steps = int(round(duration * fs))
+    if n_steps < 1:
+        raise ParameterError(f"duration={duration!r} s is shorter than one sample at fs={fs:g} Hz")
+    if n_steps > 50_000_000:
+        raise ParameterError(f"duration*fs = {n_steps} samples is too many (limit 5e7)")
+
+    if (controller is None) == (excitation is None):
+        raise ParameterError("give either excitation= (open loop) or controller= with reference= (closed loop)")
+    closed = controller is not None
+    if closed:
+        if reference is None:
+            raise ParameterError("closed loop needs reference= (a Signal in m, or per-sample values)")
+        ctrls = _per_axis("controller", controller, axes)
+        for c in ctrls:
+            if not isinstance(c, KernelController):
+                raise ParameterError(f"controller must be a piezostage controller (KernelController), got {type(c).__name__}")
+            if abs(c.dt - dt) > 1e-9 * dt:
+                raise ParameterError(f"controller runs at {1 / c.dt:g} Hz but the simulation at fs={fs:g} Hz; design it for fs={fs:g}")
+        if len({c.kernel.step for c in ctrls}) != 1:
+            raise ParameterError("all axes of one run must use the same controller type")
+        refs = _per_axis("reference", reference, axes)
+    else:
+        ctrls = [OpenLoop(dt) for _ in axes]
+        refs = _per_axis("excitation", excitation, axes)
+
+    rows = [pack_plant(stage.true_params(a), stage.realism) for a in axes]
+    check_rate(fs, substeps, rows)
+    P = np.ascontiguousarray(np.stack(rows))
+    R = np.ascontiguousarray(np.stack([_sample("reference" if closed else "excitation", s, n_steps, dt) for s in refs], axis=1))
+    kap = stage.coupling_matrix()
+    idx = [AXES.index(a) for a in axes]
+    Kf = np.array([[kap[i, j] * stage.true_params(AXES[i]).k for j in idx] for i in idx])
+    rng = np.random.default_rng(seed)
+    noise = np.ascontiguousarray(rng.standard_normal((n_steps, n_ax)) * stage.realism.noise_rms)
+    if external_force is None:
+        dext = np.zeros((n_steps, n_ax))
+    else:
+        dext = np.asarray(external_force, dtype=float)
+        if dext.shape == (n_steps,) and n_ax == 1:
+            dext = dext[:, None]
+        if dext.shape != (n_steps, n_ax) or not np.all(np.isfinite(dext)):
+            raise ParameterError(f"external_force must be a finite ({n_steps}, {n_ax}) array [N], got shape {dext.shape}")
+        dext = np.ascontiguousarray(dext)
+    u_init = np.array([stage.true_params(a).u_min if u0 is None else real("u0", u0) for a in axes])
+    if x0 is None:
+        X = np.zeros((n_ax, N_PLANT_X))
+    else:
+        X = np.array(x0, dtype=float).reshape(n_ax, N_PLANT_X)
+        if not np.all(np.isfinite(X)):
+            raise ParameterError("x0 must be finite")
+    X[:, SUA] = np.where(P[:, 13] > 0, u_init, X[:, SUA])  # amplifier at rest on u0
+    # sensor lag starts on the true output
+    X[:, SYS] = X[:, SX] + X[:, 3] + X[:, 7] + X[:, 8]
+
+    for c in ctrls:
+        c.reset()
+    bundles = [c.kernel for c in ctrls]
+    step = bundles[0].step
+    C = np.ascontiguousarray(np.stack([b.params for b in bundles]))
+    S = np.ascontiguousarray(np.stack([b.state0 for b in bundles]))
+    mon_names = tuple(bundles[0].monitors)
+    mon_idx = np.array([bundles[0].monitors[n] for n in mon_names], dtype=np.int64)
+
+    out_y = np.empty((n_steps, n_ax))
+    out_u = np.empty((n_steps, n_ax))
+    out_x = np.empty((n_steps, n_ax, N_PLANT_X))
+    out_mon = np.empty((n_steps, n_ax, len(mon_names)))
+    status, k_fail = _kernels.closed_loop(step, C, S, P, Kf, R, noise, dext, u_init, X, dt, substeps, X_LIMIT,
+                                          out_y, out_u, out_x, mon_idx, out_mon)
+    if status != _kernels.OK:
+        raise SimulationError(f"simulation failed at step {k_fail} (t = {k_fail * dt:.6g} s): {_kernels.STATUS_TEXT[status]}")
+    for c, srow in zip(ctrls, S):
+        c._state[:] = srow  # leave the Python-side controller in its final state
+    t = np.arange(n_steps) * dt
+    xt = out_x[:, :, 0] + out_x[:, :, 3] + out_x[:, :, 7] + out_x[:, :, 8]
+    return SimulationResult(
+        t=t, r=R[:, :, 0].copy(), y=out_y, u=out_u, x=xt, state=out_x, state_names=STATE_NAMES, axes=axes,
+        fs=fs, substeps=substeps, closed_loop=closed,
+        monitors={n: out_mon[:, :, j].copy() for j, n in enumerate(mon_names)},
+        meta={"seed": seed, "stage": stage.name, "ideal": stage.realism.is_ideal,
+              "controller": ctrls[0].kind, "duration_s": n_steps * dt},
+    )
+
+
+def simulate_batch(plants, controllers, *, reference, duration: float, fs: float = DEFAULT_FS,
+                   substeps: int | None = None, realism: Realism | None = None, seed: int = 0,
+                   chunk: int = 16, raise_on_failure: bool = True) -> BatchResult:
+    """Batched single-axis closed loop over many plant parameter draws (threads, plants innermost).
+
+    ``plants``: sequence of true :class:`StageParams` (one per draw); ``controllers``: one controller
+    per draw (same type) or a single controller used for all draws. The realism items (default:
+    ideal) are shared; cross-coupling is not modelled in the batched form. Noise draw b uses the
+    generator seeded with ``(seed, b)``, so each draw is reproducible on its own.
+    """
+    plants = list(plants)
+    if not plants or not all(isinstance(p, StageParams) for p in plants):
+        raise ParameterError("plants must be a non-empty sequence of StageParams")
+    n_b = len(plants)
+    realism = Realism.ideal() if realism is None else realism
+    duration = real("duration", duration, positive=True)
+    fs = real("fs", fs, low=FS_RANGE[0], high=FS_RANGE[1])
+    substeps = DEFAULT_SUBSTEPS if substeps is None else integer("substeps", substeps, low=1, high=1000)
+    chunk = integer("chunk", chunk, low=1)
+    dt = 1.0 / fs
+    n_steps = int(round(duration * fs))
+    if n_steps < 1:
+        raise ParameterError(f"duration={duration!r} s is shorter than one sample at fs={fs:g} Hz")
+    ctrls = list(controllers) if isinstance(controllers, (list, tuple)) else [controllers] * n_b
+    if len(ctrls) != n_b:
+        raise ParameterError(f"got {len(ctrls)} controllers for {n_b} plants")
+    for c in ctrls:
+        if not isinstance(c, KernelController):
+            raise ParameterError(f"controllers must be piezostage controllers, got {type(c).__name__}")
+        if abs(c.dt - dt) > 1e-9 * dt:
+            raise ParameterError(f"controller runs at {1 / c.dt:g} Hz but the simulation at fs={fs:g} Hz")
+    if len({c.kernel.step for c in ctrls}) != 1:
+        raise ParameterError("all draws of one batch must use the same controller type")
+    rows = [pack_plant(p, realism) for p in plants]
+    check_rate(fs, substeps, rows)
+    P = np.ascontiguousarray(np.stack(rows, axis=1))
+    R = np.ascontiguousarray(_sample("reference", reference, n_steps, dt))
+    noise = np.empty((n_steps, n_b))
+    for b in range(n_b):
+        noise[:, b] = np.random.default_rng([seed, b]).standard_normal(n_steps) * realism.noise_rms
+    u_init = np.array([p.u_min for p in plants])
+    X = np.zeros((N_PLANT_X, n_b))
+    X[SUA] = u_init
+    C = np.ascontiguousarray(np.stack([c.kernel.params for c in ctrls]))
+    S = np.ascontiguousarray(np.stack([c.kernel.state0 for c in ctrls]))
+    out_x = np.empty((n_steps, n_b))
+    out_u = np.empty((n_steps, n_b))
+    status = np.zeros((2, n_b), dtype=np.int64)
+    _kernels.closed_loop_batch(ctrls[0].kernel.step, C, S, P, R, noise, u_init, X, dt, substeps, X_LIMIT, chunk,
+                               out_x, out_u, status)
+    if raise_on_failure and np.any(status[0] != _kernels.OK):
+        b = int(np.flatnonzero(status[0] != _kernels.OK)[0])
+        raise SimulationError(f"batch draw {b} failed at step {status[1, b]}: {_kernels.STATUS_TEXT[int(status[0, b])]}")
+    return BatchResult(t=np.arange(n_steps) * dt, r=R[:, 0].copy(), x=out_x, u=out_u, status=status, fs=fs, substeps=substeps)

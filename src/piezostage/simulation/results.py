@@ -1,0 +1,90 @@
+"""Simulation results: frozen containers of named arrays with fixed axes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["SimulationResult", "BatchResult"]
+
+
+def _ro(a):
+    a = np.asarray(a)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """One simulated run, sampled at the control instants t_k = k/fs (k = 0 .. n_steps-1).
+
+    Axes never depend on the input: time first, then axis (``axes``), then state.
+
+    * ``t`` (n,) [s]
+    * ``r`` (n, n_ax): reference [m] in closed loop, excitation voltage [V] in open loop
+    * ``y`` (n, n_ax): measured displacement at t_k [m] (noise, lags, ADC)
+    * ``u`` (n, n_ax): DAC voltage held on [t_k, t_{k+1}) [V] (after saturation, DAC, delay)
+    * ``x`` (n, n_ax): true displacement at the sensor point at t_k [m] (platform + 2nd mode + creep)
+    * ``state`` (n, n_ax, 9): true plant state, names in ``state_names``
+    * ``monitors``: name -> (n, n_ax) controller quantities (e.g. the adaptive gain)
+    """
+
+    t: np.ndarray
+    r: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    x: np.ndarray
+    state: np.ndarray
+    state_names: tuple
+    axes: tuple
+    fs: float
+    substeps: int
+    closed_loop: bool
+    monitors: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        for name in ("t", "r", "y", "u", "x", "state"):
+            object.__setattr__(self, name, _ro(getattr(self, name)))
+        object.__setattr__(self, "monitors", {k: _ro(v) for k, v in self.monitors.items()})
+
+    @property
+    def n_steps(self) -> int:
+        return self.t.shape[0]
+
+    def axis_index(self, axis: str) -> int:
+        try:
+            return self.axes.index(axis)
+        except ValueError:
+            raise KeyError(f"axis {axis!r} was not simulated; simulated axes: {self.axes}") from None
+
+    @property
+    def error(self) -> np.ndarray:
+        """tracking error e = x - x_d on the true displacement (closed loop only) [m]"""
+        return self.x - self.r
+
+    def window(self, t_start: float) -> np.ndarray:
+        """boolean mask of samples with t >= t_start"""
+        return self.t >= t_start - 1e-12
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """A batched run of one axis over n_b plants: ``x`` and ``u`` are (n, n_b)."""
+
+    t: np.ndarray
+    r: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    status: np.ndarray
+    fs: float
+    substeps: int
+
+    def __post_init__(self):
+        for name in ("t", "r", "x", "u", "status"):
+            object.__setattr__(self, name, _ro(getattr(self, name)))
+
+    @property
+    def n_batch(self) -> int:
+        return self.x.shape[1]
