@@ -57,14 +57,15 @@ def _input_chain(p, u, k, buf, hold, dt):
 
 
 @nb.njit(cache=True)
-def closed_loop(step, C, S, P, Kf, R, noise, dext, u0, X, dt, substeps, x_limit,
+def closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps, x_limit,
                 out_y, out_u, out_x, mon_idx, out_mon):
     """Run n_steps = R.shape[0] control periods for n_ax = P.shape[0] coupled axes.
 
     C, S: controller params/state per axis (rows). P: packed plant rows. Kf: coupling force gains
     [N/m] (force on i = sum_j Kf[i, j] x_j). R: (n_steps, n_ax, 3) reference and derivatives.
-    noise, dext: (n_steps, n_ax) sensor noise [m] and external force [N]. u0: initial DAC voltage.
-    X: (n_ax, N_PLANT_X) plant state, updated in place. Outputs per step k (at t_k): out_y measured
+    noise, dext: (n_steps, n_ax) sensor noise [m] and external force [N]. ua (n_ax,): held DAC
+    voltage and buf (n_ax, 8): delay line, both carried in place across calls; k0: global index of
+    the first step (runs may be split into chunks). X: (n_ax, N_PLANT_X) plant state, in place. Outputs per step k (at t_k): out_y measured
     output, out_u voltage held on [t_k, t_k+1), out_x plant state, out_mon selected controller states.
     Returns (status, step index).
     """
@@ -78,13 +79,7 @@ def closed_loop(step, C, S, P, Kf, R, noise, dext, u0, X, dt, substeps, x_limit,
     k3 = np.empty((n_ax, nx))
     k4 = np.empty((n_ax, nx))
     Xt = np.empty((n_ax, nx))
-    ua = np.empty(n_ax)
     force = np.empty(n_ax)
-    buf = np.empty((n_ax, 8))
-    for i in range(n_ax):
-        ua[i] = u0[i]
-        for j in range(8):
-            buf[i, j] = u0[i]
     coupled = False
     for i in range(n_ax):
         for j in range(n_ax):
@@ -99,8 +94,8 @@ def closed_loop(step, C, S, P, Kf, R, noise, dext, u0, X, dt, substeps, x_limit,
                 out_x[k, i, j] = X[i, j]
             u = step(C[i], S[i], y, R[k, i, 0], R[k, i, 1], R[k, i, 2])
             if not math.isfinite(u):
-                return NONFINITE_CONTROL, k
-            ua[i] = _input_chain(P[i], u, k, buf[i], ua[i], dt)
+                return NONFINITE_CONTROL, k0 + k
+            ua[i] = _input_chain(P[i], u, k0 + k, buf[i], ua[i], dt)
             out_u[k, i] = ua[i]
             for j in range(n_mon):
                 out_mon[k, i, j] = S[i, mon_idx[j]]
@@ -141,10 +136,10 @@ def closed_loop(step, C, S, P, Kf, R, noise, dext, u0, X, dt, substeps, x_limit,
         for i in range(n_ax):
             for j in range(nx):
                 if not math.isfinite(X[i, j]):
-                    return NONFINITE_STATE, k
+                    return NONFINITE_STATE, k0 + k
             if abs(X[i, SX]) > x_limit:
-                return DIVERGED, k
-    return OK, n_steps
+                return DIVERGED, k0 + k
+    return OK, k0 + n_steps
 
 
 @nb.njit(cache=True, parallel=True)

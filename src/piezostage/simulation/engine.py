@@ -105,6 +105,7 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     The controller runs at ``fs`` [Hz] (1-100 kHz) with zero-order hold; the plant is integrated by
     RK4 with ``substeps`` steps per period (default 10). The run starts at rest (x = v = z = 0,
     u = u0 = u_min) unless ``x0`` (n_ax, 9) is given; ``seed`` fixes the sensor noise.
+    ``progress``, if given, is called with the completed fraction (the run is then split in chunks).
     """
     stage = _as_stage(plant)
     duration = real("duration", duration, positive=True)
@@ -181,8 +182,19 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     out_u = np.empty((n_steps, n_ax))
     out_x = np.empty((n_steps, n_ax, N_PLANT_X))
     out_mon = np.empty((n_steps, n_ax, len(mon_names)))
-    status, k_fail = _kernels.closed_loop(step, C, S, P, Kf, R, noise, dext, u_init, X, dt, substeps, X_LIMIT,
-                                          out_y, out_u, out_x, mon_idx, out_mon)
+    ua = u_init.copy()
+    buf = np.repeat(u_init[:, None], 8, axis=1)
+    n_chunks = 1 if progress is None else max(1, min(100, n_steps // 2000))
+    bounds = np.linspace(0, n_steps, n_chunks + 1).astype(np.int64)
+    status = _kernels.OK
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        status, k_fail = _kernels.closed_loop(step, C, S, P, Kf, R[lo:hi], noise[lo:hi], dext[lo:hi], ua, buf, X, lo,
+                                              dt, substeps, X_LIMIT, out_y[lo:hi], out_u[lo:hi], out_x[lo:hi],
+                                              mon_idx, out_mon[lo:hi])
+        if status != _kernels.OK:
+            break
+        if progress is not None:
+            progress(hi / n_steps)
     if status != _kernels.OK:
         raise SimulationError(f"simulation failed at step {k_fail} (t = {k_fail * dt:.6g} s): {_kernels.STATUS_TEXT[status]}")
     for c, srow in zip(ctrls, S):

@@ -1,0 +1,75 @@
+"""Shared CLI plumbing: error reporting (exit 2, one paragraph), progress bars, unit helpers."""
+
+from __future__ import annotations
+
+import sys
+import textwrap
+from contextlib import contextmanager
+
+import click
+import typer
+
+from ..errors import PiezostageError
+
+__all__ = ["run_app", "fail", "progress", "console"]
+
+
+# typer >= 0.29 vendors its own click; accept both families of exceptions
+_EXIT = tuple({click.exceptions.Exit, typer.Exit})
+_ABORT = tuple({click.exceptions.Abort, typer.Abort})
+_USAGE = tuple(c for c in {click.ClickException, getattr(typer, "TyperException", None)} if c is not None)
+
+
+class UserError(Exception):
+    """raised by command code for a user's mistake that is not a PiezostageError"""
+
+
+def console():
+    from rich.console import Console
+
+    return Console(stderr=True)
+
+
+def fail(message: str) -> "typer.Exit":
+    """print a one-paragraph error and return an Exit(2) to raise"""
+    typer.echo("\n".join(textwrap.wrap("error: " + " ".join(message.split()), 100)), err=True)
+    return typer.Exit(2)
+
+
+def run_app(app, argv=None) -> int:
+    """run the typer app; user mistakes -> exit 2 with one message, no traceback"""
+    args = sys.argv[1:] if argv is None else list(argv)
+    try:
+        rc = app(args=args, prog_name="piezostage", standalone_mode=False)
+    except _EXIT as exc:
+        return int(exc.exit_code or 0)
+    except _ABORT:
+        typer.echo("aborted", err=True)
+        return 130
+    except _USAGE as exc:  # usage errors: unknown option, bad choice, missing argument
+        exc.show()
+        return 2
+    except (PiezostageError, UserError, FileNotFoundError, PermissionError, IsADirectoryError) as exc:
+        msg = str(exc)
+        if isinstance(exc, OSError) and exc.filename:
+            msg = f"{exc.strerror}: {exc.filename}"
+        typer.echo("\n".join(textwrap.wrap("error: " + " ".join(msg.split()), 100)), err=True)
+        return 2
+    except KeyboardInterrupt:
+        typer.echo("interrupted: files already written are complete", err=True)
+        return 130
+    return int(rc) if isinstance(rc, int) else 0
+
+
+@contextmanager
+def progress(description: str, total: float, *, enabled: bool = True):
+    """a rich progress bar on stderr; yields ``advance(amount)``"""
+    if not enabled:
+        yield lambda amount=1: None
+        return
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=console(), transient=False) as prog:
+        task = prog.add_task(description, total=total)
+        yield lambda amount=1: prog.update(task, advance=amount)

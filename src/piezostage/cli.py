@@ -1,0 +1,41 @@
+"""Command-line interface: a thin layer over the package (one module per command under ``_cli``).
+
+User mistakes (bad options, unreadable files, invalid parameters) end with exit code 2 and a
+one-paragraph message, never a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="piezostage: identify, control and simulate piezo-driven nanopositioning stages.")
+
+# -- command registration: one line per command module -----------------------------------------
+from ._cli import simulate as _simulate  # noqa: E402
+
+_simulate.register(app)
+# (identify/predict, design, reproduce register here)
+# -----------------------------------------------------------------------------------------------
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", help="print the version and exit", is_eager=True)):
+    if version:
+        from . import __version__
+
+        typer.echo(f"piezostage {__version__}")
+        raise typer.Exit(0)
+
+
+def main(argv=None) -> int:
+    """entry point of the ``piezostage`` script"""
+    from ._cli.common import run_app
+
+    return run_app(app, argv)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

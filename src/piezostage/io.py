@@ -1,0 +1,93 @@
+"""Atomic file writing: every result lands complete or not at all (temporary file, then rename)."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DataError
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "write_json", "write_csv", "write_npz", "ensure_dir"]
+
+
+def ensure_dir(path) -> Path:
+    """create directory ``path`` (and parents) if needed and check that it is writable"""
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DataError(f"cannot create output folder {str(p)!r}: {exc.strerror or exc}") from exc
+    if not p.is_dir():
+        raise DataError(f"output path {str(p)!r} exists and is not a folder")
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise DataError(f"output folder {str(p)!r} is not writable")
+    return p
+
+
+def atomic_write_bytes(path, data: bytes) -> Path:
+    """write ``data`` to ``path`` via a temporary file in the same folder and an atomic rename"""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    except OSError as exc:
+        raise DataError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from exc
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return path
+
+
+def atomic_write_text(path, text: str) -> Path:
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_json(path, obj) -> Path:
+    """atomic JSON write; non-finite floats are refused (JSON has no NaN)"""
+    try:
+        text = json.dumps(obj, indent=2, allow_nan=False, default=_json_default)
+    except ValueError as exc:
+        raise DataError(f"refusing to write non-finite numbers to {str(path)!r}: {exc}") from exc
+    return atomic_write_text(path, text + "\n")
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def write_csv(path, columns: dict[str, np.ndarray], *, fmt: str = "%.10g") -> Path:
+    """atomic CSV write: header line of column names, then one row per sample, no comment lines"""
+    names = list(columns)
+    data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
+    if not np.all(np.isfinite(data)):
+        raise DataError(f"refusing to write non-finite values to {str(path)!r}")
+    buf = io.StringIO()
+    np.savetxt(buf, data, delimiter=",", header=",".join(names), comments="", fmt=fmt)
+    return atomic_write_text(path, buf.getvalue())
+
+
+def write_npz(path, arrays: dict[str, np.ndarray]) -> Path:
+    """atomic NPZ write of named arrays"""
+    buf = io.BytesIO()
+    np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+    return atomic_write_bytes(path, buf.getvalue())

@@ -1,0 +1,26 @@
+"""Test configuration: floating-point errors raise; tests run from the repository root."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+# every floating-point error raises (STYLE.md); underflow to zero is not an error and is ignored
+np.seterr(all="raise", under="ignore")
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """path of ../shared/data (tests that need it skip when it is absent)"""
+    if not SHARED_DATA.is_dir():
+        pytest.skip("../shared/data is not available")
+    return SHARED_DATA
+
+
+@pytest.fixture(autouse=True)
+def _np_errors():
+    with np.errstate(all="raise", under="ignore"):
+        yield
