@@ -89,7 +89,8 @@ def simulate_cmd(
         hysteresis_figure(res.u[:, 0], res.x[:, 0], folder / "hysteresis.png",
                           title=f"{excitation.value} on axis {axis.value} ({'ideal model' if ideal else 'digital twin'})",
                           y_measured=res.y[:, 0])
-    typer.echo(f"wrote {folder / ('simulation.' + fmt.value)} ({n} samples), {folder / 'params.json'}"
+    if not quiet:
+        typer.echo(f"wrote {folder / ('simulation.' + fmt.value)} ({n} samples), {folder / 'params.json'}"
                + ("" if no_figure else f", {folder / 'hysteresis.png'}"))
 
 

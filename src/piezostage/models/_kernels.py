@@ -95,36 +95,69 @@ def sensor_out(p, s):
 
 
 @nb.njit(cache=True, inline="always")
-def plant_rhs(p, s, u, d, ds):
-    """time derivative ``ds`` of the plant state ``s`` under DAC voltage ``u`` [V] and external force ``d`` [N]"""
-    x = s[SX]
-    v = s[SV]
-    z = s[SZ]
-    ua = s[SUA] if p[P_AMP_W] > 0.0 else u
-    F = p[_gu] * ua
+def plant_deriv(p, x, v, z, q, qd, ua, ys, c1, c2, u, d):
+    """time derivative of the plant state (x, v, z, q, qd, ua, ys, c1, c2) as a tuple, under DAC
+    voltage ``u`` [V] and external force ``d`` [N]; Eq. (6) plus the realism items (scalar form,
+    so that the integrator keeps the state in registers)"""
+    ue = ua if p[P_AMP_W] > 0.0 else u
+    F = p[_gu] * ue
     av = abs(v)
-    ds[SX] = v
-    ds[SV] = (F - p[_c] * v - p[_k] * x - psi_poly(p, x) - p[_b0] * z + p[_b1] * p[_s1] * av * z + d) / p[_m]
-    ds[SZ] = p[_s0] * v - p[_s1] * av * z
+    x2 = x * x
+    psi = x * (p[_p1] + x2 * (p[_p3] + x2 * p[_p5]))
+    dv = (F - p[_c] * v - p[_k] * x - psi - p[_b0] * z + p[_b1] * p[_s1] * av * z + d) / p[_m]
+    dz = p[_s0] * v - p[_s1] * av * z
     if p[P_KAPPA2] > 0.0:
         w2 = p[P_W2]
-        ds[SQ] = s[SQD]
-        ds[SQD] = p[P_KAPPA2] * w2 * w2 * F / p[_k] - 2.0 * p[P_ZETA2] * w2 * s[SQD] - w2 * w2 * s[SQ]
+        dq = qd
+        dqd = p[P_KAPPA2] * w2 * w2 * F / p[_k] - 2.0 * p[P_ZETA2] * w2 * qd - w2 * w2 * q
     else:
-        ds[SQ] = 0.0
-        ds[SQD] = 0.0
-    ds[SUA] = p[P_AMP_W] * (u - s[SUA]) if p[P_AMP_W] > 0.0 else 0.0
+        dq = 0.0
+        dqd = 0.0
+    dua = p[P_AMP_W] * (u - ua) if p[P_AMP_W] > 0.0 else 0.0
     if p[P_CA1] > 0.0 or p[P_CA2] > 0.0:
         fk = F / p[_k]
-        ds[SC1] = (p[P_CA1] * fk - s[SC1]) / p[P_CT1]
-        ds[SC2] = (p[P_CA2] * fk - s[SC2]) / p[P_CT2]
+        dc1 = (p[P_CA1] * fk - c1) / p[P_CT1]
+        dc2 = (p[P_CA2] * fk - c2) / p[P_CT2]
     else:
-        ds[SC1] = 0.0
-        ds[SC2] = 0.0
-    if p[P_SENS_W] > 0.0:
-        ds[SYS] = p[P_SENS_W] * (s[SX] + s[SQ] + s[SC1] + s[SC2] - s[SYS])
-    else:
-        ds[SYS] = 0.0
+        dc1 = 0.0
+        dc2 = 0.0
+    dys = p[P_SENS_W] * (x + q + c1 + c2 - ys) if p[P_SENS_W] > 0.0 else 0.0
+    return v, dv, dz, dq, dqd, dua, dys, dc1, dc2
+
+
+@nb.njit(cache=True, inline="always")
+def plant_rhs(p, s, u, d, ds):
+    """time derivative ``ds`` of the plant state array ``s`` (array form of :func:`plant_deriv`)"""
+    r = plant_deriv(p, s[SX], s[SV], s[SZ], s[SQ], s[SQD], s[SUA], s[SYS], s[SC1], s[SC2], u, d)
+    for j in range(9):
+        ds[j] = r[j]
+
+
+@nb.njit(cache=True, inline="always")
+def rk4_axis(p, s, u, d, h, substeps):
+    """``substeps`` RK4 steps of length h [s] of one uncoupled axis, state array ``s`` updated in place,
+    under constant DAC voltage u [V] (zero-order hold) and force d [N]"""
+    x, v, z, q, qd, ua, ys, c1, c2 = s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8]
+    hh = 0.5 * h
+    h6 = h / 6.0
+    for _ in range(substeps):
+        a = plant_deriv(p, x, v, z, q, qd, ua, ys, c1, c2, u, d)
+        b = plant_deriv(p, x + hh * a[0], v + hh * a[1], z + hh * a[2], q + hh * a[3], qd + hh * a[4],
+                        ua + hh * a[5], ys + hh * a[6], c1 + hh * a[7], c2 + hh * a[8], u, d)
+        c = plant_deriv(p, x + hh * b[0], v + hh * b[1], z + hh * b[2], q + hh * b[3], qd + hh * b[4],
+                        ua + hh * b[5], ys + hh * b[6], c1 + hh * b[7], c2 + hh * b[8], u, d)
+        e = plant_deriv(p, x + h * c[0], v + h * c[1], z + h * c[2], q + h * c[3], qd + h * c[4],
+                        ua + h * c[5], ys + h * c[6], c1 + h * c[7], c2 + h * c[8], u, d)
+        x += h6 * (a[0] + 2.0 * b[0] + 2.0 * c[0] + e[0])
+        v += h6 * (a[1] + 2.0 * b[1] + 2.0 * c[1] + e[1])
+        z += h6 * (a[2] + 2.0 * b[2] + 2.0 * c[2] + e[2])
+        q += h6 * (a[3] + 2.0 * b[3] + 2.0 * c[3] + e[3])
+        qd += h6 * (a[4] + 2.0 * b[4] + 2.0 * c[4] + e[4])
+        ua += h6 * (a[5] + 2.0 * b[5] + 2.0 * c[5] + e[5])
+        ys += h6 * (a[6] + 2.0 * b[6] + 2.0 * c[6] + e[6])
+        c1 += h6 * (a[7] + 2.0 * b[7] + 2.0 * c[7] + e[7])
+        c2 += h6 * (a[8] + 2.0 * b[8] + 2.0 * c[8] + e[8])
+    s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8] = x, v, z, q, qd, ua, ys, c1, c2
 
 
 @nb.njit(cache=True, inline="always")

@@ -14,7 +14,7 @@ import numba as nb
 import numpy as np
 
 from ..models._kernels import (N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_SLEW, SC1, SC2, SQ, SX,
-                               plant_rhs, quantize, sensor_out)
+                               plant_rhs, quantize, rk4_axis, sensor_out)
 from ..models.params import IDX
 
 OK = 0
@@ -100,7 +100,10 @@ def closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps,
             for j in range(n_mon):
                 out_mon[k, i, j] = S[i, mon_idx[j]]
         # integrate the continuous plant over [t_k, t_k+1) with RK4 substeps
-        for _ in range(substeps):
+        if not coupled:
+            for i in range(n_ax):
+                rk4_axis(P[i], X[i], ua[i], dext[k, i], h, substeps)
+        for _ in range(substeps if coupled else 0):
             for stage in range(4):
                 if stage == 0:
                     src = X
@@ -176,11 +179,6 @@ def closed_loop_batch(step, C, S, P, R, noise, u0, X, dt, substeps, x_limit, chu
                 buf[b, j] = u0[lo + b]
             status[0, lo + b] = OK
             status[1, lo + b] = n_steps
-        k1 = np.empty(nx)
-        k2 = np.empty(nx)
-        k3 = np.empty(nx)
-        k4 = np.empty(nx)
-        xt = np.empty(nx)
         for k in range(n_steps):
             for b in range(m):
                 if not alive[b]:
@@ -200,19 +198,7 @@ def closed_loop_batch(step, C, S, P, R, noise, u0, X, dt, substeps, x_limit, chu
                     continue
                 ua[b] = _input_chain(p, u, k, buf[b], ua[b], dt)
                 out_u[k, lo + b] = ua[b]
-                for _ in range(substeps):
-                    plant_rhs(p, s, ua[b], 0.0, k1)
-                    for j in range(nx):
-                        xt[j] = s[j] + 0.5 * h * k1[j]
-                    plant_rhs(p, xt, ua[b], 0.0, k2)
-                    for j in range(nx):
-                        xt[j] = s[j] + 0.5 * h * k2[j]
-                    plant_rhs(p, xt, ua[b], 0.0, k3)
-                    for j in range(nx):
-                        xt[j] = s[j] + h * k3[j]
-                    plant_rhs(p, xt, ua[b], 0.0, k4)
-                    for j in range(nx):
-                        s[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+                rk4_axis(p, s, ua[b], 0.0, h, substeps)
                 bad = False
                 for j in range(nx):
                     if not math.isfinite(s[j]):

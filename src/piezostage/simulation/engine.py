@@ -140,15 +140,18 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
         ctrls = [OpenLoop(dt) for _ in axes]
         refs = _per_axis("excitation", excitation, axes)
 
-    rows = [pack_plant(stage.true_params(a), stage.realism) for a in axes]
+    true = {a: stage.true_params(a) for a in AXES}
+    rows = [pack_plant(true[a], stage.realism) for a in axes]
     check_rate(fs, substeps, rows)
     P = np.ascontiguousarray(np.stack(rows))
     R = np.ascontiguousarray(np.stack([_sample("reference" if closed else "excitation", s, n_steps, dt) for s in refs], axis=1))
     kap = stage.coupling_matrix()
     idx = [AXES.index(a) for a in axes]
-    Kf = np.array([[kap[i, j] * stage.true_params(AXES[i]).k for j in idx] for i in idx])
-    rng = np.random.default_rng(seed)
-    noise = np.ascontiguousarray(rng.standard_normal((n_steps, n_ax)) * stage.realism.noise_rms)
+    Kf = np.array([[kap[i, j] * true[AXES[i]].k for j in idx] for i in idx])
+    if stage.realism.noise_rms > 0:
+        noise = np.random.default_rng(seed).standard_normal((n_steps, n_ax)) * stage.realism.noise_rms
+    else:
+        noise = np.zeros((n_steps, n_ax))
     if external_force is None:
         dext = np.zeros((n_steps, n_ax))
     else:
@@ -158,7 +161,7 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
         if dext.shape != (n_steps, n_ax) or not np.all(np.isfinite(dext)):
             raise ParameterError(f"external_force must be a finite ({n_steps}, {n_ax}) array [N], got shape {dext.shape}")
         dext = np.ascontiguousarray(dext)
-    u_init = np.array([stage.true_params(a).u_min if u0 is None else real("u0", u0) for a in axes])
+    u_init = np.array([true[a].u_min if u0 is None else real("u0", u0) for a in axes])
     if x0 is None:
         X = np.zeros((n_ax, N_PLANT_X))
     else:

@@ -1,0 +1,384 @@
+"""Speed of the sampled-data simulator against its anchors, side by side in one run.
+
+The same 1 s closed loop (one axis of the digital twin, PID + model feedforward at 10 kHz, 10 RK4
+substeps per period, one-sample delay, saturation, 3 kHz amplifier and 10 kHz sensor lags, the
+4.2 kHz second mode, true-vs-nominal mismatch; noise and quantisation off so that every
+implementation computes the same trajectory) is run by
+
+  1. piezostage.simulate                      (the fused compiled loop)
+  2. python-control: a discrete nlsys interconnection of plant and PID, input_output_response
+  3. scipy solve_ivp per control interval (RK45, max_step = T_s/10)
+  4. a hand-fused numba loop of the same equations (scalar code, the anchor for "within 1.5x")
+
+and then: the CLI (`piezostage simulate --format npz --no-figure`, in-process, 1 s at 10 kHz open
+loop) against a hand-fused loop of that open-loop run, and the batched form against a hand-fused
+structure-of-arrays batched loop (plant-seconds per wall-second). Every anchor's trajectory is
+checked against piezostage's before its time is reported.
+
+    python benchmarks/bench_simulation.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import tempfile
+import time
+
+import numba as nb
+import numpy as np
+
+import piezostage as ps
+from piezostage.models import Realism, Stage, StageParams
+
+FS = 10e3
+SUB = 10
+KI = 2.0e7
+WF = 2 * math.pi * 3000.0
+
+
+def best_of(fn, repeat):
+    times = []
+    out = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), out
+
+
+# ---------------------------------------------------------------------------------------------
+# plant and PID equations written out once more, independently of the package
+# ---------------------------------------------------------------------------------------------
+def coefficients(stage: Stage, nominal: StageParams):
+    p = stage.true_params("x")
+    r = stage.realism
+    plant = np.array([p.m, p.c, p.k, p.g_u, p.psi[1], p.sigma0, p.sigma1, p.beta0, p.beta1,
+                      2 * math.pi * r.amp_bandwidth, 2 * math.pi * r.sensor_bandwidth, 2 * math.pi * r.mode2_freq,
+                      r.mode2_zeta, r.mode2_kappa, p.u_min, p.u_max])
+    ff = np.array([nominal.m, nominal.c, nominal.k, nominal.psi[1], nominal.g_u])
+    return plant, ff
+
+
+def rhs_py(s, u, P):
+    m, c, k, gu, p3, s0, s1, b0, b1, wa, ws, w2, z2, k2 = P[:14]
+    x, v, z, q, qd, ua, ys = s
+    F = gu * ua
+    return np.array([
+        v,
+        (F - c * v - k * x - p3 * x**3 - b0 * z + b1 * s1 * abs(v) * z) / m,
+        s0 * v - s1 * abs(v) * z,
+        qd,
+        k2 * w2 * w2 * F / k - 2 * z2 * w2 * qd - w2 * w2 * q,
+        wa * (u - ua),
+        ws * (x + q - ys),
+    ])
+
+
+def rk4_py(s, u, P, h, n):
+    for _ in range(n):
+        a = rhs_py(s, u, P)
+        b = rhs_py(s + 0.5 * h * a, u, P)
+        c = rhs_py(s + 0.5 * h * b, u, P)
+        d = rhs_py(s + h * c, u, P)
+        s = s + h / 6 * (a + 2 * b + 2 * c + d)
+    return s
+
+
+def pid_py(I, D, ep, sat, y, r, rd, rdd, FF, dt, first):
+    e = r - y
+    if first:
+        ep = e
+    if not ((sat > 0 and e > 0) or (sat < 0 and e < 0)):
+        I = I + dt * e
+    D = (D + WF * (e - ep)) / (1 + WF * dt)
+    m, c, k, p3, gu = FF
+    u = KI * I + (m * rdd + c * rd + k * r + p3 * r**3) / gu
+    us = min(max(u, 0.0), 7.5)
+    sat = 1.0 if u > 7.5 else (-1.0 if u < 0.0 else 0.0)
+    return us, I, D, e, sat
+
+
+@nb.njit(cache=True, fastmath=False)
+def fused(P, FF, R, n, dt, sub):
+    """hand-fused scalar loop: PID + ZOH + one-sample delay + RK4 plant"""
+    m, c, k, gu, p3, s0, s1, b0, b1, wa, ws, w2, z2, k2, umin, umax = P
+    fm, fc, fk, fp3, fgu = FF
+    x = v = z = q = qd = ua = ys = 0.0
+    I = D = ep = sat = 0.0
+    held = 0.0
+    h = dt / sub
+    out = np.empty(n)
+    for kk in range(n):
+        y = ys
+        out[kk] = x + q
+        r = R[kk, 0]
+        e = r - y
+        if kk == 0:
+            ep = e
+        if not ((sat > 0 and e > 0) or (sat < 0 and e < 0)):
+            I += dt * e
+        D = (D + WF * (e - ep)) / (1 + WF * dt)
+        ep = e
+        u = KI * I + (fm * R[kk, 2] + fc * R[kk, 1] + fk * r + fp3 * r * r * r) / fgu
+        us = min(max(u, umin), umax)
+        sat = 1.0 if u > umax else (-1.0 if u < umin else 0.0)
+        uin = held
+        held = us
+        for _ in range(sub):
+            # stage 1
+            F = gu * ua
+            a1 = v
+            a2 = (F - c * v - k * x - p3 * x * x * x - b0 * z + b1 * s1 * abs(v) * z) / m
+            a3 = s0 * v - s1 * abs(v) * z
+            a4 = qd
+            a5 = k2 * w2 * w2 * F / k - 2 * z2 * w2 * qd - w2 * w2 * q
+            a6 = wa * (uin - ua)
+            a7 = ws * (x + q - ys)
+            # stage 2
+            X, V, Z, Q, QD, UA, YS = x + 0.5 * h * a1, v + 0.5 * h * a2, z + 0.5 * h * a3, q + 0.5 * h * a4, qd + 0.5 * h * a5, ua + 0.5 * h * a6, ys + 0.5 * h * a7
+            F = gu * UA
+            b1_ = V
+            b2_ = (F - c * V - k * X - p3 * X * X * X - b0 * Z + b1 * s1 * abs(V) * Z) / m
+            b3_ = s0 * V - s1 * abs(V) * Z
+            b4_ = QD
+            b5_ = k2 * w2 * w2 * F / k - 2 * z2 * w2 * QD - w2 * w2 * Q
+            b6_ = wa * (uin - UA)
+            b7_ = ws * (X + Q - YS)
+            # stage 3
+            X, V, Z, Q, QD, UA, YS = x + 0.5 * h * b1_, v + 0.5 * h * b2_, z + 0.5 * h * b3_, q + 0.5 * h * b4_, qd + 0.5 * h * b5_, ua + 0.5 * h * b6_, ys + 0.5 * h * b7_
+            F = gu * UA
+            c1_ = V
+            c2_ = (F - c * V - k * X - p3 * X * X * X - b0 * Z + b1 * s1 * abs(V) * Z) / m
+            c3_ = s0 * V - s1 * abs(V) * Z
+            c4_ = QD
+            c5_ = k2 * w2 * w2 * F / k - 2 * z2 * w2 * QD - w2 * w2 * Q
+            c6_ = wa * (uin - UA)
+            c7_ = ws * (X + Q - YS)
+            # stage 4
+            X, V, Z, Q, QD, UA, YS = x + h * c1_, v + h * c2_, z + h * c3_, q + h * c4_, qd + h * c5_, ua + h * c6_, ys + h * c7_
+            F = gu * UA
+            d1_ = V
+            d2_ = (F - c * V - k * X - p3 * X * X * X - b0 * Z + b1 * s1 * abs(V) * Z) / m
+            d3_ = s0 * V - s1 * abs(V) * Z
+            d4_ = QD
+            d5_ = k2 * w2 * w2 * F / k - 2 * z2 * w2 * QD - w2 * w2 * Q
+            d6_ = wa * (uin - UA)
+            d7_ = ws * (X + Q - YS)
+            x += h / 6 * (a1 + 2 * b1_ + 2 * c1_ + d1_)
+            v += h / 6 * (a2 + 2 * b2_ + 2 * c2_ + d2_)
+            z += h / 6 * (a3 + 2 * b3_ + 2 * c3_ + d3_)
+            q += h / 6 * (a4 + 2 * b4_ + 2 * c4_ + d4_)
+            qd += h / 6 * (a5 + 2 * b5_ + 2 * c5_ + d5_)
+            ua += h / 6 * (a6 + 2 * b6_ + 2 * c6_ + d6_)
+            ys += h / 6 * (a7 + 2 * b7_ + 2 * c7_ + d7_)
+    return out
+
+
+@nb.njit(cache=True)
+def _rhs_nb(P, x, v, z, q, qd, ua, ys, uin):
+    m, c, k, gu, p3, s0, s1, b0, b1, wa, ws, w2, z2, k2 = P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9], P[10], P[11], P[12], P[13]
+    F = gu * ua
+    return (v, (F - c * v - k * x - p3 * x * x * x - b0 * z + b1 * s1 * abs(v) * z) / m, s0 * v - s1 * abs(v) * z,
+            qd, k2 * w2 * w2 * F / k - 2 * z2 * w2 * qd - w2 * w2 * q, wa * (uin - ua), ws * (x + q - ys))
+
+
+@nb.njit(cache=True)
+def fused_openloop(P, U, n, dt, sub):
+    """hand-fused open-loop run: held voltage with one-sample delay, RK4 plant"""
+    x = v = z = q = qd = ua = ys = 0.0
+    h = dt / sub
+    out = np.empty(n)
+    held = 0.0
+    for kk in range(n):
+        out[kk] = x + q
+        uin = held
+        held = min(max(U[kk], P[14]), P[15])
+        for _ in range(sub):
+            a = _rhs_nb(P, x, v, z, q, qd, ua, ys, uin)
+            b = _rhs_nb(P, x + 0.5 * h * a[0], v + 0.5 * h * a[1], z + 0.5 * h * a[2], q + 0.5 * h * a[3], qd + 0.5 * h * a[4], ua + 0.5 * h * a[5], ys + 0.5 * h * a[6], uin)
+            c = _rhs_nb(P, x + 0.5 * h * b[0], v + 0.5 * h * b[1], z + 0.5 * h * b[2], q + 0.5 * h * b[3], qd + 0.5 * h * b[4], ua + 0.5 * h * b[5], ys + 0.5 * h * b[6], uin)
+            d = _rhs_nb(P, x + h * c[0], v + h * c[1], z + h * c[2], q + h * c[3], qd + h * c[4], ua + h * c[5], ys + h * c[6], uin)
+            x += h / 6 * (a[0] + 2 * b[0] + 2 * c[0] + d[0])
+            v += h / 6 * (a[1] + 2 * b[1] + 2 * c[1] + d[1])
+            z += h / 6 * (a[2] + 2 * b[2] + 2 * c[2] + d[2])
+            q += h / 6 * (a[3] + 2 * b[3] + 2 * c[3] + d[3])
+            qd += h / 6 * (a[4] + 2 * b[4] + 2 * c[4] + d[4])
+            ua += h / 6 * (a[5] + 2 * b[5] + 2 * c[5] + d[5])
+            ys += h / 6 * (a[6] + 2 * b[6] + 2 * c[6] + d[6])
+    return out
+
+
+@nb.njit(cache=True, parallel=True)
+def fused_batch(P, FF, R, n, dt, sub):
+    """hand-fused structure-of-arrays batch: P (16, n_b); one thread per plant range"""
+    n_b = P.shape[1]
+    out = np.empty((n, n_b))
+    for b in nb.prange(n_b):
+        col = np.empty(16)
+        for j in range(16):
+            col[j] = P[j, b]
+        out[:, b] = fused(col, FF, R, n, dt, sub)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+def run_piezostage(stage, ctrl, ref, duration):
+    return ps.simulate(stage, controller=ctrl, reference=ref, duration=duration, fs=FS, substeps=SUB)
+
+
+def run_python_control(P, FF, R, n):
+    import control as ct
+
+    dt = 1.0 / FS
+    h = dt / SUB
+
+    def plant_update(t, x, u, params):
+        s = rk4_py(x[:7], x[7], P, h, SUB)          # integrate with the held (delayed) voltage
+        return np.concatenate([s, [min(max(u[0], 0.0), 7.5)]])
+
+    def plant_output(t, x, u, params):
+        return np.array([x[6], x[0] + x[3]])        # sensor output, true displacement
+
+    def pid_core(x, u):
+        I, D, ep, sat, first = x
+        us, I, D, e, sat = pid_py(I, D, ep, sat, u[0], u[1], u[2], u[3], FF, dt, first > 0.5)
+        return us, np.array([I, D, e, sat, 0.0])
+
+    def pid_update(t, x, u, params):
+        return pid_core(x, u)[1]
+
+    def pid_output(t, x, u, params):
+        return np.array([pid_core(x, u)[0]])
+
+    plant = ct.nlsys(plant_update, plant_output, inputs=["u"], outputs=["y", "xt"], states=8, dt=dt, name="plant")
+    pid = ct.nlsys(pid_update, pid_output, inputs=["y", "r", "rd", "rdd"], outputs=["u"], states=5, dt=dt, name="pid")
+    loop = ct.interconnect([plant, pid], connections=[["plant.u", "pid.u"], ["pid.y", "plant.y"]],
+                           inplist=["pid.r", "pid.rd", "pid.rdd"], inputs=["r", "rd", "rdd"],
+                           outlist=["plant.xt", "pid.u"], outputs=["xt", "u"], dt=dt)
+    T = np.arange(n) * dt
+    x0 = np.zeros(13)
+    x0[8 + 4] = 1.0  # pid 'first sample' flag
+    resp = ct.input_output_response(loop, T, R[:n].T, X0=x0)
+    return resp.outputs[0]
+
+
+def run_solve_ivp(P, FF, R, n):
+    from scipy.integrate import solve_ivp
+
+    dt = 1.0 / FS
+    s = np.zeros(7)
+    I = D = ep = sat = 0.0
+    held = 0.0
+    out = np.empty(n)
+
+    def f(t, s, u):
+        return rhs_py(s, u, P)
+
+    for k in range(n):
+        out[k] = s[0] + s[3]
+        us, I, D, ep, sat = pid_py(I, D, ep, sat, s[6], R[k, 0], R[k, 1], R[k, 2], FF, dt, k == 0)
+        sol = solve_ivp(f, (0.0, dt), s, args=(held,), max_step=dt / SUB)
+        s = sol.y[:, -1]
+        held = us
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="shorter anchor runs for python-control and solve_ivp (scaled)")
+    ap.add_argument("--batch", type=int, default=64, help="plants in the batched comparison")
+    args = ap.parse_args()
+
+    stage = ps.digital_twin(noise_rms=0.0, adc_bits=0, dac_bits=0, coupling_xy=0.0)
+    nominal = stage.nominal_params("x")
+    ctrl = ps.PID(ps.PIDGains(fs=FS, ki=KI, feedforward=nominal))
+    ref = ps.sine_reference(10.0)
+    n = int(FS * 1.0)
+    R = ref.sample(n, 1 / FS)
+    P, FF = coefficients(stage, nominal)
+
+    # warm up the compiled code (compile time is not what is measured)
+    run_piezostage(stage, ctrl, ref, 0.01)
+    fused(P, FF, R, 10, 1 / FS, SUB)
+    fused_openloop(P, R[:, 0], 10, 1 / FS, SUB)
+
+    t_ps, res = best_of(lambda: run_piezostage(stage, ctrl, ref, 1.0), 7)
+    # the anchor, like piezostage, starts from the reference Signal object
+    t_fu, x_fu = best_of(lambda: fused(P, FF, ref.sample(n, 1 / FS), n, 1 / FS, SUB), 7)
+    err_fu = np.max(np.abs(x_fu - res.x[:, 0]))
+
+    n_anchor = n // 10 if args.quick else n
+    t_ct, x_ct = best_of(lambda: run_python_control(P, FF, R, n_anchor), 1)
+    t_iv, x_iv = best_of(lambda: run_solve_ivp(P, FF, R, n_anchor), 1)
+    scale = n / n_anchor
+    t_ct *= scale
+    t_iv *= scale
+    err_ct = np.max(np.abs(x_ct - res.x[:n_anchor, 0]))
+    err_iv = np.max(np.abs(x_iv - res.x[:n_anchor, 0]))
+
+    # CLI, in-process, open loop 1 s at 10 kHz, npz and no figure; anchor: hand-fused open loop
+    from piezostage.cli import main as cli
+
+    with tempfile.TemporaryDirectory() as tmp:
+        argv = ["simulate", "--excitation", "seed-multi", "--duration", "1", "--fs", str(FS), "--substeps", str(SUB),
+                "--format", "npz", "--no-figure", "--quiet", "--out", tmp]
+        cli(argv)
+        t_cli, _ = best_of(lambda: cli(argv), 5)
+        ol = np.load(os.path.join(tmp, "simulation.npz"))
+    stage_ol = ps.digital_twin(noise_rms=0.0, adc_bits=0, dac_bits=0)
+    U = ps.seed_multi()(np.arange(n) / FS)
+    Pol, _ = coefficients(stage_ol, nominal)
+    t_fol, x_fol = best_of(lambda: fused_openloop(Pol, ps.seed_multi()(np.arange(n) / FS), n, 1 / FS, SUB), 7)
+    t_api_ol, res_ol = best_of(lambda: ps.simulate(stage_ol, excitation=ps.seed_multi(), duration=1.0, fs=FS, substeps=SUB), 7)
+    err_ol = np.max(np.abs(x_fol - res_ol.x[:, 0]))
+
+    # batched: plant-seconds per wall-second
+    rng = np.random.default_rng(0)
+    base = stage.true_params("x")
+    plants = [base.replace(m=base.m * (1 + 0.05 * rng.standard_normal()), k=base.k * (1 + 0.05 * rng.standard_normal()))
+              for _ in range(args.batch)]
+    realism = stage.realism.replace(mismatch=None)
+    PB = np.stack([coefficients(Stage(x=p, realism=realism), nominal)[0] for p in plants], axis=1)
+    ps.simulate_batch(plants[:2], ctrl, reference=ref, duration=0.01, fs=FS, substeps=SUB, realism=realism)
+    fused_batch(PB[:, :2].copy(), FF, R, 10, 1 / FS, SUB)
+    t_b, bres = best_of(lambda: ps.simulate_batch(plants, ctrl, reference=ref, duration=1.0, fs=FS, substeps=SUB,
+                                                  realism=realism, chunk=max(1, args.batch // (2 * nb.get_num_threads()))), 3)
+    t_fb, xfb = best_of(lambda: fused_batch(PB, FF, ref.sample(n, 1 / FS), n, 1 / FS, SUB), 3)
+    err_b = np.max(np.abs(xfb - bres.x))
+
+    span = np.ptp(res.x[:, 0])
+    print(f"bench_simulation  {time.strftime('%Y-%m-%d %H:%M')}  {platform.node()}  {platform.processor() or platform.machine()}  "
+          f"numba threads {nb.get_num_threads()}")
+    print("1 s closed loop, PID+FF at 10 kHz, 10 RK4 substeps (times: best of repeats; anchors scaled to 1 s when --quick)")
+    print(f"{'implementation':44s} {'time [s]':>10s} {'ratio vs piezostage':>20s} {'max |dx| vs piezostage':>24s}")
+    print(f"{'piezostage.simulate':44s} {t_ps:10.4f} {1.0:20.2f} {'-':>24s}")
+    print(f"{'hand-fused numba loop':44s} {t_fu:10.4f} {t_fu / t_ps:20.2f} {err_fu / span:21.1e} rel")
+    print(f"{'python-control nlsys + input_output_response':44s} {t_ct:10.3f} {t_ct / t_ps:20.0f} {err_ct / span:21.1e} rel")
+    print(f"{'solve_ivp per control interval':44s} {t_iv:10.3f} {t_iv / t_ps:20.0f} {err_iv / span:21.1e} rel")
+    print()
+    print(f"piezostage vs hand-fused: {t_ps / t_fu:.2f}x the hand-fused time (target <= 1.5)")
+    print(f"python-control / piezostage: {t_ct / t_ps:.0f}x (target >= 200)")
+    print()
+    print("open loop 1 s at 10 kHz (seed-multi), CLI in-process with --format npz --no-figure")
+    print(f"  CLI total {t_cli:.4f} s, API simulate {t_api_ol:.4f} s, hand-fused open loop {t_fol:.4f} s; "
+          f"CLI / hand-fused = {t_cli / t_fol:.2f} (target <= 1.5), API / hand-fused = {t_api_ol / t_fol:.2f}; "
+          f"max |dx| {err_ol / np.ptp(x_fol):.1e} rel; npz rows {ol['t_s'].shape[0]}")
+    # the same with a 10 s run: fixed per-run costs (parsing, two atomic file writes) amortised
+    with tempfile.TemporaryDirectory() as tmp:
+        argv10 = ["simulate", "--excitation", "seed-multi", "--duration", "10", "--fs", str(FS), "--substeps", str(SUB),
+                  "--format", "npz", "--no-figure", "--quiet", "--out", tmp]
+        t_cli10, _ = best_of(lambda: cli(argv10), 3)
+    t_fol10, _ = best_of(lambda: fused_openloop(Pol, ps.seed_multi()(np.arange(10 * n) / FS), 10 * n, 1 / FS, SUB), 3)
+    print(f"  10 s run: CLI {t_cli10:.4f} s, hand-fused {t_fol10:.4f} s, CLI / hand-fused = {t_cli10 / t_fol10:.2f}")
+    print()
+    thr_ps = args.batch * 1.0 / t_b
+    thr_fb = args.batch * 1.0 / t_fb
+    print(f"batched, {args.batch} plants x 1 s: piezostage {thr_ps:.1f} plant-s/s, hand-fused SoA {thr_fb:.1f} plant-s/s, "
+          f"ratio {thr_ps / thr_fb:.2f} (target >= 0.6); max |dx| {err_b / span:.1e} rel")
+
+
+if __name__ == "__main__":
+    main()
