@@ -40,8 +40,9 @@ def atomic_write_bytes(path, data: bytes) -> Path:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        # rename is atomic: readers see the old file or the complete new one, never a partial one,
+        # also when the writer is interrupted (no fsync: durability against power loss is the
+        # file system's, and an fsync per file would dominate short CLI runs)
         os.replace(tmp, path)
     except BaseException:
         try:

@@ -64,6 +64,26 @@ class SimulationResult:
         """tracking error e = x - x_d on the true displacement (closed loop only) [m]"""
         return self.x - self.r
 
+    def columns(self, axis: str | None = None) -> dict[str, np.ndarray]:
+        """the user-facing columns of one axis: ``t_s, u_V, x_um, y_um`` (and ``r_um`` in closed loop)"""
+        i = 0 if axis is None else self.axis_index(axis)
+        cols = {"t_s": self.t, "u_V": self.u[:, i], "x_um": self.x[:, i] * 1e6, "y_um": self.y[:, i] * 1e6}
+        if self.closed_loop:
+            cols["r_um"] = self.r[:, i] * 1e6
+        return cols
+
+    def to_csv(self, path, axis: str | None = None):
+        """write :meth:`columns` as CSV (header line, one row per control sample), atomically"""
+        from ..io import write_csv
+
+        return write_csv(path, self.columns(axis))
+
+    def to_npz(self, path, axis: str | None = None):
+        """write :meth:`columns` as NPZ (same names as keys), atomically"""
+        from ..io import write_npz
+
+        return write_npz(path, self.columns(axis))
+
     def window(self, t_start: float) -> np.ndarray:
         """boolean mask of samples with t >= t_start"""
         return self.t >= t_start - 1e-12

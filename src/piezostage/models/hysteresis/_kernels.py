@@ -133,12 +133,44 @@ def _bw_dz_dxi(z, s, alpha, beta, gamma, delta, nu):
     return s * alpha - beta * azn * (gamma * sz + s * delta)
 
 
+@nb.njit(cache=True, inline="always")
+def _bw_rk4_step(z, h, s, alpha, beta, gamma, delta, nu):
+    k1 = _bw_dz_dxi(z, s, alpha, beta, gamma, delta, nu)
+    k2 = _bw_dz_dxi(z + 0.5 * h * k1, s, alpha, beta, gamma, delta, nu)
+    k3 = _bw_dz_dxi(z + 0.5 * h * k2, s, alpha, beta, gamma, delta, nu)
+    k4 = _bw_dz_dxi(z + h * k3, s, alpha, beta, gamma, delta, nu)
+    return z + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+# 8-point Gauss-Legendre nodes and weights on [-1, 1]
+_GL_X = np.array([-0.9602898564975363, -0.7966664774136267, -0.5255324099163290, -0.1834346424956498,
+                  0.1834346424956498, 0.5255324099163290, 0.7966664774136267, 0.9602898564975363])
+_GL_W = np.array([0.1012285362903763, 0.2223810344533745, 0.3137066458778873, 0.3626837833783620,
+                  0.3626837833783620, 0.3137066458778873, 0.2223810344533745, 0.1012285362903763])
+
+
+@nb.njit(cache=True)
+def _bw_xi_to_zero(z, s, alpha, beta, gamma, delta, nu):
+    """path length [m] for z to reach 0 from ``z`` (sign opposite to s): integral of dz / f(z) over
+    [z, 0] by 8-point Gauss-Legendre; -1 when f does not keep the sign s on the way (no crossing)"""
+    total = 0.0
+    for i in range(8):
+        zi = 0.5 * z * (1.0 - _GL_X[i])      # nodes on [z, 0]
+        f = _bw_dz_dxi(zi, s, alpha, beta, gamma, delta, nu)
+        if f * s <= 0.0:
+            return -1.0
+        total += _GL_W[i] / f
+    return -0.5 * z * total
+
+
 @nb.njit(cache=True)
 def bw_increment_rk4(z, dy, alpha, beta, gamma, delta, nu, substeps):
     """Bouc-Wen z [N] after a monotone increment ``dy`` [m], classical RK4 in xi = |y - y_r|.
 
     Uses at least ``substeps`` steps, more when the local rate beta*nu*(|gamma|+|delta|)|z|^(nu-1)
-    times the step length would exceed 0.1 (capped at 100000 steps). Any nu >= 1 [-].
+    times the step length would exceed 0.02 (capped at 100000 steps). The crossing of z = 0, where
+    the right side is not smooth, is located by quadrature of dxi = dz/f(z) and stepped onto
+    exactly. Any nu >= 1 [-].
     """
     if dy == 0.0:
         return z
@@ -147,16 +179,17 @@ def bw_increment_rk4(z, dy, alpha, beta, gamma, delta, nu, substeps):
     zmax = abs(z) + alpha * xi
     rate = beta * nu * (abs(gamma) + abs(delta)) * (zmax ** (nu - 1.0) if nu != 1.0 else 1.0)
     n = substeps
-    need = rate * xi / 0.1
+    need = rate * xi / 0.02
     if need > n:
         n = int(min(need, 100000.0)) + 1
     h = xi / n
     for _ in range(n):
-        k1 = _bw_dz_dxi(z, s, alpha, beta, gamma, delta, nu)
-        k2 = _bw_dz_dxi(z + 0.5 * h * k1, s, alpha, beta, gamma, delta, nu)
-        k3 = _bw_dz_dxi(z + 0.5 * h * k2, s, alpha, beta, gamma, delta, nu)
-        k4 = _bw_dz_dxi(z + h * k3, s, alpha, beta, gamma, delta, nu)
-        z = z + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        z_new = _bw_rk4_step(z, h, s, alpha, beta, gamma, delta, nu)
+        if z != 0.0 and (z_new == 0.0 or (z_new > 0.0) != (z > 0.0)):
+            xc = _bw_xi_to_zero(z, s, alpha, beta, gamma, delta, nu)
+            if 0.0 <= xc < h:
+                z_new = _bw_rk4_step(0.0, h - xc, s, alpha, beta, gamma, delta, nu)
+        z = z_new
     return z
 
 
@@ -201,6 +234,45 @@ def _osc_rhs(p, y, v, z, u):
     return v, dv, dz
 
 
+@nb.njit(cache=True, inline="always")
+def _osc_rk4(p, y, v, z, h, u0, um, u1):
+    """one classical RK4 step of length ``h`` [s] with the force at its start, middle and end [N]"""
+    h2 = 0.5 * h
+    a1, b1, c1 = _osc_rhs(p, y, v, z, u0)
+    a2, b2, c2 = _osc_rhs(p, y + h2 * a1, v + h2 * b1, z + h2 * c1, um)
+    a3, b3, c3 = _osc_rhs(p, y + h2 * a2, v + h2 * b2, z + h2 * c2, um)
+    a4, b4, c4 = _osc_rhs(p, y + h * a3, v + h * b3, z + h * c3, u1)
+    return (y + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
+            v + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4),
+            z + h / 6.0 * (c1 + 2.0 * c2 + 2.0 * c3 + c4))
+
+
+@nb.njit(cache=True, inline="always")
+def _u_quad(u0, um, u1, tau):
+    """quadratic through the force at tau = 0, 1/2, 1 of a step, evaluated at ``tau`` [N]"""
+    return u0 + tau * (-3.0 * u0 + 4.0 * um - u1) + tau * tau * (2.0 * u0 - 4.0 * um + 2.0 * u1)
+
+
+@nb.njit(cache=True)
+def _hermite_root(x0, d0, x1, d1):
+    """a root tau in (0, 1) of the cubic Hermite interpolant with end values x0, x1 (opposite signs)
+    and end slopes d0, d1 (per unit tau), by bisection"""
+    a = 0.0
+    b = 1.0
+    pos0 = x0 > 0.0
+    for _ in range(60):
+        t = 0.5 * (a + b)
+        t2 = t * t
+        t3 = t2 * t
+        hval = ((2.0 * t3 - 3.0 * t2 + 1.0) * x0 + (t3 - 2.0 * t2 + t) * d0
+                + (-2.0 * t3 + 3.0 * t2) * x1 + (t3 - t2) * d1)
+        if (hval > 0.0) == pos0:
+            a = t
+        else:
+            b = t
+    return 0.5 * (a + b)
+
+
 @nb.njit(cache=True)
 def bw_oscillator(p, u_half, h, upsample, x0, out):
     """Integrate the Bouc-Wen oscillator with classical RK4 at step ``h`` [s].
@@ -209,6 +281,10 @@ def bw_oscillator(p, u_half, h, upsample, x0, out):
     grid t = j*h/2, j = 0 .. 2*upsample*(n-1). ``x0``: initial (y [m], y' [m/s], z [N]).
     ``out`` (n, 3): the state at the n output instants t_k = k*upsample*h. Returns the status code;
     on a non-finite state the remaining rows are NaN.
+
+    The right side has kinks where y' or z changes sign (|y'|, |z|); a step across such a sign
+    change is redone as two RK4 steps split at the crossing, located on the cubic Hermite
+    interpolant of the trial step, with the force interpolated quadratically inside the step.
     """
     n = out.shape[0]
     y = x0[0]
@@ -218,19 +294,29 @@ def bw_oscillator(p, u_half, h, upsample, x0, out):
     out[0, 1] = v
     out[0, 2] = z
     j = 0
-    h2 = 0.5 * h
     for k in range(1, n):
         for _ in range(upsample):
             u0 = u_half[j]
             um = u_half[j + 1]
             u1 = u_half[j + 2]
-            a1, b1, c1 = _osc_rhs(p, y, v, z, u0)
-            a2, b2, c2 = _osc_rhs(p, y + h2 * a1, v + h2 * b1, z + h2 * c1, um)
-            a3, b3, c3 = _osc_rhs(p, y + h2 * a2, v + h2 * b2, z + h2 * c2, um)
-            a4, b4, c4 = _osc_rhs(p, y + h * a3, v + h * b3, z + h * c3, u1)
-            y += h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            v += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-            z += h / 6.0 * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
+            y1, v1, z1 = _osc_rk4(p, y, v, z, h, u0, um, u1)
+            cross_v = (v > 0.0 and v1 < 0.0) or (v < 0.0 and v1 > 0.0)
+            cross_z = (z > 0.0 and z1 < 0.0) or (z < 0.0 and z1 > 0.0)
+            if cross_v or cross_z:
+                _, dv0, dz0 = _osc_rhs(p, y, v, z, u0)
+                _, dv1, dz1 = _osc_rhs(p, y1, v1, z1, u1)
+                tau = 1.0
+                if cross_v:
+                    tau = _hermite_root(v, h * dv0, v1, h * dv1)
+                if cross_z:
+                    tau = min(tau, _hermite_root(z, h * dz0, z1, h * dz1))
+                uc = _u_quad(u0, um, u1, tau)
+                y, v, z = _osc_rk4(p, y, v, z, tau * h, u0, _u_quad(u0, um, u1, 0.5 * tau), uc)
+                y, v, z = _osc_rk4(p, y, v, z, (1.0 - tau) * h, uc, _u_quad(u0, um, u1, 0.5 * (1.0 + tau)), u1)
+            else:
+                y = y1
+                v = v1
+                z = z1
             j += 2
         if not (math.isfinite(y) and math.isfinite(v) and math.isfinite(z)):
             for i in range(k, n):
