@@ -6,7 +6,6 @@ Reference values come from independent integrations (scipy solve_ivp) and from e
 
 from __future__ import annotations
 
-import time
 
 import numba as nb
 import numpy as np
