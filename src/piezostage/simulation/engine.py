@@ -81,6 +81,30 @@ def _sample(name, sig, n_steps, dt) -> np.ndarray:
     return out
 
 
+def _timing(duration, fs, substeps):
+    """validated (fs, substeps, dt, n_steps) of a run"""
+    duration = real("duration", duration, positive=True)
+    fs = real("fs", fs, low=FS_RANGE[0], high=FS_RANGE[1])
+    substeps = DEFAULT_SUBSTEPS if substeps is None else integer("substeps", substeps, low=1, high=1000)
+    n_steps = int(round(duration * fs))
+    if n_steps < 1:
+        raise ParameterError(f"duration={duration!r} s is shorter than one sample at fs={fs:g} Hz")
+    if n_steps > 50_000_000:
+        raise ParameterError(f"duration*fs = {n_steps} samples is too many (limit 5e7)")
+    return fs, substeps, 1.0 / fs, n_steps
+
+
+def _check_controllers(ctrls, dt, what) -> None:
+    """every controller is a kernel controller at the run's rate, all of one type"""
+    for c in ctrls:
+        if not isinstance(c, KernelController):
+            raise ParameterError(f"controller must be a piezostage controller (KernelController), got {type(c).__name__}")
+        if abs(c.dt - dt) > 1e-9 * dt:
+            raise ParameterError(f"controller runs at {1 / c.dt:g} Hz but the simulation at fs={1 / dt:g} Hz; design it for that rate")
+    if len({c.kernel.step for c in ctrls}) != 1:
+        raise ParameterError(f"all {what} of one run must use the same controller type")
+
+
 def check_rate(fs, substeps, rows) -> None:
     """raise if the RK4 step dt/substeps cannot resolve the fastest plant dynamics"""
     h = 1.0 / fs / substeps
@@ -108,18 +132,10 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     ``progress``, if given, is called with the completed fraction (the run is then split in chunks).
     """
     stage = _as_stage(plant)
-    duration = real("duration", duration, positive=True)
-    fs = real("fs", fs, low=FS_RANGE[0], high=FS_RANGE[1])
-    substeps = DEFAULT_SUBSTEPS if substeps is None else integer("substeps", substeps, low=1, high=1000)
+    fs, substeps, dt, n_steps = _timing(duration, fs, substeps)
     seed = integer("seed", seed, low=0)
     axes = _axes(axis)
     n_ax = len(axes)
-    dt = 1.0 / fs
-    n_steps = int(round(duration * fs))
-    if n_steps < 1:
-        raise ParameterError(f"duration={duration!r} s is shorter than one sample at fs={fs:g} Hz")
-    if n_steps > 50_000_000:
-        raise ParameterError(f"duration*fs = {n_steps} samples is too many (limit 5e7)")
 
     if (controller is None) == (excitation is None):
         raise ParameterError("give either excitation= (open loop) or controller= with reference= (closed loop)")
@@ -128,13 +144,7 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
         if reference is None:
             raise ParameterError("closed loop needs reference= (a Signal in m, or per-sample values)")
         ctrls = _per_axis("controller", controller, axes)
-        for c in ctrls:
-            if not isinstance(c, KernelController):
-                raise ParameterError(f"controller must be a piezostage controller (KernelController), got {type(c).__name__}")
-            if abs(c.dt - dt) > 1e-9 * dt:
-                raise ParameterError(f"controller runs at {1 / c.dt:g} Hz but the simulation at fs={fs:g} Hz; design it for fs={fs:g}")
-        if len({c.kernel.step for c in ctrls}) != 1:
-            raise ParameterError("all axes of one run must use the same controller type")
+        _check_controllers(ctrls, dt, "axes")
         refs = _per_axis("reference", reference, axes)
     else:
         ctrls = [OpenLoop(dt) for _ in axes]
@@ -228,24 +238,12 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
         raise ParameterError("plants must be a non-empty sequence of StageParams")
     n_b = len(plants)
     realism = Realism.ideal() if realism is None else realism
-    duration = real("duration", duration, positive=True)
-    fs = real("fs", fs, low=FS_RANGE[0], high=FS_RANGE[1])
-    substeps = DEFAULT_SUBSTEPS if substeps is None else integer("substeps", substeps, low=1, high=1000)
+    fs, substeps, dt, n_steps = _timing(duration, fs, substeps)
     chunk = integer("chunk", chunk, low=1)
-    dt = 1.0 / fs
-    n_steps = int(round(duration * fs))
-    if n_steps < 1:
-        raise ParameterError(f"duration={duration!r} s is shorter than one sample at fs={fs:g} Hz")
     ctrls = list(controllers) if isinstance(controllers, (list, tuple)) else [controllers] * n_b
     if len(ctrls) != n_b:
         raise ParameterError(f"got {len(ctrls)} controllers for {n_b} plants")
-    for c in ctrls:
-        if not isinstance(c, KernelController):
-            raise ParameterError(f"controllers must be piezostage controllers, got {type(c).__name__}")
-        if abs(c.dt - dt) > 1e-9 * dt:
-            raise ParameterError(f"controller runs at {1 / c.dt:g} Hz but the simulation at fs={fs:g} Hz")
-    if len({c.kernel.step for c in ctrls}) != 1:
-        raise ParameterError("all draws of one batch must use the same controller type")
+    _check_controllers(ctrls, dt, "draws")
     rows = [pack_plant(p, realism) for p in plants]
     check_rate(fs, substeps, rows)
     P = np.ascontiguousarray(np.stack(rows, axis=1))
