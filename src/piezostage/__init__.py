@@ -4,7 +4,8 @@ simulation of piezo-driven nanopositioning stages.
 Units are SI everywhere in the Python API (m, s, N, V); the CLI and reports show um and per mille.
 """
 
-from .controllers import PID, Controller, KernelController, OpenLoop, PIDGains
+from .controllers import (AISMC, PID, AISMCGains, Controller, KernelController, OpenLoop, PIDGains, design_aismc,
+                          fixed_time_gain_table, lqr_gains)
 from .errors import (ConfigError, DataError, DesignError, IdentificationError, ParameterError,
                      PiezostageError, SimulationError)
 from .models import Mismatch, Realism, Stage, StageParams, digital_twin
@@ -24,7 +25,8 @@ __all__ = [
     # simulation
     "simulate", "simulate_batch", "SimulationResult", "BatchResult",
     # controllers
-    "Controller", "KernelController", "OpenLoop", "PID", "PIDGains",
+    "Controller", "KernelController", "OpenLoop", "PID", "PIDGains", "AISMC", "AISMCGains", "design_aismc",
+    "lqr_gains", "fixed_time_gain_table",
     # errors
     "PiezostageError", "ParameterError", "DataError", "SimulationError", "DesignError", "IdentificationError",
     "ConfigError",

@@ -1,7 +1,9 @@
 """The fused sampled-data loop: plant (RK4 under zero-order hold) + controller kernel, compiled.
 
 The controller is any compiled function ``step(p, s, y, r, r_dot, r_ddot) -> u`` that reads its
-packed parameters ``p`` and updates its state ``s`` in place (see ``controllers.base``). The loop
+packed parameters ``p`` and updates its state ``s`` in place (see ``controllers.base``). Built-in
+kernels are selected by an integer kind (``controllers._registry``), so that the loop is compiled
+once and cached on disk; other kernels are passed as functions to the uncached twin of the loop. The loop
 never raises: it returns ``(status, step)`` and the Python boundary turns a non-zero status into a
 :class:`~piezostage.errors.SimulationError`.
 """
@@ -12,7 +14,10 @@ import math
 
 import numba as nb
 import numpy as np
+from numba import types
+from numba.extending import overload
 
+from ..controllers._registry import step_builtin
 from ..models._kernels import (N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_SLEW, SC1, SC2, SQ, SX,
                                plant_rhs, quantize, rk4_axis, sensor_out)
 from ..models.params import IDX
@@ -56,8 +61,19 @@ def _input_chain(p, u, k, buf, hold, dt):
     return ua
 
 
-@nb.njit(cache=True)
-def closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps, x_limit,
+def _invoke(step, p, s, y, r, r_dot, r_ddot):  # pragma: no cover - replaced by the overload in compiled code
+    raise NotImplementedError
+
+
+@overload(_invoke, inline="always")
+def _invoke_overload(step, p, s, y, r, r_dot, r_ddot):
+    """an integer ``step`` selects a built-in kernel (cacheable); a function is called directly"""
+    if isinstance(step, types.Integer):
+        return lambda step, p, s, y, r, r_dot, r_ddot: step_builtin(step, p, s, y, r, r_dot, r_ddot)
+    return lambda step, p, s, y, r, r_dot, r_ddot: step(p, s, y, r, r_dot, r_ddot)
+
+
+def _closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps, x_limit,
                 out_y, out_u, out_x, mon_idx, out_mon):
     """Run n_steps = R.shape[0] control periods for n_ax = P.shape[0] coupled axes.
 
@@ -92,7 +108,7 @@ def closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps,
             out_y[k, i] = y
             for j in range(nx):
                 out_x[k, i, j] = X[i, j]
-            u = step(C[i], S[i], y, R[k, i, 0], R[k, i, 1], R[k, i, 2])
+            u = _invoke(step, C[i], S[i], y, R[k, i, 0], R[k, i, 1], R[k, i, 2])
             if not math.isfinite(u):
                 return NONFINITE_CONTROL, k0 + k
             ua[i] = _input_chain(P[i], u, k0 + k, buf[i], ua[i], dt)
@@ -145,8 +161,7 @@ def closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps,
     return OK, k0 + n_steps
 
 
-@nb.njit(cache=True, parallel=True)
-def closed_loop_batch(step, C, S, P, R, noise, u0, X, dt, substeps, x_limit, chunk, out_x, out_u, status):
+def _closed_loop_batch(step, C, S, P, R, noise, u0, X, dt, substeps, x_limit, chunk, out_x, out_u, status):
     """Batched single-axis loop over n_b plants (no cross-coupling), shared reference.
 
     Structure of arrays: P (n_p, n_b), X (N_PLANT_X, n_b), noise (n_steps, n_b), outputs
@@ -189,7 +204,7 @@ def closed_loop_batch(step, C, S, P, R, noise, u0, X, dt, substeps, x_limit, chu
                 s = Xc[b]
                 out_x[k, lo + b] = s[SX] + s[SQ] + s[SC1] + s[SC2]
                 y = quantize(sensor_out(p, s) + noise[k, lo + b], p[P_ADC_LSB])
-                u = step(C[lo + b], S[lo + b], y, R[k, 0], R[k, 1], R[k, 2])
+                u = _invoke(step, C[lo + b], S[lo + b], y, R[k, 0], R[k, 1], R[k, 2])
                 if not math.isfinite(u):
                     status[0, lo + b] = NONFINITE_CONTROL
                     status[1, lo + b] = k
@@ -215,3 +230,11 @@ def closed_loop_batch(step, C, S, P, R, noise, u0, X, dt, substeps, x_limit, chu
             for j in range(nx):
                 X[j, lo + b] = Xc[b, j]
     return 0
+
+
+#: the loops for built-in kernels (``step`` = integer kind): compiled once, cached on disk
+closed_loop = nb.njit(cache=True)(_closed_loop)
+closed_loop_batch = nb.njit(cache=True, parallel=True)(_closed_loop_batch)
+#: the same loops for user kernels passed as functions (not cacheable across processes)
+closed_loop_custom = nb.njit(cache=False)(_closed_loop)
+closed_loop_batch_custom = nb.njit(cache=False, parallel=True)(_closed_loop_batch)

@@ -8,6 +8,7 @@ import numbers
 import numpy as np
 
 from .._validation import integer, real
+from ..controllers._registry import builtin_kind
 from ..controllers.base import KernelController
 from ..controllers.openloop import OpenLoop
 from ..errors import ParameterError, SimulationError
@@ -69,14 +70,17 @@ def _sample(name, sig, n_steps, dt) -> np.ndarray:
         if arr.ndim == 1:
             if arr.shape[0] < n_steps:
                 raise ParameterError(f"{name} has {arr.shape[0]} samples, the run needs {n_steps}")
-            out = np.zeros((n_steps, 3))
+            # samples only: the derivatives are "not given" (NaN), so controllers derive them
+            out = np.full((n_steps, 3), np.nan)
             out[:, 0] = arr[:n_steps]
         elif arr.ndim == 2 and arr.shape[1] == 3 and arr.shape[0] >= n_steps:
             out = arr[:n_steps].copy()
         else:
             raise ParameterError(f"{name} must be a Signal, a number, an (n,) array or an (n, 3) array, got shape {arr.shape}")
-    if not np.all(np.isfinite(out)):
-        bad = int(np.flatnonzero(~np.isfinite(out).all(axis=1))[0])
+    given = out[:, 1:][~np.isnan(out[:, 1:])]
+    if not (np.all(np.isfinite(out[:, 0])) and np.all(np.isfinite(given))):
+        bad_rows = ~np.isfinite(out[:, 0]) | np.any(np.isinf(out[:, 1:]), axis=1)
+        bad = int(np.flatnonzero(bad_rows)[0])
         raise ParameterError(f"{name} is not finite at sample {bad} (t = {bad * dt:g} s)")
     return out
 
@@ -103,6 +107,21 @@ def _check_controllers(ctrls, dt, what) -> None:
             raise ParameterError(f"controller runs at {1 / c.dt:g} Hz but the simulation at fs={1 / dt:g} Hz; design it for that rate")
     if len({c.kernel.step for c in ctrls}) != 1:
         raise ParameterError(f"all {what} of one run must use the same controller type")
+
+
+def _stack_padded(rows) -> np.ndarray:
+    """rows of possibly different lengths (e.g. lqr and fixed-time gain tables) as one zero-padded array;
+    a kernel only reads the entries its own layout defines"""
+    out = np.zeros((len(rows), max(r.shape[0] for r in rows)))
+    for i, r in enumerate(rows):
+        out[i, : r.shape[0]] = r
+    return out
+
+
+def _loop_for(step, builtin_loop, custom_loop):
+    """(step argument, compiled loop): built-in kernels by kind through the cached loop"""
+    kind = builtin_kind(step)
+    return (kind, builtin_loop) if kind >= 0 else (step, custom_loop)
 
 
 def check_rate(fs, substeps, rows) -> None:
@@ -185,9 +204,9 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     for c in ctrls:
         c.reset()
     bundles = [c.kernel for c in ctrls]
-    step = bundles[0].step
-    C = np.ascontiguousarray(np.stack([b.params for b in bundles]))
-    S = np.ascontiguousarray(np.stack([b.state0 for b in bundles]))
+    step, loop = _loop_for(bundles[0].step, _kernels.closed_loop, _kernels.closed_loop_custom)
+    C = _stack_padded([b.params for b in bundles])
+    S = _stack_padded([b.state0 for b in bundles])
     mon_names = tuple(bundles[0].monitors)
     mon_idx = np.array([bundles[0].monitors[n] for n in mon_names], dtype=np.int64)
 
@@ -201,7 +220,7 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     bounds = np.linspace(0, n_steps, n_chunks + 1).astype(np.int64)
     status = _kernels.OK
     for lo, hi in zip(bounds[:-1], bounds[1:]):
-        status, k_fail = _kernels.closed_loop(step, C, S, P, Kf, R[lo:hi], noise[lo:hi], dext[lo:hi], ua, buf, X, lo,
+        status, k_fail = loop(step, C, S, P, Kf, R[lo:hi], noise[lo:hi], dext[lo:hi], ua, buf, X, lo,
                                               dt, substeps, X_LIMIT, out_y[lo:hi], out_u[lo:hi], out_x[lo:hi],
                                               mon_idx, out_mon[lo:hi])
         if status != _kernels.OK:
@@ -254,12 +273,13 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     u_init = np.array([p.u_min for p in plants])
     X = np.zeros((N_PLANT_X, n_b))
     X[SUA] = u_init
-    C = np.ascontiguousarray(np.stack([c.kernel.params for c in ctrls]))
-    S = np.ascontiguousarray(np.stack([c.kernel.state0 for c in ctrls]))
+    C = _stack_padded([c.kernel.params for c in ctrls])
+    S = _stack_padded([c.kernel.state0 for c in ctrls])
     out_x = np.empty((n_steps, n_b))
     out_u = np.empty((n_steps, n_b))
     status = np.zeros((2, n_b), dtype=np.int64)
-    _kernels.closed_loop_batch(ctrls[0].kernel.step, C, S, P, R, noise, u_init, X, dt, substeps, X_LIMIT, chunk,
+    step, loop = _loop_for(ctrls[0].kernel.step, _kernels.closed_loop_batch, _kernels.closed_loop_batch_custom)
+    loop(step, C, S, P, R, noise, u_init, X, dt, substeps, X_LIMIT, chunk,
                                out_x, out_u, status)
     if raise_on_failure and np.any(status[0] != _kernels.OK):
         b = int(np.flatnonzero(status[0] != _kernels.OK)[0])

@@ -1,0 +1,402 @@
+"""Design of the AISMC from a nominal or identified model (METHOD §3.8), with simulation-based
+choice of the bandwidth.
+
+``design_aismc(model, fs=...)`` first applies the §3.8 rules at the sampling rate fs
+(T_s = 1/fs):
+
+* a = min(0.25/T_s, 0.72/tau_loop) (boundary-layer gain, a T_s in [0.1, 0.3]; the second bound
+  keeps the 20 kHz default's phase margin when analogue lags dominate the loop lag); rho = 0.5;
+* f_n: w_n tau_loop <= 0.35 with tau_loop the loop lag (computation delay + ZOH + the model's I/O
+  lag), and f_n <= 0.5 f_1 (f_1 = sqrt(k/m)/2 pi); zeta = 1/sqrt(2);
+* p_o = max(4 w_n, min(2 pi 2 kHz, 0.63/T_s)), capped at p_o T_s <= 1;
+* l0 = rho_l m a^2 / (4 beta0) with rho_l = 0.5 (dual-observer rule 1); l1 = 2e3 s/m (a/5000)^2;
+* mu >= 3 sigma_s a / rho (drift rule; sigma_s = RMS of the velocity-estimate noise of the HGO for
+  the model's sensor noise and ADC step), K0 = max(50, mu), K_max = 2000 m/s^2 scaled with the
+  input authority (u_max - u_min) g_u / m, gamma = a / (25 ms);
+* fixed-time mode: T_f = 2 ms, tau_min = max(0.5 ms, 10 T_s) (k2(tau_min) T_s <= 0.4), Q from a
+  150 Hz design.
+
+With ``auto=True`` (default) and no forced ``bandwidth``, the design is then chosen by simulating
+the sampled loop with the compiled simulator on a *design stage*: the nominal model with the
+model's loop lag, sensor noise, quantisation and input saturation, tracking a 0.25 s
+multi-frequency reference. For each boundary-layer gain a in {1, 0.75, 0.55} x the rule and each
+rho_l in {0.5, 0.75, 1} (unless forced), a grid and a bisection find the largest bandwidth f_crit
+whose loop is stable (no divergence, no saturation, K_hat below K_max, no jump of the error); the
+candidate is f_n = f_crit / 1.3, i.e. the loop stays stable at 1.3 x its bandwidth. Among the
+candidates the one with the best rejection of a matched disturbance at 20 Hz by the analytic
+estimate (E1)/(E2) of METHOD §3.7 (|e1/Delta| ~ w^2 / (c_z k1)) is kept. The observer pole follows
+p_o >= 4 w_n; it is not pushed higher, because the lightly damped modes above the first resonance
+that limit it are not in the model. If no candidate passes, the rules fall back to a smaller a, a
+softer observer correction and lower bandwidths; a design is always returned unless the user
+forced options that break p_o T_s <= 1 or a T_s <= 0.3 or give an unstable sampled loop, which
+raises :class:`~piezostage.errors.DesignError` naming the rule and by how much.
+
+What the design knows about the I/O chain:
+* a :class:`~piezostage.models.twin.Stage`: ``stage.nominal_params(axis)``, and from
+  ``stage.realism`` the delay, amplifier and sensor lags, noise and quantisation (not the
+  mismatch, second mode, coupling or creep, which stay unknown);
+* an identified model (``.params``, ``.dead_time`` [s], ``.noise_rms`` [m]): ``dead_time`` is the
+  lag between the held DAC voltage and the sampled measurement (the analogue chain); the
+  controller's one-sample computation delay is added to it (if an identifier includes that delay
+  in ``dead_time`` the design is one sample conservative);
+* a bare :class:`~piezostage.models.params.StageParams`: nothing; the METHOD §6.3/§6.5 default
+  chain is assumed (one-sample delay, 3 kHz amplifier, 10 kHz sensor, 2 nm RMS noise, 16-bit I/O).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validation import choice, integer, real
+from ..errors import DesignError, ParameterError, SimulationError
+from ..models.params import StageParams
+from ..models.twin import AXES, Realism, Stage
+from ..observers.hgo import hgo_noise_rms
+from .aismc import ADAPTIVE_LAWS, AISMC, HGO_METHODS, MODES, SWITCHING, VELOCITY_OBSERVERS, AISMCGains
+
+__all__ = ["design_aismc", "DesignModel", "design_model", "loop_check", "error_gain", "rejection_objective",
+           "FS_DESIGN_RANGE"]
+
+FS_DESIGN_RANGE = (1e3, 1e5)
+#: boundary-layer gain a T_s of the rules, and the limits a user may force
+A_TS_RULE = 0.25
+A_TS_MAX = 0.3
+#: ... and a tau_loop <= 0.72 (the 20 kHz default a = 5000 1/s with its 145 us loop lag), so that the
+#: s-loop keeps its phase margin when analogue lags, not the sample period, dominate (e.g. at 50 kHz)
+A_TAU = 0.72
+#: HGO rule p_o T_s <= 1; the default p_o of METHOD §2.1 and its T_s cap
+PO_TS_MAX = 1.0
+PO_DEFAULT = 2 * math.pi * 2000.0
+PO_TS_DEFAULT_CAP = 0.63
+#: f_n rule: w_n tau_loop <= 0.35, f_n <= 0.5 f_1
+WN_TAU = 0.35
+#: bandwidth margin of the auto-design: the chosen f_n must also be stable at this multiple
+MARGIN = 1.3
+_AUTO_FACTORS = (0.5, 0.7, 1.0, 1.3, 1.7, 2.2)
+_BISECT = 3
+_JUMP = 2.0
+#: boundary-layer gains tried, relative to the rule
+_A_FACTORS = (1.0, 0.75, 0.55)
+#: dual-observer damping parameters rho_l tried (rule 1, rho_l in (0, 1])
+_RHO_L = (0.5, 0.75, 1.0)
+#: frequency at which the disturbance rejection (E1)/(E2) is compared [Hz]
+_F_OBJECTIVE = 20.0
+_DESIGN_DURATION = 0.25
+_WINDOW_START = 0.1
+
+
+@dataclass(frozen=True)
+class DesignModel:
+    """What the design knows: nominal parameters, loop lag and the design stage built from them."""
+
+    params: StageParams
+    """nominal parameters of the axis"""
+    tau_loop: float
+    """loop lag at fs: computation delay + ZOH + I/O lags [s]"""
+    noise_rms: float
+    """sensor noise RMS per sample [m]"""
+    adc_lsb: float
+    """ADC step [m] (0 = none)"""
+    stage: Stage
+    """the design stage simulated by the auto-design"""
+    source: str
+    """"stage", "identified" or "params\""""
+
+
+def _realism_from_lag(lag: float, fs: float, noise: float, base: Realism) -> Realism:
+    """design realism: one-sample computation delay, plus the analogue lag ``lag`` as whole
+    samples of delay and a first-order lag for the remainder"""
+    extra = int(math.floor(lag * fs + 1e-9))
+    delay = min(7, 1 + extra)
+    rest = max(0.0, lag - (delay - 1) / fs)
+    amp = 1.0 / (2 * math.pi * rest) if rest > 1e-9 else 0.0
+    return Realism.ideal().replace(noise_rms=noise, adc_bits=base.adc_bits, adc_range=base.adc_range,
+                                   dac_bits=base.dac_bits, dac_range=base.dac_range, delay_samples=delay,
+                                   amp_bandwidth=amp)
+
+
+def design_model(model, fs: float, axis: str = "x") -> DesignModel:
+    """interpret ``model`` (StageParams, Stage or identified model) for a design at ``fs`` [Hz]"""
+    if isinstance(model, Stage):
+        choice("axis", axis, AXES)
+        p = model.nominal_params(axis)
+        r = model.realism
+        rd = Realism.ideal().replace(noise_rms=r.noise_rms, adc_bits=r.adc_bits, adc_range=r.adc_range,
+                                     dac_bits=r.dac_bits, dac_range=r.dac_range, delay_samples=r.delay_samples,
+                                     amp_bandwidth=r.amp_bandwidth, sensor_bandwidth=r.sensor_bandwidth,
+                                     slew_rate=r.slew_rate)
+        tau = r.io_lag_s(fs)
+        src = "stage"
+    elif isinstance(model, StageParams):
+        p = model
+        d = Realism()
+        rd = Realism.ideal().replace(noise_rms=d.noise_rms, adc_bits=d.adc_bits, adc_range=d.adc_range,
+                                     dac_bits=d.dac_bits, dac_range=d.dac_range, delay_samples=d.delay_samples,
+                                     amp_bandwidth=d.amp_bandwidth, sensor_bandwidth=d.sensor_bandwidth)
+        tau = rd.io_lag_s(fs)
+        src = "params"
+    elif isinstance(getattr(model, "params", None), StageParams):
+        p = model.params
+        lag = real("model.dead_time", getattr(model, "dead_time", 0.0), nonnegative=True)
+        noise = real("model.noise_rms", getattr(model, "noise_rms", Realism().noise_rms), nonnegative=True)
+        if lag > 7.0 / fs:
+            raise DesignError(f"the model's dead time {lag * 1e6:.4g} us exceeds 7 samples at fs = {fs:g} Hz; "
+                              "sample faster or identify the lag again")
+        rd = _realism_from_lag(lag, fs, noise, Realism())
+        tau = lag + 1.5 / fs
+        src = "identified"
+    else:
+        raise ParameterError("model must be a StageParams, a Stage or an identified model with .params (StageParams), "
+                             f".dead_time [s] and .noise_rms [m]; got {type(model).__name__}")
+    stage = Stage(x=p, y=p, z=p, realism=rd, name="aismc-design")
+    lsb = rd.adc_range / 2.0 ** rd.adc_bits if rd.adc_bits > 0 else 0.0
+    return DesignModel(params=p, tau_loop=tau, noise_rms=rd.noise_rms, adc_lsb=lsb, stage=stage, source=src)
+
+
+def error_gain(gains: AISMCGains, f: float) -> float:
+    """|e1/Delta| at f [Hz] of METHOD §3.7: (E2) with the dual-observer correction, (E1) with l0 = 0 [s^2]"""
+    w = 2 * math.pi * f
+    p = 1j * w
+    k1, k2 = gains.lqr_gains
+    nom = p * p + k2 * p + k1
+    if gains.c_z > 0:
+        return float(abs(p * p / ((p * p + gains.a * p + gains.c_z) * nom)))
+    return float(abs(p / ((p + gains.a) * nom)))
+
+
+def rejection_objective(gains: AISMCGains) -> float:
+    """what the auto-design maximises among the designs that are stable with margin: the rejection
+    1/|e1/Delta| of a matched disturbance at 20 Hz, the range of the METHOD references"""
+    return 1.0 / error_gain(gains, _F_OBJECTIVE)
+
+
+def _forced(name, value, **kw):
+    return None if value is None else real(name, value, **kw)
+
+
+def loop_check(gains: AISMCGains, stage: Stage, *, seed: int = 0, duration: float = _DESIGN_DURATION) -> dict:
+    """simulate ``gains`` on ``stage`` tracking the multi-frequency reference; returns
+    {"ok", "e_rms" [per mille], "growth", "saturated", "reason"} over the window after 0.1 s"""
+    from ..signals.library import multi_reference
+    from ..simulation.engine import simulate
+
+    try:
+        res = simulate(stage, controller=AISMC(gains), reference=multi_reference(), duration=duration, fs=gains.fs,
+                       seed=seed)
+    except SimulationError as exc:
+        return {"ok": False, "e_rms": math.inf, "growth": math.inf, "saturated": 1.0, "reason": str(exc)}
+    n0 = int(round(_WINDOW_START * gains.fs))
+    e = res.x[n0:, 0] - res.r[n0:, 0]
+    rng = float(np.ptp(res.r[n0:, 0]))
+    h = e.size // 2
+    e_rms = 1000 * float(np.sqrt(np.mean(e**2))) / rng
+    first = float(np.sqrt(np.mean(e[:h] ** 2)))
+    last = float(np.sqrt(np.mean(e[h:] ** 2)))
+    growth = last / max(first, 1e-12)
+    sat = float(np.mean(res.monitors["saturated"][n0:, 0] != 0))
+    kmax_hit = float(np.max(res.monitors["K_hat"][n0:, 0])) >= 0.999 * gains.K_max
+    reason = ""
+    if not np.isfinite(e_rms):
+        reason = "non-finite error"
+    elif sat > 0.002:
+        reason = f"the output saturated on {100 * sat:.2g} % of the samples"
+    elif kmax_hit:
+        reason = "the adaptive gain reached K_max"
+    elif e_rms > 50.0:
+        reason = f"the tracking error is {e_rms:.3g} per mille of range (limit cycle or instability)"
+    return {"ok": not reason, "e_rms": e_rms, "growth": growth, "saturated": sat, "reason": reason}
+
+
+def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: float | None = None,
+                 zeta: float | None = None, p_o: float | None = None, a: float | None = None,
+                 rho: float | None = None, rho_l: float | None = None, l0: float | None = None,
+                 l1: float | None = None, K0: float | None = None, mu: float | None = None,
+                 K_max: float | None = None, gamma: float | None = None, mu_bar: float | None = None,
+                 adaptive_law: str = "plestan", huang_dead_zone: bool = True, gamma_sigma: float = 0.0,
+                 T_f: float | None = None, tau_min: float | None = None, fixed_time_bandwidth: float | None = None,
+                 velocity_observer: str = "hgo", hgo_method: str = "euler", levant_L: float | None = None,
+                 switching: str = "sat", preview_samples: float = 0.0, notch_freq: float | None = None,
+                 z_bound: float | None = None, axis: str = "x", auto: bool = True, seed: int = 0) -> AISMCGains:
+    """Design the AISMC for ``model`` at the sampling rate ``fs`` [Hz] (see the module docstring).
+
+    ``model``: a :class:`StageParams` (nominal model), a :class:`Stage` (its nominal parameters of
+    ``axis`` and its realism as design-time knowledge of lag and noise) or an identified model with
+    ``.params``, ``.dead_time`` [s] and ``.noise_rms`` [m]. ``bandwidth`` is the LQR natural
+    frequency f_n [Hz]; every other keyword is the :class:`AISMCGains` parameter of the same name
+    (``rho_l`` sets l0 by rule 1, ``fixed_time_bandwidth`` is ``fixed_time_f_n``). ``None`` means
+    "from the §3.8 rules". ``auto`` chooses the bandwidth, the boundary-layer gain a and rho_l by
+    simulation (a few seconds, most of it the one-off compilation); ``auto=False`` returns the rule-based design without simulating. ``seed`` fixes the
+    design-time noise.
+    """
+    fs = real("fs", fs, low=FS_DESIGN_RANGE[0], high=FS_DESIGN_RANGE[1])
+    mode = choice("mode", mode, MODES)
+    adaptive_law = choice("adaptive_law", adaptive_law, ADAPTIVE_LAWS)
+    velocity_observer = choice("velocity_observer", velocity_observer, VELOCITY_OBSERVERS)
+    hgo_method = choice("hgo_method", hgo_method, HGO_METHODS)
+    switching = choice("switching", switching, SWITCHING)
+    seed = integer("seed", seed, low=0)
+    if not isinstance(auto, bool):
+        raise ParameterError(f"auto must be True or False, got {auto!r}")
+    dm = design_model(model, fs, axis)
+    P = dm.params
+    Ts = 1.0 / fs
+    forced = {}
+
+    # ---- forced values and the refusal rules ------------------------------------------------------
+    f_forced = _forced("bandwidth", bandwidth, positive=True)
+    po_forced = _forced("p_o", p_o, positive=True)
+    a_forced = _forced("a", a, positive=True)
+    if po_forced is not None:
+        forced["p_o"] = po_forced
+        if po_forced * Ts > PO_TS_MAX:
+            raise DesignError(f"p_o*T_s = {po_forced * Ts:.3g} breaks the HGO rule p_o*T_s <= {PO_TS_MAX:g} (METHOD §2.1) "
+                              f"by {100 * (po_forced * Ts / PO_TS_MAX - 1):.3g} %: p_o = {po_forced:.6g} rad/s at fs = {fs:g} Hz; "
+                              f"use p_o <= {PO_TS_MAX * fs:.6g} rad/s")
+    if a_forced is not None:
+        forced["a"] = a_forced
+        if a_forced * Ts > A_TS_MAX:
+            raise DesignError(f"a*T_s = {a_forced * Ts:.3g} breaks the boundary-layer rule a*T_s <= {A_TS_MAX:g} (METHOD §3.5) "
+                              f"by {100 * (a_forced * Ts / A_TS_MAX - 1):.3g} %: a = {a_forced:.6g} 1/s at fs = {fs:g} Hz; "
+                              f"use a <= {A_TS_MAX * fs:.6g} 1/s")
+    if f_forced is not None:
+        forced["bandwidth"] = f_forced
+    others = dict(zeta=zeta, rho=rho, rho_l=rho_l, l0=l0, l1=l1, K0=K0, mu=mu, K_max=K_max, gamma=gamma, mu_bar=mu_bar)
+    forced.update({k: v for k, v in others.items() if v is not None})
+
+    # ---- the §3.8 rules ---------------------------------------------------------------------------
+    a_rule = min(A_TS_RULE / Ts, A_TAU / dm.tau_loop)
+    zeta_v = 1 / math.sqrt(2) if zeta is None else real("zeta", zeta)
+    w1 = math.sqrt(P.k / P.m)
+    wn_rule = min(WN_TAU / dm.tau_loop, 0.5 * w1)
+    f_rule = wn_rule / (2 * math.pi)
+    rho_v = 0.5 if rho is None else real("rho", rho, positive=True)
+    rho_l_v = 0.5 if rho_l is None else real("rho_l", rho_l, positive=True, high=1.0)
+    noise_eff = math.sqrt(dm.noise_rms**2 + dm.adc_lsb**2 / 12.0)
+    auth = (P.u_max - P.u_min) * P.g_u / P.m
+    twin_auth = 7.5 * 68.5 / 0.15
+
+    def po_for(f_n, factor=1.0):
+        if po_forced is not None:
+            return po_forced
+        base = max(4 * 2 * math.pi * f_n, min(PO_DEFAULT, PO_TS_DEFAULT_CAP / Ts))
+        return min(base * factor, 0.95 * PO_TS_MAX / Ts)
+
+    def gains_for(f_n, po, a_v, rho_l_here):
+        sig_s = hgo_noise_rms(po, Ts, noise_eff) if velocity_observer == "hgo" else 0.0
+        mu_v = max(5.0, 3 * sig_s * a_v / rho_v) if mu is None else real("mu", mu, positive=True)
+        K0_v = max(50.0, mu_v) if K0 is None else real("K0", K0, positive=True)
+        Kmax_v = max(2000.0 * auth / twin_auth, 4 * K0_v) if K_max is None else real("K_max", K_max, positive=True)
+        gam_v = a_v / 0.025 if gamma is None else real("gamma", gamma, nonnegative=True)
+        mub_v = 100.0 * mu_v if mu_bar is None else real("mu_bar", mu_bar, positive=True)
+        if l0 is not None:
+            l0_v = real("l0", l0, nonnegative=True)
+        else:
+            l0_v = rho_l_here * P.m * a_v**2 / (4 * P.beta0) if P.beta0 > 0 else 0.0
+        l1_v = 2e3 * (a_v / 5000.0) ** 2 if l1 is None else real("l1", l1, nonnegative=True)
+        tau_min_v = max(5e-4, 10 * Ts) if tau_min is None else real("tau_min", tau_min, positive=True)
+        T_f_v = max(2e-3, tau_min_v + 1e-3) if T_f is None else real("T_f", T_f, positive=True)
+        ftf = 150.0 if fixed_time_bandwidth is None else real("fixed_time_bandwidth", fixed_time_bandwidth, nonnegative=True)
+        L_v = 10.0 if levant_L is None else real("levant_L", levant_L, positive=True)
+        return AISMCGains(model=P, fs=fs, mode=mode, f_n=f_n, zeta=zeta_v, T_f=T_f_v, tau_min=tau_min_v,
+                          fixed_time_f_n=ftf, velocity_observer=velocity_observer, hgo_method=hgo_method, p_o=po,
+                          levant_L=L_v, a=a_v, rho=rho_v, K0=K0_v, mu=mu_v, K_max=Kmax_v, gamma=gam_v, mu_bar=mub_v,
+                          adaptive_law=adaptive_law, huang_dead_zone=huang_dead_zone, gamma_sigma=gamma_sigma,
+                          l0=l0_v, l1=l1_v, z_bound=z_bound, switching=switching, preview_samples=preview_samples,
+                          notch_freq=0.0 if notch_freq is None else notch_freq)
+
+    a_v = a_rule if a_forced is None else a_forced
+    f0 = f_rule if f_forced is None else f_forced
+    rule_design = gains_for(f0, po_for(f0), a_v, rho_l_v)
+    if not auto:
+        return rule_design
+
+    stage = dm.stage
+    # the auto-design and the stability checks run the fixed-time mode's steady law (LQR):
+    # the gain table only shapes the first T_f and is checked separately below
+    check = lambda g: loop_check(g.replace(mode="lqr"), stage, seed=seed)  # noqa: E731
+
+    if f_forced is not None:
+        res = check(rule_design)
+        if not res["ok"]:
+            raise DesignError(f"the forced design (f_n = {f_forced:g} Hz{_describe_forced(forced)}) gives an unstable "
+                              f"sampled loop on the design model at fs = {fs:g} Hz: {res['reason']}")
+        _check_fixed_time(rule_design, stage, seed, forced)
+        return rule_design
+
+    def search(a_here, rho_l_here, factors):
+        """largest stable bandwidth f_crit on the design stage (grid, then bisection); the design is
+        f_crit / MARGIN. Returns (objective, f_n, gains) or None if the lowest factor is unstable."""
+        make = lambda f_n: gains_for(f_n, po_for(f_n), a_here, rho_l_here)  # noqa: E731
+        results = {}
+        ref = [math.inf]
+
+        def run(f_n):
+            if f_n not in results:
+                r = check(make(f_n))
+                # a jump of the error above twice the best seen marks the onset of a limit cycle
+                if r["ok"] and r["e_rms"] > _JUMP * ref[0]:
+                    r = dict(r, ok=False, reason=f"the error jumped to {r['e_rms']:.3g} per mille (from {ref[0]:.3g})")
+                if r["ok"]:
+                    ref[0] = min(ref[0], r["e_rms"])
+                results[f_n] = r
+            return results[f_n]
+
+        lo = hi = None
+        for fac in factors:
+            if run(f_rule * fac)["ok"]:
+                lo = f_rule * fac
+            else:
+                hi = f_rule * fac
+                break
+        if lo is None:
+            return None
+        if hi is not None:
+            for _ in range(_BISECT):
+                mid = math.sqrt(lo * hi)
+                if run(mid)["ok"]:
+                    lo = mid
+                else:
+                    hi = mid
+        f_n = lo / MARGIN
+        if not run(f_n)["ok"]:
+            return None
+        g = make(f_n)
+        return rejection_objective(g), f_n, g
+
+    best = None
+    combos = [(fa, rl) for fa in ((1.0,) if a_forced is not None else _A_FACTORS)
+              for rl in ((None,) if (l0 is not None or rho_l is not None) else _RHO_L)]
+    for a_fac, rl in combos:
+        cand = search(a_v * a_fac, rho_l_v if rl is None else rl, _AUTO_FACTORS)
+        if cand is not None and (best is None or cand[0] > best[0]):
+            best = cand
+    if best is None and a_forced is None:
+        best = search(0.4 * a_rule, rho_l_v, _AUTO_FACTORS[:4])
+    if best is None and l0 is None and rho_l is None:
+        best = search(0.4 * a_rule if a_forced is None else a_forced, 0.25, (0.25, 0.4, 0.55, 0.7))
+    if best is None:
+        if forced:
+            raise DesignError(f"no stable sampled loop on the design model at fs = {fs:g} Hz with the forced options"
+                              f"{_describe_forced(forced)} (bandwidths from {0.25 * f_rule:.4g} Hz tried)")
+        # nothing passed on the design model: return the most conservative rule design
+        return gains_for(0.25 * f_rule, po_for(0.25 * f_rule), 0.4 * a_rule, 0.25)
+    _, f_n, g_best = best
+    _check_fixed_time(g_best, stage, seed, forced)
+    return g_best
+
+
+def _describe_forced(forced: dict) -> str:
+    return "" if not forced else " and " + ", ".join(f"{k}={v:g}" for k, v in forced.items())
+
+
+def _check_fixed_time(g: AISMCGains, stage: Stage, seed: int, forced: dict) -> None:
+    """the fixed-time mode must not destabilise the start of the run (checked on the design model)"""
+    if g.mode != "fixed_time":
+        return
+    r = loop_check(g, stage, seed=seed)
+    if not r["ok"]:
+        raise DesignError(f"the fixed-time gain table (T_f = {g.T_f * 1e3:g} ms, tau_min = {g.tau_min * 1e3:g} ms) gives an "
+                          f"unstable start on the design model at fs = {g.fs:g} Hz: {r['reason']}; increase tau_min or T_f")
