@@ -4,8 +4,9 @@ simulation of piezo-driven nanopositioning stages.
 Units are SI everywhere in the Python API (m, s, N, V); the CLI and reports show um and per mille.
 """
 
-from .controllers import (AISMC, PID, AISMCGains, Controller, KernelController, OpenLoop, PIDGains, design_aismc,
-                          fixed_time_gain_table, lqr_gains)
+from .controllers import (AISMC, PID, SMC, SMCPI, AISMCGains, Controller, KernelController, OpenLoop, PIDGains,
+                          SMCGains, SMCPIGains, design_aismc, design_pid, design_smc, design_smc_pi,
+                          fixed_time_gain_table, load_controller, lqr_gains, save_controller)
 from .errors import (ConfigError, DataError, DesignError, IdentificationError, ParameterError,
                      PiezostageError, SimulationError)
 from .models import Mismatch, Realism, Stage, StageParams, digital_twin
@@ -26,7 +27,8 @@ __all__ = [
     "simulate", "simulate_batch", "SimulationResult", "BatchResult",
     # controllers
     "Controller", "KernelController", "OpenLoop", "PID", "PIDGains", "AISMC", "AISMCGains", "design_aismc",
-    "lqr_gains", "fixed_time_gain_table",
+    "lqr_gains", "fixed_time_gain_table", "design_pid", "design_smc", "design_smc_pi", "SMC", "SMCGains", "SMCPI",
+    "SMCPIGains", "load_controller", "save_controller",
     # errors
     "PiezostageError", "ParameterError", "DataError", "SimulationError", "DesignError", "IdentificationError",
     "ConfigError",

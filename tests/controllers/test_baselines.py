@@ -11,8 +11,7 @@ import pytest
 from kit import check_controller
 
 import piezostage as ps
-from piezostage.controllers.baselines import (design_pid, design_plant, design_smc, design_smc_pi, pi_record,
-                                              pid_margins)
+from piezostage.controllers.baselines import design_pid, design_plant, design_smc, design_smc_pi, pi_record, pid_margins
 from piezostage.controllers.smc import SMC, SMCPI, SMCGains, SMCPIGains
 from piezostage.errors import DesignError, ParameterError
 

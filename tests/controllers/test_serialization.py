@@ -8,8 +8,7 @@ import pytest
 import piezostage as ps
 from piezostage.controllers.aismc import AISMC, AISMCGains
 from piezostage.controllers.baselines import design_pid, design_smc
-from piezostage.controllers.serialization import (FORMAT, field_units, load_controller, load_gains,
-                                                  save_controller)
+from piezostage.controllers.serialization import FORMAT, field_units, load_controller, load_gains, save_controller
 from piezostage.controllers.smc import SMC, SMCPI, SMCPIGains
 from piezostage.errors import DataError, ParameterError
 

@@ -11,8 +11,9 @@ one-sample computation delay, ``.noise_rms`` [m]; a quasi-static model is refuse
 
 B1 tuning (:func:`design_pid`): maximise K_I subject to gain margin >= 6 dB, phase margin >= 45 deg
 and peak sensitivity M_s <= 2 on the linearised sampled loop: amplifier, mechanics + second mode,
-sensor, zero-order hold (exact ``control.c2d``) and the delays (whole samples exactly, a fractional
-rest by a first-order Pade approximant). The hysteresis makes the small-signal stiffness depend on
+sensor, zero-order hold (exact ``control.c2d``) and the whole-sample delays (an identified lag that
+is not a whole number of samples is represented as in the AISMC design: the rest as a first-order
+lag). Margins use the exact discrete frequency response. The hysteresis makes the small-signal stiffness depend on
 the amplitude (METHOD §1.3 P3), between k (z saturated) and k + 2 beta0 sigma0 (just after a
 reversal); the constraints are enforced at k, k + beta0 sigma0 and k + 2 beta0 sigma0 together.
 By default K_P = K_D = 0 as METHOD reports; ``kp=None`` / ``kd=None`` include them in the search.
@@ -21,7 +22,6 @@ By default K_P = K_D = 0 as METHOD reports; ``kp=None`` / ``kd=None`` include th
 from __future__ import annotations
 
 import math
-import numbers
 import warnings
 from dataclasses import dataclass
 
@@ -344,7 +344,7 @@ def design_pid(model, *, fs: float = 20000.0, crossover: float | None = None, kp
         gains = PIDGains(fs=fs, kp=kp_, ki=ki, kd=kd_, derivative_cutoff=fc,
                          feedforward=p if feedforward else None, u_min=p.u_min, u_max=p.u_max)
         if not _closed_loop_stable(dp, gains):
-            gm, pm, ms, _ = grid.metrics(kp_, ki, kd_, wf)
+            gm = grid.metrics(kp_, ki, kd_, wf)[0]
             raise DesignError(f"PID with crossover {f_c:g} Hz (K_I = {ki:.3g} V/(m s)) gives an unstable sampled loop "
                               f"(worst gain margin {gm:.2f} dB over the stiffness range); choose a lower crossover")
         return gains
