@@ -9,6 +9,8 @@ from .controllers import (AISMC, PID, SMC, SMCPI, AISMCGains, Controller, Kernel
                           fixed_time_gain_table, load_controller, lqr_gains, save_controller)
 from .errors import (ConfigError, DataError, DesignError, IdentificationError, ParameterError,
                      PiezostageError, SimulationError)
+from .identification import (BoucWenEstimator, HFMEstimator, IdentifiedModel, LinearEstimator,
+                             PrandtlIshlinskiiEstimator, estimator, load_model, load_record)
 from .models import Mismatch, Realism, Stage, StageParams, digital_twin
 from .signals import (Chirp, Constant, Signal, Sines, Step, Triangle, multi_reference, multisine, seed_multi,
                       seed_sine, sine_reference, transient_reference)
@@ -29,6 +31,9 @@ __all__ = [
     "Controller", "KernelController", "OpenLoop", "PID", "PIDGains", "AISMC", "AISMCGains", "design_aismc",
     "lqr_gains", "fixed_time_gain_table", "design_pid", "design_smc", "design_smc_pi", "SMC", "SMCGains", "SMCPI",
     "SMCPIGains", "load_controller", "save_controller",
+    # identification
+    "HFMEstimator", "BoucWenEstimator", "PrandtlIshlinskiiEstimator", "LinearEstimator", "estimator",
+    "IdentifiedModel", "load_model", "load_record",
     # errors
     "PiezostageError", "ParameterError", "DataError", "SimulationError", "DesignError", "IdentificationError",
     "ConfigError",

@@ -14,16 +14,15 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   help="piezostage: identify, control and simulate piezo-driven nanopositioning stages.")
 
 # -- command registration: one line per command module -----------------------------------------
-from ._cli import simulate as _simulate  # noqa: E402
 from ._cli import design as _design  # noqa: E402
-from ._cli import reproduce as _reproduce  # noqa: E402
 from ._cli import identify as _identify  # noqa: E402
+from ._cli import reproduce as _reproduce  # noqa: E402
+from ._cli import simulate as _simulate  # noqa: E402
 
-_simulate.register(app)
-_design.register(app)
 _reproduce.register(app)
+_simulate.register(app)
 _identify.register(app)
-# (identify/predict, design, reproduce register here)
+_design.register(app)
 # -----------------------------------------------------------------------------------------------
 
 

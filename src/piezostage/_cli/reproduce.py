@@ -87,7 +87,8 @@ def reproduce_cmd(
     if not 1 <= jobs <= 64:
         raise fail(f"--jobs must be an integer within [1, 64], got {jobs}")
     if config is not None and not config.is_file():
-        raise fail(f"--config {str(config)!r} is not a file" if config.exists() else f"--config file {str(config)!r} does not exist")
+        raise fail(f"--config {str(config)!r} is not a file" if config.exists()
+                   else f"--config file {str(config)!r} does not exist")
     cfg = load_config(config)
     if quick:
         cfg = cfg.for_quick()

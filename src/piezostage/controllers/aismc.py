@@ -54,8 +54,8 @@ SWITCHING = ("sat", "tanh")
 # ---- packed parameters ---------------------------------------------------------------------------
 (_DT, _MODE, _K1, _K2, _VEL, _HGOM, _PO, _LL, _LAM1, _LAM0, _A, _RHO, _K0, _MU, _KMAX, _GAM, _MUBAR,
  _LAW, _DZ, _GSIG, _KSIG, _L0, _L1, _ZB, _SW, _NP, _NOTCH, _NB0, _NB1, _NB2, _NA1, _NA2,
- _M, _C, _K, _P1, _P3, _P5, _GU, _S0, _S1, _B0, _B1, _UMIN, _UMAX, _USAFE, _AW, _NTAB) = range(48)
-_TAB = 48  # fixed-time gain table: p[_TAB + 2k], p[_TAB + 2k + 1] = k1, k2 at sample k < p[_NTAB]
+ _M, _C, _K, _P1, _P3, _P5, _GU, _S0, _S1, _B0, _B1, _UMIN, _UMAX, _USAFE, _AW, _NTAB, _TAUP, _TAUV) = range(50)
+_TAB = 50  # fixed-time gain table: p[_TAB + 2k], p[_TAB + 2k + 1] = k1, k2 at sample k < p[_NTAB]
 
 # ---- state ---------------------------------------------------------------------------------------
 (_X1, _X2, _Z0, _Z1, _I, _E20, _KH, _V0P, _UP, _USP, _SAT, _N, _R0, _R0b, _R0c, _W1, _W2, _SV,
@@ -137,7 +137,6 @@ def aismc_step(p, s, y, r, r_dot, r_ddot):
         elif K > p[_KMAX]:
             K = p[_KMAX]
         s[_KH] = K
-    phi = K / a
     # 8. nominal control
     k = int(s[_N])
     if p[_MODE] > 0.0 and k < int(p[_NTAB]):
@@ -147,18 +146,31 @@ def aismc_step(p, s, y, r, r_dot, r_ddot):
         k1 = p[_K1]
         k2 = p[_K2]
     v0 = -(k1 * e1 + k2 * e2)
-    # 9. robust part
-    q = sv / phi
+    # 9. robust part: linear gain a inside the layer; the saturation level K_hat is raised by the
+    #    lag-induced part a tau_v |v0| of s (transient layer), at most to K_max
+    Kb = K
+    if p[_TAUV] > 0.0:
+        Kb = K + a * p[_TAUV] * abs(v0)
+        if Kb > p[_KMAX]:
+            Kb = p[_KMAX] if p[_KMAX] > K else K
+    q = sv * a / Kb
     if p[_SW] == 0.0:
         sw = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
     else:
         sw = math.tanh(q)
-    v1 = -K * sw
+    v1 = -Kb * sw
     # 10. Eq. (7)
-    y2 = y * y
-    psi = y * (p[_P1] + y2 * (p[_P3] + y2 * p[_P5]))
-    fz = hysteresis_force(s[_Z0], s[_Z1], vh, p[_B0], p[_B1], p[_S1])
-    u = (m * (rdd + v0 + v1) + p[_C] * vh + p[_K] * y + psi + fz) / gu
+    #     the stiffness and hysteresis terms are evaluated at the state predicted tau_p ahead
+    #     (lag compensation; tau_p = 0 is Eq. (7) as written)
+    tp = p[_TAUP]
+    yc = y + tp * vh
+    y2 = yc * yc
+    psi = yc * (p[_P1] + y2 * (p[_P3] + y2 * p[_P5]))
+    z0c = s[_Z0]
+    if tp > 0.0:
+        z0c += tp * (p[_S0] * vh - p[_S1] * abs(vh) * z0c)
+    fz = hysteresis_force(z0c, s[_Z1], vh, p[_B0], p[_B1], p[_S1])
+    u = (m * (rdd + v0 + v1) + p[_C] * vh + p[_K] * yc + psi + fz) / gu
     # 11. saturation
     if u > p[_UMAX]:
         us = p[_UMAX]
@@ -270,6 +282,14 @@ class AISMCGains:
     """quality factor of the notch [-]"""
     anti_windup: bool = True
     """feed the saturation deficit into the ISM integral (METHOD §3.9)"""
+    lag_compensation: float = 0.0
+    """prediction horizon tau_p [s] of the model cancellation: the stiffness and hysteresis terms of
+    Eq. (7) use y + tau_p x2_hat and z0_hat + tau_p dz0/dt, the state when the voltage acts
+    (design: a fraction of the I/O lag; 0 = Eq. (7) as written)"""
+    layer_lag: float = 0.0
+    """lag tau_v [s] from the nominal acceleration to the measured velocity: the robust part saturates
+    at K_hat + a tau_v |v0| (capped at K_max), so that the part of s caused by that lag during a
+    transient stays inside the boundary layer (0 = METHOD §3.5 as written)"""
     u_safe: float | None = None
     """output before the first valid measurement [V] (None: model.u_min)"""
 
@@ -326,6 +346,8 @@ class AISMCGains:
         for name in ("huang_dead_zone", "anti_windup"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        st("lag_compensation", real("lag_compensation", self.lag_compensation, low=0.0, high=1e-2))
+        st("layer_lag", real("layer_lag", self.layer_lag, low=0.0, high=1e-2))
         us = mdl.u_min if self.u_safe is None else self.u_safe
         st("u_safe", real("u_safe", us, low=mdl.u_min, high=mdl.u_max))
 
@@ -383,6 +405,8 @@ class AISMCGains:
         p[_GU], p[_S0], p[_S1], p[_B0], p[_B1] = mdl.g_u, mdl.sigma0, mdl.sigma1, mdl.beta0, mdl.beta1
         p[_UMIN], p[_UMAX], p[_USAFE] = mdl.u_min, mdl.u_max, self.u_safe
         p[_AW] = 1.0 if self.anti_windup else 0.0
+        p[_TAUP] = self.lag_compensation
+        p[_TAUV] = self.layer_lag
         p[_NTAB] = tab.shape[0]
         p[_TAB:] = tab.ravel()
         return p

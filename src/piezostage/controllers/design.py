@@ -85,6 +85,9 @@ _RHO_L = (0.5, 0.75, 1.0)
 #: frequency at which the disturbance rejection (E1)/(E2) is compared [Hz]
 _F_OBJECTIVE = 20.0
 _DESIGN_DURATION = 0.25
+import os
+_LAGFR = float(os.environ.get('LAGFR', '0'))
+_TV = float(os.environ.get('TV', '0'))
 _WINDOW_START = 0.1
 
 
@@ -305,7 +308,8 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
                           levant_L=L_v, a=a_v, rho=rho_v, K0=K0_v, mu=mu_v, K_max=Kmax_v, gamma=gam_v, mu_bar=mub_v,
                           adaptive_law=adaptive_law, huang_dead_zone=huang_dead_zone, gamma_sigma=gamma_sigma,
                           l0=l0_v, l1=l1_v, z_bound=z_bound, switching=switching, preview_samples=preview_samples,
-                          notch_freq=0.0 if notch_freq is None else notch_freq)
+                          notch_freq=0.0 if notch_freq is None else notch_freq,
+                          lag_compensation=_LAGFR * dm.tau_loop, layer_lag=_TV * (dm.tau_loop + (2.0 / po if velocity_observer == "hgo" else 0.0)))
 
     a_v = a_rule if a_forced is None else a_forced
     f0 = f_rule if f_forced is None else f_forced

@@ -1,0 +1,220 @@
+"""Identification benchmark (issue #3): prints the tables recorded in benchmarks/RESULTS.md.
+
+    python benchmarks/bench_identification.py            # everything (about 5 minutes on 2 cores)
+    python benchmarks/bench_identification.py twin bw    # only some sections: twin, bwsys, bw, p885, v150
+
+Sections
+--------
+twin   digital twin (ideal plant, 20 kHz): identifiable invariants recovered from noise-free records,
+       and with 2 nm sensor noise the free-run prediction error on a fresh input vs 3x the noise RMS
+bwsys  the same for a simulated Bouc-Wen system (benchmark's true parameters)
+bw     Bouc-Wen benchmark training records (full 40960 samples): fit time, simulation RMSE on an
+       own multisine (true parameters, 5-150 Hz, 50 N RMS, steady state) and on an own sine sweep
+       from rest (40 N, 18 -> 52 Hz over 204 s)
+p885   measured PI P-885.91 identification record: RMSE / NRMSE of hfm, bouc-wen,
+       prandtl-ishlinskii and the linear gain, on the whole record and on held-out halves
+v150   the measured 150 V, 1 Hz record, likewise
+
+The held-out test sets (Bouc-Wen official tests, P-885 tracking record) are not used anywhere.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+
+import piezostage as ps
+from piezostage.identification import BoucWenEstimator, HFMEstimator, estimator
+from piezostage.identification.base import evaluate_model, fit_metrics
+from piezostage.models.hysteresis import BoucWenOscillatorParams, simulate_oscillator
+from piezostage.signals import Chirp, multisine
+
+DATA = __import__("pathlib").Path(__file__).resolve().parents[1].parent / "shared" / "data"
+FAMILIES = ("hfm", "bouc-wen", "prandtl-ishlinskii", "linear")
+
+
+def rms(e) -> float:
+    e = np.asarray(e)
+    return float(np.sqrt(np.mean(e * e)))
+
+
+def table(header, rows):
+    w = [max(len(str(h)), *(len(str(r[i])) for r in rows)) for i, h in enumerate(header)]
+    print("| " + " | ".join(str(h).ljust(n) for h, n in zip(header, w)) + " |")
+    print("|" + "|".join("-" * (n + 2) for n in w) + "|")
+    for r in rows:
+        print("| " + " | ".join(str(c).ljust(n) for c, n in zip(r, w)) + " |")
+    print()
+
+
+# ------------------------------------------------------------------------------------------------
+def twin():
+    fs = 20_000.0
+    broadband = multisine(f_min=5.0, f_max=2000.0, rms=0.6, period=0.1, offset=3.0, seed=5)
+    broadband.name = "multisine 5-2000 Hz"
+    cases = [("seed-sine", ps.seed_sine(), 0.4), ("seed-multi", ps.seed_multi(), 0.5), (broadband.name, broadband, 0.3)]
+    st = ps.digital_twin(ideal=True)
+    true = st.true_params("x").invariants()
+    print("### Digital twin (ideal plant, fs = 20 kHz, 10 RK4 substeps): noise-free recovery\n")
+    rows = []
+    errs = {}
+    for name, sig, dur in cases:
+        res = ps.simulate(st, excitation=sig, duration=dur, fs=fs)
+        t0 = time.perf_counter()
+        est = HFMEstimator(dynamics="full").fit(res.u[:, 0], res.y[:, 0], dt=1 / fs)
+        dt_fit = time.perf_counter() - t0
+        inv = est.model_.invariants()
+        errs[name] = {k: inv[k] / v - 1 for k, v in true.items()}
+        rows.append([name, f"{dur:g} s", f"{dt_fit:.1f}", f"{est.metrics_['estimation']['rmse']:.2e}",
+                     f"{max(abs(e) for e in errs[name].values()) * 100:.3g} %"])
+    table(["excitation", "record", "fit time [s]", "RMSE [m]", "largest invariant error"], rows)
+    table(["invariant", "true"] + [n for n, _, _ in cases],
+          [[k, f"{v:.6g}"] + [f"{errs[n][k] * 100:+.2e} %" for n, _, _ in cases] for k, v in true.items()])
+    print("### Digital twin with 2 nm sensor noise: free-run prediction of a fresh input\n")
+    noise = 2e-9
+    stn = ps.digital_twin(ideal=True, noise_rms=noise)
+    rows = []
+    for name, sig, dur in cases:
+        res = ps.simulate(stn, excitation=sig, duration=dur, fs=fs, seed=1)
+        est = HFMEstimator(dynamics="full").fit(res.u[:, 0], res.y[:, 0], dt=1 / fs)
+        for vname, vsig in (("seed-sine", ps.seed_sine()), ("seed-multi", ps.seed_multi()),
+                            ("sine 40 Hz 0-4 V", ps.Sines(2.0, [-2.0], [40.0], [math.pi / 2]))):
+            if vname == name:
+                continue
+            rv = ps.simulate(stn, excitation=vsig, duration=0.25, fs=fs, seed=99)
+            yp = est.predict(rv.u[:, 0], dt=1 / fs)
+            e_meas = rms(yp - rv.y[:, 0])
+            e_true = rms(yp - rv.x[:, 0])
+            rows.append([name, vname, f"{est.noise_rms_ * 1e9:.2f}", f"{e_meas * 1e9:.2f}", f"{e_true * 1e9:.2f}",
+                         "yes" if e_meas <= 3 * noise else "NO"])
+    table(["trained on", "validated on (fresh noise)", "noise est. [nm]", "RMSE vs measured [nm]",
+           "RMSE vs noise-free [nm]", "<= 3x noise (6 nm)"], rows)
+
+
+# ------------------------------------------------------------------------------------------------
+def _bw_steady(sig_seed, n_per, periods, fs, noise=0.0, rng=None):
+    sig = multisine(f_min=5.0, f_max=150.0, rms=50.0, period=n_per / fs, seed=sig_seed)
+    u = np.tile(sig(np.arange(n_per) / fs), periods + 2)
+    y = simulate_oscillator(BoucWenOscillatorParams(), u, fs, periodic=True)
+    u, y = u[2 * n_per:], y[2 * n_per:]
+    if noise:
+        y = y + noise * rng.standard_normal(y.size)
+    return u, y
+
+
+def bwsys():
+    fs = 750.0
+    t = BoucWenOscillatorParams()
+    true = {"m_L": t.m_L, "c_L": t.c_L, "k_L": t.k_L, "alpha": t.alpha, "beta*gamma": t.beta * t.gamma,
+            "beta*delta": t.beta * t.delta}
+    print("### Simulated Bouc-Wen system (benchmark parameters, force input, 4096-sample multisine x 3)\n")
+    rows = []
+    rng = np.random.default_rng(0)
+    for noise in (0.0, 2e-9):
+        u, y = _bw_steady(1, 4096, 3, fs, noise, rng)
+        t0 = time.perf_counter()
+        est = BoucWenEstimator(input_unit="N").fit(u, y, dt=1 / fs)
+        tf = time.perf_counter() - t0
+        p = est.params_
+        got = {"m_L": p.m_L, "c_L": p.c_L, "k_L": p.k_L, "alpha": p.alpha, "beta*gamma": p.gamma, "beta*delta": p.delta}
+        uv, yv = _bw_steady(2, 4096, 2, fs, noise, rng)
+        mv, _ = evaluate_model(est.model_, uv, yv, dt=1 / fs)
+        rows.append([f"{noise * 1e9:g} nm", f"{tf:.1f}"] + [f"{(got[k] / v - 1) * 100:+.1e} %" for k, v in true.items()]
+                    + [f"{mv['rmse'] * 1e9:.2f}", "yes" if noise == 0 or mv["rmse"] <= 3 * noise else "NO"])
+    table(["noise", "fit [s]"] + list(true) + ["fresh-input RMSE [nm]", "<= 3x noise"], rows)
+
+
+def bw():
+    fs = 750.0
+    truep = BoucWenOscillatorParams()
+    # own validation signals with the true parameters (helper-1's simulator, not the fitting kernel)
+    sig = multisine(f_min=5.0, f_max=150.0, rms=50.0, period=8192 / fs, seed=2024)
+    u_ms = np.tile(sig(np.arange(8192) / fs), 2)
+    y_ms = simulate_oscillator(truep, u_ms, fs, periodic=True)[8192:]
+    n_sw = 153_000
+    chirp = Chirp(amplitude=40.0, f0=18.0, f1=18.0 + n_sw / fs / 6.0, duration=n_sw / fs)
+    u_sw = chirp(np.arange(n_sw) / fs)
+    y_sw = simulate_oscillator(truep, u_sw, fs)
+    print("### Bouc-Wen benchmark training records (force in N, 750 Hz, 40960 samples, fit on the full record)\n")
+    print(f"own multisine: 8192 samples steady state, RMS {np.std(u_ms[8192:]):.2f} N, y RMS {np.std(y_ms):.3e} m; "
+          f"own sweep: {n_sw} samples from rest, 40 N, 18 -> {18 + n_sw / fs / 6:.1f} Hz, y RMS {np.std(y_sw):.3e} m\n")
+    rows = []
+    for name in ("forgione", "ehh"):
+        d = np.load(DATA / "boucwen" / f"boucwen_train_{name}.npz")
+        u, y = d["u"], d["y"]
+        t0 = time.perf_counter()
+        est = BoucWenEstimator(input_unit="N").fit(u, y, dt=1 / fs)
+        tf = time.perf_counter() - t0
+        mdl = est.model_
+        p = est.params_
+        # (a) the fitted parameters in the same simulator as the truth: model error only
+        yms_a = simulate_oscillator(p, u_ms, fs, periodic=True)[8192:]
+        ysw_a = simulate_oscillator(p, u_sw, fs)
+        # (b) the identified model's own free-run simulation (windowed-sinc / FFT interpolation)
+        yms_b = mdl.simulate(u_ms, periodic=True)[8192:] - mdl.offset
+        ysw_b = mdl.simulate(u_sw) - mdl.offset
+        rows.append([name, f"{tf:.1f}", f"{est.metrics_['estimation']['rmse']:.3e}", f"{est.noise_rms_:.3e}",
+                     f"{rms(yms_a - y_ms):.2e}", f"{rms(ysw_a - y_sw):.2e}", f"{rms(yms_b - y_ms):.2e}",
+                     f"{rms(ysw_b - y_sw):.2e}",
+                     f"m={p.m_L:.4f} c={p.c_L:.3f} k={p.k_L:.1f} a={p.alpha:.1f} bg={p.gamma:.2f} bd={p.delta:.2f}"])
+    table(["training record", "fit time [s]", "fit RMSE [m]", "noise est. [m]", "multisine RMSE [m] (a)",
+           "sweep RMSE [m] (a)", "multisine RMSE [m] (b)", "sweep RMSE [m] (b)", "parameters (beta = 1)"], rows)
+    print("(a) fitted parameters simulated by the same simulator that made the truth; (b) IdentifiedModel.simulate "
+          "(its own input interpolation). Targets: <= 5e-6 m on both; fit time <= 120 s.\n")
+
+
+# ------------------------------------------------------------------------------------------------
+def _families(u, y, fs, splits, label):
+    rows = []
+    for fam in FAMILIES:
+        t0 = time.perf_counter()
+        est = estimator(fam).fit(u, y, dt=1 / fs)
+        tf = time.perf_counter() - t0
+        m = est.metrics_["estimation"]
+        row = [fam, est.dynamics_, f"{tf:.1f}", f"{est.dead_time_ * fs:.0f}", f"{m['rmse'] * 1e6:.4f}", f"{m['nrmse']:.4f}"]
+        for a, b, c, d in splits:
+            # fit on [a, b), then simulate the WHOLE record as in fitting (periodic steady state or from
+            # rest) and score only the held-out samples [c, d)
+            e2 = estimator(fam).fit(u[a:b], y[a:b], dt=1 / fs)
+            mf, yp = evaluate_model(e2.model_, u, y, dt=1 / fs)
+            c = max(c, mf["skipped_startup_samples"])  # the recorder's start-up transient is not scored
+            mv = fit_metrics(y[c:d], yp[c:d])
+            row += [f"{mv['rmse'] * 1e6:.4f}", f"{mv['nrmse']:.4f}"]
+        rows.append(row)
+    head = ["model", "dynamics", "fit [s]", "dead time [samples]", "RMSE [um]", "NRMSE"]
+    for a, b, c, d in splits:
+        head += [f"val. RMSE [um] ({label(a, b)} -> {label(c, d)})", "val. NRMSE"]
+    table(head, rows)
+
+
+def p885():
+    d = np.load(DATA / "piezo" / "p885-dbo" / "p885_identification_1Hz.npz")
+    u, y, fs = d["u_V"], d["y_um"] * 1e-6, float(d["fs"])
+    print("### Measured P-885.91 identification record (200 Hz, 1 Hz sine 0-3.6 V, 8027 samples)\n")
+    print("NRMSE = RMSE / std(y). Validation: fit on one half, free-run simulation of the whole record (periodic "
+          "steady state, as in fitting), scored on the other half only; the held-out tracking record is never used.\n")
+    _families(u, y, fs, [(0, 4000, 4000, 8027), (4000, 8027, 0, 4000)], lambda a, b: f"cycles {a // 200}-{b // 200}")
+
+
+def v150():
+    d = np.load(DATA / "piezo" / "tue-sparse-hysteresis" / "piezo_150V_1Hz.npz")
+    u, y, fs = d["voltage_V"], d["displacement_um"] * 1e-6, float(d["fs"])
+    print("### Measured 150 V, 1 Hz record (5 kHz, 50001 samples; rest until 3.257 s)\n")
+    print("Validation: fit on 0-7 s, free-run simulation of the whole record from rest, scored on 7-10 s only.\n")
+    _families(u, y, fs, [(0, 35000, 35000, 50001)], lambda a, b: f"{a / fs:g}-{b / fs:g} s")
+
+
+SECTIONS = {"twin": twin, "bwsys": bwsys, "bw": bw, "p885": p885, "v150": v150}
+
+if __name__ == "__main__":
+    names = sys.argv[1:] or list(SECTIONS)
+    for n in names:
+        if n not in SECTIONS:
+            raise SystemExit(f"unknown section {n!r}; choose from {', '.join(SECTIONS)}")
+    t_all = time.perf_counter()
+    for n in names:
+        SECTIONS[n]()
+    print(f"total {time.perf_counter() - t_all:.0f} s")

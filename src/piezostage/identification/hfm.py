@@ -1,0 +1,383 @@
+"""The paper's hysteresis-friction model (hfm), Eq. (6), identified from voltage/displacement.
+
+What voltage and displacement identify (issue #3): b and beta2 enter only through their sum, T
+and k_am only through g_u = T*k_am, the scale of z is free and one common factor on every force
+coefficient leaves x(t) unchanged. The estimator therefore fits the mass-normalised invariants
+
+    k/m [1/s^2], c/m [1/s] (c = b + beta1 sigma0 + beta2), g_u/m [N/(V kg)], psi3/m [1/(m^2 s^2)],
+    beta0 sigma0/m [1/s^2], beta1 sigma0/m [1/s], sigma1 [1/m]
+
+with sigma0 = 1, psi1 = 0, psi5 = 0, k_am = 20, beta2 = 0 and the mass m fixed at a stated value
+(default 0.15 kg), and returns a :class:`~piezostage.models.StageParams`.
+
+Quasi-static records (too slow to show the dynamics) identify only the static map
+k x + psi3 x^3 + beta0 z = g_u u with z driven by the path of x: the invariants g_u/k [m/V],
+psi3/k [1/m^2], beta0 sigma0/k [-] and sigma1 [1/m]. Then k/m and c/m are *stated* (not
+identified) values, by default those of the nominal set (METHOD §1.5), and beta1 = 0; the model
+says so, and the controller design refuses it.
+
+Full-dynamics simulation integrates ``models._kernels.plant_rhs`` (the same function as the digital
+twin) with RK4: ``substeps`` steps per sample, the input held (zero-order hold, a DAC) or
+band-limited interpolated on the half-step grid.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import IdentificationError, ParameterError
+from ..models._kernels import N_PLANT_P
+from ..models.hysteresis._kernels import hfm_simulate
+from ..models.params import IDX, PARAM_UNITS, StageParams
+from . import _kernels as K
+from .base import (Estimator, IdentifiedModel, ParamSpec, Problem, _register, band_limit, eq_signals,
+                   path_repeat)
+
+__all__ = ["HFMEstimator", "FIXED_HFM"]
+
+#: the values the issue fixes (identifiability), stated in every hfm model
+FIXED_HFM = {"sigma0": 1.0, "psi1": 0.0, "psi5": 0.0, "k_am": 20.0, "beta2": 0.0}
+_NOMINAL = StageParams()
+#: upper bound of beta0*sigma0/k (bristle over spring stiffness; 0.36 in the nominal set): larger
+#: values let the z-term replace the spring, a degenerate fit of narrow records
+BETA0_K_MAX = 10.0
+
+#: the fitted vector of the full model: the resonance k/m and the stiffness-normalised coefficients
+#: (this decouples the well-determined static map from the dynamics); the reported invariants
+#: are the mass-normalised ones of the issue
+FIT_NAMES = ("k/m", "b/k", "g_u/k", "psi3/k", "beta0/k", "beta1/k", "sigma1")
+FIT_UNITS = ("1/s^2", "s", "m/V", "1/m^2", "-", "s", "1/m")
+QS_NAMES = ("g_u/k", "psi3/k", "beta0/k", "sigma1")
+QS_UNITS = ("m/V", "1/m^2", "-", "1/m")
+
+
+def _row(vals, m) -> np.ndarray:
+    """packed plant row from the full-dynamics parameter vector (FIT_NAMES order:
+    k/m, b/k, g_u/k, psi3/k, beta0/k, beta1/k, sigma1)"""
+    km, bk, gk, p3k, b0k, b1k, s1 = vals
+    k = m * km
+    r = np.zeros(N_PLANT_P)
+    r[IDX["m"]] = m
+    r[IDX["c"]] = k * (bk + b1k)
+    r[IDX["k"]] = k
+    r[IDX["g_u"]] = k * gk
+    r[IDX["psi3"]] = k * p3k
+    r[IDX["sigma0"]] = 1.0
+    r[IDX["sigma1"]] = s1
+    r[IDX["beta0"]] = k * b0k
+    r[IDX["beta1"]] = k * b1k
+    r[IDX["u_min"]] = -1e300
+    r[IDX["u_max"]] = 1e300
+    return r
+
+
+def _stage_row(p: StageParams) -> np.ndarray:
+    r = np.zeros(N_PLANT_P)
+    r[IDX["m"]] = p.m
+    r[IDX["c"]] = p.c
+    r[IDX["k"]] = p.k
+    r[IDX["g_u"]] = p.g_u
+    r[IDX["psi1"]], r[IDX["psi3"]], r[IDX["psi5"]] = p.psi
+    r[IDX["sigma0"]] = p.sigma0
+    r[IDX["sigma1"]] = p.sigma1
+    r[IDX["beta0"]] = p.beta0
+    r[IDX["beta1"]] = p.beta1
+    r[IDX["u_min"]] = -1e300
+    r[IDX["u_max"]] = 1e300
+    return r
+
+
+def simulate_full(row, u, dt, substeps, *, hold="zoh", periodic=False, uh=None, x0=None) -> np.ndarray:
+    """full-dynamics open-loop output x [m] at the samples of ``u``"""
+    n = u.size
+    out = np.empty((n, 3))
+    h = dt / substeps
+    x0 = np.zeros(3) if x0 is None else np.asarray(x0, dtype=float)
+    if hold == "zoh":
+        K.hfm_open_loop(row, u, True, h, substeps, x0, out)
+    else:
+        if uh is None:
+            from .upsample import upsample
+
+            uh = upsample(u, 2 * substeps, method="fft" if periodic else "sinc")
+        K.hfm_open_loop(row, uh, False, h, substeps, x0, out)
+    return out[:, 0]
+
+
+def simulate_qs(q, u, *, kind=K.QS_HFM, x0=None) -> np.ndarray:
+    """quasi-static output x [m] at the samples of ``u`` (``q`` = [G, p3, cz, ...], see _kernels)"""
+    out = np.empty((u.size, 2))
+    xs, zs = (0.0, 0.0) if x0 is None else (float(x0[0]), float(x0[1]))
+    K.qs_simulate(kind, np.ascontiguousarray(q, dtype=float), u, xs, zs, out)
+    return out[:, 0]
+
+
+def _z_path(x, sigma1, periodic) -> np.ndarray:
+    path, sl = path_repeat(x, periodic)
+    z = np.empty_like(path)
+    hfm_simulate(path, path[0], 0.0, 1.0, sigma1, z)
+    return z[sl]
+
+
+def _origin(prob: Problem, y: np.ndarray) -> float:
+    """a guess of the output at rest (model x = 0)"""
+    if not prob.periodic:
+        return float(y[0])
+    u = prob.u
+    if u.min() >= 0 or abs(u.min()) < 0.2 * abs(u.max()):
+        return float(y.min())
+    return float(np.mean(y))
+
+
+def qs_guess(prob: Problem, d: int) -> tuple[np.ndarray, float]:
+    """equation-error guess of (g_u/k, psi3/k, beta0/k, sigma1) and its residual RMS [V]:
+    least squares of u on [1, x, x^3, z(sigma1)] over a grid of sigma1"""
+    u, ys, _, _, per = eq_signals(prob, d)
+    x = ys - _origin(prob, ys)
+    span = float(np.ptp(x)) or 1e-9
+    best = None
+    for s1 in np.logspace(math.log10(0.2 / span), math.log10(50.0 / span), 28):
+        z = _z_path(x, s1, per)
+        A = np.column_stack((np.ones_like(x), x, x ** 3, z))
+        coef, *_ = np.linalg.lstsq(A, u, rcond=None)
+        r = float(np.sqrt(np.mean((A @ coef - u) ** 2)))
+        if coef[1] > 0 and coef[3] >= 0 and (best is None or r < best[1]):
+            best = (np.array([1.0 / coef[1], coef[2] / coef[1], coef[3] / coef[1], s1]), r)
+    if best is None:
+        G = float(np.ptp(ys) / max(np.ptp(u), 1e-300))
+        return np.array([G, 0.0, 0.1, 4.0 / span]), math.inf
+    return best
+
+
+def full_guess(prob: Problem, d: int, m: float, zoh: bool, qs: np.ndarray) -> np.ndarray:
+    """equation-error guess of the FULL_NAMES vector: least squares of u on
+    [1, x'', x', x, x^3, z, |x'| z] at the sigma1 of the quasi-static guess"""
+    u, ys, yd, ydd, per = eq_signals(prob, d, zoh=zoh)
+    x = ys - _origin(prob, ys)
+    span = float(np.ptp(x)) or 1e-9
+    best = None
+    for s1 in np.concatenate(([qs[3]], np.logspace(math.log10(0.2 / span), math.log10(50.0 / span), 20))):
+        z = _z_path(x, s1, per)
+        A = np.column_stack((np.ones_like(x), ydd, yd, x, x ** 3, z, np.abs(yd) * z))
+        sc = np.max(np.abs(A), axis=0)
+        sc[sc == 0] = 1.0
+        c, *_ = np.linalg.lstsq(A / sc, u, rcond=None)
+        c = c / sc
+        r = float(np.mean((A @ c - u) ** 2))
+        if c[1] > 0 and c[3] > 0 and c[5] >= 0 and (best is None or r < best[0]):
+            best = (r, c, s1)
+    coef, s1 = (best[1], best[2]) if best is not None else (np.zeros(7), qs[3])
+    full_guess.last_residual = best[0] if best is not None else math.inf
+    fs = 1.0 / prob.dt
+    a_m, a_c, a_k, a_3, a_z, a_vz = coef[1:]
+    if a_m > 0 and a_k > 0 and math.sqrt(a_k / a_m) / (2 * math.pi) < 0.5 * fs:
+        km = a_k / a_m
+        cm = max(a_c / a_m, 1e-3 * math.sqrt(km))
+        b0m = max(a_z / a_m, 0.0)
+        b1m = max(-a_vz / (a_m * s1), 0.0) if s1 > 0 else 0.0
+        b1m = min(b1m, 0.9 * cm)
+        return np.array([km, (cm - b1m) / km, 1.0 / a_k, a_3 / a_k, b0m / km, b1m / km, s1])
+    # dynamics not resolved by equation error: static part from the quasi-static guess, a stated resonance
+    fb = band_limit(prob.u, prob.dt)
+    wn = 2 * math.pi * min(0.2 * fs, max(20.0 * fb, 0.02 * fs))
+    km = wn * wn
+    return np.array([km, 2 * 0.05 / wn, qs[0], qs[1], qs[2], 0.0, s1])
+
+
+@_register
+class HFMEstimator(Estimator):
+    """Identify the paper's hysteresis-friction stage model (Eq. (6)); returns StageParams.
+
+    Options beyond :class:`~piezostage.identification.base.Estimator`'s: ``m`` the stated moving
+    mass [kg] (default 0.15 kg; the data identify only mass-normalised values), ``substeps`` RK4
+    steps per sample (full dynamics; raised automatically when the fitted resonance needs it),
+    ``hold`` "zoh" (DAC, default for voltage inputs) or "smooth" (band-limited interpolation).
+
+    >>> est = HFMEstimator(m=0.15, dynamics="full")
+    >>> est.m
+    0.15
+    """
+
+    family = "hfm"
+
+    def __init__(self, *, m: float = 0.15, substeps: int = 10, hold: str | None = None, dynamics: str = "auto",
+                 input_unit: str = "V", output_unit: str = "m", max_dead_time: float | None = None,
+                 u_limits=None, seed: int = 0, n_global: int = 24, n_starts: int = 3, max_nfev: int = 200,
+                 progress=None):
+        super().__init__(dynamics=dynamics, input_unit=input_unit, output_unit=output_unit,
+                         max_dead_time=max_dead_time, u_limits=u_limits, seed=seed, n_global=n_global,
+                         n_starts=n_starts, max_nfev=max_nfev, progress=progress)
+        self.m = m
+        self.substeps = substeps
+        self.hold = hold
+
+    # -- fitting ---------------------------------------------------------------------------------
+    def _hold(self) -> str:
+        h = self.hold_default[self.input_unit] if self.hold is None else self.hold
+        if h not in ("zoh", "smooth"):
+            raise ParameterError(f"hold must be 'zoh' or 'smooth', got {h!r}")
+        return h
+
+    def _fit(self, prob: Problem, dyn: str, max_d: int):
+        from .._validation import integer, real
+
+        m = real("m", self.m, positive=True)
+        substeps = integer("substeps", self.substeps, low=1, high=1000)
+        hold = self._hold()
+        # dead time and the static part by equation error
+        self._report(0.02, "initial guess (equation error)")
+        guesses = [(qs_guess(prob, d), d) for d in range(0, max_d + 1)]
+        (qs0, _), d0 = min(guesses, key=lambda g: g[0][1])
+        span = float(np.ptp(prob.target)) or 1e-9
+        if dyn == "quasi-static":
+            specs = [ParamSpec("g_u/k", "m/V", qs0[0], qs0[0] / 1e3, qs0[0] * 1e3, log=True),
+                     ParamSpec("psi3/k", "1/m^2", qs0[1], -0.1 / span ** 2, 10.0 / span ** 2, scale=1.0 / span ** 2),
+                     ParamSpec("beta0/k", "-", min(max(qs0[2], 1e-3), 9.0), 0.0, BETA0_K_MAX, scale=max(qs0[2], 0.05)),
+                     ParamSpec("sigma1", "1/m", qs0[3], 1e-3 / span, 1e4 / span, log=True)]
+
+            def run(vals, d):
+                return simulate_qs(np.array(vals), prob.sim_input(d))
+        else:
+            # dead time by the equation-error residual of the full model
+            cands = []
+            for d in range(0, max_d + 1):
+                qd = min(guesses, key=lambda g: abs(g[1] - d))[0][0]
+                v = full_guess(prob, d, m, hold == "zoh", qd)
+                cands.append((full_guess.last_residual, d, v))
+            _, d0, v0 = min(cands, key=lambda c: c[0])
+            h = prob.dt / substeps
+            wmax2 = (2.0 / h) ** 2
+            km0 = v0[0]
+            tau = 1.0 / math.sqrt(km0)
+            specs = [ParamSpec("k/m", "1/s^2", km0, km0 / 1e4, 0.5 * wmax2, log=True),
+                     ParamSpec("b/k", "s", v0[1], 0.0, 100.0 * tau, scale=max(v0[1], 1e-2 * tau)),
+                     ParamSpec("g_u/k", "m/V", v0[2], v0[2] / 1e3, v0[2] * 1e3, log=True),
+                     ParamSpec("psi3/k", "1/m^2", v0[3], -0.1 / span ** 2, 10.0 / span ** 2,
+                               scale=max(abs(v0[3]), 0.01 / span ** 2)),
+                     ParamSpec("beta0/k", "-", min(v0[4], 9.0), 0.0, BETA0_K_MAX, scale=max(v0[4], 0.01)),
+                     ParamSpec("beta1/k", "s", v0[5], 0.0, 100.0 * tau, scale=max(v0[5], 0.05 * v0[1] + 1e-3 * tau)),
+                     ParamSpec("sigma1", "1/m", v0[6], 1e-3 / span, 1e4 / span, log=True)]
+
+            def run(vals, d):
+                if hold == "zoh":
+                    return simulate_full(_row(vals, m), prob.sim_input(d), prob.dt, substeps, hold="zoh")
+                uh = prob.upsampled(d, 2 * substeps, "fft" if prob.periodic else "sinc")
+                return simulate_full(_row(vals, m), prob.sim_input(d), prob.dt, substeps, hold="smooth", uh=uh)
+
+        profile = None
+        if dyn == "full":
+            # global stage: profile over the resonance (the least determined direction for slow inputs)
+            fs = 1.0 / prob.dt
+            f_lo = 1e-3 * fs
+            f_hi = min(0.3 * fs, math.sqrt(0.5 * wmax2) / (2 * math.pi))
+            n_grid = max(3, int(math.ceil(2 * math.log2(f_hi / f_lo))) + 1) if f_hi > f_lo else 3
+            n_grid = min(n_grid, max(3, self.n_global))
+            grid = (2 * math.pi * np.geomspace(f_lo, f_hi, n_grid)) ** 2
+            profile = (0, grid)
+        vals, cost, info = self._run_optimiser(specs, lambda v: prob.residual(run(v, d0))[0], label="",
+                                               profile=profile)
+        # dead time re-checked one sample either side
+        d_best, best = d0, (vals, cost)
+        for dn in (d0 - 1, d0 + 1):
+            if 0 <= dn <= max_d:
+                for s, v in zip(specs, vals):
+                    s.value = float(v)
+                from .base import _optimise
+
+                v2, c2, _ = _optimise(specs, lambda v: prob.residual(run(v, dn))[0], seed=self.seed, n_global=0,
+                                      n_starts=1, spread=3.0, max_nfev=max(20, self.max_nfev // 4))
+                if c2 < best[1] * (1 - 1e-9):
+                    d_best, best = dn, (v2, c2)
+        vals = best[0]
+        if d_best != d0:
+            for s, v in zip(specs, vals):
+                s.value = float(v)
+            from .base import _optimise
+
+            vals, _, _ = _optimise(specs, lambda v: prob.residual(run(v, d_best))[0], seed=self.seed, n_global=0,
+                                   n_starts=1, spread=3.0, max_nfev=self.max_nfev)
+        _, offset = prob.residual(run(vals, d_best))
+        params, fixed_note = self._stage_params(vals, dyn, m, prob)
+        model = self._base_model(prob, dyn, hold=hold, substeps=substeps)
+        import dataclasses
+
+        model = dataclasses.replace(model, params=params.replace(u_min=model.u_min if model.u_min is not None else -1e9,
+                                                                 u_max=model.u_max if model.u_max is not None else 1e9),
+                                    dead_time=d_best * prob.dt, offset=offset)
+        info = {**info, "fixed": fixed_note, "fitted_parameters": dict(zip([s.name for s in specs], map(float, vals))),
+                "dead_time_search_samples": [0, max_d]}
+        return model, info
+
+    def _stage_params(self, vals, dyn, m, prob):
+        if dyn == "quasi-static":
+            G, p3, b0, s1 = vals
+            km = _NOMINAL.k / _NOMINAL.m
+            k = m * km
+            c = _NOMINAL.c / _NOMINAL.m * m
+            note = {**FIXED_HFM, "m_kg": m, "beta1": 0.0,
+                    "statement": (f"sigma0 = 1, psi1 = psi5 = 0, k_am = 20, beta2 = 0 and m = {m:g} kg fixed (issue #3); "
+                                  f"quasi-static record: k/m = {km:.6g} 1/s^2 and c/m = {c / m:.6g} 1/s are STATED "
+                                  "(nominal set), not identified, and beta1 = 0")}
+            p = StageParams(m=m, k=k, b=c, T=G * k / 20.0, k_am=20.0, psi=(0.0, p3 * k, 0.0), sigma0=1.0, sigma1=s1,
+                            beta0=b0 * k, beta1=0.0, beta2=0.0)
+            return p, note
+        km, bk, gk, p3k, b0k, b1k, s1 = vals
+        k = km * m
+        note = {**FIXED_HFM, "m_kg": m,
+                "statement": f"sigma0 = 1, psi1 = psi5 = 0, k_am = 20, beta2 = 0 and m = {m:g} kg fixed (issue #3); "
+                             "the data identify the mass-normalised invariants"}
+        p = StageParams(m=m, k=k, b=bk * k, T=gk * k / 20.0, k_am=20.0, psi=(0.0, p3k * k, 0.0), sigma0=1.0,
+                        sigma1=s1, beta0=b0k * k, beta1=b1k * k, beta2=0.0)
+        return p, note
+
+    # -- family interface --------------------------------------------------------------------------
+    @classmethod
+    def simulate_params(cls, model: IdentifiedModel, u, dt, *, x0=None, periodic=False, prob=None, d=0):
+        p: StageParams = model.params
+        if model.dynamics == "quasi-static":
+            if p.psi[2] != 0.0:
+                raise ParameterError("the quasi-static hfm simulator supports psi5 = 0 only")
+            ke = p.k + p.psi[0]
+            q = np.array([p.g_u / ke, p.psi[1] / ke, p.beta0 * p.sigma0 / ke, p.sigma1])
+            xs = None if x0 is None else (x0[0], x0[1] / p.sigma0)
+            return simulate_qs(q, np.ascontiguousarray(u, dtype=float), x0=xs)
+        substeps = model.substeps
+        w = math.sqrt((p.k + 2 * p.beta0 * p.sigma0) / p.m)
+        substeps = max(substeps, int(math.ceil(w * dt / 1.5)))
+        uh = None
+        if model.hold != "zoh" and prob is not None:
+            uh = prob.upsampled(d, 2 * substeps, "fft" if prob.periodic else "sinc")
+        return simulate_full(_stage_row(p), np.ascontiguousarray(u, dtype=float), dt, substeps, hold=model.hold,
+                             periodic=periodic, uh=uh, x0=x0)
+
+    @classmethod
+    def state_names(cls, model):
+        if model.dynamics == "quasi-static":
+            return ("x_m", "z_m")
+        return ("x_m", "v_m_per_s", "z_m")
+
+    @classmethod
+    def params_to_json(cls, model):
+        d = {k: {"value": float(v), "unit": PARAM_UNITS[k]} for k, v in model.params.to_dict().items()}
+        d["g_u"] = {"value": float(model.params.g_u), "unit": "N/V", "note": "T*k_am"}
+        d["c"] = {"value": float(model.params.c), "unit": "N*s/m", "note": "b + beta1*sigma0 + beta2"}
+        return d
+
+    @classmethod
+    def params_from_json(cls, d, proto):
+        names = set(StageParams().to_dict())
+        vals = {k: float(v["value"]) for k, v in d.items() if k in names}
+        missing = sorted(names - set(vals))
+        if missing:
+            raise ValueError(f"parameters {missing} missing")
+        return StageParams.from_dict(vals)
+
+    @classmethod
+    def invariants(cls, model):
+        p = model.params
+        if model.dynamics == "quasi-static":
+            return {"g_u/k": p.g_u / p.k, "psi3/k": p.psi[1] / p.k, "beta0*sigma0/k": p.beta0 * p.sigma0 / p.k,
+                    "sigma1": p.sigma1}
+        return p.invariants()

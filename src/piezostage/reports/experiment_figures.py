@@ -1,0 +1,243 @@
+"""Figures of the study (``piezostage reproduce``): tracking and error per experiment, control voltage
+and adaptive gain, measured vs model hysteresis loops, the transient test and the comparison bar chart.
+
+Every function writes one PNG atomically and returns its path. Colours per controller come from
+:data:`~piezostage.reports.figures.CONTROLLER_COLORS`, so a controller looks the same everywhere.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .figures import CONTROLLER_COLORS, _plt, save_figure
+
+__all__ = ["experiment_figures", "tracking_figure", "control_figure", "identification_figure",
+           "comparison_figure", "transient_figure", "LABELS"]
+
+#: legend names of the controllers
+LABELS = {"aismc": "AISMC (proposed)", "pid": "PID + FF (B1)", "smc": "SMC (B2)", "smc-pi": "SMC + inv. PI (B3)"}
+_ORDER = ("pid", "smc", "smc-pi", "aismc")  # drawing order: the proposed controller on top
+_RC = {"font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9, "legend.fontsize": 8, "xtick.labelsize": 8,
+       "ytick.labelsize": 8, "axes.spines.top": False, "axes.spines.right": False, "lines.linewidth": 1.0}
+
+
+def _style():
+    plt = _plt()
+    plt.rcParams.update(_RC)
+    return plt
+
+
+def _time_axis(duration: float):
+    """(scale, unit) for a time axis"""
+    return (1.0, "s") if duration >= 1.0 else (1e3, "ms")
+
+
+def _ordered(names):
+    return [c for c in _ORDER if c in names] + [c for c in names if c not in _ORDER]
+
+
+def _legend_order(ax):
+    h, lab = ax.get_legend_handles_labels()
+    order = {v: i for i, v in enumerate([LABELS[c] for c in ("aismc", "pid", "smc", "smc-pi")] + ["reference"])}
+    pairs = sorted(zip(h, lab), key=lambda p: order.get(p[1], 99))
+    return [p[0] for p in pairs], [p[1] for p in pairs]
+
+
+def tracking_figure(exp, runs: dict, path) -> Path:
+    """reference and displacement (top) and tracking error e = x - x_d over the evaluation window
+    (bottom) of every controller; one column per axis"""
+    plt = _style()
+    axes_names = exp.axes
+    ncol = len(axes_names)
+    fig, axs = plt.subplots(2, ncol, figsize=(6.8 if ncol == 1 else 4.2 * ncol, 5.8), squeeze=False,
+                            gridspec_kw={"height_ratios": [1.0, 1.2]})
+    scale, unit = _time_axis(exp.duration)
+    for col, a in enumerate(axes_names):
+        top, bot = axs[0, col], axs[1, col]
+        first = next(iter(runs.values()))
+        j = first.axis_index(a)
+        t = first.t
+        top.plot(t * scale, first.r[:, j] * 1e6, color=CONTROLLER_COLORS["reference"], lw=1.6, ls="--",
+                 label="reference", zorder=5)
+        w = t >= exp.t_window - 1e-12
+        for name in _ordered(list(runs)):
+            res = runs[name]
+            jj = res.axis_index(a)
+            col_ = CONTROLLER_COLORS.get(name, None)
+            top.plot(res.t * scale, res.x[:, jj] * 1e6, color=col_, lw=0.9, label=LABELS.get(name, name),
+                     zorder=6 if name == "aismc" else 3)
+            e = (res.x[w, jj] - res.r[w, jj]) * 1e9
+            bot.plot(res.t[w] * scale, e, color=col_, lw=0.8, label=LABELS.get(name, name),
+                     zorder=6 if name == "aismc" else 3)
+        top.axvspan(exp.t_window * scale, exp.duration * scale, color="#f2f2f2", zorder=0, label=None)
+        top.set_ylabel("displacement x [µm]")
+        top.set_xlabel(f"time [{unit}]")
+        bot.set_xlabel(f"time [{unit}]")
+        bot.set_ylabel("tracking error x − x_d [nm]")
+        bot.axhline(0.0, color="k", lw=0.5)
+        if ncol > 1:
+            top.set_title(f"axis {a}", loc="right")
+        for ax in (top, bot):
+            ax.grid(True, alpha=0.3)
+    h, lab = _legend_order(axs[0, 0])
+    _top_legend(fig, h, lab, f"{exp.name}: tracking (shaded: evaluation window) and error over the window")
+    return save_figure(fig, path)
+
+
+def _top_legend(fig, handles, labels, title: str) -> None:
+    """title and one legend row above all panels"""
+    fig.suptitle(title, y=0.995)
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.955), ncol=len(labels), frameon=False,
+               handlelength=1.6, columnspacing=1.2)
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.9))
+
+
+def control_figure(exp, runs: dict, path) -> Path:
+    """control voltage u of every controller (top) and the AISMC adaptive gain K_hat (bottom)"""
+    plt = _style()
+    has_gain = any("K_hat" in r.monitors for r in runs.values())
+    a = exp.axes[0]
+    fig, axs = plt.subplots(2 if has_gain else 1, 1, figsize=(6.4, 5.4 if has_gain else 3.4), squeeze=False)
+    scale, unit = _time_axis(exp.duration)
+    ax = axs[0, 0]
+    for name in _ordered(list(runs)):
+        res = runs[name]
+        j = res.axis_index(a)
+        ax.plot(res.t * scale, res.u[:, j], color=CONTROLLER_COLORS.get(name), lw=0.8, label=LABELS.get(name, name),
+                zorder=6 if name == "aismc" else 3)
+    ax.set_xlabel(f"time [{unit}]")
+    ax.set_ylabel("DAC voltage u [V]")
+    ax.grid(True, alpha=0.3)
+    h, lab = _legend_order(ax)
+    if has_gain:
+        ax = axs[1, 0]
+        for name in _ordered(list(runs)):
+            res = runs[name]
+            if "K_hat" not in res.monitors:
+                continue
+            for a2 in exp.axes:
+                j = res.axis_index(a2)
+                ax.plot(res.t * scale, res.monitors["K_hat"][:, j], color=CONTROLLER_COLORS.get(name),
+                        lw=1.0, ls="-" if a2 == a else ":",
+                        label=f"{LABELS.get(name, name)}, axis {a2}" if len(exp.axes) > 1 else LABELS.get(name, name))
+        ax.set_xlabel(f"time [{unit}]")
+        ax.set_ylabel("adaptive gain K̂ [m/s²]")
+        ax.grid(True, alpha=0.3)
+        if len(exp.axes) > 1:
+            ax.legend(loc="best", frameon=False)
+    _top_legend(fig, h, lab, f"{exp.name}: control voltage (axis {a}; piezo voltage = 20 u)"
+                + (" and AISMC adaptive gain" if has_gain else ""))
+    return save_figure(fig, path)
+
+
+def experiment_figures(exp, runs: dict, out: Path) -> list:
+    """the figures of one experiment: tracking-NAME.png and control-NAME.png"""
+    out = Path(out)
+    return [tracking_figure(exp, runs, out / f"tracking-{exp.name}.png"),
+            control_figure(exp, runs, out / f"control-{exp.name}.png")]
+
+
+def identification_figure(t, u, y, y_model, path, *, title: str = "") -> Path:
+    """the paper's Figs. 2-3: measured vs model hysteresis loop (left), displacement over time
+    (top right) and the model error (bottom right)"""
+    plt = _style()
+    t, u, y, ym = (np.asarray(v, dtype=float) for v in (t, u, y, y_model))
+    fig = plt.figure(figsize=(10.0, 4.4))
+    gs = fig.add_gridspec(2, 2, width_ratios=[1.0, 1.15], height_ratios=[1.4, 1.0])
+    ax1 = fig.add_subplot(gs[:, 0])
+    ax2 = fig.add_subplot(gs[0, 1])
+    ax3 = fig.add_subplot(gs[1, 1], sharex=ax2)
+    ax1.plot(u, y * 1e6, color=CONTROLLER_COLORS["measured"], lw=1.6, alpha=0.7, label="measured y")
+    ax1.plot(u, ym * 1e6, color=CONTROLLER_COLORS["model"], lw=0.9, ls="--", label="identified model (free run)")
+    ax1.set_xlabel("DAC voltage u [V]  (piezo voltage = 20 u)")
+    ax1.set_ylabel("displacement [µm]")
+    ax1.set_title("hysteresis loop")
+    ax1.grid(True, alpha=0.3)
+    ax1.legend(loc="upper left", frameon=False)
+    scale, unit = _time_axis(t[-1] if t.size else 0.0)
+    ax2.plot(t * scale, y * 1e6, color=CONTROLLER_COLORS["measured"], lw=1.6, alpha=0.7, label="measured y")
+    ax2.plot(t * scale, ym * 1e6, color=CONTROLLER_COLORS["model"], lw=0.9, ls="--", label="identified model")
+    ax2.set_ylabel("displacement [µm]")
+    ax2.set_title("time series")
+    ax2.grid(True, alpha=0.3)
+    ax2.tick_params(labelbottom=False)
+    err = (ym - y) * 1e9
+    ax3.plot(t * scale, err, color="#ff7f0e", lw=0.4, alpha=0.8)
+    rms = float(np.sqrt(np.mean(err**2))) if err.size else 0.0
+    ax3.set_ylabel("model − measured [nm]")
+    ax3.set_xlabel(f"time [{unit}]")
+    ax3.grid(True, alpha=0.3)
+    ax3.text(0.99, 0.95, f"RMS {rms:.3g} nm (sensor noise included)", transform=ax3.transAxes, ha="right", va="top",
+             fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def comparison_figure(records: list, path, *, metrics=("e_rms_permille", "e_max_permille")) -> Path:
+    """grouped bar chart (log scale) of RMS and maximum error per experiment/axis and controller"""
+    plt = _style()
+    groups, ctrls = [], []
+    for r in records:
+        g = (r["experiment"], r["axis"])
+        if g not in groups:
+            groups.append(g)
+        if r["controller"] not in ctrls:
+            ctrls.append(r["controller"])
+    ctrls = [c for c in ("aismc", "pid", "smc", "smc-pi") if c in ctrls] + [c for c in ctrls if c not in LABELS]
+    multi_axis = len({g[1] for g in groups}) > 1
+    labels = [f"{e}\n({a})" if multi_axis else e for e, a in groups]
+    val = {(r["experiment"], r["axis"], r["controller"], m): r.get(m) for r in records for m in metrics}
+    fig, axs = plt.subplots(len(metrics), 1, figsize=(max(7.0, 0.85 * len(groups) + 2), 3.0 * len(metrics)),
+                            squeeze=False)
+    width = 0.8 / max(1, len(ctrls))
+    x = np.arange(len(groups))
+    names = {"e_rms_permille": "RMS error [‰ of range]", "e_max_permille": "max. error [‰ of range]"}
+    for i, m in enumerate(metrics):
+        ax = axs[i, 0]
+        for k, c in enumerate(ctrls):
+            v = np.array([val.get((e, a, c, m)) if val.get((e, a, c, m)) is not None else np.nan for e, a in groups],
+                         dtype=float)
+            ax.bar(x + (k - (len(ctrls) - 1) / 2) * width, np.where(np.isfinite(v), v, 0.0), width,
+                   color=CONTROLLER_COLORS.get(c), label=LABELS.get(c, c))
+        ax.set_yscale("log")
+        ax.set_ylabel(names.get(m, m))
+        ax.set_xticks(x)
+        ax.set_xticklabels(labels, rotation=0 if len(groups) < 8 else 30, ha="center" if len(groups) < 8 else "right")
+        ax.grid(True, axis="y", which="both", alpha=0.3)
+        if i == 0:
+            ax.legend(loc="upper left", ncol=len(ctrls), frameon=False, bbox_to_anchor=(0.0, 1.18))
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def transient_figure(traces: dict, path, *, band_nm: float = 100.0, T_f: float | None = 2e-3) -> Path:
+    """|e| over the first milliseconds of the transient test (log scale): AISMC in both nominal
+    modes, the baselines of the first transient experiment for comparison"""
+    plt = _style()
+    fig, ax = plt.subplots(figsize=(8.4, 4.0))
+    styles = ["-", "--", "-.", ":"]
+    for i, (exp_name, runs) in enumerate(traces.items()):
+        for name in _ordered(list(runs)):
+            if name != "aismc" and i > 0:
+                continue  # the baselines do not depend on the AISMC mode
+            tr = runs[name]
+            e = np.maximum(np.abs(tr["e"]) * 1e9, 1e-1)
+            lab = f"AISMC, {exp_name}" if name == "aismc" else LABELS.get(name, name)
+            ax.plot(tr["t"] * 1e3, e, color=CONTROLLER_COLORS.get(name), lw=1.2 if name == "aismc" else 0.8,
+                    ls=styles[i % len(styles)] if name == "aismc" else "-", alpha=1.0 if name == "aismc" else 0.6,
+                    label=lab, zorder=6 if name == "aismc" else 3)
+    ax.axhline(band_nm, color="k", lw=0.6, ls=":", label=f"settling band {band_nm:g} nm")
+    if T_f:
+        ax.axvline(T_f * 1e3, color="#555555", lw=0.6, ls="--", label=f"T_f = {T_f * 1e3:g} ms")
+    ax.set_yscale("log")
+    ax.set_xlabel("time [ms]")
+    ax.set_ylabel("|x − x_d| [nm]")
+    ax.set_title("finite-time transient test: stage at rest at 0, x_d(0) = 20 µm")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    fig.tight_layout()
+    return save_figure(fig, path)

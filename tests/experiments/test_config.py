@@ -1,0 +1,171 @@
+"""The experiment suite as data: the shipped suite.toml, validation messages, the reachable band."""
+
+import copy
+import math
+import tomllib
+
+import pytest
+
+from piezostage.errors import ConfigError
+from piezostage.experiments.config import (CONTROLLERS, check_reachable, default_config_path, derived_seed,
+                                           load_config, parse_config, reachable_band)
+from piezostage.models import StageParams
+
+
+@pytest.fixture(scope="module")
+def raw():
+    return tomllib.loads(default_config_path().read_text(encoding="utf-8"))
+
+
+def _parse(raw, mutate):
+    d = copy.deepcopy(raw)
+    mutate(d)
+    return parse_config(d)
+
+
+def test_shipped_suite_is_the_papers_study():
+    c = load_config()
+    names = [e.name for e in c.experiments]
+    assert names == ["sine-1hz", "sine-5hz", "sine-10hz", "sine-20hz", "sine-50hz", "multi", "transient-lqr",
+                     "transient-fixed-time", "coupling-xyz"]
+    freqs = [e.reference.frequency for e in c.experiments if e.reference.kind == "sine" and e.axes == ("x",)]
+    assert freqs == [1.0, 5.0, 10.0, 20.0, 50.0]
+    # METHOD §6.1 durations and windows
+    assert [(e.duration, e.window) for e in c.experiments[:6]] == [(1.5, 1.0), (0.5, 0.2), (0.3, 0.1), (0.2, 0.1),
+                                                                    (0.2, 0.1), (0.75, 0.5)]
+    assert [n for n in names if n.startswith("multi")] == ["multi"]
+    assert c.controllers == CONTROLLERS
+    assert c.design_model == "identified" and c.plant.model == "twin" and c.plant.preset == "full"
+    assert c.identification.excitations == ("seed-sine", "seed-multi")
+    modes = {e.name: e.aismc.mode for e in c.experiments}
+    assert modes["transient-lqr"] == "lqr" and modes["transient-fixed-time"] == "fixed_time"
+    cp = c.experiment("coupling-xyz")
+    assert cp.axes == ("x", "y", "z") and cp.phase == {"y": pytest.approx(math.pi / 2)}
+    assert c.stage().realism.mismatch is not None and c.stage().realism.noise_rms == 2e-9
+    check_reachable(c)
+
+
+def test_quick_keeps_multi_and_shortens_the_rest():
+    c = load_config()
+    q = c.for_quick()
+    assert q.quick and not c.quick
+    assert q.experiment("multi") == c.experiment("multi")
+    m = q.experiment("multi")
+    assert (m.axes, m.duration, m.window) == (("x",), 0.75, 0.5)
+    sines = [e for e in q.experiments if e.reference.kind == "sine" and e.axes == ("x",)]
+    assert 1 <= len(sines) < 5
+    for e in q.experiments:
+        if e.name != "multi":
+            full = c.experiment(e.name)
+            assert e.duration <= full.duration and e.window <= full.window
+            assert (e.duration, e.window) != (full.duration, full.window)
+    assert {"transient-lqr", "transient-fixed-time", "coupling-xyz"} <= {e.name for e in q.experiments}
+    # the identification (hence the design model) is the full study's, so multi gives the same numbers
+    assert q.identification == c.identification
+    assert q.for_quick() is q
+
+
+def test_quick_identification_override(raw):
+    raw = copy.deepcopy(raw)
+    raw["quick"]["identification_duration_s"] = 0.5
+    q = parse_config(raw).for_quick()
+    assert q.identification.duration == 0.5
+
+
+def test_seeds_are_derived_stably():
+    c = load_config()
+    seeds = [e.seed for e in c.experiments]
+    assert len(set(seeds)) == len(seeds)
+    assert c.experiment("multi").seed == derived_seed(0, "multi") == load_config().experiment("multi").seed
+    assert derived_seed(1, "multi") != derived_seed(0, "multi")
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda d: d.__setitem__("colour", 1), r"unknown key 'colour' in the config file \(top level\); allowed keys: study, "),
+    (lambda d: d["study"].__setitem__("fs", 1e4), r"unknown key 'fs' in \[study\]; allowed keys: name, fs_hz"),
+    (lambda d: d["experiment"][0].__setitem__("durations_s", 1.0),
+     r"unknown key 'durations_s' in experiment 'sine-1hz'; allowed keys: name, reference, duration_s"),
+    (lambda d: d["experiment"][0]["reference"].__setitem__("freq", 1.0),
+     r"unknown key 'freq' in experiment 'sine-1hz'.reference; allowed keys: kind, frequency_hz, span_um, bias_um"),
+    (lambda d: d["plant"]["realism"].__setitem__("noise", 1e-9), r"unknown key 'noise' in \[plant.realism\]; allowed keys: noise_rms"),
+    (lambda d: d["study"].__setitem__("controllers", ["aismc", "lqg"]),
+     r"unknown controller 'lqg' in study.controllers; known controllers: aismc, pid, smc, smc-pi"),
+    (lambda d: d["experiment"][5].__setitem__("controllers", ["pid", "h-infinity"]),
+     r"unknown controller 'h-infinity' in experiment 'multi'.controllers"),
+    (lambda d: d["experiment"][1].__setitem__("duration_s", -1.0), r"experiment 'sine-5hz'.duration_s must be > 0, got -1"),
+    (lambda d: d["experiment"][1].__setitem__("window_s", 0.8), r"window_s \(0.8 s\) must not exceed duration_s \(0.5 s\)"),
+    (lambda d: d["experiment"][1].__setitem__("duration_s", "long"), r"duration_s must be a number, got 'long' \(str\)"),
+    (lambda d: d["experiment"][2]["reference"].__setitem__("kind", "square"), r"reference.kind must be one of 'sine', 'multi', 'transient'"),
+    (lambda d: d["experiment"][8].__setitem__("phase_deg", {"q": 90}), r"unknown key 'q' in experiment 'coupling-xyz'.phase_deg"),
+    (lambda d: d["experiment"][0].__setitem__("phase_deg", {"y": 90}), r"axis 'y', which the experiment does not drive"),
+    (lambda d: d["experiment"][0].__setitem__("axes", ["x", "w"]), r"unknown axis 'w'"),
+    (lambda d: d["experiment"][1].__setitem__("name", "sine-1hz"), r"experiment name 'sine-1hz' is used twice"),
+    (lambda d: d["quick"].__setitem__("experiments", ["multi", "sine-2hz"]), r"quick.experiments names 'sine-2hz'"),
+    (lambda d: d["experiment"][6]["aismc"].__setitem__("mode", "h2"), r"aismc.mode must be one of 'lqr', 'fixed_time'"),
+    (lambda d: d["study"].__setitem__("fs_hz", 500.0), r"study.fs_hz must be >= 1000, got 500"),
+    (lambda d: d["plant"].__setitem__("preset", "realistic"), r"plant.preset must be one of 'full', 'ideal'"),
+    (lambda d: d["plant"].__setitem__("model", "no/such/MODEL.json"), r"model file 'no/such/MODEL.json' does not exist"),
+    (lambda d: d.__delitem__("experiment"), r"missing the required key 'experiment'"),
+])
+def test_bad_configs_name_the_key(raw, mutate, match):
+    with pytest.raises(ConfigError, match=match):
+        _parse(raw, mutate)
+
+
+def test_realism_switches(raw):
+    def ideal_plus_noise(d):
+        d["plant"]["preset"] = "ideal"
+        d["plant"]["realism"] = {"noise_rms": 1e-9, "mismatch": True}
+
+    c = _parse(raw, ideal_plus_noise)
+    r = c.stage().realism
+    assert r.noise_rms == 1e-9 and r.mismatch is not None and r.amp_bandwidth == 0.0
+    c = _parse(raw, lambda d: d["plant"]["realism"].update({"mismatch": False, "delay_samples": 2}))
+    assert c.stage().realism.mismatch is None and c.stage().realism.delay_samples == 2
+    c = _parse(raw, lambda d: d["plant"]["realism"].update({"mismatch": {"k": -0.1}}))
+    assert c.stage().true_params("x").k == pytest.approx(5.5e6 * 0.9)
+    with pytest.raises(ConfigError, match=r"unknown key 'kk' in \[plant.realism\].mismatch"):
+        _parse(raw, lambda d: d["plant"]["realism"].update({"mismatch": {"kk": -0.1}}))
+    c = _parse(raw, lambda d: d["experiment"][0].update({"realism": {"noise_rms": 0.0}}))
+    assert c.stage(c.experiments[0].realism).realism.noise_rms == 0.0
+
+
+def test_reachable_band_of_the_nominal_model():
+    p = StageParams()
+    lo, hi = reachable_band(p)
+    # P4: k x + Psi(x) = beta0 sigma0 / sigma1 = 40 N at u = 0 -> about beta0/(sigma1 k) = 7.27 um
+    assert lo == pytest.approx(p.beta0 * p.z_sat / p.k, rel=0.01)
+    assert p.k * lo + float(p.Psi(lo)) == pytest.approx(p.beta0 * p.z_sat, rel=1e-9)
+    # ascending branch at u_max: k x + Psi(x) = g_u u_max - 40 N (METHOD §1.5: full-range cycle tops at 81.8 um)
+    assert p.k * hi + float(p.Psi(hi)) == pytest.approx(p.g_u * p.u_max - p.beta0 * p.z_sat, rel=1e-9)
+    assert 78e-6 < hi < 84e-6
+    assert reachable_band(p.replace(beta0=0.0)) == (0.0, pytest.approx(hi, rel=0.1))
+
+
+def test_references_outside_the_band_are_refused(raw):
+    low = _parse(raw, lambda d: d["experiment"][2]["reference"].update({"bias_um": 2.0}))
+    with pytest.raises(ConfigError, match=r"experiment 'sine-10hz': the reference on axis x spans 2.00 to 22.00 um, "
+                                          r"outside the stage's reachable band 7.27 to 8\d.\d\d um"):
+        check_reachable(low)
+    high = _parse(raw, lambda d: d["experiment"][5]["reference"].update({"amplitude_um": 13.0}))
+    with pytest.raises(ConfigError, match=r"experiment 'multi'.*P4"):
+        check_reachable(high)
+
+
+def test_file_errors(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[study\nname = 1\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(bad)
+    with pytest.raises(ConfigError, match="is a folder"):
+        load_config(tmp_path)
+
+
+def test_round_trip_to_dict(raw):
+    c = load_config()
+    d = c.to_dict()
+    assert d["experiments"][5]["reference"] == {"kind": "multi", "amplitude_um": 5.0, "bias_um": 10.0}
+    assert d["experiments"][7]["aismc"] == {"mode": "fixed_time", "T_f_s": 0.002, "tau_min_s": 0.0005,
+                                            "fixed_time_bandwidth_hz": 150.0}
