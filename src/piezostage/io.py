@@ -15,9 +15,20 @@ from .errors import DataError
 __all__ = ["atomic_write_bytes", "atomic_write_text", "write_json", "write_csv", "write_npz", "ensure_dir"]
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()
+
+
 def ensure_dir(path) -> Path:
     """create directory ``path`` (and parents) if needed and check that it is writable"""
     p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise DataError(f"output path {str(p)!r} exists and is not a folder")
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -40,6 +51,7 @@ def atomic_write_bytes(path, data: bytes) -> Path:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+            os.fchmod(fh.fileno(), _FILE_MODE)  # mkstemp creates 0600; results are ordinary files
         # rename is atomic: readers see the old file or the complete new one, never a partial one,
         # also when the writer is interrupted (no fsync: durability against power loss is the
         # file system's, and an fsync per file would dominate short CLI runs)
