@@ -74,6 +74,13 @@ def test_rule_design_follows_method_3_8(rule_gains):
     assert g.mu >= 3 * sig_s * g.a / g.rho
     assert (g.K0, g.K_max, g.gamma, g.rho) == pytest.approx((50.0, 2000.0, 2e5, 0.5), rel=1e-2)
     assert g.z_bound == pytest.approx(1.5 * NOMINAL.z_sat)
+    # lag compensation over 70 % of the loop lag; transient layer = loop lag + HGO velocity lag
+    assert g.lag_compensation == pytest.approx(0.7 * lag)
+    assert g.layer_lag == pytest.approx(lag + 2 / g.p_o)
+    # 0 switches both off (METHOD Eq. (7) and §3.5 as written), the AISMCGains defaults
+    g0 = design_aismc(NOMINAL, fs=FS, auto=False, lag_compensation=0.0, layer_lag=0.0)
+    assert (g0.lag_compensation, g0.layer_lag) == (0.0, 0.0) == (AISMCGains(model=NOMINAL).lag_compensation,
+                                                               AISMCGains(model=NOMINAL).layer_lag)
 
 
 # ---- conformance kit -----------------------------------------------------------------------------
@@ -130,6 +137,55 @@ def test_non_finite_measurement_holds_the_output(rule_gains):
     s0 = c.state
     assert c.step(math.inf, 1.2e-5) == u[-1]
     assert np.array_equal(c.state, s0)
+
+
+def test_lag_compensation_evaluates_the_cancellation_at_the_predicted_state(rule_gains):
+    """with unsaturated outputs the controller state does not depend on u, so two controllers fed the
+    same samples differ exactly by the predicted stiffness and hysteresis terms of Eq. (7)"""
+    tp = 1e-4
+    plain = AISMC(rule_gains.replace(lag_compensation=0.0, layer_lag=0.0))
+    pred = AISMC(rule_gains.replace(lag_compensation=tp, layer_lag=0.0))
+    t = np.arange(200) / FS
+    y = 20e-6 + 5e-6 * np.sin(2 * math.pi * 50 * t)
+    r = 20e-6 + 5e-6 * np.sin(2 * math.pi * 50 * (t - 1e-4))
+    m = rule_gains.model
+
+    def psi(x):
+        return m.psi[0] * x + m.psi[1] * x**3 + m.psi[2] * x**5
+
+    for k in range(t.size):
+        u0 = plain.step(y[k], r[k])
+        u1 = pred.step(y[k], r[k])
+        st = plain.state
+        assert np.array_equal(st[:5], pred.state[:5])  # observers, integral: identical
+        v, z0 = plain.monitor("v_hat"), plain.monitor("z0_hat")
+        yp = y[k] + tp * v
+        dz = tp * (m.sigma0 * v - m.sigma1 * abs(v) * z0)
+        expected = (m.k * (yp - y[k]) + psi(yp) - psi(y[k]) + m.beta0 * dz) / m.g_u
+        assert 0.0 < u0 < m.u_max and 0.0 < u1 < m.u_max
+        assert u1 - u0 == pytest.approx(expected, rel=1e-9, abs=1e-12)
+
+
+def test_transient_layer_keeps_the_robust_part_linear_at_the_start(rule_gains):
+    """from rest with a 20 um error the lag of the nominal acceleration drives s far outside the
+    METHOD layer K_hat/a; the transient layer raises the saturation level to K_hat + a tau_v |v0|"""
+    ref = ps.transient_reference()
+    runs = {}
+    for tv in (0.0, rule_gains.layer_lag):
+        g = rule_gains.replace(layer_lag=tv)
+        res = ps.simulate(TWIN, controller=AISMC(g), reference=ref, duration=0.01, fs=FS)
+        runs[tv] = res
+        s, K, v0, v1 = (res.monitors[k][:, 0] for k in ("s", "K_hat", "v0", "v1"))
+        level = np.minimum(K + g.a * tv * np.abs(v0), g.K_max)
+        assert np.all(np.abs(v1) <= level * (1 + 1e-12))
+        inside = np.abs(s) * g.a < level
+        assert v1[inside] == pytest.approx(-g.a * s[inside], rel=1e-9)
+    def saturated_samples(tv):
+        K, v0, s = (runs[tv].monitors[k][:, 0] for k in ("K_hat", "v0", "s"))
+        return int(np.sum(np.abs(s) * rule_gains.a > K + rule_gains.a * tv * np.abs(v0)))
+
+    assert saturated_samples(0.0) >= 20  # METHOD layer: the robust part saturates for 1.6 ms (32 samples)
+    assert saturated_samples(rule_gains.layer_lag) <= 2  # transient layer: linear but for 1 sample
 
 
 # ---- analytic error estimate (E1)/(E2) ---------------------------------------------------------
@@ -210,26 +266,43 @@ def test_acceptance_on_the_twin(auto_gains, capsys):
     assert out["sin50"][0] <= 8.0
 
 
+def _transient(gains, stage, duration=0.04):
+    res = ps.simulate(stage, controller=AISMC(gains), reference=ps.transient_reference(), duration=duration, fs=gains.fs)
+    e = np.abs(res.x[:, 0] - res.r[:, 0])
+    bad = np.flatnonzero(e >= 100e-9)
+    return res, e, (bad[-1] + 1) / gains.fs
+
+
 @pytest.mark.parametrize("mode", ["lqr", "fixed_time"])
 def test_finite_time_transient(auto_gains, mode, capsys):
-    """METHOD §6.1: stage at rest at 0, x_d = 20 um + 10 um sin(2 pi 10 t); |e| at 1, 2, 3, 5 ms"""
-    g = auto_gains.replace(mode=mode)
-    res = ps.simulate(TWIN, controller=AISMC(g), reference=ps.transient_reference(), duration=0.04, fs=FS)
-    e = np.abs(res.x[:, 0] - res.r[:, 0])
+    """METHOD §6.1: stage at rest at 0, x_d = 20 um + 10 um sin(2 pi 10 t); |e| at 1, 2, 3, 5 ms and the
+    settling time to 100 nm, on the full twin (T_f = 2 ms, tau_min = 0.5 ms in the fixed-time mode).
+
+    Thresholds: settling <= 6 ms in both modes (measured 4.45 / 4.35 ms; the prototype of METHOD
+    §6.6 settled in 4.6 ms), no ringing left after 10 ms. The design before the fix (Eq. (7) and
+    §3.5 as written, auto-design f_n = 328 Hz) settled in 14.2 / 13.8 ms, ringing in a lightly
+    damped pair near 250 Hz from the lagged stiffness cancellation; the gains used here without the
+    two lag terms do not settle within 40 ms (their bandwidth needs the lag compensation)."""
+    g = auto_gains.replace(mode=mode, T_f=2e-3, tau_min=5e-4)
+    res, e, settle = _transient(g, TWIN)
     at = {ms: e[int(round(ms * 1e-3 * FS))] for ms in (1, 2, 3, 5)}
-    bad = np.flatnonzero(e >= 100e-9)
-    settle = (bad[-1] + 1) / FS
-    ideal = ps.simulate(TWIN.ideal(), controller=AISMC(g), reference=ps.transient_reference(), duration=0.04, fs=FS)
-    ei = np.abs(ideal.x[:, 0] - ideal.r[:, 0])
-    bad_i = np.flatnonzero(ei >= 100e-9)
+    # the ideal plant (no I/O chain), with the design for it: the finite-time property is visible
+    gi = design_aismc(TWIN.ideal(), fs=FS).replace(mode=mode, T_f=2e-3, tau_min=5e-4)
+    _, ei, settle_i = _transient(gi, TWIN.ideal())
+    _, _, settle_old = _transient(g.replace(lag_compensation=0.0, layer_lag=0.0), TWIN)
     with capsys.disabled():
         print(f"\ntransient {mode}: |e| at 1/2/3/5 ms = " + "/".join(f"{v * 1e9:.0f}" for v in at.values())
-              + f" nm, settling to 100 nm {settle * 1e3:.2f} ms (ideal plant: |e(2 ms)| = {ei[40] * 1e9:.0f} nm, "
-              f"settling {(bad_i[-1] + 1) / FS * 1e3:.2f} ms), max u {res.u.max():.2f} V")
+              + f" nm, settling to 100 nm {settle * 1e3:.2f} ms (without lag compensation and transient layer "
+              f"{settle_old * 1e3:.2f} ms; ideal plant: |e(2 ms)| = {ei[40] * 1e9:.0f} nm, settling {settle_i * 1e3:.2f} ms), "
+              f"max u {res.u.max():.2f} V, effort sum|du| {np.abs(np.diff(res.u[:, 0])).sum():.2f} V")
     assert e[0] == pytest.approx(20e-6, rel=0.01)
-    assert at[5] < 0.15 * e[0]
-    assert settle < 0.03
+    assert settle <= 6e-3
+    assert at[5] < 100e-9
+    assert e[int(0.01 * FS):].max() < 40e-9
+    assert settle_old > 10e-3  # the cause: the same design without the two lag terms rings
     assert np.all(res.monitors["saturated"] == 0)
+    assert res.monitors["K_hat"][:, 0].max() < 0.1 * g.K_max
     if mode == "fixed_time":
         # the terminal constraint: at T_f the ideal-plant error is a small fraction of the start
-        assert ei[int(round(g.T_f * FS))] < 0.02 * ei[0]
+        assert ei[int(round(g.T_f * FS))] < 0.01 * ei[0]
+        assert settle_i <= g.T_f + 0.5e-3

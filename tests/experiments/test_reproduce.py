@@ -191,7 +191,7 @@ def test_unwritable_output_folder_exits_2(tmp_path):
     rc, err, seconds = _cli("--quick", "--out", str(blocker / "results"))
     assert rc == 2 and "cannot create output folder" in err and "Traceback" not in err
     rc, err, _ = _cli("--quick", "--out", str(blocker))
-    assert rc == 2 and "cannot create output folder" in err and "a-file" in err
+    assert rc == 2 and "exists and is not a folder" in err and "a-file" in err
     assert seconds < 10
 
 

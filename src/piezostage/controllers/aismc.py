@@ -3,10 +3,13 @@ hysteresis compensation (AISMC) -- the paper's controller, METHOD §2-§4.
 
 Control law (Eq. (7)), with e1 = y - x_d, e2 = x2_hat - x_d' (e = x - x_d)::
 
-    u = [ m (x_d'' + v0 + v1) + c x2_hat + k y + Psi(y) + beta0 z0_hat - beta1 sigma1 |x2_hat| z1_hat ] / g_u
+    u = [ m (x_d'' + v0 + v1) + c x2_hat + k y_p + Psi(y_p) + beta0 z0_p - beta1 sigma1 |x2_hat| z1_hat ] / g_u
+    y_p = y + tau_p x2_hat,  z0_p = z0_hat + tau_p (sigma0 x2_hat - sigma1 |x2_hat| z0_hat)
+          (lag compensation: the cancellation at the state when the voltage acts; tau_p = 0 is Eq. (7))
     v0 = -K_n(t) [e1, e2]                      (LQR, or the fixed-time terminal-constrained LQ table)
     s  = e2 - e2(0) - I,  I_k = I_{k-1} + T_s [v0_{k-1} + (g_u/m)(u^sat_{k-1} - u_{k-1})]   (causal, s(0) = 0)
-    v1 = -K_hat sat(s / phi),  phi = K_hat / a
+    v1 = -K_b sat(s / phi_b),  K_b = min(K_hat + a tau_v |v0|, K_max),  phi_b = K_b / a
+          (linear gain a inside the layer; tau_v = 0 gives METHOD §3.5, K_b = K_hat, phi_b = K_hat / a)
     K_hat: Plestan law dK/dt = gamma |s| sign(|s| - rho phi) (default) or Huang law gamma |s| with
            dead zone |s| <= rho phi and sigma-modification -gamma_sigma (K_hat - K_sigma);
            projected onto [mu, K_max] and frozen while the output is saturated.
@@ -17,6 +20,8 @@ Per-sample algorithm (METHOD §4, in this order) in the compiled kernel :func:`a
 optional Taylor preview), 4 errors (store e2(0) at k = 0), 5 ISM integral and s, 6 dual observer
 (semi-implicit Euler + projection), 7 adaptation (unless saturated at the previous sample),
 8 nominal control, 9 robust part, 10 Eq. (7), 11 saturation, flag and stored values, 12 output.
+The adaptation threshold stays rho K_hat / a (the transient layer K_b only widens the linear range
+of v1 while the nominal control is large, e.g. after the start from rest with eps(0) != 0).
 
 Safe action: a non-finite measurement (or reference) returns the last output voltage (``u_safe``
 before the first valid sample) and leaves the whole state untouched, including the sample
@@ -146,13 +151,14 @@ def aismc_step(p, s, y, r, r_dot, r_ddot):
         k1 = p[_K1]
         k2 = p[_K2]
     v0 = -(k1 * e1 + k2 * e2)
-    # 9. robust part: linear gain a inside the layer; the saturation level K_hat is raised by the
-    #    lag-induced part a tau_v |v0| of s (transient layer), at most to K_max
+    # 9. robust part: linear gain a inside the layer; the saturation level K_hat is raised by
+    #    a tau_v |v0|, the part of a s that the lag tau_v of the nominal acceleration causes
+    #    (transient layer), at most to K_max
     Kb = K
     if p[_TAUV] > 0.0:
         Kb = K + a * p[_TAUV] * abs(v0)
         if Kb > p[_KMAX]:
-            Kb = p[_KMAX] if p[_KMAX] > K else K
+            Kb = max(K, p[_KMAX])
     q = sv * a / Kb
     if p[_SW] == 0.0:
         sw = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
@@ -285,11 +291,12 @@ class AISMCGains:
     lag_compensation: float = 0.0
     """prediction horizon tau_p [s] of the model cancellation: the stiffness and hysteresis terms of
     Eq. (7) use y + tau_p x2_hat and z0_hat + tau_p dz0/dt, the state when the voltage acts
-    (design: a fraction of the I/O lag; 0 = Eq. (7) as written)"""
+    (design_aismc: 0.7 of the loop lag; 0 = Eq. (7) as written)"""
     layer_lag: float = 0.0
     """lag tau_v [s] from the nominal acceleration to the measured velocity: the robust part saturates
     at K_hat + a tau_v |v0| (capped at K_max), so that the part of s caused by that lag during a
-    transient stays inside the boundary layer (0 = METHOD §3.5 as written)"""
+    transient stays inside the boundary layer (design_aismc: loop lag + 2/p_o; 0 = METHOD §3.5 as
+    written)"""
     u_safe: float | None = None
     """output before the first valid measurement [V] (None: model.u_min)"""
 

@@ -14,7 +14,35 @@ choice of the bandwidth.
   the model's sensor noise and ADC step), K0 = max(50, mu), K_max = 2000 m/s^2 scaled with the
   input authority (u_max - u_min) g_u / m, gamma = a / (25 ms);
 * fixed-time mode: T_f = 2 ms, tau_min = max(0.5 ms, 10 T_s) (k2(tau_min) T_s <= 0.4), Q from a
-  150 Hz design.
+  150 Hz design;
+* lag compensation tau_p = 0.7 tau_loop: the stiffness and hysteresis terms of Eq. (7) are evaluated
+  at the state predicted over 70 % of the loop lag (see below); transient layer tau_v = tau_loop +
+  2/p_o (the loop lag plus the HGO's velocity lag): the robust part saturates at
+  K_hat + a tau_v |v0|.
+
+Why the lag compensation (not in METHOD §3.2). Eq. (7) cancels the stiffness k x (k/m = 3.7e7 s^-2,
+the 1 kHz resonance) with the measurement y_k, but the voltage computed at t_k acts tau_loop later
+(1.5 samples + amplifier + sensor, 145 us at 20 kHz). The residual k (x(t) - x(t - tau_loop)) ~
+k tau_loop x' is a matched perturbation proportional to the velocity (about 5000 1/s x x', plus the
+same effect through the hysteresis stiffness beta0 (sigma0 - sigma1 sgn(x') z) cancelled by z0_hat)
+that the s-loop must reject; in closed loop it is feedback, and it leaves a lightly damped pair near
+250 Hz (zeta ~ 0.2, decay ~ 300 1/s on the twin) that dominated the METHOD §6.1 transient
+(settling 14 ms). Evaluating the cancellation at y + tau_p x2_hat (and z0_hat + tau_p dz0/dt)
+removes most of it. The prediction is a lead (x2_hat itself lags), so it over-compensates at high
+frequency: on the sampled twin loop linearised at the mean hysteresis slope (dz/dx = sigma0) the
+slowest closed-loop decay rate is best for tau_p = 0.7-0.85 tau_loop (750-1200 1/s for f_n =
+330-500 Hz, against 300 1/s without compensation) and the loop loses stability when tau_p exceeds
+1.2-1.4 tau_loop; 0.7
+keeps a margin of about 1.7x against an over-estimated lag (an under-estimated one only gives back
+part of the ringing).
+
+Why the transient layer (METHOD §3.5 ties phi = K_hat / a). At the start of a run the nominal
+control jumps to v0(0) = -K_n eps(0) (126 m/s^2 for the 20 um error of the §6.1 transient at
+400 Hz), but its effect reaches the measured velocity only tau_v later, so s = e2 - e2(0) - I
+picks up about -tau_v v0 (0.04 m/s against phi = 0.01 m/s): the robust part saturates at K_hat
+and the loop runs bang-bang with a large overshoot. Raising the saturation level by a tau_v |v0|
+keeps the s-loop linear (gain a) through the transient; in steady tracking |v0| is a few m/s^2 and
+the layer is the METHOD's.
 
 With ``auto=True`` (default) and no forced ``bandwidth``, the design is then chosen by simulating
 the sampled loop with the compiled simulator on a *design stage*: the nominal model with the
@@ -73,6 +101,8 @@ PO_DEFAULT = 2 * math.pi * 2000.0
 PO_TS_DEFAULT_CAP = 0.63
 #: f_n rule: w_n tau_loop <= 0.35, f_n <= 0.5 f_1
 WN_TAU = 0.35
+#: lag compensation: prediction horizon of the model cancellation as a fraction of the loop lag
+LAG_FRACTION = 0.7
 #: bandwidth margin of the auto-design: the chosen f_n must also be stable at this multiple
 MARGIN = 1.3
 _AUTO_FACTORS = (0.5, 0.7, 1.0, 1.3, 1.7, 2.2)
@@ -85,9 +115,6 @@ _RHO_L = (0.5, 0.75, 1.0)
 #: frequency at which the disturbance rejection (E1)/(E2) is compared [Hz]
 _F_OBJECTIVE = 20.0
 _DESIGN_DURATION = 0.25
-import os
-_LAGFR = float(os.environ.get('LAGFR', '0'))
-_TV = float(os.environ.get('TV', '0'))
 _WINDOW_START = 0.1
 
 
@@ -222,7 +249,9 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
                  T_f: float | None = None, tau_min: float | None = None, fixed_time_bandwidth: float | None = None,
                  velocity_observer: str = "hgo", hgo_method: str = "euler", levant_L: float | None = None,
                  switching: str = "sat", preview_samples: float = 0.0, notch_freq: float | None = None,
-                 z_bound: float | None = None, axis: str = "x", auto: bool = True, seed: int = 0) -> AISMCGains:
+                 z_bound: float | None = None, lag_compensation: float | None = None,
+                 layer_lag: float | None = None, axis: str = "x", auto: bool = True,
+                 seed: int = 0) -> AISMCGains:
     """Design the AISMC for ``model`` at the sampling rate ``fs`` [Hz] (see the module docstring).
 
     ``model``: a :class:`StageParams` (nominal model), a :class:`Stage` (its nominal parameters of
@@ -231,8 +260,10 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
     frequency f_n [Hz]; every other keyword is the :class:`AISMCGains` parameter of the same name
     (``rho_l`` sets l0 by rule 1, ``fixed_time_bandwidth`` is ``fixed_time_f_n``). ``None`` means
     "from the §3.8 rules". ``auto`` chooses the bandwidth, the boundary-layer gain a and rho_l by
-    simulation (a few seconds, most of it the one-off compilation); ``auto=False`` returns the rule-based design without simulating. ``seed`` fixes the
-    design-time noise.
+    simulation (a few seconds, most of it the one-off compilation); ``auto=False`` returns the
+    rule-based design without simulating. ``lag_compensation`` [s] and ``layer_lag`` [s]: None =
+    0.7 tau_loop and tau_loop + 2/p_o (HGO; tau_loop for Levant), 0 = METHOD Eq. (7) / §3.5 as
+    written. ``seed`` fixes the design-time noise.
     """
     fs = real("fs", fs, low=FS_DESIGN_RANGE[0], high=FS_DESIGN_RANGE[1])
     mode = choice("mode", mode, MODES)
@@ -266,7 +297,8 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
                               f"use a <= {A_TS_MAX * fs:.6g} 1/s")
     if f_forced is not None:
         forced["bandwidth"] = f_forced
-    others = dict(zeta=zeta, rho=rho, rho_l=rho_l, l0=l0, l1=l1, K0=K0, mu=mu, K_max=K_max, gamma=gamma, mu_bar=mu_bar)
+    others = dict(zeta=zeta, rho=rho, rho_l=rho_l, l0=l0, l1=l1, K0=K0, mu=mu, K_max=K_max, gamma=gamma, mu_bar=mu_bar,
+                  lag_compensation=lag_compensation, layer_lag=layer_lag)
     forced.update({k: v for k, v in others.items() if v is not None})
 
     # ---- the §3.8 rules ---------------------------------------------------------------------------
@@ -303,13 +335,21 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
         T_f_v = max(2e-3, tau_min_v + 1e-3) if T_f is None else real("T_f", T_f, positive=True)
         ftf = 150.0 if fixed_time_bandwidth is None else real("fixed_time_bandwidth", fixed_time_bandwidth, nonnegative=True)
         L_v = 10.0 if levant_L is None else real("levant_L", levant_L, positive=True)
+        if lag_compensation is None:
+            tp_v = LAG_FRACTION * dm.tau_loop
+        else:
+            tp_v = real("lag_compensation", lag_compensation, nonnegative=True)
+        if layer_lag is None:
+            tv_v = dm.tau_loop + (2.0 / po if velocity_observer == "hgo" else 0.0)
+        else:
+            tv_v = real("layer_lag", layer_lag, nonnegative=True)
         return AISMCGains(model=P, fs=fs, mode=mode, f_n=f_n, zeta=zeta_v, T_f=T_f_v, tau_min=tau_min_v,
                           fixed_time_f_n=ftf, velocity_observer=velocity_observer, hgo_method=hgo_method, p_o=po,
                           levant_L=L_v, a=a_v, rho=rho_v, K0=K0_v, mu=mu_v, K_max=Kmax_v, gamma=gam_v, mu_bar=mub_v,
                           adaptive_law=adaptive_law, huang_dead_zone=huang_dead_zone, gamma_sigma=gamma_sigma,
                           l0=l0_v, l1=l1_v, z_bound=z_bound, switching=switching, preview_samples=preview_samples,
-                          notch_freq=0.0 if notch_freq is None else notch_freq,
-                          lag_compensation=_LAGFR * dm.tau_loop, layer_lag=_TV * (dm.tau_loop + (2.0 / po if velocity_observer == "hgo" else 0.0)))
+                          notch_freq=0.0 if notch_freq is None else notch_freq, lag_compensation=tp_v,
+                          layer_lag=tv_v)
 
     a_v = a_rule if a_forced is None else a_forced
     f0 = f_rule if f_forced is None else f_forced
