@@ -174,7 +174,7 @@ def _families(u, y, fs, splits, label):
         est = estimator(fam).fit(u, y, dt=1 / fs)
         tf = time.perf_counter() - t0
         m = est.metrics_["estimation"]
-        row = [fam, est.dynamics_, f"{tf:.1f}", f"{est.dead_time_ * fs:.0f}", f"{m['rmse'] * 1e6:.4f}", f"{m['nrmse']:.4f}"]
+        row = [fam, est.dynamics_, f"{tf:.1f}", f"{est.dead_time_ * fs:.2f}", f"{m['rmse'] * 1e6:.4f}", f"{m['nrmse']:.4f}"]
         for a, b, c, d in splits:
             # fit on [a, b), then simulate the WHOLE record as in fitting (periodic steady state or from
             # rest) and score only the held-out samples [c, d)

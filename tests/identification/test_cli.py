@@ -36,6 +36,7 @@ def test_identify_and_predict(record, capsys):
                         "--output-unit", "um", "--validate", val, "--out", mj, "--quiet")
     assert rc == 0, err
     assert "quasi-static" in out and "validation" in out and "RMSE [um]" in out and "g_u/k" in out
+    assert "dead time: " in out and " us = " in out and " samples (whole samples)" in out
     d = json.loads(mj.read_text())
     assert d["family"] == "hfm" and d["dynamics"] == "quasi-static"
     assert d["input_limits"] == {"u_min": 0.0, "u_max": 7.5, "unit": "V"}

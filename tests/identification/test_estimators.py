@@ -168,3 +168,61 @@ def test_seeded_fits_are_reproducible(shared_data):
     a = HFMEstimator(seed=3, n_global=6, n_starts=2, max_nfev=40).fit(u, y, dt=1 / fs).model_.invariants()
     b = HFMEstimator(seed=3, n_global=6, n_starts=2, max_nfev=40).fit(u, y, dt=1 / fs).model_.invariants()
     assert a == b
+
+
+def _twin_fractional_lag(lag_fine: int, up: int = 5, noise: float = 2e-9, duration: float = 0.25):
+    """a record at FS_TWIN whose held input reaches the stage ``lag_fine / up`` samples late: the
+    ideal twin simulated ``up`` times faster with ``lag_fine`` samples of delay, the input a
+    zero-order hold at FS_TWIN and the output sampled at FS_TWIN"""
+    st = ps.digital_twin(ideal=True, noise_rms=noise, delay_samples=lag_fine)
+    n = round(duration * FS_TWIN)
+    u = ps.seed_multi().sample(n, 1 / FS_TWIN)[:, 0]
+    res = ps.simulate(st, excitation=np.repeat(u, up), duration=duration, fs=FS_TWIN * up, seed=5)
+    return st, u, res.y[::up, 0].copy()
+
+
+def test_hfm_recovers_a_fractional_dead_time(tmp_path):
+    st, u, y = _twin_fractional_lag(2)  # 0.4 samples
+    est = HFMEstimator(dynamics="full", **{**FAST, "max_dead_time": 5e-4}).fit(u, y, dt=1 / FS_TWIN)
+    assert est.model_.dead_time_samples == pytest.approx(0.4, abs=0.1)
+    assert "continuous" in est.model_.provenance["dead_time_fit"]
+    # the lag is not absorbed as damping (rounded to 0 samples it would make c/m about 5x too large;
+    # 16/20 Hz with 2 nm noise pins c/m to some 20 % only)
+    assert est.model_.invariants()["c/m"] == pytest.approx(st.true_params("x").invariants()["c/m"], rel=0.3)
+    # predict applies the same fractional delay as the fit; JSON keeps it
+    np.testing.assert_allclose(est.predict(u), est.y_fit_, rtol=0, atol=1e-15)
+    m2 = load_model(est.model_.save(tmp_path / "frac.json"))
+    assert m2.dead_time == est.dead_time_
+    np.testing.assert_allclose(m2.simulate(u), est.predict(u), rtol=0, atol=1e-15)
+
+
+def test_fractional_zoh_delay_is_exact_and_continuous():
+    from piezostage.identification.hfm import _stage_row, simulate_full
+
+    row = _stage_row(ps.StageParams())
+    u = ps.seed_multi().sample(400, 1 / FS_TWIN)[:, 0] + 0.3 * np.sin(np.arange(400))  # broadband steps
+    dt = 1 / FS_TWIN
+    # 0.3 samples with 10 substeps == the hold delayed by 3 steps on a 10x finer grid
+    fine = np.concatenate((np.full(3, u[0]), np.repeat(u, 10)[:-3]))
+    ref = simulate_full(row, fine, dt / 10, 1)[::10]
+    got = simulate_full(row, u, dt, 10, frac=0.3)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * np.ptp(ref))
+    # a split RK4 step: continuous in the fraction, and frac -> 1 meets the next whole sample
+    a, b = simulate_full(row, u, dt, 10, frac=0.3449999), simulate_full(row, u, dt, 10, frac=0.345)
+    assert np.max(np.abs(a - b)) < 1e-6 * np.ptp(a)
+    u1 = np.concatenate(([u[0]], u[:-1]))
+    np.testing.assert_allclose(simulate_full(row, u, dt, 10, frac=1 - 1e-12), simulate_full(row, u1, dt, 10),
+                               rtol=0, atol=1e-9 * np.ptp(a))
+
+
+def test_bouc_wen_recovers_a_fractional_dead_time():
+    fs, n_per = 750.0, 1024
+    sig = multisine(f_min=5.0, f_max=150.0, rms=50.0, period=n_per / fs, seed=1)
+    t = np.arange(n_per * 9) / fs
+    y = simulate_oscillator(BoucWenOscillatorParams(), sig(t - 0.4 / fs), fs, periodic=True)[6 * n_per:]
+    u = sig(t)[6 * n_per:]
+    est = BoucWenEstimator(input_unit="N", n_global=8, n_starts=2, max_nfev=120, max_dead_time=2 / fs).fit(u, y, dt=1 / fs)
+    assert est.model_.dead_time_samples == pytest.approx(0.4, abs=0.02)
+    assert est.params_.k_L == pytest.approx(BoucWenOscillatorParams().k_L, rel=0.01)
+    yp = est.model_.simulate(u, periodic=True)  # from rest: compare the last period
+    np.testing.assert_allclose(yp[-n_per:], est.y_fit_[-n_per:], rtol=0, atol=1e-9 * np.ptp(y))

@@ -137,7 +137,8 @@ def identify_cmd(
     typer.echo(f"{'record':12s} {'RMSE [' + output_unit + ']':>16s} {'NRMSE':>10s} {'fit %':>9s} {'samples':>8s}")
     for name, m in metrics.items():
         typer.echo(f"{name:12s} {m['rmse'] / scale:16.6g} {m['nrmse']:10.5f} {m['fit_percent']:9.3f} {m['n']:8d}")
-    typer.echo(f"dead time: {mdl.dead_time:.6g} s ({mdl.dead_time_samples} samples); output offset: "
+    typer.echo(f"dead time: {mdl.dead_time * 1e6:.4g} us = {mdl.dead_time_samples:.3f} samples "
+               f"({prov.get('dead_time_fit', 'whole samples').split(':')[0]}); output offset: "
                f"{mdl.offset / scale:.6g} {output_unit}; noise RMS estimate: {mdl.noise_rms / scale:.4g} {output_unit}")
     lim = "unbounded" if mdl.u_min is None else f"{mdl.u_min:g} to {mdl.u_max:g} {mdl.input_unit}"
     typer.echo(f"input limits: {lim}")

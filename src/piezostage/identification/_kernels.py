@@ -29,14 +29,17 @@ QS_BW = 1
 
 
 @nb.njit(cache=True)
-def hfm_open_loop(row, uin, zoh, h, substeps, x0, out):
+def hfm_open_loop(row, uin, zoh, h, substeps, x0, out, frac, u_before):
     """Eq. (6) open loop, RK4 with step ``h`` [s] and ``substeps`` steps per sample.
 
     ``row``: packed plant row (``models._kernels`` layout, realism block zero). ``zoh`` true:
-    ``uin`` (n,) is u_k [V], held on [t_k, t_k+1). Otherwise ``uin`` is the input on the half-step
-    grid t = j*h/2, j = 0 .. 2*substeps*(n-1). ``x0`` (3,): x [m], v [m/s], z [m] at t_0.
-    ``out`` (n, 3): (x, v, z) at t_k; row 0 is ``x0``. Returns the status; on failure the
-    remaining rows are NaN.
+    ``uin`` (n,) is u_k [V], held on [t_k, t_k+1), delayed by ``frac`` (0 <= frac < 1) of a sample:
+    on [t_k, t_k + frac*dt) the previous value uin[k-1] (``u_before`` for k = 0) is still held. The
+    switching instant is integrated exactly (the RK4 step it falls in is split in two), so the
+    output is a smooth function of ``frac``. Otherwise ``uin`` is the input on the half-step grid
+    t = j*h/2, j = 0 .. 2*substeps*(n-1) (already delayed; ``frac`` unused). ``x0`` (3,): x [m],
+    v [m/s], z [m] at t_0. ``out`` (n, 3): (x, v, z) at t_k; row 0 is ``x0``. Returns the status;
+    on failure the remaining rows are NaN.
     """
     n = out.shape[0]
     s = np.zeros(N_PLANT_X)
@@ -51,19 +54,44 @@ def hfm_open_loop(row, uin, zoh, h, substeps, x0, out):
     out[0, 0] = s[SX]
     out[0, 1] = s[SV]
     out[0, 2] = s[SZ]
-    h2 = 0.5 * h
+    # the switching instant of the delayed hold: after a fraction a_sw of RK4 step j_sw, which is
+    # split into two segments (substeps + 1 segments per sample)
+    split = zoh and frac > 0.0
+    pos = frac * substeps
+    j_sw = int(math.floor(pos))
+    a_sw = pos - j_sw
+    if j_sw >= substeps:
+        j_sw = substeps - 1
+        a_sw = 1.0
+    n_seg = substeps + 1 if split else substeps
+    u_new = 0.0
+    u_old = u_before
     j = 0
     for k in range(1, n):
-        for _ in range(substeps):
-            if zoh:
-                u0 = uin[k - 1]
-                um = u0
-                u1 = u0
-            else:
+        if zoh:
+            u_new = uin[k - 1]
+            u_old = u_before if k == 1 else uin[k - 2]
+        for i_s in range(n_seg):
+            hh = h
+            if not zoh:
                 u0 = uin[j]
                 um = uin[j + 1]
                 u1 = uin[j + 2]
                 j += 2
+            else:
+                uu = u_new
+                if split:
+                    if i_s < j_sw:
+                        uu = u_old
+                    elif i_s == j_sw:
+                        uu = u_old
+                        hh = a_sw * h
+                    elif i_s == j_sw + 1:
+                        hh = h - a_sw * h
+                u0 = uu
+                um = uu
+                u1 = uu
+            h2 = 0.5 * hh
             plant_rhs(row, s, u0, 0.0, k1)
             for i in range(3):
                 st[i] = s[i] + h2 * k1[i]
@@ -72,10 +100,10 @@ def hfm_open_loop(row, uin, zoh, h, substeps, x0, out):
                 st[i] = s[i] + h2 * k2[i]
             plant_rhs(row, st, um, 0.0, k3)
             for i in range(3):
-                st[i] = s[i] + h * k3[i]
+                st[i] = s[i] + hh * k3[i]
             plant_rhs(row, st, u1, 0.0, k4)
             for i in range(3):
-                s[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                s[i] += hh / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         x = s[SX]
         if not (math.isfinite(x) and math.isfinite(s[SV]) and math.isfinite(s[SZ])) or abs(x) > X_LIMIT:
             for i in range(k, n):

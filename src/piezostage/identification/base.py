@@ -14,11 +14,23 @@ Fitting is output-error least squares on the compiled simulator of the family:
    periods are simulated first as a warm-up and a start-up transient of the output, if any, is
    excluded), the sensor noise estimated;
 2. a data-driven initial guess (equation error on the measured output: static gain, loop width,
-   resonance) gives the parameters and the input-output dead time (integer samples);
+   resonance) gives the parameters and the input-output dead time (whole samples);
 3. a global stage evaluates Latin-hypercube candidates around the guess and runs short local
    fits from the best few (multi-start), reproducible through ``seed``;
 4. a bounded local stage (``scipy.optimize.least_squares``, trust-region reflective) polishes the
-   best candidate; the dead time is then re-checked one sample either side.
+   best candidate; the dead time is then re-checked one sample either side;
+5. full dynamics only: the dead time becomes a continuous parameter (fractions of a sample) and is
+   polished together with the others, within one sample of the whole-sample optimum. An analogue
+   I/O lag (amplifier and sensor low-pass filters) is usually a fraction of a sample; rounded to
+   whole samples it would be absorbed as extra damping. The simulators delay the input exactly:
+   a zero-order-hold input switches at the delayed instant (the RK4 step it falls in is split), a
+   smooth input is phase-shifted (periodic records) or interpolated on the integration grid, so
+   the residual is continuous in the dead time. Quasi-static (rate-independent) fits keep whole
+   samples: there the fitted dead time is not a physical I/O lag but mostly absorbs the
+   rate-dependent lag the rate-independent model lacks (on the P-885 record, whose latency is one
+   sample, a linear gain fits several samples), and a quasi-static model never feeds a controller
+   design. (Simulating a quasi-static model with a fractional dead time interpolates its input
+   linearly between the samples.)
 
 The output offset is a linear parameter and is projected out of every residual (variable
 projection), so it never slows the search.
@@ -257,7 +269,7 @@ class Problem:
         self.w2 = self.weights ** 2
         self.scale = float(np.std(self.target)) or 1.0
 
-    # input fed to the simulator for dead time d (samples)
+    # input fed to the simulator for dead time d (whole samples)
     def sim_input(self, d: int) -> np.ndarray:
         key = ("u", d)
         if key not in self._cache:
@@ -268,12 +280,23 @@ class Problem:
                 self._cache[key] = np.concatenate((np.full(d, self.u[0]), self.u[: self.n - d]))
         return self._cache[key]
 
+    def held_before(self, d: int) -> float:
+        """the input value held before the first sample of ``sim_input(d)`` (what a fractional
+        delay shifts in): u[0] from rest, the period's last value in periodic steady state"""
+        if self.periodic:
+            return float(self.sim_input(d)[self.period - 1])
+        return float(self.u[0])
+
     @property
     def periodic(self) -> bool:
         return self.initial == "periodic"
 
-    def upsampled(self, d: int, factor: int, method: str) -> np.ndarray:
-        """the simulator input for dead time ``d`` on a grid ``factor`` times finer (cached)"""
+    def upsampled(self, delay: float, factor: int, method: str) -> np.ndarray:
+        """the simulator input for a dead time of ``delay`` samples (fractional allowed) on a grid
+        ``factor`` times finer. Whole-sample delays are cached. A fractional remainder is applied
+        exactly (phase shift) for periodic records, otherwise by linear interpolation on the fine
+        grid (the value before the record held), so the result is continuous in ``delay``."""
+        d, f = split_delay(delay)
         key = ("up", d, factor, method)
         if key not in self._cache:
             from .upsample import upsample
@@ -285,7 +308,13 @@ class Problem:
                 self._cache[key] = np.concatenate((np.tile(one, reps), one[:1]))
             else:
                 self._cache[key] = upsample(ui, factor, method=method)
-        return self._cache[key]
+        if f == 0.0:
+            return self._cache[key]
+        if self.periodic and method in ("fft", "sinc"):
+            ui = self.sim_input(d)
+            one = _fft_period(ui[: self.period], factor, delay=f)
+            return np.concatenate((np.tile(one, ui.size // self.period), one[:1]))
+        return shift_fine(self._cache[key], f * factor)
 
     def extract(self, x: np.ndarray) -> np.ndarray:
         """the part of a simulated output comparable with ``target``"""
@@ -310,16 +339,64 @@ class Problem:
         return x_sim + offset
 
 
-def _fft_period(u_period: np.ndarray, factor: int) -> np.ndarray:
-    """one period upsampled band-limited: ``factor*P`` points starting at the first sample"""
+def _fft_period(u_period: np.ndarray, factor: int, delay: float = 0.0) -> np.ndarray:
+    """one period upsampled band-limited: ``factor*P`` points starting at the first sample, the
+    periodic signal delayed by ``delay`` samples (a phase shift: exact for any fraction)"""
     P = u_period.size
     m = P * factor
     spec = np.fft.rfft(u_period)
+    if delay != 0.0:
+        spec = spec * np.exp(-2j * np.pi * np.arange(spec.size) * (delay / P))
     padded = np.zeros(m // 2 + 1, dtype=complex)
     padded[: spec.size] = spec
     if P % 2 == 0:
         padded[P // 2] *= 0.5
     return np.fft.irfft(padded, n=m) * (m / P)
+
+
+def split_delay(delay: float) -> tuple[int, float]:
+    """a delay in samples as (whole samples, fraction in [0, 1)); fractions below 1e-9 of a sample
+    (rounding of a whole-sample dead time stored in seconds) count as zero"""
+    delay = float(delay)
+    d = math.floor(delay + 1e-9)
+    f = delay - d
+    if f < 1e-9:
+        f = 0.0
+    return max(d, 0), f
+
+
+def shift_fine(uh: np.ndarray, shift: float) -> np.ndarray:
+    """``uh`` (a fine-grid signal) delayed by ``shift`` >= 0 fine-grid points, linear interpolation
+    between the points, the first value held before the start"""
+    if shift <= 0.0:
+        return uh
+    ns = math.floor(shift)
+    b = shift - ns
+    ext = np.concatenate((np.full(ns + 1, uh[0]), uh))
+    n = uh.size
+    # ext[i + ns + 1] = uh[i]: the delayed value at j is (1 - b) uh[j - ns] + b uh[j - ns - 1]
+    return (1.0 - b) * ext[1:n + 1] + b * ext[:n]
+
+
+def delay_input(u: np.ndarray, delay: float, *, periodic: bool = False) -> tuple[np.ndarray, int, float, float]:
+    """``u`` delayed by the whole samples of ``delay`` (held at u[0] before; rotated when
+    ``periodic``), with (whole samples, remaining fraction, value held before the first sample)"""
+    d, f = split_delay(delay)
+    d = min(d, u.size)
+    if periodic:
+        ui = np.roll(u, d) if d > 0 else u
+        return ui, d, f, float(ui[-1])
+    ui = np.concatenate((np.full(d, u[0]), u[: u.size - d])) if d > 0 else u
+    return ui, d, f, float(u[0])
+
+
+def frac_delay_samples(ui: np.ndarray, f: float, u_before: float) -> np.ndarray:
+    """sampled signal delayed by a fraction ``f`` of a sample by linear interpolation between the
+    samples (used by rate-independent models, which see the input only at the samples)"""
+    if f == 0.0:
+        return ui
+    prev = np.concatenate(([u_before], ui[:-1]))
+    return (1.0 - f) * ui + f * prev
 
 
 def eq_signals(prob: "Problem", d: int, *, zoh: bool = False, f_band: float | None = None):
@@ -517,7 +594,9 @@ class IdentifiedModel:
     dt: float
     """sampling period of the identification record [s]"""
     dead_time: float = 0.0
-    """input-output dead time [s] (a whole number of samples of ``dt``)"""
+    """input-output dead time [s]: the model's input is the given (held or smooth) input delayed by
+    this time. Fitted continuously (fractions of a sample) for full dynamics; whole samples of
+    ``dt`` for quasi-static models"""
     offset: float = 0.0
     """output offset [m]: measured = model displacement + offset"""
     input_unit: str = "V"
@@ -546,9 +625,9 @@ class IdentifiedModel:
         real("offset", self.offset)
 
     @property
-    def dead_time_samples(self) -> int:
-        """dead time in samples of ``dt``"""
-        return int(round(self.dead_time / self.dt))
+    def dead_time_samples(self) -> float:
+        """dead time in samples of ``dt`` (not necessarily whole)"""
+        return float(self.dead_time / self.dt)
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -558,23 +637,23 @@ class IdentifiedModel:
     def simulate(self, u, *, dt: float | None = None, x0=None, periodic: bool = False) -> np.ndarray:
         """free-run simulation: the predicted output [m] (offset included) for the input ``u``
         [input unit] sampled at ``dt`` (default: the identification rate), from rest unless ``x0``
-        (see :attr:`state_names`) is given. The dead time delays the input (held at u[0] before).
+        (see :attr:`state_names`) is given. The dead time delays the input (held at u[0] before),
+        by any time, not only whole samples: a zero-order-hold input switches ``dead_time`` after
+        each sampling instant, a smooth input is interpolated at the delayed times, and a
+        quasi-static model sees the input interpolated linearly between the samples, as in fitting.
         ``periodic``: ``u`` holds whole periods (band-limited FFT interpolation between samples for
-        smooth-hold models; otherwise windowed sinc)."""
+        smooth-hold models; otherwise windowed sinc; the delay wraps around)."""
         u = np.ascontiguousarray(finite_array("u", u, ndim=1))
         if u.size < 2:
             raise ParameterError(f"u needs at least 2 samples, got {u.size}")
         dt = self.dt if dt is None else real("dt", dt, positive=True)
-        d = int(round(self.dead_time / dt))
-        ud = np.concatenate((np.full(d, u[0]), u[: u.size - d])) if d > 0 else u
         names = self.state_names
         if x0 is not None:
             x0 = finite_array("x0", x0, ndim=1)
             if x0.size != len(names):
                 raise ParameterError(f"x0 must have {len(names)} entries ({', '.join(names)}), got {x0.size}")
-        if periodic and d > 0:
-            ud = np.roll(u, d)
-        x = _family_class(self.family).simulate_params(self, ud, dt, x0=x0, periodic=bool(periodic))
+        ud, d, f, before = delay_input(u, self.dead_time / dt, periodic=bool(periodic))
+        x = simulate_family(self, ud, dt, d=d, frac=f, u_before=before, x0=x0, periodic=bool(periodic))
         if not np.all(np.isfinite(x)):
             from ..errors import SimulationError
 
@@ -663,14 +742,32 @@ def evaluate_model(model: IdentifiedModel, u, y, *, dt: float) -> tuple[dict, np
     initial, skip = classify_start(u, y, period)
     n_warm = warm_periods(period, model.dynamics) if initial == "periodic" else 0
     prob = Problem(u, y, dt, period=period, initial=initial, skip=skip, n_warm=n_warm)
-    d = int(round(model.dead_time / dt))
-    x = _family_class(model.family).simulate_params(model, prob.sim_input(d), dt, x0=None,
-                                                    periodic=prob.periodic, prob=prob, d=d)
+    x = simulate_problem(model, prob, model.dead_time / dt)
     yp = prob.full_prediction(x, model.offset)
     m = fit_metrics(y[skip:], yp[skip:])
     m["initial_state"] = initial
     m["skipped_startup_samples"] = int(skip)
     return m, yp
+
+
+def simulate_family(model: IdentifiedModel, ui: np.ndarray, dt: float, *, d: int, frac: float, u_before: float,
+                    x0=None, periodic: bool = False, prob: Problem | None = None) -> np.ndarray:
+    """the model's output (offset excluded) for ``ui``, the input delayed by ``d`` whole samples,
+    plus ``frac`` of a sample: full dynamics delay the held (or smooth) input in continuous time;
+    quasi-static models, which see the input only at the samples, interpolate it linearly"""
+    fam = _family_class(model.family)
+    if model.dynamics == "quasi-static":
+        return fam.simulate_params(model, frac_delay_samples(ui, frac, u_before), dt, x0=x0, periodic=periodic,
+                                   prob=prob, d=d)
+    return fam.simulate_params(model, ui, dt, x0=x0, periodic=periodic, prob=prob, d=d, frac=frac,
+                               u_before=u_before)
+
+
+def simulate_problem(model: IdentifiedModel, prob: Problem, delay: float) -> np.ndarray:
+    """simulate ``model`` (offset excluded) on a problem's simulator input, dead time ``delay`` [samples]"""
+    d, f = split_delay(delay)
+    return simulate_family(model, prob.sim_input(d), prob.dt, d=d, frac=f, u_before=prob.held_before(d),
+                           periodic=prob.periodic, prob=prob)
 
 
 def load_model(path) -> IdentifiedModel:
@@ -700,7 +797,7 @@ class Estimator:
     * ``dynamics``: "auto", "full" or "quasi-static" (see :func:`resolve_dynamics`);
     * ``input_unit``: "V" (voltage-driven stage, DAC zero-order hold) or "N" (force input);
     * ``output_unit``: unit of predictions written by the CLI (the arrays are always in m);
-    * ``max_dead_time``: largest dead time searched [s] (default 10 samples);
+    * ``max_dead_time``: largest dead time searched [s] (default 10 samples; 0 fixes it at 0);
     * ``u_limits``: (u_min, u_max) input limits for the model (default 0 to 7.5 V for voltage
       inputs, widened to the record's range when it exceeds them; unbounded for forces);
     * ``seed``: seed of the global stage; ``n_global``/``n_starts``: candidates evaluated and
@@ -853,10 +950,10 @@ class Estimator:
                                input_unit=self.input_unit, output_unit=self.output_unit, u_min=lo, u_max=hi,
                                hold=kw.pop("hold", self.hold_default[self.input_unit]), **kw)
 
-    def _simulate_problem(self, model: IdentifiedModel, prob: Problem, d: int) -> np.ndarray:
-        """simulate ``model`` (offset excluded) on the problem's simulator input for dead time ``d``"""
-        return type(self).simulate_params(model, prob.sim_input(d), prob.dt, x0=None, periodic=prob.periodic,
-                                          prob=prob, d=d)
+    def _simulate_problem(self, model: IdentifiedModel, prob: Problem, delay: float) -> np.ndarray:
+        """simulate ``model`` (offset excluded) on the problem's simulator input for a dead time of
+        ``delay`` samples"""
+        return simulate_problem(model, prob, delay)
 
     def _run_optimiser(self, specs, fun, *, label="", profile=None):
         return _optimise(specs, fun, seed=self.seed, n_global=self.n_global, n_starts=self.n_starts,
@@ -864,12 +961,39 @@ class Estimator:
                          progress=(lambda f, m: self._report(0.1 + 0.85 * f, m)) if self.progress else None,
                          label=label, profile=profile)
 
+    def _refine_dead_time(self, specs, vals, cost, resid, d_best: int, max_d: int):
+        """the continuous dead time of a full-dynamics fit: a bounded least-squares polish of the
+        parameters and the dead time [samples] together, started at the whole-sample optimum
+        ``d_best`` (parameters ``vals``, ``cost``) with the dead time within one sample of it (and
+        within [0, ``max_d``]). ``resid(values + [delay])`` -> residual. Returns (vals, delay
+        [samples], cost, evaluations); the whole-sample optimum is kept if the polish is not better."""
+        lo, hi = max(0.0, d_best - 1.0), min(float(max_d), d_best + 1.0)
+        if not hi > lo:
+            return vals, float(d_best), cost, 0
+        for s, v in zip(specs, vals):
+            s.value = float(v)
+        sp = list(specs) + [ParamSpec("dead_time", "samples", float(d_best), lo, hi, scale=1.0)]
+        v2, c2, inf = _optimise(sp, resid, seed=self.seed, n_global=0, n_starts=1, spread=3.0,
+                                max_nfev=self.max_nfev)
+        if c2 <= cost:
+            delay = float(v2[-1])
+            if abs(delay - round(delay)) < 1e-6:  # a whole number of samples (to 1e-6 sample)
+                delay = float(round(delay))
+            return np.asarray(v2[:-1]), delay, c2, int(inf["n_evaluations"])
+        return vals, float(d_best), cost, int(inf["n_evaluations"])
+
     # -- to implement -------------------------------------------------------------------------------
     def _fit(self, prob: Problem, dynamics: str, max_dead: int) -> tuple[IdentifiedModel, dict]:
         raise NotImplementedError
 
     @classmethod
-    def simulate_params(cls, model: IdentifiedModel, u, dt, *, x0=None, periodic=False, prob=None, d=0) -> np.ndarray:
+    def simulate_params(cls, model: IdentifiedModel, u, dt, *, x0=None, periodic=False, prob=None, d=0,
+                        frac=0.0, u_before=None) -> np.ndarray:
+        """the model's output (offset excluded) for ``u``, the input already delayed by ``d`` whole
+        samples; full-dynamics families apply the remaining ``frac`` of a sample themselves
+        (``u_before``: the value held before u[0]; ``prob``: the fitting problem, whose cached
+        fine-grid inputs are used). Quasi-static models get ``frac`` = 0 (see
+        :func:`simulate_family`)."""
         raise NotImplementedError
 
     @classmethod

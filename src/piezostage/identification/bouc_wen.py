@@ -148,10 +148,11 @@ class BoucWenEstimator(Estimator):
                 specs.append(ParamSpec("nu", "-", 1.0, 1.0, 4.0, scale=1.0))
             h = prob.dt / up
 
-            def run(v, d):
+            def run(v, delay):
+                # ``delay`` in samples, fractions allowed (the smooth input delayed on the fine grid)
                 p, gain_ = _pack(v, force, m_fixed, nu0, self.nu is None)
-                uh = prob.upsampled(d, 2 * up, "fft" if prob.periodic else "sinc")
-                out = np.empty((prob.sim_input(d).size, 3))
+                uh = prob.upsampled(delay, 2 * up, "fft" if prob.periodic else "sinc")
+                out = np.empty((prob.sim_input(0).size, 3))
                 bw_oscillator(p, uh * gain_ if gain_ != 1.0 else uh, h, up, np.zeros(3), out)
                 return out[:, 0]
 
@@ -165,6 +166,16 @@ class BoucWenEstimator(Estimator):
                                       n_starts=1, spread=3.0, max_nfev=max(20, self.max_nfev // 4))
                 if c2 < cost * (1 - 1e-9):
                     vals, cost, d = v2, c2, dn
+        if dyn == "full" and max_d > 0:
+            # continuous dead time, polished with the other parameters from the whole-sample optimum
+            n_par = len(specs)
+            vals, d, cost, n_ref = self._refine_dead_time(specs, vals, cost,
+                                                          lambda v: prob.residual(run(v[:n_par], v[n_par]))[0], d,
+                                                          max_d)
+            info["dead_time_refine_evaluations"] = n_ref
+            info["dead_time_fit"] = "continuous (fractions of a sample): whole samples searched, then polished jointly"
+        else:
+            info["dead_time_fit"] = "whole samples" if dyn == "quasi-static" else "fixed at 0"
         _, off = prob.residual(run(vals, d))
         if dyn == "quasi-static":
             G, A, g, dl = vals[:4]
@@ -187,7 +198,8 @@ class BoucWenEstimator(Estimator):
         return dataclasses.replace(model, params=params, dead_time=d * prob.dt, offset=off), info
 
     @classmethod
-    def simulate_params(cls, model: IdentifiedModel, u, dt, *, x0=None, periodic=False, prob=None, d=0):
+    def simulate_params(cls, model: IdentifiedModel, u, dt, *, x0=None, periodic=False, prob=None, d=0, frac=0.0,
+                        u_before=None):
         p: BoucWenOscillatorParams = model.params
         u = np.ascontiguousarray(u, dtype=float)
         if model.dynamics == "quasi-static":
@@ -196,11 +208,11 @@ class BoucWenEstimator(Estimator):
             return simulate_qs(q, u, kind=K.QS_BW, x0=xs)
         up = model.substeps
         if prob is not None:
-            uh = prob.upsampled(d, 2 * up, "fft" if prob.periodic else "sinc")
+            uh = prob.upsampled(d + frac, 2 * up, "fft" if prob.periodic else "sinc")
         else:
-            from .upsample import upsample
+            from .hfm import fine_input
 
-            uh = upsample(u, 2 * up, method="fft" if periodic else "sinc")
+            uh = fine_input(u, 2 * up, periodic=periodic, frac=frac)
         out = np.empty((u.size, 3))
         bw_oscillator(p.pack(), uh * model.input_gain, dt / up, up,
                       np.zeros(3) if x0 is None else np.asarray(x0, dtype=float), out)

@@ -18,7 +18,9 @@ says so, and the controller design refuses it.
 
 Full-dynamics simulation integrates ``models._kernels.plant_rhs`` (the same function as the digital
 twin) with RK4: ``substeps`` steps per sample, the input held (zero-order hold, a DAC) or
-band-limited interpolated on the half-step grid.
+band-limited interpolated on the half-step grid. The input-output dead time of a full-dynamics
+fit is continuous (fractions of a sample, see :mod:`.base`): with a zero-order hold each held
+value switches ``dead_time`` after its sampling instant.
 """
 
 from __future__ import annotations
@@ -32,8 +34,8 @@ from ..models._kernels import N_PLANT_P
 from ..models.hysteresis._kernels import hfm_simulate
 from ..models.params import IDX, PARAM_UNITS, StageParams
 from . import _kernels as K
-from .base import (Estimator, IdentifiedModel, ParamSpec, Problem, _register, band_limit, eq_signals,
-                   path_repeat)
+from .base import (Estimator, IdentifiedModel, ParamSpec, Problem, _optimise, _register, band_limit, eq_signals,
+                   path_repeat, split_delay)
 
 __all__ = ["HFMEstimator", "FIXED_HFM"]
 
@@ -89,21 +91,42 @@ def _stage_row(p: StageParams) -> np.ndarray:
     return r
 
 
-def simulate_full(row, u, dt, substeps, *, hold="zoh", periodic=False, uh=None, x0=None) -> np.ndarray:
-    """full-dynamics open-loop output x [m] at the samples of ``u``"""
+def simulate_full(row, u, dt, substeps, *, hold="zoh", periodic=False, uh=None, x0=None, frac=0.0,
+                  u_before=None) -> np.ndarray:
+    """full-dynamics open-loop output x [m] at the samples of ``u``.
+
+    ``frac`` (0 <= frac < 1): a further delay of the input by that fraction of a sample (``u`` is
+    already delayed by the whole samples). With ``hold="zoh"`` each held value switches ``frac*dt``
+    after its sampling instant (``u_before``, default u[0] or u[-1] if ``periodic``, is held until
+    the first switch); with ``hold="smooth"`` the interpolated input is delayed (``uh``, if given, is
+    the fine-grid input already delayed)."""
     n = u.size
     out = np.empty((n, 3))
     h = dt / substeps
     x0 = np.zeros(3) if x0 is None else np.asarray(x0, dtype=float)
     if hold == "zoh":
-        K.hfm_open_loop(row, u, True, h, substeps, x0, out)
+        if u_before is None:
+            u_before = u[-1] if periodic else u[0]
+        K.hfm_open_loop(row, u, True, h, substeps, x0, out, float(frac), float(u_before))
     else:
         if uh is None:
-            from .upsample import upsample
-
-            uh = upsample(u, 2 * substeps, method="fft" if periodic else "sinc")
-        K.hfm_open_loop(row, uh, False, h, substeps, x0, out)
+            uh = fine_input(u, 2 * substeps, periodic=periodic, frac=frac)
+        K.hfm_open_loop(row, uh, False, h, substeps, x0, out, 0.0, 0.0)
     return out[:, 0]
+
+
+def fine_input(u, factor, *, periodic=False, frac=0.0) -> np.ndarray:
+    """``u`` interpolated onto ``factor`` points per sample (band-limited FFT when ``periodic``,
+    windowed sinc otherwise), delayed by ``frac`` of a sample (periodic: exact phase shift; else
+    linear interpolation on the fine grid, u[0] held before)"""
+    from .base import _fft_period, shift_fine
+    from .upsample import upsample
+
+    if periodic and frac > 0.0:
+        one = _fft_period(np.asarray(u, dtype=float), factor, delay=frac)
+        return np.concatenate((one, one[:1]))[: factor * (u.size - 1) + 1]
+    uh = upsample(u, factor, method="fft" if periodic else "sinc")
+    return shift_fine(uh, frac * factor)
 
 
 def simulate_qs(q, u, *, kind=K.QS_HFM, x0=None) -> np.ndarray:
@@ -260,11 +283,16 @@ class HFMEstimator(Estimator):
                      ParamSpec("beta1/k", "s", v0[5], 0.0, 100.0 * tau, scale=max(v0[5], 0.05 * v0[1] + 1e-3 * tau)),
                      ParamSpec("sigma1", "1/m", v0[6], 1e-3 / span, 1e4 / span, log=True)]
 
-            def run(vals, d):
+            def run(vals, delay):
+                # ``delay`` in samples, fractions allowed: the ZOH switching instant is integrated
+                # exactly (the RK4 step it falls in is split), so the output is smooth in it
+                dd, f = split_delay(delay)
+                row = _row(vals[:7], m)
                 if hold == "zoh":
-                    return simulate_full(_row(vals, m), prob.sim_input(d), prob.dt, substeps, hold="zoh")
-                uh = prob.upsampled(d, 2 * substeps, "fft" if prob.periodic else "sinc")
-                return simulate_full(_row(vals, m), prob.sim_input(d), prob.dt, substeps, hold="smooth", uh=uh)
+                    return simulate_full(row, prob.sim_input(dd), prob.dt, substeps, hold="zoh", frac=f,
+                                         u_before=prob.held_before(dd))
+                uh = prob.upsampled(delay, 2 * substeps, "fft" if prob.periodic else "sinc")
+                return simulate_full(row, prob.sim_input(dd), prob.dt, substeps, hold="smooth", uh=uh)
 
         profile = None
         if dyn == "full":
@@ -278,35 +306,44 @@ class HFMEstimator(Estimator):
             profile = (0, grid)
         vals, cost, info = self._run_optimiser(specs, lambda v: prob.residual(run(v, d0))[0], label="",
                                                profile=profile)
-        # dead time re-checked one sample either side
+        # whole-sample dead time re-checked one sample either side
         d_best, best = d0, (vals, cost)
         for dn in (d0 - 1, d0 + 1):
             if 0 <= dn <= max_d:
                 for s, v in zip(specs, vals):
                     s.value = float(v)
-                from .base import _optimise
-
                 v2, c2, _ = _optimise(specs, lambda v: prob.residual(run(v, dn))[0], seed=self.seed, n_global=0,
                                       n_starts=1, spread=3.0, max_nfev=max(20, self.max_nfev // 4))
                 if c2 < best[1] * (1 - 1e-9):
                     d_best, best = dn, (v2, c2)
-        vals = best[0]
-        if d_best != d0:
-            for s, v in zip(specs, vals):
-                s.value = float(v)
-            from .base import _optimise
-
-            vals, _, _ = _optimise(specs, lambda v: prob.residual(run(v, d_best))[0], seed=self.seed, n_global=0,
-                                   n_starts=1, spread=3.0, max_nfev=self.max_nfev)
-        _, offset = prob.residual(run(vals, d_best))
+        vals, cost = best
+        if dyn == "full" and max_d > 0:
+            # full dynamics: the dead time is continuous, polished with the other parameters from the
+            # whole-sample optimum (the search over whole samples above keeps it robust)
+            vals, delay_best, cost, n_ref = self._refine_dead_time(
+                specs, vals, cost, lambda v: prob.residual(run(v[:7], v[7]))[0], d_best, max_d)
+            info["dead_time_refine_evaluations"] = n_ref
+            info["dead_time_fit"] = (f"continuous (fractions of a sample): whole samples 0 to {max_d} searched, "
+                                     f"then polished jointly from {d_best} samples")
+        else:
+            if d_best != d0:
+                for s, v in zip(specs, vals):
+                    s.value = float(v)
+                vals, _, _ = _optimise(specs, lambda v: prob.residual(run(v, d_best))[0], seed=self.seed, n_global=0,
+                                       n_starts=1, spread=3.0, max_nfev=self.max_nfev)
+            delay_best = float(d_best)
+            info["dead_time_fit"] = "whole samples" if dyn == "quasi-static" else "fixed at 0"
+        _, offset = prob.residual(run(vals, delay_best if dyn == "full" else d_best))
         params, fixed_note = self._stage_params(vals, dyn, m, prob)
         model = self._base_model(prob, dyn, hold=hold, substeps=substeps)
         import dataclasses
 
         model = dataclasses.replace(model, params=params.replace(u_min=model.u_min if model.u_min is not None else -1e9,
                                                                  u_max=model.u_max if model.u_max is not None else 1e9),
-                                    dead_time=d_best * prob.dt, offset=offset)
-        info = {**info, "fixed": fixed_note, "fitted_parameters": dict(zip([s.name for s in specs], map(float, vals))),
+                                    dead_time=delay_best * prob.dt, offset=offset)
+        info = {**info, "fixed": fixed_note,
+                "fitted_parameters": {**dict(zip([s.name for s in specs], map(float, vals))),
+                                      "dead_time [samples]": delay_best},
                 "dead_time_search_samples": [0, max_d]}
         return model, info
 
@@ -334,7 +371,8 @@ class HFMEstimator(Estimator):
 
     # -- family interface --------------------------------------------------------------------------
     @classmethod
-    def simulate_params(cls, model: IdentifiedModel, u, dt, *, x0=None, periodic=False, prob=None, d=0):
+    def simulate_params(cls, model: IdentifiedModel, u, dt, *, x0=None, periodic=False, prob=None, d=0, frac=0.0,
+                        u_before=None):
         p: StageParams = model.params
         if model.dynamics == "quasi-static":
             if p.psi[2] != 0.0:
@@ -348,9 +386,9 @@ class HFMEstimator(Estimator):
         substeps = max(substeps, int(math.ceil(w * dt / 1.5)))
         uh = None
         if model.hold != "zoh" and prob is not None:
-            uh = prob.upsampled(d, 2 * substeps, "fft" if prob.periodic else "sinc")
+            uh = prob.upsampled(d + frac, 2 * substeps, "fft" if prob.periodic else "sinc")
         return simulate_full(_stage_row(p), np.ascontiguousarray(u, dtype=float), dt, substeps, hold=model.hold,
-                             periodic=periodic, uh=uh, x0=x0)
+                             periodic=periodic, uh=uh, x0=x0, frac=frac, u_before=u_before)
 
     @classmethod
     def state_names(cls, model):

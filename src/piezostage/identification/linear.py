@@ -16,7 +16,8 @@ import numpy as np
 
 from .._validation import integer, real
 from ..models.params import PARAM_UNITS, StageParams
-from .base import Estimator, IdentifiedModel, ParamSpec, Problem, _optimise, _register, band_limit, eq_signals
+from .base import (Estimator, IdentifiedModel, ParamSpec, Problem, _optimise, _register, band_limit, eq_signals,
+                   split_delay)
 from .hfm import _NOMINAL, _stage_row, simulate_full
 
 __all__ = ["LinearEstimator"]
@@ -92,11 +93,13 @@ class LinearEstimator(Estimator):
                      ParamSpec("c/m", "1/s", cm, 1e-6 * math.sqrt(km), 10 * math.sqrt(wmax2), log=True),
                      ParamSpec("g_u/m", "N/(V*kg)", gm, gm / 1e4, gm * 1e4, log=True)]
 
-            def run(v, d):
+            def run(v, delay):
                 p = StageParams(m=m, k=v[0] * m, b=v[1] * m, T=v[2] * m / 20.0, psi=(0.0, 0.0, 0.0), sigma1=0.0,
                                 beta0=0.0, beta1=0.0, beta2=0.0)
-                uh = None if hold == "zoh" else prob.upsampled(d, 2 * substeps, "fft" if prob.periodic else "sinc")
-                return simulate_full(_stage_row(p), prob.sim_input(d), prob.dt, substeps, hold=hold, uh=uh)
+                dd, f = split_delay(delay)
+                uh = None if hold == "zoh" else prob.upsampled(delay, 2 * substeps, "fft" if prob.periodic else "sinc")
+                return simulate_full(_stage_row(p), prob.sim_input(dd), prob.dt, substeps, hold=hold, uh=uh, frac=f,
+                                     u_before=prob.held_before(dd))
 
             vals, cost, info = self._run_optimiser(specs, lambda v: prob.residual(run(v, d0))[0])
             d = d0
@@ -108,18 +111,27 @@ class LinearEstimator(Estimator):
                                           n_starts=1, spread=3.0, max_nfev=self.max_nfev)
                     if c2 < cost:
                         vals, cost, d = v2, c2, dn
+            if max_d > 0:  # continuous dead time, polished from the whole-sample optimum
+                vals, d, cost, n_ref = self._refine_dead_time(specs, vals, cost,
+                                                              lambda v: prob.residual(run(v[:3], v[3]))[0], d, max_d)
+                info["dead_time_refine_evaluations"] = n_ref
+            d = float(d)
             _, off = prob.residual(run(vals, d))
             p = StageParams(m=m, k=vals[0] * m, b=vals[1] * m, T=vals[2] * m / 20.0, psi=(0.0, 0.0, 0.0), sigma1=0.0,
                             beta0=0.0, beta1=0.0, beta2=0.0)
             info = {**info, "fixed": {"statement": f"m = {m:g} kg fixed (stated); k/m, c/m, g_u/m identified; no hysteresis"},
-                    "fitted_parameters": dict(zip(("k/m", "c/m", "g_u/m"), map(float, vals)))}
+                    "fitted_parameters": {**dict(zip(("k/m", "c/m", "g_u/m"), map(float, vals))),
+                                          "dead_time [samples]": d},
+                    "dead_time_fit": "continuous (fractions of a sample): whole samples searched, then polished "
+                                     "jointly" if max_d > 0 else "fixed at 0"}
         model = self._base_model(prob, dyn, hold=hold, substeps=substeps)
         p = p.replace(u_min=model.u_min if model.u_min is not None else -1e9,
                       u_max=model.u_max if model.u_max is not None else 1e9)
         return dataclasses.replace(model, params=p, dead_time=d * prob.dt, offset=off), info
 
     @classmethod
-    def simulate_params(cls, model: IdentifiedModel, u, dt, *, x0=None, periodic=False, prob=None, d=0):
+    def simulate_params(cls, model: IdentifiedModel, u, dt, *, x0=None, periodic=False, prob=None, d=0, frac=0.0,
+                        u_before=None):
         p: StageParams = model.params
         u = np.ascontiguousarray(u, dtype=float)
         if model.dynamics == "quasi-static":
@@ -127,9 +139,10 @@ class LinearEstimator(Estimator):
         substeps = max(model.substeps, int(math.ceil(math.sqrt(p.k / p.m) * dt / 1.5)))
         uh = None
         if model.hold != "zoh" and prob is not None:
-            uh = prob.upsampled(d, 2 * substeps, "fft" if prob.periodic else "sinc")
+            uh = prob.upsampled(d + frac, 2 * substeps, "fft" if prob.periodic else "sinc")
         x0f = None if x0 is None else np.array([x0[0], x0[1], 0.0])
-        return simulate_full(_stage_row(p), u, dt, substeps, hold=model.hold, periodic=periodic, uh=uh, x0=x0f)
+        return simulate_full(_stage_row(p), u, dt, substeps, hold=model.hold, periodic=periodic, uh=uh, x0=x0f,
+                             frac=frac, u_before=u_before)
 
     @classmethod
     def state_names(cls, model):

@@ -121,7 +121,8 @@ class PrandtlIshlinskiiEstimator(Estimator):
         return dataclasses.replace(model, params=pi, dead_time=d * prob.dt, offset=off), info
 
     @classmethod
-    def simulate_params(cls, model: IdentifiedModel, u, dt, *, x0=None, periodic=False, prob=None, d=0):
+    def simulate_params(cls, model: IdentifiedModel, u, dt, *, x0=None, periodic=False, prob=None, d=0, frac=0.0,
+                        u_before=None):
         pi: PrandtlIshlinskii = model.params
         return pi.simulate(np.ascontiguousarray(u, dtype=float), state=x0)
 
