@@ -138,7 +138,7 @@ def _tables(metrics: dict, run: dict) -> list:
     tr = [r for r in recs if "settling_ms" in r and r.get("status") == "ok"]
     if tr:
         keys = [k for k in tr[0] if re.fullmatch(r"e_[0-9.]+ms_nm", k)]
-        h = ["experiment", "controller"] + [f"|e| at {k[2:-5]} ms [nm]" for k in keys] + ["settling to 100 nm [ms]",
+        h = ["experiment", "controller"] + [f"error at {k[2:-5]} ms [nm]" for k in keys] + ["settling to 100 nm [ms]",
                                                                                           "peak u [V]", "TV of u, 10 ms [V]"]
         rows = [[r["experiment"], LABELS.get(r["controller"], r["controller"])] + [_fixed(r.get(k)) for k in keys]
                 + [_fixed(r.get("settling_ms")) if r.get("settling_ms") is not None else "not settled",
