@@ -32,7 +32,7 @@ import numpy as np
 from ..errors import IdentificationError, ParameterError
 from ..models._kernels import N_PLANT_P
 from ..models.hysteresis._kernels import hfm_simulate
-from ..models.params import IDX, PARAM_UNITS, StageParams
+from ..models.params import IDX, N_STAGE_P, PARAM_UNITS, StageParams, pack_stage
 from . import _kernels as K
 from .base import (Estimator, IdentifiedModel, ParamSpec, Problem, _optimise, _register, band_limit, eq_signals,
                    path_repeat, split_delay)
@@ -75,17 +75,21 @@ def _row(vals, m) -> np.ndarray:
     return r
 
 
+def stage_params_from_json(d: dict) -> StageParams:
+    """the StageParams of a MODEL.json ``parameters`` block ({name: {"value", "unit"}}); extra
+    entries (derived g_u, c, gain) are ignored, missing fields are an error"""
+    names = set(StageParams().to_dict())
+    vals = {k: float(v["value"]) for k, v in d.items() if k in names}
+    missing = sorted(names - set(vals))
+    if missing:
+        raise ValueError(f"parameters {missing} missing")
+    return StageParams.from_dict(vals)
+
+
 def _stage_row(p: StageParams) -> np.ndarray:
+    """the bare-model plant row of ``p`` (no realism items, no input limits)"""
     r = np.zeros(N_PLANT_P)
-    r[IDX["m"]] = p.m
-    r[IDX["c"]] = p.c
-    r[IDX["k"]] = p.k
-    r[IDX["g_u"]] = p.g_u
-    r[IDX["psi1"]], r[IDX["psi3"]], r[IDX["psi5"]] = p.psi
-    r[IDX["sigma0"]] = p.sigma0
-    r[IDX["sigma1"]] = p.sigma1
-    r[IDX["beta0"]] = p.beta0
-    r[IDX["beta1"]] = p.beta1
+    r[:N_STAGE_P] = pack_stage(p)
     r[IDX["u_min"]] = -1e300
     r[IDX["u_max"]] = 1e300
     return r
@@ -405,12 +409,7 @@ class HFMEstimator(Estimator):
 
     @classmethod
     def params_from_json(cls, d, proto):
-        names = set(StageParams().to_dict())
-        vals = {k: float(v["value"]) for k, v in d.items() if k in names}
-        missing = sorted(names - set(vals))
-        if missing:
-            raise ValueError(f"parameters {missing} missing")
-        return StageParams.from_dict(vals)
+        return stage_params_from_json(d)
 
     @classmethod
     def invariants(cls, model):

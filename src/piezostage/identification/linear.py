@@ -18,7 +18,7 @@ from .._validation import integer, real
 from ..models.params import PARAM_UNITS, StageParams
 from .base import (Estimator, IdentifiedModel, ParamSpec, Problem, _optimise, _register, band_limit, eq_signals,
                    split_delay)
-from .hfm import _NOMINAL, _stage_row, simulate_full
+from .hfm import _NOMINAL, _stage_row, simulate_full, stage_params_from_json
 
 __all__ = ["LinearEstimator"]
 
@@ -157,12 +157,7 @@ class LinearEstimator(Estimator):
 
     @classmethod
     def params_from_json(cls, d, proto):
-        names = set(StageParams().to_dict())
-        vals = {k: float(v["value"]) for k, v in d.items() if k in names}
-        missing = sorted(names - set(vals))
-        if missing:
-            raise ValueError(f"parameters {missing} missing")
-        return StageParams.from_dict(vals)
+        return stage_params_from_json(d)
 
     @classmethod
     def invariants(cls, model):
