@@ -169,7 +169,7 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
         ctrls = [OpenLoop(dt) for _ in axes]
         refs = _per_axis("excitation", excitation, axes)
 
-    true = {a: stage.true_params(a) for a in AXES}
+    true = {a: stage.true_params(a) for a in axes}
     rows = [pack_plant(true[a], stage.realism) for a in axes]
     check_rate(fs, substeps, rows)
     P = np.ascontiguousarray(np.stack(rows))
