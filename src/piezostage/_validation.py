@@ -17,21 +17,22 @@ def _describe(value) -> str:
 
 
 def real(name: str, value, *, positive: bool = False, nonnegative: bool = False,
-         low: float | None = None, high: float | None = None) -> float:
-    """Return ``value`` as a finite float, or raise :class:`ParameterError` naming ``name``."""
+         low: float | None = None, high: float | None = None, error: type = ParameterError) -> float:
+    """Return ``value`` as a finite float, or raise ``error`` (default :class:`ParameterError`)
+    naming ``name``, the rule and the value received."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ParameterError(f"{name} must be a real number, got {_describe(value)}")
+        raise error(f"{name} must be a number, got {_describe(value)}")
     v = float(value)
     if not math.isfinite(v):
-        raise ParameterError(f"{name} must be finite, got {v!r}")
+        raise error(f"{name} must be finite, got {v!r}")
     if positive and not v > 0:
-        raise ParameterError(f"{name} must be > 0, got {v!r}")
+        raise error(f"{name} must be > 0, got {v:g}")
     if nonnegative and not v >= 0:
-        raise ParameterError(f"{name} must be >= 0, got {v!r}")
+        raise error(f"{name} must be >= 0, got {v:g}")
     if low is not None and v < low:
-        raise ParameterError(f"{name} must be >= {low:g}, got {v!r}")
+        raise error(f"{name} must be >= {low:g}, got {v:g}")
     if high is not None and v > high:
-        raise ParameterError(f"{name} must be <= {high:g}, got {v!r}")
+        raise error(f"{name} must be <= {high:g}, got {v:g}")
     return v
 
 

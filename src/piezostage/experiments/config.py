@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._validation import real
 from ..errors import ConfigError, PiezostageError
 from ..models.params import StageParams
 from ..models.twin import AXES, Mismatch, Realism, Stage
@@ -77,20 +78,7 @@ def _show(v) -> str:
 
 
 def _num(where: str, v, *, positive=False, nonnegative=False, low=None, high=None) -> float:
-    if isinstance(v, bool) or not isinstance(v, numbers.Real):
-        raise ConfigError(f"{where} must be a number, got {_show(v)}")
-    x = float(v)
-    if not math.isfinite(x):
-        raise ConfigError(f"{where} must be finite, got {x!r}")
-    if positive and not x > 0:
-        raise ConfigError(f"{where} must be > 0, got {x:g}")
-    if nonnegative and not x >= 0:
-        raise ConfigError(f"{where} must be >= 0, got {x:g}")
-    if low is not None and x < low:
-        raise ConfigError(f"{where} must be >= {low:g}, got {x:g}")
-    if high is not None and x > high:
-        raise ConfigError(f"{where} must be <= {high:g}, got {x:g}")
-    return x
+    return real(where, v, positive=positive, nonnegative=nonnegative, low=low, high=high, error=ConfigError)
 
 
 def _int(where: str, v, *, low=None, high=None) -> int:
