@@ -8,6 +8,7 @@ from contextlib import contextmanager
 
 import click
 import typer
+import typer.main
 
 from ..errors import PiezostageError
 
@@ -36,11 +37,23 @@ def fail(message: str) -> "typer.Exit":
     return typer.Exit(2)
 
 
+_COMMANDS: dict = {}
+
+
+def _command(app):
+    """the click command of the typer app, built once per process (typer rebuilds it from the
+    function signatures on every call, a fixed cost of several ms per invocation)"""
+    cmd = _COMMANDS.get(id(app))
+    if cmd is None:
+        cmd = _COMMANDS[id(app)] = typer.main.get_command(app)
+    return cmd
+
+
 def run_app(app, argv=None) -> int:
     """run the typer app; user mistakes -> exit 2 with one message, no traceback"""
     args = sys.argv[1:] if argv is None else list(argv)
     try:
-        rc = app(args=args, prog_name="piezostage", standalone_mode=False)
+        rc = _command(app)(args=args, prog_name="piezostage", standalone_mode=False)
     except _EXIT as exc:
         return int(exc.exit_code or 0)
     except _ABORT:
