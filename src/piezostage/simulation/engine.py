@@ -59,8 +59,13 @@ def _per_axis(name, value, axes):
     return [value] * len(axes)
 
 
-def _sample(name, sig, n_steps, dt) -> np.ndarray:
-    if isinstance(sig, Signal):
+def _sample(name, sig, n_steps, dt, *, value_only: bool = False) -> np.ndarray:
+    """(n_steps, 3) samples of value and derivatives at t_k = k dt; NaN derivatives mean "not given"
+    (``value_only``: an excitation, whose derivatives nobody reads, is evaluated for its value only)"""
+    if isinstance(sig, Signal) and value_only:
+        out = np.full((n_steps, 3), np.nan)
+        out[:, 0] = sig(np.arange(n_steps) * dt)
+    elif isinstance(sig, Signal):
         out = sig.sample(n_steps, dt)
     elif isinstance(sig, numbers.Real):
         out = np.zeros((n_steps, 3))
@@ -77,8 +82,7 @@ def _sample(name, sig, n_steps, dt) -> np.ndarray:
             out = arr[:n_steps].copy()
         else:
             raise ParameterError(f"{name} must be a Signal, a number, an (n,) array or an (n, 3) array, got shape {arr.shape}")
-    given = out[:, 1:][~np.isnan(out[:, 1:])]
-    if not (np.all(np.isfinite(out[:, 0])) and np.all(np.isfinite(given))):
+    if not (np.all(np.isfinite(out[:, 0])) and not np.any(np.isinf(out[:, 1:]))):
         bad_rows = ~np.isfinite(out[:, 0]) | np.any(np.isinf(out[:, 1:]), axis=1)
         bad = int(np.flatnonzero(bad_rows)[0])
         raise ParameterError(f"{name} is not finite at sample {bad} (t = {bad * dt:g} s)")
@@ -173,7 +177,8 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     rows = [pack_plant(true[a], stage.realism) for a in axes]
     check_rate(fs, substeps, rows)
     P = np.ascontiguousarray(np.stack(rows))
-    R = np.ascontiguousarray(np.stack([_sample("reference" if closed else "excitation", s, n_steps, dt) for s in refs], axis=1))
+    R = np.ascontiguousarray(np.stack([_sample("reference" if closed else "excitation", s, n_steps, dt,
+                                               value_only=not closed) for s in refs], axis=1))
     kap = stage.coupling_matrix()
     idx = [AXES.index(a) for a in axes]
     Kf = np.array([[kap[i, j] * true[AXES[i]].k for j in idx] for i in idx])
