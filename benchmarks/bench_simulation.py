@@ -31,7 +31,7 @@ import numba as nb
 import numpy as np
 
 import piezostage as ps
-from piezostage.models import Realism, Stage, StageParams
+from piezostage.models import Stage, StageParams
 
 FS = 10e3
 SUB = 10
@@ -329,7 +329,6 @@ def main():
         t_cli, _ = best_of(lambda: cli(argv), 5)
         ol = np.load(os.path.join(tmp, "simulation.npz"))
     stage_ol = ps.digital_twin(noise_rms=0.0, adc_bits=0, dac_bits=0)
-    U = ps.seed_multi()(np.arange(n) / FS)
     Pol, _ = coefficients(stage_ol, nominal)
     t_fol, x_fol = best_of(lambda: fused_openloop(Pol, ps.seed_multi()(np.arange(n) / FS), n, 1 / FS, SUB), 7)
     t_api_ol, res_ol = best_of(lambda: ps.simulate(stage_ol, excitation=ps.seed_multi(), duration=1.0, fs=FS, substeps=SUB), 7)

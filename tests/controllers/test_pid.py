@@ -39,7 +39,6 @@ def test_derived_reference_derivatives():
     ref = ps.sine_reference(10.0)
     a = ps.PID(ps.PIDGains(fs=20e3, feedforward=p))
     b = ps.PID(ps.PIDGains(fs=20e3, feedforward=p))
-    t = np.arange(400) / 20e3
     rr = ref.sample(400, 1 / 20e3)
     ua = np.array([a.step(rr[k, 0], *rr[k]) for k in range(400)])
     ub = np.array([b.step(rr[k, 0], rr[k, 0]) for k in range(400)])

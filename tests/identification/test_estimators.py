@@ -1,7 +1,6 @@
 """Estimators: recovery of the identifiable invariants from noise-free simulated data, prediction of a
 fresh input with noise, real records (shortened), conventions (fit returns self, predict = free run)."""
 
-import math
 
 import numpy as np
 import pytest

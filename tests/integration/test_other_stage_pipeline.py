@@ -6,7 +6,6 @@ seed's excitations; the CLI identifies an hfm model from the recording alone, de
 with defaults only, and the designed controllers track the multi-frequency reference on the stage.
 """
 
-import json
 
 import numpy as np
 import pytest

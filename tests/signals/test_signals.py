@@ -1,6 +1,5 @@
 """Signals: exact seed formulas and analytic derivatives against numerical differentiation."""
 
-import math
 
 import numpy as np
 import pytest

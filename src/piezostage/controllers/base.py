@@ -16,7 +16,6 @@ sample's safe output is the controller's ``u_safe``) and leaves its state untouc
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable

@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from ..errors import IdentificationError, ParameterError
+from ..errors import ParameterError
 from ..models._kernels import N_PLANT_P
 from ..models.hysteresis._kernels import hfm_simulate
 from ..models.params import IDX, N_STAGE_P, PARAM_UNITS, StageParams, pack_stage
