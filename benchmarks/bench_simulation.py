@@ -10,8 +10,9 @@ implementation computes the same trajectory) is run by
   3. scipy solve_ivp per control interval (RK45, max_step = T_s/10)
   4. a hand-fused numba loop of the same equations (scalar code, the anchor for "within 1.5x")
 
-and then: the CLI (`piezostage simulate --format npz --no-figure`, in-process, 1 s at 10 kHz open
-loop) against a hand-fused loop of that open-loop run, and the batched form against a hand-fused
+and then: the CLI (`piezostage simulate --format npz --no-figure`, in-process, 1 s and 10 s at 10 kHz,
+open loop on the full twin: noise, ADC/DAC quantisation, delay, lags, second mode) against a hand-fused
+loop of exactly that run (its output checked against the CLI's file), and the batched form against a hand-fused
 structure-of-arrays batched loop (plant-seconds per wall-second). Every anchor's trajectory is
 checked against piezostage's before its time is reported.
 
@@ -186,16 +187,28 @@ def _rhs_nb(P, x, v, z, q, qd, ua, ys, uin):
 
 
 @nb.njit(cache=True)
-def fused_openloop(P, U, n, dt, sub):
-    """hand-fused open-loop run: held voltage with one-sample delay, RK4 plant"""
+def _quantize(v, lsb):
+    return math.floor(v / lsb + 0.5) * lsb if lsb > 0.0 else v
+
+
+@nb.njit(cache=True)
+def fused_openloop_twin(P, U, noise, dac_lsb, adc_lsb, n, dt, sub):
+    """hand-fused open-loop run of the full twin as the CLI simulates it: saturation and DAC
+    quantisation of the commanded voltage, one-sample delay under zero-order hold, RK4 plant (with
+    amplifier and sensor lags and the second mode), sensor noise and ADC quantisation of the output.
+    Returns (true displacement, measured displacement, held voltage) per sample."""
     x = v = z = q = qd = ua = ys = 0.0
     h = dt / sub
-    out = np.empty(n)
+    xo = np.empty(n)
+    yo = np.empty(n)
+    uo = np.empty(n)
     held = 0.0
     for kk in range(n):
-        out[kk] = x + q
+        xo[kk] = x + q
+        yo[kk] = _quantize(ys + noise[kk], adc_lsb)
         uin = held
-        held = min(max(U[kk], P[14]), P[15])
+        uo[kk] = uin
+        held = _quantize(min(max(U[kk], P[14]), P[15]), dac_lsb)
         for _ in range(sub):
             a = _rhs_nb(P, x, v, z, q, qd, ua, ys, uin)
             b = _rhs_nb(P, x + 0.5 * h * a[0], v + 0.5 * h * a[1], z + 0.5 * h * a[2], q + 0.5 * h * a[3], qd + 0.5 * h * a[4], ua + 0.5 * h * a[5], ys + 0.5 * h * a[6], uin)
@@ -208,7 +221,15 @@ def fused_openloop(P, U, n, dt, sub):
             qd += h / 6 * (a[4] + 2 * b[4] + 2 * c[4] + d[4])
             ua += h / 6 * (a[5] + 2 * b[5] + 2 * c[5] + d[5])
             ys += h / 6 * (a[6] + 2 * b[6] + 2 * c[6] + d[6])
-    return out
+    return xo, yo, uo
+
+
+def twin_openloop_anchor(P, realism, n, seed=0):
+    """the anchor's whole run, from the excitation Signal and the noise seed (what the CLI starts from)"""
+    U = ps.seed_multi()(np.arange(n) / FS)
+    noise = np.random.default_rng(seed).standard_normal(n) * realism.noise_rms
+    return fused_openloop_twin(P, U, noise, realism.dac_range / 2.0 ** realism.dac_bits,
+                               realism.adc_range / 2.0 ** realism.adc_bits, n, 1 / FS, SUB)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -290,6 +311,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="shorter anchor runs for python-control and solve_ivp (scaled)")
     ap.add_argument("--batch", type=int, default=64, help="plants in the batched comparison")
+    ap.add_argument("--cli-repeat", type=int, default=15, help="interleaved repeats of the CLI and its anchor (1 s run)")
     args = ap.parse_args()
 
     stage = ps.digital_twin(noise_rms=0.0, adc_bits=0, dac_bits=0, coupling_xy=0.0)
@@ -303,7 +325,6 @@ def main():
     # warm up the compiled code (compile time is not what is measured)
     run_piezostage(stage, ctrl, ref, 0.01)
     fused(P, FF, R, 10, 1 / FS, SUB)
-    fused_openloop(P, R[:, 0], 10, 1 / FS, SUB)
 
     t_ps, res = best_of(lambda: run_piezostage(stage, ctrl, ref, 1.0), 7)
     # the anchor, like piezostage, starts from the reference Signal object
@@ -319,20 +340,33 @@ def main():
     err_ct = np.max(np.abs(x_ct - res.x[:n_anchor, 0]))
     err_iv = np.max(np.abs(x_iv - res.x[:n_anchor, 0]))
 
-    # CLI, in-process, open loop 1 s at 10 kHz, npz and no figure; anchor: hand-fused open loop
+    # CLI, in-process, open loop 1 s at 10 kHz of the full twin (noise, quantisation, delay, lags,
+    # second mode), npz and no figure; anchor: the hand-fused loop of exactly that run, checked
+    # against the CLI's file before its time counts
     from piezostage.cli import main as cli
 
-    with tempfile.TemporaryDirectory() as tmp:
-        argv = ["simulate", "--excitation", "seed-multi", "--duration", "1", "--fs", str(FS), "--substeps", str(SUB),
-                "--format", "npz", "--no-figure", "--quiet", "--out", tmp]
-        cli(argv)
-        t_cli, _ = best_of(lambda: cli(argv), 5)
-        ol = np.load(os.path.join(tmp, "simulation.npz"))
-    stage_ol = ps.digital_twin(noise_rms=0.0, adc_bits=0, dac_bits=0)
-    Pol, _ = coefficients(stage_ol, nominal)
-    t_fol, x_fol = best_of(lambda: fused_openloop(Pol, ps.seed_multi()(np.arange(n) / FS), n, 1 / FS, SUB), 7)
-    t_api_ol, res_ol = best_of(lambda: ps.simulate(stage_ol, excitation=ps.seed_multi(), duration=1.0, fs=FS, substeps=SUB), 7)
-    err_ol = np.max(np.abs(x_fol - res_ol.x[:, 0]))
+    twin = ps.digital_twin()
+    Ptw, _ = coefficients(twin, nominal)
+    twin_openloop_anchor(Ptw, twin.realism, 10)
+
+    def cli_vs_anchor(seconds, repeat):
+        n_run = int(FS * seconds)
+        with tempfile.TemporaryDirectory() as tmp:
+            argv = ["simulate", "--excitation", "seed-multi", "--duration", str(seconds), "--fs", str(FS),
+                    "--substeps", str(SUB), "--format", "npz", "--no-figure", "--quiet", "--out", tmp]
+            if cli(argv) != 0:
+                raise SystemExit("the CLI run failed")
+            with np.load(os.path.join(tmp, "simulation.npz")) as f:
+                got = {k: f[k] for k in f.files}
+            t_c, t_a = [], []
+            for _ in range(repeat):   # interleaved, so that a busy moment hits both
+                t_c.append(best_of(lambda: cli(argv), 1)[0])
+                t_a.append(best_of(lambda: twin_openloop_anchor(Ptw, twin.realism, n_run), 1)[0])
+        xa, ya, ua_ = twin_openloop_anchor(Ptw, twin.realism, n_run)
+        span = np.ptp(xa)
+        dev = {"x": np.max(np.abs(got["x_um"] * 1e-6 - xa)) / span, "y": np.max(np.abs(got["y_um"] * 1e-6 - ya)) / span,
+               "u": np.max(np.abs(got["u_V"] - ua_)) / np.ptp(ua_)}
+        return min(t_c), min(t_a), dev, got["t_s"].shape[0]
 
     # batched: plant-seconds per wall-second
     rng = np.random.default_rng(0)
@@ -361,17 +395,15 @@ def main():
     print(f"piezostage vs hand-fused: {t_ps / t_fu:.2f}x the hand-fused time (target <= 1.5)")
     print(f"python-control / piezostage: {t_ct / t_ps:.0f}x (target >= 200)")
     print()
-    print("open loop 1 s at 10 kHz (seed-multi), CLI in-process with --format npz --no-figure")
-    print(f"  CLI total {t_cli:.4f} s, API simulate {t_api_ol:.4f} s, hand-fused open loop {t_fol:.4f} s; "
-          f"CLI / hand-fused = {t_cli / t_fol:.2f} (target <= 1.5), API / hand-fused = {t_api_ol / t_fol:.2f}; "
-          f"max |dx| {err_ol / np.ptp(x_fol):.1e} rel; npz rows {ol['t_s'].shape[0]}")
-    # the same with a 10 s run: fixed per-run costs (parsing, two atomic file writes) amortised
-    with tempfile.TemporaryDirectory() as tmp:
-        argv10 = ["simulate", "--excitation", "seed-multi", "--duration", "10", "--fs", str(FS), "--substeps", str(SUB),
-                  "--format", "npz", "--no-figure", "--quiet", "--out", tmp]
-        t_cli10, _ = best_of(lambda: cli(argv10), 3)
-    t_fol10, _ = best_of(lambda: fused_openloop(Pol, ps.seed_multi()(np.arange(10 * n) / FS), 10 * n, 1 / FS, SUB), 3)
-    print(f"  10 s run: CLI {t_cli10:.4f} s, hand-fused {t_fol10:.4f} s, CLI / hand-fused = {t_cli10 / t_fol10:.2f}")
+    print("CLI in-process, `simulate --excitation seed-multi --format npz --no-figure` (full twin, open loop, 10 kHz, "
+          f"{SUB} substeps) vs the hand-fused loop of the same run (interleaved, best of {args.cli_repeat})")
+    t_api, _ = best_of(lambda: ps.simulate(twin, excitation=ps.seed_multi(), duration=1.0, fs=FS, substeps=SUB), 7)
+    for seconds in (1, 10):
+        t_c, t_a, dev, rows = cli_vs_anchor(seconds, args.cli_repeat if seconds == 1 else max(3, args.cli_repeat // 3))
+        extra = f"; API simulate / hand-fused = {t_api / t_a:.2f}" if seconds == 1 else ""
+        print(f"  {seconds:2d} s ({rows} rows): CLI {t_c * 1e3:.2f} ms, hand-fused {t_a * 1e3:.2f} ms, CLI / hand-fused = "
+              f"{t_c / t_a:.2f} (target <= 1.5){extra}; file vs anchor: max |dx| {dev['x']:.1e}, |dy| {dev['y']:.1e} "
+              f"of the span, |du| {dev['u']:.1e} of the voltage span")
     print()
     thr_ps = args.batch * 1.0 / t_b
     thr_fb = args.batch * 1.0 / t_fb

@@ -4,6 +4,11 @@ simulation of piezo-driven nanopositioning stages.
 Units are SI everywhere in the Python API (m, s, N, V); the CLI and reports show um and per mille.
 """
 
+from ._jitcache import drop_stale_kernel_caches as _drop_stale_kernel_caches
+
+_drop_stale_kernel_caches()  # before any kernel is loaded from numba's cache
+
+
 from .controllers import (AISMC, PID, SMC, SMCPI, AISMCGains, Controller, KernelController, OpenLoop, PIDGains,
                           SMCGains, SMCPIGains, design_aismc, design_pid, design_smc, design_smc_pi,
                           fixed_time_gain_table, load_controller, lqr_gains, save_controller)

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import ctypes
+import errno
 import io
 import json
 import os
+import stat
+import sys
 import tempfile
 from pathlib import Path
 
@@ -40,8 +44,58 @@ def ensure_dir(path) -> Path:
     return p
 
 
+def _load_renameat2():
+    """libc's renameat2 (Linux, glibc >= 2.28), or None"""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_RENAMEAT2 = _load_renameat2()
+_AT_FDCWD = -100
+_RENAME_EXCHANGE = 2
+#: errno values of renameat2 that mean "this file system or kernel cannot exchange": use os.replace
+_NO_EXCHANGE = {errno.ENOSYS, errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV, errno.ENOENT, errno.EPERM}
+
+
+def _swap_into_place(tmp: str, path: Path) -> None:
+    """move the complete temporary file ``tmp`` to ``path`` atomically.
+
+    Where ``path`` is an existing regular file and the kernel can (Linux >= 3.15, ext4, xfs, btrfs,
+    tmpfs), the two names are exchanged in one step (``renameat2(RENAME_EXCHANGE)``) and the old
+    contents, now under the temporary name, are unlinked. Readers see the old file or the new one,
+    never a partial one or none, exactly as with ``os.replace``; the difference is that ext4 does not
+    force an immediate write-back of the new data, which ``os.replace`` over an existing file triggers
+    (``auto_da_alloc``; ~0.2-0.5 ms per file here, the largest fixed cost of a short CLI run).
+    Everywhere else: ``os.replace``.
+    """
+    if _RENAMEAT2 is not None:
+        try:
+            st = os.lstat(path)
+        except OSError:
+            st = None
+        if st is not None and stat.S_ISREG(st.st_mode):
+            if _RENAMEAT2(_AT_FDCWD, os.fsencode(tmp), _AT_FDCWD, os.fsencode(path), _RENAME_EXCHANGE) == 0:
+                os.unlink(tmp)  # the old contents; if interrupted here, only a hidden .tmp file is left
+                return
+            err = ctypes.get_errno()
+            if err not in _NO_EXCHANGE:
+                raise OSError(err, os.strerror(err), str(path))
+    os.replace(tmp, path)
+
+
 def atomic_write_bytes(path, data: bytes) -> Path:
-    """write ``data`` to ``path`` via a temporary file in the same folder and an atomic rename"""
+    """write ``data`` to ``path`` via a temporary file in the same folder and an atomic rename.
+
+    Atomic against interruption: ``path`` holds the old contents or the complete new ones, never a
+    partial file. No fsync: durability against a power cut is left to the file system (an fsync per
+    file would dominate short CLI runs)."""
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     try:
@@ -52,10 +106,7 @@ def atomic_write_bytes(path, data: bytes) -> Path:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             os.fchmod(fh.fileno(), _FILE_MODE)  # mkstemp creates 0600; results are ordinary files
-        # rename is atomic: readers see the old file or the complete new one, never a partial one,
-        # also when the writer is interrupted (no fsync: durability against power loss is the
-        # file system's, and an fsync per file would dominate short CLI runs)
-        os.replace(tmp, path)
+        _swap_into_place(tmp, path)
     except BaseException:
         try:
             os.unlink(tmp)

@@ -18,7 +18,7 @@ def reference_rhs(p: StageParams, r: Realism, kappa_other=0.0):
     w2 = 2 * np.pi * r.mode2_freq
 
     def f(t, s, u):
-        x, v, z, q, qd, ua, ys = s
+        x, v, z, q, qd, ua, ys, c1, c2 = s
         ueff = ua if w_a > 0 else u
         F = p.T * p.k_am * ueff
         c = p.b + p.beta1 * p.sigma0 + p.beta2
@@ -30,8 +30,13 @@ def reference_rhs(p: StageParams, r: Realism, kappa_other=0.0):
         else:
             dq = dqd = 0.0
         dua = w_a * (u - ua) if w_a > 0 else 0.0
-        dys = w_s * (x + q - ys) if w_s > 0 else 0.0
-        return [v, acc, dz, dq, dqd, dua, dys]
+        if r.creep_amplitude > 0:  # two Kelvin-Voigt elements sharing the amplitude
+            dc1 = (0.5 * r.creep_amplitude * F / p.k - c1) / r.creep_tau[0]
+            dc2 = (0.5 * r.creep_amplitude * F / p.k - c2) / r.creep_tau[1]
+        else:
+            dc1 = dc2 = 0.0
+        dys = w_s * (x + q + c1 + c2 - ys) if w_s > 0 else 0.0
+        return [v, acc, dz, dq, dqd, dua, dys, dc1, dc2]
 
     return f
 
@@ -39,27 +44,31 @@ def reference_rhs(p: StageParams, r: Realism, kappa_other=0.0):
 def reference_open_loop(p, r, u_samples, fs):
     """solve_ivp per control interval with the held voltage (ZOH) and the IO delay"""
     f = reference_rhs(p, r)
-    s = np.zeros(7)
+    s = np.zeros(9)
     xs = np.empty(len(u_samples))
     d = r.delay_samples
     held = np.concatenate([np.full(d, p.u_min), u_samples])[: len(u_samples)]
     held = np.clip(held, p.u_min, p.u_max)
     dt = 1.0 / fs
     for k, u in enumerate(held):
-        xs[k] = s[0] + s[3]
+        xs[k] = s[0] + s[3] + s[7] + s[8]
         sol = solve_ivp(f, (0.0, dt), s, args=(u,), method="DOP853", rtol=1e-11, atol=1e-16)
         s = sol.y[:, -1]
     return held, xs
 
 
-@pytest.mark.parametrize("realistic", [False, True])
-def test_open_loop_matches_solve_ivp(realistic):
+@pytest.mark.parametrize("variant", ["bare", "twin", "creep-no-mode-no-sensor"])
+def test_open_loop_matches_solve_ivp(variant):
     fs = 20e3
     n = 1600  # 80 ms: covers several reversals of the 20 Hz / 16 Hz excitation
-    if realistic:
+    if variant == "twin":
         stage = ps.digital_twin(noise_rms=0.0, adc_bits=0, dac_bits=0)
-    else:
+    elif variant == "bare":
         stage = ps.digital_twin(ideal=True)
+    else:  # each switch on its own: creep on (fast time constants, so that it acts within the run),
+        # the amplifier lag on, the second mode and the sensor lag off
+        stage = ps.digital_twin(noise_rms=0.0, adc_bits=0, dac_bits=0, mode2_kappa=0.0, sensor_bandwidth=0.0,
+                                creep_amplitude=0.2, creep_tau=(0.01, 0.05))
     sig = ps.seed_multi()
     res = ps.simulate(stage, excitation=sig, duration=n / fs, fs=fs, substeps=10)
     held, x_ref = reference_open_loop(stage.true_params("x"), stage.realism, sig(res.t), fs)
@@ -67,6 +76,20 @@ def test_open_loop_matches_solve_ivp(realistic):
     span = x_ref.max() - x_ref.min()
     assert span > 10e-6
     assert np.max(np.abs(res.x[:, 0] - x_ref)) <= 1e-6 * span
+
+
+def test_switched_off_items_hold_their_states():
+    """a run continued from a state (x0) whose second-mode and creep states are not at rest: with
+    those items switched off, the states stay exactly where they are"""
+    from piezostage.models._kernels import SC1, SC2, SQ, SQD
+
+    stage = ps.digital_twin(ideal=True)
+    x0 = np.zeros((1, 9))
+    x0[0, [SQ, SQD, SC1, SC2]] = [1e-7, 3e-4, 2e-7, -1e-7]
+    res = ps.simulate(stage, excitation=2.0, duration=0.01, x0=x0)
+    for j, value in ((SQ, 1e-7), (SQD, 0.0), (SC1, 2e-7), (SC2, -1e-7)):
+        assert np.all(res.state[:, 0, j] == value)
+    np.testing.assert_allclose(res.x[:, 0] - res.state[:, 0, 0], 2e-7, rtol=0, atol=1e-20)
 
 
 def test_one_sample_delay_and_zoh():

@@ -17,13 +17,13 @@ from .twin import Realism
 # realism block of the plant row
 P_AMP_W = N_STAGE_P + 0      # amplifier corner [rad/s], 0 = off
 P_SENS_W = N_STAGE_P + 1     # sensor corner [rad/s], 0 = off
-P_W2 = N_STAGE_P + 2         # second mode [rad/s]
-P_ZETA2 = N_STAGE_P + 3
+P_W2 = N_STAGE_P + 2         # second mode [rad/s] (0 when the mode is off)
+P_ZETA2 = N_STAGE_P + 3      # (0 when the mode is off)
 P_KAPPA2 = N_STAGE_P + 4     # 0 = off
 P_CA1 = N_STAGE_P + 5        # creep amplitudes (relative to F/k)
 P_CA2 = N_STAGE_P + 6
-P_CT1 = N_STAGE_P + 7        # creep time constants [s]
-P_CT2 = N_STAGE_P + 8
+P_CR1 = N_STAGE_P + 7        # creep rates 1/tau [1/s] (0 when creep is off)
+P_CR2 = N_STAGE_P + 8
 P_DAC_LSB = N_STAGE_P + 9    # [V], 0 = off
 P_ADC_LSB = N_STAGE_P + 10   # [m], 0 = off
 P_SLEW = N_STAGE_P + 11      # [V/s], 0 = off
@@ -46,11 +46,15 @@ def pack_plant(p: StageParams, realism: Realism) -> np.ndarray:
     row[:N_STAGE_P] = pack_stage(p)
     row[P_AMP_W] = 2 * np.pi * realism.amp_bandwidth
     row[P_SENS_W] = 2 * np.pi * realism.sensor_bandwidth
-    row[P_W2] = 2 * np.pi * realism.mode2_freq
-    row[P_ZETA2] = realism.mode2_zeta
-    row[P_KAPPA2] = realism.mode2_kappa
-    row[P_CA1] = row[P_CA2] = 0.5 * realism.creep_amplitude
-    row[P_CT1], row[P_CT2] = realism.creep_tau
+    # a switched-off item is all zeros: the kernel then computes exact zero derivatives for its
+    # states without a branch (branches in the RK4 stages cost ~8 % of the run time)
+    if realism.mode2_kappa > 0:
+        row[P_W2] = 2 * np.pi * realism.mode2_freq
+        row[P_ZETA2] = realism.mode2_zeta
+        row[P_KAPPA2] = realism.mode2_kappa
+    if realism.creep_amplitude > 0:
+        row[P_CA1] = row[P_CA2] = 0.5 * realism.creep_amplitude
+        row[P_CR1], row[P_CR2] = (1.0 / tau for tau in realism.creep_tau)
     row[P_DAC_LSB] = realism.dac_range / 2.0 ** realism.dac_bits if realism.dac_bits > 0 else 0.0
     row[P_ADC_LSB] = realism.adc_range / 2.0 ** realism.adc_bits if realism.adc_bits > 0 else 0.0
     row[P_SLEW] = realism.slew_rate
@@ -106,23 +110,17 @@ def plant_deriv(p, x, v, z, q, qd, ua, ys, c1, c2, u, d):
     psi = x * (p[_p1] + x2 * (p[_p3] + x2 * p[_p5]))
     dv = (F - p[_c] * v - p[_k] * x - psi - p[_b0] * z + p[_b1] * p[_s1] * av * z + d) / p[_m]
     dz = p[_s0] * v - p[_s1] * av * z
-    if p[P_KAPPA2] > 0.0:
-        w2 = p[P_W2]
-        dq = qd
-        dqd = p[P_KAPPA2] * w2 * w2 * F / p[_k] - 2.0 * p[P_ZETA2] * w2 * qd - w2 * w2 * q
-    else:
-        dq = 0.0
-        dqd = 0.0
-    dua = p[P_AMP_W] * (u - ua) if p[P_AMP_W] > 0.0 else 0.0
-    if p[P_CA1] > 0.0 or p[P_CA2] > 0.0:
-        fk = F / p[_k]
-        dc1 = (p[P_CA1] * fk - c1) / p[P_CT1]
-        dc2 = (p[P_CA2] * fk - c2) / p[P_CT2]
-    else:
-        dc1 = 0.0
-        dc2 = 0.0
-    dys = p[P_SENS_W] * (x + q + c1 + c2 - ys) if p[P_SENS_W] > 0.0 else 0.0
-    return v, dv, dz, dq, dqd, dua, dys, dc1, dc2
+    # the realism items without branches: a switched-off item has zero coefficients in the row
+    # (pack_plant), so that its derivatives are exactly zero and its states stay where they are
+    # (q, qd of a switched-off mode: the simulator starts them at rest)
+    w2 = p[P_W2]
+    fk = F / p[_k]
+    dqd = p[P_KAPPA2] * w2 * w2 * fk - 2.0 * p[P_ZETA2] * w2 * qd - w2 * w2 * q
+    dua = p[P_AMP_W] * (u - ua)
+    dc1 = (p[P_CA1] * fk - c1) * p[P_CR1]
+    dc2 = (p[P_CA2] * fk - c2) * p[P_CR2]
+    dys = p[P_SENS_W] * (x + q + c1 + c2 - ys)
+    return v, dv, dz, qd, dqd, dua, dys, dc1, dc2
 
 
 @nb.njit(cache=True, inline="always")

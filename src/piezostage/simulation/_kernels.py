@@ -10,9 +10,7 @@ never raises: it returns ``(status, step)`` and the Python boundary turns a non-
 
 from __future__ import annotations
 
-import hashlib
 import math
-from pathlib import Path
 
 import numba as nb
 import numpy as np
@@ -23,38 +21,6 @@ from ..controllers._registry import step_builtin
 from ..models._kernels import (N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_SLEW, SC1, SC2, SQ, SX,
                                plant_rhs, quantize, rk4_axis, sensor_out)
 from ..models.params import IDX
-
-def _drop_stale_loop_cache() -> None:
-    """Numba's on-disk cache of the fused loop is keyed on *this* file only; it does not notice a
-    change in the controller or plant kernels that the loop inlines. Keep a digest of those files
-    next to the cache and drop the cached loop when it changes (a developer's edit, an upgrade)."""
-    pkg = Path(__file__).resolve().parents[1]
-    deps = sorted([*pkg.glob("controllers/*.py"), *pkg.glob("observers/*.py"), pkg / "models" / "_kernels.py",
-                   pkg / "models" / "params.py", *pkg.glob("models/hysteresis/*.py"), Path(__file__).resolve()])
-    h = hashlib.sha256()
-    for f in deps:
-        try:
-            h.update(f.read_bytes())
-        except OSError:
-            pass
-    digest = h.hexdigest()
-    cache = Path(__file__).resolve().parent / "__pycache__"
-    stamp = cache / "_kernels.loop-deps.sha256"
-    try:
-        if stamp.read_text() == digest:
-            return
-    except OSError:
-        pass
-    try:
-        cache.mkdir(exist_ok=True)
-        for f in cache.glob("_kernels._closed_loop*.nb[ic]"):
-            f.unlink()
-        stamp.write_text(digest)
-    except OSError:  # read-only install: numba then caches elsewhere or not at all
-        pass
-
-
-_drop_stale_loop_cache()
 
 OK = 0
 NONFINITE_CONTROL = 1

@@ -12,7 +12,8 @@ from ..controllers._registry import builtin_kind
 from ..controllers.base import KernelController
 from ..controllers.openloop import OpenLoop
 from ..errors import ParameterError, SimulationError
-from ..models._kernels import N_PLANT_X, STATE_NAMES, SUA, SX, SYS, fastest_rate, pack_plant
+from ..models._kernels import (N_PLANT_X, P_AMP_W, P_KAPPA2, SQD, STATE_NAMES, SUA, SX, SYS, fastest_rate,
+                               pack_plant)
 from ..models.params import StageParams
 from ..models.twin import AXES, Realism, Stage
 from ..signals.base import Signal
@@ -202,7 +203,8 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
         X = np.array(x0, dtype=float).reshape(n_ax, N_PLANT_X)
         if not np.all(np.isfinite(X)):
             raise ParameterError("x0 must be finite")
-    X[:, SUA] = np.where(P[:, 13] > 0, u_init, X[:, SUA])  # amplifier at rest on u0
+        X[:, SQD] = np.where(P[:, P_KAPPA2] > 0, X[:, SQD], 0.0)  # a switched-off mode stays where it is
+    X[:, SUA] = np.where(P[:, P_AMP_W] > 0, u_init, X[:, SUA])  # amplifier at rest on u0
     # sensor lag starts on the true output
     X[:, SYS] = X[:, SX] + X[:, 3] + X[:, 7] + X[:, 8]
 
