@@ -366,6 +366,10 @@ def main():
         span = np.ptp(xa)
         dev = {"x": np.max(np.abs(got["x_um"] * 1e-6 - xa)) / span, "y": np.max(np.abs(got["y_um"] * 1e-6 - ya)) / span,
                "u": np.max(np.abs(got["u_V"] - ua_)) / np.ptp(ua_)}
+        # an anchor that computes something else measures nothing: x to round-off, y and u to one LSB
+        r = twin.realism
+        if dev["x"] > 1e-12 or dev["y"] * span > r.adc_range / 2 ** r.adc_bits or dev["u"] * np.ptp(ua_) > r.dac_range / 2 ** r.dac_bits:
+            raise SystemExit(f"the hand-fused anchor disagrees with the CLI's file: {dev}")
         return min(t_c), min(t_a), dev, got["t_s"].shape[0]
 
     # batched: plant-seconds per wall-second
