@@ -152,7 +152,8 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
 
     The controller runs at ``fs`` [Hz] (1-100 kHz) with zero-order hold; the plant is integrated by
     RK4 with ``substeps`` steps per period (default 10). The run starts at rest (x = v = z = 0,
-    u = u0 = u_min) unless ``x0`` (n_ax, 9) is given; ``seed`` fixes the sensor noise.
+    u = u0 = u_min) unless ``x0`` (n_ax, 9) is given (the states of a switched-off realism item are
+    held where ``x0`` puts them; a switched-off mode starts with zero velocity); ``seed`` fixes the sensor noise.
     ``progress``, if given, is called with the completed fraction (the run is then split in chunks).
     """
     stage = _as_stage(plant)
@@ -251,13 +252,14 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
 
 def simulate_batch(plants, controllers, *, reference, duration: float, fs: float = DEFAULT_FS,
                    substeps: int | None = None, realism: Realism | None = None, seed: int = 0,
-                   chunk: int = 16, raise_on_failure: bool = True) -> BatchResult:
+                   chunk: int = 16, raise_on_failure: bool = True, first_draw: int = 0) -> BatchResult:
     """Batched single-axis closed loop over many plant parameter draws (threads, plants innermost).
 
     ``plants``: sequence of true :class:`StageParams` (one per draw); ``controllers``: one controller
     per draw (same type) or a single controller used for all draws. The realism items (default:
     ideal) are shared; cross-coupling is not modelled in the batched form. Noise draw b uses the
-    generator seeded with ``(seed, b)``, so each draw is reproducible on its own.
+    generator seeded with ``(seed, first_draw + b)``, so each draw is reproducible on its own (and a
+    batch that holds draws ``first_draw ..`` of a larger study gets the same noise as the whole study).
     """
     plants = list(plants)
     if not plants or not all(isinstance(p, StageParams) for p in plants):
@@ -266,6 +268,7 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     realism = Realism.ideal() if realism is None else realism
     fs, substeps, dt, n_steps = _timing(duration, fs, substeps)
     chunk = integer("chunk", chunk, low=1)
+    first_draw = integer("first_draw", first_draw, low=0)
     ctrls = list(controllers) if isinstance(controllers, (list, tuple)) else [controllers] * n_b
     if len(ctrls) != n_b:
         raise ParameterError(f"got {len(ctrls)} controllers for {n_b} plants")
@@ -276,7 +279,7 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     R = np.ascontiguousarray(_sample("reference", reference, n_steps, dt))
     noise = np.empty((n_steps, n_b))
     for b in range(n_b):
-        noise[:, b] = np.random.default_rng([seed, b]).standard_normal(n_steps) * realism.noise_rms
+        noise[:, b] = np.random.default_rng([seed, first_draw + b]).standard_normal(n_steps) * realism.noise_rms
     u_init = np.array([p.u_min for p in plants])
     X = np.zeros((N_PLANT_X, n_b))
     X[SUA] = u_init
