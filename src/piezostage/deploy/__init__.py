@@ -1,0 +1,25 @@
+"""Deployment: the controller as exported C code, or in a real-time loop against hardware.
+
+* :func:`export_c` writes a self-contained C99 pair (``name.h`` / ``name.c``) that reproduces the
+  numba kernel of an AISMC, PID, SMC or SMC-PI controller; :func:`load_c` compiles and loads it
+  with ctypes (verification, timing).
+* :class:`RealTimeLoop` paces read -> controller.step -> write against ``time.perf_counter`` for a
+  :class:`StageInterface` (hardware, or :class:`TwinInterface`, the digital twin stepped one control
+  period per write), records timing and stops safely on :class:`SafetyLimits`.
+"""
+
+from .base import (
+           DeployError,
+           InterfaceBase,
+           SafetyLimits,
+           SafetyStopError,
+           StageInterface,
+)
+from .c_build import CController, find_compiler, load_c
+from .c_export import EXPORTABLE_KINDS, CExport, c_source, export_c
+from .loop import LoopResult, RealTimeLoop, load_recording, pacing_stats
+from .twin import TwinInterface
+
+__all__ = ["export_c", "c_source", "CExport", "EXPORTABLE_KINDS", "load_c", "find_compiler", "CController",
+           "StageInterface", "InterfaceBase", "SafetyLimits", "DeployError", "SafetyStopError", "RealTimeLoop",
+           "LoopResult", "load_recording", "pacing_stats", "TwinInterface"]

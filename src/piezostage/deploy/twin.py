@@ -1,0 +1,193 @@
+"""The digital twin behind the :class:`~piezostage.deploy.base.StageInterface` protocol.
+
+:class:`TwinInterface` steps the simulator's plant one control period per ``write``: ``read()``
+samples the sensor (lag, noise, ADC) at t_k, ``write(u)`` passes u_k through the input chain
+(saturation, DAC, delay, slew) and integrates the plant over [t_k, t_{k+1}) with RK4 substeps.
+Both run the simulator's own compiled code (``models._kernels.sensor_out`` / ``quantize`` and one
+period of ``simulation._kernels.closed_loop`` with the open-loop kernel fed the voltage), so a
+lockstep :class:`~piezostage.deploy.loop.RealTimeLoop` reproduces :func:`~piezostage.simulate` of the
+same controller, plant, seed and reference sample for sample, including the cross-coupling of
+several axes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._validation import integer, real
+from ..controllers._registry import builtin_kind
+from ..controllers.openloop import openloop_step
+from ..errors import SimulationError
+from ..models._kernels import (
+    N_PLANT_X,
+    P_ADC_LSB,
+    P_AMP_W,
+    P_KAPPA2,
+    SC1,
+    SC2,
+    SQ,
+    SQD,
+    SUA,
+    SX,
+    SYS,
+    fastest_rate,
+    pack_plant,
+    quantize,
+    sensor_out,
+)
+from ..simulation import _kernels as _sk
+from ..simulation.engine import (
+    _RK4_MARGIN,
+    FS_RANGE,
+    X_LIMIT,
+    _as_stage,
+    _axes,
+    check_rate,
+)
+from .base import DeployError, InterfaceBase
+
+__all__ = ["TwinInterface"]
+
+_OPEN_LOOP = builtin_kind(openloop_step)
+_NOISE_BLOCK = 4096
+
+
+class TwinInterface(InterfaceBase):
+    """The digital twin (or any :class:`~piezostage.models.twin.Stage` / ``StageParams``) as a stage.
+
+    ``fs`` [Hz] is the control rate the twin is stepped at (one period per ``write``), ``substeps``
+    the RK4 steps per period (default: simulate's 10, or more where the plant's fastest dynamics need
+    them at a low ``fs``; pass simulate's value to reproduce a run), ``axis`` one axis name or a tuple (then ``read`` returns
+    and ``write`` takes n_axes values), ``seed`` the sensor-noise seed (the same stream as
+    ``simulate(..., seed=seed)``), ``u0`` [V] the voltage at rest before the first write (default
+    u_min), ``x0`` an optional (n_axes, 9) initial plant state. ``open()`` restarts from rest.
+    After ``open()``: ``k`` periods done, ``x`` true displacements [m], ``u_applied`` voltages held on
+    the last period [V], ``state`` the plant state (n_axes, 9).
+    """
+
+    def __init__(self, plant=None, *, fs: float, substeps: int | None = None, axis="x", seed: int = 0,
+                 u0: float | None = None, x0=None):
+        from ..models.twin import AXES, digital_twin
+        from ..simulation.engine import DEFAULT_SUBSTEPS
+
+        self.stage = digital_twin() if plant is None else _as_stage(plant)
+        self.fs = real("fs", fs, low=FS_RANGE[0], high=FS_RANGE[1])
+        self.dt = 1.0 / self.fs
+        self.axes = _axes(axis)
+        true = {a: self.stage.true_params(a) for a in self.axes}
+        self._P = np.ascontiguousarray(np.stack([pack_plant(true[a], self.stage.realism) for a in self.axes]))
+        if substeps is None:  # simulate's default, raised where the plant is too fast for it at a low fs
+            rate = max(fastest_rate(row) for row in self._P)
+            substeps = max(DEFAULT_SUBSTEPS, math.ceil(rate / self.fs / _RK4_MARGIN))
+        self.substeps = integer("substeps", substeps, low=1, high=1000)
+        self.n_axes = len(self.axes)
+        self.seed = integer("seed", seed, low=0)
+        self._single = isinstance(axis, str)
+        check_rate(self.fs, self.substeps, list(self._P))
+        kap = self.stage.coupling_matrix()
+        idx = [AXES.index(a) for a in self.axes]
+        self._Kf = np.array([[kap[i, j] * true[AXES[i]].k for j in idx] for i in idx])
+        self._u_init = np.array([true[a].u_min if u0 is None else real("u0", u0) for a in self.axes])
+        self._x0 = None if x0 is None else np.array(x0, dtype=float).reshape(self.n_axes, N_PLANT_X)
+        if self._x0 is not None and not np.all(np.isfinite(self._x0)):
+            raise DeployError("x0 must be finite")
+        self._noise_rms = self.stage.realism.noise_rms
+        # load the compiled kernels now, not in the first control period (one period, then forgotten)
+        self.open()
+        self.read()
+        self.write(self._u_init[0] if self._single else self._u_init)
+        self._open = False
+
+    # -- protocol -----------------------------------------------------------------------------------
+    def open(self) -> None:
+        """(re)start from the initial state: plant at rest (or ``x0``), amplifier on u0, noise stream reseeded"""
+        n = self.n_axes
+        P = self._P
+        X = np.zeros((n, N_PLANT_X)) if self._x0 is None else self._x0.copy()
+        X[:, SQD] = np.where(P[:, P_KAPPA2] > 0, X[:, SQD], 0.0)  # as simulate(): a switched-off mode stays put
+        X[:, SUA] = np.where(P[:, P_AMP_W] > 0, self._u_init, X[:, SUA])
+        X[:, SYS] = X[:, SX] + X[:, SQ] + X[:, SC1] + X[:, SC2]
+        self._X = X
+        self._ua = self._u_init.copy()
+        self._buf = np.repeat(self._u_init[:, None], 8, axis=1)
+        self._rng = np.random.default_rng(self.seed)
+        self._noise = np.zeros((0, n))
+        self._block = -1
+        self._k = 0
+        self._y = np.full(n, np.nan)
+        # one-period work arrays of the simulator's loop (the open-loop kernel outputs R[0, i, 0] as u)
+        self._C = np.zeros((n, 1))
+        self._S = np.zeros((n, 1))
+        self._R = np.full((1, n, 3), np.nan)
+        self._dext = np.zeros((1, n))
+        self._out_y = np.empty((1, n))
+        self._out_u = np.empty((1, n))
+        self._out_x = np.empty((1, n, N_PLANT_X))
+        self._mon_idx = np.zeros(0, dtype=np.int64)
+        self._out_mon = np.empty((1, n, 0))
+        self._open = True
+
+    def _noise_row(self, k):
+        b, j = divmod(k, _NOISE_BLOCK)
+        if b != self._block:  # draws in blocks: the same stream as simulate's one (n_steps, n_axes) draw
+            self._block = b
+            self._noise = (self._rng.standard_normal((_NOISE_BLOCK, self.n_axes)) * self._noise_rms
+                           if self._noise_rms > 0 else np.zeros((_NOISE_BLOCK, self.n_axes)))
+        return self._noise[j]
+
+    def read(self):
+        """measured displacement y_k [m] at t_k (float for one axis, (n_axes,) array for several)"""
+        if not self._open:
+            raise DeployError("TwinInterface.read() before open()")
+        noise = self._noise_row(self._k)
+        P, X = self._P, self._X
+        for i in range(self.n_axes):
+            self._y[i] = quantize(sensor_out(P[i], X[i]) + noise[i], P[i, P_ADC_LSB])
+        return float(self._y[0]) if self._single else self._y.copy()
+
+    def write(self, u) -> None:
+        """apply u_k [V] and advance the plant one control period"""
+        if not self._open:
+            raise DeployError("TwinInterface.write() before open()")
+        if self._single:
+            self._R[0, 0, 0] = u
+        else:
+            self._R[0, :, 0] = np.asarray(u, dtype=float).reshape(self.n_axes)
+        noise = self._noise_row(self._k)
+        status, _ = _sk.closed_loop(_OPEN_LOOP, self._C, self._S, self._P, self._Kf, self._R, noise[None, :],
+                                    self._dext, self._ua, self._buf, self._X, self._k, self.dt, self.substeps,
+                                    X_LIMIT, self._out_y, self._out_u, self._out_x, self._mon_idx, self._out_mon)
+        if status != _sk.OK:
+            raise SimulationError(f"twin failed in period {self._k} (t = {self._k * self.dt:.6g} s): "
+                                  f"{_sk.STATUS_TEXT[status]}")
+        self._k += 1
+
+    def close(self) -> None:
+        self._open = False
+
+    # -- inspection ---------------------------------------------------------------------------------
+    @property
+    def k(self) -> int:
+        """control periods completed"""
+        return self._k
+
+    @property
+    def u_applied(self) -> np.ndarray:
+        """voltage held on the last completed period [V] (after saturation, DAC, delay, slew), (n_axes,)"""
+        return self._out_u[0].copy()
+
+    @property
+    def state(self) -> np.ndarray:
+        """plant state (n_axes, 9) now"""
+        return self._X.copy()
+
+    @property
+    def x(self) -> np.ndarray:
+        """true displacement at the sensor point now [m], (n_axes,)"""
+        X = self._X
+        return X[:, SX] + X[:, SQ] + X[:, SC1] + X[:, SC2]
+
+    def __repr__(self):
+        return f"TwinInterface({self.stage.name!r}, fs={self.fs:g}, axes={self.axes}, substeps={self.substeps})"

@@ -1,0 +1,174 @@
+"""The exported C code reproduces the numba kernels (compiled with the system C compiler, loaded by ctypes).
+
+Contract: outputs agree to 1e-12 V; without tanh (switching="sat", the default) they are bit-identical.
+
+Tolerance: 1e-12 V on outputs (and matching monitors). C and numba perform the same IEEE-754 double
+operations in the same order (the export keeps the association of every expression and the build
+uses -ffp-contract=off, so no fused multiply-add), so on one machine they agree to the last bit;
+the margin covers libm calls that are not correctly rounded (tanh with switching="tanh") in case
+numba and the C compiler resolve them to different implementations, which would then propagate
+through the observers' and the adaptation's integrators at the 1e-15 relative level.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import piezostage as ps
+from piezostage.controllers.serialization import controller_from_gains
+from piezostage.deploy import CExport, c_source, export_c, find_compiler, load_c
+from piezostage.deploy.c_build import CFLAGS
+from piezostage.errors import ParameterError
+
+FS = 10_000.0
+TOL_V = 1e-12
+
+CC = find_compiler()
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc, gcc or clang) on PATH: cannot verify the C export")
+
+
+@pytest.fixture(scope="module")
+def designs(twin):
+    lqr = ps.design_aismc(twin, fs=FS)                       # the design a user gets (auto-tuned)
+    return {
+        "aismc-lqr": lqr,
+        "aismc-fixed-time": ps.design_aismc(twin, fs=FS, mode="fixed_time", auto=False),
+        "aismc-huang-levant-tanh": lqr.replace(adaptive_law="huang", gamma_sigma=5.0, velocity_observer="levant",
+                                               switching="tanh", notch_freq=2500.0, preview_samples=1.0),
+        "aismc-alpha-beta-no-aw": lqr.replace(hgo_method="alpha-beta", anti_windup=False, lag_compensation=0.0,
+                                              layer_lag=0.0),
+        "pid": ps.design_pid(twin, fs=FS),
+        "smc": ps.design_smc(twin, fs=FS),
+        "smc-pi": ps.design_smc_pi(twin, fs=FS),
+    }
+
+
+def _stress_inputs(twin, gains, with_derivatives: bool, seed: int = 1):
+    """the y of a closed-loop run of the twin, with NaN bursts and offset bursts that saturate the output"""
+    ctrl = controller_from_gains(gains)
+    ref = ps.sine_reference(50.0)
+    sim = ps.simulate(twin, duration=0.25, fs=FS, controller=ctrl, reference=ref, seed=seed)
+    y = sim.y[:, 0].copy()
+    y[400] = np.nan                     # a single lost sample
+    y[700:706] = np.nan                 # a burst of lost samples
+    y[900] = np.inf
+    y[1000:1120] += 100e-6              # far off the reference: the output saturates
+    y[1500:1620] -= 100e-6              # (which limit depends on the law)
+    y[1050] = y[1560] = np.nan          # lost samples while saturated: the held output is the clipped one
+    R = ref.sample(y.shape[0], 1.0 / FS)
+    if not with_derivatives:
+        R[:, 1:] = np.nan
+    return y, R
+
+
+def _python_run(gains, y, R):
+    ctrl = controller_from_gains(gains)
+    mons = tuple(ctrl.kernel.monitors)
+    u = np.empty(y.shape[0])
+    m = np.empty((y.shape[0], len(mons)))
+    for k in range(y.shape[0]):
+        u[k] = ctrl.step(y[k], R[k, 0], R[k, 1], R[k, 2])
+        for j, name in enumerate(mons):
+            m[k, j] = ctrl.monitor(name)
+    return u, {name: m[:, j] for j, name in enumerate(mons)}, ctrl.state
+
+
+@needs_cc
+@pytest.mark.parametrize("with_derivatives", [True, False], ids=["r-derivatives", "r-samples-only"])
+@pytest.mark.parametrize("design", ["aismc-lqr", "aismc-fixed-time", "aismc-huang-levant-tanh", "aismc-alpha-beta-no-aw",
+                                    "pid", "smc", "smc-pi"])
+def test_c_matches_python_kernel(designs, twin, design, with_derivatives, tmp_path):
+    gains = designs[design]
+    y, R = _stress_inputs(twin, gains, with_derivatives)
+    u_py, mon_py, state_py = _python_run(gains, y, R)
+    u_max = 7.5
+    assert np.any(u_py == u_max) and np.any(u_py == 0.0), "the stress inputs must drive the output into both limits"
+    assert np.all(np.isfinite(u_py))
+    c = load_c(gains, "ctl", build_dir=tmp_path)
+    u_c, mon_c = c.run(y, R[:, 0], R[:, 1], R[:, 2])
+    np.testing.assert_allclose(u_c, u_py, rtol=0, atol=TOL_V)
+    assert set(mon_c) == set(mon_py)
+    for name in mon_py:
+        np.testing.assert_allclose(mon_c[name], mon_py[name], rtol=1e-12, atol=1e-300, err_msg=name)
+    np.testing.assert_allclose(c.state, state_py, rtol=1e-12, atol=1e-300)
+    if "tanh" not in design:
+        # without libm's tanh the two are the same IEEE operations in the same order: bit-identical here
+        # (a difference below TOL_V with this failing means an expression was re-associated in the C)
+        np.testing.assert_array_equal(u_c, u_py)
+    # per-sample calls through step() give the same; reset() gives an identical run
+    c.reset()
+    u_step = np.array([c.step(y[k], R[k, 0], R[k, 1] if with_derivatives else None,
+                              R[k, 2] if with_derivatives else None) for k in range(300)])
+    np.testing.assert_array_equal(u_step, u_c[:300])
+
+
+@needs_cc
+def test_safe_action_and_counter(designs, tmp_path):
+    """a non-finite first sample returns u_safe and leaves the state (and the sample counter) untouched"""
+    gains = designs["aismc-fixed-time"]
+    c = load_c(gains, "ctl", build_dir=tmp_path)
+    s0 = c.state
+    assert c.step(float("nan"), 10e-6) == gains.u_safe
+    np.testing.assert_array_equal(c.state, s0)
+    c.step(1e-6, 10e-6)
+    ctrl = controller_from_gains(gains)
+    ctrl.step(float("nan"), 10e-6)
+    ctrl.step(1e-6, 10e-6)
+    np.testing.assert_array_equal(c.state, ctrl.state)
+    assert c.monitor("K_hat") == ctrl.monitor("K_hat")
+
+
+def test_export_is_self_contained(designs, tmp_path):
+    for kind in ("aismc-lqr", "pid", "smc-pi"):
+        ex = export_c(designs[kind], tmp_path / kind, name="piezo_ctrl")
+        assert isinstance(ex, CExport) and ex.header.is_file() and ex.source.is_file()
+        h, c = ex.header.read_text(), ex.source.read_text()
+        code = re.sub(r"/\*.*?\*/", "", h + c, flags=re.S)
+        assert re.findall(r"#include\s*[<\"]([^>\"]+)", code) == ["math.h", "piezo_ctrl.h"]
+        for banned in ("malloc", "calloc", "realloc", "free(", "printf", "memcpy", "float ", "static double"):
+            assert banned not in code, banned
+        assert "static const double PIEZO_CTRL_PARAMS" in c
+        assert "double piezo_ctrl_step(piezo_ctrl_state *st, double y_m, double r_m, double r_dot, double r_ddot);" in h
+        assert "[m/s^2]" in h and "NAN = not given" in h
+    hdr = (tmp_path / "aismc-lqr" / "piezo_ctrl.h").read_text()
+    assert "kind = aismc" in hdr and "f_n = " in hdr and "[Hz]" in hdr and "model.m = " in hdr
+
+
+def test_parameters_are_exact(designs):
+    """the baked-in literals parse back to the packed parameters bit for bit"""
+    gains = designs["aismc-fixed-time"]
+    _, c = c_source(gains, "x")
+    body = c.split("X_PARAMS[X_N_PARAMS] = {", 1)[1].split("};", 1)[0]
+    vals = np.array([float(v) for v in body.replace("\n", " ").split(",")])
+    np.testing.assert_array_equal(vals, controller_from_gains(gains).kernel.params)
+
+
+@needs_cc
+def test_compiles_warning_free_with_strict_flags(designs, tmp_path):
+    strict = [*CFLAGS, "-Wpedantic", "-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wstrict-prototypes",
+              "-Wmissing-prototypes", "-Wcast-qual", "-Wundef"]
+    for kind in ("aismc-lqr", "pid", "smc", "smc-pi"):
+        folder = tmp_path / kind
+        export_c(designs[kind], folder, name="piezo_ctrl")
+        obj = folder / "piezo_ctrl.o"
+        proc = subprocess.run([CC, *strict, "-c", str(folder / "piezo_ctrl.c"), "-o", str(obj)],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+        nm = shutil.which("nm")
+        if nm:  # only libm may be called: no malloc, no stdio
+            undef = set(subprocess.run([nm, "-u", str(obj)], capture_output=True, text=True).stdout.split()) - {"U", "w"}
+            assert undef <= {"tanh", "sqrt", "fabs", "isnan", "__isnan", "__finite"}, undef
+
+
+def test_bad_kind_and_name(tmp_path):
+    with pytest.raises(ParameterError, match="open-loop"):
+        export_c(ps.OpenLoop(1e-4), tmp_path)
+    with pytest.raises(ParameterError, match="name must be a C identifier"):
+        export_c(ps.design_smc(ps.digital_twin(), fs=FS), tmp_path, name="2bad")
+    with pytest.raises(ParameterError, match="C keyword"):
+        c_source(ps.design_smc(ps.digital_twin(), fs=FS), name="double")
