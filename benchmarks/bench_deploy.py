@@ -119,12 +119,13 @@ def pacing(seconds=2.0):
             os.sched_setscheduler(0, *old)
         except OSError:
             fifo = False
-    print("| fs [Hz] | scheduler | periods | overruns | overrun % | lateness p50 / p90 / p99 / p99.9 / max [us] | compute p50 / p99 / "
-          "max [us] | lockstep throughput [periods/s] |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("AISMC needs fs >= ~8 kHz on the twin (design_aismc refuses lower rates); below that the loop runs the PID "
+          "baseline, a sensible controller at those rates\n")
+    print("| fs [Hz] | controller | scheduler | periods | overruns | overrun % | lateness p50 / p90 / p99 / p99.9 / max [us] | "
+          "compute p50 / p99 / max [us] | lockstep throughput [periods/s] |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for fs in (1000.0, 2000.0, 5000.0, 10000.0):
-        gains = ps.design_aismc(twin, fs=fs, auto=False)
-        ctrl = ps.AISMC(gains)
+        ctrl = ps.AISMC(ps.design_aismc(twin, fs=fs)) if fs >= 8000.0 else ps.PID(ps.design_pid(twin, fs=fs))
         iface = TwinInterface(twin, fs=fs)
         t0 = time.perf_counter()
         lock = RealTimeLoop(ctrl, iface, ref, fs, seconds, realtime=False).run()
@@ -139,7 +140,7 @@ def pacing(seconds=2.0):
             st = res.pacing()
             lat = " / ".join(f"{st[f'lateness_{q}_us']:.1f}" for q in ("p50", "p90", "p99", "p99.9", "max"))
             cmp_ = " / ".join(f"{st[f'compute_{q}_us']:.1f}" for q in ("p50", "p99", "max"))
-            print(f"| {fs:g} | {label} | {res.n_steps} | {res.overruns} | "
+            print(f"| {fs:g} | {ctrl.kind} | {label} | {res.n_steps} | {res.overruns} | "
                   f"{100 * st['overrun_fraction']:.2f} | {lat} | {cmp_} | {throughput:,.0f} |")
 
 

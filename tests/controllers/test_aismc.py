@@ -224,6 +224,13 @@ def test_design_refuses_forced_options_that_break_the_rules():
     assert design_aismc(NOMINAL, fs=FS, bandwidth=900.0, auto=False).f_n == 900.0
 
 
+def test_design_refuses_a_rate_too_low_for_the_resonance():
+    """at 5 kHz the loop lag (369 us, 2.2 rad at the 964 Hz resonance) leaves no stable bandwidth on the
+    design model: an error that says why, not a design that saturates (it did: 1051 per mille)"""
+    with pytest.raises(DesignError, match=r"no stable AISMC design at fs = 5000 Hz.*369 us.*2.23 rad.*963.7 Hz"):
+        design_aismc(TWIN, fs=5000.0)
+
+
 @pytest.mark.parametrize("fs", [10000.0, 50000.0])
 def test_default_design_is_valid_at_any_rate(fs):
     g = design_aismc(NOMINAL, fs=fs)

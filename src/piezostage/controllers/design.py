@@ -55,9 +55,14 @@ candidates the one with the best rejection of a matched disturbance at 20 Hz by 
 estimate (E1)/(E2) of METHOD §3.7 (|e1/Delta| ~ w^2 / (c_z k1)) is kept. The observer pole follows
 p_o >= 4 w_n; it is not pushed higher, because the lightly damped modes above the first resonance
 that limit it are not in the model. If no candidate passes, the rules fall back to a smaller a, a
-softer observer correction and lower bandwidths; a design is always returned unless the user
-forced options that break p_o T_s <= 1 or a T_s <= 0.3 or give an unstable sampled loop, which
-raises :class:`~piezostage.errors.DesignError` naming the rule and by how much.
+softer observer correction and lower bandwidths. :class:`~piezostage.errors.DesignError` is raised,
+naming the rule and by how much, when forced options break p_o T_s <= 1 or a T_s <= 0.3 or give an
+unstable sampled loop, and when no bandwidth at all gives a stable loop on the design model (the
+sampling rate too low for the model's resonance: on the twin below 6 kHz). Between 6 and 8 kHz a
+design can pass the design model and still fail on the full twin (the unmodelled 4.2 kHz mode
+aliases, the true plant differs): measured on the twin's multi-frequency reference, 1259 / 117 /
+3.7 / 2.7 / 1.4 per mille at 6 / 7 / 7.5 / 8 / 10 kHz. Check a low-rate design with
+:func:`~piezostage.simulation.simulate` or :func:`~piezostage.scale.monte_carlo` first.
 
 What the design knows about the I/O chain:
 * a :class:`~piezostage.models.twin.Stage`: ``stage.nominal_params(axis)``, and from
@@ -425,8 +430,14 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
         if forced:
             raise DesignError(f"no stable sampled loop on the design model at fs = {fs:g} Hz with the forced options"
                               f"{_describe_forced(forced)} (bandwidths from {0.25 * f_rule:.4g} Hz tried)")
-        # nothing passed on the design model: return the most conservative rule design
-        return gains_for(0.25 * f_rule, po_for(0.25 * f_rule), 0.4 * a_rule, 0.25)
+        # nothing passed on the design model: a design that saturates or diverges there is no design
+        f1 = w1 / (2 * math.pi)
+        raise DesignError(
+            f"no stable AISMC design at fs = {fs:g} Hz for this model: every bandwidth from {0.25 * f_rule:.4g} Hz "
+            f"saturated or diverged on the design model. The loop lag tau_loop = {dm.tau_loop * 1e6:.0f} us (1.5 samples "
+            f"+ the model's I/O lag) is {w1 * dm.tau_loop:.2f} rad at the first resonance f1 = {f1:.4g} Hz, too much "
+            f"for the model-based cancellation of the stiffness (on the twin the design works from about 8 kHz, "
+            f"1.55 rad); use a higher sampling rate, or a baseline controller (pid, smc) at this rate")
     _, f_n, g_best = best
     _check_fixed_time(g_best, stage, seed, forced)
     return g_best
