@@ -23,6 +23,18 @@ from .simulation import BatchResult, SimulationResult, simulate, simulate_batch
 
 __version__ = "0.1.0"
 
+#: sub-packages loaded on first use (``ps.deploy.export_c``, ``ps.scale.monte_carlo``), so that they
+#: cost nothing at import: deployment and scale-out are not every session's business
+_LAZY_SUBPACKAGES = ("deploy", "scale")
+
+
+def __getattr__(name):
+    if name in _LAZY_SUBPACKAGES:
+        import importlib
+
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'piezostage' has no attribute {name!r}")
+
 __all__ = [
     "__version__",
     # models
