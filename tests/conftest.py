@@ -20,6 +20,14 @@ def shared_data() -> Path:
     return SHARED_DATA
 
 
+@pytest.fixture(scope="session")
+def twin():
+    """the built-in digital twin (frozen: safe to share across tests)"""
+    import piezostage as ps
+
+    return ps.digital_twin()
+
+
 @pytest.fixture(autouse=True)
 def _np_errors():
     with np.errstate(all="raise", under="ignore"):

@@ -19,11 +19,6 @@ FS = 20e3
 
 
 @pytest.fixture(scope="module")
-def twin():
-    return ps.digital_twin()
-
-
-@pytest.fixture(scope="module")
 def pid_gains(twin):
     return design_pid(twin, fs=FS)
 

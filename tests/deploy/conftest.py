@@ -8,11 +8,6 @@ FS = 10_000.0
 
 
 @pytest.fixture(scope="module")
-def twin():
-    return ps.digital_twin()
-
-
-@pytest.fixture(scope="module")
 def aismc_gains(twin):
     """rule-based AISMC for the twin at FS (no tuning simulation: fast)"""
     return ps.design_aismc(twin, fs=FS, auto=False)

@@ -9,11 +9,6 @@ DURATION = 0.06
 
 
 @pytest.fixture(scope="session")
-def twin():
-    return ps.digital_twin()
-
-
-@pytest.fixture(scope="session")
 def aismc(twin):
     return ps.AISMC(ps.design_aismc(twin, fs=FS, auto=False))
 
