@@ -23,15 +23,10 @@ from ..errors import SimulationError
 from ..models._kernels import (
     N_PLANT_X,
     P_ADC_LSB,
-    P_AMP_W,
-    P_KAPPA2,
     SC1,
     SC2,
     SQ,
-    SQD,
-    SUA,
     SX,
-    SYS,
     fastest_rate,
     pack_plant,
     quantize,
@@ -45,6 +40,8 @@ from ..simulation.engine import (
     _as_stage,
     _axes,
     check_rate,
+    coupling_gains,
+    initial_state,
 )
 from .base import DeployError, InterfaceBase
 
@@ -69,7 +66,7 @@ class TwinInterface(InterfaceBase):
 
     def __init__(self, plant=None, *, fs: float, substeps: int | None = None, axis="x", seed: int = 0,
                  u0: float | None = None, x0=None):
-        from ..models.twin import AXES, digital_twin
+        from ..models.twin import digital_twin
         from ..simulation.engine import DEFAULT_SUBSTEPS
 
         self.stage = digital_twin() if plant is None else _as_stage(plant)
@@ -86,13 +83,10 @@ class TwinInterface(InterfaceBase):
         self.seed = integer("seed", seed, low=0)
         self._single = isinstance(axis, str)
         check_rate(self.fs, self.substeps, list(self._P))
-        kap = self.stage.coupling_matrix()
-        idx = [AXES.index(a) for a in self.axes]
-        self._Kf = np.array([[kap[i, j] * true[AXES[i]].k for j in idx] for i in idx])
+        self._Kf = coupling_gains(self.stage, self.axes, true)
         self._u_init = np.array([true[a].u_min if u0 is None else real("u0", u0) for a in self.axes])
-        self._x0 = None if x0 is None else np.array(x0, dtype=float).reshape(self.n_axes, N_PLANT_X)
-        if self._x0 is not None and not np.all(np.isfinite(self._x0)):
-            raise DeployError("x0 must be finite")
+        self._x0 = x0
+        initial_state(self._P, self._u_init, x0)  # checks x0 now, not at open()
         self._noise_rms = self.stage.realism.noise_rms
         # load the compiled kernels now, not in the first control period (one period, then forgotten)
         self.open()
@@ -105,11 +99,7 @@ class TwinInterface(InterfaceBase):
         """(re)start from the initial state: plant at rest (or ``x0``), amplifier on u0, noise stream reseeded"""
         n = self.n_axes
         P = self._P
-        X = np.zeros((n, N_PLANT_X)) if self._x0 is None else self._x0.copy()
-        X[:, SQD] = np.where(P[:, P_KAPPA2] > 0, X[:, SQD], 0.0)  # as simulate(): a switched-off mode stays put
-        X[:, SUA] = np.where(P[:, P_AMP_W] > 0, self._u_init, X[:, SUA])
-        X[:, SYS] = X[:, SX] + X[:, SQ] + X[:, SC1] + X[:, SC2]
-        self._X = X
+        self._X = initial_state(P, self._u_init, self._x0)  # exactly simulate()'s start
         self._ua = self._u_init.copy()
         self._buf = np.repeat(self._u_init[:, None], 8, axis=1)
         self._rng = np.random.default_rng(self.seed)

@@ -12,8 +12,8 @@ from ..controllers._registry import builtin_kind
 from ..controllers.base import KernelController
 from ..controllers.openloop import OpenLoop
 from ..errors import ParameterError, SimulationError
-from ..models._kernels import (N_PLANT_X, P_AMP_W, P_KAPPA2, SQD, STATE_NAMES, SUA, SX, SYS, fastest_rate,
-                               pack_plant)
+from ..models._kernels import (N_PLANT_X, P_AMP_W, P_KAPPA2, SC1, SC2, SQ, SQD, STATE_NAMES, SUA, SX, SYS,
+                               fastest_rate, pack_plant)
 from ..models.params import StageParams
 from ..models.twin import AXES, Realism, Stage
 from ..signals.base import Signal
@@ -129,6 +129,31 @@ def _loop_for(step, builtin_loop, custom_loop):
     return (kind, builtin_loop) if kind >= 0 else (step, custom_loop)
 
 
+def coupling_gains(stage: Stage, axes, true) -> np.ndarray:
+    """force coupling gains Kf [N/m] between the simulated ``axes`` (force on axis i = sum_j Kf[i, j] x_j),
+    from the stage's coupling shape and the true stiffnesses ``true[axis].k``"""
+    kap = stage.coupling_matrix()
+    idx = [AXES.index(a) for a in axes]
+    return np.array([[kap[i, j] * true[AXES[i]].k for j in idx] for i in idx])
+
+
+def initial_state(P: np.ndarray, u_init: np.ndarray, x0=None) -> np.ndarray:
+    """the (n_ax, N_PLANT_X) plant state at t = 0 for the packed rows ``P``: at rest (or ``x0``; the
+    states of a switched-off realism item are held, a switched-off mode starts with zero velocity),
+    the amplifier on ``u_init`` [V], the sensor lag on the true output"""
+    n_ax = P.shape[0]
+    if x0 is None:
+        X = np.zeros((n_ax, N_PLANT_X))
+    else:
+        X = np.array(x0, dtype=float).reshape(n_ax, N_PLANT_X)
+        if not np.all(np.isfinite(X)):
+            raise ParameterError("x0 must be finite")
+        X[:, SQD] = np.where(P[:, P_KAPPA2] > 0, X[:, SQD], 0.0)
+    X[:, SUA] = np.where(P[:, P_AMP_W] > 0, u_init, X[:, SUA])
+    X[:, SYS] = X[:, SX] + X[:, SQ] + X[:, SC1] + X[:, SC2]
+    return X
+
+
 def check_rate(fs, substeps, rows) -> None:
     """raise if the RK4 step dt/substeps cannot resolve the fastest plant dynamics"""
     h = 1.0 / fs / substeps
@@ -181,9 +206,7 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     P = np.ascontiguousarray(np.stack(rows))
     R = np.ascontiguousarray(np.stack([_sample("reference" if closed else "excitation", s, n_steps, dt,
                                                value_only=not closed) for s in refs], axis=1))
-    kap = stage.coupling_matrix()
-    idx = [AXES.index(a) for a in axes]
-    Kf = np.array([[kap[i, j] * true[AXES[i]].k for j in idx] for i in idx])
+    Kf = coupling_gains(stage, axes, true)
     if stage.realism.noise_rms > 0:
         noise = np.random.default_rng(seed).standard_normal((n_steps, n_ax)) * stage.realism.noise_rms
     else:
@@ -198,16 +221,7 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
             raise ParameterError(f"external_force must be a finite ({n_steps}, {n_ax}) array [N], got shape {dext.shape}")
         dext = np.ascontiguousarray(dext)
     u_init = np.array([true[a].u_min if u0 is None else real("u0", u0) for a in axes])
-    if x0 is None:
-        X = np.zeros((n_ax, N_PLANT_X))
-    else:
-        X = np.array(x0, dtype=float).reshape(n_ax, N_PLANT_X)
-        if not np.all(np.isfinite(X)):
-            raise ParameterError("x0 must be finite")
-        X[:, SQD] = np.where(P[:, P_KAPPA2] > 0, X[:, SQD], 0.0)  # a switched-off mode stays where it is
-    X[:, SUA] = np.where(P[:, P_AMP_W] > 0, u_init, X[:, SUA])  # amplifier at rest on u0
-    # sensor lag starts on the true output
-    X[:, SYS] = X[:, SX] + X[:, 3] + X[:, 7] + X[:, 8]
+    X = initial_state(P, u_init, x0)
 
     for c in ctrls:
         c.reset()
