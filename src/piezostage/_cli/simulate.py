@@ -82,6 +82,8 @@ def tracking_metrics(res, t_start: float) -> dict:
     constant reference) and in nm, on the true displacement x and on the measured y"""
     import numpy as np
 
+    from ..experiments.metrics import error_stats
+
     w = res.window(t_start)
     r = res.r[w, 0]
     rng = float(np.ptp(r))
@@ -89,11 +91,7 @@ def tracking_metrics(res, t_start: float) -> dict:
         rng = float(np.max(np.abs(r)))
     out = {"window_s": float(res.t[-1] - res.t[w][0] + 1.0 / res.fs), "range_um": rng * 1e6}
     for name, sig in (("x", res.x[w, 0]), ("y", res.y[w, 0])):
-        e = sig - r
-        rms, mx = float(np.sqrt(np.mean(e * e))), float(np.max(np.abs(e)))
-        out[name] = {"e_rms_nm": rms * 1e9, "e_max_nm": mx * 1e9,
-                     "e_rms_permille": 1000 * rms / rng if rng > 0 else float("nan"),
-                     "e_max_permille": 1000 * mx / rng if rng > 0 else float("nan")}
+        out[name] = error_stats(sig - r, rng)
     return out
 
 

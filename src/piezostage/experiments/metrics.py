@@ -37,6 +37,16 @@ def _vec(name, v, n=None):
     return a
 
 
+def error_stats(e: np.ndarray, span: float) -> dict:
+    """RMS and largest |e| of a tracking error ``e`` [m]: in per mille of the reference range ``span``
+    [m] (NaN when ``span`` is not positive) and in nm"""
+    rms = math.sqrt(float(np.mean(e * e)))
+    mx = float(np.max(np.abs(e)))
+    per_mille = (lambda v: v / span * 1e3) if span > 0 else (lambda v: float("nan"))
+    return {"e_rms_permille": per_mille(rms), "e_max_permille": per_mille(mx), "e_rms_nm": rms * 1e9,
+            "e_max_nm": mx * 1e9}
+
+
 def tracking_metrics(t, r, x, y, u, *, t_start: float, k_hat=None, u_min: float = 0.0, u_max: float = 7.5,
                      sat_tol: float = 1e-4, t_control: float = 0.0) -> dict:
     """METHOD §6.2 metrics of one run on one axis.
@@ -62,13 +72,7 @@ def tracking_metrics(t, r, x, y, u, *, t_start: float, k_hat=None, u_min: float 
     dt = float(np.median(np.diff(t))) if n > 1 else 0.0
     out = {"range_um": span * 1e6, "window_s": float(w.sum()) * dt}
     for suffix, sig in (("", x), ("_measured", y)):
-        e = sig[w] - rw
-        rms = math.sqrt(float(np.mean(e * e)))
-        mx = float(np.max(np.abs(e)))
-        out[f"e_rms_permille{suffix}"] = rms / span * 1e3
-        out[f"e_max_permille{suffix}"] = mx / span * 1e3
-        out[f"e_rms_nm{suffix}"] = rms * 1e9
-        out[f"e_max_nm{suffix}"] = mx * 1e9
+        out.update({k + suffix: v for k, v in error_stats(sig[w] - rw, span).items()})
     du = np.diff(u[w])
     out["du_std_mV"] = float(np.std(du)) * 1e3
     out["u_tv_V"] = float(np.sum(np.abs(du)))

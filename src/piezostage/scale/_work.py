@@ -8,13 +8,13 @@ its draws whatever the chunking or the backend.
 
 from __future__ import annotations
 
-import math
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import ParameterError
+from ..experiments.metrics import error_stats
 from ..models._kernels import pack_plant
 from ..models.params import StageParams
 from ..models.twin import Realism
@@ -131,12 +131,7 @@ def _metrics_into(out, j, res, i, chunk: Chunk, plant: StageParams) -> None:
     # one contiguous column per draw: the same summation order whatever the batch it ran in
     x = np.ascontiguousarray(res.x[chunk.w0:, i])
     u = np.ascontiguousarray(res.u[chunk.w0:, i])
-    e = x - res.r[chunk.w0:]
-    rms = math.sqrt(float(np.mean(e * e)))
-    mx = float(np.max(np.abs(e)))
-    out["e_rms_permille"][j] = rms / chunk.span * 1e3
-    out["e_max_permille"][j] = mx / chunk.span * 1e3
-    out["e_rms_nm"][j] = rms * 1e9
-    out["e_max_nm"][j] = mx * 1e9
+    for name, value in error_stats(x - res.r[chunk.w0:], chunk.span).items():
+        out[name][j] = value
     out["sat_frac"][j] = float(np.mean((u <= plant.u_min + SAT_TOL) | (u >= plant.u_max - SAT_TOL)))
     out["du_std_mV"][j] = float(np.std(np.diff(u))) * 1e3 if u.size > 1 else 0.0
