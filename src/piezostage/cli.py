@@ -20,12 +20,14 @@ from ._cli import identify as _identify  # noqa: E402
 from ._cli import montecarlo as _montecarlo  # noqa: E402
 from ._cli import reproduce as _reproduce  # noqa: E402
 from ._cli import simulate as _simulate  # noqa: E402
+from ._cli import sweep as _sweep  # noqa: E402
 
 _reproduce.register(app)
 _simulate.register(app)
 _identify.register(app)
 _design.register(app)
 _montecarlo.register(app)
+_sweep.register(app)
 _export.register(app)
 # -----------------------------------------------------------------------------------------------
 

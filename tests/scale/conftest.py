@@ -16,3 +16,23 @@ def aismc(twin):
 @pytest.fixture(scope="session")
 def reference():
     return ps.multi_reference()
+
+
+@pytest.fixture(scope="session")
+def make_cli_app():
+    """``make_cli_app(register)``: a typer app with one command module registered"""
+    return _cli_app
+
+
+def _cli_app(register):
+    """a typer app with one command module registered (kept a sub-command, as in the real app)"""
+    import typer
+
+    a = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+    register(a)
+
+    @a.callback()
+    def _root():
+        pass
+
+    return a

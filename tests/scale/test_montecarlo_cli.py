@@ -2,7 +2,6 @@ import csv
 import json
 
 import pytest
-import typer
 
 import piezostage as ps
 from piezostage._cli import montecarlo
@@ -10,15 +9,8 @@ from piezostage._cli.common import run_app
 
 
 @pytest.fixture(scope="module")
-def app():
-    a = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
-    montecarlo.register(a)
-
-    @a.callback()
-    def _root():  # keep "montecarlo" a sub-command, as in the real app
-        pass
-
-    return a
+def app(make_cli_app):
+    return make_cli_app(montecarlo.register)
 
 
 @pytest.fixture(scope="module")

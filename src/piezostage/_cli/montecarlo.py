@@ -20,6 +20,36 @@ class Axis(str, Enum):
     z = "z"
 
 
+# the options and checks every study command shares (montecarlo, sweep)
+SEED_OPTION = typer.Option(0, "--seed", help="seed of the parameter draws and the sensor noise")
+DURATION_OPTION = typer.Option(0.5, "--duration", help="simulated time per draw [s]")
+WINDOW_OPTION = typer.Option(None, "--window", help="evaluation window at the end of the run [s] (default: last half)")
+SUBSTEPS_OPTION = typer.Option(10, "--substeps", help="RK4 steps per sample period")
+SCHEDULER_OPTION = typer.Option("local", "--scheduler", help="'local' or a Dask scheduler address (tcp://host:8786)")
+WORKERS_OPTION = typer.Option(1, "--workers", help="local: number of processes (1 = this process, numba threads)")
+CHUNK_DRAWS_OPTION = typer.Option(32, "--chunk-draws", help="draws per task (the unit stored and distributed)")
+RESUME_OPTION = typer.Option(False, "--resume", help="continue the study in --out (skips completed chunks)")
+OVERWRITE_OPTION = typer.Option(False, "--overwrite", help="start the study in --out again")
+
+
+def check_backend(scheduler: str, workers: int) -> None:
+    if not 1 <= workers <= 1024:
+        raise fail(f"--workers must be an integer within [1, 1024], got {workers}")
+    if workers > 1 and scheduler != "local":
+        raise fail("--workers applies to --scheduler local; a Dask cluster has its own workers")
+
+
+def done_callback(advance):
+    """a study's ``progress(done, total)`` callback driving a progress bar's ``advance(amount)``"""
+    last = [0]
+
+    def cb(done, total):
+        advance(done - last[0])
+        last[0] = done
+
+    return cb
+
+
 SPREAD_HELP = ("relative spreads NAME=VALUE[:normal|:uniform], comma separated (normal = relative std, truncated at "
                "3 sigma and so that the parameter stays physical; uniform = relative half-width); names: m, b, k, T, "
                "k_am, psi1, psi3, psi5, sigma0, sigma1, beta0, beta1, beta2")
@@ -31,17 +61,17 @@ def montecarlo_cmd(
     out: Path = typer.Option(..., "--out", help="study folder: spec.json, chunks/, draws.csv, summary.json, montecarlo.png"),
     spread: str = typer.Option("m=0.1,k=0.1,T=0.05,beta0=0.2,sigma1=0.2,psi3=0.2", "--spread", help=SPREAD_HELP),
     draws: int = typer.Option(100, "--draws", help="number of true plants"),
-    seed: int = typer.Option(0, "--seed", help="seed of the parameter draws and the sensor noise"),
-    duration: float = typer.Option(0.5, "--duration", help="simulated time per draw [s]"),
-    window: float = typer.Option(None, "--window", help="evaluation window at the end of the run [s] (default: last half)"),
+    seed: int = SEED_OPTION,
+    duration: float = DURATION_OPTION,
+    window: float = WINDOW_OPTION,
     axis: Axis = typer.Option(Axis.x, "--axis", help="twin axis whose nominal parameters are the centre"),
     ideal: bool = typer.Option(False, "--ideal", help="bare model of Eq. (1)-(6): no noise, quantisation, lags, 2nd mode or delay"),
-    substeps: int = typer.Option(10, "--substeps", help="RK4 steps per sample period"),
-    scheduler: str = typer.Option("local", "--scheduler", help="'local' or a Dask scheduler address (tcp://host:8786)"),
-    workers: int = typer.Option(1, "--workers", help="local: number of processes (1 = this process, numba threads)"),
-    chunk_draws: int = typer.Option(32, "--chunk-draws", help="draws per task (the unit stored and distributed)"),
-    resume: bool = typer.Option(False, "--resume", help="continue the study in --out (skips completed chunks)"),
-    overwrite: bool = typer.Option(False, "--overwrite", help="start the study in --out again"),
+    substeps: int = SUBSTEPS_OPTION,
+    scheduler: str = SCHEDULER_OPTION,
+    workers: int = WORKERS_OPTION,
+    chunk_draws: int = CHUNK_DRAWS_OPTION,
+    resume: bool = RESUME_OPTION,
+    overwrite: bool = OVERWRITE_OPTION,
     no_figure: bool = typer.Option(False, "--no-figure", help="skip montecarlo.png"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ):
@@ -60,10 +90,7 @@ def montecarlo_cmd(
     duration = _positive("duration", duration, 1e-4, 3600.0)
     if not 1 <= draws <= 10_000_000:
         raise fail(f"--draws must be an integer within [1, 10000000], got {draws}")
-    if not 1 <= workers <= 1024:
-        raise fail(f"--workers must be an integer within [1, 1024], got {workers}")
-    if workers > 1 and scheduler != "local":
-        raise fail("--workers applies to --scheduler local; a Dask cluster has its own workers")
+    check_backend(scheduler, workers)
     try:
         unc = Uncertainty.parse(spread)
     except ParameterError as exc:
@@ -71,16 +98,10 @@ def montecarlo_cmd(
     stage = digital_twin(ideal=ideal)
     n_total = draws
     with progress(f"{draws} draws of {ctrl.kind} tracking {reference}", n_total, enabled=not quiet) as adv:
-        last = [0]
-
-        def cb(done, total):
-            adv(done - last[0])
-            last[0] = done
-
         res = monte_carlo(ctrl, unc, reference=ref, duration=duration, draws=draws, seed=seed, plant=stage,
                           axis=axis.value, substeps=substeps, window=window, chunk_draws=chunk_draws,
                           backend=scheduler, workers=workers, out=out, resume=resume, overwrite=overwrite,
-                          progress=cb)
+                          progress=done_callback(adv))
     folder = Path(out)
     if not no_figure:
         montecarlo_figure(res, folder / "montecarlo.png", kind=ctrl.kind,
