@@ -313,3 +313,24 @@ def test_finite_time_transient(auto_gains, mode, capsys):
         # the terminal constraint: at T_f the ideal-plant error is a small fraction of the start
         assert ei[int(round(g.T_f * FS))] < 0.01 * ei[0]
         assert settle_i <= g.T_f + 0.5e-3
+
+
+def test_stiffness_margin_in_the_design_summary_matches_the_simulated_breakdown(auto_gains):
+    """Eq. (7) cancels the model's stiffness: a true k lower by the fraction (f_n/f_1)^2 nulls the nominal
+    loop's position gain w_n^2. The design summary states that margin; on the twin (no other
+    mismatch) tracking is fine at half of it and breaks down at it (measured: 0.90 / 46 per mille)."""
+    from piezostage._cli.design import summary_rows
+
+    g = auto_gains
+    margin = (g.f_n / (math.sqrt(NOMINAL.k / NOMINAL.m) / (2 * math.pi))) ** 2
+    row = [v for n, v, u in summary_rows(g) if n.startswith("stiffness overestimate")]
+    assert row and float(row[0]) == pytest.approx(100 * margin, rel=1e-3)
+
+    def multi(k_factor):
+        p = NOMINAL.replace(k=NOMINAL.k * k_factor)
+        stage = ps.digital_twin(mismatch=None).replace(x=p, y=p, z=p)
+        res = ps.simulate(stage, controller=AISMC(g), reference=ps.multi_reference(), duration=0.75, fs=FS)
+        return per_mille(res, 0.25)[0]
+
+    assert multi(1 - 0.5 * margin) < 2.0
+    assert multi(1 - margin) > 10.0

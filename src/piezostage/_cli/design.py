@@ -98,7 +98,12 @@ def summary_rows(gains, model=None) -> list[tuple[str, str, str]]:
                  ("adaptive law", g.adaptive_law, ""),
                  ("K_hat(0), mu, K_max", f"{g.K0:.4g}, {g.mu:.4g}, {g.K_max:.4g}", "m/s^2"),
                  ("gamma", _fmt(g.gamma), "1/s^2"), ("l0", _fmt(g.l0), "-"), ("l1", _fmt(g.l1), "s/m"),
-                 ("z bound", _fmt(g.z_bound * 1e6), "um")]
+                 ("z bound", _fmt(g.z_bound * 1e6), "um"),
+                 # Eq. (7) cancels the model's k x: a true stiffness lower by (k_model - k_true)/m ~ w_n^2 nulls
+                 # the nominal loop's position gain (measured on the twin at 20 kHz: multi 0.55 per mille at
+                 # the nominal k, 1.5 at -20 %, 11 at -25 %, 46 at -27 %)
+                 ("stiffness overestimate that nulls the position gain, (f_n/f_1)^2",
+                  _fmt(100 * (g.f_n / (math.sqrt(g.model.k / g.model.m) / (2 * math.pi))) ** 2), "%")]
         if g.mode == "fixed_time":
             rows += [("T_f, tau_min", f"{g.T_f * 1e3:.4g}, {g.tau_min * 1e3:.4g}", "ms"),
                      ("fixed-time Q from", _fmt(g.fixed_time_f_n), "Hz")]
