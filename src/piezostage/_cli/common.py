@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 import textwrap
 from contextlib import contextmanager
+from enum import Enum
 
 import click
 import typer
@@ -12,13 +13,21 @@ import typer.main
 
 from ..errors import PiezostageError
 
-__all__ = ["run_app", "fail", "progress", "console"]
+__all__ = ["run_app", "fail", "progress", "console", "Axis"]
 
 
 # typer >= 0.29 vendors its own click; accept both families of exceptions
 _EXIT = tuple({click.exceptions.Exit, typer.Exit})
 _ABORT = tuple({click.exceptions.Abort, typer.Abort})
 _USAGE = tuple(c for c in {click.ClickException, getattr(typer, "TyperException", None)} if c is not None)
+
+
+class Axis(str, Enum):
+    """a stage axis, as a command-line choice"""
+
+    x = "x"
+    y = "y"
+    z = "z"
 
 
 class UserError(Exception):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from .common import fail
+from .common import Axis, fail
 
 __all__ = ["register", "load_design_model", "summary_rows"]
 
@@ -23,12 +23,6 @@ class ControllerKind(str, Enum):
 class Mode(str, Enum):
     lqr = "lqr"
     fixed_time = "fixed-time"
-
-
-class Axis(str, Enum):
-    x = "x"
-    y = "y"
-    z = "z"
 
 
 def load_design_model(source: str):

@@ -3,21 +3,14 @@ the twin's nominal model, locally or on a Dask cluster (``--scheduler``)."""
 
 from __future__ import annotations
 
-from enum import Enum
 from pathlib import Path
 
 import typer
 
-from .common import fail, progress
+from .common import Axis, fail, progress
 from .simulate import REFERENCES_HELP, _positive, parse_reference
 
 __all__ = ["register"]
-
-
-class Axis(str, Enum):
-    x = "x"
-    y = "y"
-    z = "z"
 
 
 # the options and checks every study command shares (montecarlo, sweep)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import typer
 
-from .common import fail, progress
+from .common import Axis, fail, progress
 
 __all__ = ["register"]
 
@@ -17,12 +17,6 @@ __all__ = ["register"]
 class Excitation(str, Enum):
     seed_sine = "seed-sine"
     seed_multi = "seed-multi"
-
-
-class Axis(str, Enum):
-    x = "x"
-    y = "y"
-    z = "z"
 
 
 class Format(str, Enum):

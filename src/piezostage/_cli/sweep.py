@@ -8,8 +8,8 @@ from pathlib import Path
 
 import typer
 
-from .common import fail, progress
-from .design import Axis, ControllerKind, load_design_model
+from .common import Axis, fail, progress
+from .design import ControllerKind, load_design_model
 from .montecarlo import (CHUNK_DRAWS_OPTION, DURATION_OPTION, OVERWRITE_OPTION, RESUME_OPTION, SCHEDULER_OPTION,
                          SEED_OPTION, SPREAD_HELP, SUBSTEPS_OPTION, WINDOW_OPTION, WORKERS_OPTION, check_backend,
                          done_callback)
