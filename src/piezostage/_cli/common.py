@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import textwrap
 from contextlib import contextmanager
 from enum import Enum
 
@@ -40,9 +39,15 @@ def console():
     return Console(stderr=True)
 
 
+def _echo_error(message: str) -> None:
+    """one unwrapped line on stderr: a script can grep it whatever the terminal width or path length"""
+    sys.stderr.write("error: " + " ".join(str(message).split()) + "\n")
+    sys.stderr.flush()
+
+
 def fail(message: str) -> "typer.Exit":
     """print a one-paragraph error and return an Exit(2) to raise"""
-    typer.echo("\n".join(textwrap.wrap("error: " + " ".join(message.split()), 100)), err=True)
+    _echo_error(message)
     return typer.Exit(2)
 
 
@@ -75,7 +80,7 @@ def run_app(app, argv=None) -> int:
         msg = str(exc)
         if isinstance(exc, OSError) and exc.filename:
             msg = f"{exc.strerror}: {exc.filename}"
-        typer.echo("\n".join(textwrap.wrap("error: " + " ".join(msg.split()), 100)), err=True)
+        _echo_error(msg)
         return 2
     except KeyboardInterrupt:
         typer.echo("interrupted: files already written are complete", err=True)
