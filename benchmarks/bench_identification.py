@@ -28,7 +28,7 @@ import numpy as np
 
 import piezostage as ps
 from piezostage.identification import BoucWenEstimator, HFMEstimator, estimator
-from piezostage.identification.base import evaluate_model, fit_metrics
+from piezostage.identification import evaluate_model, fit_metrics
 from piezostage.models.hysteresis import BoucWenOscillatorParams, simulate_oscillator
 from piezostage.signals import Chirp, multisine
 

@@ -21,7 +21,7 @@ from .signals import (Chirp, Constant, Signal, Sines, Step, Triangle, multi_refe
                       seed_sine, sine_reference, transient_reference)
 from .simulation import BatchResult, SimulationResult, simulate, simulate_batch
 
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: E402
 
 #: sub-packages loaded on first use (``ps.deploy.export_c``, ``ps.scale.monte_carlo``), so that they
 #: cost nothing at import: deployment and scale-out are not every session's business

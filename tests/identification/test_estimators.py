@@ -8,7 +8,7 @@ import pytest
 import piezostage as ps
 from piezostage.identification import (BoucWenEstimator, HFMEstimator, IdentifiedModel, LinearEstimator,
                                        PrandtlIshlinskiiEstimator, estimator, load_model)
-from piezostage.identification.base import evaluate_model
+from piezostage.identification import evaluate_model
 from piezostage.models.hysteresis import BoucWenOscillatorParams, simulate_oscillator
 from piezostage.signals import multisine
 
@@ -196,7 +196,7 @@ def test_hfm_recovers_a_fractional_dead_time(tmp_path):
 
 
 def test_fractional_zoh_delay_is_exact_and_continuous():
-    from piezostage.identification.hfm import _stage_row, simulate_full
+    from piezostage.identification._simulate import simulate_full, stage_row as _stage_row
 
     row = _stage_row(ps.StageParams())
     u = ps.seed_multi().sample(400, 1 / FS_TWIN)[:, 0] + 0.3 * np.sin(np.arange(400))  # broadband steps

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from piezostage.identification import upsample
-from piezostage.identification.base import detect_period, estimate_noise
+from piezostage.identification import detect_period, estimate_noise
 
 
 def test_fft_is_exact_for_periodic_band_limited():

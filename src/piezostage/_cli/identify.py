@@ -79,7 +79,7 @@ def identify_cmd(
 ):
     """Identify a model from a voltage (or force) / displacement record and save MODEL.json + MODEL.png."""
     from ..identification import estimator, load_record
-    from ..identification.base import evaluate_model
+    from ..identification import evaluate_model
     from ..identification.data import OUTPUT_UNITS
 
     if model not in _FAMILIES:

@@ -28,8 +28,13 @@ from ..errors import ParameterError
 from ..models.hysteresis import BoucWenOscillatorParams
 from ..models.hysteresis._kernels import bw_oscillator, bw_simulate
 from . import _kernels as K
-from .base import (Estimator, IdentifiedModel, ParamSpec, Problem, _optimise, _register, eq_signals, path_repeat)
-from .hfm import simulate_qs
+from ._registry import register
+from ._simulate import simulate_qs
+from .base import Estimator
+from .model import IdentifiedModel
+from .optimise import ParamSpec, optimise
+from .problem import Problem, eq_signals, path_repeat
+from .upsample import fine_input
 
 __all__ = ["BoucWenEstimator"]
 
@@ -52,7 +57,7 @@ def _grid(span):
             yield gi, gi * r
 
 
-@_register
+@register
 class BoucWenEstimator(Estimator):
     """Identify a Bouc-Wen oscillator (full dynamics) or its quasi-static map; see the module doc.
 
@@ -162,7 +167,7 @@ class BoucWenEstimator(Estimator):
             if 0 <= dn <= max_d:
                 for s, v in zip(specs, vals):
                     s.value = float(v)
-                v2, c2, _ = _optimise(specs, lambda v: prob.residual(run(v, dn))[0], seed=self.seed, n_global=0,
+                v2, c2, _ = optimise(specs, lambda v: prob.residual(run(v, dn))[0], seed=self.seed, n_global=0,
                                       n_starts=1, spread=3.0, max_nfev=max(20, self.max_nfev // 4))
                 if c2 < cost * (1 - 1e-9):
                     vals, cost, d = v2, c2, dn
@@ -210,8 +215,6 @@ class BoucWenEstimator(Estimator):
         if prob is not None:
             uh = prob.upsampled(d + frac, 2 * up, "fft" if prob.periodic else "sinc")
         else:
-            from .hfm import fine_input
-
             uh = fine_input(u, 2 * up, periodic=periodic, frac=frac)
         out = np.empty((u.size, 3))
         bw_oscillator(p.pack(), uh * model.input_gain, dt / up, up,

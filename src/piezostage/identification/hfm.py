@@ -25,23 +25,29 @@ value switches ``dead_time`` after its sampling instant.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
+from .._validation import integer, real
 from ..errors import ParameterError
 from ..models._kernels import N_PLANT_P
 from ..models.hysteresis._kernels import hfm_simulate
-from ..models.params import IDX, N_STAGE_P, PARAM_UNITS, StageParams, pack_stage
-from . import _kernels as K
-from .base import (Estimator, IdentifiedModel, ParamSpec, Problem, _optimise, _register, band_limit, eq_signals,
-                   path_repeat, split_delay)
+from ..models.params import IDX, PARAM_UNITS, StageParams
+from ._registry import register
+from ._simulate import NOMINAL, simulate_full, simulate_qs, stage_params_from_json, stage_row
+from .analysis import band_limit
+from .base import Estimator
+from .delay import split_delay
+from .model import IdentifiedModel
+from .optimise import ParamSpec, optimise
+from .problem import Problem, eq_signals, path_repeat
 
 __all__ = ["HFMEstimator", "FIXED_HFM"]
 
 #: the values the issue fixes (identifiability), stated in every hfm model
 FIXED_HFM = {"sigma0": 1.0, "psi1": 0.0, "psi5": 0.0, "k_am": 20.0, "beta2": 0.0}
-_NOMINAL = StageParams()
 #: upper bound of beta0*sigma0/k (bristle over spring stiffness; 0.36 in the nominal set): larger
 #: values let the z-term replace the spring, a degenerate fit of narrow records
 BETA0_K_MAX = 10.0
@@ -73,72 +79,6 @@ def _row(vals, m) -> np.ndarray:
     r[IDX["u_min"]] = -1e300
     r[IDX["u_max"]] = 1e300
     return r
-
-
-def stage_params_from_json(d: dict) -> StageParams:
-    """the StageParams of a MODEL.json ``parameters`` block ({name: {"value", "unit"}}); extra
-    entries (derived g_u, c, gain) are ignored, missing fields are an error"""
-    names = set(StageParams().to_dict())
-    vals = {k: float(v["value"]) for k, v in d.items() if k in names}
-    missing = sorted(names - set(vals))
-    if missing:
-        raise ValueError(f"parameters {missing} missing")
-    return StageParams.from_dict(vals)
-
-
-def _stage_row(p: StageParams) -> np.ndarray:
-    """the bare-model plant row of ``p`` (no realism items, no input limits)"""
-    r = np.zeros(N_PLANT_P)
-    r[:N_STAGE_P] = pack_stage(p)
-    r[IDX["u_min"]] = -1e300
-    r[IDX["u_max"]] = 1e300
-    return r
-
-
-def simulate_full(row, u, dt, substeps, *, hold="zoh", periodic=False, uh=None, x0=None, frac=0.0,
-                  u_before=None) -> np.ndarray:
-    """full-dynamics open-loop output x [m] at the samples of ``u``.
-
-    ``frac`` (0 <= frac < 1): a further delay of the input by that fraction of a sample (``u`` is
-    already delayed by the whole samples). With ``hold="zoh"`` each held value switches ``frac*dt``
-    after its sampling instant (``u_before``, default u[0] or u[-1] if ``periodic``, is held until
-    the first switch); with ``hold="smooth"`` the interpolated input is delayed (``uh``, if given, is
-    the fine-grid input already delayed)."""
-    n = u.size
-    out = np.empty((n, 3))
-    h = dt / substeps
-    x0 = np.zeros(3) if x0 is None else np.asarray(x0, dtype=float)
-    if hold == "zoh":
-        if u_before is None:
-            u_before = u[-1] if periodic else u[0]
-        K.hfm_open_loop(row, u, True, h, substeps, x0, out, float(frac), float(u_before))
-    else:
-        if uh is None:
-            uh = fine_input(u, 2 * substeps, periodic=periodic, frac=frac)
-        K.hfm_open_loop(row, uh, False, h, substeps, x0, out, 0.0, 0.0)
-    return out[:, 0]
-
-
-def fine_input(u, factor, *, periodic=False, frac=0.0) -> np.ndarray:
-    """``u`` interpolated onto ``factor`` points per sample (band-limited FFT when ``periodic``,
-    windowed sinc otherwise), delayed by ``frac`` of a sample (periodic: exact phase shift; else
-    linear interpolation on the fine grid, u[0] held before)"""
-    from .base import _fft_period, shift_fine
-    from .upsample import upsample
-
-    if periodic and frac > 0.0:
-        one = _fft_period(np.asarray(u, dtype=float), factor, delay=frac)
-        return np.concatenate((one, one[:1]))[: factor * (u.size - 1) + 1]
-    uh = upsample(u, factor, method="fft" if periodic else "sinc")
-    return shift_fine(uh, frac * factor)
-
-
-def simulate_qs(q, u, *, kind=K.QS_HFM, x0=None) -> np.ndarray:
-    """quasi-static output x [m] at the samples of ``u`` (``q`` = [G, p3, cz, ...], see _kernels)"""
-    out = np.empty((u.size, 2))
-    xs, zs = (0.0, 0.0) if x0 is None else (float(x0[0]), float(x0[1]))
-    K.qs_simulate(kind, np.ascontiguousarray(q, dtype=float), u, xs, zs, out)
-    return out[:, 0]
 
 
 def _z_path(x, sigma1, periodic) -> np.ndarray:
@@ -213,7 +153,7 @@ def full_guess(prob: Problem, d: int, m: float, zoh: bool, qs: np.ndarray) -> np
     return np.array([km, 2 * 0.05 / wn, qs[0], qs[1], qs[2], 0.0, s1])
 
 
-@_register
+@register
 class HFMEstimator(Estimator):
     """Identify the paper's hysteresis-friction stage model (Eq. (6)); returns StageParams.
 
@@ -248,8 +188,6 @@ class HFMEstimator(Estimator):
         return h
 
     def _fit(self, prob: Problem, dyn: str, max_d: int):
-        from .._validation import integer, real
-
         m = real("m", self.m, positive=True)
         substeps = integer("substeps", self.substeps, low=1, high=1000)
         hold = self._hold()
@@ -316,7 +254,7 @@ class HFMEstimator(Estimator):
             if 0 <= dn <= max_d:
                 for s, v in zip(specs, vals):
                     s.value = float(v)
-                v2, c2, _ = _optimise(specs, lambda v: prob.residual(run(v, dn))[0], seed=self.seed, n_global=0,
+                v2, c2, _ = optimise(specs, lambda v: prob.residual(run(v, dn))[0], seed=self.seed, n_global=0,
                                       n_starts=1, spread=3.0, max_nfev=max(20, self.max_nfev // 4))
                 if c2 < best[1] * (1 - 1e-9):
                     d_best, best = dn, (v2, c2)
@@ -333,15 +271,13 @@ class HFMEstimator(Estimator):
             if d_best != d0:
                 for s, v in zip(specs, vals):
                     s.value = float(v)
-                vals, _, _ = _optimise(specs, lambda v: prob.residual(run(v, d_best))[0], seed=self.seed, n_global=0,
+                vals, _, _ = optimise(specs, lambda v: prob.residual(run(v, d_best))[0], seed=self.seed, n_global=0,
                                        n_starts=1, spread=3.0, max_nfev=self.max_nfev)
             delay_best = float(d_best)
             info["dead_time_fit"] = "whole samples" if dyn == "quasi-static" else "fixed at 0"
         _, offset = prob.residual(run(vals, delay_best if dyn == "full" else d_best))
         params, fixed_note = self._stage_params(vals, dyn, m, prob)
         model = self._base_model(prob, dyn, hold=hold, substeps=substeps)
-        import dataclasses
-
         model = dataclasses.replace(model, params=params.replace(u_min=model.u_min if model.u_min is not None else -1e9,
                                                                  u_max=model.u_max if model.u_max is not None else 1e9),
                                     dead_time=delay_best * prob.dt, offset=offset)
@@ -354,9 +290,9 @@ class HFMEstimator(Estimator):
     def _stage_params(self, vals, dyn, m, prob):
         if dyn == "quasi-static":
             G, p3, b0, s1 = vals
-            km = _NOMINAL.k / _NOMINAL.m
+            km = NOMINAL.k / NOMINAL.m
             k = m * km
-            c = _NOMINAL.c / _NOMINAL.m * m
+            c = NOMINAL.c / NOMINAL.m * m
             note = {**FIXED_HFM, "m_kg": m, "beta1": 0.0,
                     "statement": (f"sigma0 = 1, psi1 = psi5 = 0, k_am = 20, beta2 = 0 and m = {m:g} kg fixed (issue #3); "
                                   f"quasi-static record: k/m = {km:.6g} 1/s^2 and c/m = {c / m:.6g} 1/s are STATED "
@@ -391,7 +327,7 @@ class HFMEstimator(Estimator):
         uh = None
         if model.hold != "zoh" and prob is not None:
             uh = prob.upsampled(d + frac, 2 * substeps, "fft" if prob.periodic else "sinc")
-        return simulate_full(_stage_row(p), np.ascontiguousarray(u, dtype=float), dt, substeps, hold=model.hold,
+        return simulate_full(stage_row(p), np.ascontiguousarray(u, dtype=float), dt, substeps, hold=model.hold,
                              periodic=periodic, uh=uh, x0=x0, frac=frac, u_before=u_before)
 
     @classmethod

@@ -16,14 +16,19 @@ import numpy as np
 
 from .._validation import integer, real
 from ..models.params import PARAM_UNITS, StageParams
-from .base import (Estimator, IdentifiedModel, ParamSpec, Problem, _optimise, _register, band_limit, eq_signals,
-                   split_delay)
-from .hfm import _NOMINAL, _stage_row, simulate_full, stage_params_from_json
+from ._registry import register
+from ._simulate import NOMINAL, simulate_full, stage_params_from_json, stage_row
+from .analysis import band_limit
+from .base import Estimator
+from .delay import split_delay
+from .model import IdentifiedModel
+from .optimise import ParamSpec, optimise
+from .problem import Problem, eq_signals
 
 __all__ = ["LinearEstimator"]
 
 
-@_register
+@register
 class LinearEstimator(Estimator):
     """Linear gain (quasi-static) or linear second-order model (full); see the module docstring.
 
@@ -60,8 +65,8 @@ class LinearEstimator(Estimator):
                 if best is None or c < best[0]:
                     best = (c, d, G, off)
             _, d, G, off = best
-            k = m * _NOMINAL.k / _NOMINAL.m
-            p = StageParams(m=m, k=k, b=_NOMINAL.c / _NOMINAL.m * m, T=G * k / 20.0, k_am=20.0, psi=(0.0, 0.0, 0.0),
+            k = m * NOMINAL.k / NOMINAL.m
+            p = StageParams(m=m, k=k, b=NOMINAL.c / NOMINAL.m * m, T=G * k / 20.0, k_am=20.0, psi=(0.0, 0.0, 0.0),
                             sigma0=1.0, sigma1=0.0, beta0=0.0, beta1=0.0, beta2=0.0)
             note = {"statement": f"linear gain G = g_u/k [m/V] identified; m = {m:g} kg, k/m and c/m STATED (nominal "
                                  "set), not identified; no hysteresis"}
@@ -98,7 +103,7 @@ class LinearEstimator(Estimator):
                                 beta0=0.0, beta1=0.0, beta2=0.0)
                 dd, f = split_delay(delay)
                 uh = None if hold == "zoh" else prob.upsampled(delay, 2 * substeps, "fft" if prob.periodic else "sinc")
-                return simulate_full(_stage_row(p), prob.sim_input(dd), prob.dt, substeps, hold=hold, uh=uh, frac=f,
+                return simulate_full(stage_row(p), prob.sim_input(dd), prob.dt, substeps, hold=hold, uh=uh, frac=f,
                                      u_before=prob.held_before(dd))
 
             vals, cost, info = self._run_optimiser(specs, lambda v: prob.residual(run(v, d0))[0])
@@ -107,7 +112,7 @@ class LinearEstimator(Estimator):
                 if 0 <= dn <= max_d:
                     for s, v in zip(specs, vals):
                         s.value = float(v)
-                    v2, c2, _ = _optimise(specs, lambda v: prob.residual(run(v, dn))[0], seed=self.seed, n_global=0,
+                    v2, c2, _ = optimise(specs, lambda v: prob.residual(run(v, dn))[0], seed=self.seed, n_global=0,
                                           n_starts=1, spread=3.0, max_nfev=self.max_nfev)
                     if c2 < cost:
                         vals, cost, d = v2, c2, dn
@@ -141,7 +146,7 @@ class LinearEstimator(Estimator):
         if model.hold != "zoh" and prob is not None:
             uh = prob.upsampled(d + frac, 2 * substeps, "fft" if prob.periodic else "sinc")
         x0f = None if x0 is None else np.array([x0[0], x0[1], 0.0])
-        return simulate_full(_stage_row(p), u, dt, substeps, hold=model.hold, periodic=periodic, uh=uh, x0=x0f,
+        return simulate_full(stage_row(p), u, dt, substeps, hold=model.hold, periodic=periodic, uh=uh, x0=x0f,
                              frac=frac, u_before=u_before)
 
     @classmethod

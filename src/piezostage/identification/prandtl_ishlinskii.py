@@ -21,7 +21,10 @@ import numpy as np
 
 from .._validation import integer
 from ..models.hysteresis import PrandtlIshlinskii, default_thresholds, play_outputs
-from .base import Estimator, IdentifiedModel, Problem, _register
+from ._registry import register
+from .base import Estimator
+from .model import IdentifiedModel
+from .problem import Problem
 
 __all__ = ["PrandtlIshlinskiiEstimator"]
 
@@ -52,7 +55,7 @@ def _weights(prob: Problem, A: np.ndarray):
     return coef, off, r
 
 
-@_register
+@register
 class PrandtlIshlinskiiEstimator(Estimator):
     """Identify a Prandtl-Ishlinskii operator u [V] -> y [m] with ``n_operators`` play operators.
 

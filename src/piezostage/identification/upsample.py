@@ -13,12 +13,14 @@ input sample included), i.e. ``factor*(n-1) + 1`` points.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .._validation import finite_array, integer
 from ..errors import ParameterError
 
-__all__ = ["upsample", "METHODS"]
+__all__ = ["upsample", "fft_period", "shift_fine", "fine_input", "METHODS"]
 
 METHODS = ("fft", "sinc", "zoh", "linear")
 
@@ -73,3 +75,42 @@ def upsample(u, factor: int, *, method: str = "sinc") -> np.ndarray:
     if x.size < 4:
         return np.interp(np.arange(factor * (x.size - 1) + 1) / factor, np.arange(x.size), x)
     return _sinc(x, factor)
+
+
+def fft_period(u_period: np.ndarray, factor: int, delay: float = 0.0) -> np.ndarray:
+    """one period upsampled band-limited: ``factor*P`` points starting at the first sample, the
+    periodic signal delayed by ``delay`` samples (a phase shift: exact for any fraction)"""
+    P = u_period.size
+    m = P * factor
+    spec = np.fft.rfft(u_period)
+    if delay != 0.0:
+        spec = spec * np.exp(-2j * np.pi * np.arange(spec.size) * (delay / P))
+    padded = np.zeros(m // 2 + 1, dtype=complex)
+    padded[: spec.size] = spec
+    if P % 2 == 0:
+        padded[P // 2] *= 0.5
+    return np.fft.irfft(padded, n=m) * (m / P)
+
+
+def shift_fine(uh: np.ndarray, shift: float) -> np.ndarray:
+    """``uh`` (a fine-grid signal) delayed by ``shift`` >= 0 fine-grid points, linear interpolation
+    between the points, the first value held before the start"""
+    if shift <= 0.0:
+        return uh
+    ns = math.floor(shift)
+    b = shift - ns
+    ext = np.concatenate((np.full(ns + 1, uh[0]), uh))
+    n = uh.size
+    # ext[i + ns + 1] = uh[i]: the delayed value at j is (1 - b) uh[j - ns] + b uh[j - ns - 1]
+    return (1.0 - b) * ext[1:n + 1] + b * ext[:n]
+
+
+def fine_input(u, factor, *, periodic=False, frac=0.0) -> np.ndarray:
+    """``u`` interpolated onto ``factor`` points per sample (band-limited FFT when ``periodic``,
+    windowed sinc otherwise), delayed by ``frac`` of a sample (periodic: exact phase shift; else
+    linear interpolation on the fine grid, u[0] held before)"""
+    if periodic and frac > 0.0:
+        one = fft_period(np.asarray(u, dtype=float), factor, delay=frac)
+        return np.concatenate((one, one[:1]))[: factor * (u.size - 1) + 1]
+    uh = upsample(u, factor, method="fft" if periodic else "sinc")
+    return shift_fine(uh, frac * factor)
