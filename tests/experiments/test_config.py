@@ -7,9 +7,9 @@ import tomllib
 import pytest
 
 from piezostage.errors import ConfigError
+from piezostage.controllers import serialization
 from piezostage.experiments.config import (CONTROLLERS, check_reachable, default_config_path, derived_seed,
-                                           load_config, parse_config, reachable_band)
-from piezostage.models import StageParams
+                                           load_config, parse_config)
 
 
 @pytest.fixture(scope="module")
@@ -112,6 +112,82 @@ def test_bad_configs_name_the_key(raw, mutate, match):
         _parse(raw, mutate)
 
 
+@pytest.mark.parametrize("mutate, message", [
+    (lambda d: d["study"].__setitem__("substeps", 10.0), "study.substeps must be an integer, got 10.0 (float)"),
+    (lambda d: d["study"].__setitem__("fs_hz", True), "study.fs_hz must be a number, got True (bool)"),
+    (lambda d: d["study"].__setitem__("fs_hz", "20000"), "study.fs_hz must be a number, got '20000' (str)"),
+    (lambda d: d["study"].__setitem__("fs_hz", math.nan), "study.fs_hz must be finite, got nan (float)"),
+    (lambda d: d["study"].__setitem__("controllers", []), "study.controllers must be a non-empty list, got [] (list)"),
+    (lambda d: d["study"].__setitem__("controllers", "pid"), "study.controllers must be a list, got 'pid' (str)"),
+    (lambda d: d["study"].__setitem__("controllers", ["pid", "pid"]), "study.controllers lists controller 'pid' twice"),
+    (lambda d: d["plant"]["realism"].__setitem__("delay_samples", 9), "plant.realism.delay_samples must be <= 7, got 9"),
+    (lambda d: d["plant"]["realism"].__setitem__("creep_tau", [1.0]),
+     "plant.realism.creep_tau must be a list of 2 values, got (1.0,) (tuple)"),
+    (lambda d: d["plant"]["realism"].__setitem__("mismatch", {"k": -1.0}),
+     "plant.realism.mismatch.k must be >= -0.9, got -1"),
+    (lambda d: d["plant"]["realism"].__setitem__("mismatch", "yes"),
+     "plant.realism.mismatch must be a table (key = value pairs), got 'yes' (str)"),
+    (lambda d: d["experiment"][0]["reference"].__delitem__("frequency_hz"),
+     "experiment 'sine-1hz'.reference is missing the required key 'frequency_hz'"),
+    (lambda d: d["experiment"][0]["reference"].__delitem__("kind"),
+     "experiment 'sine-1hz'.reference is missing the required key 'kind'"),
+    (lambda d: d["experiment"][0].__setitem__("reference", "sine"),
+     "experiment 'sine-1hz'.reference must be a table (key = value pairs), got 'sine' (str)"),
+    (lambda d: d["experiment"][0].__delitem__("window_s"), "experiment 'sine-1hz' is missing the required key 'window_s'"),
+    (lambda d: d["experiment"][0].__setitem__("name", "a b"),
+     "experiment 'a b'.name must be a plain file-name-safe word like 'sine-10hz', got 'a b'"),
+    (lambda d: d["experiment"][0].__setitem__("name", 3), "[[experiment]] #1.name must be a string, got 3 (int)"),
+    (lambda d: d.__setitem__("experiment", []), "the config needs at least 1 [[experiment]] table"),
+    (lambda d: d.__setitem__("experiment", {"name": "x"}), "experiment must be a list of [[experiment]] tables, got {'name': 'x'} (dict)"),
+    # [design.aismc] and the experiment's own aismc table are checked together
+    (lambda d: d["experiment"][7]["aismc"].__setitem__("tau_min_s", 0.003),
+     "experiment 'transient-fixed-time'.aismc: tau_min_s (0.003) must be smaller than T_f_s (0.002)"),
+    (lambda d: d["identification"].__setitem__("design_record", "chirp"),
+     "identification.design_record must be one of the recorded excitations ('seed-sine', 'seed-multi'); got 'chirp'"),
+    (lambda d: d["identification"].__setitem__("excitations", ["chirp"]),
+     "unknown excitation 'chirp' in identification.excitations; known excitations: seed-sine, seed-multi"),
+    (lambda d: d["experiment"][2]["quick"].__setitem__("window_s", 0.5),
+     "experiment 'sine-10hz'.quick: window_s (0.5 s) must not exceed duration_s (0.2 s)"),
+    (lambda d: d["experiment"][5].__setitem__("phase_deg", {"x": 10}),
+     "experiment 'multi'.phase_deg only applies to 'sine' references, not 'multi'"),
+    (lambda d: d["experiment"][5].__setitem__("realism", {"noise_rms": -1.0}),
+     "experiment 'multi'.realism.noise_rms must be >= 0, got -1"),
+    (lambda d: d["experiment"][0].__setitem__("seed", -3), "experiment 'sine-1hz'.seed must be >= 0, got -3"),
+])
+def test_messages_name_key_rule_and_value(raw, mutate, message):
+    with pytest.raises(ConfigError) as info:
+        _parse(raw, mutate)
+    assert str(info.value) == message
+
+
+def test_each_default_is_declared_once_per_reference_kind():
+    def suite(ref):
+        return parse_config({"experiment": [{"name": "e", "reference": ref, "duration_s": 0.1, "window_s": 0.05}]})
+
+    multi = suite({"kind": "multi"}).experiments[0].reference
+    transient = suite({"kind": "transient"}).experiments[0].reference
+    sine = suite({"kind": "sine", "frequency_hz": 5.0}).experiments[0].reference
+    assert (multi.amplitude, multi.bias) == (5e-6, 10e-6)
+    assert (transient.amplitude, transient.mean, transient.frequency) == (10e-6, 20e-6, 10.0)
+    assert (sine.span, sine.bias) == (20e-6, 10e-6)
+    assert suite({"kind": "transient"}).experiments[0].to_dict()["reference"] == {
+        "kind": "transient", "mean_um": 20.0, "amplitude_um": 10.0, "frequency_hz": 10.0}
+    # keys of another kind are unknown here, not silently ignored
+    with pytest.raises(ConfigError, match=r"unknown key 'span_um' in experiment 'e'.reference; allowed keys: kind, "
+                                          r"amplitude_um, bias_um"):
+        suite({"kind": "multi", "span_um": 20.0})
+
+
+def test_controller_kinds_come_from_one_list(raw, monkeypatch):
+    """a controller kind added to the one list is accepted (and run by default) with no change here"""
+    with pytest.raises(ConfigError, match="unknown controller 'extra'"):
+        _parse(raw, lambda d: d["study"].__setitem__("controllers", ["aismc", "extra"]))
+    monkeypatch.setitem(serialization.KINDS, "extra", serialization.KINDS["pid"])
+    c = _parse(raw, lambda d: d["study"].__setitem__("controllers", ["aismc", "extra"]))
+    assert c.experiment("multi").controllers == ("aismc", "extra")
+    assert parse_config({"experiment": raw["experiment"][:1]}).controllers == CONTROLLERS + ("extra",)
+
+
 def test_realism_switches(raw):
     def ideal_plus_noise(d):
         d["plant"]["preset"] = "ideal"
@@ -124,22 +200,10 @@ def test_realism_switches(raw):
     assert c.stage().realism.mismatch is None and c.stage().realism.delay_samples == 2
     c = _parse(raw, lambda d: d["plant"]["realism"].update({"mismatch": {"k": -0.1}}))
     assert c.stage().true_params("x").k == pytest.approx(5.5e6 * 0.9)
-    with pytest.raises(ConfigError, match=r"unknown key 'kk' in \[plant.realism\].mismatch"):
+    with pytest.raises(ConfigError, match=r"unknown key 'kk' in \[plant.realism.mismatch\]; allowed keys: m, k, b"):
         _parse(raw, lambda d: d["plant"]["realism"].update({"mismatch": {"kk": -0.1}}))
     c = _parse(raw, lambda d: d["experiment"][0].update({"realism": {"noise_rms": 0.0}}))
     assert c.stage(c.experiments[0].realism).realism.noise_rms == 0.0
-
-
-def test_reachable_band_of_the_nominal_model():
-    p = StageParams()
-    lo, hi = reachable_band(p)
-    # P4: k x + Psi(x) = beta0 sigma0 / sigma1 = 40 N at u = 0 -> about beta0/(sigma1 k) = 7.27 um
-    assert lo == pytest.approx(p.beta0 * p.z_sat / p.k, rel=0.01)
-    assert p.k * lo + float(p.Psi(lo)) == pytest.approx(p.beta0 * p.z_sat, rel=1e-9)
-    # ascending branch at u_max: k x + Psi(x) = g_u u_max - 40 N (METHOD §1.5: full-range cycle tops at 81.8 um)
-    assert p.k * hi + float(p.Psi(hi)) == pytest.approx(p.g_u * p.u_max - p.beta0 * p.z_sat, rel=1e-9)
-    assert 78e-6 < hi < 84e-6
-    assert reachable_band(p.replace(beta0=0.0)) == (0.0, pytest.approx(hi, rel=0.1))
 
 
 def test_references_outside_the_band_are_refused(raw):

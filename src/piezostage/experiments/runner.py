@@ -33,7 +33,7 @@ import numpy as np
 from .. import io as pio
 from ..reports.experiment_figures import LABELS
 from ..errors import ConfigError, DataError, PiezostageError, SimulationError
-from .config import CONTROLLERS, ExperimentConfig, SuiteConfig, check_reachable, derived_seed, reference_bounds
+from .config import ExperimentConfig, SuiteConfig, check_reachable, controller_kinds, derived_seed, reference_bounds
 from .metrics import tracking_metrics, transient_metrics
 
 __all__ = ["run_study", "preflight", "StudyResult", "CONTROLLER_LABELS", "comparison_rows"]
@@ -392,7 +392,7 @@ def _sorted_records(config, outcomes) -> list:
         if e.name in outcomes:
             recs = outcomes[e.name].records
             for a in e.axes:
-                for c in CONTROLLERS:
+                for c in controller_kinds():
                     out.extend(r for r in recs if r["axis"] == a and r["controller"] == c)
     return out
 
