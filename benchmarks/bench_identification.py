@@ -1,10 +1,16 @@
 """Identification benchmark (issue #3): prints the tables recorded in benchmarks/RESULTS.md.
 
     python benchmarks/bench_identification.py            # everything (about 5 minutes on 2 cores)
-    python benchmarks/bench_identification.py twin bw    # only some sections: twin, bwsys, bw, p885, v150
+    python benchmarks/bench_identification.py twin bw    # only some sections: speed, twin, bwsys, bw, p885, v150
+    python benchmarks/bench_identification.py speed --anchor REF   # anchor commit (default: ANCHOR below)
 
 Sections
 --------
+speed  the hfm fit on the study's 0.5 s seed-multi record (the full twin, as ``piezostage reproduce``
+       records it) and the study's whole identification phase (``experiments.runner.identify``),
+       timed side by side with the anchor (the code of commit ANCHOR, extracted by ``git archive``
+       into a temporary folder); each side runs in its own subprocess, interleaved, best of 3 after
+       a warm-up fit (numba's cache filled); the two fits' RMSE and identified invariants printed
 twin   digital twin (ideal plant, 20 kHz): identifiable invariants recovered from noise-free records,
        and with 2 nm sensor noise the free-run prediction error on a fresh input vs 3x the noise RMS
 bwsys  the same for a simulated Bouc-Wen system (benchmark's true parameters)
@@ -20,8 +26,12 @@ The held-out test sets (Bouc-Wen official tests, P-885 tracking record) are not 
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -32,7 +42,10 @@ from piezostage.identification import evaluate_model, fit_metrics
 from piezostage.models.hysteresis import BoucWenOscillatorParams, simulate_oscillator
 from piezostage.signals import Chirp, multisine
 
-DATA = __import__("pathlib").Path(__file__).resolve().parents[1].parent / "shared" / "data"
+REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
+DATA = REPO.parent / "shared" / "data"
+#: the anchor of the speed section: main before the faster fits (issue 13 item 6)
+ANCHOR = "21dc86f8a71bbe142da59dd1804e8c631f26fc92"
 FAMILIES = ("hfm", "bouc-wen", "prandtl-ishlinskii", "linear")
 
 
@@ -48,6 +61,82 @@ def table(header, rows):
     for r in rows:
         print("| " + " | ".join(str(c).ljust(n) for c, n in zip(r, w)) + " |")
     print()
+
+
+# ------------------------------------------------------------------------------------------------
+_TIMER = r"""
+import json, sys, time
+import numpy as np
+from piezostage.identification import HFMEstimator
+from piezostage.experiments.config import load_config
+from piezostage.experiments import runner
+d = np.load(sys.argv[1])
+u, y, fs, seed = d["u"], d["y"], float(d["fs"]), int(d["seed"])
+what = sys.argv[2]
+t0 = time.perf_counter()
+if what == "fit":
+    est = HFMEstimator(dynamics="full", seed=seed).fit(u, y, dt=1 / fs)
+    out = {"rmse": est.metrics_["estimation"]["rmse"], "invariants": est.model_.invariants(),
+           "dead_time_samples": est.model_.dead_time_samples}
+else:
+    ident = runner.identify(load_config())
+    out = {"records": {k: v["model_rms_nm"] for k, v in ident.summary["records"].items()}}
+out["s"] = time.perf_counter() - t0
+print("RESULT " + json.dumps(out))
+"""
+
+
+def _run_timer(src, rec, what):
+    env = dict(os.environ, PYTHONPATH=str(src))
+    r = subprocess.run([sys.executable, "-c", _TIMER, str(rec), what], env=env, capture_output=True, text=True,
+                       check=False)
+    for line in r.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    raise SystemExit(f"timer failed ({src}):\n{r.stderr[-2000:]}")
+
+
+def speed(anchor: str = ANCHOR, repeats: int = 3):
+    from piezostage.experiments.config import load_config
+    from piezostage.experiments.runner import _record
+
+    cfg = load_config()
+    ic = cfg.identification
+    with tempfile.TemporaryDirectory(prefix="bench-ident-") as tmp:
+        tmp = __import__("pathlib").Path(tmp)
+        # the study's design record, made once by this tree (both sides fit the same samples)
+        i = ic.excitations.index(ic.design_record)
+        t, u, y, x = _record(cfg.stage(), ic.design_record, ic.duration, cfg.fs, cfg.substeps, (ic.seed + i) % 2**31)
+        rec = tmp / "record.npz"
+        np.savez(rec, u=u, y=y, fs=cfg.fs, seed=ic.seed)
+        arch = subprocess.run(["git", "-C", str(REPO), "archive", anchor, "src"], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(tmp)], input=arch.stdout, check=True)
+        sides = {"anchor": tmp / "src", "this tree": REPO / "src"}
+        print(f"### Identification speed: hfm fit of the study's {ic.design_record} record ({u.size} samples, "
+              f"{ic.duration:g} s at {cfg.fs:g} Hz, full twin), anchor {anchor[:10]}\n")
+        for what in ("fit", "phase"):
+            for src in sides.values():  # warm-up: numba compiles (anchor) or loads its cache
+                _run_timer(src, rec, "fit")
+            res = {k: [] for k in sides}
+            for _ in range(repeats):
+                for k, src in sides.items():
+                    res[k].append(_run_timer(src, rec, what))
+            best = {k: min(v, key=lambda r: r["s"]) for k, v in res.items()}
+            ratio = best["anchor"]["s"] / best["this tree"]["s"]
+            if what == "fit":
+                rows = [[k, f"{b['s']:.2f}", ", ".join(f"{r['s']:.2f}" for r in res[k]), f"{b['rmse'] * 1e9:.4f}",
+                         f"{b['dead_time_samples']:.3f}"] for k, b in best.items()]
+                table(["code", "fit time [s] (best)", "all runs [s]", "fit RMSE [nm]", "dead time [samples]"], rows)
+                print(f"fit: anchor / this tree = **{ratio:.2f}x** faster (target: <= 4 s)\n")
+                inv_a, inv_b = best["anchor"]["invariants"], best["this tree"]["invariants"]
+                table(["invariant", "anchor", "this tree", "relative difference"],
+                      [[k, f"{inv_a[k]:.6g}", f"{inv_b[k]:.6g}", f"{inv_b[k] / inv_a[k] - 1:+.2e}"] for k in inv_a])
+            else:
+                rows = [[k, f"{b['s']:.2f}", ", ".join(f"{r['s']:.2f}" for r in res[k])]
+                        + [f"{v:.3f}" for v in b["records"].values()] for k, b in best.items()]
+                table(["code", "identification phase [s] (best)", "all runs [s]"]
+                      + [f"model RMS on {n} [nm]" for n in best["anchor"]["records"]], rows)
+                print(f"phase: anchor / this tree = **{ratio:.2f}x** faster (target: <= 5 s)\n")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -207,14 +296,20 @@ def v150():
     _families(u, y, fs, [(0, 35000, 35000, 50001)], lambda a, b: f"{a / fs:g}-{b / fs:g} s")
 
 
-SECTIONS = {"twin": twin, "bwsys": bwsys, "bw": bw, "p885": p885, "v150": v150}
+SECTIONS = {"speed": speed, "twin": twin, "bwsys": bwsys, "bw": bw, "p885": p885, "v150": v150}
 
 if __name__ == "__main__":
-    names = sys.argv[1:] or list(SECTIONS)
+    args = sys.argv[1:]
+    anchor = ANCHOR
+    if "--anchor" in args:
+        i = args.index("--anchor")
+        anchor = args[i + 1]
+        del args[i:i + 2]
+    names = args or list(SECTIONS)
     for n in names:
         if n not in SECTIONS:
             raise SystemExit(f"unknown section {n!r}; choose from {', '.join(SECTIONS)}")
     t_all = time.perf_counter()
     for n in names:
-        SECTIONS[n]()
+        SECTIONS[n](anchor) if n == "speed" else SECTIONS[n]()
     print(f"total {time.perf_counter() - t_all:.0f} s")

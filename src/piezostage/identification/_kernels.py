@@ -15,7 +15,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ..models._kernels import N_PLANT_X, SV, SX, SZ, plant_rhs
+from ..models._kernels import plant_deriv
 from ..models.hysteresis._kernels import bw_increment_nu1, bw_increment_rk4, hfm_increment
 
 OK = 0
@@ -26,6 +26,14 @@ X_LIMIT = 1.0
 
 QS_HFM = 0
 QS_BW = 1
+
+
+@nb.njit(cache=True, inline="always")
+def _deriv3(row, x, v, z, u):
+    """(x', v', z') of Eq. (6) for the bare stage (the realism block of ``row`` zero): the twin's own
+    ``plant_deriv`` with the realism states at rest"""
+    r = plant_deriv(row, x, v, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, u, 0.0)
+    return r[0], r[1], r[2]
 
 
 @nb.njit(cache=True)
@@ -39,21 +47,15 @@ def hfm_open_loop(row, uin, zoh, h, substeps, x0, out, frac, u_before):
     output is a smooth function of ``frac``. Otherwise ``uin`` is the input on the half-step grid
     t = j*h/2, j = 0 .. 2*substeps*(n-1) (already delayed; ``frac`` unused). ``x0`` (3,): x [m],
     v [m/s], z [m] at t_0. ``out`` (n, 3): (x, v, z) at t_k; row 0 is ``x0``. Returns the status;
-    on failure the remaining rows are NaN.
+    on failure the remaining rows are NaN. The state is kept in scalars (registers).
     """
     n = out.shape[0]
-    s = np.zeros(N_PLANT_X)
-    st = np.zeros(N_PLANT_X)
-    k1 = np.zeros(N_PLANT_X)
-    k2 = np.zeros(N_PLANT_X)
-    k3 = np.zeros(N_PLANT_X)
-    k4 = np.zeros(N_PLANT_X)
-    s[SX] = x0[0]
-    s[SV] = x0[1]
-    s[SZ] = x0[2]
-    out[0, 0] = s[SX]
-    out[0, 1] = s[SV]
-    out[0, 2] = s[SZ]
+    x = x0[0]
+    v = x0[1]
+    z = x0[2]
+    out[0, 0] = x
+    out[0, 1] = v
+    out[0, 2] = z
     # the switching instant of the delayed hold: after a fraction a_sw of RK4 step j_sw, which is
     # split into two segments (substeps + 1 segments per sample)
     split = zoh and frac > 0.0
@@ -92,28 +94,23 @@ def hfm_open_loop(row, uin, zoh, h, substeps, x0, out, frac, u_before):
                 um = uu
                 u1 = uu
             h2 = 0.5 * hh
-            plant_rhs(row, s, u0, 0.0, k1)
-            for i in range(3):
-                st[i] = s[i] + h2 * k1[i]
-            plant_rhs(row, st, um, 0.0, k2)
-            for i in range(3):
-                st[i] = s[i] + h2 * k2[i]
-            plant_rhs(row, st, um, 0.0, k3)
-            for i in range(3):
-                st[i] = s[i] + hh * k3[i]
-            plant_rhs(row, st, u1, 0.0, k4)
-            for i in range(3):
-                s[i] += hh / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        x = s[SX]
-        if not (math.isfinite(x) and math.isfinite(s[SV]) and math.isfinite(s[SZ])) or abs(x) > X_LIMIT:
+            ax, av, az = _deriv3(row, x, v, z, u0)
+            bx, bv, bz = _deriv3(row, x + h2 * ax, v + h2 * av, z + h2 * az, um)
+            cx, cv, cz = _deriv3(row, x + h2 * bx, v + h2 * bv, z + h2 * bz, um)
+            dx, dv, dz = _deriv3(row, x + hh * cx, v + hh * cv, z + hh * cz, u1)
+            h6 = hh / 6.0
+            x += h6 * (ax + 2.0 * bx + 2.0 * cx + dx)
+            v += h6 * (av + 2.0 * bv + 2.0 * cv + dv)
+            z += h6 * (az + 2.0 * bz + 2.0 * cz + dz)
+        if not (math.isfinite(x) and math.isfinite(v) and math.isfinite(z)) or abs(x) > X_LIMIT:
             for i in range(k, n):
                 out[i, 0] = np.nan
                 out[i, 1] = np.nan
                 out[i, 2] = np.nan
             return NON_FINITE if not math.isfinite(x) else DIVERGED
         out[k, 0] = x
-        out[k, 1] = s[SV]
-        out[k, 2] = s[SZ]
+        out[k, 1] = v
+        out[k, 2] = z
     return OK
 
 

@@ -129,6 +129,7 @@ class Estimator:
         else:  # from rest: the first periods are transients, use the third differences
             noise = estimate_noise(y)
         prob = Problem(u, y, dt, period=period, initial=initial, skip=skip, n_warm=n_warm)
+        prob.noise_rms = noise
         max_d = 10 if self.max_dead_time is None else int(round(real("max_dead_time", self.max_dead_time,
                                                                         nonnegative=True) / dt))
         self._prob = prob
@@ -227,6 +228,31 @@ class Estimator:
                          spread=3.0, max_nfev=self.max_nfev,
                          progress=(lambda f, m: self._report(0.1 + 0.85 * f, m)) if self.progress else None,
                          label=label, profile=profile)
+
+    def _floor_cost(self, prob: Problem, factor: float = 1.25) -> float:
+        """the residual cost (sum of squares, as :meth:`Problem.residual`) of a fit at the noise floor:
+        RMS ``factor`` times the estimated sensor noise (at least 1e-5 of the output's spread, the
+        floor of a noise-free record)"""
+        floor = max(factor * prob.noise_rms, 1e-5 * prob.scale)
+        return float(prob.target.size) * floor * floor
+
+    def _local_fit_with_delay(self, specs, resid, prob: Problem, d0: int, max_d: int):
+        """a bounded local least-squares fit from the current values of ``specs`` with the dead time
+        [samples] a continuous parameter within one sample of ``d0`` (and within [0, ``max_d``]).
+        ``resid(values, delay)`` -> residual. Returns (values, delay, cost, info)."""
+        lo, hi = max(0.0, d0 - 1.0), min(float(max_d), d0 + 1.0)
+        if not hi > lo:
+            vals, cost, info = optimise(specs, lambda v: resid(v, float(d0)), seed=self.seed, n_global=0,
+                                        n_starts=1, spread=3.0, max_nfev=self.max_nfev, x_scale=1.0)
+            return vals, float(d0), cost, info
+        n = len(specs)
+        sp = list(specs) + [ParamSpec("dead_time", "samples", float(d0), lo, hi, scale=1.0)]
+        v, cost, info = optimise(sp, lambda v: resid(v[:n], v[n]), seed=self.seed, n_global=0, n_starts=1,
+                                 spread=3.0, max_nfev=self.max_nfev, x_scale=1.0)
+        delay = float(v[n])
+        if abs(delay - round(delay)) < 1e-6:  # a whole number of samples (to 1e-6 sample)
+            delay = float(round(delay))
+        return np.asarray(v[:n]), delay, cost, info
 
     def _refine_dead_time(self, specs, vals, cost, resid, d_best: int, max_d: int):
         """the continuous dead time of a full-dynamics fit: a bounded least-squares polish of the

@@ -51,6 +51,9 @@ FIXED_HFM = {"sigma0": 1.0, "psi1": 0.0, "psi5": 0.0, "k_am": 20.0, "beta2": 0.0
 #: upper bound of beta0*sigma0/k (bristle over spring stiffness; 0.36 in the nominal set): larger
 #: values let the z-term replace the spring, a degenerate fit of narrow records
 BETA0_K_MAX = 10.0
+#: a full-dynamics fit whose residual RMS is within this factor of the estimated sensor noise is at
+#: the noise floor: the global stage is skipped
+FLOOR_FACTOR = 1.25
 
 #: the fitted vector of the full model: the resonance k/m and the stiffness-normalised coefficients
 #: (this decouples the well-determined static map from the dynamics); the reported invariants
@@ -98,45 +101,79 @@ def _origin(prob: Problem, y: np.ndarray) -> float:
     return float(np.mean(y))
 
 
-def qs_guess(prob: Problem, d: int) -> tuple[np.ndarray, float]:
-    """equation-error guess of (g_u/k, psi3/k, beta0/k, sigma1) and its residual RMS [V]:
-    least squares of u on [1, x, x^3, z(sigma1)] over a grid of sigma1"""
-    u, ys, _, _, per = eq_signals(prob, d)
+def _eq_inputs(prob: Problem, ds, *, zoh: bool = False):
+    """the equation-error signals for the dead times ``ds``: (U (n, len(ds)), y, y', y'', periodic);
+    only the input depends on the dead time, so every candidate shares one design matrix"""
+    cols = []
+    for d in ds:
+        u, ys, yd, ydd, per = eq_signals(prob, d, zoh=zoh)
+        cols.append(u)
+    return np.column_stack(cols), ys, yd, ydd, per
+
+
+def qs_guess(prob: Problem, ds) -> list[tuple[np.ndarray, float]]:
+    """equation-error guess of (g_u/k, psi3/k, beta0/k, sigma1) and its residual RMS [V] for each
+    dead time in ``ds``: least squares of u on [1, x, x^3, z(sigma1)] over a grid of sigma1 (one
+    factorisation per sigma1 serves every dead time)"""
+    U, ys, _, _, per = _eq_inputs(prob, ds)
     x = ys - _origin(prob, ys)
     span = float(np.ptp(x)) or 1e-9
-    best = None
+    best: list = [None] * len(ds)
     for s1 in np.logspace(math.log10(0.2 / span), math.log10(50.0 / span), 28):
         z = _z_path(x, s1, per)
         A = np.column_stack((np.ones_like(x), x, x ** 3, z))
-        coef, *_ = np.linalg.lstsq(A, u, rcond=None)
-        r = float(np.sqrt(np.mean((A @ coef - u) ** 2)))
-        if coef[1] > 0 and coef[3] >= 0 and (best is None or r < best[1]):
-            best = (np.array([1.0 / coef[1], coef[2] / coef[1], coef[3] / coef[1], s1]), r)
-    if best is None:
-        G = float(np.ptp(ys) / max(np.ptp(u), 1e-300))
-        return np.array([G, 0.0, 0.1, 4.0 / span]), math.inf
-    return best
+        C, *_ = np.linalg.lstsq(A, U, rcond=None)
+        r = np.sqrt(np.mean((A @ C - U) ** 2, axis=0))
+        for i in range(len(ds)):
+            c = C[:, i]
+            if c[1] > 0 and c[3] >= 0 and (best[i] is None or r[i] < best[i][1]):
+                best[i] = (np.array([1.0 / c[1], c[2] / c[1], c[3] / c[1], s1]), float(r[i]))
+    out = []
+    for i in range(len(ds)):
+        if best[i] is None:
+            G = float(np.ptp(ys) / max(np.ptp(U[:, i]), 1e-300))
+            out.append((np.array([G, 0.0, 0.1, 4.0 / span]), math.inf))
+        else:
+            out.append(best[i])
+    return out
 
 
-def full_guess(prob: Problem, d: int, m: float, zoh: bool, qs: np.ndarray) -> np.ndarray:
-    """equation-error guess of the FULL_NAMES vector: least squares of u on
-    [1, x'', x', x, x^3, z, |x'| z] at the sigma1 of the quasi-static guess"""
-    u, ys, yd, ydd, per = eq_signals(prob, d, zoh=zoh)
+def full_guess(prob: Problem, ds, m: float, zoh: bool, qs: list[np.ndarray]) -> list[tuple[float, np.ndarray]]:
+    """equation-error guess of the FIT_NAMES vector for each dead time in ``ds`` (with ``qs`` its
+    quasi-static guess): least squares of u on [1, x'', x', x, x^3, z, |x'| z] over a grid of sigma1
+    that includes the quasi-static guesses'. Returns (residual mean square [V^2], vector) per dead
+    time."""
+    U, ys, yd, ydd, per = _eq_inputs(prob, ds, zoh=zoh)
     x = ys - _origin(prob, ys)
     span = float(np.ptp(x)) or 1e-9
-    best = None
-    for s1 in np.concatenate(([qs[3]], np.logspace(math.log10(0.2 / span), math.log10(50.0 / span), 20))):
+    best: list = [None] * len(ds)
+    every = list(range(len(ds)))
+    # each dead time tries its own quasi-static sigma1 first, then a common grid
+    own = {}
+    for i, q in enumerate(qs):
+        own.setdefault(float(q[3]), []).append(i)
+    grid = list(own.items())
+    grid += [(float(v), every) for v in np.logspace(math.log10(0.2 / span), math.log10(50.0 / span), 20)]
+    for s1, cols in grid:
         z = _z_path(x, s1, per)
         A = np.column_stack((np.ones_like(x), ydd, yd, x, x ** 3, z, np.abs(yd) * z))
         sc = np.max(np.abs(A), axis=0)
         sc[sc == 0] = 1.0
-        c, *_ = np.linalg.lstsq(A / sc, u, rcond=None)
-        c = c / sc
-        r = float(np.mean((A @ c - u) ** 2))
-        if c[1] > 0 and c[3] > 0 and c[5] >= 0 and (best is None or r < best[0]):
-            best = (r, c, s1)
-    coef, s1 = (best[1], best[2]) if best is not None else (np.zeros(7), qs[3])
-    full_guess.last_residual = best[0] if best is not None else math.inf
+        C, *_ = np.linalg.lstsq(A / sc, U[:, cols], rcond=None)
+        C = C / sc[:, None]
+        r = np.mean((A @ C - U[:, cols]) ** 2, axis=0)
+        for j, i in enumerate(cols):
+            c = C[:, j]
+            if c[1] > 0 and c[3] > 0 and c[5] >= 0 and (best[i] is None or r[j] < best[i][0]):
+                best[i] = (float(r[j]), c, s1)
+    return [_full_vector(prob, b, q) for b, q in zip(best, qs)]
+
+
+def _full_vector(prob: Problem, best, qs: np.ndarray) -> tuple[float, np.ndarray]:
+    """the FIT_NAMES vector of an equation-error solution ``best`` = (residual, coefficients, sigma1)
+    (None: no admissible solution; then the static part of the quasi-static guess ``qs`` and a
+    stated resonance)"""
+    res, coef, s1 = best if best is not None else (math.inf, np.zeros(7), qs[3])
     fs = 1.0 / prob.dt
     a_m, a_c, a_k, a_3, a_z, a_vz = coef[1:]
     if a_m > 0 and a_k > 0 and math.sqrt(a_k / a_m) / (2 * math.pi) < 0.5 * fs:
@@ -145,12 +182,12 @@ def full_guess(prob: Problem, d: int, m: float, zoh: bool, qs: np.ndarray) -> np
         b0m = max(a_z / a_m, 0.0)
         b1m = max(-a_vz / (a_m * s1), 0.0) if s1 > 0 else 0.0
         b1m = min(b1m, 0.9 * cm)
-        return np.array([km, (cm - b1m) / km, 1.0 / a_k, a_3 / a_k, b0m / km, b1m / km, s1])
+        return res, np.array([km, (cm - b1m) / km, 1.0 / a_k, a_3 / a_k, b0m / km, b1m / km, s1])
     # dynamics not resolved by equation error: static part from the quasi-static guess, a stated resonance
     fb = band_limit(prob.u, prob.dt)
     wn = 2 * math.pi * min(0.2 * fs, max(20.0 * fb, 0.02 * fs))
     km = wn * wn
-    return np.array([km, 2 * 0.05 / wn, qs[0], qs[1], qs[2], 0.0, s1])
+    return res, np.array([km, 2 * 0.05 / wn, qs[0], qs[1], qs[2], 0.0, s1])
 
 
 @register
@@ -193,7 +230,8 @@ class HFMEstimator(Estimator):
         hold = self._hold()
         # dead time and the static part by equation error
         self._report(0.02, "initial guess (equation error)")
-        guesses = [(qs_guess(prob, d), d) for d in range(0, max_d + 1)]
+        ds = list(range(0, max_d + 1))
+        guesses = [(g, d) for g, d in zip(qs_guess(prob, ds), ds)]
         (qs0, _), d0 = min(guesses, key=lambda g: g[0][1])
         span = float(np.ptp(prob.target)) or 1e-9
         if dyn == "quasi-static":
@@ -206,12 +244,8 @@ class HFMEstimator(Estimator):
                 return simulate_qs(np.array(vals), prob.sim_input(d))
         else:
             # dead time by the equation-error residual of the full model
-            cands = []
-            for d in range(0, max_d + 1):
-                qd = min(guesses, key=lambda g: abs(g[1] - d))[0][0]
-                v = full_guess(prob, d, m, hold == "zoh", qd)
-                cands.append((full_guess.last_residual, d, v))
-            _, d0, v0 = min(cands, key=lambda c: c[0])
+            fg = full_guess(prob, ds, m, hold == "zoh", [g[0] for g, _ in guesses])
+            _, d0, v0 = min(((r, d, v) for (r, v), d in zip(fg, ds)), key=lambda c: c[0])
             h = prob.dt / substeps
             wmax2 = (2.0 / h) ** 2
             km0 = v0[0]
@@ -246,8 +280,22 @@ class HFMEstimator(Estimator):
             n_grid = min(n_grid, max(3, self.n_global))
             grid = (2 * math.pi * np.geomspace(f_lo, f_hi, n_grid)) ** 2
             profile = (0, grid)
+        fast = None
+        if dyn == "full":
+            # a local fit from the equation-error guess, the dead time free within one sample of its
+            # guess; at the noise floor no global search can do meaningfully better, so it is skipped
+            fast = self._local_fit_with_delay(specs, lambda v, dl: prob.residual(run(v, dl))[0], prob, d0, max_d)
+            if fast[2] <= self._floor_cost(prob):
+                vals, delay_best, cost, info = fast
+                info["global_stage"] = ("skipped: the local fit from the equation-error guess reaches the noise floor "
+                                        f"(residual RMS <= {FLOOR_FACTOR:g} x the estimated sensor noise)")
+                return self._finish(prob, dyn, m, hold, substeps, specs, vals, delay_best, run, max_d,
+                                    {**info, "dead_time_fit": "continuous (fractions of a sample): polished jointly "
+                                     f"within one sample of the equation-error guess ({d0} samples)"})
         vals, cost, info = self._run_optimiser(specs, lambda v: prob.residual(run(v, d0))[0], label="",
                                                profile=profile)
+        if fast is not None:
+            info["n_evaluations"] = info.get("n_evaluations", 0) + fast[3]["n_evaluations"]
         # whole-sample dead time re-checked one sample either side
         d_best, best = d0, (vals, cost)
         for dn in (d0 - 1, d0 + 1):
@@ -267,6 +315,8 @@ class HFMEstimator(Estimator):
             info["dead_time_refine_evaluations"] = n_ref
             info["dead_time_fit"] = (f"continuous (fractions of a sample): whole samples 0 to {max_d} searched, "
                                      f"then polished jointly from {d_best} samples")
+            if fast is not None and fast[2] < cost:  # the local fit from the guess was better after all
+                vals, delay_best, cost = fast[0], fast[1], fast[2]
         else:
             if d_best != d0:
                 for s, v in zip(specs, vals):
@@ -275,7 +325,12 @@ class HFMEstimator(Estimator):
                                        n_starts=1, spread=3.0, max_nfev=self.max_nfev)
             delay_best = float(d_best)
             info["dead_time_fit"] = "whole samples" if dyn == "quasi-static" else "fixed at 0"
-        _, offset = prob.residual(run(vals, delay_best if dyn == "full" else d_best))
+        return self._finish(prob, dyn, m, hold, substeps, specs, vals, delay_best if dyn == "full" else d_best, run,
+                            max_d, info)
+
+    def _finish(self, prob, dyn, m, hold, substeps, specs, vals, delay_best, run, max_d, info):
+        """the model of the fitted vector ``vals`` and dead time ``delay_best`` [samples]"""
+        _, offset = prob.residual(run(vals, delay_best))
         params, fixed_note = self._stage_params(vals, dyn, m, prob)
         model = self._base_model(prob, dyn, hold=hold, substeps=substeps)
         model = dataclasses.replace(model, params=params.replace(u_min=model.u_min if model.u_min is not None else -1e9,

@@ -44,13 +44,15 @@ class ParamSpec:
 
 def optimise(specs: list[ParamSpec], fun: Callable[[np.ndarray], np.ndarray], *, seed: int, n_global: int,
               n_starts: int, spread: float, max_nfev: int, progress=None, label: str = "",
-              profile: tuple[int, np.ndarray] | None = None) -> tuple[np.ndarray, float, dict]:
+              profile: tuple[int, np.ndarray] | None = None, x_scale="jac") -> tuple[np.ndarray, float, dict]:
     """global stage + bounded least squares over the parameters ``specs``; ``fun(values)`` -> residual.
 
     Global stage: with ``profile = (i, grid)`` a profile over parameter i (the others fitted by a
     short local least squares at every grid value, the best ``n_starts`` kept as starts); otherwise
     ``n_global`` Latin-hypercube candidates within a factor ``spread`` of the guess, the best
-    ``n_starts`` kept. Each start gets a short local fit, the best one a full local fit."""
+    ``n_starts`` kept. Each start gets a short local fit, the best one a full local fit. ``x_scale``
+    is passed to ``least_squares`` for the local fits ("jac", or 1.0 when the ParamSpec scaling
+    already makes the variables comparable: it follows long, flat valleys in far fewer steps)."""
     from scipy.optimize import least_squares
     from scipy.stats import qmc
 
@@ -123,7 +125,7 @@ def optimise(specs: list[ParamSpec], fun: Callable[[np.ndarray], np.ndarray], *,
     starts = [inside(z) for z in starts]
     best = None
     for i, zs in enumerate(starts):
-        res = least_squares(rfun, zs, bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=max(10, max_nfev // 4)
+        res = least_squares(rfun, zs, bounds=(lo, hi), method="trf", x_scale=x_scale, max_nfev=max(10, max_nfev // 4)
                             if len(starts) > 1 else max_nfev, ftol=1e-15, xtol=1e-15, gtol=1e-15)
         if best is None or res.cost < best.cost:
             best = res
@@ -131,7 +133,7 @@ def optimise(specs: list[ParamSpec], fun: Callable[[np.ndarray], np.ndarray], *,
             progress(0.3 + 0.4 * (i + 1) / len(starts), f"{label}multi-start")
     info["n_starts"] = len(starts)
     if len(starts) > 1:
-        best = least_squares(rfun, best.x, bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=max_nfev,
+        best = least_squares(rfun, best.x, bounds=(lo, hi), method="trf", x_scale=x_scale, max_nfev=max_nfev,
                              ftol=1e-15, xtol=1e-15, gtol=1e-15)
     if progress is not None:
         progress(1.0, f"{label}local stage")

@@ -32,6 +32,8 @@ class Problem:
         self.skip = int(skip)
         self.n_warm = int(n_warm)
         self._cache: dict = {}
+        #: estimated sensor-noise RMS of the record [m] (set by the estimator; 0 = unknown)
+        self.noise_rms = 0.0
         if initial == "periodic":
             P = period
             idx = np.arange(self.n) % P
