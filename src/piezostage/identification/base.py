@@ -236,19 +236,23 @@ class Estimator:
         floor = max(factor * prob.noise_rms, 1e-5 * prob.scale)
         return float(prob.target.size) * floor * floor
 
-    def _local_fit_with_delay(self, specs, resid, prob: Problem, d0: int, max_d: int):
+    def _local_fit_with_delay(self, specs, resid, prob: Problem, d0: int, max_d: int, *, start: float | None = None,
+                              max_nfev: int | None = None):
         """a bounded local least-squares fit from the current values of ``specs`` with the dead time
         [samples] a continuous parameter within one sample of ``d0`` (and within [0, ``max_d``]).
-        ``resid(values, delay)`` -> residual. Returns (values, delay, cost, info)."""
+        ``resid(values, delay)`` -> residual; ``start``: the initial dead time (default ``d0``).
+        Returns (values, delay, cost, info)."""
+        max_nfev = self.max_nfev if max_nfev is None else max_nfev
         lo, hi = max(0.0, d0 - 1.0), min(float(max_d), d0 + 1.0)
         if not hi > lo:
             vals, cost, info = optimise(specs, lambda v: resid(v, float(d0)), seed=self.seed, n_global=0,
-                                        n_starts=1, spread=3.0, max_nfev=self.max_nfev, x_scale=1.0)
+                                        n_starts=1, spread=3.0, max_nfev=max_nfev, x_scale=1.0)
             return vals, float(d0), cost, info
         n = len(specs)
-        sp = list(specs) + [ParamSpec("dead_time", "samples", float(d0), lo, hi, scale=1.0)]
+        d_start = float(d0) if start is None else min(max(float(start), lo), hi)
+        sp = list(specs) + [ParamSpec("dead_time", "samples", d_start, lo, hi, scale=1.0)]
         v, cost, info = optimise(sp, lambda v: resid(v[:n], v[n]), seed=self.seed, n_global=0, n_starts=1,
-                                 spread=3.0, max_nfev=self.max_nfev, x_scale=1.0)
+                                 spread=3.0, max_nfev=max_nfev, x_scale=1.0)
         delay = float(v[n])
         if abs(delay - round(delay)) < 1e-6:  # a whole number of samples (to 1e-6 sample)
             delay = float(round(delay))

@@ -190,6 +190,14 @@ def _full_vector(prob: Problem, best, qs: np.ndarray) -> tuple[float, np.ndarray
     return res, np.array([km, 2 * 0.05 / wn, qs[0], qs[1], qs[2], 0.0, s1])
 
 
+def search_substeps(v0, dt: float, substeps: int) -> int:
+    """RK4 steps per sample for the search from the guess ``v0`` (FIT_NAMES order): the fewest that
+    keep w h <= 0.1 at the guessed resonance w = sqrt(k/m (1 + 2 beta0/k)) (RK4's relative error
+    ~(w h)^4 / 120 < 1e-6), never more than the model's ``substeps``"""
+    w = math.sqrt(max(v0[0] * (1.0 + 2.0 * max(v0[4], 0.0)), 0.0))
+    return int(min(substeps, max(2, math.ceil(w * dt / 0.1))))
+
+
 @register
 class HFMEstimator(Estimator):
     """Identify the paper's hysteresis-friction stage model (Eq. (6)); returns StageParams.
@@ -259,16 +267,16 @@ class HFMEstimator(Estimator):
                      ParamSpec("beta1/k", "s", v0[5], 0.0, 100.0 * tau, scale=max(v0[5], 0.05 * v0[1] + 1e-3 * tau)),
                      ParamSpec("sigma1", "1/m", v0[6], 1e-3 / span, 1e4 / span, log=True)]
 
-            def run(vals, delay):
+            def run(vals, delay, ns=substeps):
                 # ``delay`` in samples, fractions allowed: the ZOH switching instant is integrated
                 # exactly (the RK4 step it falls in is split), so the output is smooth in it
                 dd, f = split_delay(delay)
                 row = _row(vals[:7], m)
                 if hold == "zoh":
-                    return simulate_full(row, prob.sim_input(dd), prob.dt, substeps, hold="zoh", frac=f,
+                    return simulate_full(row, prob.sim_input(dd), prob.dt, ns, hold="zoh", frac=f,
                                          u_before=prob.held_before(dd))
-                uh = prob.upsampled(delay, 2 * substeps, "fft" if prob.periodic else "sinc")
-                return simulate_full(row, prob.sim_input(dd), prob.dt, substeps, hold="smooth", uh=uh)
+                uh = prob.upsampled(delay, 2 * ns, "fft" if prob.periodic else "sinc")
+                return simulate_full(row, prob.sim_input(dd), prob.dt, ns, hold="smooth", uh=uh)
 
         profile = None
         if dyn == "full":
@@ -284,7 +292,23 @@ class HFMEstimator(Estimator):
         if dyn == "full":
             # a local fit from the equation-error guess, the dead time free within one sample of its
             # guess; at the noise floor no global search can do meaningfully better, so it is skipped
-            fast = self._local_fit_with_delay(specs, lambda v, dl: prob.residual(run(v, dl))[0], prob, d0, max_d)
+            # The search integrates with fewer RK4 steps where the guessed resonance allows (w h <= 0.1:
+            # a relative error of ~1e-6 of the response), then a short polish with the model's own steps.
+            guess = [sp.value for sp in specs]
+            ns_fast = search_substeps(v0, prob.dt, substeps)
+            fast = self._local_fit_with_delay(specs, lambda v, dl: prob.residual(run(v, dl, ns_fast))[0], prob, d0,
+                                              max_d)
+            n_fast = fast[3]["n_evaluations"]
+            if ns_fast < substeps:
+                for sp, v in zip(specs, fast[0]):
+                    sp.value = float(v)
+                fast = self._local_fit_with_delay(specs, lambda v, dl: prob.residual(run(v, dl))[0], prob, d0, max_d,
+                                                  start=fast[1], max_nfev=max(10, self.max_nfev // 10))
+                n_fast += fast[3]["n_evaluations"]
+            for sp, v in zip(specs, guess):  # the global stage below starts from the guess again
+                sp.value = v
+            fast[3]["n_evaluations"] = n_fast
+            fast[3]["search_substeps"] = ns_fast
             if fast[2] <= self._floor_cost(prob):
                 vals, delay_best, cost, info = fast
                 info["global_stage"] = ("skipped: the local fit from the equation-error guess reaches the noise floor "
