@@ -132,6 +132,8 @@ def identify_cmd(
     # report
     typer.echo(f"model: {mdl.family}, dynamics: {mdl.dynamics} ({prov['dynamics_reason']})")
     typer.echo(f"fixed: {prov['fixed']['statement']}")
+    if "decimation" in prov:
+        typer.echo(prov["decimation"]["statement"])
     typer.echo(f"initial state: {prov['initial_state']}"
                + (f"; {prov['skipped_startup_samples']} start-up samples excluded" if prov['skipped_startup_samples'] else ""))
     typer.echo(f"{'record':12s} {'RMSE [' + output_unit + ']':>16s} {'NRMSE':>10s} {'fit %':>9s} {'samples':>8s}")

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import math
 from typing import ClassVar
 
 import numpy as np
@@ -51,14 +52,50 @@ import numpy as np
 from .._validation import choice, finite_array, integer, real
 from .._version import __version__
 from ..errors import IdentificationError, ParameterError
-from .analysis import DYNAMICS, classify_start, detect_period, estimate_noise, fit_metrics, resolve_dynamics, \
+from .analysis import DYNAMICS, band_limit, classify_start, detect_period, estimate_noise, fit_metrics, resolve_dynamics, \
     warm_periods
 from .data import OUTPUT_UNITS, check_cycles
 from .model import IdentifiedModel, simulate_problem
 from .optimise import ParamSpec, optimise
 from .problem import Problem
 
-__all__ = ["Estimator"]
+__all__ = ["Estimator", "decimate_record"]
+
+#: the decimated input's 99.9 % band must stay below this fraction of the decimated Nyquist rate
+DECIMATE_BAND = 0.4
+
+
+def decimate_record(u, y, dt: float, dynamics: str, max_samples: int):
+    """(u, y, dt, info) of a record longer than ``max_samples`` decimated to at most that many
+    samples, for a rate-independent (quasi-static) model whose input's band allows it; an
+    :class:`IdentificationError` that says why and what to do otherwise"""
+    from scipy.signal import resample_poly
+
+    n = u.size
+    q = int(math.ceil(n / max_samples))
+    fs = 1.0 / dt
+    if dynamics == "full":
+        raise IdentificationError(
+            f"the record has {n} samples, more than max_samples = {max_samples}, and a full-dynamics model "
+            f"needs the record's own rate ({fs:g} Hz) to show the stage's dynamics: fit a segment of at most "
+            f"{max_samples} samples ({max_samples * dt:g} s), or raise max_samples (each evaluation simulates "
+            "every sample)")
+    fb = band_limit(u, dt)
+    nyq = 0.5 * fs / q
+    if fb > DECIMATE_BAND * nyq:
+        raise IdentificationError(
+            f"the record has {n} samples, more than max_samples = {max_samples}; decimating it by {q} (to "
+            f"{fs / q:g} Hz) would cut its input's band ({fb:.4g} Hz > {DECIMATE_BAND:g} x {nyq:.4g} Hz): fit a "
+            f"segment of at most {max_samples} samples, or raise max_samples")
+    # zero-phase polyphase FIR low-pass and decimation (the samples stay aligned in time)
+    ud = resample_poly(u, 1, q)
+    yd = resample_poly(y, 1, q)
+    info = {"factor": q, "n_samples_fitted": int(ud.size), "fs_fitted_hz": fs / q,
+            "statement": (f"decimated by {q}: {n} samples at {fs:g} Hz fitted as {ud.size} at {fs / q:g} Hz "
+                          f"(zero-phase FIR low-pass; the input's 99.9 % band {fb:.4g} Hz is below "
+                          f"{DECIMATE_BAND:g} of the decimated Nyquist rate, and the quasi-static model is "
+                          "rate-independent)")}
+    return np.ascontiguousarray(ud), np.ascontiguousarray(yd), dt * q, info
 
 
 class Estimator:
@@ -74,6 +111,10 @@ class Estimator:
       inputs, widened to the record's range when it exceeds them; unbounded for forces);
     * ``seed``: seed of the global stage; ``n_global``/``n_starts``: candidates evaluated and
       local fits started; ``max_nfev``: evaluations of the final local fit;
+    * ``max_samples``: the most samples fitted (default 100 000). A longer record is decimated to
+      at most that many (polyphase FIR, zero phase) when the model is rate-independent
+      (quasi-static) and the input's band stays below 0.4 of the decimated Nyquist rate, and the
+      model says so in its provenance; otherwise the fit is refused with a message;
     * ``progress``: callable(fraction, message) or None.
     """
 
@@ -83,7 +124,7 @@ class Estimator:
 
     def __init__(self, *, dynamics: str = "auto", input_unit: str = "V", output_unit: str = "m",
                  max_dead_time: float | None = None, u_limits=None, seed: int = 0, n_global: int = 24,
-                 n_starts: int = 3, max_nfev: int = 200, progress=None):
+                 n_starts: int = 3, max_nfev: int = 200, max_samples: int = 100_000, progress=None):
         self.dynamics = dynamics
         self.input_unit = input_unit
         self.output_unit = output_unit
@@ -93,6 +134,7 @@ class Estimator:
         self.n_global = n_global
         self.n_starts = n_starts
         self.max_nfev = max_nfev
+        self.max_samples = max_samples
         self.progress = progress
 
     # -- public API ------------------------------------------------------------------------------
@@ -113,14 +155,18 @@ class Estimator:
             raise ParameterError(f"u and y must have the same length, got {u.size} and {y.size}")
         self._check_options()
         check_cycles(u, dt)
-        period = detect_period(u)
-        initial, skip = classify_start(u, y, period)
         dyn, why = resolve_dynamics(self.dynamics, u, dt)
         if dyn == "full" and not self.supports_full:
             if self.dynamics == "full":
                 raise ParameterError(f"{self.family} is rate-independent: it has no full dynamics; use "
                                      "dynamics='quasi-static' (or 'auto')")
             dyn, why = "quasi-static", f"{self.family} is rate-independent (quasi-static only)"
+        u_all, dt_all = u, dt
+        decimation = None
+        if u.size > self.max_samples:
+            u, y, dt, decimation = decimate_record(u, y, dt, dyn, self.max_samples)
+        period = detect_period(u)
+        initial, skip = classify_start(u, y, period)
         n_warm = warm_periods(period, dyn) if initial == "periodic" else 0
         if initial == "periodic" and skip > 0 and y.size >= 3 * period:
             noise = estimate_noise(y[period:], period)  # the start-up transient is not noise
@@ -137,6 +183,9 @@ class Estimator:
         x_sim = self._simulate_problem(model, prob, model.dead_time_samples)
         y_full = prob.full_prediction(x_sim, model.offset)
         m_est = fit_metrics(y[skip:], y_full[skip:])
+        if decimation is not None:
+            fit_info["decimation"] = decimation
+            m_est["decimated_by"] = decimation["factor"]
         hold = model.hold
         prov = {
             "identified": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -148,8 +197,8 @@ class Estimator:
             if initial == "periodic" else "rest (zero state)",
             "period_samples": period,
             "skipped_startup_samples": skip,
-            "n_samples": int(u.size),
-            "fs_hz": 1.0 / dt,
+            "n_samples": int(u_all.size),
+            "fs_hz": 1.0 / dt_all,
             "hold": hold,
             "seed": self.seed,
             "options": {k: v for k, v in self.get_params().items() if k != "progress"},
@@ -164,7 +213,10 @@ class Estimator:
         self.dynamics_ = dyn
         self.noise_rms_ = noise
         self.metrics_ = {"estimation": m_est}
-        self.y_fit_ = y_full
+        if decimation is not None:  # the free-run simulation of the whole record at its own rate
+            self.y_fit_ = self.model_.simulate(u_all, dt=dt_all)
+        else:
+            self.y_fit_ = y_full
         del self._prob
         return self
 
@@ -195,6 +247,7 @@ class Estimator:
         integer("n_global", self.n_global, low=0)
         integer("n_starts", self.n_starts, low=1)
         integer("max_nfev", self.max_nfev, low=1)
+        integer("max_samples", self.max_samples, low=100)
 
     def _limits(self, u) -> tuple[float | None, float | None, str]:
         if self.u_limits is not None:

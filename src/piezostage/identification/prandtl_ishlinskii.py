@@ -70,10 +70,12 @@ class PrandtlIshlinskiiEstimator(Estimator):
 
     def __init__(self, *, n_operators: int = 16, optimize_thresholds: bool = True, dynamics: str = "auto",
                  input_unit: str = "V", output_unit: str = "m", max_dead_time: float | None = None, u_limits=None,
-                 seed: int = 0, n_global: int = 8, n_starts: int = 2, max_nfev: int = 60, progress=None):
+                 seed: int = 0, n_global: int = 8, n_starts: int = 2, max_nfev: int = 60,
+                 max_samples: int = 100_000, progress=None):
         super().__init__(dynamics=dynamics, input_unit=input_unit, output_unit=output_unit,
                          max_dead_time=max_dead_time, u_limits=u_limits, seed=seed, n_global=n_global,
-                         n_starts=n_starts, max_nfev=max_nfev, progress=progress)
+                         n_starts=n_starts, max_nfev=max_nfev, max_samples=max_samples,
+                         progress=progress)
         self.n_operators = n_operators
         self.optimize_thresholds = optimize_thresholds
 
