@@ -253,6 +253,44 @@ def bw():
            "sweep RMSE [m] (a)", "multisine RMSE [m] (b)", "sweep RMSE [m] (b)", "parameters (beta = 1)"], rows)
     print("(a) fitted parameters simulated by the same simulator that made the truth; (b) IdentifiedModel.simulate "
           "(its own input interpolation). Targets: <= 5e-6 m on both; fit time <= 120 s.\n")
+    # a sweep made as the benchmark's recipe says: the input known only at 750 Hz, interpolated
+    # band-limited (zero-padded FFT: at rest before and after) onto the integrator's grid, 20x
+    # upsampled integration (RK4 at 15 kHz, half-step input grid), output low-passed and decimated
+    # with 30th-order FIR filters in steps 2-2-5, from rest; predicted from its 750 Hz input alone
+    y_rec = _recipe_sweep(truep, u_sw, fs)
+    rows = []
+    for name in ("forgione", "ehh"):
+        d = np.load(DATA / "boucwen" / f"boucwen_train_{name}.npz")
+        mdl = BoucWenEstimator(input_unit="N").fit(d["u"], d["y"], dt=1 / fs).model_
+        e = mdl.simulate(u_sw) - mdl.offset - y_rec
+        rows.append([name, f"{rms(e):.2e}", f"{rms(e[: int(10 * fs)]):.2e}", "yes" if rms(e) <= 1e-6 else "NO"])
+    table(["training record", "recipe sweep RMSE [m] (IdentifiedModel.simulate from the 750 Hz input)",
+           "first 10 s [m]", "<= 1e-6 m"], rows)
+
+
+def _recipe_sweep(p, u, fs, up=20):
+    """the Bouc-Wen benchmark's data synthesis for a record ``u`` known at ``fs``: band-limited
+    interpolation onto the half-step grid of an RK4 integration at ``up`` x fs, from rest, then the
+    output decimated by 2, 2 and 5 with 30th-order FIR filters (scipy ``decimate``, zero phase)"""
+    from scipy.signal import decimate
+
+    from piezostage.models.hysteresis._kernels import bw_oscillator
+
+    n = u.size
+    f = 2 * up
+    x = np.concatenate((u, np.zeros(4096)))  # at rest after the record too: no wrap-around
+    X = np.fft.rfft(x)
+    Y = np.zeros(x.size * f // 2 + 1, dtype=complex)
+    Y[: X.size] = X
+    if x.size % 2 == 0:
+        Y[x.size // 2] *= 0.5
+    uh = np.fft.irfft(Y, x.size * f)[: (n - 1) * f + 1] * f
+    out = np.empty((up * (n - 1) + 1, 3))
+    bw_oscillator(p.pack(), uh, 1.0 / (up * fs), 1, np.zeros(3), out)
+    yf = np.concatenate((out[:, 0], np.zeros(up - 1)))
+    for q in (2, 2, 5):
+        yf = decimate(yf, q, n=30, ftype="fir")
+    return yf[:n]
 
 
 # ------------------------------------------------------------------------------------------------
