@@ -87,14 +87,16 @@ def decimate_record(u, y, dt: float, dynamics: str, max_samples: int):
             f"the record has {n} samples, more than max_samples = {max_samples}; decimating it by {q} (to "
             f"{fs / q:g} Hz) would cut its input's band ({fb:.4g} Hz > {DECIMATE_BAND:g} x {nyq:.4g} Hz): fit a "
             f"segment of at most {max_samples} samples, or raise max_samples")
-    # zero-phase polyphase FIR low-pass and decimation (the samples stay aligned in time)
-    ud = resample_poly(u, 1, q)
-    yd = resample_poly(y, 1, q)
+    # the input keeps every q-th sample (a rate-independent model sees only the samples, and a periodic
+    # input stays exactly periodic); the output is low-passed (zero-phase polyphase FIR) and decimated,
+    # which averages its noise; both stay aligned in time
+    ud = u[::q]
+    yd = resample_poly(y, 1, q)[: ud.size]
     info = {"factor": q, "n_samples_fitted": int(ud.size), "fs_fitted_hz": fs / q,
             "statement": (f"decimated by {q}: {n} samples at {fs:g} Hz fitted as {ud.size} at {fs / q:g} Hz "
-                          f"(zero-phase FIR low-pass; the input's 99.9 % band {fb:.4g} Hz is below "
-                          f"{DECIMATE_BAND:g} of the decimated Nyquist rate, and the quasi-static model is "
-                          "rate-independent)")}
+                          f"(input: every {q}th sample; output: zero-phase FIR low-pass; the input's 99.9 % "
+                          f"band {fb:.4g} Hz is below {DECIMATE_BAND:g} of the decimated Nyquist rate, and the "
+                          "quasi-static model is rate-independent)")}
     return np.ascontiguousarray(ud), np.ascontiguousarray(yd), dt * q, info
 
 
