@@ -32,3 +32,22 @@ def twin():
 def _np_errors():
     with np.errstate(all="raise", under="ignore"):
         yield
+
+
+@pytest.fixture(scope="session")
+def quick_study(tmp_path_factory):
+    """one `piezostage reproduce --quick` run, shared by every test that reads its outputs"""
+    import contextlib
+    import io
+    import json
+
+    from piezostage.cli import main
+
+    out = tmp_path_factory.mktemp("quick") / "results"
+    buf, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(err):
+        rc = main(["reproduce", "--quick", "--out", str(out)])
+    assert rc == 0, err.getvalue()
+    metrics = json.loads((out / "metrics.json").read_text())
+    run = json.loads((out / "run.json").read_text())
+    return {"out": out, "stdout": buf.getvalue(), "metrics": metrics, "run": run}

@@ -16,18 +16,9 @@ RECORD_KEYS = ("experiment", "axis", "controller", "e_rms_permille", "e_max_perm
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory):
-    """one `reproduce --quick` run shared by the tests of this module"""
-    out = tmp_path_factory.mktemp("quick") / "results"
-    buf, err = io.StringIO(), io.StringIO()
-    t0 = time.perf_counter()
-    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(err):
-        rc = main(["reproduce", "--quick", "--out", str(out)])
-    seconds = time.perf_counter() - t0
-    assert rc == 0, err.getvalue()
-    metrics = json.loads((out / "metrics.json").read_text())
-    run = json.loads((out / "run.json").read_text())
-    return {"out": out, "stdout": buf.getvalue(), "metrics": metrics, "run": run, "seconds": seconds}
+def quick(quick_study):
+    """the shared `reproduce --quick` run (tests/conftest.py)"""
+    return quick_study
 
 
 def _rec(metrics, experiment, controller, axis="x"):
@@ -39,13 +30,14 @@ def _rec(metrics, experiment, controller, axis="x"):
 
 def test_outputs_exist(quick):
     out = quick["out"]
-    for name in ("report.html", "report.md", "metrics.json", "run.json", "comparison.png", "transient.png",
-                 "identification-seed-sine.png", "identification-seed-multi.png", "tracking-multi.png",
-                 "control-multi.png", "tracking-coupling-xyz.png"):
+    for name in ("report.html", "report.md", "metrics.json", "designs.json", "run.json", "comparison.svg",
+                 "transient.svg", "identification-seed-sine.svg", "identification-seed-multi.svg", "tracking-multi.svg",
+                 "control-multi.svg", "tracking-coupling-xyz.svg"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert not list(out.glob(".*.tmp")), "temporary files left behind"
-    for png in out.glob("*.png"):
-        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for svg in out.glob("*.svg"):
+        head = svg.read_bytes()[:400]
+        assert head.startswith(b"<?xml") and b"<svg" in head, svg.name
 
 
 def test_metrics_schema(quick):
@@ -99,11 +91,11 @@ def test_run_json_and_report(quick):
     assert run["seeds"]["experiments"]["multi"] == load_config().experiment("multi").seed
     assert run["timings"]["total_s"] > 0
     html = (quick["out"] / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == len(list(quick["out"].glob("*.png")))
+    assert html.count("data:image/svg+xml;base64,") == len(list(quick["out"].glob("*.svg")))
     assert "src='http" not in html and 'src="http' not in html and "<link" not in html
     assert "Finite-time transient test" in html and "multi" in html
     md = (quick["out"] / "report.md").read_text()
-    assert "![comparison.png](comparison.png)" in md and "| experiment | axis |" in md
+    assert "](comparison.svg)" in md and "| experiment | axis |" in md
     # the comparison table is printed at the end
     assert "multi" in quick["stdout"] and "aismc" in quick["stdout"] and "best baseline" in quick["stdout"]
 

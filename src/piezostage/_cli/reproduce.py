@@ -80,7 +80,7 @@ def reproduce_cmd(
 ):
     """Run the paper's study on the digital twin: identify, design AISMC and the baselines from the
     identified model, run the tracking experiments, and write report.html, report.md, metrics.json,
-    run.json and PNG figures to --out."""
+    run.json and SVG figures to --out."""
     from ..experiments.config import load_config
     from ..experiments.runner import preflight, run_study
 

@@ -9,7 +9,9 @@
    the *identified* model, not from the true parameters;
 3. **tracking experiments** on the plant, every controller on the same noise draw;
 4. **metrics** per experiment, controller and axis (:mod:`~piezostage.experiments.metrics`);
-5. the **report** (``report.html``, ``report.md``, ``metrics.json``, ``run.json`` and PNG figures).
+5. the **report** (``report.html``, ``report.md``) over the results (``metrics.json``,
+   ``designs.json``, SVG figures); the run's provenance (dates, wall times, machine) goes to
+   ``run.json`` and the report's last section only (:mod:`piezostage.reports.provenance`).
 
 Design and experiment tasks are pure functions of the config (and the identified model), so
 ``jobs > 1`` (a process pool) gives the same numbers as a serial run. Every file is written
@@ -21,7 +23,6 @@ from __future__ import annotations
 
 import math
 import os
-import platform
 import tempfile
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -399,8 +400,6 @@ def _sorted_records(config, outcomes) -> list:
 
 def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures: bool = True) -> StudyResult:
     """run the whole study of ``config`` and write its outputs to the folder ``out``"""
-    from .. import __version__
-
     progress = progress or NullProgress()
     jobs = int(jobs)
     if jobs < 1:
@@ -429,7 +428,7 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
         for name, r in ident.records.items():
             role = "fitted" if name == ic.design_record else f"validation; model fitted to {ic.design_record}"
             fig_files.append(ef.identification_figure(
-                r["t"], r["u"], r["y"], r["y_model"], folder / f"identification-{name}.png",
+                r["t"], r["u"], r["y"], r["y_model"], ef.figure_path(folder, f"identification-{name}"),
                 title=f"{name} on the plant: measured vs identified {ic.family} model ({role})"))
     timings["identification_s"] = time.perf_counter() - t0
     timings["identification_fit_s"] = ident.fit_s
@@ -445,11 +444,13 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
             gains[key] = g
             done[key] = (secs, err)
             progress.advance(f"designed {key[0]}" + (f" (failed: {err})" if err else ""))
-        designs = {}
+        designs, design_results = {}, {}
         for key in keys:
             secs, err = done[key]
-            designs[_design_label(key)] = {"controller": key[0], "seconds": secs, "error": err,
-                                           "gains": _gains_summary(gains[key])}
+            designs[_design_label(key)] = {"controller": key[0], "seconds": secs, "error": err}
+            design_results[_design_label(key)] = {"controller": key[0], "error": err,
+                                                  "gains": _gains_summary(gains[key])}
+        pio.write_json(folder / "designs.json", _jsonable(design_results))
         timings["design_s"] = time.perf_counter() - t0
 
         # 3.-4. experiments
@@ -486,15 +487,16 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
     if figures:
         from ..reports import experiment_figures as ef
 
-        fig_files.append(ef.comparison_figure(records, folder / "comparison.png"))
+        fig_files.append(ef.comparison_figure(records, ef.figure_path(folder, "comparison")))
         if traces:
-            fig_files.append(ef.transient_figure(traces, folder / "transient.png"))
+            fig_files.append(ef.transient_figure(traces, ef.figure_path(folder, "transient")))
     timings["figures_report_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_all
+    from ..reports.provenance import run_environment
+
     run_info = {
-        "version": __version__, "command": "reproduce", "quick": config.quick, "jobs": jobs,
+        **run_environment(), "command": "reproduce", "quick": config.quick, "jobs": jobs,
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(time.time() - timings["total_s"])),
-        "python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count(),
         "config": config.to_dict(),
         "seeds": {"study": config.seed, "identification": config.identification.seed,
                   "experiments": {e.name: e.seed for e in config.experiments}},

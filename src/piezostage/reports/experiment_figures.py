@@ -1,8 +1,10 @@
 """Figures of the study (``piezostage reproduce``): tracking and error per experiment, control voltage
-and adaptive gain, measured vs model hysteresis loops, the transient test and the comparison bar chart.
+and adaptive gain, measured vs model hysteresis loops, the transient test and the comparison chart.
 
-Every function writes one PNG atomically and returns its path. Colours per controller come from
+Every function writes one figure (SVG, see :func:`~piezostage.reports.figures.save_figure`)
+atomically and returns its path. Colours per controller come from
 :data:`~piezostage.reports.figures.CONTROLLER_COLORS`, so a controller looks the same everywhere.
+Dense lines are thinned to their per-pixel extremes before drawing (:func:`~.figures.envelope`).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .figures import CONTROLLER_COLORS, _plt, save_figure
+from .figures import CONTROLLER_COLORS, _plt, envelope, figure_path, save_figure, thin
 
 __all__ = ["experiment_figures", "tracking_figure", "control_figure", "identification_figure",
            "comparison_figure", "transient_figure", "LABELS"]
@@ -59,17 +61,19 @@ def tracking_figure(exp, runs: dict, path) -> Path:
         first = next(iter(runs.values()))
         j = first.axis_index(a)
         t = first.t
-        top.plot(t * scale, first.r[:, j] * 1e6, color=CONTROLLER_COLORS["reference"], lw=1.6, ls="--",
+        ((tr, rr),) = envelope(t, first.r[:, j])
+        top.plot(tr * scale, rr * 1e6, color=CONTROLLER_COLORS["reference"], lw=1.6, ls="--",
                  label="reference", zorder=5)
         w = t >= exp.t_window - 1e-12
         for name in _ordered(list(runs)):
             res = runs[name]
             jj = res.axis_index(a)
             col_ = CONTROLLER_COLORS.get(name, None)
-            top.plot(res.t * scale, res.x[:, jj] * 1e6, color=col_, lw=0.9, label=LABELS.get(name, name),
+            ((tx, xx),) = envelope(res.t, res.x[:, jj])
+            top.plot(tx * scale, xx * 1e6, color=col_, lw=0.9, label=LABELS.get(name, name),
                      zorder=6 if name == "aismc" else 3)
-            e = (res.x[w, jj] - res.r[w, jj]) * 1e9
-            bot.plot(res.t[w] * scale, e, color=col_, lw=0.8, label=LABELS.get(name, name),
+            ((te, e),) = envelope(res.t[w], (res.x[w, jj] - res.r[w, jj]) * 1e9)
+            bot.plot(te * scale, e, color=col_, lw=0.8, label=LABELS.get(name, name),
                      zorder=6 if name == "aismc" else 3)
         top.axvspan(exp.t_window * scale, exp.duration * scale, color="#f2f2f2", zorder=0, label=None)
         top.set_ylabel("displacement x [µm]")
@@ -105,7 +109,8 @@ def control_figure(exp, runs: dict, path) -> Path:
     for name in _ordered(list(runs)):
         res = runs[name]
         j = res.axis_index(a)
-        ax.plot(res.t * scale, res.u[:, j], color=CONTROLLER_COLORS.get(name), lw=0.8, label=LABELS.get(name, name),
+        ((tu, uu),) = envelope(res.t, res.u[:, j])
+        ax.plot(tu * scale, uu, color=CONTROLLER_COLORS.get(name), lw=0.8, label=LABELS.get(name, name),
                 zorder=6 if name == "aismc" else 3)
     ax.set_xlabel(f"time [{unit}]")
     ax.set_ylabel("DAC voltage u [V]")
@@ -119,7 +124,8 @@ def control_figure(exp, runs: dict, path) -> Path:
                 continue
             for a2 in exp.axes:
                 j = res.axis_index(a2)
-                ax.plot(res.t * scale, res.monitors["K_hat"][:, j], color=CONTROLLER_COLORS.get(name),
+                ((tk, kk),) = envelope(res.t, res.monitors["K_hat"][:, j])
+                ax.plot(tk * scale, kk, color=CONTROLLER_COLORS.get(name),
                         lw=1.0, ls="-" if a2 == a else ":",
                         label=f"{LABELS.get(name, name)}, axis {a2}" if len(exp.axes) > 1 else LABELS.get(name, name))
         ax.set_xlabel(f"time [{unit}]")
@@ -133,10 +139,9 @@ def control_figure(exp, runs: dict, path) -> Path:
 
 
 def experiment_figures(exp, runs: dict, out: Path) -> list:
-    """the figures of one experiment: tracking-NAME.png and control-NAME.png"""
-    out = Path(out)
-    return [tracking_figure(exp, runs, out / f"tracking-{exp.name}.png"),
-            control_figure(exp, runs, out / f"control-{exp.name}.png")]
+    """the figures of one experiment: tracking-NAME and control-NAME"""
+    return [tracking_figure(exp, runs, figure_path(out, f"tracking-{exp.name}")),
+            control_figure(exp, runs, figure_path(out, f"control-{exp.name}"))]
 
 
 def identification_figure(t, u, y, y_model, path, *, title: str = "") -> Path:
@@ -149,22 +154,25 @@ def identification_figure(t, u, y, y_model, path, *, title: str = "") -> Path:
     ax1 = fig.add_subplot(gs[:, 0])
     ax2 = fig.add_subplot(gs[0, 1])
     ax3 = fig.add_subplot(gs[1, 1], sharex=ax2)
-    ax1.plot(u, y * 1e6, color=CONTROLLER_COLORS["measured"], lw=1.6, alpha=0.7, label="measured y")
-    ax1.plot(u, ym * 1e6, color=CONTROLLER_COLORS["model"], lw=0.9, ls="--", label="identified model (free run)")
+    ul, yl, yml = thin(u, y, ym)
+    ax1.plot(ul, yl * 1e6, color=CONTROLLER_COLORS["measured"], lw=1.6, alpha=0.7, label="measured y")
+    ax1.plot(ul, yml * 1e6, color=CONTROLLER_COLORS["model"], lw=0.9, ls="--", label="identified model (free run)")
     ax1.set_xlabel("DAC voltage u [V]  (piezo voltage = 20 u)")
     ax1.set_ylabel("displacement [µm]")
     ax1.set_title("hysteresis loop")
     ax1.grid(True, alpha=0.3)
     ax1.legend(loc="upper left", frameon=False)
     scale, unit = _time_axis(t[-1] if t.size else 0.0)
-    ax2.plot(t * scale, y * 1e6, color=CONTROLLER_COLORS["measured"], lw=1.6, alpha=0.7, label="measured y")
-    ax2.plot(t * scale, ym * 1e6, color=CONTROLLER_COLORS["model"], lw=0.9, ls="--", label="identified model")
+    (ty, yy), (tm, ymm) = envelope(t, y, ym)
+    ax2.plot(ty * scale, yy * 1e6, color=CONTROLLER_COLORS["measured"], lw=1.6, alpha=0.7, label="measured y")
+    ax2.plot(tm * scale, ymm * 1e6, color=CONTROLLER_COLORS["model"], lw=0.9, ls="--", label="identified model")
     ax2.set_ylabel("displacement [µm]")
     ax2.set_title("time series")
     ax2.grid(True, alpha=0.3)
     ax2.tick_params(labelbottom=False)
     err = (ym - y) * 1e9
-    ax3.plot(t * scale, err, color="#ff7f0e", lw=0.4, alpha=0.8)
+    ((tq, eq),) = envelope(t, err)
+    ax3.plot(tq * scale, eq, color="#ff7f0e", lw=0.4, alpha=0.8)
     rms = float(np.sqrt(np.mean(err**2))) if err.size else 0.0
     ax3.set_ylabel("model − measured [nm]")
     ax3.set_xlabel(f"time [{unit}]")
@@ -177,8 +185,9 @@ def identification_figure(t, u, y, y_model, path, *, title: str = "") -> Path:
     return save_figure(fig, path)
 
 
-def comparison_figure(records: list, path, *, metrics=("e_rms_permille", "e_max_permille")) -> Path:
-    """grouped bar chart (log scale) of RMS and maximum error per experiment/axis and controller"""
+def comparison_figure(records: list, path, *, metric: str = "e_rms_permille", peak: str = "e_max_permille") -> Path:
+    """RMS error (bars) and maximum error (a tick above each bar) of every controller per
+    experiment and axis, log scale; a failed run is marked with a cross at the bottom"""
     plt = _style()
     groups, ctrls = [], []
     for r in records:
@@ -187,29 +196,37 @@ def comparison_figure(records: list, path, *, metrics=("e_rms_permille", "e_max_
             groups.append(g)
         if r["controller"] not in ctrls:
             ctrls.append(r["controller"])
-    ctrls = [c for c in ("aismc", "pid", "smc", "smc-pi") if c in ctrls] + [c for c in ctrls if c not in LABELS]
+    ctrls = [c for c in LABELS if c in ctrls] + [c for c in ctrls if c not in LABELS]
     multi_axis = len({g[1] for g in groups}) > 1
-    labels = [f"{e}\n({a})" if multi_axis else e for e, a in groups]
-    val = {(r["experiment"], r["axis"], r["controller"], m): r.get(m) for r in records for m in metrics}
-    fig, axs = plt.subplots(len(metrics), 1, figsize=(max(7.0, 0.85 * len(groups) + 2), 3.0 * len(metrics)),
-                            squeeze=False)
+    labels = [f"{e} ({a})" if multi_axis and sum(1 for g in groups if g[0] == e) > 1 else e for e, a in groups]
+    rec = {(r["experiment"], r["axis"], r["controller"]): r for r in records}
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.42 * len(groups) + 1.6), 3.6))
     width = 0.8 / max(1, len(ctrls))
     x = np.arange(len(groups))
-    names = {"e_rms_permille": "RMS error [‰ of range]", "e_max_permille": "max. error [‰ of range]"}
-    for i, m in enumerate(metrics):
-        ax = axs[i, 0]
-        for k, c in enumerate(ctrls):
-            v = np.array([val.get((e, a, c, m)) if val.get((e, a, c, m)) is not None else np.nan for e, a in groups],
-                         dtype=float)
-            ax.bar(x + (k - (len(ctrls) - 1) / 2) * width, np.where(np.isfinite(v), v, 0.0), width,
-                   color=CONTROLLER_COLORS.get(c), label=LABELS.get(c, c))
-        ax.set_yscale("log")
-        ax.set_ylabel(names.get(m, m))
-        ax.set_xticks(x)
-        ax.set_xticklabels(labels, rotation=0 if len(groups) < 8 else 30, ha="center" if len(groups) < 8 else "right")
-        ax.grid(True, axis="y", which="both", alpha=0.3)
-        if i == 0:
-            ax.legend(loc="upper left", ncol=len(ctrls), frameon=False, bbox_to_anchor=(0.0, 1.18))
+    for k, c in enumerate(ctrls):
+        xs = x + (k - (len(ctrls) - 1) / 2) * width
+        vals = [rec.get((e, a, c)) for e, a in groups]
+        ok = [r is not None and r.get("status") == "ok" and r.get(metric) is not None for r in vals]
+        rms = np.array([r[metric] if o else np.nan for r, o in zip(vals, ok)], dtype=float)
+        mx = np.array([r.get(peak) if o and r.get(peak) is not None else np.nan for r, o in zip(vals, ok)], dtype=float)
+        color = CONTROLLER_COLORS.get(c)
+        ax.bar(xs[np.isfinite(rms)], rms[np.isfinite(rms)], width * 0.92, color=color, label=LABELS.get(c, c))
+        ax.plot(xs[np.isfinite(mx)], mx[np.isfinite(mx)], ls="none", marker="_", ms=max(3.0, 40 * width), mew=1.6,
+                color=color)
+        failed = [i for i, r in enumerate(vals) if r is not None and not ok[i]]
+        for i in failed:
+            ax.annotate("×", (xs[i], 0.0), xycoords=("data", "axes fraction"), ha="center", va="bottom",
+                        color=color, fontsize=10)
+    ax.plot([], [], ls="none", marker="_", ms=8, mew=1.6, color="#444444", label="max (tick)")
+    ax.set_yscale("log")
+    ax.set_ylabel("tracking error [‰ of the reference range]")
+    ax.set_xticks(x)
+    rotate = len(groups) > 5
+    ax.set_xticklabels(labels, rotation=30 if rotate else 0, ha="right" if rotate else "center")
+    ax.grid(True, axis="y", which="major", alpha=0.35)
+    ax.grid(True, axis="y", which="minor", alpha=0.12)
+    ax.set_xlim(-0.6, len(groups) - 0.4)
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=3, frameon=False, handlelength=1.4, columnspacing=1.0)
     fig.tight_layout()
     return save_figure(fig, path)
 

@@ -1,4 +1,9 @@
-"""Figures people in the field expect. Every function writes a PNG atomically and returns its path."""
+"""Figures people in the field expect. Every function writes one figure atomically and returns its path.
+
+Figures are written as SVG by default (crisp on any screen, small once dense lines are thinned to
+what a screen can show, see :func:`envelope`), PNG when the path says ``.png``. The files are
+byte-for-byte reproducible: no date in the metadata, a fixed salt for the SVG element ids.
+"""
 
 from __future__ import annotations
 
@@ -9,9 +14,22 @@ import numpy as np
 
 from ..io import atomic_write_bytes
 
+__all__ = ["CONTROLLER_COLORS", "FIGURE_SUFFIX", "figure_path", "save_figure", "envelope", "thin",
+           "hysteresis_figure"]
+
 #: one colour per controller, used in every figure and report
 CONTROLLER_COLORS = {"aismc": "#d62728", "pid": "#1f77b4", "smc": "#2ca02c", "smc-pi": "#9467bd",
                      "reference": "#000000", "measured": "#7f7f7f", "model": "#d62728"}
+
+#: the file type of the study's figures
+FIGURE_SUFFIX = ".svg"
+
+#: the most points a drawn line keeps (two per bin: its minimum and maximum); a figure is at most
+#: about 1000 CSS pixels wide, so this is at least one extreme pair per device pixel at 2x density
+MAX_LINE_POINTS = 4000
+
+_SAVE_RC = {"svg.hashsalt": "piezostage", "svg.fonttype": "none", "path.simplify": True}
+_METADATA = {".svg": {"Date": None}, ".png": {"Software": None}}
 
 
 def _plt():
@@ -23,13 +41,62 @@ def _plt():
     return plt
 
 
+def figure_path(folder, stem: str) -> Path:
+    """the path of figure ``stem`` in ``folder`` (``stem`` + :data:`FIGURE_SUFFIX`)"""
+    return Path(folder) / f"{stem}{FIGURE_SUFFIX}"
+
+
 def save_figure(fig, path) -> Path:
-    """render ``fig`` to PNG in memory, then write it atomically"""
+    """render ``fig`` in memory (SVG, or PNG at 2x for a ``.png`` path), then write it atomically.
+
+    The bytes depend on the figure only: the SVG carries no date and its ids come from a fixed
+    salt; text stays text (``svg.fonttype = none``), so it is sharp and searchable."""
+    import matplotlib
+
     plt = _plt()
+    path = Path(path)
+    fmt = path.suffix.lower() if path.suffix.lower() in _METADATA else FIGURE_SUFFIX
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=130, bbox_inches="tight")
+    with matplotlib.rc_context(_SAVE_RC):
+        fig.savefig(buf, format=fmt[1:], dpi=200 if fmt == ".png" else 100, bbox_inches="tight",
+                    metadata=_METADATA[fmt])
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+def envelope(t, *ys, max_points: int = MAX_LINE_POINTS) -> list:
+    """thin lines over a common abscissa ``t`` for drawing: in each of ``max_points // 2`` bins keep
+    the samples of each line's minimum and maximum (in time order), so every peak a reader could
+    see survives. Returns ``[(t1, y1), (t2, y2), ...]``, one pair per line (lines of at most
+    ``max_points`` samples are returned as they are)."""
+    t = np.asarray(t)
+    out = []
+    for y in ys:
+        y = np.asarray(y)
+        n = y.shape[0]
+        if n <= max_points:
+            out.append((t, y))
+            continue
+        edges = np.linspace(0, n, max_points // 2 + 1).astype(np.int64)
+        finite = np.where(np.isfinite(y), y, 0.0)
+        idx = [0, n - 1]
+        for a, b in zip(edges[:-1], edges[1:]):
+            seg = finite[a:b]
+            idx += [a + int(np.argmin(seg)), a + int(np.argmax(seg))]
+        idx = np.unique(np.asarray(idx, dtype=np.int64))
+        out.append((t[idx], y[idx]))
+    return out
+
+
+def thin(*xs, max_points: int = MAX_LINE_POINTS):
+    """every k-th sample of each array (same k for all, last sample kept) for a parametric curve
+    such as a hysteresis loop, where min/max bins of one coordinate would distort the other"""
+    n = len(xs[0])
+    if n <= max_points:
+        return xs
+    k = int(np.ceil(n / max_points))
+    idx = np.unique(np.append(np.arange(0, n, k), n - 1))
+    return tuple(np.asarray(x)[idx] for x in xs)
 
 
 def hysteresis_figure(u, x, path, *, title: str = "", y_measured=None, model=None, model_label: str = "model") -> Path:

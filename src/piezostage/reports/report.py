@@ -1,37 +1,32 @@
-"""The study report: ``report.html`` (self-contained: tables and figures embedded as base64 PNG, opens
-from disk without a network) and ``report.md`` (the same tables, figures linked as files beside it).
+"""The study report: ``report.html`` (self-contained: figures embedded, opens from disk without a
+network) and ``report.md`` (the same parts in the same order, figures linked as files beside it).
 
-:func:`write_report` takes the ``metrics.json`` and ``run.json`` documents the runner writes, so a
-report can be rebuilt from a results folder alone (:func:`rebuild_report`).
+The shape, top to bottom: the summary (findings in sentences, each computed from ``metrics.json``),
+the headline comparison table beside the comparison figure, a table of contents, the registered
+sections (:mod:`~piezostage.reports.sections`; one subsection per experiment with its figure beside
+its numbers and a one-line reading), an appendix of folded long tables, and the run's provenance.
+
+:func:`write_report` takes the documents the runner writes, so a report can be rebuilt from a
+results folder alone (:func:`rebuild_report`).
 """
 
 from __future__ import annotations
 
-import base64
-import html
 import json
 import math
-import re
 from pathlib import Path
 
 from ..io import atomic_write_text
+from .document import Bullets, Document, Figure, Para, Section, Side, to_html, to_markdown
 from .experiment_figures import LABELS
-from .figures import CONTROLLER_COLORS
+from .provenance import provenance_section
+from .sections import PROPOSED, ReportContext, report_sections
+from .study_sections import comparison_block, headline
 
-__all__ = ["write_report", "rebuild_report", "comparison_table", "headline"]
+__all__ = ["write_report", "rebuild_report", "build_document", "comparison_table", "headline"]
 
-_CTRL = ("aismc", "pid", "smc", "smc-pi")
-
-
-def _f(v, digits: int = 3) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "–"
-    if isinstance(v, (int, float)):
-        a = abs(v)
-        if a != 0 and (a < 10 ** -(digits - 1) or a >= 1e5):
-            return f"{v:.{digits - 1}e}"
-        return f"{v:.{digits}g}" if a < 10 ** digits else f"{v:.0f}"
-    return str(v)
+#: the figure files a results folder may hold
+FIGURE_GLOBS = ("*.svg", "*.png")
 
 
 def _fixed(v) -> str:
@@ -42,29 +37,17 @@ def _fixed(v) -> str:
     return f"{v:.2f}" if a < 10 else (f"{v:.1f}" if a < 100 else f"{v:.0f}")
 
 
-def _controllers(records) -> list:
-    present = {r["controller"] for r in records}
-    return [c for c in _CTRL if c in present] + sorted(present - set(_CTRL))
-
-
-def _groups(records) -> list:
-    out = []
-    for r in records:
-        g = (r["experiment"], r["axis"])
-        if g not in out:
-            out.append(g)
-    return out
-
-
 def comparison_table(records, metrics=("e_rms_permille", "e_max_permille"), sep=" / ", *,
                      short: bool = False) -> tuple[list, list]:
-    """(header, rows) of the comparison: one row per experiment and axis, one column per controller
-    (``short``: the controller ids as header), cells 'rms / max'; a failed run shows 'failed'"""
-    ctrls = _controllers(records)
+    """(header, rows) of the comparison for a terminal: one row per experiment and axis, one column
+    per controller (``short``: the controller ids as header), cells 'rms / max'; a failed run
+    shows 'failed'"""
+    present = {r["controller"] for r in records}
+    ctrls = [c for c in LABELS if c in present] + sorted(present - set(LABELS))
     idx = {(r["experiment"], r["axis"], r["controller"]): r for r in records}
     header = ["experiment", "axis"] + [c if short else LABELS.get(c, c) for c in ctrls]
     rows = []
-    for e, a in _groups(records):
+    for e, a in dict.fromkeys((r["experiment"], r["axis"]) for r in records):
         row = [e, a]
         for c in ctrls:
             r = idx.get((e, a, c))
@@ -78,235 +61,114 @@ def comparison_table(records, metrics=("e_rms_permille", "e_max_permille"), sep=
     return header, rows
 
 
-def _best(records, e, a, metric="e_rms_permille"):
-    vals = [(r[metric], r["controller"]) for r in records
-            if r["experiment"] == e and r["axis"] == a and r.get(metric) is not None and r.get("status") == "ok"]
-    return min(vals)[1] if vals else None
-
-
-def headline(records, experiment: str = "multi") -> dict | None:
-    """AISMC vs the best baseline on ``experiment`` (axis x): rms/max per mille and the ratio"""
-    rs = [r for r in records if r["experiment"] == experiment and r["axis"] == "x" and r.get("status") == "ok"]
-    ai = next((r for r in rs if r["controller"] == "aismc"), None)
-    base = [r for r in rs if r["controller"] != "aismc" and r.get("e_rms_permille") is not None]
-    if ai is None or not base:
-        return None
-    b = min(base, key=lambda r: r["e_rms_permille"])
-    return {"experiment": experiment, "aismc_rms": ai["e_rms_permille"], "aismc_max": ai["e_max_permille"],
-            "aismc_rms_nm": ai["e_rms_nm"], "aismc_max_nm": ai["e_max_nm"], "best_baseline": b["controller"],
-            "baseline_rms": b["e_rms_permille"], "baseline_max": b["e_max_permille"],
-            "ratio": b["e_rms_permille"] / ai["e_rms_permille"] if ai["e_rms_permille"] > 0 else math.inf}
-
-
-# ------------------------------------------------------------------------------------------------
-# tables shared by HTML and Markdown
-# ------------------------------------------------------------------------------------------------
-def _tables(metrics: dict, run: dict) -> list:
-    """[(title, note, header, rows, highlight)] where highlight maps row index -> column to embolden"""
-    recs = metrics.get("experiments", [])
-    ctrls = _controllers(recs)
-    out = []
-    header, rows = comparison_table(recs)
-    hl = {}
-    for i, (e, a) in enumerate(_groups(recs)):
-        b = _best(recs, e, a)
-        if b in ctrls:
-            hl[i] = 2 + ctrls.index(b)
-    out.append(("Tracking error on the true displacement: RMS / max [‰ of the reference range]",
-                "Over the evaluation window (the last part of each run); the best RMS of each row is bold. "
-                "METHOD §6.2.", header, rows, hl))
-    header, rows = comparison_table(recs, ("e_rms_nm", "e_max_nm"))
-    out.append(("Tracking error: RMS / max [nm]", "Absolute values of the table above.", header, rows, hl))
-    header, rows = comparison_table(recs, ("e_rms_permille_measured", "e_max_permille_measured"))
-    out.append(("Tracking error on the measured y: RMS / max [‰]",
-                "The sensor reading (noise, lag, quantisation) is what an experiment sees.", header, rows, {}))
-    # smoothness and gain
-    h = ["experiment", "axis", "controller", "std Δu [mV]", "total variation [V]", "mean K̂ [m/s²]",
-         "final K̂ [m/s²]", "saturated [ms]"]
-    rows = []
-    for r in recs:
-        if r.get("status") != "ok":
-            continue
-        rows.append([r["experiment"], r["axis"], LABELS.get(r["controller"], r["controller"]), _fixed(r.get("du_std_mV")),
-                     _fixed(r.get("u_tv_V")), _fixed(r.get("k_hat_mean")), _fixed(r.get("k_hat_final")),
-                     _fixed((r.get("saturation_s") or 0.0) * 1e3)])
-    out.append(("Control smoothness and adaptive gain",
-                "std and total variation of the voltage increments over the window; K̂ only for AISMC; "
-                "saturated = time the applied voltage sits at a limit over the run (after the first controller "
-                "output).", h, rows, {}))
-    # transient
-    tr = [r for r in recs if "settling_ms" in r and r.get("status") == "ok"]
-    if tr:
-        keys = [k for k in tr[0] if re.fullmatch(r"e_[0-9.]+ms_nm", k)]
-        h = ["experiment", "controller"] + [f"error at {k[2:-5]} ms [nm]" for k in keys] + ["settling to 100 nm [ms]",
-                                                                                          "peak u [V]", "TV of u, 10 ms [V]"]
-        rows = [[r["experiment"], LABELS.get(r["controller"], r["controller"])] + [_fixed(r.get(k)) for k in keys]
-                + [_fixed(r.get("settling_ms")) if r.get("settling_ms") is not None else "not settled",
-                   _fixed(r.get("u_peak_V")), _fixed(r.get("effort_tv_V"))] for r in tr]
-        out.append(("Finite-time transient test", "The stage starts at rest at x = 0 while x_d(0) = 20 µm "
-                    "(METHOD §6.1); AISMC in the lqr and the fixed_time nominal mode.", h, rows, {}))
-    # identification
-    ident = metrics.get("identification") or {}
-    if ident.get("records"):
-        h = ["record", "role", "u range [V]", "y range [µm]", "model error RMS [nm]", "RMS [‰ of range]", "max [nm]"]
-        rows = [[n, v.get("role", ""), f"{_f(v['u_range_V'][0])} – {_f(v['u_range_V'][1])}",
-                 f"{_f(v['y_range_um'][0])} – {_f(v['y_range_um'][1])}", _f(v.get("model_rms_nm")),
-                 _f(v.get("model_rms_permille")), _f(v.get("model_max_nm"))]
-                for n, v in ident["records"].items()]
-        out.append(("Identification: free-run model vs measured record",
-                    f"One {ident.get('family', '')} model ({ident.get('dynamics', '')} dynamics) fitted in "
-                    f"{_f((run.get('timings') or {}).get('identification_fit_s'))} s to the "
-                    f"{ident.get('design_record')} record on the full-realism plant "
-                    "(axis x) and validated on the other; every controller is designed from it.", h, rows, {}))
-        mod = ident.get("model") or {}
-        if mod.get("identified"):
-            h = ["invariant", "identified (design model)", "true plant", "deviation [%]"]
-            rows = []
-            for k, v in mod["identified"].items():
-                tv = mod.get("true", {}).get(k)
-                dev = (v / tv - 1) * 100 if tv not in (None, 0) else None
-                rows.append([k, _f(v, 4), _f(tv, 4), _f(dev, 3)])
-            for k in ("dead_time", "noise_rms", "offset"):
-                if k in mod:
-                    rows.append([k + {"dead_time": " [s]", "noise_rms": " [m]", "offset": " [m]"}[k], _f(mod[k], 4), "", ""])
-            out.append(("Identified design model", "Mass-normalised invariants (METHOD §1.3) against the true "
-                        "(mismatched) plant, which no controller sees.", h, rows, {}))
-    # designs
-    des = run.get("designs") or {}
-    if des:
-        h = ["design", "time [s]", "status"]
-        rows = [[k, _f(v.get("seconds")), v.get("error") or "ok"] for k, v in des.items()]
-        out.append(("Controller designs", "Every design uses the identified model (gains in run.json).", h, rows, {}))
-    # timings
-    tm = run.get("timings") or {}
-    if tm:
-        h = ["phase", "time [s]"]
-        rows = [[k.removesuffix("_s"), _f(v)] for k, v in tm.items() if not isinstance(v, dict)]
-        rows += [[f"  {k}", _f(v)] for k, v in (tm.get("experiment_s") or {}).items()]
-        out.append(("Timings", f"jobs = {run.get('jobs')}, {run.get('cpus')} CPUs.", h, rows, {}))
-    return out
-
-
-_FIG_ORDER = ("comparison", "identification-", "tracking-multi", "control-multi", "transient", "tracking-", "control-")
-
-
-def _fig_sort(names) -> list:
-    def key(n):
-        for i, p in enumerate(_FIG_ORDER):
-            if n.startswith(p):
-                return (i, n)
-        return (len(_FIG_ORDER), n)
-
-    return sorted(dict.fromkeys(names), key=key)
-
-
-def _caption(name: str) -> str:
-    stem = name.removesuffix(".png")
-    if stem == "comparison":
-        return "RMS and maximum tracking error of every controller in every experiment (log scale)."
-    if stem.startswith("identification-"):
-        return (f"Open-loop record '{stem.removeprefix('identification-')}' on the plant: measured vs identified "
-                "model (the paper's Figs. 2-3).")
-    if stem == "transient":
-        return "Finite-time transient test: |e| over the first 20 ms, AISMC in both nominal modes."
-    if stem.startswith("tracking-"):
-        return f"Experiment {stem.removeprefix('tracking-')}: tracking (top) and error over the evaluation window (bottom)."
-    if stem.startswith("control-"):
-        return f"Experiment {stem.removeprefix('control-')}: control voltage and adaptive gain."
-    return stem
-
-
-def _headline_text(metrics) -> str:
-    h = headline(metrics.get("experiments", []))
-    if h is None:
-        return ""
-    return (f"Multi-frequency trajectory (axis x): AISMC RMS error {h['aismc_rms']:.3g} ‰ "
-            f"({h['aismc_rms_nm']:.3g} nm), max {h['aismc_max']:.3g} ‰ ({h['aismc_max_nm']:.3g} nm); best baseline "
-            f"{LABELS.get(h['best_baseline'], h['best_baseline'])} {h['baseline_rms']:.3g} ‰ RMS / "
-            f"{h['baseline_max']:.3g} ‰ max, "
-            f"i.e. {h['ratio']:.3g}× larger RMS error. The paper reports about 4.6 ‰ on its hardware.")
-
-
 _CSS = """
-body{font-family:-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
-h1{font-size:1.6em}h2{font-size:1.2em;margin-top:1.8em;border-bottom:1px solid #ddd}
-table{border-collapse:collapse;margin:.6em 0;font-size:.88em}th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}
-th{background:#f4f4f4}td:first-child,th:first-child{text-align:left}.note{color:#555;font-size:.9em}
-.headline{background:#fff7e6;border-left:4px solid #d62728;padding:.6em 1em}
-figure{margin:1.2em 0}figure img{max-width:100%;border:1px solid #eee}figcaption{color:#555;font-size:.9em}
-.key span{display:inline-block;margin-right:1.2em}.key i{display:inline-block;width:1.6em;height:.7em;margin-right:.3em}
-code{background:#f4f4f4;padding:0 3px}
+:root{--fg:#1d1d1f;--muted:#55555c;--line:#d8d8de;--accent:#d62728;--soft:#f6f6f8}
+*{box-sizing:border-box}
+body{font:15px/1.45 system-ui,-apple-system,"Segoe UI",Helvetica,Arial,sans-serif;color:var(--fg);max-width:1240px;
+margin:0 auto;padding:16px 24px 64px}
+header h1{font-size:1.45em;margin:.1em 0 .15em}
+.subtitle{color:var(--muted);margin:0 0 .8em;max-width:72em}
+h2{font-size:1.2em;margin:1.6em 0 .5em;padding-bottom:.2em;border-bottom:1px solid var(--line)}
+h3{font-size:1.05em;margin:1.4em 0 .4em}
+#summary{background:#fff8ec;border-left:4px solid var(--accent);padding:.5em 1.1em .6em;margin:0 0 1em}
+#summary h2{margin:.2em 0 .3em;border:0;font-size:1.1em}
+#summary ul{margin:.2em 0 .1em;padding-left:1.2em}#summary li{margin:.2em 0}
+.side{display:grid;grid-template-columns:minmax(0,1.2fr) minmax(0,1fr);gap:20px;align-items:start;margin:.4em 0}
+.side.lead{grid-template-columns:auto minmax(0,1fr)}.side.wide{grid-template-columns:minmax(0,1.9fr) minmax(0,1fr)}
+.side.stack{grid-template-columns:minmax(0,1fr)}
+@media (max-width:1000px){.side,.side.lead,.side.wide{grid-template-columns:minmax(0,1fr)}}
+figure{margin:0}figure img{display:block;width:100%;height:auto;border:1px solid #ececf0;border-radius:3px}
+figcaption{color:var(--muted);font-size:.88em;margin:.3em 0 0}
+.table-wrap{overflow-x:auto}
+table{border-collapse:collapse;margin:.2em 0 .6em;font-size:.86em;font-variant-numeric:tabular-nums}
+caption{caption-side:bottom;text-align:left;color:var(--muted);font-size:.92em;padding-top:.3em}
+th,td{border:1px solid var(--line);padding:3px 8px}td{white-space:nowrap}th{background:var(--soft);font-weight:600}
+.l{text-align:left}.r{text-align:right}td strong{color:#8a1010}
+.note{color:var(--muted);font-size:.93em}.reading{font-weight:500;margin:.1em 0 .5em}
+nav.toc{background:var(--soft);padding:.3em 1.1em .6em;border-radius:4px}nav.toc h2{border:0;margin:.4em 0 .2em}
+nav.toc ul{margin:.2em 0;padding-left:1.1em}nav.toc li{margin:.15em 0}nav.toc .sub{font-size:.93em}
+details{margin:.5em 0;border:1px solid var(--line);border-radius:4px;padding:.3em .8em}
+details[open]{padding-bottom:.6em}summary{cursor:pointer;font-weight:600}
+.provenance{color:var(--muted)}.provenance table{font-size:.82em}
+a{color:#1f5fa8}
 """
 
 
-def write_report(folder, *, metrics: dict, run: dict, figures: list) -> Path:
-    """write report.html and report.md into ``folder``; ``figures`` are PNG file names in it"""
+def _context(folder: Path, metrics: dict, run: dict, figures) -> ReportContext:
+    designs = {}
+    if (folder / "designs.json").is_file():
+        try:
+            designs = json.loads((folder / "designs.json").read_text(encoding="utf-8"))
+        except ValueError:
+            designs = {}
+    figs = tuple(f for f in dict.fromkeys(figures) if (folder / f).is_file())
+    return ReportContext(folder=folder, metrics=metrics, run=run, figures=figs, designs=designs)
+
+
+def _lead(ctx: ReportContext, sections) -> tuple:
+    findings = [s for sec in sections for s in sec.findings(ctx)]
+    lead = [Section("summary", "Findings", (Bullets(tuple(findings)),) if findings else
+                    (Para("No result to summarise: metrics.json holds no experiment."),), toc=False)]
+    table = comparison_block(ctx) if ctx.records else None
+    f = ctx.figure("comparison")
+    fig = None
+    if f is not None:
+        n = len({(r["experiment"], r["axis"]) for r in ctx.records})
+        wins = sum(1 for e in ctx.experiments for a in ctx.axes(e)
+                   if (rs := ctx.ok(e, a)) and min(rs, key=lambda r: r["e_rms_permille"])["controller"] == PROPOSED)
+        fig = Figure(f, "Grouped bar chart on a log scale: the RMS tracking error of every controller in every "
+                        "experiment, with a tick above each bar at the maximum error; colours as in every figure: "
+                        + ", ".join(ctx.label(c) for c in ctx.controllers) + ".",
+                     f"Lower is better. The {ctx.label(PROPOSED)} bar is the lowest in {wins} of {n} runs; the ticks "
+                     "show the maximum error over the same window.")
+    if table is not None or fig is not None:
+        lead.append(Section("comparison", "All experiments at a glance",
+                            (Side(tuple(b for b in (table,) if b), tuple(b for b in (fig,) if b), role="lead"),),
+                            toc=False))
+    return tuple(lead)
+
+
+def build_document(folder, *, metrics: dict, run: dict, figures) -> Document:
+    """the report as a :class:`~piezostage.reports.document.Document` (see the module docstring)"""
     folder = Path(folder)
-    tables = _tables(metrics, run)
-    figs = [f for f in _fig_sort(figures) if (folder / f).is_file()]
-    title = f"piezostage reproduce{' --quick' if metrics.get('quick') else ''}: {metrics.get('suite', 'study')}"
-    started = run.get("started", "")
-    total = (run.get("timings") or {}).get("total_s")
-    meta = (f"piezostage {metrics.get('version')} · started {started} · total {total:.1f} s" if isinstance(total, (int, float))
-            else f"piezostage {metrics.get('version')}")
-    head = _headline_text(metrics)
+    ctx = _context(folder, metrics, run, figures)
+    sections = report_sections()
+    body = []
+    for sec in sections:
+        blocks = tuple(sec.body(ctx))
+        if blocks:
+            body.append(Section(sec.id, sec.title, blocks))
+    appendix = tuple(b for sec in sections for b in sec.appendix(ctx))
+    if appendix:
+        body.append(Section("appendix", "Appendix: long tables", appendix))
+    body.append(provenance_section(run, metrics))
+    suite = metrics.get("suite", "study")
+    quick = bool(metrics.get("quick"))
+    title = f"{ctx.label(PROPOSED)} and the baselines: study “{suite}”{' (quick run)' if quick else ''}"
+    subtitle = ("The study of “An adaptive integral sliding mode control approach for piezoelectric nano-manipulation "
+                "with optimal transient performance” on the full-realism digital twin (METHOD §6): identification from "
+                "the seed's two excitations, every controller designed from the identified model, tracking "
+                "experiments and their metrics."
+                + (" Quick run: the suite's [quick] experiments with their shortened durations." if quick else "")
+                + " Every number is in metrics.json; the run's provenance is at the bottom.")
+    return Document(title=title, subtitle=subtitle, lead=_lead(ctx, sections), sections=tuple(body), css=_CSS)
 
-    # -- HTML
-    h = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-         f"<style>{_CSS}</style></head><body>", f"<h1>{html.escape(title)}</h1>", f"<p class='note'>{html.escape(meta)}</p>",
-         "<p>The study of <em>An adaptive integral sliding mode control approach for piezoelectric nano-manipulation "
-         "with optimal transient performance</em> on the full-realism digital twin (METHOD §6): identification from the "
-         "seed's two excitations, controller design from the identified model, tracking experiments, metrics.</p>"]
-    if head:
-        h.append(f"<p class='headline'>{html.escape(head)}</p>")
-    h.append("<p class='key'>" + "".join(f"<span><i style='background:{CONTROLLER_COLORS.get(c, '#888')}'></i>"
-                                          f"{html.escape(LABELS[c])}</span>" for c in _CTRL) + "</p>")
-    for ttl, note, header, rows, hl in tables:
-        h.append(f"<h2>{html.escape(ttl)}</h2><p class='note'>{html.escape(note)}</p><table><tr>"
-                 + "".join(f"<th>{html.escape(str(c))}</th>" for c in header) + "</tr>")
-        for i, row in enumerate(rows):
-            cells = []
-            for j, c in enumerate(row):
-                txt = html.escape(str(c))
-                cells.append(f"<td><b>{txt}</b></td>" if hl.get(i) == j else f"<td>{txt}</td>")
-            h.append("<tr>" + "".join(cells) + "</tr>")
-        h.append("</table>")
-    if figs:
-        h.append("<h2>Figures</h2>")
-        for f in figs:
-            data = base64.b64encode((folder / f).read_bytes()).decode("ascii")
-            h.append(f"<figure><img alt='{html.escape(f)}' src='data:image/png;base64,{data}'>"
-                     f"<figcaption>{html.escape(f)}: {html.escape(_caption(f))}</figcaption></figure>")
-    h.append("<h2>Run</h2><p class='note'>Config, seeds, designs (gains) and timings are in <code>run.json</code>; "
-             "all metrics in <code>metrics.json</code>. Same config and seeds give identical numbers.</p>")
-    seeds = run.get("seeds")
-    if seeds:
-        h.append(f"<pre>{html.escape(json.dumps(seeds, indent=1))}</pre>")
-    h.append("</body></html>")
-    html_path = atomic_write_text(folder / "report.html", "\n".join(h) + "\n")
 
-    # -- Markdown
-    md = [f"# {title}", "", meta, ""]
-    if head:
-        md += [f"**{head}**", ""]
-    for ttl, note, header, rows, hl in tables:
-        md += [f"## {ttl}", "", note, "", "| " + " | ".join(map(str, header)) + " |",
-               "|" + "|".join(["---"] * 2 + ["---:"] * (len(header) - 2)) + "|"]
-        for i, row in enumerate(rows):
-            md.append("| " + " | ".join(f"**{c}**" if hl.get(i) == j and c else str(c) for j, c in enumerate(row)) + " |")
-        md.append("")
-    if figs:
-        md += ["## Figures", ""]
-        for f in figs:
-            md += [f"![{f}]({f})", "", f"*{_caption(f)}*", ""]
-    md += ["Config, seeds, designs and timings: `run.json`; every metric: `metrics.json`.", ""]
-    atomic_write_text(folder / "report.md", "\n".join(md))
+def write_report(folder, *, metrics: dict, run: dict, figures: list) -> Path:
+    """write report.html and report.md into ``folder`` (atomically); ``figures`` are figure file
+    names in it. Returns the path of report.html."""
+    folder = Path(folder)
+    doc = build_document(folder, metrics=metrics, run=run, figures=figures)
+    html_path = atomic_write_text(folder / "report.html", to_html(doc, folder))
+    atomic_write_text(folder / "report.md", to_markdown(doc))
     return html_path
 
 
 def rebuild_report(folder) -> Path:
     """rewrite report.html / report.md of a results folder from its metrics.json and run.json"""
     folder = Path(folder)
-    metrics = json.loads((folder / "metrics.json").read_text())
-    run = json.loads((folder / "run.json").read_text())
-    return write_report(folder, metrics=metrics, run=run, figures=sorted(p.name for p in folder.glob("*.png")))
+    metrics = json.loads((folder / "metrics.json").read_text(encoding="utf-8"))
+    run = json.loads((folder / "run.json").read_text(encoding="utf-8"))
+    figures = sorted({p.name for g in FIGURE_GLOBS for p in folder.glob(g)})
+    return write_report(folder, metrics=metrics, run=run, figures=figures)
+
