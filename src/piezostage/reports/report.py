@@ -89,7 +89,7 @@ nav.toc{background:var(--soft);padding:.3em 1.1em .6em;border-radius:4px}nav.toc
 nav.toc ul{margin:.2em 0;padding-left:1.1em}nav.toc li{margin:.15em 0}nav.toc .sub{font-size:.93em}
 details{margin:.5em 0;border:1px solid var(--line);border-radius:4px;padding:.3em .8em}
 details[open]{padding-bottom:.6em}summary{cursor:pointer;font-weight:600}
-.provenance{color:var(--muted)}.provenance table{font-size:.82em}
+.provenance{color:var(--muted)}.provenance table{font-size:.82em}.provenance td{white-space:normal;overflow-wrap:anywhere}
 a{color:#1f5fa8}
 """
 
