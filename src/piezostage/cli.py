@@ -16,6 +16,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 # -- command registration: one line per command module -----------------------------------------
 from ._cli import design as _design  # noqa: E402
 from ._cli import export as _export  # noqa: E402
+from ._cli import gcs as _gcs  # noqa: E402
 from ._cli import identify as _identify  # noqa: E402
 from ._cli import montecarlo as _montecarlo  # noqa: E402
 from ._cli import reproduce as _reproduce  # noqa: E402
@@ -29,6 +30,7 @@ _design.register(app)
 _montecarlo.register(app)
 _sweep.register(app)
 _export.register(app)
+_gcs.register(app)
 # -----------------------------------------------------------------------------------------------
 
 

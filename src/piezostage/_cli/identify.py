@@ -63,10 +63,10 @@ def _figure(model, rec, y_fit, path: Path, scale: float, unit: str) -> None:
 
 
 def identify_cmd(
-    record: Path = typer.Argument(..., help="record file: CSV (header line), NPZ, MAT or PI data-recorder text"),
+    record: Path = typer.Argument(None, help="record file: CSV (header line), NPZ, MAT or PI data-recorder text"),
     model: str = typer.Option(..., "--model", help="model family: hfm, bouc-wen, prandtl-ishlinskii or linear"),
-    input: str = typer.Option(..., "--input", help="input column (voltage or force)"),
-    output: str = typer.Option(..., "--output", help="measured output column (displacement)"),
+    input: str = typer.Option(None, "--input", help="input column (voltage or force)"),
+    output: str = typer.Option(None, "--output", help="measured output column (displacement)"),
     out: Path = typer.Option(..., "--out", help="MODEL.json to write (the figure goes to MODEL.png)"),
     fs: float = typer.Option(None, "--fs", help="sampling rate [Hz] (must agree with a time column if both exist)"),
     time: str = typer.Option(None, "--time", help="time column [s] (default: t, t_s, time or time_s)"),
@@ -76,6 +76,15 @@ def identify_cmd(
     validate: Path = typer.Option(None, "--validate", help="second record (same columns) to validate on"),
     seed: int = typer.Option(0, "--seed", help="seed of the global optimisation stage"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+    device: str = typer.Option(None, "--device", help="record on a PI controller instead of a file: pi://HOST[:PORT] "
+                               "(wave generator + data recorder, open loop; needs PIPython); the record is saved "
+                               "as MODEL.record.txt"),
+    axis: str = typer.Option("1", "--axis", help="--device: the controller's axis"),
+    excitation: str = typer.Option("paper-multi", "--excitation", help="--device: paper-multi, paper-sine or "
+                                   "multisine[:f_min=1,f_max=1000,rms=0.6,offset=3,period=1,seed=0], each with "
+                                   "an optional scale=K [V/V]"),
+    duration: float = typer.Option(None, "--duration", help="--device: excitation length [s] (default: 0.5 "
+                                   "paper-multi, 0.4 paper-sine, one period multisine)"),
 ):
     """Identify a model from a voltage (or force) / displacement record and save MODEL.json + MODEL.png."""
     from ..identification import estimator, load_record
@@ -97,8 +106,20 @@ def identify_cmd(
     if model == "prandtl-ishlinskii" and dynamics == "full":
         raise fail("prandtl-ishlinskii is rate-independent: use --dynamics quasi-static or auto")
     out = _check_out(out, ".json")
-    rec = load_record(record, input=input, output=output, time=time, fs=fs, input_unit=input_unit,
-                      output_unit=output_unit)
+    if device is not None:  # the record comes from a PI controller (deploy.pi), not from a file
+        if record is not None or input is not None or output is not None or validate is not None:
+            raise fail("--device records its own input and output: give no RECORD, --input, --output or --validate")
+        from ..deploy.pi import identification_record
+
+        rec = identification_record(device, axis=axis, excitation=excitation, duration=duration,
+                                    save=out.with_suffix(".record.txt"))
+        typer.echo(f"recorded {rec.n} samples at {rec.fs:g} Hz on {device} axis {axis} ({excitation}); "
+                   f"saved {out.with_suffix('.record.txt')}")
+    elif record is None or input is None or output is None:
+        raise fail("give a RECORD file with --input and --output, or --device pi://HOST:PORT")
+    else:
+        rec = load_record(record, input=input, output=output, time=time, fs=fs, input_unit=input_unit,
+                          output_unit=output_unit)
     val = None
     if validate is not None:
         val = load_record(validate, input=input, output=output, time=time, fs=fs, input_unit=input_unit,
@@ -119,7 +140,8 @@ def identify_cmd(
     mdl = est.model_
     metrics = dict(mdl.metrics)
     prov = dict(mdl.provenance)
-    prov["record"] = {"path": str(record), "input": rec.input_name, "output": rec.output_name,
+    prov["record"] = {"path": str(record) if device is None else f"{device} axis {axis} ({excitation})",
+                      "input": rec.input_name, "output": rec.output_name,
                       "time_base": rec.time_source, "output_unit": output_unit}
     if val is not None:
         mv, _ = evaluate_model(mdl, val.u, val.y, dt=val.dt)

@@ -7,12 +7,15 @@ Both run the simulator's own compiled code (``models._kernels.sensor_out`` / ``q
 period of ``simulation._kernels.closed_loop`` with the open-loop kernel fed the voltage), so a
 lockstep :class:`~piezostage.deploy.loop.RealTimeLoop` reproduces :func:`~piezostage.simulate` of the
 same controller, plant, seed and reference sample for sample, including the cross-coupling of
-several axes.
+several axes. :meth:`TwinInterface.run` advances many periods in one call of the same compiled loop,
+open loop (voltages) or closed loop under built-in controller kernels, with the same result as as many
+``read()``/``write()`` periods (a virtual controller's servo, :mod:`piezostage.deploy.gcs`).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -39,16 +42,29 @@ from ..simulation.engine import (
     X_LIMIT,
     _as_stage,
     _axes,
+    _loop_for,
+    _stack_padded,
     check_rate,
     coupling_gains,
     initial_state,
 )
 from .base import DeployError, InterfaceBase
 
-__all__ = ["TwinInterface"]
+__all__ = ["TwinInterface", "TwinBlock"]
 
 _OPEN_LOOP = builtin_kind(openloop_step)
 _NOISE_BLOCK = 4096
+
+
+class TwinBlock(NamedTuple):
+    """what :meth:`TwinInterface.run` returns, one row per period, one column per axis"""
+
+    y: np.ndarray
+    """reading at the start of each period [m]"""
+    u: np.ndarray
+    """voltage held on each period [V] (after saturation, DAC, delay and slew)"""
+    x: np.ndarray
+    """true displacement at the start of each period [m]"""
 
 
 class TwinInterface(InterfaceBase):
@@ -156,6 +172,73 @@ class TwinInterface(InterfaceBase):
 
     def close(self) -> None:
         self._open = False
+
+    # -- many periods in one call -------------------------------------------------------------------
+    def _noise_rows(self, k: int, n: int) -> np.ndarray:
+        rows = np.empty((n, self.n_axes))
+        j = 0
+        while j < n:
+            b, off = divmod(k + j, _NOISE_BLOCK)
+            self._noise_row(k + j)  # draws block b if needed
+            m = min(n - j, _NOISE_BLOCK - off)
+            rows[j:j + m] = self._noise[off:off + m]
+            j += m
+        return rows
+
+    def run(self, values, *, controllers=None) -> TwinBlock:
+        """Advance ``len(values)`` control periods in one call of the simulator's compiled loop.
+
+        Open loop (``controllers=None``): ``values`` (n, n_axes) are the voltages u_k [V]; the result
+        equals n periods of ``read(); write(values[k])``. Closed loop: ``controllers`` is one
+        :class:`~piezostage.controllers.base.KernelController` per axis (one kernel for all axes) and
+        ``values`` (n, n_axes) the references r_k [m] (their derivatives derived by the kernels); the
+        result equals n periods of ``y = read(); write([c.step(y_i, r_i) ...])``, and the controllers
+        are left in their final state. For one axis, ``values`` may be 1-D.
+        """
+        if not self._open:
+            raise DeployError("TwinInterface.run() before open()")
+        v = np.asarray(values, dtype=float)
+        if v.ndim == 1 and self.n_axes == 1:
+            v = v[:, None]
+        if v.ndim != 2 or v.shape[1] != self.n_axes:
+            raise DeployError(f"values must be (n, {self.n_axes}) for the axes {self.axes}, got shape {v.shape}")
+        n = v.shape[0]
+        if n == 0:
+            z = np.empty((0, self.n_axes))
+            return TwinBlock(z, z.copy(), z.copy())
+        if not np.all(np.isfinite(v)):
+            raise DeployError("values must be finite")
+        R = np.full((n, self.n_axes, 3), np.nan)
+        R[:, :, 0] = v
+        if controllers is None:
+            step, loop, C, S = _OPEN_LOOP, _sk.closed_loop, self._C, self._S
+        else:
+            ctrls = list(controllers)
+            if len(ctrls) != self.n_axes or len({c.kernel.step for c in ctrls}) != 1:
+                raise DeployError(f"controllers must be {self.n_axes} controller(s) of one kernel, one per axis")
+            if any(abs(c.dt - self.dt) > 1e-9 * self.dt for c in ctrls):
+                raise DeployError(f"the controllers run at {1 / ctrls[0].dt:g} Hz but the twin at {self.fs:g} Hz")
+            step, loop = _loop_for(ctrls[0].kernel.step, _sk.closed_loop, _sk.closed_loop_custom)
+            C = _stack_padded([c.kernel.params for c in ctrls])
+            S = _stack_padded([c._state for c in ctrls])  # the controllers' live state, copied back below
+        noise = self._noise_rows(self._k, n)
+        out_y, out_u = np.empty((n, self.n_axes)), np.empty((n, self.n_axes))
+        out_x = np.empty((n, self.n_axes, N_PLANT_X))
+        status, k_fail = loop(step, C, S, self._P, self._Kf, R, noise, np.zeros((n, self.n_axes)), self._ua,
+                              self._buf, self._X, self._k, self.dt, self.substeps, X_LIMIT, out_y, out_u, out_x,
+                              self._mon_idx, np.empty((n, self.n_axes, 0)))
+        if controllers is not None:
+            for c, row in zip(ctrls, S):
+                c._state[:] = row[: c._state.shape[0]]
+        done = (k_fail - self._k) if status != _sk.OK else n
+        if done > 0:
+            self._out_u[0] = out_u[done - 1]
+        self._k += done
+        if status != _sk.OK:
+            raise SimulationError(f"twin failed in period {k_fail} (t = {k_fail * self.dt:.6g} s): "
+                                  f"{_sk.STATUS_TEXT[status]}")
+        x = out_x[:, :, SX] + out_x[:, :, SQ] + out_x[:, :, SC1] + out_x[:, :, SC2]
+        return TwinBlock(out_y, out_u, x)
 
     # -- inspection ---------------------------------------------------------------------------------
     @property

@@ -1,0 +1,232 @@
+"""PIPython, unchanged, against the virtual GCS controller; the trial interface ps.deploy.pi.
+
+Equality with the twin: the virtual controller advances the simulator's own compiled loop with
+the same servo kernels and the same sensor-noise stream, so a record equals ``simulate()`` of the
+same input sequence exactly. The positions travel in um as shortest round-trip decimal text and are
+compared in um (the same ``* 1e6`` on both sides), so the tests assert bitwise equality; the only
+rounding is PIPython's own: it writes the wave points it sends with 12 significant digits, and the
+reconstruction below uses the values the controller received.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import piezostage as ps
+from piezostage.controllers.serialization import controller_from_gains
+from piezostage.deploy import pi
+from piezostage.deploy.gcs import GCSServer
+from piezostage.errors import ParameterError
+
+pipython = pytest.importorskip("pipython")
+from pipython import GCSDevice  # noqa: E402
+from pipython.pidevice.gcs2.gcs2datarectools import GCS2Datarecorder  # noqa: E402
+from pipython.pidevice.interfaces.pisocket import PISocket  # noqa: E402
+from pipython.pitools import pitools  # noqa: E402
+
+FS = 20_000.0
+AXES3 = ("x", "y", "z")
+
+
+def _commands(vc) -> list[tuple[int, str]]:
+    return list(vc.log)
+
+
+def test_pipython_identity_servo_move_wave_record(server, fresh, pid_gains, twin):
+    """the real PIPython client: identity, servo on, move, wave table (points and a LIN segment),
+    a recorded trial read back; the record equals simulate() of the same commands"""
+    dev = GCSDevice(gateway=PISocket("127.0.0.1", server.port))
+    try:
+        assert dev.qIDN().startswith("piezostage") and type(dev.gcsdevice).__name__ == "GCS2Device"
+        assert dev.axes == ["1", "2", "3"] and dev.HasWGO() and dev.HasqDRR() and dev.HasIsGeneratorRunning()
+        dev.SVO(["1", "2", "3"], [True, True, True])
+        dev.MOV({"1": 15.0, "2": 10.0, "3": 12.5})
+        pitools.waitontarget(dev, ["1", "2", "3"])
+        assert all(dev.qONT().values())
+        # wave table 1: one period of the multi-frequency reference [um], uploaded in bunches
+        n = 5000
+        wave = ps.multi_reference(amplitude=2.5e-6, bias=15e-6 - 2.5e-6 * 1.2)(np.arange(n) / FS) * 1e6
+        pitools.writewavepoints(dev, 1, list(wave), bunchsize=700)
+        assert dev.qWAV(1, 1)[1][1] == n
+        dev.WAV_LIN(2, 0, 200, "X", 20, 5.0, 10.0, 400)          # and a segment on table 2
+        assert dev.qWAV(2, 1)[2][1] == 400
+        dev.WSL(1, 1)
+        dev.WGC(1, 2)
+        dev.DRC([1, 2, 3], ["1", "1", "1"], [1, 2, 7])
+        dev.RTR(1)
+        dev.DRT(0, 0, "0")
+        dev.WGO(1, 1)
+        pitools.waitonwavegen(dev, 1)
+        header = dev.qDRR([1, 2, 3], 1, 2 * n)
+        while dev.bufstate is not True:
+            time.sleep(0.01)
+        target, actual, volts = (np.asarray(c) for c in dev.bufdata)
+        assert float(header["SAMPLE_TIME"]) == 1 / FS and header["NDATA"] == 2 * n
+        assert dev.qERR() == 0
+        # PIPython's own data recorder helper reads our servo time and capacity
+        drec = GCS2Datarecorder(dev)
+        assert drec.servotime == 1 / FS and drec.maxnumvalues == fresh.record_points
+    finally:
+        pi.close_device(dev)
+
+    log = _commands(fresh)
+    k_wgo = next(k for k, c in log if c == "WGO 1 1")
+    assert all(k == 0 for k, c in log if c.startswith(("SVO", "MOV")))   # lockstep: no time before ONT?
+    np.testing.assert_array_equal(target, np.tile(fresh.tables[0], 2))   # what the controller received
+    # the same commands on the twin: servos on at cycle 0, the MOV targets until WGO, then two cycles
+    k_end = k_wgo + 2 * n
+    r = np.empty((k_end, 3))
+    r[:, 1], r[:, 2] = 10.0e-6, 12.5e-6
+    r[:k_wgo, 0] = 15.0e-6
+    r[k_wgo:, 0] = target * 1e-6
+    sim = ps.simulate(twin, duration=k_end / FS, fs=FS, axis=AXES3, seed=0,
+                      controller={a: controller_from_gains(pid_gains) for a in AXES3},
+                      reference={a: r[:, i] for i, a in enumerate(AXES3)})
+    np.testing.assert_array_equal(actual, sim.y[k_wgo:, 0] * 1e6)
+    np.testing.assert_array_equal(volts, sim.u[k_wgo:, 0])
+
+
+def test_open_loop_trial_is_the_twin_record(server, fresh, twin):
+    """PIStage.run_trial of the paper's excitation == simulate() of that excitation from rest"""
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", axis="1") as stage:
+        assert stage.fs == FS and "piezostage" in stage.identity
+        sig, dur = pi.excitation_signal("paper-multi")
+        trial = stage.run_trial(sig, duration=dur)
+    assert not fresh.generators[0].running and not trial.closed_loop and trial.n == int(dur * FS)
+    sim = ps.simulate(twin, duration=dur, fs=FS, axis=AXES3, seed=0, excitation={"x": sig, "y": 0.0, "z": 0.0})
+    # the controller sends um, the trial converts back to m: the same two roundings on both sides
+    np.testing.assert_array_equal(trial.y, sim.y[:, 0] * 1e6 * 1e-6)
+    np.testing.assert_allclose(trial.y, sim.y[:, 0], rtol=4.5e-16, atol=0)    # i.e. within 2 ulp of the twin's
+    np.testing.assert_array_equal(trial.u, sim.u[:, 0])
+    np.testing.assert_array_equal(trial.command, sig(np.arange(trial.n) / FS))
+    np.testing.assert_array_equal(trial.t, sim.t)
+
+
+def test_closed_loop_trials_for_learning(server, fresh):
+    """run_trial(signal) -> record, as the learning feedforward will call it: a reference in m
+    (Signal or one period of samples), played for several cycles under the controller's servo"""
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", axis="2", cycles=3) as stage:
+        ref = ps.multi_reference(amplitude=2e-6, bias=12e-6)
+        trial = stage.run_trial(ref)                         # period 0.25 s from the signal, 3 cycles
+        assert trial.closed_loop and trial.cycles == 3 and trial.n == 3 * 5000 and trial.axis == "2"
+        np.testing.assert_allclose(trial.r, trial.command, rtol=1e-11, atol=0)   # PIPython's 12 digits
+        e = trial.error
+        assert np.sqrt(np.mean(e[-5000:] ** 2)) < np.sqrt(np.mean(e[:500] ** 2))   # settled after the start
+        # a learned reference is an array of samples at the servo rate
+        period = ref(np.arange(5000) / FS) + 0.3e-6 * np.sin(2 * np.pi * np.arange(5000) / 5000)
+        trial2 = stage.run_trial(period, unit="m", cycles=2)
+        assert trial2.n == 10000
+        np.testing.assert_allclose(trial2.r, np.tile(period, 2), rtol=1e-11)
+        one = stage.run_trial(period, unit="m", cycles=1, lead_in=0.01)  # lead-in held, then dropped
+        assert one.n == 5000 and one.r[0] == pytest.approx(period[0], rel=1e-11)
+        with pytest.raises(ParameterError, match="unit"):
+            stage.run_trial(period)
+        with pytest.raises(ParameterError, match="lead_in"):
+            stage.run_trial(period, unit="m", cycles=2, lead_in=0.01)
+    assert not any(g.running for g in fresh.generators)
+
+
+def test_trial_record_file_reads_back(server, fresh, tmp_path):
+    from piezostage.identification import load_record
+
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}") as stage:
+        trial = stage.run_trial(ps.seed_sine(), duration=0.05)
+    path = trial.save(tmp_path / "trial.txt")
+    rec = load_record(path, input="u_V", output="y_um", output_unit="um")
+    direct = trial.to_record()
+    np.testing.assert_array_equal(rec.u, direct.u)
+    np.testing.assert_array_equal(rec.y, direct.y)
+    assert rec.dt == direct.dt == 1 / FS
+
+
+def test_controller_errors_become_piezostage_errors(server, fresh):
+    url = f"pi://127.0.0.1:{server.port}"
+    with pi.PIStage(url) as stage:
+        with pytest.raises(pi.PIError, match="GCS error 5") as exc:
+            stage.move(10e-6)                                  # servo off
+        assert exc.value.code == 5 and exc.value.command.startswith("MOV")
+        stage.servo(True)
+        with pytest.raises(pi.PIError) as exc:
+            stage.move(1e-3)                                   # 1 mm: beyond the travel
+        assert exc.value.code == 7
+        stage.check_error()                                    # PIPython read and cleared it
+    with pytest.raises(pi.PIError, match="no axis 'Z'"):
+        pi.PIStage(url, axis="Z")
+    with pytest.raises(ParameterError, match="pi://HOST"):
+        pi.PIStage("tcp://127.0.0.1:1")
+
+
+def test_no_answer_is_a_timeout_and_a_closed_connection_is_lost(server):
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen(4)
+    conns = []
+
+    def accept():
+        while True:
+            try:
+                conns.append(silent.accept()[0])   # accept, read nothing, answer nothing
+            except OSError:
+                return
+
+    threading.Thread(target=accept, daemon=True).start()
+    t0 = time.monotonic()
+    with pytest.raises(pi.PITimeoutError, match="no answer"):
+        pi.PIStage(f"pi://127.0.0.1:{silent.getsockname()[1]}", timeout=0.3)
+    assert time.monotonic() - t0 < 30
+    silent.close()
+    for c in conns:
+        c.close()
+    # refused: nobody listens
+    free = socket.socket()
+    free.bind(("127.0.0.1", 0))
+    port = free.getsockname()[1]
+    free.close()
+    with pytest.raises(pi.PIConnectionError, match="no controller answers"):
+        pi.PIStage(f"pi://127.0.0.1:{port}", timeout=2)
+    # lost: the controller goes away in the middle of a session
+    stage = pi.PIStage(f"pi://127.0.0.1:{server.port}", timeout=1.0)
+    server.stop()
+    with pytest.raises(pi.PIConnectionError):
+        stage.position()
+    stage.close()
+
+
+def test_the_wave_generator_is_stopped_whatever_happens(server, fresh, monkeypatch):
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}") as stage:
+        def interrupted(length):
+            assert fresh.generators[0].running
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(stage, "_wait_generator", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            stage.run_trial(ps.seed_multi(), duration=0.1)
+        assert not fresh.generators[0].running
+
+
+def test_identification_record_equals_the_twin_record(server, fresh, twin):
+    rec = pi.identification_record(f"pi://127.0.0.1:{server.port}", axis="1", excitation="paper-multi")
+    sim = ps.simulate(twin, duration=0.5, fs=FS, axis=AXES3, seed=0,
+                      excitation={"x": ps.seed_multi(), "y": 0.0, "z": 0.0})
+    np.testing.assert_array_equal(rec.u, sim.u[:, 0])
+    np.testing.assert_array_equal(rec.y, sim.y[:, 0] * 1e6 * 1e-6)
+    assert rec.dt == 1 / FS
+
+
+def test_excitation_specs():
+    sig, dur = pi.excitation_signal("multisine:f_min=2,f_max=500,rms=0.5,offset=3,period=0.5,scale=2")
+    assert dur == 0.5 and sig.unit == "V"
+    t = np.arange(10000) / FS
+    v = sig(t)
+    assert abs(np.mean(v) - 6.0) < 1e-9 and abs(np.std(v) - 1.0) < 1e-3
+    assert pi.excitation_signal("paper-sine")[1] == 0.4
+    for bad in ("paper-multi:rms=1", "chirp", "multisine:f_min", "multisine:fmax=3"):
+        with pytest.raises(ParameterError):
+            pi.excitation_signal(bad)
+    assert pi.parse_url("pi://192.168.0.10") == ("192.168.0.10", 50000)
+    assert pi.parse_url("pi://[::1]:5000") == ("::1", 5000)
