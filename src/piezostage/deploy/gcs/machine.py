@@ -27,6 +27,7 @@ Units at this boundary are PI's: positions in um, voltages in V, times in s.
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -39,6 +40,8 @@ from ..._validation import integer, real
 from ...errors import ParameterError, SimulationError
 from ..twin import TwinInterface
 from .errors import GCSFault
+
+log = logging.getLogger("piezostage.gcs")
 
 __all__ = ["VirtualController", "AXES", "RECORD_OPTIONS", "TRIGGER_SOURCES", "WAIT_HORIZON"]
 
@@ -153,6 +156,7 @@ class VirtualController:
         self._stop_clock = threading.Event()
         self.lag = 0.0                                 # real time: how far the clock fell behind [s]
         self.cycle_by_cycle = False                    # True: never the block call (the two paths agree)
+        self._lag_warned = False
         self._restart()
         for c in self.servos:   # load the servo's kernel now, not in the first closed-loop cycle
             c.step(0.0, 0.0)
@@ -220,6 +224,10 @@ class VirtualController:
             budget = max(1, int(0.05 * self.fs))  # at most 50 ms of cycles per call, so commands are not starved
             self.advance(min(behind, budget))
             self.lag = max(0.0, (k_wall - self.k) * self.dt)
+            if self.lag > 0.1 and not self._lag_warned:
+                self._lag_warned = True
+                log.warning("the virtual controller runs slower than real time (%.0f ms behind the wall clock "
+                            "at t = %.3f s); time stays consistent, it only passes more slowly", 1e3 * self.lag, self.t)
 
     # -- time advance ---------------------------------------------------------------------------
     def advance(self, n: int) -> None:
