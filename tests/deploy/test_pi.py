@@ -230,3 +230,12 @@ def test_excitation_specs():
             pi.excitation_signal(bad)
     assert pi.parse_url("pi://192.168.0.10") == ("192.168.0.10", 50000)
     assert pi.parse_url("pi://[::1]:5000") == ("::1", 5000)
+
+
+def test_error_numbers_are_pipythons():
+    from pipython.pidevice import gcserror
+
+    from piezostage.deploy.gcs import CODES
+
+    for name, (number, _) in CODES.items():
+        assert getattr(gcserror, f"E{number}_{name}") == number, name

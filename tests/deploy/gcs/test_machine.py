@@ -192,3 +192,15 @@ def test_line_segment():
     assert np.ptp(d[30:70]) < 1e-12                               # constant speed in the middle
     with pytest.raises(GCSFault):
         line_segment(100, 1.0, 0.0, 90, 20, 0)                    # the line does not fit the segment
+
+
+def test_every_command_is_documented():
+    import re
+    from pathlib import Path
+
+    from piezostage.deploy.gcs import COMMANDS
+
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "gcs.md").read_text(encoding="utf-8")
+    table = doc[doc.index("### Commands"):doc.index("Parameters:")]
+    documented = set(re.findall(r"`([*#A-Z0-9]+\??)", table))
+    assert set(COMMANDS) - documented == set()
