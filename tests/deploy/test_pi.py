@@ -165,20 +165,26 @@ def test_no_answer_is_a_timeout_and_a_closed_connection_is_lost(server):
     silent = socket.socket()
     silent.bind(("127.0.0.1", 0))
     silent.listen(4)
-    conns = []
+    silent.settimeout(0.1)
+    conns, done = [], threading.Event()
 
     def accept():
-        while True:
+        while not done.is_set():
             try:
                 conns.append(silent.accept()[0])   # accept, read nothing, answer nothing
+            except TimeoutError:
+                continue
             except OSError:
                 return
 
-    threading.Thread(target=accept, daemon=True).start()
+    acceptor = threading.Thread(target=accept, daemon=True)
+    acceptor.start()
     t0 = time.monotonic()
     with pytest.raises(pi.PITimeoutError, match="no answer"):
         pi.PIStage(f"pi://127.0.0.1:{silent.getsockname()[1]}", timeout=0.3)
     assert time.monotonic() - t0 < 30
+    done.set()
+    acceptor.join(10)
     silent.close()
     for c in conns:
         c.close()

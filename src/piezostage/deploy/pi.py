@@ -353,11 +353,12 @@ class PIStage:
             self.wait_on_target()
 
     def wait_on_target(self, timeout: float | None = None) -> None:
-        end = time.monotonic() + (self.timeout if timeout is None else timeout)
+        """poll ``ONT?`` until the axis is on target (at most ``timeout`` s, default ``self.timeout``)"""
+        wait = self.timeout if timeout is None else real("timeout", timeout, positive=True)
+        end = time.monotonic() + wait
         while not self._call("ONT?", self.device.qONT, self.axis)[self.axis]:
             if time.monotonic() > end:
-                raise PITimeoutError(f"{self.url}: axis {self.axis} not on target within {self.timeout:g} s",
-                                     command="ONT?")
+                raise PITimeoutError(f"{self.url}: axis {self.axis} not on target within {wait:g} s", command="ONT?")
             time.sleep(0.01)
 
     def set_voltage(self, volts: float) -> None:

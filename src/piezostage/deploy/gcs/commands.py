@@ -29,7 +29,6 @@ from .machine import (
     RECORD_OPTIONS,
     RECORD_UNITS,
     TRIGGER_SOURCES,
-    VirtualController,
 )
 
 __all__ = ["Command", "COMMANDS", "PARAMETERS", "IDENTITY", "CONTROL_CHARACTERS", "lines", "number"]
@@ -774,8 +773,3 @@ def _stream(m, tables, first, count) -> Iterator[bytes]:
         sent += avail
         text = " \n".join(" ".join(map(number, r)) for r in rows)
         yield (text + (" \n" if sent < count else "\n")).encode("latin-1")
-
-
-def execute(m: VirtualController, name: str, args: list[str]):
-    """run one command (the server's session calls this under the controller's lock)"""
-    return COMMANDS[name].handler(m, args)
