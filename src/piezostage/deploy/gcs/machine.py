@@ -595,7 +595,7 @@ def _servos(servo, stage, fs):
 def _travel(stage) -> tuple[float, float]:
     """closed-loop travel [um]: 0 to the top of the quasi-static band of the nominal x axis (u_max on
     the ascending branch), rounded down to 0.1 um"""
-    from ...experiments.config import reachable_band
+    from ...models.statics import reachable_band
 
     hi = reachable_band(stage.nominal_params("x"))[1] * 1e6
     return 0.0, math.floor(hi * 10.0) / 10.0
