@@ -24,6 +24,7 @@ import signal
 import subprocess
 import sys
 import time
+import timeit
 from pathlib import Path
 
 import numpy as np
@@ -36,12 +37,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _best(fn, repeat=3):
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+    """best wall time of ``repeat`` calls [s]"""
+    return min(timeit.repeat(fn, number=1, repeat=repeat))
 
 
 def part1(seconds: float, gains) -> None:

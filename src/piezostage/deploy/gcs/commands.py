@@ -298,33 +298,27 @@ def _svo_q(m, args):
     return _per_axis(_axes(args), lambda i: int(m.servo[i]))
 
 
+def _set_all(m, args, *, check, apply, base=None):
+    """(axis, value) pairs, all or nothing: every pair is checked before any is applied; ``base(i)``
+    makes the values relative"""
+    pairs = [(_axis(a), v) for a, v in _pairs(args, _float)]
+    if base is not None:
+        pairs = [(i, base(i) + v) for i, v in pairs]
+    for i, v in pairs:
+        check(i, v)
+    for i, v in pairs:
+        apply(i, v)
+    m.command_event("position")
+
+
 @_command("MOV", "Set target position [um]")
 def _mov(m, args):
-    pairs = [(_axis(a), v) for a, v in _pairs(args, _float)]
-    _check_moves(m, pairs)
-    for i, v in pairs:
-        m.move(i, v)
-    m.command_event("position")
+    _set_all(m, args, check=m.check_move, apply=m.move)
 
 
 @_command("MVR", "Set target relative to current target [um]")
 def _mvr(m, args):
-    pairs = [(_axis(a), m.target[_axis(a)] + v) for a, v in _pairs(args, _float)]
-    _check_moves(m, pairs)
-    for i, v in pairs:
-        m.move(i, v)
-    m.command_event("position")
-
-
-def _check_moves(m, pairs):
-    lo, hi = m.travel
-    for i, v in pairs:
-        if not m.servo[i]:
-            raise GCSFault("PI_CNTR_MOVE_WITHOUT_REF_OR_NO_SERVO", f"axis {AXES[i]}")
-        if m.generators[i].running:
-            raise GCSFault("PI_CNTR_WAVE_GENERATOR_ACTIVE", f"axis {AXES[i]}")
-        if not lo <= v <= hi:
-            raise GCSFault("PI_CNTR_POS_OUT_OF_LIMITS", f"axis {AXES[i]}: {v:g} um")
+    _set_all(m, args, check=m.check_move, apply=m.move, base=lambda i: m.target[i])
 
 
 @_command("MOV?", "Get target position [um]")
@@ -383,30 +377,12 @@ def _tmx(m, args):
 
 @_command("SVA", "Set open-loop value [V]")
 def _sva(m, args):
-    pairs = [(_axis(a), v) for a, v in _pairs(args, _float)]
-    _check_openloop(m, pairs)
-    for i, v in pairs:
-        m.set_openloop(i, v)
-    m.command_event("position")
+    _set_all(m, args, check=m.check_openloop, apply=m.set_openloop)
 
 
 @_command("SVR", "Set open-loop value relative to the current one [V]")
 def _svr(m, args):
-    pairs = [(_axis(a), m.openloop[_axis(a)] + v) for a, v in _pairs(args, _float)]
-    _check_openloop(m, pairs)
-    for i, v in pairs:
-        m.set_openloop(i, v)
-    m.command_event("position")
-
-
-def _check_openloop(m, pairs):
-    for i, v in pairs:
-        if m.servo[i]:
-            raise GCSFault("PI_CNTR_OPENLOOP_VALUE_SET_WHEN_SERVO_ON", f"axis {AXES[i]}")
-        if m.generators[i].running:
-            raise GCSFault("PI_CNTR_WAVE_GENERATOR_ACTIVE", f"axis {AXES[i]}")
-        if not m.u_min[i] <= v <= m.u_max[i]:
-            raise GCSFault("PI_CNTR_VOL_OUT_OF_LIMITS", f"axis {AXES[i]}: {v:g} V")
+    _set_all(m, args, check=m.check_openloop, apply=m.set_openloop, base=lambda i: m.openloop[i])
 
 
 @_command("SVA?", "Get open-loop value [V]")

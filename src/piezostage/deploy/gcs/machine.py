@@ -431,7 +431,8 @@ class VirtualController:
             self.openloop[i] = self.voltage(i)   # bumpless: hold the last voltage
         self.servo[i] = on
 
-    def move(self, i: int, target_um: float) -> None:
+    def check_move(self, i: int, target_um: float) -> None:
+        """raise the GCS error a move of axis i to ``target_um`` would cause"""
         if not self.servo[i]:
             raise GCSFault("PI_CNTR_MOVE_WITHOUT_REF_OR_NO_SERVO", f"axis {AXES[i]}")
         if self.generators[i].running:
@@ -439,9 +440,13 @@ class VirtualController:
         lo, hi = self.travel
         if not lo <= target_um <= hi:
             raise GCSFault("PI_CNTR_POS_OUT_OF_LIMITS", f"axis {AXES[i]}: {target_um:g} um not in [{lo:g}, {hi:g}]")
+
+    def move(self, i: int, target_um: float) -> None:
+        self.check_move(i, target_um)
         self.target[i] = target_um
 
-    def set_openloop(self, i: int, volts: float) -> None:
+    def check_openloop(self, i: int, volts: float) -> None:
+        """raise the GCS error setting axis i's open-loop value to ``volts`` would cause"""
         if self.servo[i]:
             raise GCSFault("PI_CNTR_OPENLOOP_VALUE_SET_WHEN_SERVO_ON", f"axis {AXES[i]}")
         if self.generators[i].running:
@@ -449,6 +454,9 @@ class VirtualController:
         if not self.u_min[i] <= volts <= self.u_max[i]:
             raise GCSFault("PI_CNTR_VOL_OUT_OF_LIMITS", f"axis {AXES[i]}: {volts:g} V not in "
                            f"[{self.u_min[i]:g}, {self.u_max[i]:g}]")
+
+    def set_openloop(self, i: int, volts: float) -> None:
+        self.check_openloop(i, volts)
         self.openloop[i] = volts
 
     def stop(self, axes=range(3)) -> None:
