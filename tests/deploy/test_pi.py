@@ -245,3 +245,29 @@ def test_error_numbers_are_pipythons():
 
     for name, (number, _) in CODES.items():
         assert getattr(gcserror, f"E{number}_{name}") == number, name
+
+
+def test_run_trial_fits_a_learning_loop(server, fresh):
+    """the trial interface is what trial-by-trial learning needs: records aligned sample for sample
+    with the played reference. A minimal reference-modification ILC written here (zero-phase 300 Hz
+    low-pass, gain 0.8, two samples of lead; not the learning library of issue 12) drives the PID
+    servo's error on the multi-frequency reference down by more than 10x in three updates."""
+    n = 5000
+    ref = ps.multi_reference()(np.arange(n) / FS)
+    f = np.fft.rfftfreq(n, 1 / FS)
+
+    def lowpass(x):
+        X = np.fft.rfft(x)
+        X[f > 300.0] = 0.0
+        return np.fft.irfft(X, n)
+
+    rms = []
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", cycles=2) as stage:
+        r = ref.copy()
+        for _ in range(4):
+            trial = stage.run_trial(r, unit="m")
+            e = trial.y[-n:] - ref                       # the last cycle against the desired reference
+            rms.append(float(np.sqrt(np.mean(e ** 2))))
+            r = r - 0.8 * lowpass(np.roll(e, -2))
+    assert rms[0] > 300e-9                               # the PID alone lags the 16/20 Hz reference
+    assert rms[-1] < rms[0] / 10 and all(b < a for a, b in zip(rms, rms[1:]))
