@@ -40,6 +40,7 @@ import piezostage.cli
 from piezostage.deploy import pi
 from piezostage.deploy.gcs import GCSServer, VirtualController
 from piezostage.errors import PiezostageError
+assert ps.deploy.pi is pi and ps.deploy.gcs.VirtualController is VirtualController   # lazy attributes
 try:
     import pipython
     raise SystemExit("pipython was importable")

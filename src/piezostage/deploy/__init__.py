@@ -6,6 +6,9 @@
 * :class:`RealTimeLoop` paces read -> controller.step -> write against ``time.perf_counter`` for a
   :class:`StageInterface` (hardware, or :class:`TwinInterface`, the digital twin stepped one control
   period per write), records timing and stops safely on :class:`SafetyLimits`.
+* :mod:`~piezostage.deploy.pi` drives PI controllers through PIPython (trials on the wave generator
+  and data recorder); :mod:`~piezostage.deploy.gcs` is a virtual GCS controller backed by the twin
+  (``piezostage serve-gcs``). Both load on first use (``ps.deploy.pi``, ``ps.deploy.gcs``).
 """
 
 from .base import (
@@ -23,3 +26,14 @@ from .twin import TwinInterface
 __all__ = ["export_c", "c_source", "CExport", "EXPORTABLE_KINDS", "load_c", "find_compiler", "CController",
            "StageInterface", "InterfaceBase", "SafetyLimits", "DeployError", "SafetyStopError", "RealTimeLoop",
            "LoopResult", "load_recording", "pacing_stats", "TwinInterface"]
+
+_LAZY = ("pi", "gcs")
+
+
+def __getattr__(name):
+    """``ps.deploy.pi`` / ``ps.deploy.gcs`` load on first use"""
+    if name in _LAZY:
+        import importlib
+
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
