@@ -5,7 +5,7 @@ the same servo kernels and the same sensor-noise stream, so a record equals ``si
 same input sequence exactly. The positions travel in um as shortest round-trip decimal text and are
 compared in um (the same ``* 1e6`` on both sides), so the tests assert bitwise equality; the only
 rounding is PIPython's own: it writes the wave points it sends with 12 significant digits, and the
-reconstruction below uses the values the controller received.
+reconstructions below use the values the controller received (within 1e-11 of the signal's).
 """
 
 from __future__ import annotations
@@ -98,7 +98,9 @@ def test_open_loop_trial_is_the_twin_record(server, fresh, twin):
         sig, dur = pi.excitation_signal("paper-multi")
         trial = stage.run_trial(sig, duration=dur)
     assert not fresh.generators[0].running and not trial.closed_loop and trial.n == int(dur * FS)
-    sim = ps.simulate(twin, duration=dur, fs=FS, axis=AXES3, seed=0, excitation={"x": sig, "y": 0.0, "z": 0.0})
+    table = fresh.tables[0]                  # the wave points as the controller received them (12 digits)
+    np.testing.assert_allclose(table, sig(np.arange(trial.n) / FS), rtol=1e-11, atol=1e-15)
+    sim = ps.simulate(twin, duration=dur, fs=FS, axis=AXES3, seed=0, excitation={"x": table, "y": 0.0, "z": 0.0})
     # the controller sends um, the trial converts back to m: the same two roundings on both sides
     np.testing.assert_array_equal(trial.y, sim.y[:, 0] * 1e6 * 1e-6)
     np.testing.assert_allclose(trial.y, sim.y[:, 0], rtol=4.5e-16, atol=0)    # i.e. within 2 ulp of the twin's
@@ -217,8 +219,8 @@ def test_the_wave_generator_is_stopped_whatever_happens(server, fresh, monkeypat
 
 def test_identification_record_equals_the_twin_record(server, fresh, twin):
     rec = pi.identification_record(f"pi://127.0.0.1:{server.port}", axis="1", excitation="paper-multi")
-    sim = ps.simulate(twin, duration=0.5, fs=FS, axis=AXES3, seed=0,
-                      excitation={"x": ps.seed_multi(), "y": 0.0, "z": 0.0})
+    sim = ps.simulate(twin, duration=0.5, fs=FS, axis=AXES3, seed=0,      # the excitation as received
+                      excitation={"x": fresh.tables[0], "y": 0.0, "z": 0.0})
     np.testing.assert_array_equal(rec.u, sim.u[:, 0])
     np.testing.assert_array_equal(rec.y, sim.y[:, 0] * 1e6 * 1e-6)
     assert rec.dt == 1 / FS
@@ -271,3 +273,20 @@ def test_run_trial_fits_a_learning_loop(server, fresh):
             r = r - 0.8 * lowpass(np.roll(e, -2))
     assert rms[0] > 300e-9                               # the PID alone lags the 16/20 Hz reference
     assert rms[-1] < rms[0] / 10 and all(b < a for a, b in zip(rms, rms[1:]))
+
+
+def test_real_time_trial_is_the_twin_record_too(pid_gains, twin):
+    """with the real-time clock the commands land on whatever cycles the wall clock gives; the
+    command log says which, and the record equals simulate() of that input sequence"""
+    from piezostage.deploy.gcs import VirtualController
+
+    vc = VirtualController(servo=pid_gains, lockstep=False, seed=3)
+    with GCSServer(vc, port=0) as srv, pi.PIStage(f"pi://127.0.0.1:{srv.port}") as stage:
+        sig = ps.seed_sine()
+        trial = stage.run_trial(sig, duration=0.1)
+    k_wgo = next(k for k, c in vc.log if c == "WGO 1 1")
+    assert k_wgo > 0                                        # time passed before the start
+    u = np.concatenate([np.zeros(k_wgo), vc.tables[0]])   # the wave points as the controller received them
+    sim = ps.simulate(twin, duration=u.size / FS, fs=FS, axis=AXES3, seed=3, excitation={"x": u, "y": 0.0, "z": 0.0})
+    np.testing.assert_array_equal(trial.u, sim.u[k_wgo:, 0])
+    np.testing.assert_array_equal(trial.y, sim.y[k_wgo:, 0] * 1e6 * 1e-6)
