@@ -244,7 +244,9 @@ class PIStage:
             self.url = f"PIPython device on {getattr(getattr(device, 'gcsdevice', device), 'dll', '?')}"
             self.device = device
             self._owned = False
-        self._GCSError = _pipython()[0].GCSError
+        from pipython.pidevice.pierror_base import PIErrorBase  # GCSError and GCS30Error derive from it
+
+        self._GCSError = PIErrorBase
         try:
             self.identity = self._call("*IDN?", self.device.qIDN).strip()
             axes = self._call("SAI?", self.device.qSAI)
@@ -282,7 +284,7 @@ class PIStage:
         if sock is None:
             return False
         try:
-            return sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b""
+            return sock.recv(1, socket.MSG_PEEK | getattr(socket, "MSG_DONTWAIT", 0)) == b""  # PIPython: non-blocking
         except BlockingIOError:
             return False
         except OSError:
@@ -330,8 +332,10 @@ class PIStage:
         """raise :class:`PIError` if the controller holds an error (``ERR?``, which clears it)"""
         code = self._call("ERR?", self.device.qERR)
         if code:
+            from pipython import GCSError
+
             raise PIError(f"{self.url}: the controller reports GCS error {code} "
-                          f"({self._GCSError.translate_error(code)})", code=code, command="ERR?")
+                          f"({GCSError.translate_error(code)})", code=code, command="ERR?")
 
     def servo(self, on: bool) -> None:
         """servo on (closed loop) or off (open loop)"""

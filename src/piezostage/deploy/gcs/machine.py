@@ -124,14 +124,17 @@ class VirtualController:
         ... for this long [s] (ONT?, #5).
     wave_points, record_points : int
         capacity of each wave table and each record table [points].
+    substeps : int or None
+        RK4 steps per servo cycle of the twin (default: the simulator's).
     """
 
     def __init__(self, stage=None, *, servo="pid", fs: float | None = None, seed: int = 0, lockstep: bool = False,
                  on_target_tolerance: float = 0.05, settling_time: float = 0.005, wave_points: int = 2 ** 17,
                  record_points: int = 2 ** 17, substeps: int | None = None):
         from ...models.twin import digital_twin
+        from ...simulation.engine import _as_stage
 
-        self.stage = digital_twin() if stage is None else stage
+        self.stage = digital_twin() if stage is None else _as_stage(stage)
         self.servos, self.servo_name = _servos(servo, self.stage, fs)
         self.fs = 1.0 / self.servos[0].dt
         self.dt = self.servos[0].dt
