@@ -46,6 +46,7 @@ from ..observers._kernels import (dual_observer_update, hgo_start, hgo_update, h
                                   levant_update)
 from ._common import ref_derivatives
 from .base import KernelBundle, KernelController
+from .layout import Layout
 from .lqr import fixed_time_gain_table, lqr_gains, lqr_weights
 
 __all__ = ["AISMCGains", "AISMC", "aismc_step", "MODES", "VELOCITY_OBSERVERS", "ADAPTIVE_LAWS"]
@@ -56,16 +57,13 @@ HGO_METHODS = ("euler", "alpha-beta")
 ADAPTIVE_LAWS = ("plestan", "huang")
 SWITCHING = ("sat", "tanh")
 
-# ---- packed parameters ---------------------------------------------------------------------------
-(_DT, _MODE, _K1, _K2, _VEL, _HGOM, _PO, _LL, _LAM1, _LAM0, _A, _RHO, _K0, _MU, _KMAX, _GAM, _MUBAR,
- _LAW, _DZ, _GSIG, _KSIG, _L0, _L1, _ZB, _SW, _NP, _NOTCH, _NB0, _NB1, _NB2, _NA1, _NA2,
- _M, _C, _K, _P1, _P3, _P5, _GU, _S0, _S1, _B0, _B1, _UMIN, _UMAX, _USAFE, _AW, _NTAB, _TAUP, _TAUV) = range(50)
-_TAB = 50  # fixed-time gain table: p[_TAB + 2k], p[_TAB + 2k + 1] = k1, k2 at sample k < p[_NTAB]
-
-# ---- state ---------------------------------------------------------------------------------------
-(_X1, _X2, _Z0, _Z1, _I, _E20, _KH, _V0P, _UP, _USP, _SAT, _N, _R0, _R0b, _R0c, _W1, _W2, _SV,
- _V1, _E1) = range(20)
-_N_STATE = 20
+# ---- packed parameters and state: one declaration each (binds _DT, ... here; the C enums P_*, S_*) --
+PARAMS = Layout("""DT MODE K1 K2 VEL HGOM PO LL LAM1 LAM0 A RHO K0 MU KMAX GAM MUBAR LAW DZ GSIG KSIG L0 L1 ZB SW NP
+                   NOTCH NB0 NB1 NB2 NA1 NA2 M C K P1 P3 P5 GU S0 S1 B0 B1 UMIN UMAX USAFE AW NTAB TAUP TAUV""",
+                c_prefix="P_", tail="TAB", bind=globals())
+# fixed-time gain table after the fixed fields: p[_TAB + 2k], p[_TAB + 2k + 1] = k1, k2 at sample k < p[_NTAB]
+STATE = Layout("X1 X2 Z0 Z1 I E20 KH V0P UP USP SAT N R0:3 W1 W2 SV V1 E1", c_prefix="S_", bind=globals())
+_N_STATE = STATE.size
 
 MONITORS = {"K_hat": _KH, "s": _SV, "z0_hat": _Z0, "z1_hat": _Z1, "v_hat": _X2, "saturated": _SAT,
             "v0": _V0P, "v1": _V1, "e1": _E1, "integral": _I}
@@ -459,8 +457,6 @@ class AISMC(KernelController):
     by backward differences. Returns the DAC voltage [V] clipped to [u_min, u_max].
     Monitors: K_hat, s, z0_hat, z1_hat, v_hat, saturated, v0, v1, e1, integral.
     """
-
-    kind = "aismc"
 
     def __init__(self, gains: AISMCGains):
         if not isinstance(gains, AISMCGains):

@@ -11,6 +11,7 @@ Units: K_P [V/m], K_I [V/(m s)], K_D [V s/m], cut-off [Hz].
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -22,14 +23,15 @@ from ..errors import ParameterError
 from ..models.params import StageParams
 from ._common import clip, ref_derivatives
 from .base import KernelBundle, KernelController
+from .layout import Layout
 
 __all__ = ["PIDGains", "PID"]
 
-# packed parameters
-_DT, _KP, _KI, _KD, _WF, _UMIN, _UMAX, _FF, _M, _C, _K, _P1, _P3, _P5, _GU, _USAFE, _AW = range(17)
-# state
-_I, _D, _EP, _UP, _SAT, _N, _R0 = 0, 1, 2, 3, 4, 5, 6
-_N_STATE = 9
+# packed parameters and state (binds _DT, ... here; the C enums P_*, S_*)
+PARAMS = Layout("DT KP KI KD WF UMIN UMAX FF M C K P1 P3 P5 GU USAFE AW", c_prefix="P_", bind=globals())
+STATE = Layout("I D EP UP SAT N R0:3", c_prefix="S_", bind=globals())
+_N_STATE = STATE.size
+MONITORS = {"integral": _I}
 
 
 @nb.njit(cache=True)
@@ -98,7 +100,7 @@ class PIDGains:
         object.__setattr__(self, "u_safe", real("u_safe", self.u_safe, low=lo, high=hi))
 
     def pack(self) -> np.ndarray:
-        p = np.zeros(17)
+        p = np.zeros(PARAMS.size)
         p[_DT] = 1.0 / self.fs
         p[_KP], p[_KI], p[_KD] = self.kp, self.ki, self.kd
         p[_WF] = 2 * math.pi * self.derivative_cutoff
@@ -115,11 +117,28 @@ class PIDGains:
         p[_AW] = 1.0 if self.anti_windup else 0.0
         return p
 
+    def to_dict(self) -> dict:
+        """JSON-ready dict (SI units; the feedforward model as :meth:`StageParams.to_dict` or None)"""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d["feedforward"] = None if self.feedforward is None else self.feedforward.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PIDGains":
+        """inverse of :meth:`to_dict`; unknown keys are an error"""
+        d = dict(d)
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ParameterError(f"unknown PID gain field(s) {unknown}; expected some of {sorted(names)}")
+        ff = d.get("feedforward")
+        if ff is not None:
+            d["feedforward"] = ff if isinstance(ff, StageParams) else StageParams.from_dict(ff)
+        return cls(**d)
+
 
 class PID(KernelController):
     """Discrete PID controller (see module docstring); implements the controller protocol."""
-
-    kind = "pid"
 
     def __init__(self, gains: PIDGains):
         if not isinstance(gains, PIDGains):
@@ -127,4 +146,4 @@ class PID(KernelController):
         self.gains = gains
         s0 = np.zeros(_N_STATE)
         s0[_UP] = gains.u_safe
-        super().__init__(KernelBundle(pid_step, gains.pack(), s0, {"integral": _I}), 1.0 / gains.fs)
+        super().__init__(KernelBundle(pid_step, gains.pack(), s0, dict(MONITORS)), 1.0 / gains.fs)

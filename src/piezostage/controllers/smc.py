@@ -42,17 +42,19 @@ from ..observers._kernels import hgo_start, hgo_update
 from ..observers.hgo import HGO_METHODS
 from ._common import clip, ref_derivatives
 from .base import KernelBundle, KernelController
+from .layout import Layout
 
 __all__ = ["SMCGains", "SMC", "SMCPIGains", "SMCPI", "smc_step", "smc_pi_step"]
 
-# ---- packed parameters ---------------------------------------------------------------------------
-(_DT, _L1, _L0, _K, _PHI, _PO, _HM, _UMIN, _UMAX, _USAFE, _AW, _M, _C, _KS, _P1, _P3, _P5, _GU,
- _PI_P0, _PI_N, _PI_OFF) = range(21)
-_N_P = 18          # B2 parameter vector length
-_PI_W0 = 21        # B3: weights start here, thresholds follow
-# ---- state -----------------------------------------------------------------------------------------
-_X1, _X2, _I, _UP, _SAT, _N, _R0, _S, _WC = 0, 1, 2, 3, 4, 5, 6, 9, 10
-_N_STATE = 11      # B3: the play-operator states follow
+# ---- packed parameters and state (binds _DT, ... here; the C enums P_*, S_*) ---------------------
+PARAMS = Layout("DT L1 L0 K PHI PO HM UMIN UMAX USAFE AW M C KS P1 P3 P5 GU", c_prefix="P_", bind=globals())
+_N_P = PARAMS.size  # B2 parameter vector length
+# B3: B2's parameters, the inverse Prandtl-Ishlinskii operator, then its weights and thresholds (2 n values)
+PI_PARAMS = PARAMS.extend("PI_P0 PI_N PI_OFF", tail="PI_W0", bind=globals())
+# state of B2 and B3 (B3: the play-operator states follow from _PLAY0)
+STATE = Layout("X1 X2 I UP SAT N R0:3 S WC", c_prefix="S_", tail="PLAY0", bind=globals())
+_N_STATE = STATE.size
+MONITORS = {"s": _S, "x2_hat": _X2, "w_c": _WC}
 
 
 @nb.njit(cache=True, inline="always")
@@ -111,7 +113,7 @@ def smc_pi_step(p, s, y, r, r_dot, r_ddot):
         return s[_UP]
     w = _smc_linear(p, s, y, r, r_dot, r_ddot)
     n = int(p[_PI_N])
-    u = pi_step(p[_PI_P0], p[_PI_W0:_PI_W0 + n], p[_PI_W0 + n:_PI_W0 + 2 * n], s[_N_STATE:_N_STATE + n], w)
+    u = pi_step(p[_PI_P0], p[_PI_W0:_PI_W0 + n], p[_PI_W0 + n:_PI_W0 + 2 * n], s[_PLAY0:_PLAY0 + n], w)
     return _finish(p, s, u + p[_PI_OFF])
 
 
@@ -221,15 +223,13 @@ class SMCGains:
 class SMC(KernelController):
     """Conventional sliding-mode controller with fixed gain (baseline B2); controller protocol."""
 
-    kind = "smc"
-
     def __init__(self, gains: SMCGains):
         if not isinstance(gains, SMCGains):
             raise ParameterError(f"gains must be a SMCGains, got {type(gains).__name__}")
         self.gains = gains
         s0 = np.zeros(_N_STATE)
         s0[_UP] = gains.u_safe
-        super().__init__(KernelBundle(smc_step, gains.pack(), s0, {"s": _S, "x2_hat": _X2, "w_c": _WC}),
+        super().__init__(KernelBundle(smc_step, gains.pack(), s0, dict(MONITORS)),
                          1.0 / gains.fs)
 
 
@@ -319,13 +319,11 @@ class SMCPIGains:
 class SMCPI(KernelController):
     """SMC with inverse Prandtl-Ishlinskii feedforward (baseline B3); controller protocol."""
 
-    kind = "smc-pi"
-
     def __init__(self, gains: SMCPIGains):
         if not isinstance(gains, SMCPIGains):
             raise ParameterError(f"gains must be a SMCPIGains, got {type(gains).__name__}")
         self.gains = gains
         s0 = np.zeros(_N_STATE + gains.n_operators)   # play operators start at 0 (virgin state)
         s0[_UP] = gains.smc.u_safe
-        super().__init__(KernelBundle(smc_pi_step, gains.pack(), s0, {"s": _S, "x2_hat": _X2, "w_c": _WC}),
+        super().__init__(KernelBundle(smc_pi_step, gains.pack(), s0, dict(MONITORS)),
                          1.0 / gains.fs)

@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._validation import integer, real
-from ..controllers._registry import builtin_kind
+from ..controllers.registry import builtin_kind
 from ..controllers.openloop import openloop_step
 from ..errors import SimulationError
 from ..models._kernels import (

@@ -2,7 +2,7 @@
 
 The controller is any compiled function ``step(p, s, y, r, r_dot, r_ddot) -> u`` that reads its
 packed parameters ``p`` and updates its state ``s`` in place (see ``controllers.base``). Built-in
-kernels are selected by an integer kind (``controllers._registry``), so that the loop is compiled
+kernels are selected by an integer kind (``controllers._dispatch``, generated from the registry), so that the loop is compiled
 once and cached on disk; other kernels are passed as functions to the uncached twin of the loop. The loop
 never raises: it returns ``(status, step)`` and the Python boundary turns a non-zero status into a
 :class:`~piezostage.errors.SimulationError`.
@@ -17,7 +17,7 @@ import numpy as np
 from numba import types
 from numba.extending import overload
 
-from ..controllers._registry import step_builtin
+from ..controllers._dispatch import step_builtin
 from ..models._kernels import (N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_SLEW, SC1, SC2, SQ, SX,
                                plant_rhs, quantize, rk4_axis, sensor_out)
 from ..models.params import IDX

@@ -8,7 +8,7 @@ import numbers
 import numpy as np
 
 from .._validation import integer, real
-from ..controllers._registry import builtin_kind
+from ..controllers.registry import builtin_kind
 from ..controllers.base import KernelController
 from ..controllers.openloop import OpenLoop
 from ..errors import ParameterError, SimulationError
