@@ -116,5 +116,5 @@ def test_errors(tmp_path):
         load_controller(_write(tmp_path, {**good, "fs": 10e3}))
     with pytest.raises(DataError, match="format_version"):
         load_controller(_write(tmp_path, {**good, "format_version": 99}))
-    with pytest.raises(ParameterError, match="needs an AISMC, PID, SMC or SMCPI"):
+    with pytest.raises(ParameterError, match="needs a gain set or controller of a registered family .aismc, pid, smc, smc-pi"):
         save_controller(object(), tmp_path / "x.json")

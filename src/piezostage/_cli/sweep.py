@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 
 from .common import Axis, fail, progress
-from .design import ControllerKind, load_design_model
+from .design import controller_family, controller_help, load_design_model
 from .montecarlo import (CHUNK_DRAWS_OPTION, DURATION_OPTION, OVERWRITE_OPTION, RESUME_OPTION, SCHEDULER_OPTION,
                          SEED_OPTION, SPREAD_HELP, SUBSTEPS_OPTION, WINDOW_OPTION, WORKERS_OPTION, check_backend,
                          done_callback)
@@ -54,7 +54,7 @@ def parse_grid(items: list[str]) -> dict:
 def sweep_cmd(
     model: str = typer.Argument(..., metavar="MODEL.json|twin",
                                 help="design model: identified model written by 'piezostage identify', or 'twin'"),
-    controller: ControllerKind = typer.Option(..., "--controller", help="controller family to design at every point"),
+    controller: str = typer.Option(..., "--controller", help=controller_help("controller family to design at every point")),
     grid: list[str] = typer.Option(..., "--grid", help=GRID_HELP),
     out: Path = typer.Option(..., "--out", help="study folder: spec.json, chunks/, sweep.csv, draws.csv, summary.json"),
     reference: str = typer.Option("multi", "--reference", help="reference: " + REFERENCES_HELP),
@@ -100,6 +100,7 @@ def sweep_cmd(
     if draws > 1 and not spread:
         raise fail(f"--draws {draws} without --spread would run the same nominal plant {draws} times; give --spread "
                    "(e.g. m=0.1,k=0.1) or drop --draws")
+    fam = controller_family(controller)
     check_backend(scheduler, workers)
     points = grid_points(parse_grid(grid))
     ref = parse_reference(reference)
@@ -110,8 +111,8 @@ def sweep_cmd(
         except ParameterError as exc:
             raise fail(f"--spread {spread!r}: {exc}") from None
     m = load_design_model(model)
-    kind = controller.value
-    designer = Designer(kind=kind, model=m, fs=fs, fixed={"axis": axis.value})
+    kind = fam.name
+    designer = Designer(kind=kind, model=m, fs=fs, fixed={"axis": axis.value} if fam.accepts("axis") else {})
     with progress(f"{len(points)} {kind} designs x {draws} draws", len(points) * draws, enabled=not quiet) as adv:
         res = sweep(designer, points, reference=ref, duration=duration, uncertainty=unc, draws=draws, seed=seed,
                     plant=digital_twin(ideal=ideal), axis=axis.value, fs=fs, substeps=substeps, window=window,

@@ -5,7 +5,7 @@ bit for bit::
 
     {
       "format": "piezostage-controller", "format_version": 1,
-      "piezostage_version": "0.1.0", "kind": "aismc" | "pid" | "smc" | "smc-pi",
+      "piezostage_version": "0.1.0", "kind": "aismc" | "pid" | "smc" | "smc-pi" | ...,
       "fs": 20000.0,
       "gains": {... every gain field, SI units ...},
       "units": {field: unit, ...},
@@ -14,8 +14,8 @@ bit for bit::
       "meta": {... free design notes (optional) ...}
     }
 
-Supported kinds: :class:`~piezostage.controllers.aismc.AISMC`, :class:`~piezostage.controllers.pid.PID`,
-:class:`~piezostage.controllers.smc.SMC` (B2) and :class:`~piezostage.controllers.smc.SMCPI` (B3).
+Supported kinds: every registered controller family (:mod:`piezostage.controllers.registry`): the
+built-in AISMC, PID (B1), SMC (B2) and SMC-PI (B3), and any family registered at run time.
 """
 
 from __future__ import annotations
@@ -30,11 +30,11 @@ import re
 import textwrap
 from pathlib import Path
 
+from collections.abc import Mapping
+
 from ..errors import DataError, ParameterError
 from ..models.params import PARAM_UNITS, StageParams
-from .aismc import AISMC, AISMCGains
-from .pid import PID, PIDGains
-from .smc import SMC, SMCPI, SMCGains, SMCPIGains
+from . import registry
 
 __all__ = ["save_controller", "load_controller", "load_gains", "controller_from_gains", "gains_to_dict",
            "FORMAT", "FORMAT_VERSION", "KINDS"]
@@ -42,9 +42,33 @@ __all__ = ["save_controller", "load_controller", "load_gains", "controller_from_
 FORMAT = "piezostage-controller"
 FORMAT_VERSION = 1
 
-#: kind -> (gains class, controller class)
-KINDS = {"aismc": (AISMCGains, AISMC), "pid": (PIDGains, PID), "smc": (SMCGains, SMC), "smc-pi": (SMCPIGains, SMCPI)}
-_KIND_OF = {g: k for k, (g, _) in KINDS.items()}
+
+class _Kinds(Mapping):
+    """kind -> (gains class, controller class) of every registered family (a live view of the registry)"""
+
+    def __getitem__(self, kind):
+        fam = registry.family(kind) if kind in registry.names() else None
+        if fam is None:
+            raise KeyError(kind)
+        return fam.gains, fam.controller
+
+    def __iter__(self):
+        return iter(registry.names())
+
+    def __len__(self):
+        return len(registry.names())
+
+
+#: kind -> (gains class, controller class), live over the registered families
+KINDS = _Kinds()
+
+
+def _family(gains, what: str):
+    fam = registry.family_of(type(gains))
+    if fam is None or type(gains) is not fam.gains:
+        raise ParameterError(f"{what} needs a gain set or controller of a registered family "
+                             f"({', '.join(registry.names())}), got {type(gains).__name__}")
+    return fam
 
 
 @functools.lru_cache(maxsize=None)
@@ -70,51 +94,35 @@ def field_units(cls) -> dict:
 
 def gains_to_dict(gains) -> dict:
     """JSON-ready dict of a gain set (the nominal model as :meth:`StageParams.to_dict`)"""
-    if isinstance(gains, PIDGains):
-        d = {f.name: getattr(gains, f.name) for f in dataclasses.fields(gains)}
-        d["feedforward"] = None if gains.feedforward is None else gains.feedforward.to_dict()
-        return d
-    if isinstance(gains, (AISMCGains, SMCGains, SMCPIGains)):
-        d = dict(gains.to_dict())
-        d.pop("kind", None)
-        return d
-    raise ParameterError(f"not a piezostage gain set: {type(gains).__name__}")
-
-
-def _pid_from_dict(d: dict) -> PIDGains:
-    d = dict(d)
-    names = {f.name for f in dataclasses.fields(PIDGains)}
-    unknown = sorted(set(d) - names)
-    if unknown:
-        raise ParameterError(f"unknown PID gain field(s) {unknown}; expected some of {sorted(names)}")
-    ff = d.get("feedforward")
-    if ff is not None:
-        d["feedforward"] = StageParams.from_dict(ff)
-    return PIDGains(**d)
-
-
-def _gains_from_dict(kind: str, d: dict):
-    if kind == "pid":
-        return _pid_from_dict(d)
-    return KINDS[kind][0].from_dict(d)
+    return _family(gains, "gains_to_dict").gains_to_dict(gains)
 
 
 def _nominal_model(gains) -> StageParams | None:
-    if isinstance(gains, PIDGains):
-        return gains.feedforward
-    if isinstance(gains, SMCPIGains):
-        return gains.smc.model
-    return gains.model
+    """the first StageParams field of a gain set, searched depth-first through nested gain sets"""
+    for f in dataclasses.fields(gains):
+        v = getattr(gains, f.name)
+        if isinstance(v, StageParams):
+            return v
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            m = _nominal_model(v)
+            if m is not None:
+                return m
+    return None
 
 
-def _units(gains) -> dict:
-    u = dict(field_units(type(gains)))
-    if isinstance(gains, SMCPIGains):
-        u.pop("smc", None)
-        u.update({f"smc.{k}": v for k, v in field_units(SMCGains).items() if k != "model"})
-    u.pop("model", None)
-    u.pop("feedforward", None)
-    return u
+def _units(gains, prefix: str = "") -> dict:
+    """unit of every field, nested gain sets as 'field.sub'; nominal-model fields are left to model_units"""
+    out = {}
+    annotations = {f.name: str(f.type) for f in dataclasses.fields(gains)}
+    for name, unit in field_units(type(gains)).items():
+        v = getattr(gains, name)
+        if isinstance(v, StageParams) or "StageParams" in annotations.get(name, ""):
+            continue
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            out.update(_units(v, f"{prefix}{name}."))
+        else:
+            out[prefix + name] = unit
+    return out
 
 
 def save_controller(controller_or_gains, path, *, meta: dict | None = None) -> Path:
@@ -127,10 +135,7 @@ def save_controller(controller_or_gains, path, *, meta: dict | None = None) -> P
 
     obj = controller_or_gains
     gains = getattr(obj, "gains", obj)
-    kind = _KIND_OF.get(type(gains))
-    if kind is None:
-        raise ParameterError(f"save_controller needs an AISMC, PID, SMC or SMCPI controller or gain set, got "
-                             f"{type(obj).__name__}")
+    fam = _family(gains, "save_controller")
     if meta is not None and not isinstance(meta, dict):
         raise ParameterError(f"meta must be a dict or None, got {type(meta).__name__}")
     model = _nominal_model(gains)
@@ -138,9 +143,9 @@ def save_controller(controller_or_gains, path, *, meta: dict | None = None) -> P
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "piezostage_version": __version__,
-        "kind": kind,
+        "kind": fam.name,
         "fs": float(gains.fs),
-        "gains": gains_to_dict(gains),
+        "gains": fam.gains_to_dict(gains),
         "units": _units(gains),
         "model": None if model is None else model.to_dict(),
         "model_units": dict(PARAM_UNITS),
@@ -173,22 +178,23 @@ def _read(path) -> dict:
 
 
 def load_gains(path):
-    """the gain set stored in a controller file (AISMCGains, PIDGains, SMCGains or SMCPIGains)"""
+    """the gain set stored in a controller file (AISMCGains, PIDGains, SMCGains, SMCPIGains or the gain
+    set of another registered family)"""
     doc = _read(path)
     p = str(path)
     for key in ("kind", "gains", "fs"):
         if key not in doc:
             raise DataError(f"controller file {p!r} has no {key!r} field")
     kind = doc["kind"]
-    if kind not in KINDS:
-        raise DataError(f"controller file {p!r} has unknown kind {kind!r}; known: {', '.join(KINDS)}")
+    if not isinstance(kind, str) or kind not in registry.names():
+        raise DataError(f"controller file {p!r} has unknown kind {kind!r}; known: {', '.join(registry.names())}")
     version = doc.get("format_version", FORMAT_VERSION)
     if not isinstance(version, int) or version > FORMAT_VERSION:
         raise DataError(f"controller file {p!r} has format_version {version!r}; this piezostage reads <= {FORMAT_VERSION}")
     if not isinstance(doc["gains"], dict):
         raise DataError(f"controller file {p!r}: 'gains' must be an object")
     try:
-        gains = _gains_from_dict(kind, doc["gains"])
+        gains = registry.family(kind).gains_from_dict(doc["gains"])
     except (ParameterError, TypeError, ValueError) as exc:
         msg = str(exc)
         m = re.search(r"missing \d+ required keyword-only argument[s]?: (.*)", msg)
@@ -203,16 +209,13 @@ def load_gains(path):
 
 def controller_from_gains(gains):
     """the controller object for a gain set"""
-    kind = _KIND_OF.get(type(gains))
-    if kind is None:
-        raise ParameterError(f"not a piezostage gain set: {type(gains).__name__}")
-    return KINDS[kind][1](gains)
+    return _family(gains, "controller_from_gains").make(gains)
 
 
 def load_controller(path):
     """Rebuild the controller stored by :func:`save_controller` (or ``piezostage design``).
 
-    Returns an :class:`AISMC`, :class:`PID`, :class:`SMC` or :class:`SMCPI` with ``dt``, ``reset()``
+    Returns the family's controller (:class:`AISMC`, :class:`PID`, :class:`SMC`, :class:`SMCPI`, ...) with ``dt``, ``reset()``
     and ``step(y, r, r_dot=None, r_ddot=None) -> u``. Raises :class:`DataError` for a missing,
     unreadable or corrupt file, an unknown kind or missing/invalid fields.
     """

@@ -28,9 +28,9 @@ import numpy as np
 from pydantic import (AfterValidator, BeforeValidator, Field, PlainSerializer, PrivateAttr, ValidationError,
                       ValidationInfo, field_validator, model_validator)
 
-# the one list of controller kinds the suite can run (helper "registry" switches this import to the
-# controller-family registry; nothing else in this module names a controller)
-from ..controllers.serialization import KINDS as _CONTROLLER_KINDS
+# the controller kinds the suite can run: the registered controller families (nothing else in this module
+# names a controller)
+from ..controllers import registry as _registry
 from ..errors import ConfigError, PiezostageError
 from ..models.params import StageParams
 from ..models.statics import reachable_band
@@ -60,8 +60,8 @@ __all__ = [
 
 
 def controller_kinds() -> tuple[str, ...]:
-    """the controller kinds a suite may name, in canonical (report) order"""
-    return tuple(_CONTROLLER_KINDS)
+    """the controller kinds a suite may name: every registered family, in canonical (report) order"""
+    return _registry.names()
 
 
 def excitation_names() -> tuple[str, ...]:
@@ -71,8 +71,8 @@ def excitation_names() -> tuple[str, ...]:
     return tuple(EXCITATIONS)
 
 
-#: controller names the suite knows: the paper's AISMC and the three baselines of METHOD §5
-CONTROLLERS = controller_kinds()
+#: the built-in controller families: the paper's AISMC and the three baselines of METHOD §5
+CONTROLLERS = tuple(f.name for f in _registry.families() if f.builtin)
 
 
 def default_config_path() -> Path:

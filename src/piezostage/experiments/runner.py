@@ -91,19 +91,13 @@ def preflight(config: SuiteConfig, out) -> Path:
 
 
 def _controller_api(name: str):
-    """(design function, controller class) of a controller name"""
+    """(design function, controller class) of a registered controller family"""
+    from ..controllers import registry
+
     try:
-        if name == "aismc":
-            from ..controllers.aismc import AISMC
-            from ..controllers.design import design_aismc
-
-            return design_aismc, AISMC
-        from ..controllers import baselines as b
-        from ..controllers.pid import PID
-        from ..controllers.smc import SMC, SMCPI
-
-        return {"pid": (b.design_pid, PID), "smc": (b.design_smc, SMC), "smc-pi": (b.design_smc_pi, SMCPI)}[name]
-    except (ImportError, AttributeError) as exc:
+        fam = registry.family(name)
+        return fam.design_function(), fam.controller
+    except (ImportError, AttributeError, PiezostageError) as exc:
         raise ConfigError(f"controller {name!r} is not available in this installation ({exc}); "
                           f"remove it from the config's controllers") from None
 
@@ -203,49 +197,62 @@ def _model_summary(model, stage) -> dict:
 # ------------------------------------------------------------------------------------------------
 # 2. design
 # ------------------------------------------------------------------------------------------------
+#: suite config keys of the AISMC design options -> design_aismc keywords
+_AISMC_OPTIONS = (("bandwidth_hz", "bandwidth"), ("T_f_s", "T_f"), ("tau_min_s", "tau_min"),
+                  ("fixed_time_bandwidth_hz", "fixed_time_bandwidth"))
+
+
+def _config_options(name: str, exp: ExperimentConfig) -> tuple:
+    """the design options the suite config sets for family ``name`` (only the AISMC has a config table)"""
+    return tuple(sorted(exp.aismc.to_dict().items())) if name == "aismc" else ()
+
+
 def _design_key(name: str, exp: ExperimentConfig, axis: str) -> tuple:
-    if name == "aismc":
-        return ("aismc",) + tuple(sorted(exp.aismc.to_dict().items()))
-    if name == "smc-pi":
+    """(family, operating span [m] or None, config options): one design per distinct key. The span of the
+    reference is a design input of every family whose design function takes ``span`` (B3)."""
+    from ..controllers import registry
+
+    span = None
+    if registry.family(name).accepts("span"):
         lo, hi = reference_bounds(exp)[axis]
-        return ("smc-pi", round(lo, 12), round(hi, 12))
-    return (name,)
+        span = (round(lo, 12), round(hi, 12))
+    return (name, span, _config_options(name, exp))
 
 
 def _design_label(key: tuple) -> str:
-    if key[0] == "smc-pi":
-        return f"smc-pi [{key[1] * 1e6:.2f}, {key[2] * 1e6:.2f}] um"
-    if key[0] == "aismc":
-        return "aismc " + ", ".join(f"{k}={v}" for k, v in key[1:])
-    return key[0]
+    name, span, options = key
+    parts = [name]
+    if span is not None:
+        parts.append(f"[{span[0] * 1e6:.2f}, {span[1] * 1e6:.2f}] um")
+    if options:
+        parts.append(", ".join(f"{k}={v}" for k, v in options))
+    return " ".join(parts)
 
 
 def _design_task(key: tuple, model, fs: float, plant=None, seed: int = 0):
     """design one controller; returns (key, gains, seconds, error message or None).
 
     ``model`` is the design model (identified); ``plant`` the Stage on which open-loop design
-    experiments are recorded (the 1 Hz record of the SMC + inverse-PI design, METHOD §5 B3)."""
-    t0 = time.perf_counter()
-    name = key[0]
-    design, _ = _controller_api(name)
-    try:
-        if name == "aismc":
-            opts = dict(key[1:])
-            kw = {"mode": opts["mode"]}
-            for k, arg in (("bandwidth_hz", "bandwidth"), ("T_f_s", "T_f"), ("tau_min_s", "tau_min"),
-                           ("fixed_time_bandwidth_hz", "fixed_time_bandwidth")):
-                if k in opts:
-                    kw[arg] = opts[k]
-            gains = design(model, fs=fs, seed=seed, **kw)
-        elif name == "smc-pi":
-            record = None
-            if plant is not None:
-                from ..controllers.baselines import pi_record
+    experiments are recorded (the family's ``plant_inputs``, e.g. the 1 Hz record of the SMC +
+    inverse-PI design, METHOD §5 B3)."""
+    from ..controllers import registry
 
-                record = pi_record(plant, fs=fs, span=(key[1], key[2]), seed=seed)
-            gains = design(model, fs=fs, span=(key[1], key[2]), record=record)
-        else:
-            gains = design(model, fs=fs)
+    t0 = time.perf_counter()
+    name, span, options = key
+    _controller_api(name)  # a ConfigError for a family that is not available
+    fam = registry.family(name)
+    try:
+        opts = dict(options)
+        kw = {arg: opts[k] for k, arg in _AISMC_OPTIONS if k in opts}
+        if "mode" in opts:
+            kw["mode"] = opts["mode"]
+        if span is not None:
+            kw["span"] = span
+        if fam.accepts("seed"):
+            kw["seed"] = seed
+        if plant is not None and fam.plant_inputs is not None:
+            kw.update(fam.plant_inputs(plant, fs=fs, span=span, seed=seed))
+        gains = fam.design_gains(model, fs=fs, **kw)
     except PiezostageError as exc:
         return key, None, time.perf_counter() - t0, f"{type(exc).__name__}: {exc}"
     return key, gains, time.perf_counter() - t0, None

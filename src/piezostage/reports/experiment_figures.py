@@ -13,14 +13,23 @@ from pathlib import Path
 
 import numpy as np
 
+from ..controllers import registry as _registry
+from ..controllers.registry import FamilyView
 from .figures import CONTROLLER_COLORS, _plt, envelope, figure_path, save_figure, thin
 
 __all__ = ["experiment_figures", "tracking_figure", "control_figure", "identification_figure",
            "comparison_figure", "transient_figure", "LABELS"]
 
-#: legend names of the controllers
-LABELS = {"aismc": "AISMC (proposed)", "pid": "PID + FF (B1)", "smc": "SMC (B2)", "smc-pi": "SMC + inv. PI (B3)"}
-_ORDER = ("pid", "smc", "smc-pi", "aismc")  # drawing order: the proposed controller on top
+#: legend names of the controllers, in canonical order (a live view of the registered families' labels)
+LABELS = FamilyView("label")
+
+
+def _drawing_order() -> list:
+    """drawing order: the emphasised (proposed) controller last, on top"""
+    fams = _registry.families()
+    return [f.name for f in fams if not f.emphasis] + [f.name for f in fams if f.emphasis]
+
+
 _RC = {"font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9, "legend.fontsize": 8, "xtick.labelsize": 8,
        "ytick.labelsize": 8, "axes.spines.top": False, "axes.spines.right": False, "lines.linewidth": 1.0}
 
@@ -37,12 +46,13 @@ def _time_axis(duration: float):
 
 
 def _ordered(names):
-    return [c for c in _ORDER if c in names] + [c for c in names if c not in _ORDER]
+    order = _drawing_order()
+    return [c for c in order if c in names] + [c for c in names if c not in order]
 
 
 def _legend_order(ax):
     h, lab = ax.get_legend_handles_labels()
-    order = {v: i for i, v in enumerate([LABELS[c] for c in ("aismc", "pid", "smc", "smc-pi")] + ["reference"])}
+    order = {v: i for i, v in enumerate(list(LABELS.values()) + ["reference"])}
     pairs = sorted(zip(h, lab), key=lambda p: order.get(p[1], 99))
     return [p[0] for p in pairs], [p[1] for p in pairs]
 

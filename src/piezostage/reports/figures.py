@@ -12,14 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..controllers.registry import FamilyView
 from ..io import atomic_write_bytes
 
 __all__ = ["CONTROLLER_COLORS", "FIGURE_SUFFIX", "figure_path", "save_figure", "envelope", "thin",
            "hysteresis_figure"]
 
-#: one colour per controller, used in every figure and report
-CONTROLLER_COLORS = {"aismc": "#d62728", "pid": "#1f77b4", "smc": "#2ca02c", "smc-pi": "#9467bd",
-                     "reference": "#000000", "measured": "#7f7f7f", "model": "#d62728"}
+#: one colour per controller (the registered families' colours, a live view), used in every figure and
+#: report, and the colours of the other curves
+CONTROLLER_COLORS = FamilyView("color", extra={"reference": "#000000", "measured": "#7f7f7f", "model": "#d62728"})
 
 #: the file type of the study's figures
 FIGURE_SUFFIX = ".svg"

@@ -28,8 +28,6 @@ from ._work import METRIC_UNITS, METRICS, STATUS_NAMES
 
 __all__ = ["sweep", "SweepResult", "Designer", "grid_points"]
 
-_KINDS = ("aismc", "pid", "smc", "smc-pi", "gains")
-
 
 def grid_points(grid) -> list[dict]:
     """the points of ``grid``: a dict name -> sequence of values (the Cartesian product, last name
@@ -55,8 +53,9 @@ def grid_points(grid) -> list[dict]:
 class Designer:
     """A picklable ``point -> controller`` for :func:`sweep`.
 
-    ``kind``: "aismc" (``design_aismc(model, fs=fs, **fixed, **point)``; e.g. ``bandwidth`` [Hz] and
-    the boundary-layer gain ``a`` [1/s]), "pid", "smc", "smc-pi" (``design_pid`` / ``design_smc`` /
+    ``kind``: a registered controller family, designed by its design function with
+    ``design(model, fs=fs, **fixed, **point)`` ("aismc": ``design_aismc``, e.g. ``bandwidth`` [Hz] and the
+    boundary-layer gain ``a`` [1/s]; "pid", "smc", "smc-pi": ``design_pid`` / ``design_smc`` /
     ``design_smc_pi`` likewise), or "gains": ``base`` is a gain set (AISMCGains, PIDGains, SMCGains)
     and each point replaces some of its fields (e.g. PID ``kp``, ``ki`` [V/m, V/(m s)]).
     """
@@ -72,8 +71,11 @@ class Designer:
     """the gain set a "gains" sweep modifies"""
 
     def __post_init__(self):
-        if self.kind not in _KINDS:
-            raise ParameterError(f"Designer kind must be one of {', '.join(_KINDS)}; got {self.kind!r}")
+        from ..controllers import registry
+
+        kinds = registry.names() + ("gains",)
+        if self.kind not in kinds:
+            raise ParameterError(f"Designer kind must be one of {', '.join(kinds)}; got {self.kind!r}")
         if self.kind == "gains":
             if self.base is None or not dataclasses.is_dataclass(self.base):
                 raise ParameterError(f"a 'gains' Designer needs base= a gain set (e.g. PIDGains), got {self.base!r}")
@@ -81,8 +83,7 @@ class Designer:
             raise ParameterError(f"a {self.kind!r} Designer needs model= the design model (StageParams or Stage)")
 
     def __call__(self, **point):
-        from ..controllers import baselines as _b
-        from ..controllers import design as _d
+        from ..controllers import registry
         from ..controllers.serialization import controller_from_gains
 
         if self.kind == "gains":
@@ -93,7 +94,7 @@ class Designer:
                 raise ParameterError(f"grid names {sorted(point)} but {type(self.base).__name__} has the fields "
                                      f"{names}") from exc
             return controller_from_gains(gains)
-        fn = {"aismc": _d.design_aismc, "pid": _b.design_pid, "smc": _b.design_smc, "smc-pi": _b.design_smc_pi}[self.kind]
+        fn = registry.family(self.kind).design_function()
         try:
             gains = fn(self.model, fs=self.fs, **{**self.fixed, **point})
         except TypeError as exc:
