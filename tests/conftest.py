@@ -1,5 +1,6 @@
 """Test configuration: floating-point errors raise; tests run from the repository root."""
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,26 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data is not available")
     return SHARED_DATA
+
+
+def in_ci() -> bool:
+    """True on the CI machine (CI=true), where nothing may be skipped for a missing tool"""
+    return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+
+
+@pytest.fixture(scope="session")
+def c_compiler() -> str:
+    """path of the system C compiler; a test that needs one skips without it, except in CI (CI=true), where
+    a missing compiler is a failure (.ci/run installs gcc): the C export's bit-identity must be checked"""
+    from piezostage.deploy import find_compiler
+
+    cc = find_compiler()
+    if cc is None:
+        if in_ci():
+            pytest.fail("CI=true but no C compiler (cc, gcc, clang) on PATH: .ci/run should have installed gcc; the "
+                        "C export's bit-identity tests must not be skipped in CI")
+        pytest.skip("no C compiler (cc, gcc or clang) on PATH: cannot verify the C export")
+    return cc
 
 
 @pytest.fixture(scope="session")

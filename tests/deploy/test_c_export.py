@@ -1,5 +1,8 @@
 """The exported C code reproduces the numba kernels (compiled with the system C compiler, loaded by ctypes).
 
+The C is generated from the kernels' own Python source (deploy._c_translate); these tests compare it
+with the numba kernels on stress inputs for every family and every AISMC option.
+
 Contract: outputs agree to 1e-12 V; without tanh (switching="sat", the default) they are bit-identical.
 
 Tolerance: 1e-12 V on outputs (and matching monitors). C and numba perform the same IEEE-754 double
@@ -8,10 +11,13 @@ uses -ffp-contract=off, so no fused multiply-add), so on one machine they agree 
 the margin covers libm calls that are not correctly rounded (tanh with switching="tanh") in case
 numba and the C compiler resolve them to different implementations, which would then propagate
 through the observers' and the adaptation's integrators at the 1e-15 relative level.
+
+Without a C compiler these tests skip, except in CI (CI=true), where they fail (see tests/conftest.py).
 """
 
 from __future__ import annotations
 
+import itertools
 import re
 import shutil
 import subprocess
@@ -21,39 +27,62 @@ import pytest
 
 import piezostage as ps
 from piezostage.controllers.serialization import controller_from_gains
-from piezostage.deploy import CExport, c_source, export_c, find_compiler, load_c
+from piezostage.deploy import CExport, c_source, export_c, load_c
 from piezostage.deploy.c_build import CFLAGS
 from piezostage.errors import ParameterError
 
 FS = 10_000.0
 TOL_V = 1e-12
 
-CC = find_compiler()
-needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (cc, gcc or clang) on PATH: cannot verify the C export")
+#: the AISMC options in full factorial (nominal law x velocity observer x adaptive law x notch) ...
+AISMC_AXES = (("lqr", "fixed_time"), ("hgo", "levant"), ("plestan", "huang"), (False, True))
+AISMC_NAMES = [f"aismc-{m}-{v}-{law}" + ("-notch" if n else "") for m, v, law, n in itertools.product(*AISMC_AXES)]
+#: ... and the other options, each on variants where it takes effect (so that every branch of the kernel runs)
+AISMC_EXTRAS = {
+    ("lqr", "hgo", "huang", True): {"switching": "tanh"},
+    ("fixed_time", "hgo", "plestan", False): {"hgo_method": "alpha-beta"},
+    ("lqr", "hgo", "plestan", True): {"hgo_method": "alpha-beta", "layer_lag": 0.0},
+    ("lqr", "levant", "plestan", False): {"anti_windup": False},
+    ("fixed_time", "levant", "huang", True): {"preview_samples": 1.0},
+    ("lqr", "levant", "huang", False): {"huang_dead_zone": False, "gamma_sigma": 5.0},
+    ("fixed_time", "hgo", "huang", False): {"huang_dead_zone": False},
+    ("fixed_time", "hgo", "huang", True): {"lag_compensation": 0.0, "switching": "tanh"},
+}
+OTHER_NAMES = ["pid", "pid-no-feedforward", "smc", "smc-sign", "smc-pi"]
 
 
 @pytest.fixture(scope="module")
 def designs(twin):
     lqr = ps.design_aismc(twin, fs=FS)                       # the design a user gets (auto-tuned)
-    return {
-        "aismc-lqr": lqr,
-        "aismc-fixed-time": ps.design_aismc(twin, fs=FS, mode="fixed_time", auto=False),
-        "aismc-huang-levant-tanh": lqr.replace(adaptive_law="huang", gamma_sigma=5.0, velocity_observer="levant",
-                                               switching="tanh", notch_freq=2500.0, preview_samples=1.0),
-        "aismc-alpha-beta-no-aw": lqr.replace(hgo_method="alpha-beta", anti_windup=False, lag_compensation=0.0,
-                                              layer_lag=0.0),
-        "pid": ps.design_pid(twin, fs=FS),
-        "smc": ps.design_smc(twin, fs=FS),
-        "smc-pi": ps.design_smc_pi(twin, fs=FS),
-    }
+    fixed = ps.design_aismc(twin, fs=FS, mode="fixed_time", auto=False)
+    out = {}
+    for i, (mode, vel, law, notch) in enumerate(itertools.product(*AISMC_AXES)):
+        extra = AISMC_EXTRAS.get((mode, vel, law, notch), {})
+        base = lqr if mode == "lqr" else fixed
+        out[AISMC_NAMES[i]] = base.replace(velocity_observer=vel, adaptive_law=law,
+                                           notch_freq=2500.0 if notch else 0.0, **extra)
+    pid = ps.design_pid(twin, fs=FS)
+    smc = ps.design_smc(twin, fs=FS)
+    out.update({"pid": pid, "pid-no-feedforward": ps.PIDGains(**{**{f: getattr(pid, f) for f in pid.__dataclass_fields__},
+                                                                 "feedforward": None}),
+                "smc": smc, "smc-sign": ps.design_smc(twin, fs=FS, sign=True), "smc-pi": ps.design_smc_pi(twin, fs=FS)})
+    # aliases of the designs the other tests of this module use
+    out["aismc-lqr"], out["aismc-fixed-time"] = lqr, fixed
+    return out
+
+
+_CLOSED_LOOP_Y = {}
 
 
 def _stress_inputs(twin, gains, with_derivatives: bool, seed: int = 1):
-    """the y of a closed-loop run of the twin, with NaN bursts and offset bursts that saturate the output"""
-    ctrl = controller_from_gains(gains)
+    """the y of a closed-loop run of the twin (one run per controller family, the first design of the family
+    asked for), with NaN bursts and offset bursts that saturate the output"""
     ref = ps.sine_reference(50.0)
-    sim = ps.simulate(twin, duration=0.25, fs=FS, controller=ctrl, reference=ref, seed=seed)
-    y = sim.y[:, 0].copy()
+    kind = controller_from_gains(gains).kind
+    if kind not in _CLOSED_LOOP_Y:
+        sim = ps.simulate(twin, duration=0.25, fs=FS, controller=controller_from_gains(gains), reference=ref, seed=seed)
+        _CLOSED_LOOP_Y[kind] = sim.y[:, 0].copy()
+    y = _CLOSED_LOOP_Y[kind].copy()
     y[400] = np.nan                     # a single lost sample
     y[700:706] = np.nan                 # a burst of lost samples
     y[900] = np.inf
@@ -67,7 +96,8 @@ def _stress_inputs(twin, gains, with_derivatives: bool, seed: int = 1):
 
 
 def _python_run(gains, y, R):
-    ctrl = controller_from_gains(gains)
+    ctrl = gains if hasattr(gains, "kernel") else controller_from_gains(gains)
+    ctrl.reset()
     mons = tuple(ctrl.kernel.monitors)
     u = np.empty(y.shape[0])
     m = np.empty((y.shape[0], len(mons)))
@@ -78,40 +108,69 @@ def _python_run(gains, y, R):
     return u, {name: m[:, j] for j, name in enumerate(mons)}, ctrl.state
 
 
-@needs_cc
-@pytest.mark.parametrize("with_derivatives", [True, False], ids=["r-derivatives", "r-samples-only"])
-@pytest.mark.parametrize("design", ["aismc-lqr", "aismc-fixed-time", "aismc-huang-levant-tanh", "aismc-alpha-beta-no-aw",
-                                    "pid", "smc", "smc-pi"])
-def test_c_matches_python_kernel(designs, twin, design, with_derivatives, tmp_path):
+def _tanh(gains) -> bool:
+    return getattr(gains, "switching", "sat") == "tanh"
+
+
+@pytest.mark.parametrize("design", AISMC_NAMES + OTHER_NAMES)
+def test_c_matches_python_kernel(designs, twin, design, tmp_path, c_compiler):
+    """every family and AISMC option: the generated C equals the numba kernel over stress inputs (NaN and inf
+    samples, saturation at both limits), with the reference derivatives given and derived from samples"""
     gains = designs[design]
-    y, R = _stress_inputs(twin, gains, with_derivatives)
-    u_py, mon_py, state_py = _python_run(gains, y, R)
-    u_max = 7.5
-    assert np.any(u_py == u_max) and np.any(u_py == 0.0), "the stress inputs must drive the output into both limits"
-    assert np.all(np.isfinite(u_py))
-    c = load_c(gains, "ctl", build_dir=tmp_path)
-    u_c, mon_c = c.run(y, R[:, 0], R[:, 1], R[:, 2])
-    np.testing.assert_allclose(u_c, u_py, rtol=0, atol=TOL_V)
-    assert set(mon_c) == set(mon_py)
-    for name in mon_py:
-        np.testing.assert_allclose(mon_c[name], mon_py[name], rtol=1e-12, atol=1e-300, err_msg=name)
-    np.testing.assert_allclose(c.state, state_py, rtol=1e-12, atol=1e-300)
-    if "tanh" not in design:
-        # without libm's tanh the two are the same IEEE operations in the same order: bit-identical here
-        # (a difference below TOL_V with this failing means an expression was re-associated in the C)
-        np.testing.assert_array_equal(u_c, u_py)
-    # per-sample calls through step() give the same; reset() gives an identical run
-    c.reset()
-    u_step = np.array([c.step(y[k], R[k, 0], R[k, 1] if with_derivatives else None,
-                              R[k, 2] if with_derivatives else None) for k in range(300)])
-    np.testing.assert_array_equal(u_step, u_c[:300])
+    ctrl = controller_from_gains(gains)
+    c = load_c(ctrl, "ctl", build_dir=tmp_path, cc=c_compiler)
+    for with_derivatives in (True, False):
+        y, R = _stress_inputs(twin, gains, with_derivatives)
+        u_py, mon_py, state_py = _python_run(ctrl, y, R)
+        u_max = 7.5
+        assert np.any(u_py == u_max) and np.any(u_py == 0.0), "the stress inputs must drive the output into both limits"
+        assert np.all(np.isfinite(u_py))
+        c.reset()
+        u_c, mon_c = c.run(y, R[:, 0], R[:, 1], R[:, 2])
+        np.testing.assert_allclose(u_c, u_py, rtol=0, atol=TOL_V)
+        assert set(mon_c) == set(mon_py)
+        for name in mon_py:
+            np.testing.assert_allclose(mon_c[name], mon_py[name], rtol=1e-12, atol=1e-300, err_msg=name)
+        np.testing.assert_allclose(c.state, state_py, rtol=1e-12, atol=1e-300)
+        if not _tanh(gains):
+            # without libm's tanh the two are the same IEEE operations in the same order: bit-identical here
+            # (a difference below TOL_V with this failing means an expression was re-associated in the C)
+            np.testing.assert_array_equal(u_c, u_py)
+            np.testing.assert_array_equal(c.state, state_py)
+        # per-sample calls through step() give the same; reset() gives an identical run
+        c.reset()
+        u_step = np.array([c.step(y[k], R[k, 0], R[k, 1] if with_derivatives else None,
+                                  R[k, 2] if with_derivatives else None) for k in range(300)])
+        np.testing.assert_array_equal(u_step, u_c[:300])
 
 
-@needs_cc
-def test_safe_action_and_counter(designs, tmp_path):
+def test_the_matrix_covers_every_option(designs):
+    """the variants above run every AISMC option value, every family and both PID and SMC variants"""
+    g = [designs[n] for n in AISMC_NAMES]
+    for field, values in (("mode", {"lqr", "fixed_time"}), ("velocity_observer", {"hgo", "levant"}),
+                          ("adaptive_law", {"plestan", "huang"}), ("switching", {"sat", "tanh"}),
+                          ("hgo_method", {"euler", "alpha-beta"}), ("anti_windup", {True, False}),
+                          ("huang_dead_zone", {True, False})):
+        assert {getattr(x, field) for x in g} == values, field
+    assert any(x.notch_freq > 0 for x in g) and any(x.notch_freq == 0 for x in g)
+    assert any(x.preview_samples > 0 for x in g)
+    assert any(x.lag_compensation == 0 for x in g) and any(x.lag_compensation > 0 for x in g)
+    assert any(x.layer_lag == 0 for x in g) and any(x.layer_lag > 0 for x in g)
+    assert any(x.mode == "fixed_time" and x.velocity_observer == "levant" and x.notch_freq > 0 for x in g)
+    assert any(x.velocity_observer == "hgo" and x.hgo_method == "alpha-beta" for x in g)
+    assert any(x.adaptive_law == "huang" and not x.huang_dead_zone for x in g)
+    assert any(x.adaptive_law == "huang" and x.gamma_sigma > 0 for x in g)
+    assert designs["smc-sign"].sign and designs["pid-no-feedforward"].feedforward is None
+    from piezostage.controllers import registry
+
+    exported = {registry.family_of(designs[n]).name for n in AISMC_NAMES + OTHER_NAMES}
+    assert exported == {f.name for f in registry.families() if f.builtin}
+
+
+def test_safe_action_and_counter(designs, tmp_path, c_compiler):
     """a non-finite first sample returns u_safe and leaves the state (and the sample counter) untouched"""
     gains = designs["aismc-fixed-time"]
-    c = load_c(gains, "ctl", build_dir=tmp_path)
+    c = load_c(gains, "ctl", build_dir=tmp_path, cc=c_compiler)
     s0 = c.state
     assert c.step(float("nan"), 10e-6) == gains.u_safe
     np.testing.assert_array_equal(c.state, s0)
@@ -148,17 +207,16 @@ def test_parameters_are_exact(designs):
     np.testing.assert_array_equal(vals, controller_from_gains(gains).kernel.params)
 
 
-@needs_cc
-def test_compiles_warning_free_with_strict_flags(designs, tmp_path):
+def test_compiles_warning_free_with_strict_flags(designs, tmp_path, c_compiler):
     strict = [*CFLAGS, "-Wpedantic", "-Wshadow", "-Wconversion", "-Wdouble-promotion", "-Wstrict-prototypes",
               "-Wmissing-prototypes", "-Wcast-qual", "-Wundef"]
-    for kind in ("aismc-lqr", "pid", "smc", "smc-pi"):
+    for kind in ("aismc-lqr", "pid", "smc", "smc-pi"):  # the C code of a family is one for all its designs
         folder = tmp_path / kind
         export_c(designs[kind], folder, name="piezo_ctrl")
         obj = folder / "piezo_ctrl.o"
-        proc = subprocess.run([CC, *strict, "-c", str(folder / "piezo_ctrl.c"), "-o", str(obj)],
+        proc = subprocess.run([c_compiler, *strict, "-c", str(folder / "piezo_ctrl.c"), "-o", str(obj)],
                               capture_output=True, text=True)
-        assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+        assert proc.returncode == 0 and proc.stderr == "", (kind, proc.stderr)
         nm = shutil.which("nm")
         if nm:  # only libm may be called: no malloc, no stdio
             undef = set(subprocess.run([nm, "-u", str(obj)], capture_output=True, text=True).stdout.split()) - {"U", "w"}

@@ -11,7 +11,7 @@ import typer
 import piezostage as ps
 from piezostage._cli import export as export_cli
 from piezostage._cli.common import run_app
-from piezostage.deploy import find_compiler, load_recording
+from piezostage.deploy import load_recording
 
 
 @pytest.fixture(scope="module")
@@ -33,18 +33,17 @@ def controller_file(tmp_path_factory):
     return path
 
 
-def test_export_c(app, controller_file, tmp_path, capsys):
+def test_export_c(app, controller_file, tmp_path, capsys, c_compiler):
     out = tmp_path / "c"
     assert run_app(app, ["export-c", str(controller_file), "--out", str(out), "--name", "stage_x"]) == 0
     text = capsys.readouterr().out
     assert "stage_x_step(&st, y_m, r_m, r_dot, r_ddot)" in text and "cc -O2 -std=c99 -ffp-contract=off" in text
     assert "STAGE_X_MON_K_HAT" in text
     assert (out / "stage_x.h").is_file() and (out / "stage_x.c").is_file()
-    cc = find_compiler()
-    if cc:  # the printed compile line works
-        r = subprocess.run([cc, "-O2", "-std=c99", "-ffp-contract=off", "-Wall", "-Werror", "-c", str(out / "stage_x.c"),
-                            "-o", str(tmp_path / "s.o")], capture_output=True, text=True)
-        assert r.returncode == 0, r.stderr
+    # the printed compile line works
+    r = subprocess.run([c_compiler, "-O2", "-std=c99", "-ffp-contract=off", "-Wall", "-Werror", "-c",
+                        str(out / "stage_x.c"), "-o", str(tmp_path / "s.o")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
 
 
 @pytest.mark.parametrize("args, message", [

@@ -223,13 +223,11 @@ def test_validation(aismc_gains, twin):
         TwinInterface(twin, fs=FS).read()
 
 
-def test_c_controller_in_the_loop(aismc_gains, twin):
+def test_c_controller_in_the_loop(aismc_gains, twin, c_compiler):
     """the exported C code runs in the loop like the Python controller (bit-identical run)"""
-    from piezostage.deploy import find_compiler, load_c
+    from piezostage.deploy import load_c
 
-    if find_compiler() is None:
-        pytest.skip("no C compiler on PATH")
-    c = load_c(aismc_gains, "ctl")
+    c = load_c(aismc_gains, "ctl", cc=c_compiler)
     ref = ps.sine_reference(50.0)
     a = RealTimeLoop(c, TwinInterface(twin, fs=FS), ref, FS, 0.1, realtime=False).run()
     b = RealTimeLoop(ps.AISMC(aismc_gains), TwinInterface(twin, fs=FS), ref, FS, 0.1, realtime=False).run()

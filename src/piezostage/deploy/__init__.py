@@ -1,8 +1,9 @@
 """Deployment: the controller as exported C code, or in a real-time loop against hardware.
 
 * :func:`export_c` writes a self-contained C99 pair (``name.h`` / ``name.c``) that reproduces the
-  numba kernel of an AISMC, PID, SMC or SMC-PI controller; :func:`load_c` compiles and loads it
-  with ctypes (verification, timing).
+  numba kernel of any registered controller family (AISMC, PID, SMC, SMC-PI, ...), translated from
+  the kernel's own Python source; :func:`load_c` compiles and loads it with ctypes (verification,
+  timing).
 * :class:`RealTimeLoop` paces read -> controller.step -> write against ``time.perf_counter`` for a
   :class:`StageInterface` (hardware, or :class:`TwinInterface`, the digital twin stepped one control
   period per write), records timing and stops safely on :class:`SafetyLimits`.
@@ -19,11 +20,11 @@ from .base import (
            StageInterface,
 )
 from .c_build import CController, find_compiler, load_c
-from .c_export import EXPORTABLE_KINDS, CExport, c_source, export_c
+from .c_export import CExport, KernelTranslationError, c_source, export_c
 from .loop import LoopResult, RealTimeLoop, load_recording, pacing_stats
 from .twin import TwinInterface
 
-__all__ = ["export_c", "c_source", "CExport", "EXPORTABLE_KINDS", "load_c", "find_compiler", "CController",
+__all__ = ["export_c", "c_source", "CExport", "EXPORTABLE_KINDS", "KernelTranslationError", "load_c", "find_compiler", "CController",
            "StageInterface", "InterfaceBase", "SafetyLimits", "DeployError", "SafetyStopError", "RealTimeLoop",
            "LoopResult", "load_recording", "pacing_stats", "TwinInterface"]
 
@@ -31,9 +32,14 @@ _LAZY = ("pi", "gcs")
 
 
 def __getattr__(name):
-    """``ps.deploy.pi`` / ``ps.deploy.gcs`` load on first use"""
+    """``ps.deploy.pi`` / ``ps.deploy.gcs`` load on first use; ``EXPORTABLE_KINDS`` is live (every registered
+    controller family is exportable)"""
     if name in _LAZY:
         import importlib
 
         return importlib.import_module(f"{__name__}.{name}")
+    if name == "EXPORTABLE_KINDS":
+        from ..controllers import registry
+
+        return registry.names()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

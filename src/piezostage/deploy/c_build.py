@@ -129,7 +129,7 @@ def load_c(controller_or_folder, name: str = "piezo_ctrl", *, cc: str | None = N
     compiler is found or the build fails (the compiler's message included).
     """
     from ..io import atomic_write_text, ensure_dir
-    from . import _c_sources as src
+    from . import _c_templates as src
     from .c_export import _check_name, export_c
 
     name = _check_name(name)
