@@ -32,7 +32,8 @@ import numba as nb
 import numpy as np
 
 import piezostage as ps
-from piezostage.controllers._registry import builtin_kind, step_builtin
+from piezostage.controllers._dispatch import step_builtin
+from piezostage.controllers.registry import builtin_kind
 from piezostage.controllers.serialization import controller_from_gains
 from piezostage.deploy import RealTimeLoop, TwinInterface, find_compiler, load_c
 

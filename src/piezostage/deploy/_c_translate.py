@@ -45,7 +45,7 @@ import numpy as np
 from ..controllers.layout import Layout
 from ..errors import ParameterError
 
-__all__ = ["KernelTranslationError", "translate_kernel", "CKernel"]
+__all__ = ["KernelTranslationError", "translate_kernel", "CKernel", "c_literal"]
 
 
 class KernelTranslationError(ParameterError):
@@ -120,7 +120,8 @@ nextafter nexttoward pow remainder remquo rint round scalbln scalbn sin sinh sqr
 jn y0 y1 yn isfinite isnan isinf isnormal signbit fpclassify NAN INFINITY HUGE_VAL st main""".split())
 
 
-def _c_double(v: float) -> str:
+def c_literal(v: float) -> str:
+    """the exact C literal of a double (shortest round-trip repr; NAN / INFINITY for non-finite values)"""
     v = float(v)
     if math.isnan(v):
         return "NAN"
@@ -1113,7 +1114,7 @@ class _Emitter:
         k = _const_int(e)
         if to == F and t in (B, I) and (k is not None or isinstance(e, ast.Constant)):
             v = float(k if k is not None else e.value)
-            return _c_double(v), (_P_UNARY if v < 0 or math.copysign(1.0, v) < 0 else _P_ATOM)
+            return c_literal(v), (_P_UNARY if v < 0 or math.copysign(1.0, v) < 0 else _P_ATOM)
         text, prec = self.expr(e)
         if to == F and t in (B, I):
             return f"(double){_paren(text, prec, _P_UNARY)}", _P_UNARY
@@ -1150,7 +1151,7 @@ class _Emitter:
                 return ("1" if v else "0"), _P_ATOM
             if isinstance(v, int):
                 return str(v), _P_ATOM
-            return _c_double(v), _P_ATOM
+            return c_literal(v), _P_ATOM
         if isinstance(e, ast.Name):
             if e.id in self.names:
                 return self.names[e.id], _P_ATOM
@@ -1159,7 +1160,7 @@ class _Emitter:
         if isinstance(e, ast.Attribute):
             obj = self.tr._static_attr(src, e)
             if isinstance(e.value, ast.Name) and self.tr._global(src, e.value.id, e) is math and e.attr in _CONSTANTS:
-                return _c_double(_CONSTANTS[e.attr]), _P_ATOM
+                return c_literal(_CONSTANTS[e.attr]), _P_ATOM
             return self._const(e, None, obj)
         if isinstance(e, ast.BinOp):
             op, prec = _BINOPS[type(e.op)]
@@ -1231,7 +1232,7 @@ class _Emitter:
         if isinstance(v, (int, np.integer)):
             return str(int(v)), _P_ATOM
         if isinstance(v, (float, np.floating)):
-            return _c_double(float(v)), _P_ATOM
+            return c_literal(float(v)), _P_ATOM
         self.fail(node, f"the global {ast.unparse(node)!r} of type {type(v).__name__}")  # pragma: no cover
 
     def call(self, e, extra=(), statement=False):

@@ -37,7 +37,7 @@ import numpy as np
 from ..controllers import registry
 from ..errors import ParameterError
 from . import _c_templates as src
-from ._c_translate import KernelTranslationError, translate_kernel
+from ._c_translate import KernelTranslationError, c_literal, translate_kernel
 
 __all__ = ["export_c", "CExport", "c_source", "EXPORTABLE_KINDS", "KernelTranslationError"]
 
@@ -96,10 +96,7 @@ def _c_double(v: float) -> str:
     v = float(v)
     if not math.isfinite(v):
         raise ParameterError(f"cannot export a non-finite parameter value {v!r}")
-    text = repr(v)
-    if "e" not in text and "." not in text:
-        text += ".0"
-    return text
+    return c_literal(v)
 
 
 def _array_lines(values, per_line: int = 4) -> str:
