@@ -216,7 +216,7 @@ def test_the_builtin_dispatch_is_generated_from_the_registry():
         "controllers/_dispatch.py is out of date: run python -m piezostage.controllers._dispatch_gen"
     kinds = [registry.builtin_kind(f.kernel) for f in BUILTIN]
     assert registry.builtin_kind(openloop_step) == 0 and sorted(kinds) == list(range(1, len(BUILTIN) + 1))
-    assert [f.name for f in registry.families() if f.builtin] == [f.name for f in BUILTIN]
+    assert registry.builtin_names() == tuple(f.name for f in BUILTIN) == registry.names()[:len(BUILTIN)]
     assert registry.builtin_kind(iff_step) == -1
     # the rendering follows the families given (a family added to families.py gets the next kind) ...
     text = render_dispatch(BUILTIN[1:3])

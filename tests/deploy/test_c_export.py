@@ -164,7 +164,7 @@ def test_the_matrix_covers_every_option(designs):
     from piezostage.controllers import registry
 
     exported = {registry.family_of(designs[n]).name for n in AISMC_NAMES + OTHER_NAMES}
-    assert exported == {f.name for f in registry.families() if f.builtin}
+    assert exported == set(registry.builtin_names())
 
 
 def test_safe_action_and_counter(designs, tmp_path, c_compiler):

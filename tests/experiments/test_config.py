@@ -7,7 +7,6 @@ import tomllib
 import pytest
 
 from piezostage.errors import ConfigError
-from piezostage.controllers import serialization
 from piezostage.experiments.config import (CONTROLLERS, check_reachable, default_config_path, derived_seed,
                                            load_config, parse_config)
 
@@ -178,14 +177,26 @@ def test_each_default_is_declared_once_per_reference_kind():
         suite({"kind": "multi", "span_um": 20.0})
 
 
-def test_controller_kinds_come_from_one_list(raw, monkeypatch):
-    """a controller kind added to the one list is accepted (and run by default) with no change here"""
+def test_controller_kinds_come_from_one_list(raw):
+    """a controller family added to the registry is accepted (and run by default) with no change here"""
+    import dataclasses
+
+    from piezostage.controllers import registry
+    from piezostage.controllers.pid import PID, PIDGains
+
+    class ExtraGains(PIDGains):
+        pass
+
+    class Extra(PID):
+        pass
+
     with pytest.raises(ConfigError, match="unknown controller 'extra'"):
         _parse(raw, lambda d: d["study"].__setitem__("controllers", ["aismc", "extra"]))
-    monkeypatch.setitem(serialization.KINDS, "extra", serialization.KINDS["pid"])
-    c = _parse(raw, lambda d: d["study"].__setitem__("controllers", ["aismc", "extra"]))
-    assert c.experiment("multi").controllers == ("aismc", "extra")
-    assert parse_config({"experiment": raw["experiment"][:1]}).controllers == CONTROLLERS + ("extra",)
+    with registry.registered(dataclasses.replace(registry.family("pid"), name="extra", gains=ExtraGains,
+                                                 controller=Extra)):
+        c = _parse(raw, lambda d: d["study"].__setitem__("controllers", ["aismc", "extra"]))
+        assert c.experiment("multi").controllers == ("aismc", "extra")
+        assert parse_config({"experiment": raw["experiment"][:1]}).controllers == CONTROLLERS + ("extra",)
 
 
 def test_realism_switches(raw):

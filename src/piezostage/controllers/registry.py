@@ -41,7 +41,7 @@ from .base import KernelController
 from .layout import Layout
 
 __all__ = ["ControllerFamily", "register", "unregister", "registered", "family", "families", "names",
-           "family_of", "builtin_kind", "FamilyView"]
+           "builtin_names", "family_of", "builtin_kind", "FamilyView"]
 
 _NAME = re.compile(r"[a-z][a-z0-9]*(?:-[a-z0-9]+)*\Z")
 
@@ -215,7 +215,7 @@ def unregister(name: str) -> None:
     fam = _loaded().get(name)
     if fam is None:
         return
-    if fam.builtin:
+    if name in builtin_names():
         raise ParameterError(f"controller family {name!r} is built in and cannot be removed")
     del _FAMILIES[name]
     if fam.controller.__dict__.get("kind") == name:
@@ -235,6 +235,14 @@ def registered(fam: ControllerFamily):
 def families() -> tuple[ControllerFamily, ...]:
     """every registered family, built-in ones first, in registration order"""
     return tuple(_loaded().values())
+
+
+def builtin_names() -> tuple[str, ...]:
+    """the names of the built-in families (registered by :mod:`piezostage.controllers.families`)"""
+    _loaded()
+    from .families import BUILTIN
+
+    return tuple(f.name for f in BUILTIN)
 
 
 def names() -> tuple[str, ...]:

@@ -72,7 +72,7 @@ def excitation_names() -> tuple[str, ...]:
 
 
 #: the built-in controller families: the paper's AISMC and the three baselines of METHOD §5
-CONTROLLERS = tuple(f.name for f in _registry.families() if f.builtin)
+CONTROLLERS = _registry.builtin_names()
 
 
 def default_config_path() -> Path:
