@@ -143,13 +143,13 @@ def test_every_supported_construct_is_bit_identical(tmp_path, c_compiler):
     assert "pair(b, a, 0.75, &c, &d);" in c_text                   # keyword argument, frozen module constant
     assert "pair(e, y, 2.0, &a, &b);" in c_text                    # default argument
     assert "weighted(&p[P_W], n, e, n)" in c_text                  # slice -> pointer and length
-    assert "for (long i = 0; i < w_n; ++i)" in c_text
-    assert "for (long i = 0; i < 7; i += 2)" in c_text
+    assert "for (long long i = 0; i < w_n; ++i)" in c_text
+    assert "for (long long i = 0; i < 7; i += 2)" in c_text
     assert "(double)i * p[P_GAIN]" in c_text                         # explicit int -> double, as numba
     assert "ps_fmax(ps_fmax(a, b), -c)" in c_text and "ps_fmin(d, 0.5 * e)" in c_text
     assert "(double)ps_labs(-k) + (double)n / 3.0" in c_text
     assert "lo < e && e < hi" in c_text
-    assert "long q = (long)floor(cnt / 4.0);" in c_text
+    assert "long long q = (long long)floor(cnt / 4.0);" in c_text
     assert "k >= 3" in c_text and "(q > 2 && !ok) || k != 3" in c_text  # N_ITER frozen
     assert "3.141592653589793" in c_text
     assert re.search(r"const double tmp\w* = s\[S_SWAP \+ 1\];", c_text)

@@ -16,6 +16,7 @@ sample's safe output is the controller's ``u_safe``) and leaves its state untouc
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
@@ -23,8 +24,17 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from .._validation import real
+from ..errors import ParameterError
 
-__all__ = ["Controller", "KernelBundle", "KernelController"]
+__all__ = ["Controller", "KernelBundle", "KernelController", "check_gain_fields"]
+
+
+def check_gain_fields(cls, d: dict, what: str) -> None:
+    """a gain set's ``from_dict``: every key of ``d`` must be a field of the dataclass ``cls``"""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise ParameterError(f"unknown {what} gain field(s) {unknown}; expected some of {sorted(names)}")
 
 
 @runtime_checkable

@@ -22,7 +22,7 @@ from .._validation import real
 from ..errors import ParameterError
 from ..models.params import StageParams
 from ._common import clip, ref_derivatives
-from .base import KernelBundle, KernelController
+from .base import KernelBundle, KernelController, check_gain_fields
 from .layout import Layout
 
 __all__ = ["PIDGains", "PID"]
@@ -127,10 +127,7 @@ class PIDGains:
     def from_dict(cls, d: dict) -> "PIDGains":
         """inverse of :meth:`to_dict`; unknown keys are an error"""
         d = dict(d)
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ParameterError(f"unknown PID gain field(s) {unknown}; expected some of {sorted(names)}")
+        check_gain_fields(cls, d, "PID")
         ff = d.get("feedforward")
         if ff is not None:
             d["feedforward"] = ff if isinstance(ff, StageParams) else StageParams.from_dict(ff)

@@ -41,7 +41,7 @@ from ..models.params import StageParams
 from ..observers._kernels import hgo_start, hgo_update
 from ..observers.hgo import HGO_METHODS
 from ._common import clip, ref_derivatives
-from .base import KernelBundle, KernelController
+from .base import KernelBundle, KernelController, check_gain_fields
 from .layout import Layout
 
 __all__ = ["SMCGains", "SMC", "SMCPIGains", "SMCPI", "smc_step", "smc_pi_step"]
@@ -213,10 +213,7 @@ class SMCGains:
         if "model" not in d:
             raise ParameterError("SMC gains need 'model' (the nominal StageParams)")
         d["model"] = StageParams.from_dict(d["model"])
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ParameterError(f"unknown SMC gain field(s) {unknown}; expected {sorted(names)}")
+        check_gain_fields(cls, d, "SMC")
         return cls(**d)
 
 
@@ -306,10 +303,7 @@ class SMCPIGains:
     @classmethod
     def from_dict(cls, d: dict) -> "SMCPIGains":
         d = dict(d)
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ParameterError(f"unknown SMC-PI gain field(s) {unknown}; expected {sorted(names)}")
+        check_gain_fields(cls, d, "SMC-PI")
         if "smc" not in d:
             raise ParameterError("SMC-PI gains need 'smc' (the B2 part)")
         d["smc"] = SMCGains.from_dict(d["smc"])

@@ -11,8 +11,9 @@ What maps to what:
 
 * ``p[_DT]`` -> ``p[P_DT]``: an index constant bound by a :class:`~piezostage.controllers.layout.Layout`
   becomes its C enum name; any other int / float module constant becomes its literal value;
-* int -> ``long``, float -> ``double``, bool -> ``int``; a mixed int/float operation converts the int
-  explicitly (``(double)k + 1.0``), as numba does; ``a / b`` is always a double division;
+* int -> ``long long`` (64 bits on every target, as numba's int64), float -> ``double``, bool -> ``int``;
+  a mixed int/float operation converts the int explicitly (``(double)k + 1.0``), as numba does;
+  ``a / b`` is always a double division;
 * ``x if c else y`` -> ``c ? x : y``; ``a < b < c`` -> ``a < b && b < c``; ``and``/``or``/``not`` in
   conditions; ``abs``, ``min``, ``max`` (Python's order of comparison, so NaN behaves the same),
   ``int()`` (truncation), ``float()``, ``math.sqrt/exp/log/sin/cos/tanh/...``, ``math.isfinite/isnan/isinf``;
@@ -59,7 +60,7 @@ class KernelTranslationError(ParameterError):
 B, I, F, A = "bool", "int", "float", "array"  # scalar types ordered B < I < F; A = float64 array
 _NUM = (B, I, F, None)  # None: a local not typed yet (refined by the next round of the fixed point)
 _INT = (B, I, None)
-_CTYPE = {B: "int", I: "long", F: "double"}
+_CTYPE = {B: "int", I: "long long", F: "double"}  # long long: 64 bits on every target, as int64
 _RANK = {B: 0, I: 1, F: 2}
 
 
@@ -819,7 +820,7 @@ class _Emitter:
             if t == A:
                 args.append(f"{'' if n in sp.writes else 'const '}double *{self.names[n]}")
                 if n in sp.needs_len:
-                    args.append(f"long {self.lens[n]}")
+                    args.append(f"long long {self.lens[n]}")
             else:
                 args.append(f"{_CTYPE[t]} {self.names[n]}")
         if isinstance(sp.ret, tuple):
@@ -1016,11 +1017,11 @@ class _Emitter:
             or (isinstance(stop, ast.Subscript) and isinstance(stop.value, ast.Attribute))
         if not simple:
             lim = self._fresh(f"{v}_stop")
-            out.append(f"{ind}const long {lim} = {stop_c};")
+            out.append(f"{ind}const long long {lim} = {stop_c};")
             stop_c = lim
         cmp = "<" if stepv > 0 else ">"
         inc = "++" + v if stepv == 1 else (f"--{v}" if stepv == -1 else f"{v} += {stepv}")
-        out.append(f"{ind}for (long {v} = {self.coerce(start, I)}; {v} {cmp} {stop_c}; {inc}) {{{tail}")
+        out.append(f"{ind}for (long long {v} = {self.coerce(start, I)}; {v} {cmp} {stop_c}; {inc}) {{{tail}")
         out += self.block(st.body, ind + "    ")
         out.append(f"{ind}}}")
         return out
@@ -1283,7 +1284,7 @@ class _Emitter:
             return self.length_of(e.args[0].id), _P_ATOM
         if cname == "int":
             t, p = self.expr(e.args[0])
-            return (f"(long){_paren(t, p, _P_UNARY)}" if ts[0] == F else t), (_P_UNARY if ts[0] == F else p)
+            return (f"(long long){_paren(t, p, _P_UNARY)}" if ts[0] == F else t), (_P_UNARY if ts[0] == F else p)
         if cname == "float":
             return self.coerce_prec(e.args[0], F)
         if cname == "bool":
@@ -1307,7 +1308,7 @@ class _Emitter:
                 text = f"{fn}({text}, {self.coerce(a, t)})"
             return text, _P_ATOM
         if rt == "int-of":
-            return f"(long){cname}({self.coerce(e.args[0], F)})", _P_UNARY
+            return f"(long long){cname}({self.coerce(e.args[0], F)})", _P_UNARY
         args = ", ".join(self.coerce(a, F) for a in e.args)
         return f"{cname}({args})", _P_ATOM
 
@@ -1325,11 +1326,11 @@ def _comment(text: str) -> str:
 
 
 _INTRINSIC_C = {
-    "labs": "static inline long ps_labs(long a) { return a < 0 ? -a : a; }",
+    "labs": "static inline long long ps_labs(long long a) { return a < 0 ? -a : a; }",
     "ps_fmin": "static inline double ps_fmin(double a, double b) { return b < a ? b : a; }  /* Python's min(a, b) */",
     "ps_fmax": "static inline double ps_fmax(double a, double b) { return b > a ? b : a; }  /* Python's max(a, b) */",
-    "ps_lmin": "static inline long ps_lmin(long a, long b) { return b < a ? b : a; }",
-    "ps_lmax": "static inline long ps_lmax(long a, long b) { return b > a ? b : a; }",
+    "ps_lmin": "static inline long long ps_lmin(long long a, long long b) { return b < a ? b : a; }",
+    "ps_lmax": "static inline long long ps_lmax(long long a, long long b) { return b > a ? b : a; }",
 }
 
 
