@@ -26,7 +26,7 @@ def export_c_cmd(
     out: Path = typer.Option(..., "--out", help="folder for NAME.h and NAME.c (created if needed; files replaced atomically)"),
     name: str = typer.Option("piezo_ctrl", "--name", help="C prefix of every exported symbol (a C identifier)"),
 ):
-    """Export a designed controller (aismc, pid, smc, smc-pi) as self-contained C99 code."""
+    """Export a designed controller (any registered family: aismc, pid, smc, smc-pi, ...) as self-contained C99 code."""
     from ..deploy.c_export import export_c
 
     gains = _load_gains(controller)
