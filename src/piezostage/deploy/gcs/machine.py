@@ -570,7 +570,7 @@ class VirtualController:
 
 
 def _builtin(ctrls) -> bool:
-    from ...controllers._registry import builtin_kind
+    from ...controllers.registry import builtin_kind
 
     return builtin_kind(ctrls[0].kernel.step) >= 0 and len({c.kernel.step for c in ctrls}) == 1
 
