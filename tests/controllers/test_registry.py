@@ -172,13 +172,16 @@ def test_extra_family_is_found_by_every_consumer(extra, twin, tmp_path, capsys, 
                                         "duration_s": 0.06, "window_s": 0.04}]})
     assert cfg.all_controllers == ("pid", "iff-test")
     res_dir = tmp_path / "study"
-    run_study(cfg, res_dir, jobs=1, figures=False)
+    run_study(cfg, res_dir, jobs=1, figures=True)
     metrics = json.loads((res_dir / "metrics.json").read_text())
     rec = [r for r in metrics["experiments"] if r["controller"] == "iff-test"]
     assert len(rec) == 1 and rec[0]["status"] == "ok" and rec[0]["e_rms_permille"] > 0
     md = (res_dir / "report.md").read_text()
     html = (res_dir / "report.html").read_text()
-    assert "I + FF (test family)" in md and "I + FF (test family)" in html and "#17becf" in html
+    assert "| I + FF (test family) |" in md and "I + FF (test family)" in html
+    # the figures draw it in its registered colour, with its label in the legend
+    svg = [f.read_text() for f in sorted(res_dir.glob("*sine-50hz*.svg"))]
+    assert svg and any("#17becf" in s and "I + FF (test family)" in s for s in svg)
 
 
 def test_unknown_and_duplicate_families_are_clear_errors():
