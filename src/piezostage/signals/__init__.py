@@ -1,10 +1,12 @@
 """References and excitations with analytic derivatives."""
 
 from .base import Scaled, Signal, Sum
-from .library import (Chirp, Constant, Sines, Step, Triangle, multi_reference, multisine, seed_multi,
-                      seed_sine, sine_reference, transient_reference)
+from .broadband import Multisine, crest_factor, log_chirp, multisine
+from .library import (Chirp, Constant, Sines, Step, Triangle, multi_reference, seed_multi, seed_sine,
+                      sine_reference, transient_reference)
 
 EXCITATIONS = {"seed-sine": seed_sine, "seed-multi": seed_multi}
 
 __all__ = ["Signal", "Sum", "Scaled", "Constant", "Sines", "Chirp", "Step", "Triangle", "seed_sine",
-           "seed_multi", "sine_reference", "multi_reference", "transient_reference", "multisine", "EXCITATIONS"]
+           "seed_multi", "sine_reference", "multi_reference", "transient_reference", "multisine", "Multisine",
+           "log_chirp", "crest_factor", "EXCITATIONS"]

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .._validation import integer, real
+from .._validation import real
 from ..errors import ParameterError
 from .base import Signal
 
@@ -25,7 +25,6 @@ __all__ = [
     "sine_reference",
     "multi_reference",
     "transient_reference",
-    "multisine",
 ]
 
 
@@ -131,28 +130,13 @@ def transient_reference(*, mean: float = 20e-6, amplitude: float = 10e-6, freque
     return s
 
 
-def multisine(*, f_min: float, f_max: float, rms: float, period: float, offset: float = 0.0,
-              seed: int = 0, unit: str = "") -> Sines:
-    """random-phase multisine: all lines k/period in [f_min, f_max] with equal amplitude, given RMS"""
-    f_min = real("f_min", f_min, positive=True)
-    f_max = real("f_max", f_max, positive=True)
-    period = real("period", period, positive=True)
-    rms = real("rms", rms, positive=True)
-    if f_max < f_min:
-        raise ParameterError(f"f_max must be >= f_min, got f_min={f_min}, f_max={f_max}")
-    k = np.arange(math.ceil(f_min * period), math.floor(f_max * period) + 1)
-    if k.size == 0:
-        raise ParameterError(f"no frequency line k/period in [{f_min}, {f_max}] Hz for period {period} s")
-    rng = np.random.default_rng(integer("seed", seed))
-    a = np.full(k.size, rms * math.sqrt(2.0 / k.size))
-    return Sines(offset, a, k / period, rng.uniform(0, 2 * np.pi, k.size), unit=unit)
-
-
 class Chirp(Signal):
-    """s(t) = offset + a sin(phi(t)), linear (f0 + (f1-f0) t/T) or exponential frequency sweep over T"""
+    """s(t) = offset + a w(t) sin(phi(t)), linear (f0 + (f1-f0) t/T) or exponential frequency sweep over T;
+    ``taper`` > 0 fades the sweep in and out with raised-cosine windows w(t) over that fraction of T
+    each (exact derivatives; w = 0 outside [0, T]); taper = 0 is the plain sweep (w = 1)"""
 
     def __init__(self, *, amplitude: float, f0: float, f1: float, duration: float, offset: float = 0.0,
-                 method: str = "linear", unit: str = ""):
+                 method: str = "linear", taper: float = 0.0, unit: str = ""):
         self.a = real("amplitude", amplitude)
         self.f0 = real("f0", f0, positive=True)
         self.f1 = real("f1", f1, positive=True)
@@ -161,6 +145,7 @@ class Chirp(Signal):
         if method not in ("linear", "exponential"):
             raise ParameterError(f"method must be 'linear' or 'exponential', got {method!r}")
         self.method = method
+        self.taper = real("taper", taper, low=0.0, high=0.5)
         self.unit = unit
 
     def _phase(self, t):
@@ -174,14 +159,41 @@ class Chirp(Signal):
         f = f0 * np.exp(beta * t)
         return 2 * np.pi * (f - f0) / beta, 2 * np.pi * f, 2 * np.pi * beta * f
 
+    def _window(self, t):
+        """raised-cosine fade-in/out w(t) and its first two derivatives"""
+        if self.taper == 0.0:
+            one = np.ones_like(t)
+            return one, np.zeros_like(t), np.zeros_like(t)
+        L = self.taper * self.T
+        # distance into the nearest edge, and the sign of its time derivative
+        d_in = t
+        d_out = self.T - t
+        use_in = d_in <= d_out
+        d = np.where(use_in, d_in, d_out)
+        sg = np.where(use_in, 1.0, -1.0)
+        x = np.clip(d / L, 0.0, 1.0)
+        ramp = (d > 0) & (d < L)
+        w = np.where(d <= 0, 0.0, 0.5 - 0.5 * np.cos(np.pi * x))
+        wd = np.where(ramp, sg * 0.5 * np.pi / L * np.sin(np.pi * x), 0.0)
+        wdd = np.where(ramp, 0.5 * (np.pi / L) ** 2 * np.cos(np.pi * x), 0.0)
+        return w, wd, wdd
+
     def evaluate(self, t):
         t = np.asarray(t, dtype=float)
         ph, w, wd = self._phase(t)
         sn, cs = np.sin(ph), np.cos(ph)
-        return self.offset + self.a * sn, self.a * w * cs, self.a * (wd * cs - w * w * sn)
+        if self.taper == 0.0:
+            return self.offset + self.a * sn, self.a * w * cs, self.a * (wd * cs - w * w * sn)
+        g, gd, gdd = self._window(t)
+        s = sn
+        sd = w * cs
+        sdd = wd * cs - w * w * sn
+        return (self.offset + self.a * g * s, self.a * (gd * s + g * sd),
+                self.a * (gdd * s + 2.0 * gd * sd + g * sdd))
 
     def __repr__(self):
-        return f"Chirp(amplitude={self.a}, f0={self.f0}, f1={self.f1}, duration={self.T}, method={self.method!r})"
+        return (f"Chirp(amplitude={self.a}, f0={self.f0}, f1={self.f1}, duration={self.T}, method={self.method!r}"
+                + (f", taper={self.taper}" if self.taper else "") + ")")
 
 
 class Step(Signal):
