@@ -17,6 +17,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 from ._cli import design as _design  # noqa: E402
 from ._cli import export as _export  # noqa: E402
 from ._cli import gcs as _gcs  # noqa: E402
+from ._cli import frf as _frf  # noqa: E402
 from ._cli import identify as _identify  # noqa: E402
 from ._cli import montecarlo as _montecarlo  # noqa: E402
 from ._cli import reproduce as _reproduce  # noqa: E402
@@ -31,6 +32,7 @@ _montecarlo.register(app)
 _sweep.register(app)
 _export.register(app)
 _gcs.register(app)
+_frf.register(app)
 # -----------------------------------------------------------------------------------------------
 
 

@@ -1,5 +1,26 @@
-"""Frequency-domain analysis: linearisation to python-control, FRF estimation, loop margins, notches."""
+"""Frequency-domain analysis: how control engineers look at a stage and its loop (issue 13).
 
+* :func:`linearize` -> :class:`LinearPlant`: the stage models linearised about an operating point,
+  as python-control systems (``.statespace()`` continuous with a Pade dead time,
+  ``.to_discrete(fs)`` exact with zero-order hold and dead time);
+* :func:`linearize_controller` -> :class:`LinearController`: any controller's kernel about the
+  loop's equilibrium, as a discrete system (r, y) -> u;
+* :func:`estimate_frf` -> :class:`FRF` (per-period exact, Welch H1, local polynomial method) and
+  :func:`find_resonances` (second-order fits around the peaks);
+* :func:`loop_analysis` -> :class:`LoopAnalysis` (L, S, T, :class:`Margins`, stability) from the
+  linearisation, and :func:`measure_loop` -> :class:`LoopMeasurement`, the loop measured on the twin
+  (or on hardware) by a multisine injection;
+* :func:`loop_margins`: gain, phase and modulus margins and bandwidths of any loop-gain response.
+"""
+
+from .controllers import LinearController, linearize_controller
+from .frf import FRF, estimate_frf, periodic_spectra
 from .linearize import LinearPlant, linearize, zoh_discretize
+from .loop import LoopAnalysis, loop_analysis, loop_plant
+from .margins import Margins, loop_margins
+from .measure import InjectedController, LoopMeasurement, measure_loop
+from .modal import Resonance, find_resonances, fit_mode
 
-__all__ = ["LinearPlant", "linearize", "zoh_discretize"]
+__all__ = ["LinearPlant", "linearize", "zoh_discretize", "LinearController", "linearize_controller", "FRF",
+           "estimate_frf", "periodic_spectra", "Resonance", "find_resonances", "fit_mode", "Margins", "loop_margins",
+           "LoopAnalysis", "loop_analysis", "loop_plant", "LoopMeasurement", "measure_loop", "InjectedController"]

@@ -2,12 +2,14 @@
 
 :func:`estimate_frf` estimates H = Y/U from sampled u and y:
 
-* ``"h1"`` on a record whose input repeats (a multisine): the **exact per-period estimate**:
-  whole periods (the first dropped as transient when at least three are present) are Fourier
-  transformed without a window, and at the excited lines
-  ``H = sum_p Y_p conj(U_p) / sum_p |U_p|^2``; the coherence is signal / (signal + noise) power
-  of one period's output, the noise variance from the period-to-period scatter (1 without
-  noise; unbiased even for two periods). No leakage, no window bias.
+* ``"h1"`` on a record whose input repeats (a multisine): the **exact per-period estimate** on the
+  last whole periods, without a window, at the excited lines. With four periods or more, the
+  transient under each line (a start-up decay, a drifting operating point, a relaxing hysteresis
+  state) is estimated from the non-excited bins of the whole record's DFT and removed
+  (:func:`periodic_spectra`), and the noise variance comes from the same bins; with two or three,
+  ``H = sum_p Y_p conj(U_p) / sum_p |U_p|^2`` with the first of three periods dropped and the
+  noise from the period-to-period scatter. The coherence is signal / (signal + noise) power of one
+  period's output (1 without noise; unbiased for few periods). No leakage, no window bias.
 * ``"h1"`` on any other record: Welch-averaged H1 = S_uy / S_uu (Hann window, 50 % overlap,
   ``scipy.signal.csd`` / ``welch``) with the ordinary coherence (``scipy.signal.coherence``).
 * ``"lpm"``: the local polynomial method (Pintelon, Schoukens et al., MSSP 2010): on the DFT of
@@ -154,42 +156,72 @@ def periodic_spectra(x, n_periods: int, period: int, lines, *, order: int = 2):
     return out, var
 
 
+def excited_lines(u_period) -> np.ndarray:
+    """the harmonic numbers (>= 1) a periodic input excites, from one period of it.
+
+    The excited lines stand above a floor of rounding, quantisation (a DAC's steps repeat every
+    period too, so they land on every line) and noise: the threshold sits in the widest gap of at
+    least a decade in the sorted line amplitudes; without such a gap every line counts as excited
+    (periodic broadband noise)."""
+    U = np.abs(np.fft.rfft(np.asarray(u_period, dtype=float)))[1:]
+    if U.size == 0 or not U.max() > 0:
+        raise DataError("the periodic input excites no frequency line")
+    lv = np.log10(np.maximum(U, U.max() * 1e-300 + 1e-300))
+    srt = np.sort(lv)
+    gaps = np.diff(srt)
+    if gaps.size and gaps.max() >= 1.0:
+        i = int(np.argmax(gaps))
+        thr = 0.5 * (srt[i] + srt[i + 1])
+    else:
+        thr = -np.inf
+    return np.flatnonzero(lv > thr) + 1
+
+
 def _periodic(u, y, fs, P, drop_first):
     """per-period estimate on the last whole periods of the record (a leading part shorter than a
-    period, e.g. a settling ramp, is not used)"""
+    period, e.g. a settling ramp, is not used); with >= 4 periods the transient under each line is
+    removed (:func:`periodic_spectra`), with 2 or 3 the first of 3 is dropped instead"""
     n_per = u.size // P
     if n_per < 2:
         raise DataError(f"the record holds {u.size / P:.3g} periods of {P} samples; the per-period estimate needs >= 2")
-    first = 1 if (drop_first and n_per >= 3) else 0
-    start = u.size - n_per * P + first * P
+    # the tail of whole periods over which the input repeats (a period holding the end of a
+    # settling part, e.g. one sample of a delayed input, is left out)
+    tail = u[u.size - n_per * P:].reshape(-1, P)
+    same = np.max(np.abs(tail - tail[-1]), axis=1) <= 1e-6 * np.ptp(u)
+    n_rep = int(np.argmin(same[::-1])) if not same.all() else n_per
+    if n_rep < 2:
+        raise DataError(f"the input does not repeat with {P} samples over the last two periods")
+    robust = n_rep >= 4
+    first = 1 if (drop_first and n_rep == 3 and same.all()) else 0
+    start = u.size - n_rep * P + first * P
     uu = u[start:].reshape(-1, P)
-    if np.max(np.abs(uu - uu[-1])) > 1e-6 * np.ptp(u):
-        raise DataError(f"the input does not repeat with {P} samples over the last {uu.shape[0]} periods")
-    U = np.fft.rfft(uu, axis=1)
-    Y = np.fft.rfft(y[start:].reshape(-1, P), axis=1)
-    Um = np.abs(U.mean(axis=0))
-    excited = Um > 1e-6 * Um[1:].max() if Um.size > 1 else np.zeros(Um.size, dtype=bool)
-    excited[0] = False
-    if not np.any(excited):
-        raise DataError("the periodic input excites no frequency line")
-    Suy = np.sum(Y * np.conj(U), axis=0)
-    Suu = np.sum(np.abs(U) ** 2, axis=0)
-    k = np.flatnonzero(excited)
-    H = Suy[k] / Suu[k]
-    m = U.shape[0]
-    # coherence of one period's output with the input: signal power / (signal + noise power), the
-    # noise variance from the period-to-period scatter of the output (unbiased for any number of
-    # periods, unlike the magnitude-squared coherence over few averages)
-    Yk = Y[:, k]
-    Ym = Yk.mean(axis=0)
-    noise = np.sum(np.abs(Yk - Ym) ** 2, axis=0) / (m - 1)
-    sig = np.maximum(np.abs(Ym) ** 2 - noise / m, 0.0)
+    m = uu.shape[0]
+    k = excited_lines(uu[-1])
+    if robust:
+        Uk, _ = periodic_spectra(u[start:], m, P, k)
+        Yk, vy = periodic_spectra(y[start:], m, P, k)
+        H = Yk / Uk
+        # per period: signal |Y/m|^2 less the noise bias, noise variance vy/m
+        sig = np.maximum(np.abs(Yk) ** 2 - vy, 0.0) / m ** 2
+        noise = vy / m
+    else:
+        U = np.fft.rfft(uu, axis=1)
+        Y = np.fft.rfft(y[start:].reshape(-1, P), axis=1)
+        H = np.sum(Y[:, k] * np.conj(U[:, k]), axis=0) / np.sum(np.abs(U[:, k]) ** 2, axis=0)
+        # coherence of one period's output with the input: signal power / (signal + noise power), the
+        # noise variance from the period-to-period scatter of the output (unbiased for any number of
+        # periods, unlike the magnitude-squared coherence over few averages)
+        Yk = Y[:, k]
+        Ym = Yk.mean(axis=0)
+        noise = np.sum(np.abs(Yk - Ym) ** 2, axis=0) / (m - 1)
+        sig = np.maximum(np.abs(Ym) ** 2 - noise / m, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         coh = sig / (sig + noise)
     coh = np.where(np.isfinite(coh), coh, 1.0)
-    notes = [f"input periodic with {P} samples ({P / fs:.6g} s); the last {m} whole periods averaged"
+    notes = [f"input periodic with {P} samples ({P / fs:.6g} s); the last {m} whole periods used"
+             + ("; the transient under each line removed (local polynomial over the non-excited bins)" if robust else "")
              + ("; the period before them dropped as transient" if first else "")
-             + (f"; {u.size - n_per * P} leading samples not used" if u.size - n_per * P else "")]
+             + (f"; {start} leading samples not used" if start else "")]
     return k * fs / P, H, coh, m, fs / P, notes
 
 
@@ -280,7 +312,7 @@ def estimate_frf(u, y, *, fs: float, method: str = "h1", period: int | None = No
     skip : int
         leading samples to drop (e.g. a settling ramp).
     drop_first_period : bool
-        periodic records: drop the first whole period as transient when >= 3 are present.
+        periodic records of three periods: drop the first as transient.
     order, half_width : int
         lpm: polynomial degree and bins either side (default ``order + 3``).
     """

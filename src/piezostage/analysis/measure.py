@@ -34,7 +34,7 @@ import numpy as np
 
 from .._validation import choice, integer, real
 from ..errors import ParameterError
-from .frf import periodic_spectra
+from .frf import excited_lines, periodic_spectra
 from .margins import Margins, loop_margins
 
 __all__ = ["LoopMeasurement", "measure_loop", "InjectedController"]
@@ -220,8 +220,7 @@ def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str 
     start = n0 + n_transient * P
 
     Dp = np.fft.rfft(d[start:start + P])
-    k = np.flatnonzero(np.abs(Dp) > 1e-6 * np.abs(Dp).max())
-    k = k[k > 0]
+    k = excited_lines(d[start:start + P])
     Dk = n_periods * Dp[k]          # the injection is exactly periodic: the sum over the periods
     notes = []
     if n_periods >= 3:

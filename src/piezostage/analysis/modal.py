@@ -84,14 +84,14 @@ def fit_mode(f, H, *, weights=None, f_ref: float | None = None, iterations: int 
 
 
 def find_resonances(frf: FRF, *, f_min: float | None = None, f_max: float | None = None, max_modes: int = 5,
-                    prominence_db: float = 6.0, band_db: float = 6.0, min_coherence: float = 0.5,
+                    prominence_db: float = 6.0, band_db: float = 6.0, min_coherence: float = 0.8,
                     min_points: int = 7, max_fit_error: float = 0.2) -> list[Resonance]:
     """the resonances of ``frf`` in increasing frequency (see the module docstring).
 
     ``prominence_db``: a peak must stand this far above the surrounding |H| (scipy's prominence);
     ``band_db``: the fit uses the contiguous lines within this of the peak (at least
-    ``min_points``, widened symmetrically when the peak is sharp for the line spacing); lines with
-    coherence below ``min_coherence`` are ignored; a peak whose local second-order model misses
+    ``min_points``, widened symmetrically when the peak is sharp for the line spacing); a peak whose
+    band has a median coherence below ``min_coherence`` is noise; a peak whose local second-order model misses
     the data by more than ``max_fit_error`` (relative RMS) is not a resonance (noise, a notch edge).
     """
     from scipy.signal import find_peaks
@@ -102,7 +102,8 @@ def find_resonances(frf: FRF, *, f_min: float | None = None, f_max: float | None
     prominence_db = real("prominence_db", prominence_db, positive=True)
     band_db = real("band_db", band_db, positive=True)
     min_points = integer("min_points", min_points, low=6)
-    ok = (frf.coherence >= min_coherence) & np.isfinite(frf.H) & (np.abs(frf.H) > 0)
+    min_coherence = real("min_coherence", min_coherence, low=0.0, high=1.0)
+    ok = np.isfinite(frf.H) & (np.abs(frf.H) > 0)
     if f_min is not None:
         ok &= frf.f >= real("f_min", f_min, nonnegative=True)
     if f_max is not None:
@@ -116,9 +117,8 @@ def find_resonances(frf: FRF, *, f_min: float | None = None, f_max: float | None
     peaks, props = find_peaks(mag, prominence=prominence_db)
     if peaks.size == 0:
         return []
-    order = np.argsort(props["prominences"])[::-1][:max_modes]
     out = []
-    for i in sorted(peaks[order]):
+    for i, prom in zip(peaks, props["prominences"]):
         lo = hi = i
         while lo > 0 and mag[lo - 1] >= mag[i] - band_db and mag[lo - 1] <= mag[lo] + 0.5:
             lo -= 1
@@ -128,12 +128,16 @@ def find_resonances(frf: FRF, *, f_min: float | None = None, f_max: float | None
             lo = max(0, lo - 1)
             hi = min(f.size - 1, hi + 1)
         sl = slice(lo, hi + 1)
+        if np.median(coh[sl]) < min_coherence:
+            continue
         try:
             fn, zeta, err = fit_mode(f[sl], H[sl], weights=coh[sl], f_ref=float(f[i]))
         except (DataError, np.linalg.LinAlgError):
             continue
         if not (math.isfinite(fn) and f[lo] * 0.8 <= fn <= f[hi] * 1.2 and 0 < zeta < 1 and err <= max_fit_error):
             continue
-        out.append(Resonance(f_hz=fn, zeta=zeta, peak_hz=float(f[i]), peak_db=float(mag[i]),
-                             band_hz=(float(f[lo]), float(f[hi])), n_points=hi - lo + 1, fit_error=err))
+        out.append((prom, Resonance(f_hz=fn, zeta=zeta, peak_hz=float(f[i]), peak_db=float(mag[i]),
+                                    band_hz=(float(f[lo]), float(f[hi])), n_points=hi - lo + 1, fit_error=err)))
+    out = [r for _, r in sorted(out, key=lambda pr: -pr[0])[:max_modes]]
+    out.sort(key=lambda r: r.f_hz)
     return out

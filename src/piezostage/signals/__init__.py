@@ -1,7 +1,7 @@
 """References and excitations with analytic derivatives."""
 
 from .base import Scaled, Signal, Sum
-from .broadband import Multisine, crest_factor, log_chirp, multisine
+from .broadband import FRFExcitation, Multisine, crest_factor, log_chirp, multisine
 from .library import (Chirp, Constant, Sines, Step, Triangle, multi_reference, seed_multi, seed_sine,
                       sine_reference, transient_reference)
 
@@ -9,4 +9,4 @@ EXCITATIONS = {"seed-sine": seed_sine, "seed-multi": seed_multi}
 
 __all__ = ["Signal", "Sum", "Scaled", "Constant", "Sines", "Chirp", "Step", "Triangle", "seed_sine",
            "seed_multi", "sine_reference", "multi_reference", "transient_reference", "multisine", "Multisine",
-           "log_chirp", "crest_factor", "EXCITATIONS"]
+           "log_chirp", "crest_factor", "FRFExcitation", "EXCITATIONS"]

@@ -30,9 +30,10 @@ import numpy as np
 
 from .._validation import choice, integer, real
 from ..errors import ParameterError
-from .library import Chirp, Sines
+from .base import Signal
+from .library import Chirp, Sines, Step
 
-__all__ = ["Multisine", "multisine", "log_chirp", "crest_factor", "PHASES", "LINES"]
+__all__ = ["Multisine", "multisine", "log_chirp", "crest_factor", "FRFExcitation", "PHASES", "LINES"]
 
 PHASES = ("random", "schroeder")
 LINES = ("all", "odd", "random-odd")
@@ -71,15 +72,32 @@ class Multisine(Sines):
         n = max(16, int(round(self.period * fs)))
         return crest_factor(self(np.arange(n) * self.period / n))
 
-    def period_samples(self, n: int) -> np.ndarray:
-        """one period sampled at n points (t = j period / n), by an inverse FFT: the same values as
-        ``self(t)`` to rounding, in O(n log n) instead of one sine per line and sample"""
+    def period_samples(self, n: int, order: int = 0) -> np.ndarray:
+        """one period of the signal (``order`` 0) or of its first or second derivative sampled at n
+        points (t = j period / n), by an inverse FFT: the same values as :meth:`evaluate` to
+        rounding, in O(n log n) instead of one sine per line and sample"""
         n = integer("n", n, low=2)
         if self.harmonics.max() >= n / 2:
             raise ParameterError(f"{n} samples per period cannot carry the line k = {int(self.harmonics.max())}")
         spec = np.zeros(n // 2 + 1, dtype=complex)
-        np.add.at(spec, self.harmonics, 0.5 * n * self.amplitudes * np.exp(1j * (self.phases - 0.5 * np.pi)))
-        return self.offset + np.fft.irfft(spec, n)
+        jw = 2j * np.pi * self.harmonics / self.period
+        np.add.at(spec, self.harmonics,
+                  0.5 * n * self.amplitudes * np.exp(1j * (self.phases - 0.5 * np.pi)) * jw ** order)
+        return (self.offset if order == 0 else 0.0) + np.fft.irfft(spec, n)
+
+    def evaluate(self, t):
+        """value and derivatives at ``t`` [s]; on a uniform grid whose step divides the period (a
+        sampled record) by inverse FFTs of one period, else line by line"""
+        t = np.asarray(t, dtype=float)
+        if t.ndim == 1 and t.size > 64:
+            h = (t[-1] - t[0]) / (t.size - 1)
+            n = self.period / h if h > 0 else 0.0
+            if (h > 0 and abs(n - round(n)) < 1e-9 * n and 2 * self.harmonics.max() < round(n)
+                    and np.max(np.abs(np.diff(t) - h)) < 1e-9 * h and abs(t[0] / h - round(t[0] / h)) < 1e-6):
+                n = int(round(n))
+                idx = (np.round(t / h).astype(np.int64)) % n
+                return tuple(self.period_samples(n, o)[idx] for o in (0, 1, 2))
+        return super().evaluate(t)
 
     def bounds(self) -> tuple[float, float]:
         """(min, max) over one period, sampled at 32 points per period of the highest line"""
@@ -230,3 +248,64 @@ def log_chirp(*, f0: float, f1: float, duration: float, amplitude: float, offset
     duration each (0 = none), exact derivatives; zero outside [0, duration] apart from ``offset``"""
     return Chirp(amplitude=amplitude, f0=f0, f1=f1, duration=duration, offset=offset, method="exponential",
                  taper=taper, unit=unit)
+
+
+class FRFExcitation(Signal):
+    """A frequency-response experiment about an operating point, as one signal with exact derivatives:
+
+    1. ``[0, ramp)``: a C2 quintic ramp from ``initial`` to the multisine's offset (the bias);
+    2. ``[ramp, ramp + erase_time)``: the hysteresis erasure, the bias plus a sinusoid of
+       ``erase_frequency`` whose amplitude falls from ``erase`` to zero as (1 - x)^3; it leaves the
+       hysteresis state centred on its minor loop at the bias, so that the operating point does not
+       drift while the multisine runs (the classic AC demagnetisation; 0 = none);
+    3. from ``start = ramp + erase_time`` on: the periodic ``multisine`` (its own t = 0 at ``start``).
+
+    Choose ``ramp`` and ``erase_time`` as whole samples of the record's rate (then ``start`` is one
+    too and the multisine part is evaluated by inverse FFTs).
+    """
+
+    def __init__(self, multisine: Multisine, *, ramp: float = 0.02, erase: float = 0.0, erase_time: float = 0.1,
+                 erase_frequency: float = 300.0, initial: float = 0.0):
+        if not isinstance(multisine, Multisine):
+            raise ParameterError(f"multisine must be a Multisine, got {type(multisine).__name__}")
+        self.multisine = multisine
+        self.ramp = real("ramp", ramp, nonnegative=True)
+        self.erase = real("erase", erase, nonnegative=True)
+        self.erase_time = real("erase_time", erase_time, nonnegative=True) if self.erase > 0 else 0.0
+        self.erase_frequency = real("erase_frequency", erase_frequency, positive=True)
+        self.initial = real("initial", initial)
+        self.start = self.ramp + self.erase_time
+        self.unit = multisine.unit
+        self._step = Step(final=multisine.offset, initial=self.initial, rise=self.ramp) if self.ramp > 0 else None
+
+    def evaluate(self, t):
+        t = np.asarray(t, dtype=float)
+        bias = self.multisine.offset
+        out = [np.full_like(t, bias), np.zeros_like(t), np.zeros_like(t)]
+        if self._step is not None:
+            m = t < self.ramp
+            if np.any(m):
+                for o, v in zip(out, self._step.evaluate(t[m])):
+                    o[m] = v
+        if self.erase > 0:
+            m = (t >= self.ramp) & (t < self.start)
+            if np.any(m):
+                te = t[m] - self.ramp
+                T = self.erase_time
+                x = te / T
+                a = self.erase
+                env, envd, envdd = a * (1 - x) ** 3, -3 * a * (1 - x) ** 2 / T, 6 * a * (1 - x) / T ** 2
+                w = 2 * np.pi * self.erase_frequency
+                sn, cs = np.sin(w * te), np.cos(w * te)
+                out[0][m] = bias + env * sn
+                out[1][m] = envd * sn + env * w * cs
+                out[2][m] = envdd * sn + 2 * envd * w * cs - env * w * w * sn
+        m = t >= self.start
+        if np.any(m):
+            for o, v in zip(out, self.multisine.evaluate(t[m] - self.start)):
+                o[m] = v
+        return tuple(out)
+
+    def __repr__(self):
+        return (f"FRFExcitation({self.multisine!r}, ramp={self.ramp}, erase={self.erase}, erase_time={self.erase_time}, "
+                f"erase_frequency={self.erase_frequency})")
