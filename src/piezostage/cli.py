@@ -14,6 +14,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   help="piezostage: identify, control and simulate piezo-driven nanopositioning stages.")
 
 # -- command registration: one line per command module -----------------------------------------
+from ._cli import analyze as _analyze  # noqa: E402
 from ._cli import design as _design  # noqa: E402
 from ._cli import export as _export  # noqa: E402
 from ._cli import gcs as _gcs  # noqa: E402
@@ -33,6 +34,7 @@ _sweep.register(app)
 _export.register(app)
 _gcs.register(app)
 _frf.register(app)
+_analyze.register(app)
 # -----------------------------------------------------------------------------------------------
 
 

@@ -166,7 +166,7 @@ def excited_lines(u_period) -> np.ndarray:
     U = np.abs(np.fft.rfft(np.asarray(u_period, dtype=float)))[1:]
     if U.size == 0 or not U.max() > 0:
         raise DataError("the periodic input excites no frequency line")
-    lv = np.log10(np.maximum(U, U.max() * 1e-300 + 1e-300))
+    lv = np.log10(np.maximum(U, U.max() * 1e-13))        # exact zeros sit on the rounding floor
     srt = np.sort(lv)
     gaps = np.diff(srt)
     if gaps.size and gaps.max() >= 1.0:

@@ -83,6 +83,8 @@ class LoopMeasurement:
     n_periods: int
     period: float
     fs: float
+    min_snr: float = 10.0
+    """lines below this SNR are left out of the margins"""
     record: dict = field(default_factory=dict)
     notes: tuple = ()
 
@@ -111,7 +113,8 @@ def _interface(plant, fs, axis, seed):
 
 def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str = "input",
                  amplitude: float | None = None, f_min: float = 5.0, f_max: float | None = None,
-                 period: float = 0.2, n_periods: int = 6, n_transient: int = 1, ramp: float = 0.02,
+                 period: float = 0.4, n_periods: int = 5, n_transient: int = 1, ramp: float = 0.02,
+                 lines: str = "random-odd",
                  settle: float = 0.2, erase: float = 5e-6, erase_frequency: float = 40.0, seed: int = 0,
                  axis: str = "x", limits=None, min_snr: float = 10.0) -> LoopMeasurement:
     """Measure the loop of ``controller`` on ``plant`` about the position ``y0`` [m].
@@ -128,12 +131,18 @@ def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str 
     injection : {"input", "reference"}
         where the multisine enters (see the module docstring).
     amplitude : float or None
-        RMS of the injected multisine: [V] at the input (default 10 mV), [m] at the reference
+        RMS of the injected multisine: [V] at the input (default 5 mV), [m] at the reference
         (default 20 nm).
     f_min, f_max : float
         band of the multisine [Hz] (default f_max: 0.4 fs).
     period : float
         multisine period [s] (line spacing 1/period; rounded to whole samples).
+    lines : {"random-odd", "odd", "all"}
+        excited lines of the multisine. With "random-odd" (default) the even lines and one odd line
+        in three are left out: the response there is the nonlinear distortion of the loop (the
+        hysteresis), whose local level is counted with the noise in each line's SNR, so that lines
+        where the distortion swamps the linear response (e.g. |S| far below the injection) are
+        flagged; "all" has the densest lines but no distortion estimate.
     n_periods, n_transient : int
         periods averaged (>= 3: the transient under each line is then estimated and removed), and
         periods discarded before them.
@@ -172,12 +181,13 @@ def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str 
     if erase > 0 and settle <= 0:
         raise ParameterError("erase > 0 needs settle > 0 (the erasure runs during the settling time)")
     if amplitude is None:
-        amplitude = 0.01 if injection == "input" else 20e-9
+        amplitude = 5e-3 if injection == "input" else 20e-9
     amplitude = real("amplitude", amplitude, positive=True)
     f_max = 0.4 * fs if f_max is None else real("f_max", f_max, positive=True, high=0.5 * fs)
     f_min = real("f_min", f_min, positive=True)
-    ms = multisine(f_min=f_min, f_max=f_max, rms=amplitude, period=period, phases="schroeder",
-                   crest_iterations=20, fs=fs)
+    choice("lines", lines, ("all", "odd", "random-odd"))
+    ms = multisine(f_min=f_min, f_max=f_max, rms=amplitude, period=period, phases="schroeder", lines=lines,
+                   crest_iterations=20, fs=fs, seed=seed)
     n0 = int(round((ramp + settle) * fs))
     n_inj = (n_transient + n_periods) * P
     n = n0 + n_inj
@@ -222,15 +232,30 @@ def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str 
     Dp = np.fft.rfft(d[start:start + P])
     k = excited_lines(d[start:start + P])
     Dk = n_periods * Dp[k]          # the injection is exactly periodic: the sum over the periods
+    # detection lines: the harmonics in the band that are not excited (nonlinear distortion only)
+    det = np.setdiff1d(np.arange(max(1, int(k.min()) - 1), min(P // 2, int(k.max()) + 2)), k)
     notes = []
     if n_periods >= 3:
-        def spec(x):
-            return periodic_spectra(x[start:], n_periods, P, k)
+        def lines_spec(x, idx):
+            return periodic_spectra(x[start:], n_periods, P, idx)
         notes.append("transient under each line removed (local polynomial over the non-excited bins)")
-    else:
-        def spec(x):
-            X = np.fft.rfft(x[start:]).reshape(-1)[n_periods * k]
-            return X, np.full(k.size, np.nan)
+    else:  # two periods: no noise estimate
+        def lines_spec(x, idx):
+            return np.fft.rfft(x[start:]).reshape(-1)[n_periods * idx], np.full(idx.size, np.nan)
+
+    def spec(x):
+        """(sum over the periods at the excited lines, noise + distortion variance there)"""
+        X, v = lines_spec(x, k)
+        if det.size >= 4:
+            Xd, vd = lines_spec(x, det)
+            # local distortion power: median over the 8 nearest detection lines, noise bias removed
+            pos = np.searchsorted(det, k)
+            lo = np.clip(pos - 4, 0, det.size - 8) if det.size >= 8 else np.zeros_like(pos)
+            w = min(8, det.size)
+            win = lo[:, None] + np.arange(w)[None, :]
+            dist = np.maximum(np.median(np.abs(Xd[win]) ** 2, axis=1) - np.nan_to_num(np.median(vd[win], axis=1)), 0.0)
+            v = np.nan_to_num(v) + dist
+        return X, v
     Yk, vy = spec(y)
     if injection == "input":
         Uk, vu = spec(u)
@@ -256,6 +281,6 @@ def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str 
     margins = loop_margins(f[good], L[good])
     rec = {"t": res.t, "r": res.r[:, 0], "y": y, "u": u, "d": d}
     return LoopMeasurement(f=f, L=L, S=S, T=T, snr=snr, margins=margins, injection=injection, y0=y0,
-                           amplitude=amplitude, n_periods=n_periods, period=period, fs=fs, record=rec,
+                           amplitude=amplitude, n_periods=n_periods, period=period, fs=fs, min_snr=min_snr, record=rec,
                            notes=tuple(notes))
 

@@ -82,8 +82,19 @@ def loop_bode_figure(curves, path, *, title: str = "", margins=None):
         L = np.asarray(c["L"], dtype=complex)
         col = c.get("color", colors[i % len(colors)])
         kw = dict(color=col, lw=1.0) if c.get("style", "-") == "-" else dict(color=col, ls="none", marker=".", ms=2.5)
+        if "snr" in c:   # measured lines: those below the SNR threshold faint, their phase not shown
+            good = ~(np.asarray(c["snr"], dtype=float) < c.get("min_snr", 10.0))
+            if not good.all():
+                am.semilogx(f[~good], 20 * np.log10(np.abs(L[~good])), color=col, ls="none", marker=".", ms=2.0,
+                            alpha=0.25, label=f"L {c['label']}, SNR < {c.get('min_snr', 10.0):g}")
+            f, L = f[good], L[good]
         am.semilogx(f, 20 * np.log10(np.abs(L)), label=f"L {c['label']}", **kw)
-        ap.semilogx(f, _phase(L), **kw)
+        ph = _phase(L)
+        if i == 0:
+            ref = (f, ph)
+        elif f.size and ref[0].size:   # the same 360-degree branch as the first curve
+            ph += 360.0 * np.round((np.interp(f[0], ref[0], ref[1]) - ph[0]) / 360.0)
+        ap.semilogx(f, ph, **kw)
         S = 1.0 / (1.0 + L)
         kwT = dict(kw, ls="--") if c.get("style", "-") == "-" else dict(kw, marker="x")
         asn.semilogx(f, 20 * np.log10(np.abs(S)), label=f"S {c['label']}", **kw)
@@ -124,6 +135,8 @@ def nyquist_figure(curves, path, *, title: str = "", radius: float = 3.0):
     ax.plot(np.cos(th), np.sin(th), color="#bbbbbb", lw=0.6)
     for i, c in enumerate(curves):
         L = np.asarray(c["L"], dtype=complex)
+        if "snr" in c:
+            L = L[~(np.asarray(c["snr"], dtype=float) < c.get("min_snr", 10.0))]
         col = c.get("color", colors[i % len(colors)])
         Lc = np.where(np.abs(L) <= radius, L, np.nan)
         if c.get("style", "-") == "-":
@@ -157,7 +170,7 @@ def loop_figures(analysis, folder, *, measurement=None, name: str = "loop") -> d
     curves = [{"label": "linearised", "f": analysis.f, "L": analysis.L}]
     if measurement is not None:
         curves.append({"label": f"measured ({measurement.injection} injection)", "f": measurement.f, "L": measurement.L,
-                       "style": "o"})
+                       "style": "o", "snr": measurement.snr, "min_snr": measurement.min_snr})
     kind = analysis.controller.kind
     return {"bode": loop_bode_figure(curves, folder / f"{name}_bode.png", title=f"{kind} loop", margins=analysis.margins),
             "nyquist": nyquist_figure(curves, folder / f"{name}_nyquist.png", title=f"{kind} loop gain")}
