@@ -12,12 +12,16 @@ controller it describes. For any kernel ``u_k = g(s_k, r_k, y_k)``, ``s_{k+1} = 
    measures the natural small-signal scale of every state; states that do not move are not
    reachable from the inputs (sample counter, flags) and are dropped;
 3. **Jacobian** of (f, g) by central differences at those scales and at half and a quarter of
-   them, extrapolated (Richardson) pairwise: a kernel that is differentiable there (PID, SMC and
-   AISMC inside the boundary layer, HGO, dual observer, notch; products such as |v| z whose
-   factors both move are o(h) and extrapolate away) gives the same two estimates to rounding, and
-   the model is marked ``exact``; a kernel that is not differentiable there (Levant's
-   differentiator, the sign law, a play operator at its edge) gives step-dependent columns and is
-   marked approximate with the worst relative disagreement;
+   them, extrapolated (Richardson) pairwise, and one-sided differences at the smallest step: a
+   kernel that is differentiable there (PID, SMC, AISMC inside the boundary layer with its
+   hysteresis estimates at zero, HGO, notch; products such as |v| z whose factors both move are
+   o(h) and extrapolate away) gives the same estimates to rounding, and the model is marked
+   ``exact``. A kernel with a kink there (|v| z0 with z0 != 0: the dual observer and the
+   hysteresis compensation of an AISMC whose estimates absorbed a model mismatch) has different
+   one-sided slopes: the model is their mean, the response to a small symmetric signal (the
+   describing function), and it is marked approximate with the relative size of the kink; a kernel
+   that is not differentiable at all (Levant's differentiator, the sign law) gives step-dependent
+   slopes and is marked approximate too;
 4. **reduction**: states that the inputs cannot reach or that never reach u through the Jacobian's
    nonzero pattern are removed (e.g. an adaptive gain whose effect on u vanishes inside the
    layer, stored monitor values).
@@ -47,6 +51,8 @@ __all__ = ["LinearController", "linearize_controller"]
 PILOT_AMPLITUDE = 1e-9
 #: relative disagreement of the Jacobian at two step sizes below which the model is exact
 EXACT_TOL = 1e-6
+#: relative difference of the one-sided slopes (at a quarter of the natural scale) below which there is no kink
+KINK_TOL = 1e-5
 
 
 @dataclass(frozen=True)
@@ -137,13 +143,21 @@ def _settle(step, p, s, y0, plant, fs, n_steps):
     if plant is not None:
         ap = _AffinePlant(plant, fs, y0)
         u = math.nan
-        for _ in range(n_steps):
+        tail = max(10, n_steps // 10)
+        u_tail = []
+        for i in range(n_steps):
             u = _call(step, p, s, ap.output(), y0)
             ap.advance(u)
             if not (math.isfinite(u) and np.all(np.isfinite(ap.x)) and abs(ap.output() - y0) < 1e-3):
                 return "diverged", u
+            if i >= n_steps - tail:
+                u_tail.append(u)
         # the loop must have come to rest: y back at y0 within 1e-6 of the perturbation scale
         if abs(ap.output() - y0) > 1e-9:
+            if max(u_tail) - min(u_tail) < 1e-12 * max(1.0, abs(u)):
+                raise ParameterError(f"the controller's output stays at {u:.6g} V while the loop is away from y0 = "
+                                     f"{y0 * 1e6:.4g} um (the plant needs {ap.u0:.6g} V there): it saturates; the "
+                                     "operating point is outside its output range")
             return "not settled", u
         return "closed loop with the linearised plant", u
     u = math.nan
@@ -160,9 +174,8 @@ def _run(step, p, s, dy, dr, y0):
 
 
 def _jacobian(step, p, s0, y0, h_s, h_in, cols):
-    """columns of d(s_next, u)/d(s_j, r, y) by central differences; ``cols`` the state indices"""
+    """central, forward and backward differences of d(s_next, u)/d(s_j, r, y); ``cols`` the state indices"""
     n = s0.size
-    J = np.zeros((n + 1, len(cols) + 2))
 
     def ev(ds_idx, dv, dr, dy):
         s = s0.copy()
@@ -171,11 +184,17 @@ def _jacobian(step, p, s0, y0, h_s, h_in, cols):
         u = _call(step, p, s, y0 + dy, y0 + dr)
         return np.concatenate([s, [u]])
 
-    for c, j in enumerate(cols):
-        J[:, c] = (ev(j, h_s[j], 0, 0) - ev(j, -h_s[j], 0, 0)) / (2 * h_s[j])
-    J[:, -2] = (ev(None, 0, h_in, 0) - ev(None, 0, -h_in, 0)) / (2 * h_in)
-    J[:, -1] = (ev(None, 0, 0, h_in) - ev(None, 0, 0, -h_in)) / (2 * h_in)
-    return J
+    F0 = ev(None, 0, 0, 0)
+    cols_out = []
+    for j in cols:
+        cols_out.append((ev(j, h_s[j], 0, 0), ev(j, -h_s[j], 0, 0), h_s[j]))
+    cols_out.append((ev(None, 0, h_in, 0), ev(None, 0, -h_in, 0), h_in))
+    cols_out.append((ev(None, 0, 0, h_in), ev(None, 0, 0, -h_in), h_in))
+    Jc = np.stack([(a - b) / (2 * h) for a, b, h in cols_out], axis=1)
+    Jf = np.stack([(a - F0) / h for a, _, h in cols_out], axis=1)
+    Jb = np.stack([(F0 - b) / h for _, b, h in cols_out], axis=1)
+    assert Jc.shape == (n + 1, len(cols) + 2)
+    return Jc, Jf, Jb
 
 
 def _reduce(A, B, C, D):
@@ -266,21 +285,27 @@ def linearize_controller(controller, plant: LinearPlant | None = None, *, y0: fl
     # second-order terms with a kink (|v| z with both proportional to the step); a differentiable
     # kernel gives the same two extrapolations to rounding
     Jh = [_jacobian(step, p, s_op, y0, f * h, f * PILOT_AMPLITUDE, moving) for f in (1.0, 0.5, 0.25)]
-    J2 = 2.0 * Jh[1] - Jh[0]
-    J1 = 2.0 * Jh[2] - Jh[1]
+    J2 = 2.0 * Jh[1][0] - Jh[0][0]
+    J1 = 2.0 * Jh[2][0] - Jh[1][0]
     A_full = J1[moving][:, : moving.size]
     B_full = J1[moving][:, moving.size:]
     C_full = J1[n:, : moving.size]
     D_full = J1[n:, moving.size:]
-    # relative disagreement, per output row, against the row's magnitude at the natural scales
+    # relative disagreement, per output row, against the row's magnitude at the natural scales: of
+    # the two extrapolations (a slope that depends on the step), and of the one-sided slopes at the
+    # smallest step (a kink: |v| z0 with z0 != 0 at the operating point has slopes +-z0 either side,
+    # whose central difference is their mean)
     sc = np.concatenate([h[moving], [PILOT_AMPLITUDE, PILOT_AMPLITUDE]])
     rows = np.concatenate([moving, [n]])
-    W1 = J1[rows] * sc
-    W2 = J2[rows] * sc
-    mag = np.max(np.abs(W1), axis=1, keepdims=True)
-    mag[mag == 0] = 1.0
-    dis = float(np.max(np.abs(W1 - W2) / mag)) if W1.size else 0.0
 
+    def rel(Ja, Jb_):
+        Wa, Wb = Ja[rows] * sc, Jb_[rows] * sc
+        mag = np.max(np.abs(J1[rows] * sc), axis=1, keepdims=True)
+        mag[mag == 0] = 1.0
+        return float(np.max(np.abs(Wa - Wb) / mag)) if Wa.size else 0.0
+
+    dis = rel(J1, J2)
+    kink = rel(Jh[2][1], Jh[2][2])
     keep = _reduce(A_full, B_full, C_full, D_full)
     A = A_full[np.ix_(keep, keep)]
     B = B_full[keep]
@@ -291,11 +316,17 @@ def linearize_controller(controller, plant: LinearPlant | None = None, *, y0: fl
                              f"operating point y0 = {y0 * 1e6:.4g} um (u = {u_op:.4g} V): saturated, or no feedback")
     names = {v: k for k, v in bundle.monitors.items()}
     state_names = tuple(names.get(int(moving[i]), f"s[{int(moving[i])}]") for i in keep)
-    exact = dis <= EXACT_TOL
-    note = ("exact: the kernel is linear about the operating point" if exact else
-            f"approximate: the kernel is not differentiable at the operating point (Jacobian changes by "
-            f"{dis:.2g} between two step sizes); the model is the mean slope")
+    exact = dis <= EXACT_TOL and kink <= KINK_TOL
+    if exact:
+        note = "exact: the kernel is differentiable about the operating point"
+    elif dis > EXACT_TOL:
+        note = (f"approximate: the kernel's slope depends on the step (by {dis:.2g}): not differentiable at the "
+                "operating point; the model is the mean slope")
+    else:
+        note = (f"approximate: the kernel has a kink at the operating point (one-sided slopes differ by up to "
+                f"{100 * kink:.3g} % of the largest entry of their row); the model is the mean slope, the response to "
+                "a small symmetric signal (describing function)")
     op = {"y0_m": y0, "u0_V": u_op, "reached": how}
     return LinearController(A=A, B=B, C=C, D=D, dt=dt, state_names=state_names,
-                            kind=getattr(controller, "kind", "controller"), exact=exact, disagreement=dis,
+                            kind=getattr(controller, "kind", "controller"), exact=exact, disagreement=max(dis, kink),
                             operating_point=op, note=note)
