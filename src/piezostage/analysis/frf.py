@@ -3,8 +3,8 @@
 :func:`estimate_frf` estimates H = Y/U from sampled u and y:
 
 * ``"h1"`` on a record whose input repeats (a multisine): the **exact per-period estimate** on the
-  last whole periods, without a window, at the excited lines. With four periods or more, the
-  transient under each line (a start-up decay, a drifting operating point, a relaxing hysteresis
+  last whole periods, without a window, at the excited lines (the first period dropped when the
+  record starts with the excitation). With four periods or more left, the transient under each line (a start-up decay, a drifting operating point, a relaxing hysteresis
   state) is estimated from the non-excited bins of the whole record's DFT and removed
   (:func:`periodic_spectra`), and the noise variance comes from the same bins; with two or three,
   ``H = sum_p Y_p conj(U_p) / sum_p |U_p|^2`` with the first of three periods dropped and the
@@ -21,7 +21,7 @@
   output power |G|^2 |U|^2 of the window with the estimate's own noise variance removed.
 
 Units: H is output per input in the units of the arrays given (the CLI converts to the record's
-units). Frequencies in Hz; DC is never returned.
+units). Frequencies in Hz; DC and the Nyquist frequency are never returned.
 """
 
 from __future__ import annotations
@@ -191,8 +191,10 @@ def _periodic(u, y, fs, P, drop_first):
     n_rep = int(np.argmin(same[::-1])) if not same.all() else n_per
     if n_rep < 2:
         raise DataError(f"the input does not repeat with {P} samples over the last two periods")
-    robust = n_rep >= 4
-    first = 1 if (drop_first and n_rep == 3 and same.all()) else 0
+    # the first period of a record that starts with the excitation holds the start-up: dropped
+    # (when three or more repeat); the transient left in the rest is removed when four or more remain
+    first = 1 if (drop_first and n_rep >= 3 and same.all()) else 0
+    robust = n_rep - first >= 4
     start = u.size - n_rep * P + first * P
     uu = u[start:].reshape(-1, P)
     m = uu.shape[0]
@@ -239,7 +241,7 @@ def _welch(u, y, fs, nperseg):
     f, Puy = signal.csd(u, y, **kw)
     _, Puu = signal.welch(u, **kw)
     _, coh = signal.coherence(u, y, **kw)
-    ok = (f > 0) & (Puu > 1e-12 * Puu[1:].max())
+    ok = (f > 0) & (f < 0.5 * fs) & (Puu > 1e-12 * Puu[1:].max())
     n_seg = 1 + (n - nperseg) // (nperseg - nperseg // 2)
     notes = [f"Welch H1: Hann window, {nperseg} samples per segment, 50 % overlap, {n_seg} segments"]
     return f[ok], Puy[ok] / Puu[ok], np.clip(coh[ok], 0.0, 1.0), n_seg, fs / nperseg, notes
@@ -312,7 +314,7 @@ def estimate_frf(u, y, *, fs: float, method: str = "h1", period: int | None = No
     skip : int
         leading samples to drop (e.g. a settling ramp).
     drop_first_period : bool
-        periodic records of three periods: drop the first as transient.
+        periodic records that start with the excitation: drop the first period (the start-up).
     order, half_width : int
         lpm: polynomial degree and bins either side (default ``order + 3``).
     """
