@@ -137,3 +137,15 @@ def test_identified_models():
         linearize(qs)
     with pytest.raises(ParameterError, match="true=True needs a Stage"):
         linearize(ps.StageParams(), true=True)
+
+
+def test_thin_methods_on_the_model_classes(twin):
+    from piezostage.identification import IdentifiedModel
+
+    p = twin.x
+    np.testing.assert_array_equal(p.linearize(x0=1e-5).A, linearize(p, x0=1e-5).A)
+    np.testing.assert_array_equal(twin.linearize(true=True).A, linearize(twin, true=True).A)
+    m = IdentifiedModel(family="hfm", params=p, dynamics="full", dt=5e-5, dead_time=2e-5)
+    assert m.linearize().delay == pytest.approx(2e-5)
+    lc = ps.PID(ps.design_pid(twin)).linearize(twin.linearize(x0=20e-6))
+    assert lc.kind == "pid" and lc.exact

@@ -10,7 +10,10 @@
 * :func:`loop_analysis` -> :class:`LoopAnalysis` (L, S, T, :class:`Margins`, stability) from the
   linearisation, and :func:`measure_loop` -> :class:`LoopMeasurement`, the loop measured on the twin
   (or on hardware) by a multisine injection;
-* :func:`loop_margins`: gain, phase and modulus margins and bandwidths of any loop-gain response.
+* :func:`loop_margins`: gain, phase and modulus margins and bandwidths of any loop-gain response;
+* :func:`design_notch` / :func:`design_inverse_notch` -> :class:`Notch` (pre-warped Tustin
+  biquads), :func:`notches_for` (automatic, from an FRF's resonances or a model's modes) and
+  :func:`apply_notch` (into a controller's gains).
 """
 
 from .controllers import LinearController, linearize_controller
@@ -20,7 +23,9 @@ from .loop import LoopAnalysis, loop_analysis, loop_plant
 from .margins import Margins, loop_margins
 from .measure import InjectedController, LoopMeasurement, measure_loop
 from .modal import Resonance, find_resonances, fit_mode
+from .notch import Notch, apply_notch, design_inverse_notch, design_notch, notches_for
 
 __all__ = ["LinearPlant", "linearize", "zoh_discretize", "LinearController", "linearize_controller", "FRF",
            "estimate_frf", "periodic_spectra", "Resonance", "find_resonances", "fit_mode", "Margins", "loop_margins",
-           "LoopAnalysis", "loop_analysis", "loop_plant", "LoopMeasurement", "measure_loop", "InjectedController"]
+           "LoopAnalysis", "loop_analysis", "loop_plant", "LoopMeasurement", "measure_loop", "InjectedController",
+           "Notch", "design_notch", "design_inverse_notch", "notches_for", "apply_notch"]
