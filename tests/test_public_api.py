@@ -15,7 +15,8 @@ def test_deploy_and_scale_load_on_first_use():
     code = ("import sys, piezostage as ps; "
             "assert 'piezostage.deploy' not in sys.modules and 'piezostage.scale' not in sys.modules; "
             "assert callable(ps.deploy.export_c) and callable(ps.scale.monte_carlo); "
-            "assert 'piezostage.deploy' in sys.modules and 'piezostage.scale' in sys.modules")
+            "assert 'piezostage.deploy' in sys.modules and 'piezostage.scale' in sys.modules; "
+            "assert 'piezostage.analysis' not in sys.modules and callable(ps.analysis.loop_analysis)")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

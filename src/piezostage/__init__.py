@@ -24,8 +24,8 @@ from .simulation import BatchResult, SimulationResult, simulate, simulate_batch
 from ._version import __version__  # noqa: E402
 
 #: sub-packages loaded on first use (``ps.deploy.export_c``, ``ps.scale.monte_carlo``), so that they
-#: cost nothing at import: deployment and scale-out are not every session's business
-_LAZY_SUBPACKAGES = ("deploy", "scale")
+#: cost nothing at import: deployment, scale-out and frequency-domain analysis are not every session's business
+_LAZY_SUBPACKAGES = ("deploy", "scale", "analysis")
 
 
 def __getattr__(name):

@@ -12,7 +12,7 @@ import numpy as np
 
 from .figures import CONTROLLER_COLORS, _plt, save_figure
 
-__all__ = ["bode_figure", "loop_bode_figure", "nyquist_figure", "loop_figures"]
+__all__ = ["bode_figure", "loop_bode_figure", "nyquist_figure", "loop_figures", "controller_loops"]
 
 
 def _phase(H):
@@ -174,3 +174,26 @@ def loop_figures(analysis, folder, *, measurement=None, name: str = "loop") -> d
     kind = analysis.controller.kind
     return {"bode": loop_bode_figure(curves, folder / f"{name}_bode.png", title=f"{kind} loop", margins=analysis.margins),
             "nyquist": nyquist_figure(curves, folder / f"{name}_nyquist.png", title=f"{kind} loop gain")}
+
+
+def controller_loops(controllers: dict, stage, folder, *, measure: bool = True, true: bool = True, **measure_options) -> dict:
+    """Loop analysis of each controller on ``stage``, with its figures, for a report section.
+
+    ``controllers``: name -> controller; returns name -> {"margins": linearised Margins.as_dict(),
+    "measured": measured margins (or None), "stable": bool, "bode": path, "nyquist": path}.
+    ``true``: analyse the stage's simulated plant (mismatch applied); ``measure``: also measure each
+    loop on the stage by multisine injection (options to :func:`~piezostage.analysis.measure_loop`).
+    """
+    from pathlib import Path
+
+    from ..analysis import loop_analysis, measure_loop
+
+    folder = Path(folder)
+    out = {}
+    for name, ctrl in controllers.items():
+        la = loop_analysis(ctrl, stage, true=true)
+        me = measure_loop(ctrl, stage, **measure_options) if measure else None
+        figs = loop_figures(la, folder, measurement=me, name=f"loop_{name}")
+        out[name] = {"margins": la.margins.as_dict(), "measured": None if me is None else me.margins.as_dict(),
+                     "stable": la.stable, "exact": la.controller.exact, **figs}
+    return out
