@@ -43,7 +43,7 @@ import numpy as np
 
 from .._validation import integer, real
 from ..errors import ParameterError
-from .linearize import LinearPlant, ss_frequency_response, zoh_discretize
+from .linearize import LinearPlant, freeze_arrays, ss_frequency_response, zoh_discretize
 
 __all__ = ["LinearController", "linearize_controller"]
 
@@ -79,10 +79,7 @@ class LinearController:
     note: str = ""
 
     def __post_init__(self):
-        for name in ("A", "B", "C", "D"):
-            a = np.array(getattr(self, name), dtype=float)
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
+        freeze_arrays(self, ("A", "B", "C", "D"))
 
     @property
     def n_states(self) -> int:

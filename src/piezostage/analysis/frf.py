@@ -58,10 +58,9 @@ class FRF:
     info: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        for name in ("f", "H", "coherence"):
-            a = np.array(getattr(self, name))
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
+        from .linearize import freeze_arrays
+
+        freeze_arrays(self, ("f", "H", "coherence"), dtype=None)
 
     @property
     def mag_db(self) -> np.ndarray:

@@ -44,6 +44,14 @@ __all__ = ["LinearPlant", "linearize", "zoh_discretize", "ss_frequency_response"
 PADE_ORDER = 3
 
 
+def freeze_arrays(obj, names, dtype=float) -> None:
+    """set the named fields of a frozen dataclass to read-only copies (dtype ``dtype``, None: kept)"""
+    for name in names:
+        a = np.array(getattr(obj, name), dtype=dtype)
+        a.setflags(write=False)
+        object.__setattr__(obj, name, a)
+
+
 def ss_frequency_response(A, B, C, D, s) -> np.ndarray:
     """C (s I - A)^-1 B + D of a SISO state-space model at the complex points ``s`` (1-D array)"""
     A = np.asarray(A, dtype=float)
@@ -155,10 +163,7 @@ class LinearPlant:
     output_unit: str = "m"
 
     def __post_init__(self):
-        for name in ("A", "B", "C", "D"):
-            a = np.array(getattr(self, name), dtype=float)
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
+        freeze_arrays(self, ("A", "B", "C", "D"))
         n = self.A.shape[0]
         if self.A.shape != (n, n) or self.B.shape != (n, 1) or self.C.shape != (1, n) or self.D.shape != (1, 1):
             raise ParameterError(f"LinearPlant needs A (n, n), B (n, 1), C (1, n), D (1, 1); got {self.A.shape}, "
