@@ -139,3 +139,15 @@ def test_resonance_fit_recovers_an_exact_mode():
     (r,) = find_resonances(frf)
     assert r.f_hz == pytest.approx(1111.0, rel=1e-4) and r.zeta == pytest.approx(0.021, rel=0.01)
     assert math.isfinite(r.fit_error) and r.fit_error < 0.01
+
+
+def test_a_measured_input_that_repeats_to_its_noise_needs_the_period(lti):
+    ms = multisine(f_min=5.0, f_max=4000.0, rms=1.0, period=0.2, phases="schroeder")
+    t = np.arange(6 * 2000) / FS
+    u = ms(t)
+    y = ct.forced_response(lti, T=t, U=u).outputs
+    un = u + 1e-3 * np.random.default_rng(5).standard_normal(u.size)       # a measured input: ADC noise
+    assert estimate_frf(un, y, fs=FS).method == "h1-welch"                 # no exact repetition: Welch
+    frf = estimate_frf(un, y, fs=FS, period=2000)
+    assert frf.method == "h1-periodic" and frf.f.size == ms.harmonics.size
+    np.testing.assert_allclose(frf.H, _ref(lti, frf.f), rtol=5e-3)

@@ -176,7 +176,7 @@ def excited_lines(u_period) -> np.ndarray:
     return np.flatnonzero(lv > thr) + 1
 
 
-def _periodic(u, y, fs, P, drop_first):
+def _periodic(u, y, fs, P, drop_first, given=False):
     """per-period estimate on the last whole periods of the record (a leading part shorter than a
     period, e.g. a settling ramp, is not used); with >= 4 periods the transient under each line is
     removed (:func:`periodic_spectra`), with 2 or 3 the first of 3 is dropped instead"""
@@ -186,7 +186,10 @@ def _periodic(u, y, fs, P, drop_first):
     # the tail of whole periods over which the input repeats (a period holding the end of a
     # settling part, e.g. one sample of a delayed input, is left out)
     tail = u[u.size - n_per * P:].reshape(-1, P)
-    same = np.max(np.abs(tail - tail[-1]), axis=1) <= 1e-6 * np.ptp(u)
+    if given:   # a measured input repeats only to its noise: all whole periods count
+        same = np.ones(n_per, dtype=bool)
+    else:
+        same = np.max(np.abs(tail - tail[-1]), axis=1) <= 1e-6 * np.ptp(u)
     n_rep = int(np.argmin(same[::-1])) if not same.all() else n_per
     if n_rep < 2:
         raise DataError(f"the input does not repeat with {P} samples over the last two periods")
@@ -197,7 +200,7 @@ def _periodic(u, y, fs, P, drop_first):
     start = u.size - n_rep * P + first * P
     uu = u[start:].reshape(-1, P)
     m = uu.shape[0]
-    k = excited_lines(uu[-1])
+    k = excited_lines(uu.mean(axis=0))
     if robust:
         Uk, _ = periodic_spectra(u[start:], m, P, k)
         Yk, vy = periodic_spectra(y[start:], m, P, k)
@@ -307,7 +310,9 @@ def estimate_frf(u, y, *, fs: float, method: str = "h1", period: int | None = No
     method : {"h1", "lpm"}
         "h1" (per-period exact estimate when the input repeats, else Welch) or "lpm".
     period : int or None
-        samples per input period; default: detected (exact repetition of u), None if it does not repeat.
+        samples per input period; default: detected (exact repetition of u, e.g. a commanded or
+        simulated input), None if it does not repeat. Give it for a measured input that repeats only
+        to its noise.
     nperseg : int or None
         Welch segment length [samples] (default: 8 or more segments).
     skip : int
@@ -334,7 +339,7 @@ def estimate_frf(u, y, *, fs: float, method: str = "h1", period: int | None = No
     if method == "h1":
         P = _period(u, period)
         if P is not None and u.size // P >= 2:
-            f, H, coh, m, res, nt = _periodic(u, y, fs, P, drop_first_period)
+            f, H, coh, m, res, nt = _periodic(u, y, fs, P, drop_first_period, given=period is not None)
             kind = "h1-periodic"
         else:
             if period is not None:
