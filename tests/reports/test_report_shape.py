@@ -152,7 +152,8 @@ def test_a_registered_section_joins_toc_summary_appendix_and_markdown(docs, tmp_
     try:
         with pytest.raises(ValueError, match="already registered"):
             register_section(sec)
-        assert [s.id for s in report_sections()].index("robustness") == 3
+        secs = report_sections()
+        assert [s.id for s in secs].index("robustness") == sum(s.order < 50 for s in secs)
         write_report(tmp_path, metrics=metrics, run=run, figures=[])
     finally:
         unregister_section("robustness")

@@ -124,33 +124,43 @@ class _AffinePlant:
 
     def __init__(self, plant: LinearPlant, fs: float, y0: float):
         self.Ad, self.Bd, self.Cd, self.Dd = zoh_discretize(plant.A, plant.B, plant.C, plant.D, 1.0 / fs, plant.delay)
+        self.b = np.ascontiguousarray(self.Bd[:, 0])
+        self.c = np.ascontiguousarray(self.Cd[0])
         self.x = np.zeros(self.Ad.shape[0])
         self.y0 = y0
         self.u0 = float(plant.operating_point.get("u0_V", plant.operating_point.get("u0", 0.0)))
 
     def output(self) -> float:
-        return self.y0 + float(self.Cd[0] @ self.x)       # strictly proper: Dd = 0 for the stage models
+        return self.y0 + float(self.c @ self.x)       # strictly proper: Dd = 0 for the stage models
 
     def advance(self, u: float) -> None:
-        self.x = self.Ad @ self.x + self.Bd[:, 0] * (u - self.u0)
+        self.x = self.Ad @ self.x + self.b * (u - self.u0)
 
 
 def _settle(step, p, s, y0, plant, fs, n_steps):
-    """run the kernel to its equilibrium; returns (how, u at the end)"""
+    """run the kernel to its equilibrium; returns (how, u at the end). With a plant, the loop
+    stops early once y is back at y0 to 1e-13 m and u has not moved by 1e-12 V for 200 periods."""
     if plant is not None:
         ap = _AffinePlant(plant, fs, y0)
         u = math.nan
-        tail = max(10, n_steps // 10)
+        y = ap.output()
+        quiet = 0
         u_tail = []
+        tail = max(10, n_steps // 10)
         for i in range(n_steps):
-            u = _call(step, p, s, ap.output(), y0)
+            u_prev = u
+            u = _call(step, p, s, y, y0)
             ap.advance(u)
-            if not (math.isfinite(u) and np.all(np.isfinite(ap.x)) and abs(ap.output() - y0) < 1e-3):
+            y = ap.output()
+            if not (math.isfinite(u) and math.isfinite(y) and abs(y - y0) < 1e-3):
                 return "diverged", u
+            quiet = quiet + 1 if (abs(y - y0) < 1e-13 and abs(u - u_prev) < 1e-12) else 0
+            if quiet >= 200:
+                return "closed loop with the linearised plant", u
             if i >= n_steps - tail:
                 u_tail.append(u)
         # the loop must have come to rest: y back at y0 within 1e-6 of the perturbation scale
-        if abs(ap.output() - y0) > 1e-9:
+        if abs(y - y0) > 1e-9:
             if max(u_tail) - min(u_tail) < 1e-12 * max(1.0, abs(u)):
                 raise ParameterError(f"the controller's output stays at {u:.6g} V while the loop is away from y0 = "
                                      f"{y0 * 1e6:.4g} um (the plant needs {ap.u0:.6g} V there): it saturates; the "

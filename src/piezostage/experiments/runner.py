@@ -385,13 +385,16 @@ def comparison_rows(records: list, metric: str = "e_rms_permille") -> list:
     return rows
 
 
-def _metrics_doc(config, records, ident, status) -> dict:
+def _metrics_doc(config, records, ident, status, loops=None) -> dict:
     from .. import __version__
 
-    return {"version": __version__, "suite": config.name, "quick": config.quick, "status": status,
-            "units": {"e_rms_permille": "per mille of the reference range over the window", "e_rms_nm": "nm",
-                      "du_std_mV": "mV", "u_tv_V": "V", "k_hat_mean": "m/s^2", "saturation_s": "s"},
-            "identification": _jsonable(ident), "experiments": _jsonable(records)}
+    doc = {"version": __version__, "suite": config.name, "quick": config.quick, "status": status,
+           "units": {"e_rms_permille": "per mille of the reference range over the window", "e_rms_nm": "nm",
+                     "du_std_mV": "mV", "u_tv_V": "V", "k_hat_mean": "m/s^2", "saturation_s": "s"},
+           "identification": _jsonable(ident), "experiments": _jsonable(records)}
+    if loops is not None:
+        doc["loops"] = _jsonable(loops)
+    return doc
 
 
 def _sorted_records(config, outcomes) -> list:
@@ -460,6 +463,16 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
         pio.write_json(folder / "designs.json", _jsonable(design_results))
         timings["design_s"] = time.perf_counter() - t0
 
+        # 2b. each design's loop on the plant, linearised (and measured, unless quick)
+        t0 = time.perf_counter()
+        from .loops import loop_phase
+
+        loops, loop_figs = loop_phase({_design_label(k): (k[0], gains[k]) for k in keys}, plant, folder,
+                                      measure=not config.quick, figures=figures,
+                                      seed=derived_seed(config.seed, "loops"), progress=progress)
+        fig_files.extend(loop_figs)
+        timings["loops_s"] = time.perf_counter() - t0
+
         # 3.-4. experiments
         t0 = time.perf_counter()
         if pool is not None:
@@ -476,7 +489,7 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
             exp_times[oc.name] = oc.seconds
             fig_files.extend(oc.figures)
             pio.write_json(folder / "metrics.json", _metrics_doc(config, _sorted_records(config, outcomes),
-                                                                 ident.summary, "partial"))
+                                                                 ident.summary, "partial", loops))
             best = [r for r in oc.records if r.get("e_rms_permille") is not None and r["controller"] == "aismc"]
             note = f" (AISMC {best[0]['e_rms_permille']:.2f} per mille)" if best else ""
             progress.advance(f"{oc.name}{note}")
@@ -489,7 +502,7 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
     # 5. report
     t0 = time.perf_counter()
     records = _sorted_records(config, outcomes)
-    metrics_path = pio.write_json(folder / "metrics.json", _metrics_doc(config, records, ident.summary, "complete"))
+    metrics_path = pio.write_json(folder / "metrics.json", _metrics_doc(config, records, ident.summary, "complete", loops))
     traces = {name: oc.trace for name, oc in outcomes.items() if oc.trace}
     if figures:
         from ..reports import experiment_figures as ef
@@ -512,7 +525,7 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
     pio.write_json(folder / "run.json", _jsonable(run_info))
     from ..reports.report import write_report
 
-    report_path = write_report(folder, metrics=_metrics_doc(config, records, ident.summary, "complete"),
+    report_path = write_report(folder, metrics=_metrics_doc(config, records, ident.summary, "complete", loops),
                                run=_jsonable(run_info), figures=[Path(f).name for f in fig_files])
     timings["total_s"] = time.perf_counter() - t_all
     progress.advance("report written")

@@ -53,15 +53,15 @@ def bode_figure(f, H, path, *, coherence=None, model=None, resonances=(), unit: 
                     xytext=(3, -3), textcoords="offset points", va="top", fontsize=7, color="#ff7f0e")
     am.set_ylabel(f"|H| [dB {unit}]" if unit else "|H| [dB]")
     ap.set_ylabel("phase [deg]")
-    am.grid(True, which="both", alpha=0.3)
-    ap.grid(True, which="both", alpha=0.3)
+    am.grid(True, which="major", alpha=0.3)
+    ap.grid(True, which="major", alpha=0.3)
     am.legend(frameon=False, loc="lower left")
     if coherence is not None:
         ac = axes[2]
         ac.semilogx(f, np.asarray(coherence, dtype=float), color="#2ca02c", lw=0.8)
         ac.set_ylim(0, 1.05)
         ac.set_ylabel("coherence")
-        ac.grid(True, which="both", alpha=0.3)
+        ac.grid(True, which="major", alpha=0.3)
     axes[-1].set_xlabel("frequency [Hz]")
     if title:
         am.set_title(title)
@@ -118,7 +118,7 @@ def loop_bode_figure(curves, path, *, title: str = "", margins=None):
     asn.set_ylabel("|S|, |T| [dB]")
     asn.set_xlabel("frequency [Hz]")
     for a in (am, ap, asn):
-        a.grid(True, which="both", alpha=0.3)
+        a.grid(True, which="major", alpha=0.3)
     am.legend(frameon=False, fontsize=8, loc="lower left")
     asn.legend(frameon=False, fontsize=7, loc="lower right", ncol=2)
     asn.set_ylim(bottom=max(-80.0, asn.get_ylim()[0]))
@@ -160,10 +160,11 @@ def nyquist_figure(curves, path, *, title: str = "", radius: float = 3.0):
     return save_figure(fig, path)
 
 
-def loop_figures(analysis, folder, *, measurement=None, name: str = "loop") -> dict:
+def loop_figures(analysis, folder, *, measurement=None, name: str = "loop", suffix: str = ".png") -> dict:
     """the Bode (L, S, T) and Nyquist figures of a :class:`~piezostage.analysis.LoopAnalysis`
     (and a :class:`~piezostage.analysis.LoopMeasurement` on the same axes) into ``folder``:
-    ``{name}_bode.png`` and ``{name}_nyquist.png``; returns {"bode": path, "nyquist": path}"""
+    ``{name}_bode{suffix}`` and ``{name}_nyquist{suffix}`` (".png" or ".svg"); returns
+    {"bode": path, "nyquist": path}"""
     from pathlib import Path
 
     folder = Path(folder)
@@ -172,8 +173,8 @@ def loop_figures(analysis, folder, *, measurement=None, name: str = "loop") -> d
         curves.append({"label": f"measured ({measurement.injection} injection)", "f": measurement.f, "L": measurement.L,
                        "style": "o", "snr": measurement.snr, "min_snr": measurement.min_snr})
     kind = analysis.controller.kind
-    return {"bode": loop_bode_figure(curves, folder / f"{name}_bode.png", title=f"{kind} loop", margins=analysis.margins),
-            "nyquist": nyquist_figure(curves, folder / f"{name}_nyquist.png", title=f"{kind} loop gain")}
+    return {"bode": loop_bode_figure(curves, folder / f"{name}_bode{suffix}", title=f"{kind} loop", margins=analysis.margins),
+            "nyquist": nyquist_figure(curves, folder / f"{name}_nyquist{suffix}", title=f"{kind} loop gain")}
 
 
 def controller_loops(controllers: dict, stage, folder, *, measure: bool = True, true: bool = True, **measure_options) -> dict:

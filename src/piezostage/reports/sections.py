@@ -105,7 +105,7 @@ class ReportSection:
     """HTML anchor and registry key (lower case, '-' separated)"""
     title: str
     order: float
-    """position: the built-in sections use 20 (experiments), 30 (transient), 40 (identification);
+    """position: the built-in sections use 20 (experiments), 30 (transient), 40 (identification), 45 (loop margins);
     issue 10's robustness fits at 50, learning at 60"""
     body: Callable = _nothing
     findings: Callable = _nothing
@@ -132,6 +132,7 @@ def unregister_section(section_id: str) -> None:
 def report_sections() -> list:
     """the registered sections in report order"""
     import_module(f"{__package__}.study_sections")  # registers the built-in sections
+    import_module(f"{__package__}.loop_sections")
 
     return sorted(_SECTIONS.values(), key=lambda s: (s.order, s.id))
 
