@@ -75,3 +75,13 @@ def test_unstable_loop_is_reported(twin):
     la = loop_analysis(ps.PID(g), twin)
     assert not la.stable and la.max_pole > 1.0
     assert la.margins.gain_margin_db < 0
+
+
+def test_reference_injection_gives_the_loop_of_a_one_dof_controller(twin):
+    # PID without feedforward: u = C (r - y), so T = Y/R and L = T/(1 - T) are the loop's
+    pid = ps.PID(ps.PIDGains(fs=20e3, ki=ps.design_pid(twin).ki))
+    lin = loop_analysis(pid, twin, true=True)
+    meas = measure_loop(pid, twin, injection="reference", amplitude=200e-9, period=0.2, n_periods=4, seed=3)
+    assert meas.injection == "reference"
+    a, b = lin.margins, meas.margins
+    assert abs(a.phase_margin_deg - b.phase_margin_deg) < 5.0 and abs(a.gain_margin_db - b.gain_margin_db) < 1.0

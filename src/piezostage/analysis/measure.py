@@ -132,7 +132,7 @@ def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str 
         where the multisine enters (see the module docstring).
     amplitude : float or None
         RMS of the injected multisine: [V] at the input (default 5 mV), [m] at the reference
-        (default 20 nm).
+        (default 200 nm: the controller's response to it must stand above the DAC's steps).
     f_min, f_max : float
         band of the multisine [Hz] (default f_max: 0.4 fs).
     period : float
@@ -181,7 +181,7 @@ def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str 
     if erase > 0 and settle <= 0:
         raise ParameterError("erase > 0 needs settle > 0 (the erasure runs during the settling time)")
     if amplitude is None:
-        amplitude = 5e-3 if injection == "input" else 20e-9
+        amplitude = 5e-3 if injection == "input" else 200e-9
     amplitude = real("amplitude", amplitude, positive=True)
     f_max = 0.4 * fs if f_max is None else real("f_max", f_max, positive=True, high=0.5 * fs)
     f_min = real("f_min", f_min, positive=True)
