@@ -34,6 +34,9 @@ def _model_response(model_arg: str, rec, y_mean: float):
     if model_arg == "twin":
         from ..models import digital_twin
 
+        if rec.input_unit != "V":
+            raise fail(f"--model twin is voltage-driven; the record's input is in {rec.input_unit}")
+
         return "digital twin (simulated plant, linearised)", linearize(digital_twin(), true=True, x0=y_mean,
                                                                        fs=rec.fs, delay_samples=0)
     from ..identification import load_model

@@ -37,6 +37,8 @@ from ..errors import DataError, ParameterError
 __all__ = ["FRF", "estimate_frf", "METHODS"]
 
 METHODS = ("h1", "lpm")
+#: bins solved at once by the local polynomial method (bounds its memory to ~20 MB)
+_LPM_CHUNK = 8192
 
 
 @dataclass(frozen=True)
@@ -267,26 +269,32 @@ def _lpm(u, y, fs, order, half_width):
         raise DataError(f"the record ({n} samples) is too short for the local polynomial method")
     r = np.arange(-half_width, half_width + 1)
     R = np.vander(r, order + 1, increasing=True).astype(float)          # (n_eq, order+1)
-    idx = k[:, None] + r[None, :]
-    Uw = U[idx]                                                          # (nk, n_eq)
-    Yw = Y[idx]
-    M = np.concatenate([Uw[:, :, None] * R[None], np.broadcast_to(R, (k.size,) + R.shape)], axis=2)
-    # least squares per bin, columns scaled for conditioning
-    colscale = np.sqrt(np.sum(np.abs(M) ** 2, axis=1, keepdims=True))
-    colscale[colscale == 0] = 1.0
-    Ms = M / colscale
-    pinv = np.linalg.pinv(Ms)                                           # (nk, n_par, n_eq)
-    th = np.einsum("kpe,ke->kp", pinv, Yw) / colscale[:, 0, :]
-    fit = np.einsum("kep,kp->ke", M, th)
-    resid = Yw - fit
-    sigma2 = np.sum(np.abs(resid) ** 2, axis=1) / (n_eq - n_par)
+    G = np.empty(k.size, dtype=complex)
+    sigma2 = np.empty(k.size)
+    g_gain = np.empty(k.size)     # sum |pinv row of G|^2: var(G) = sigma^2 g_gain
+    u2 = np.empty(k.size)
+    for lo in range(0, k.size, _LPM_CHUNK):     # bounded memory for long records
+        kk = k[lo:lo + _LPM_CHUNK]
+        idx = kk[:, None] + r[None, :]
+        Uw = U[idx]                                                      # (nk, n_eq)
+        Yw = Y[idx]
+        M = np.concatenate([Uw[:, :, None] * R[None], np.broadcast_to(R, (kk.size,) + R.shape)], axis=2)
+        # least squares per bin, columns scaled for conditioning
+        colscale = np.sqrt(np.sum(np.abs(M) ** 2, axis=1, keepdims=True))
+        colscale[colscale == 0] = 1.0
+        pinv = np.linalg.pinv(M / colscale)                             # (nk, n_par, n_eq)
+        th = np.einsum("kpe,ke->kp", pinv, Yw) / colscale[:, 0, :]
+        resid = Yw - np.einsum("kep,kp->ke", M, th)
+        sl = slice(lo, lo + kk.size)
+        G[sl] = th[:, 0]
+        sigma2[sl] = np.sum(np.abs(resid) ** 2, axis=1) / (n_eq - n_par)
+        g_gain[sl] = np.sum(np.abs(pinv[:, 0, :]) ** 2, axis=1) / colscale[:, 0, 0] ** 2
+        u2[sl] = np.mean(np.abs(Uw) ** 2, axis=1)
     # the noise is smooth in frequency: its variance averaged over neighbouring bins is far less
     # scattered than one bin's few degrees of freedom
     w = 2 * half_width + 1
-    sigma2 = np.convolve(sigma2, np.ones(w) / w, mode="same") * w / np.convolve(np.ones_like(sigma2), np.ones(w), mode="same")
-    G = th[:, 0]
-    var_g = sigma2 * np.sum(np.abs(pinv[:, 0, :]) ** 2, axis=1) / colscale[:, 0, 0] ** 2
-    u2 = np.mean(np.abs(Uw) ** 2, axis=1)
+    sigma2 = np.convolve(sigma2, np.ones(w), mode="same") / np.convolve(np.ones_like(sigma2), np.ones(w), mode="same")
+    var_g = sigma2 * g_gain
     sig = np.maximum(np.abs(G) ** 2 - var_g, 0.0) * u2
     with np.errstate(invalid="ignore", divide="ignore"):
         coh = sig / (sig + sigma2)
