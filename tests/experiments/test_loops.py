@@ -1,7 +1,5 @@
 """The study's loop phase and the report's "Loop margins" section."""
 
-import pytest
-
 import piezostage as ps
 from piezostage.experiments.loops import loop_phase
 from piezostage.reports.loop_sections import _body, _findings

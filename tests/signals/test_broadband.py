@@ -114,10 +114,6 @@ def test_fast_evaluation_on_a_sampling_grid_equals_the_sum_of_sines():
     ms = multisine(f_min=5, f_max=3000, rms=0.3, period=0.1, offset=1.0, seed=2)
     t = np.arange(5000) / 20e3 + 0.05          # on the grid, not starting at 0
     fast = ms.evaluate(t)
-    slow = Sines_evaluate(ms, t)
+    slow = ps.Sines.evaluate(ms, t)          # the line-by-line sum of the parent class
     for a, b in zip(fast, slow):
         np.testing.assert_allclose(a, b, atol=1e-9 * np.max(np.abs(b)))
-
-
-def Sines_evaluate(ms, t):
-    return ps.Sines.evaluate(ms, t)

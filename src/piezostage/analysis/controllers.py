@@ -173,13 +173,6 @@ def _settle(step, p, s, y0, plant, fs, n_steps):
     return "controller alone, y = r = y0 held", u
 
 
-def _run(step, p, s, dy, dr, y0):
-    out = np.empty(dy.size)
-    for k in range(dy.size):
-        out[k] = _call(step, p, s, y0 + dy[k], y0 + dr[k])
-    return out
-
-
 def _jacobian(step, p, s0, y0, h_s, h_in, cols):
     """central, forward and backward differences of d(s_next, u)/d(s_j, r, y); ``cols`` the state indices"""
     n = s0.size

@@ -43,7 +43,7 @@ def _findings(ctx: ReportContext) -> list:
                        if e["measured"]["phase_margin_deg"] is not None and e["linearised"]["phase_margin_deg"] is not None)
         tail = (f"; measured on the plant by a multisine injection they agree within {fmt(worst_gm)} dB and "
                 f"{fmt(worst_pm)}°")
-    return [f"**Loop margins** on the plant (gain / phase margin of the linearised sampled loop): "
+    return ["**Loop margins** on the plant (gain / phase margin of the linearised sampled loop): "
             + ", ".join(parts) + tail + "."]
 
 
