@@ -18,6 +18,11 @@ Sections (every number printed is computed here, nothing is typed in):
 4. Margins of the linearised sampled loop against those measured on the twin by a multisine
    injected at the plant input (random-odd lines, 5 periods of 0.4 s), for each controller
    designed for the twin, and the time each takes.
+5. What a notch buys the PID (B1): the largest K_I meeting METHOD's B1 constraints (GM >= 6 dB,
+   PM >= 45 deg, Ms <= 2 at the saturated, small-signal and after-reversal stiffness of the nominal
+   model, 20 um) without and with an ideal notch at the nominal small-signal resonance
+   (``notches_for`` on the model's modes), then the true twin's margins and multi-frequency
+   tracking error (e_rms over the last 0.5 s, per mille of the range) of each.
 """
 
 from __future__ import annotations
@@ -140,10 +145,56 @@ def section_margins(quick: bool):
     print("\n(target for PID: within 1 dB and 5 deg)\n")
 
 
+def section_notch(quick: bool):
+    from piezostage.analysis import apply_notch, notches_for
+
+    tw = ps.digital_twin()
+    p = tw.x
+    zs = p.z_sat
+    branches = [linearize(tw, x0=20e-6, direction=d, z0=z) for d, z in ((1, zs), (0, 0.0), (-1, zs))]
+
+    def meets(g):
+        for b in branches:
+            la = loop_analysis(ps.PID(g), b, n_points=800)
+            m = la.margins
+            if not (la.stable and m.gain_margin_db >= 6 and m.phase_margin_deg >= 45 and m.peak_sensitivity <= 2):
+                return False
+        return True
+
+    def max_ki(make):
+        lo, hi = 1e5, 1e10
+        while hi / lo > 1.01:
+            mid = math.sqrt(lo * hi)
+            lo, hi = (mid, hi) if meets(make(mid)) else (lo, mid)
+        return lo
+
+    print("## 5. What a notch buys the PID (B1)\n")
+    print("| PID | largest K_I [V/(m s)] | ratio | true twin: GM [dB] / PM [deg] / Ms | multi e_rms [per mille] |")
+    print("|---|---|---|---|---|")
+    base = max_ki(lambda ki: ps.PIDGains(fs=20e3, ki=ki, feedforward=p))
+    rows = [("no notch", None)] + [(f"ideal notch, width {w:g}", w) for w in ((1.0,) if quick else (0.3, 0.6, 1.0))]
+    for name, width in rows:
+        if width is None:
+            g = ps.PIDGains(fs=20e3, ki=base, feedforward=p)
+        else:
+            n = notches_for(branches[1].modes()[:1], fs=20e3, width=width)[0]
+            g = apply_notch(ps.PIDGains(fs=20e3, ki=max_ki(lambda ki: apply_notch(ps.PIDGains(fs=20e3, ki=ki, feedforward=p), n)),
+                                        feedforward=p), n)
+        la = loop_analysis(ps.PID(g), tw, true=True)
+        res = ps.simulate(tw, controller=ps.PID(g), reference=ps.multi_reference(), duration=0.75, seed=1)
+        w = res.t >= 0.25
+        e = res.error[w, 0]
+        erms = math.sqrt(float(np.mean(e * e))) / float(np.ptp(res.r[w, 0])) * 1e3
+        m = la.margins
+        print(f"| {name} | {g.ki:.4g} | {g.ki / base:.2f} | {m.gain_margin_db:.2f} / {m.phase_margin_deg:.1f} / "
+              f"{m.peak_sensitivity:.2f} | {erms:.2f} |")
+    print()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--sections", default="linearize,lti,twin,margins")
+    ap.add_argument("--sections", default="linearize,lti,twin,margins,notch")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     print(f"# bench_frequency {datetime.datetime.now():%Y-%m-%d %H:%M}, load average {os.getloadavg()[0]:.1f}\n")
@@ -156,6 +207,8 @@ def main(argv=None):
         section_twin(args.quick)
     if "margins" in sec:
         section_margins(args.quick)
+    if "notch" in sec:
+        section_notch(args.quick)
 
 
 if __name__ == "__main__":

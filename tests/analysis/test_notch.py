@@ -67,3 +67,46 @@ def test_notch_in_the_aismc_multiplies_its_feedback(twin):
         apply_notch(g, design_notch(4200.0, fs=g.fs, zeta=0.01, depth_db=-20))
     with pytest.raises(ParameterError, match="has no notch"):
         apply_notch(ps.SMCGains(fs=20e3, model=twin.x, lambda1=1.0, lambda0=1.0, K=1.0, phi=1.0, observer_pole=1e3), n)
+
+
+def test_pid_notch_at_the_first_resonance_multiplies_its_feedback_and_buys_gain_margin(twin):
+    plant = linearize(twin, true=True, x0=20e-6)
+    mode = plant.modes()[0]
+    g = ps.design_pid(twin)
+    n = notches_for([mode], fs=g.fs, style="inverting", depth_db=-20.0)[0]
+    gn = apply_notch(g, n)
+    assert (gn.notch_freq, gn.notch_zeta) == (n.f_hz, mode["zeta"]) and gn.notch_q == pytest.approx(n.q)
+    K = linearize_controller(ps.PID(g), plant)
+    Kn = linearize_controller(ps.PID(gn), plant)
+    assert Kn.exact and Kn.n_states == K.n_states + 2
+    f = np.geomspace(1.0, 9000.0, 60)
+    np.testing.assert_allclose(Kn.frequency_response(f), K.frequency_response(f) * n.frequency_response(f), rtol=1e-6)
+    from piezostage.analysis import loop_analysis
+
+    plain, notched = loop_analysis(ps.PID(g), twin, true=True), loop_analysis(ps.PID(gn), twin, true=True)
+    # the model-inverting notch cancels the resonance that limited the integral gain
+    assert notched.margins.gain_margin_db > plain.margins.gain_margin_db + 10.0
+    assert abs(notched.margins.phase_margin_deg - plain.margins.phase_margin_deg) < 2.0
+    # a constant measurement passes the notch unchanged (steady-state start, unit DC gain)
+    c = ps.PID(gn)
+    u = [c.step(20e-6, 20e-6, 0.0, 0.0) for _ in range(50)]
+    assert np.ptp(u) < 1e-12
+
+
+def test_what_a_notch_buys_the_pid(twin):
+    # an ideal notch (width 1) at the nominal small-signal resonance lets the integral gain rise 4x
+    # with the METHOD B1 constraints still met at the three stiffnesses of the hysteresis (saturated,
+    # small signal, after a reversal); without it that gain is unstable at the softest of them
+    from piezostage.analysis import loop_analysis
+
+    zs = twin.x.z_sat
+    branches = [linearize(twin, x0=20e-6, direction=d, z0=z) for d, z in ((1, zs), (0, 0.0), (-1, zs))]
+    g = ps.design_pid(twin)
+    hot = ps.PIDGains(fs=g.fs, ki=4 * g.ki, feedforward=g.feedforward)
+    notch = design_notch(branches[1].modes()[0]["f_hz"], fs=g.fs, width=1.0)
+    plain = [loop_analysis(ps.PID(hot), b, n_points=600) for b in branches]
+    assert not plain[0].stable and all(p.margins.gain_margin_db < 6 for p in plain)
+    for b in branches:
+        m = loop_analysis(ps.PID(apply_notch(hot, notch)), b, n_points=600)
+        assert m.stable and m.margins.gain_margin_db >= 6 and m.margins.phase_margin_deg >= 45
+        assert m.margins.peak_sensitivity <= 2

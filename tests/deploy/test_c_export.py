@@ -48,7 +48,7 @@ AISMC_EXTRAS = {
     ("fixed_time", "hgo", "huang", False): {"huang_dead_zone": False},
     ("fixed_time", "hgo", "huang", True): {"lag_compensation": 0.0, "switching": "tanh"},
 }
-OTHER_NAMES = ["pid", "pid-no-feedforward", "smc", "smc-sign", "smc-pi"]
+OTHER_NAMES = ["pid", "pid-no-feedforward", "pid-notch", "smc", "smc-sign", "smc-pi"]
 
 
 @pytest.fixture(scope="module")
@@ -65,6 +65,8 @@ def designs(twin):
     smc = ps.design_smc(twin, fs=FS)
     out.update({"pid": pid, "pid-no-feedforward": ps.PIDGains(**{**{f: getattr(pid, f) for f in pid.__dataclass_fields__},
                                                                  "feedforward": None}),
+                "pid-notch": ps.PIDGains(**{**{f: getattr(pid, f) for f in pid.__dataclass_fields__},
+                                            "notch_freq": 1063.0, "notch_q": 1.5, "notch_zeta": 0.03}),
                 "smc": smc, "smc-sign": ps.design_smc(twin, fs=FS, sign=True), "smc-pi": ps.design_smc_pi(twin, fs=FS)})
     # aliases of the designs the other tests of this module use
     out["aismc-lqr"], out["aismc-fixed-time"] = lqr, fixed

@@ -14,7 +14,7 @@ One second-order section covers both::
 transform pre-warped at w, so that the discrete filter has its notch exactly at f:
 s = K (z - 1)/(z + 1), K = w / tan(w T / 2). The same biquad coefficients (b0, b1, b2, a1, a2) run
 in the controllers' kernels (AISMC: ``notch_freq``, ``notch_q`` on y, zeta_z = 0,
-zeta_p = 1 / (2 notch_q)).
+zeta_p = 1 / (2 notch_q); PID: ``notch_freq``, ``notch_q``, ``notch_zeta``).
 
 :func:`notches_for` designs them automatically from the resonances of a measured FRF
 (:func:`~piezostage.analysis.find_resonances`) or the modes of a model
@@ -71,16 +71,10 @@ class Notch:
         return 1.0 / (2.0 * self.zeta_pole)
 
     def coefficients(self) -> tuple[float, float, float, float, float]:
-        """(b0, b1, b2, a1, a2) of the pre-warped Tustin biquad, a0 = 1"""
-        w = 2 * math.pi * self.f_hz
-        K = w / math.tan(w / (2 * self.fs))
+        """(b0, b1, b2, a1, a2) of the pre-warped Tustin biquad, a0 = 1 (the kernels' layout)"""
+        from ..controllers._common import notch_coefficients
 
-        def quad(zeta):
-            return K * K + 2 * zeta * w * K + w * w, 2 * (w * w - K * K), K * K - 2 * zeta * w * K + w * w
-
-        n0, n1, n2 = quad(self.zeta_zero)
-        d0, d1, d2 = quad(self.zeta_pole)
-        return n0 / d0, n1 / d0, n2 / d0, d1 / d0, d2 / d0
+        return notch_coefficients(self.f_hz, self.zeta_zero, self.zeta_pole, self.fs)
 
     def frequency_response(self, f_hz) -> np.ndarray:
         """N(e^{j 2 pi f / fs}) of the discrete filter"""
@@ -169,8 +163,8 @@ def notches_for(modes, *, fs: float, f_min: float = 0.0, max_zeta: float = 0.1, 
 
 def apply_notch(gains, notch: Notch):
     """``gains`` with ``notch`` on the measurement: AISMC (``notch_freq``/``notch_q``, ideal notches
-    only: the kernel's notch has its zeros on the unit circle) and PID gains (``notch_*`` fields,
-    when the PID kernel has them)"""
+    only: its notch has its zeros on the unit circle) and PID gains (``notch_freq``, ``notch_q``,
+    ``notch_zeta``: any notch or inverse notch)"""
     from ..controllers.aismc import AISMCGains
 
     if not isinstance(notch, Notch):
@@ -184,5 +178,7 @@ def apply_notch(gains, notch: Notch):
         return gains.replace(notch_freq=notch.f_hz, notch_q=notch.q)
     fields = getattr(type(gains), "__dataclass_fields__", {})
     if "notch_freq" in fields and "notch_zeta" in fields:
-        return gains.replace(notch_freq=notch.f_hz, notch_zeta=notch.zeta_zero, notch_q=notch.q)
+        import dataclasses
+
+        return dataclasses.replace(gains, notch_freq=notch.f_hz, notch_zeta=notch.zeta_zero, notch_q=notch.q)
     raise ParameterError(f"{type(gains).__name__} has no notch; notches run in the AISMC and the PID")

@@ -1,5 +1,7 @@
-"""Discrete PID with filtered derivative, optional model feedforward and anti-windup (baseline B1).
+"""Discrete PID with filtered derivative, optional model feedforward, optional notch on the
+measurement and anti-windup (baseline B1).
 
+    y <- N(y)                                   (optional notch, pre-warped Tustin biquad; off by default)
     e = r - y                                   (B1 uses the opposite sign of e = x - x_d inside)
     I_k = I_{k-1} + T_s e_k                     (conditional integration while saturated)
     D_k = (D_{k-1} + w_f (e_k - e_{k-1})) / (1 + w_f T_s)      (first-order filtered derivative)
@@ -21,15 +23,15 @@ import numpy as np
 from .._validation import real
 from ..errors import ParameterError
 from ..models.params import StageParams
-from ._common import clip, ref_derivatives
+from ._common import biquad, clip, notch_coefficients, ref_derivatives
 from .base import KernelBundle, KernelController, check_gain_fields
 from .layout import Layout
 
 __all__ = ["PIDGains", "PID"]
 
 # packed parameters and state (binds _DT, ... here; the C enums P_*, S_*)
-PARAMS = Layout("DT KP KI KD WF UMIN UMAX FF M C K P1 P3 P5 GU USAFE AW", c_prefix="P_", bind=globals())
-STATE = Layout("I D EP UP SAT N R0:3", c_prefix="S_", bind=globals())
+PARAMS = Layout("DT KP KI KD WF UMIN UMAX FF M C K P1 P3 P5 GU USAFE AW NOTCH NB:5", c_prefix="P_", bind=globals())
+STATE = Layout("I D EP UP SAT N R0:3 W:2", c_prefix="S_", bind=globals())
 _N_STATE = STATE.size
 MONITORS = {"integral": _I}
 
@@ -40,6 +42,8 @@ def pid_step(p, s, y, r, r_dot, r_ddot):
     if not math.isfinite(y) or not math.isfinite(r):
         # safe action: hold the last output (u_safe before the first valid sample)
         return s[_UP]
+    if p[_NOTCH] > 0.0:
+        y = biquad(p, _NB, s, _W, y, s[_N] == 0.0)
     rd, rdd = ref_derivatives(s, _R0, r, r_dot, r_ddot, dt)
     e = r - y
     if s[_N] == 0.0:
@@ -86,9 +90,21 @@ class PIDGains:
     """highest output voltage [V]"""
     u_safe: float = 0.0
     """output held when the first measurement is non-finite [V]"""
+    notch_freq: float = 0.0
+    """notch on the measurement at this frequency [Hz] (0 = off; piezostage.analysis.notches_for designs it)"""
+    notch_q: float = 2.0
+    """quality factor of the notch's poles, 1 / (2 zeta_pole) [-]"""
+    notch_zeta: float = 0.0
+    """damping ratio of the notch's zeros [-]: 0 the ideal notch, a mode's damping the model-inverting one
+    (above the poles' damping: an inverse notch)"""
 
     def __post_init__(self):
         object.__setattr__(self, "fs", real("fs", self.fs, low=1.0, high=1e6))
+        object.__setattr__(self, "notch_freq", real("notch_freq", self.notch_freq, nonnegative=True))
+        if self.notch_freq >= self.fs / 2:
+            raise ParameterError(f"notch_freq must be below the Nyquist frequency {self.fs / 2:g} Hz, got {self.notch_freq!r}")
+        object.__setattr__(self, "notch_q", real("notch_q", self.notch_q, positive=True))
+        object.__setattr__(self, "notch_zeta", real("notch_zeta", self.notch_zeta, nonnegative=True))
         for name in ("kp", "ki", "kd"):
             object.__setattr__(self, name, real(name, getattr(self, name)))
         object.__setattr__(self, "derivative_cutoff", real("derivative_cutoff", self.derivative_cutoff, positive=True))
@@ -115,6 +131,9 @@ class PIDGains:
             p[_GU] = 1.0
         p[_USAFE] = self.u_safe
         p[_AW] = 1.0 if self.anti_windup else 0.0
+        if self.notch_freq > 0:
+            p[_NOTCH] = 1.0
+            p[_NB:_NB + 5] = notch_coefficients(self.notch_freq, self.notch_zeta, 0.5 / self.notch_q, self.fs)
         return p
 
     def to_dict(self) -> dict:
