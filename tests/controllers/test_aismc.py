@@ -14,7 +14,7 @@ from piezostage.controllers.design import design_aismc, error_gain
 from piezostage.errors import DesignError, ParameterError
 from piezostage.observers import hgo_noise_rms
 
-from kit import check_controller
+from piezostage.testing import check_controller
 
 FS = 20000.0
 TWIN = ps.digital_twin()

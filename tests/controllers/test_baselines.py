@@ -8,7 +8,7 @@ import types
 import control as ct
 import numpy as np
 import pytest
-from kit import check_controller
+from piezostage.testing import check_controller
 
 import piezostage as ps
 from piezostage.controllers.baselines import design_pid, design_plant, design_smc, design_smc_pi, pi_record, pid_margins

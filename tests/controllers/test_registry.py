@@ -113,7 +113,7 @@ def extra():
 
 # ------------------------------------------------------------------------------------------------
 def test_extra_family_is_found_by_every_consumer(extra, twin, tmp_path, capsys, c_compiler):
-    from kit import check_controller
+    from piezostage.testing import check_controller
 
     from piezostage.controllers.serialization import KINDS, load_controller, load_gains, save_controller
     from piezostage.deploy import c_source, load_c

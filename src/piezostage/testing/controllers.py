@@ -1,6 +1,7 @@
-"""Conformance kit: the checks every piezostage controller must pass (like sklearn's check_estimator).
+"""Conformance kit for controllers: the checks every piezostage controller must pass (in the spirit of
+scikit-learn's ``check_estimator``); run it on your own controller family before you trust it.
 
-    from kit import check_controller
+    from piezostage.testing import check_controller
     check_controller(lambda: AISMC(design_aismc(model, fs=20e3, auto=False)))
 
 ``make_controller()`` must return a fresh controller (a ``KernelController``) each call. The checks
@@ -53,7 +54,11 @@ def _run(ctrl, y, r, rd=None, rdd=None):
 
 def check_controller(make_controller, *, stage=None, reference=None, duration: float = 0.03,
                      u_min: float = 0.0, u_max: float = 7.5, seed: int = 0) -> dict:
-    """run every conformance check on controllers from ``make_controller``; returns measured values"""
+    """run every conformance check (module docstring) on controllers from ``make_controller``, a
+    callable returning a fresh controller each call; ``stage`` (default :func:`kit_stage`),
+    ``reference`` (default a 10 Hz sine), ``duration`` [s] of the closed-loop run, the voltage
+    limits ``u_min``/``u_max`` [V] the output must respect, ``seed`` of the sensor noise and of the
+    random inputs. Raises ``AssertionError`` naming the failed property; returns measured values."""
     info = {}
     c = make_controller()
     # 1. protocol ---------------------------------------------------------------------------------
