@@ -17,8 +17,8 @@ from .errors import (ConfigError, DataError, DesignError, IdentificationError, P
 from .identification import (BoucWenEstimator, HFMEstimator, IdentifiedModel, LinearEstimator,
                              PrandtlIshlinskiiEstimator, estimator, load_model, load_record)
 from .models import Mismatch, Realism, Stage, StageParams, digital_twin
-from .signals import (Chirp, Constant, Signal, Sines, Step, Triangle, multi_reference, multisine, seed_multi,
-                      seed_sine, sine_reference, transient_reference)
+from .signals import (Chirp, Constant, Signal, Sines, Step, Triangle, multi_reference, multisine, raster_reference,
+                      seed_multi, seed_sine, sine_reference, transient_reference)
 from .simulation import BatchResult, SimulationResult, simulate, simulate_batch
 
 from ._version import __version__  # noqa: E402
@@ -41,7 +41,7 @@ __all__ = [
     "StageParams", "Stage", "Realism", "Mismatch", "digital_twin",
     # signals
     "Signal", "Sines", "Constant", "Chirp", "Step", "Triangle", "seed_sine", "seed_multi", "sine_reference",
-    "multi_reference", "transient_reference", "multisine",
+    "multi_reference", "transient_reference", "multisine", "raster_reference",
     # simulation
     "simulate", "simulate_batch", "SimulationResult", "BatchResult",
     # controllers

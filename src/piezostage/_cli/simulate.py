@@ -34,7 +34,8 @@ def _positive(name: str, value: float, low: float | None = None, high: float | N
 
 REFERENCES_HELP = ("sine:F (10 + 10(1 - cos 2 pi F t) um), multi (the multi-frequency reference), step:UM (constant "
                    "UM um from t = 0, the stage starting at rest at 0), transient (20 + 10 sin(2 pi 10 t) um), "
-                   "triangle:F (10-30 um at F Hz)")
+                   "triangle:F (10-30 um at F Hz), raster:RATE[,range=UM,lines=N,...] (the fast axis of a raster "
+                   "scan)")
 
 
 def parse_reference(text: str):
@@ -64,6 +65,10 @@ def parse_reference(text: str):
         if name == "step":
             um = number("the step height [um]")
             return Step(final=um * 1e-6, initial=um * 1e-6, unit="m")
+        if name == "raster":
+            from ..signals.raster import raster_from_spec
+
+            return raster_from_spec(text).fast
         if name == "triangle":
             return Triangle(low=10e-6, high=30e-6, frequency=number("the frequency [Hz]"), unit="m")
     except ParameterError as exc:
