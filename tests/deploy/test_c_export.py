@@ -47,6 +47,9 @@ AISMC_EXTRAS = {
     ("lqr", "levant", "huang", False): {"huang_dead_zone": False, "gamma_sigma": 5.0},
     ("fixed_time", "hgo", "huang", False): {"huang_dead_zone": False},
     ("fixed_time", "hgo", "huang", True): {"lag_compensation": 0.0, "switching": "tanh"},
+    ("lqr", "hgo", "plestan", False): {"k_adapt": 30.0, "k_leak": 1.0},
+    ("fixed_time", "levant", "plestan", True): {"k_adapt": 0.0},
+    ("lqr", "levant", "huang", True): {"k_adapt": 50.0, "k_bounds": (-0.2, 0.2)},
 }
 OTHER_NAMES = ["pid", "pid-no-feedforward", "pid-notch", "smc", "smc-sign", "smc-pi"]
 
@@ -158,6 +161,7 @@ def test_the_matrix_covers_every_option(designs):
     assert any(x.preview_samples > 0 for x in g)
     assert any(x.lag_compensation == 0 for x in g) and any(x.lag_compensation > 0 for x in g)
     assert any(x.layer_lag == 0 for x in g) and any(x.layer_lag > 0 for x in g)
+    assert any(x.k_adapt == 0 for x in g) and any(x.k_adapt > 0 and x.k_leak > 0 for x in g)
     assert any(x.mode == "fixed_time" and x.velocity_observer == "levant" and x.notch_freq > 0 for x in g)
     assert any(x.velocity_observer == "hgo" and x.hgo_method == "alpha-beta" for x in g)
     assert any(x.adaptive_law == "huang" and not x.huang_dead_zone for x in g)

@@ -13,6 +13,14 @@ Control law (Eq. (7)), with e1 = y - x_d, e2 = x2_hat - x_d' (e = x - x_d)::
     K_hat: Plestan law dK/dt = gamma |s| sign(|s| - rho phi) (default) or Huang law gamma |s| with
            dead zone |s| <= rho phi and sigma-modification -gamma_sigma (K_hat - K_sigma);
            projected onto [mu, K_max] and frozen while the output is saturated.
+    k_hat: optional online correction of the model's stiffness (k_adapt > 0; not in METHOD): Eq. (7)
+           cancels (k + k_hat) y_p - k_hat mean(y), and
+           dk_hat/dt = -k_adapt m dhat (y - mean y) / (var y + (y - mean y)^2 + eps^2) - k_leak k_hat,
+           dhat = -v1 + c_z J (the disturbance the robust loops reject, J the dual observer's
+           integral of s), both high-passed at k_window; projected onto k_bounds x k, frozen while
+           saturated and for k_hold after the start. An error in k removes the nominal loop's
+           position gain (k/m ~ 3.7e7 1/s^2 against k1 ~ 1e7 1/s^2), so this estimate is what keeps
+           the loop when the true stiffness is 20-30 % off.
 
 Per-sample algorithm (METHOD §4, in this order) in the compiled kernel :func:`aismc_step`:
 1 measure (optional notch on y), 2 velocity observer (HGO Euler / alpha-beta, or Levant),
@@ -59,14 +67,16 @@ SWITCHING = ("sat", "tanh")
 
 # ---- packed parameters and state: one declaration each (binds _DT, ... here; the C enums P_*, S_*) --
 PARAMS = Layout("""DT MODE K1 K2 VEL HGOM PO LL LAM1 LAM0 A RHO K0 MU KMAX GAM MUBAR LAW DZ GSIG KSIG L0 L1 ZB SW NP
-                   NOTCH NB0 NB1 NB2 NA1 NA2 M C K P1 P3 P5 GU S0 S1 B0 B1 UMIN UMAX USAFE AW NTAB TAUP TAUV""",
+                   NOTCH NB0 NB1 NB2 NA1 NA2 M C K P1 P3 P5 GU S0 S1 B0 B1 UMIN UMAX USAFE AW NTAB TAUP TAUV
+                   KAD KLO KHI KLK LPY LPJ KEPS KN0""",
                 c_prefix="P_", tail="TAB", bind=globals())
 # fixed-time gain table after the fixed fields: p[_TAB + 2k], p[_TAB + 2k + 1] = k1, k2 at sample k < p[_NTAB]
-STATE = Layout("X1 X2 Z0 Z1 I E20 KH V0P UP USP SAT N R0:3 W1 W2 SV V1 E1", c_prefix="S_", bind=globals())
+STATE = Layout("X1 X2 Z0 Z1 I E20 KH V0P UP USP SAT N R0:3 W1 W2 SV V1 E1 DK YM PV J DM", c_prefix="S_",
+               bind=globals())
 _N_STATE = STATE.size
 
 MONITORS = {"K_hat": _KH, "s": _SV, "z0_hat": _Z0, "z1_hat": _Z1, "v_hat": _X2, "saturated": _SAT,
-            "v0": _V0P, "v1": _V1, "e1": _E1, "integral": _I}
+            "v0": _V0P, "v1": _V1, "e1": _E1, "integral": _I, "stiffness_hat": _DK}
 
 
 @nb.njit(cache=True)
@@ -163,6 +173,30 @@ def aismc_step(p, s, y, r, r_dot, r_ddot):
     else:
         sw = math.tanh(q)
     v1 = -Kb * sw
+    # 9b. stiffness estimation: normalised gradient of the disturbance the robust loops reject,
+    #     dhat = -v1 + c_z J (J: the observer correction's integral of s), both high-passed (minus
+    #     their running means at the rate LPY), against y - mean(y);
+    #     projected onto [KLO, KHI], leakage KLK, frozen while saturated and for the first KN0 samples
+    #     (the start from rest); mean(y) starts at the reference (k_adapt = 0: METHOD as written)
+    if p[_KAD] > 0.0:
+        if first:
+            s[_YM] = r
+            s[_PV] = 0.0
+            s[_J] = 0.0
+            s[_DM] = 0.0
+        phi = y - s[_YM]
+        s[_YM] += dt * p[_LPY] * phi
+        s[_PV] += dt * p[_LPY] * (phi * phi - s[_PV])
+        s[_J] = (s[_J] + dt * sv) / (1.0 + dt * (p[_LPJ] + p[_S1] * abs(vh)))
+        dhat = -v1 + p[_B0] * p[_L0] / m * s[_J] - s[_DM]
+        s[_DM] += dt * p[_LPY] * dhat
+        if s[_SAT] == 0.0 and k >= p[_KN0]:
+            kn = s[_DK] - dt * (p[_KAD] * m * dhat * phi / (s[_PV] + phi * phi + p[_KEPS]) + p[_KLK] * s[_DK])
+            if kn < p[_KLO]:
+                kn = p[_KLO]
+            elif kn > p[_KHI]:
+                kn = p[_KHI]
+            s[_DK] = kn
     # 10. Eq. (7)
     #     the stiffness and hysteresis terms are evaluated at the state predicted tau_p ahead
     #     (lag compensation; tau_p = 0 is Eq. (7) as written)
@@ -174,7 +208,7 @@ def aismc_step(p, s, y, r, r_dot, r_ddot):
     if tp > 0.0:
         z0c += tp * (p[_S0] * vh - p[_S1] * abs(vh) * z0c)
     fz = hysteresis_force(z0c, s[_Z1], vh, p[_B0], p[_B1], p[_S1])
-    u = (m * (rdd + v0 + v1) + p[_C] * vh + p[_K] * yc + psi + fz) / gu
+    u = (m * (rdd + v0 + v1) + p[_C] * vh + p[_K] * yc + s[_DK] * (yc - s[_YM]) + psi + fz) / gu
     # 11. saturation
     if u > p[_UMAX]:
         us = p[_UMAX]
@@ -295,6 +329,23 @@ class AISMCGains:
     at K_hat + a tau_v |v0| (capped at K_max), so that the part of s caused by that lag during a
     transient stays inside the boundary layer (design_aismc: loop lag + 2/p_o; 0 = METHOD §3.5 as
     written)"""
+    k_adapt: float = 0.0
+    """rate [1/s] of the online stiffness estimate k_hat (the correction to the model's k that Eq. (7)
+    cancels; a normalised gradient of the disturbance the robust loops reject against y - mean(y),
+    so the rate is the inverse time constant of its convergence; 0 = off, METHOD as written)"""
+    k_bounds: tuple = (-0.5, 0.5)
+    """projection bounds of the stiffness correction, relative to the model's k [-]"""
+    k_leak: float = 0.0
+    """leakage of the stiffness correction towards 0 [1/s]"""
+    k_window: float = 2 * math.pi
+    """rate [1/s] of the running mean and variance of y (and of the leak of the disturbance
+    integral) that the stiffness estimate uses: a high-pass about k_window / (2 pi) Hz"""
+    k_excitation: float = 1e-6
+    """excitation floor [m]: the normalised gradient divides by var(y) + k_excitation^2, so the
+    estimate stands still while the stage stands still"""
+    k_hold: float = 0.01
+    """the stiffness estimate starts this long after the first sample [s] (the start from rest is no
+    information about the stiffness)"""
     u_safe: float | None = None
     """output before the first valid measurement [V] (None: model.u_min)"""
 
@@ -353,6 +404,16 @@ class AISMCGains:
                 raise ParameterError(f"{name} must be True or False, got {getattr(self, name)!r}")
         st("lag_compensation", real("lag_compensation", self.lag_compensation, low=0.0, high=1e-2))
         st("layer_lag", real("layer_lag", self.layer_lag, low=0.0, high=1e-2))
+        st("k_adapt", real("k_adapt", self.k_adapt, low=0.0, high=0.5 * fs))
+        kb = self.k_bounds
+        if not (isinstance(kb, (tuple, list)) and len(kb) == 2):
+            raise ParameterError(f"k_bounds must be a (low, high) pair of relative stiffness corrections, got {kb!r}")
+        kb = (real("k_bounds[0]", kb[0], low=-0.9, high=0.0), real("k_bounds[1]", kb[1], low=0.0, high=10.0))
+        st("k_bounds", kb)
+        st("k_leak", real("k_leak", self.k_leak, nonnegative=True))
+        st("k_window", real("k_window", self.k_window, positive=True, high=0.5 * fs))
+        st("k_excitation", real("k_excitation", self.k_excitation, positive=True))
+        st("k_hold", real("k_hold", self.k_hold, nonnegative=True))
         us = mdl.u_min if self.u_safe is None else self.u_safe
         st("u_safe", real("u_safe", us, low=mdl.u_min, high=mdl.u_max))
 
@@ -412,6 +473,12 @@ class AISMCGains:
         p[_AW] = 1.0 if self.anti_windup else 0.0
         p[_TAUP] = self.lag_compensation
         p[_TAUV] = self.layer_lag
+        p[_KAD] = self.k_adapt
+        p[_KLO], p[_KHI] = self.k_bounds[0] * mdl.k, self.k_bounds[1] * mdl.k
+        p[_KLK] = self.k_leak
+        p[_LPY] = p[_LPJ] = self.k_window
+        p[_KEPS] = self.k_excitation ** 2
+        p[_KN0] = round(self.k_hold * self.fs)
         p[_NTAB] = tab.shape[0]
         p[_TAB:] = tab.ravel()
         return p
@@ -455,7 +522,8 @@ class AISMC(KernelController):
     ``step(y, r, r_dot=None, r_ddot=None) -> u``: measurement y [m], reference r [m] and its
     derivatives [m/s, m/s^2]; when they are not given they are derived from the reference samples
     by backward differences. Returns the DAC voltage [V] clipped to [u_min, u_max].
-    Monitors: K_hat, s, z0_hat, z1_hat, v_hat, saturated, v0, v1, e1, integral.
+    Monitors: K_hat, s, z0_hat, z1_hat, v_hat, saturated, v0, v1, e1, integral, stiffness_hat (the online
+    stiffness correction [N/m], 0 when k_adapt = 0).
     """
 
     def __init__(self, gains: AISMCGains):
