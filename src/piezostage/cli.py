@@ -18,6 +18,7 @@ from ._cli import analyze as _analyze  # noqa: E402
 from ._cli import design as _design  # noqa: E402
 from ._cli import export as _export  # noqa: E402
 from ._cli import gcs as _gcs  # noqa: E402
+from ._cli import fmu as _fmu  # noqa: E402
 from ._cli import frf as _frf  # noqa: E402
 from ._cli import identify as _identify  # noqa: E402
 from ._cli import montecarlo as _montecarlo  # noqa: E402
@@ -32,6 +33,7 @@ _design.register(app)
 _montecarlo.register(app)
 _sweep.register(app)
 _export.register(app)
+_fmu.register(app)
 _gcs.register(app)
 _frf.register(app)
 _analyze.register(app)

@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 import piezostage as ps
+from kit import stress_inputs
 from piezostage.controllers.serialization import controller_from_gains
 from piezostage.deploy import CExport, c_source, export_c, load_c
 from piezostage.deploy.c_build import CFLAGS
@@ -80,21 +81,12 @@ _CLOSED_LOOP_Y = {}
 
 
 def _stress_inputs(twin, gains, with_derivatives: bool, seed: int = 1):
-    """the y of a closed-loop run of the twin (one run per controller family, the first design of the family
-    asked for), with NaN bursts and offset bursts that saturate the output"""
-    ref = ps.sine_reference(50.0)
+    """the conformance kit's stress inputs (kit.stress_inputs) on the y of a closed-loop run of the twin (one run
+    per controller family, the first design of the family asked for)"""
     kind = controller_from_gains(gains).kind
     if kind not in _CLOSED_LOOP_Y:
-        sim = ps.simulate(twin, duration=0.25, fs=FS, controller=controller_from_gains(gains), reference=ref, seed=seed)
-        _CLOSED_LOOP_Y[kind] = sim.y[:, 0].copy()
-    y = _CLOSED_LOOP_Y[kind].copy()
-    y[400] = np.nan                     # a single lost sample
-    y[700:706] = np.nan                 # a burst of lost samples
-    y[900] = np.inf
-    y[1000:1120] += 100e-6              # far off the reference: the output saturates
-    y[1500:1620] -= 100e-6              # (which limit depends on the law)
-    y[1050] = y[1560] = np.nan          # lost samples while saturated: the held output is the clipped one
-    R = ref.sample(y.shape[0], 1.0 / FS)
+        _CLOSED_LOOP_Y[kind] = stress_inputs(gains, twin, fs=FS, seed=seed)[0]
+    y, R = _CLOSED_LOOP_Y[kind].copy(), ps.sine_reference(50.0).sample(_CLOSED_LOOP_Y[kind].shape[0], 1.0 / FS)
     if not with_derivatives:
         R[:, 1:] = np.nan
     return y, R

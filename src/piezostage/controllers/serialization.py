@@ -72,9 +72,9 @@ def _family(gains, what: str):
 
 
 @functools.lru_cache(maxsize=None)
-def field_units(cls) -> dict:
-    """unit of every dataclass field of ``cls``, read from the first ``[unit]`` of the field's
-    docstring (``"-"`` when it names none)"""
+def field_docs(cls) -> dict:
+    """the docstring of every dataclass field of ``cls`` (the string literal after the field), "" when it
+    has none"""
     out = {}
     for klass in reversed(cls.__mro__):
         if not dataclasses.is_dataclass(klass):
@@ -84,11 +84,24 @@ def field_units(cls) -> dict:
         except (OSError, TypeError, SyntaxError):  # pragma: no cover - source not available
             continue
         body = tree.body[0].body
-        for a, b in zip(body, body[1:]):
-            if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name) and isinstance(b, ast.Expr) \
-                    and isinstance(b.value, ast.Constant) and isinstance(b.value.value, str):
-                units = [u for u in re.findall(r"\[([^\[\]]+)\]", b.value.value) if not re.fullmatch(r"[-\d\s.,]+", u)]
-                out[a.target.id] = units[0] if units else "-"
+        for a, b in zip(body, body[1:] + [None]):
+            if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name):
+                doc = b.value.value if (isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)
+                                        and isinstance(b.value.value, str)) else ""
+                out[a.target.id] = " ".join(doc.split())
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def field_units(cls) -> dict:
+    """unit of every dataclass field of ``cls``, read from the first ``[unit]`` of the field's
+    docstring (``"-"`` when it names none; fields without a docstring are left out)"""
+    out = {}
+    for name, doc in field_docs(cls).items():
+        if not doc:
+            continue
+        units = [u for u in re.findall(r"\[([^\[\]]+)\]", doc) if not re.fullmatch(r"[-\d\s.,]+", u)]
+        out[name] = units[0] if units else "-"
     return out
 
 

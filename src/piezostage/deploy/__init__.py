@@ -10,6 +10,8 @@
 * :mod:`~piezostage.deploy.pi` drives PI controllers through PIPython (trials on the wave generator
   and data recorder); :mod:`~piezostage.deploy.gcs` is a virtual GCS controller backed by the twin
   (``piezostage serve-gcs``). Both load on first use (``ps.deploy.pi``, ``ps.deploy.gcs``).
+* :mod:`~piezostage.deploy.fmu` builds FMI 2.0 co-simulation FMUs of a controller and of the plant, and
+  checks them with FMPy (``ps.deploy.fmu``, loaded on first use).
 """
 
 from .base import (
@@ -28,11 +30,11 @@ __all__ = ["export_c", "c_source", "CExport", "EXPORTABLE_KINDS", "KernelTransla
            "StageInterface", "InterfaceBase", "SafetyLimits", "DeployError", "SafetyStopError", "RealTimeLoop",
            "LoopResult", "load_recording", "pacing_stats", "TwinInterface"]
 
-_LAZY = ("pi", "gcs")
+_LAZY = ("pi", "gcs", "fmu")
 
 
 def __getattr__(name):
-    """``ps.deploy.pi`` / ``ps.deploy.gcs`` load on first use; ``EXPORTABLE_KINDS`` is live (every registered
+    """``ps.deploy.pi`` / ``ps.deploy.gcs`` / ``ps.deploy.fmu`` load on first use; ``EXPORTABLE_KINDS`` is live (every registered
     controller family is exportable)"""
     if name in _LAZY:
         import importlib

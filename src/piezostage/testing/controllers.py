@@ -33,7 +33,7 @@ import numpy as np
 import piezostage as ps
 from piezostage.controllers.base import KernelController
 
-__all__ = ["check_controller", "kit_stage"]
+__all__ = ["check_controller", "kit_stage", "stress_inputs"]
 
 
 def kit_stage(stage=None) -> ps.Stage:
@@ -43,6 +43,29 @@ def kit_stage(stage=None) -> ps.Stage:
         p = ps.digital_twin().nominal_params("x")
         return ps.Stage(x=p, y=p, z=p, realism=ps.Realism.ideal().replace(noise_rms=2e-9), name="kit")
     return stage.replace(realism=stage.realism.replace(delay_samples=0, dac_bits=0, slew_rate=0.0))
+
+
+def stress_inputs(gains, stage, *, fs: float, duration: float = 0.25, seed: int = 1, y=None):
+    """(y, R) stress inputs of a controller at ``fs``: the y of a closed-loop run of ``stage`` on a 50 Hz sine
+    (or the given ``y``) with a lost sample, a burst of lost samples, an inf, offset bursts of +-100 um that
+    drive the output into both limits and lost samples while saturated; R the reference's (n, 3) samples"""
+    from piezostage.controllers.serialization import controller_from_gains
+
+    ref = ps.sine_reference(50.0)
+    if y is None:
+        sim = ps.simulate(stage, duration=duration, fs=fs, controller=controller_from_gains(gains), reference=ref,
+                          seed=seed)
+        y = sim.y[:, 0]
+    y = np.array(y, dtype=float)
+    k = y.shape[0] / 2500.0  # the positions below are for 2500 samples
+    at = lambda i: int(round(i * k))  # noqa: E731
+    y[at(400)] = np.nan                        # a single lost sample
+    y[at(700):at(700) + 6] = np.nan            # a burst of lost samples
+    y[at(900)] = np.inf
+    y[at(1000):at(1120)] += 100e-6             # far off the reference: the output saturates
+    y[at(1500):at(1620)] -= 100e-6             # (which limit depends on the law)
+    y[at(1050)] = y[at(1560)] = np.nan         # lost samples while saturated: the held output is the clipped one
+    return y, ref.sample(y.shape[0], 1.0 / fs)
 
 
 def _run(ctrl, y, r, rd=None, rdd=None):
