@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 import piezostage as ps
-from kit import stress_inputs
+from piezostage.testing import stress_inputs
 from piezostage.controllers.serialization import controller_from_gains
 from piezostage.deploy import CExport, c_source, export_c, load_c
 from piezostage.deploy.c_build import CFLAGS

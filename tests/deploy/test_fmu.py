@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import piezostage as ps
-from kit import stress_inputs
+from piezostage.testing import stress_inputs
 from piezostage.controllers import registry
 from piezostage.controllers.serialization import controller_from_gains
 from piezostage.deploy import DeployError
