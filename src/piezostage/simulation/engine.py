@@ -166,7 +166,8 @@ def check_rate(fs, substeps, rows) -> None:
 
 def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | None = None,
              controller=None, reference=None, excitation=None, axis="x", seed: int = 0,
-             external_force=None, u0: float | None = None, x0=None, progress=None) -> SimulationResult:
+             external_force=None, u0: float | None = None, x0=None, progress=None,
+             feedforward=None) -> SimulationResult:
     """Simulate the sampled-data loop on ``plant`` (a :class:`Stage` or :class:`StageParams`).
 
     Open loop: give ``excitation`` (a voltage :class:`Signal`, number or per-sample array, V).
@@ -180,6 +181,8 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     u = u0 = u_min) unless ``x0`` (n_ax, 9) is given (the states of a switched-off realism item are
     held where ``x0`` puts them; a switched-off mode starts with zero velocity); ``seed`` fixes the sensor noise.
     ``progress``, if given, is called with the completed fraction (the run is then split in chunks).
+    ``feedforward``: a learned :class:`~piezostage.learning.Feedforward` (or a per-axis dict of them)
+    added to the reference, periodically from t = 0 (closed loop only).
     """
     stage = _as_stage(plant)
     fs, substeps, dt, n_steps = _timing(duration, fs, substeps)
@@ -206,6 +209,14 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     P = np.ascontiguousarray(np.stack(rows))
     R = np.ascontiguousarray(np.stack([_sample("reference" if closed else "excitation", s, n_steps, dt,
                                                value_only=not closed) for s in refs], axis=1))
+    if feedforward is not None:
+        if not closed:
+            raise ParameterError("feedforward= applies to a closed loop (controller= and reference=)")
+        for i, ff in enumerate(_per_axis("feedforward", feedforward, axes)):
+            if ff is not None:
+                if not hasattr(ff, "samples"):
+                    raise ParameterError(f"feedforward must be a piezostage.learning.Feedforward, got {type(ff).__name__}")
+                R[:, i, :] += ff.samples(n_steps, dt)
     Kf = coupling_gains(stage, axes, true)
     if stage.realism.noise_rms > 0:
         noise = np.random.default_rng(seed).standard_normal((n_steps, n_ax)) * stage.realism.noise_rms

@@ -1,0 +1,18 @@
+"""Learning feedforward for periodic motion (issue 12): trial-based iterative learning control on
+top of any closed loop.
+
+* :func:`learn` runs trials on any object with ``run_trial(values, cycles=, unit="m") -> record``
+  (:class:`TwinTrials` on the digital twin, :class:`piezostage.deploy.pi.PIStage` on a PI
+  controller) and returns a :class:`LearningResult` with the learned :class:`Feedforward` (one
+  period, added to the reference from t = 0; ``simulate(..., feedforward=FF)``) and the per-trial table;
+* :class:`ILC` / :class:`ILCOptions`: the learning law (model inverse or phase lead, zero-phase
+  Q-filter, learning gain, known sensor lag), with the model's convergence figure ``rho``;
+* :func:`closed_loop_response`: the loop's reference-to-reading response from its linearisation.
+"""
+
+from .feedforward import Feedforward, load_feedforward
+from .ilc import ILC, METHODS, ILCOptions, LearningResult, closed_loop_response, learn, reference_period
+from .trials import TwinRecord, TwinTrials
+
+__all__ = ["learn", "ILC", "ILCOptions", "LearningResult", "METHODS", "closed_loop_response", "reference_period",
+           "Feedforward", "load_feedforward", "TwinTrials", "TwinRecord"]

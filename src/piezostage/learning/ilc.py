@@ -1,0 +1,258 @@
+"""Trial-based iterative learning control (ILC) that modifies the reference of any closed loop.
+
+A trial plays the modified reference r + delta_j for ``periods`` periods; the error of the reading
+against its target, e_j = S r - y over the periods after ``settle`` (averaged, one period), updates
+the correction in the frequency domain of the period (harmonics f_k = k / period)::
+
+    delta_{j+1} = Q (delta_j + gain L e_j)
+
+* ``Q``: zero-phase low-pass 1 / (1 + (f / q_cutoff)^(2 q_order)) (robustness: nothing is learned
+  where the model is not trusted; flat to 1 in the pass band, so no steady residual);
+* ``L``: ``method="inverse"``: the regularised inverse conj(T) / (|T|^2 + regularization) of the
+  closed loop's reference-to-reading response T (from the linearisation of the loop,
+  :func:`closed_loop_response`, or any response a user measured); ``method="phase-lead"`` (model
+  free): a lead of ``lead`` samples, L = exp(j 2 pi f lead / fs);
+* ``S``: the sensor's known first-order lag (``sensor_bandwidth`` [Hz], a datasheet number; 0 = not
+  given), so that the *true* displacement and not only the reading follows r.
+
+The model's monotonic-convergence figure rho = max_k |Q_k (1 - gain L_k T_k)| (< 1: the error
+of a linear loop shrinks every trial) is in :attr:`ILC.rho`, before any trial. The correction is
+added to the reference, so the learning works on a loop whose controller the user cannot change (a
+closed servo, through ``run_trial``), and on any piezostage controller.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .._validation import choice, integer, real
+from ..errors import ParameterError
+from .feedforward import Feedforward
+from .periodic import apply_response, first_order_lag, from_spectrum, harmonics, zero_phase_lowpass
+
+__all__ = ["ILCOptions", "ILC", "LearningResult", "learn", "closed_loop_response", "reference_period", "METHODS"]
+
+METHODS = ("inverse", "phase-lead")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ILCOptions:
+    """How to learn (see the module docstring)."""
+
+    method: str = "inverse"
+    """"inverse" (model based, needs a closed-loop response) or "phase-lead" (model free)"""
+    gain: float = 0.5
+    """learning gain (0, 2) [-]"""
+    gain_min: float | None = None
+    """decreasing gain: trial j learns with max(gain_min, gain / (j + 1)) (the corrections are
+    averaged over the trials, so the sensor noise they carry falls as 1/j); None: constant gain"""
+    q_cutoff: float = 300.0
+    """Q-filter corner [Hz]"""
+    q_order: int = 4
+    """Q-filter order (the zero-phase gain falls as f^(-2 q_order))"""
+    lead: float = 2.0
+    """phase-lead: lead [samples]"""
+    regularization: float = 1e-3
+    """inverse: |T|^2 floor of the regularised inverse [-]"""
+    sensor_bandwidth: float = 0.0
+    """known sensor corner [Hz] (0 = not given: the reading is taken for the displacement)"""
+    periods: int = 3
+    """periods per trial"""
+    settle: int = 1
+    """periods of each trial not used for learning (the loop settling from rest)"""
+
+    def __post_init__(self):
+        object.__setattr__(self, "method", choice("method", self.method, METHODS))
+        object.__setattr__(self, "gain", real("gain", self.gain, positive=True, high=2.0))
+        if self.gain_min is not None:
+            object.__setattr__(self, "gain_min", real("gain_min", self.gain_min, positive=True, high=self.gain))
+        object.__setattr__(self, "q_cutoff", real("q_cutoff", self.q_cutoff, positive=True))
+        object.__setattr__(self, "q_order", integer("q_order", self.q_order, low=1, high=16))
+        object.__setattr__(self, "lead", real("lead", self.lead, nonnegative=True, high=1000.0))
+        object.__setattr__(self, "regularization", real("regularization", self.regularization, positive=True))
+        object.__setattr__(self, "sensor_bandwidth", real("sensor_bandwidth", self.sensor_bandwidth, nonnegative=True))
+        object.__setattr__(self, "periods", integer("periods", self.periods, low=1, high=1000))
+        object.__setattr__(self, "settle", integer("settle", self.settle, low=0, high=self.periods - 1))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def closed_loop_response(controller, model, *, axis: str = "x", y0: float | None = None, true: bool = False):
+    """the reference-to-reading response T(f) = P K_r / (1 + K P) of ``controller`` on ``model``
+    (a Stage, StageParams or identified model), linearised about ``y0`` [m] (default 20 um), as a
+    function of f [Hz] (the loop's sampled response, exact at any frequency)"""
+    from ..analysis import loop_analysis
+
+    la = loop_analysis(controller, model, axis=axis, **({} if y0 is None else {"y0": y0}), true=true, n_points=200)
+    fs = la.fs
+
+    def T(f):
+        # integral action puts a pole at z = 1: DC is taken as its limit from 1 mHz
+        f = np.maximum(np.asarray(f, dtype=float), 1e-3)
+        P = la.plant.discrete_response(f, fs)
+        K = la.controller.frequency_response(f)
+        Kr = la.controller.reference_response(f)
+        return P * Kr / (1.0 + K * P)
+
+    return T
+
+
+def reference_period(reference, fs: float, period: float | None = None) -> np.ndarray:
+    """one period of ``reference`` (a Signal with a ``period``, a sum of sines, or give ``period`` [s])
+    sampled at ``fs``: a whole number of samples per period is required"""
+    fs = real("fs", fs, positive=True)
+    if period is None:
+        period = getattr(reference, "period", None)
+    if period is None:
+        f = np.asarray(getattr(reference, "frequencies", []), dtype=float)
+        f = f[f > 0]
+        if f.size:
+            micro = np.round(f * 1e6).astype(np.int64)
+            if np.all(np.abs(micro - f * 1e6) < 1e-3):
+                period = 1e6 / float(np.gcd.reduce(micro))
+    if period is None:
+        raise ParameterError("the reference has no period: give period= [s] (learning needs a periodic reference)")
+    period = real("period", period, positive=True)
+    n = period * fs
+    if abs(n - round(n)) > 1e-6 * n or round(n) < 8:
+        raise ParameterError(f"a period of {period:g} s at {fs:g} Hz is {n:.6g} samples: learning needs a whole number (>= 8)")
+    return np.asarray(reference(np.arange(int(round(n))) / fs), dtype=float)
+
+
+class ILC:
+    """The learning law for one period ``r`` [m] at ``fs`` [Hz] (see the module docstring);
+    ``response``: the closed loop's reference-to-reading response, a function of f [Hz] or an array
+    at :attr:`f` (required by ``method="inverse"``; with phase-lead it gives :attr:`rho`)."""
+
+    def __init__(self, r, fs: float, options: ILCOptions = ILCOptions(), response=None):
+        self.r = np.asarray(r, dtype=float)
+        self.fs = real("fs", fs, positive=True)
+        self.options = options
+        self.n = self.r.shape[0]
+        self.f = harmonics(self.n, self.fs)
+        self.Q = zero_phase_lowpass(self.f, options.q_cutoff, options.q_order)
+        self.S = first_order_lag(self.f, options.sensor_bandwidth)
+        T = None
+        if response is not None:
+            T = np.asarray(response(self.f) if callable(response) else response, dtype=complex).ravel()
+            if T.shape != self.f.shape or not np.all(np.isfinite(T)):
+                raise ParameterError(f"response must be finite at the {self.f.size} harmonics of the period, got shape {T.shape}")
+        self.T = T
+        if options.method == "inverse":
+            if T is None:
+                raise ParameterError("method 'inverse' needs the closed loop's response (closed_loop_response(controller, "
+                                     "model)); without a model use method='phase-lead'")
+            self.L = np.conj(T) / (np.abs(T) ** 2 + options.regularization)
+        else:
+            self.L = np.exp(2j * np.pi * self.f * options.lead / self.fs)
+        self.L = options.gain * self.L
+        self.trial = 0
+        #: target of the reading: the reference through the known sensor lag
+        self.target = apply_response(self.r, self.S)
+
+    @property
+    def rho(self) -> float | None:
+        """max_k |Q_k (1 - gain L_k T_k)| from the model (None without one); < 1: monotonic convergence"""
+        if self.T is None:
+            return None
+        return float(np.max(np.abs(self.Q * (1.0 - self.L * self.T))))
+
+    def gain_of(self, trial: int) -> float:
+        """the learning gain of the update after trial ``trial`` (0 = the first)"""
+        o = self.options
+        return o.gain if o.gain_min is None else max(o.gain_min, o.gain / (trial + 1))
+
+    def update(self, delta, e) -> np.ndarray:
+        """the next correction from the current one and the trial's error e = target - y (one period) [m];
+        each call is one trial further in the gain schedule"""
+        scale = self.gain_of(self.trial) / self.options.gain
+        self.trial += 1
+        D = np.fft.rfft(np.asarray(delta, dtype=float)) + scale * self.L * np.fft.rfft(np.asarray(e, dtype=float))
+        return from_spectrum(self.Q * D, self.n)
+
+
+@dataclass(frozen=True)
+class LearningResult:
+    """What :func:`learn` found: the last ``feedforward`` (and the ``best`` one, lowest error on the
+    reading's target), the per-trial ``table`` (dicts: trial, e_rms and e_max on the true displacement
+    (when the trial records it) and on the reading, per mille and nm, plus ``metrics``' own keys),
+    the model's ``rho`` and the ``options``."""
+
+    feedforward: Feedforward
+    best: Feedforward
+    table: list
+    rho: float | None
+    options: ILCOptions
+
+    def column(self, key: str) -> np.ndarray:
+        return np.array([row.get(key, math.nan) for row in self.table], dtype=float)
+
+
+def _stats(e, span, prefix):
+    rms = math.sqrt(float(np.mean(e * e)))
+    mx = float(np.max(np.abs(e)))
+    return {f"{prefix}rms_permille": rms / span * 1e3, f"{prefix}rms_nm": rms * 1e9,
+            f"{prefix}max_permille": mx / span * 1e3, f"{prefix}max_nm": mx * 1e9}
+
+
+def learn(target, reference, *, trials: int = 10, options: ILCOptions = ILCOptions(), response=None,
+          fs: float | None = None, period: float | None = None, metrics=None, callback=None,
+          initial: Feedforward | None = None, name: str = "") -> LearningResult:
+    """Learn a reference feedforward for ``reference`` on ``target`` in ``trials`` trials.
+
+    ``target``: any object with ``run_trial(values, cycles=, unit="m") -> record`` (``record.y``
+    the reading [m], optionally ``record.x`` the true displacement, ``record.fs``): the twin
+    (:class:`TwinTrials`), a PI controller (:class:`piezostage.deploy.pi.PIStage`) or a user's own
+    stage. ``fs`` [Hz]: the trial rate (default ``target.fs``). ``response``: see :class:`ILC`.
+    ``metrics(t, r, x) -> dict``, if given, adds its figures of each trial's true displacement (or
+    reading) to the table (e.g. a raster's image metrics, keys prefixed ``image_``). ``callback(row)``
+    is called after each trial. Trial 0 is the loop without learning (or with ``initial``).
+    """
+    trials = integer("trials", trials, low=1, high=10_000)
+    fs = real("fs", getattr(target, "fs", None) if fs is None else fs, positive=True)
+    r = reference_period(reference, fs, period)
+    ilc = ILC(r, fs, options, response)
+    n, P, settle = ilc.n, options.periods, options.settle
+    span = float(r.max() - r.min())
+    if not span > 0:
+        raise ParameterError("the reference is constant over its period: nothing to learn")
+    delta = np.zeros(n) if initial is None else _checked_initial(initial, n, fs)
+    info = {"options": options.to_dict(), "rho": ilc.rho, "period_s": n / fs}
+    table, best, best_err = [], None, math.inf
+    for j in range(trials + 1):
+        rec = target.run_trial(r + delta, cycles=P, unit="m")
+        y = np.asarray(rec.y, dtype=float)
+        if y.shape[0] != n * P or not np.all(np.isfinite(y)):
+            raise ParameterError(f"trial {j}: the record holds {y.shape[0]} readings, expected {n * P} finite ones")
+        ys = y[settle * n:].reshape(P - settle, n)
+        row = {"trial": j}
+        xs = getattr(rec, "x", None)
+        rr = np.tile(r, P - settle)
+        if xs is not None:
+            row.update(_stats(np.asarray(xs, dtype=float)[settle * n:] - rr, span, "e_"))
+        row.update(_stats(ys.ravel() - rr, span, "e_measured_"))
+        e = ilc.target - ys.mean(axis=0)
+        row.update(_stats(e, span, "e_target_"))
+        if metrics is not None:
+            t = np.arange(n * (P - settle)) / fs
+            sig = np.asarray(xs if xs is not None else y, dtype=float)[settle * n:]
+            row.update({f"image_{k}": v for k, v in metrics(t, rr, sig).items()})
+        table.append(row)
+        ff = Feedforward(values=delta, fs=fs, reference=name, info=dict(info, trials=j))
+        if row["e_target_rms_nm"] < best_err:
+            best, best_err = ff, row["e_target_rms_nm"]
+        if callback is not None:
+            callback(row)
+        if j < trials:
+            delta = ilc.update(delta, e)
+    return LearningResult(feedforward=ff, best=best, table=table, rho=ilc.rho, options=options)
+
+
+def _checked_initial(ff: Feedforward, n: int, fs: float) -> np.ndarray:
+    if ff.n != n or abs(ff.fs - fs) > 1e-9 * fs:
+        raise ParameterError(f"the initial feedforward has {ff.n} samples at {ff.fs:g} Hz; this reference needs {n} at {fs:g} Hz")
+    return np.array(ff.values)
