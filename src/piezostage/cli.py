@@ -21,6 +21,7 @@ from ._cli import gcs as _gcs  # noqa: E402
 from ._cli import fmu as _fmu  # noqa: E402
 from ._cli import frf as _frf  # noqa: E402
 from ._cli import identify as _identify  # noqa: E402
+from ._cli import learn as _learn  # noqa: E402
 from ._cli import montecarlo as _montecarlo  # noqa: E402
 from ._cli import reproduce as _reproduce  # noqa: E402
 from ._cli import simulate as _simulate  # noqa: E402
@@ -37,6 +38,7 @@ _fmu.register(app)
 _gcs.register(app)
 _frf.register(app)
 _analyze.register(app)
+_learn.register(app)
 # -----------------------------------------------------------------------------------------------
 
 

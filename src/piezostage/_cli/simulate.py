@@ -110,6 +110,8 @@ def simulate_cmd(
     fmt: Format = typer.Option(Format.csv, "--format", help="simulation.csv or simulation.npz"),
     no_figure: bool = typer.Option(False, "--no-figure", help="skip hysteresis.png"),
     seed: int = typer.Option(0, "--seed", help="sensor-noise seed"),
+    feedforward: Path = typer.Option(None, "--feedforward", help="closed loop: FF.npz written by 'piezostage learn', "
+                                     "added to the reference periodically from t = 0"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ):
     """Simulate the digital twin and write simulation.csv, params.json and hysteresis.png.
@@ -134,6 +136,8 @@ def simulate_cmd(
         raise fail("--controller needs --reference: " + REFERENCES_HELP)
     if reference is not None and not closed:
         raise fail("--reference needs --controller CONTROLLER.json (closed loop)")
+    if feedforward is not None and not closed:
+        raise fail("--feedforward needs --controller CONTROLLER.json (closed loop)")
     if window is not None and not closed:
         raise fail("--window applies to closed-loop runs (--controller) only")
     duration = _positive("duration", duration, 1e-6, 3600.0)
@@ -171,7 +175,12 @@ def simulate_cmd(
         run = dict(axis=axis.value, duration=duration, fs=fs, substeps=substeps, seed=seed,
                    progress=cb if (not quiet and n >= 200_000) else None)
         if closed:
-            res = simulate(stage, controller=ctrl, reference=ref, **run)
+            ff = None
+            if feedforward is not None:
+                from ..learning import load_feedforward
+
+                ff = load_feedforward(feedforward)
+            res = simulate(stage, controller=ctrl, reference=ref, feedforward=ff, **run)
         else:
             res = simulate(stage, excitation=EXCITATIONS[excitation.value](), **run)
     cols = {"t_s": res.t}

@@ -1,0 +1,55 @@
+"""`piezostage learn`: feedforward.npz, trials.csv, metrics.json, learning.png; the error falls; the
+feedforward replays with `simulate --feedforward`; bad input exits 2 with one line."""
+
+import json
+
+import numpy as np
+import pytest
+
+from piezostage.cli import main
+
+
+@pytest.fixture(scope="module")
+def pid_file(tmp_path_factory):
+    out = tmp_path_factory.mktemp("design") / "pid.json"
+    assert main(["design", "twin", "--controller", "pid", "--out", str(out)]) == 0
+    return out
+
+
+def test_learn_writes_and_replays(pid_file, tmp_path, capsys):
+    out = tmp_path / "learn"
+    assert main(["learn", "twin", "--controller", str(pid_file), "--reference", "raster:50,range=20", "--trials", "3",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "rho =" in text and "trial   3" in text
+    m = json.loads((out / "metrics.json").read_text())
+    e = [row["e_rms_permille"] for row in m["trials"]]
+    assert len(e) == 4 and e[-1] < e[0] / 10 and m["improvement_true"] > 10
+    assert m["trials"][-1]["image_e_rms_permille"] < m["trials"][0]["image_e_rms_permille"] / 10
+    head = (out / "trials.csv").read_text().splitlines()[0].split(",")
+    assert "trial" in head and "e_rms_permille" in head and "image_trace_retrace_rms_nm" in head
+    assert (out / "learning.png").read_bytes()[:4] == b"\x89PNG"
+    with np.load(out / "feedforward.npz") as z:
+        assert z["values"].shape == (400,) and float(z["fs"]) == 20e3 and str(z["adds_to"]) == "reference"
+    sim = tmp_path / "sim"
+    assert main(["simulate", "--controller", str(pid_file), "--reference", "raster:50,range=20", "--duration", "0.2",
+                 "--feedforward", str(out / "feedforward.npz"), "--no-figure", "--out", str(sim)]) == 0
+    assert "e_rms" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--reference", "step:10"], "period"),
+    (["--reference", "multi", "--gain", "3"], "gain"),
+    (["--reference", "multi", "--method", "magic"], "method"),
+    (["--reference", "raster:50,lines=x"], "lines"),
+])
+def test_bad_input_exits_2(pid_file, tmp_path, capsys, args, needle):
+    assert main(["learn", "twin", "--controller", str(pid_file), "--out", str(tmp_path / "o"), *args]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+
+
+def test_feedforward_needs_closed_loop(tmp_path, capsys):
+    assert main(["simulate", "--excitation", "seed-sine", "--feedforward", str(tmp_path / "f.npz"),
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "--feedforward needs" in capsys.readouterr().err
