@@ -375,8 +375,9 @@ def linearize(model, *, axis: str = "x", x0: float = 0.0, z0: float = 0.0, direc
         control rate [Hz] that converts a Stage's ``delay_samples`` (default 20 kHz) and the
         ``delay_samples`` given here into seconds (identified models: default the record's rate).
     true : bool
-        Stage only: linearise the simulated plant (nominal parameters with the mismatch applied)
-        instead of the nominal parameters a designer knows.
+        Stage only: linearise the simulated plant (nominal parameters with the mismatch applied,
+        the payload's mass added) instead of the nominal parameters a designer knows. Out of the
+        linearisation: a contact (the free stage is linearised) and input-side play operators.
     delay_samples : int or None
         whole samples of computation/IO delay in front of the plant; default: a Stage's
         ``realism.delay_samples``, 0 for StageParams and identified models (the record's own
@@ -392,6 +393,8 @@ def linearize(model, *, axis: str = "x", x0: float = 0.0, z0: float = 0.0, direc
         choice("axis", axis, AXES)
         fs = 20e3 if fs is None else real("fs", fs, positive=True)
         p = model.true_params(axis) if true else model.nominal_params(axis)
+        if true and model.realism.payload_mass > 0:  # the simulated plant carries the payload
+            p = p.replace(m=p.m + model.realism.payload_mass)
         n = model.realism.delay_samples if delay_samples is None else delay_samples
         return _linearize_params(p, x0=x0, z0=z0, direction=direction, realism=model.realism, fs=fs, delay=n / fs,
                                  source=f"stage {model.name!r} axis {axis}" + (" (true plant)" if true else " (nominal)"),

@@ -31,6 +31,7 @@ from ..models._kernels import (
     SQ,
     SX,
     fastest_rate,
+    input_state,
     pack_plant,
     quantize,
     sensor_out,
@@ -117,7 +118,7 @@ class TwinInterface(InterfaceBase):
         P = self._P
         self._X = initial_state(P, self._u_init, self._x0)  # exactly simulate()'s start
         self._ua = self._u_init.copy()
-        self._buf = np.repeat(self._u_init[:, None], 8, axis=1)
+        self._buf = input_state(P, self._u_init)
         self._rng = np.random.default_rng(self.seed)
         self._noise = np.zeros((0, n))
         self._block = -1

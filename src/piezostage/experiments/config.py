@@ -35,7 +35,7 @@ from ..errors import ConfigError, PiezostageError
 from ..models.params import StageParams
 from ..models.statics import reachable_band
 from ..models.twin import AXES, Mismatch, Realism, Stage
-from ._schema import Deg, Rule, Table, Um, as_tuple, message, names, overrides, set_values
+from ._schema import Deg, Rule, Table, Um, as_tuple, checked_by, message, names, overrides, set_values
 
 __all__ = [
     "CONTROLLERS",
@@ -111,7 +111,14 @@ def _mismatch_switch(v):
 
 
 _MismatchValue = Annotated[_MismatchTable, AfterValidator(lambda t: Mismatch(**set_values(t)))]
-_RealismTable = overrides(Realism, {"mismatch": Annotated[_MismatchValue | None, BeforeValidator(_mismatch_switch)]})
+def _pairs(v):
+    return tuple(as_tuple(op) for op in v) if isinstance(v, (list, tuple)) else v
+
+
+_RealismTable = overrides(Realism, {
+    "mismatch": Annotated[_MismatchValue | None, BeforeValidator(_mismatch_switch)],
+    "input_play": Annotated[tuple[tuple[float, float], ...], BeforeValidator(_pairs),
+                            checked_by(Realism, "input_play")]})
 
 #: ``Realism`` field -> value overrides (``mismatch``: true, false or a table of ``Mismatch`` fields)
 RealismOverrides = Annotated[_RealismTable, AfterValidator(set_values),

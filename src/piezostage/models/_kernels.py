@@ -2,6 +2,13 @@
 
 Packed plant row (float64, length N_PLANT_P): the 13 stage coefficients of ``params.IDX`` followed by
 the realism block below. Plant state (length N_PLANT_X): x, v, z, q, qd, ua, ys, c1, c2.
+
+Beyond METHOD: a payload (its mass is added to the row's ``m``), a unilateral elastic contact (an
+object at x_c pushes back with k_c (x - x_c) + c_c x' while the sensor point is beyond x_c, and
+never pulls) and input-side Prandtl-Ishlinskii hysteresis (play operators on the held DAC
+voltage, :func:`input_hysteresis`; rate-independent, so exact once per sample under the
+zero-order hold). The input chain of one axis keeps its state in one row of length
+N_INPUT_S (:func:`input_state`): the delay line, then the play operators' outputs.
 """
 
 from __future__ import annotations
@@ -12,7 +19,7 @@ import numba as nb
 import numpy as np
 
 from .params import IDX, N_STAGE_P, StageParams, pack_stage
-from .twin import Realism
+from .twin import MAX_PLAY, Realism
 
 # realism block of the plant row
 P_AMP_W = N_STAGE_P + 0      # amplifier corner [rad/s], 0 = off
@@ -29,7 +36,18 @@ P_ADC_LSB = N_STAGE_P + 10   # [m], 0 = off
 P_SLEW = N_STAGE_P + 11      # [V/s], 0 = off
 P_DELAY = N_STAGE_P + 12     # samples
 P_NOISE = N_STAGE_P + 13     # sensor noise RMS [m] (noise itself is passed as an array)
-N_PLANT_P = N_STAGE_P + 14
+P_KC = N_STAGE_P + 14        # contact stiffness [N/m], 0 = off
+P_CC = N_STAGE_P + 15        # contact damping [N*s/m]
+P_XC = N_STAGE_P + 16        # contact position [m]
+P_NPLAY = N_STAGE_P + 17     # number of input play operators, 0 = off
+P_PLAY_W0 = N_STAGE_P + 18   # weight of the input itself
+P_PLAY_R = N_STAGE_P + 19    # MAX_PLAY radii [V]
+P_PLAY_W = P_PLAY_R + MAX_PLAY  # MAX_PLAY weights [-]
+N_PLANT_P = P_PLAY_W + MAX_PLAY
+
+#: input chain state of one axis: the delay line (8 slots), then the play operators' outputs [V]
+N_DELAY = 8
+N_INPUT_S = N_DELAY + MAX_PLAY
 
 SX, SV, SZ, SQ, SQD, SUA, SYS, SC1, SC2 = range(9)
 N_PLANT_X = 9
@@ -44,6 +62,7 @@ def pack_plant(p: StageParams, realism: Realism) -> np.ndarray:
     """one packed plant row for the true parameters ``p`` and the realism items ``realism``"""
     row = np.zeros(N_PLANT_P)
     row[:N_STAGE_P] = pack_stage(p)
+    row[_m] += realism.payload_mass
     row[P_AMP_W] = 2 * np.pi * realism.amp_bandwidth
     row[P_SENS_W] = 2 * np.pi * realism.sensor_bandwidth
     # a switched-off item is all zeros: the kernel then computes exact zero derivatives for its
@@ -60,14 +79,30 @@ def pack_plant(p: StageParams, realism: Realism) -> np.ndarray:
     row[P_SLEW] = realism.slew_rate
     row[P_DELAY] = realism.delay_samples
     row[P_NOISE] = realism.noise_rms
+    row[P_KC] = realism.contact_stiffness * p.k
+    row[P_CC] = realism.contact_damping if realism.contact_stiffness > 0 else 0.0
+    row[P_XC] = realism.contact_position
+    n = len(realism.input_play)
+    row[P_NPLAY] = n
+    row[P_PLAY_W0] = 1.0 - sum(w for _, w in realism.input_play)
+    for i, (radius, weight) in enumerate(realism.input_play):
+        row[P_PLAY_R + i] = radius
+        row[P_PLAY_W + i] = weight
     return row
+
+
+def input_state(P: np.ndarray, u_init: np.ndarray) -> np.ndarray:
+    """the (n_ax, N_INPUT_S) input chain state at rest on ``u_init`` [V]: the delay line full of
+    ``u_init``, every play operator relaxed on it (so that the plant sees ``u_init`` itself)"""
+    n_ax = P.shape[0]
+    return np.repeat(np.asarray(u_init, dtype=float).reshape(n_ax, 1), N_INPUT_S, axis=1)
 
 
 def fastest_rate(row: np.ndarray) -> float:
     """largest magnitude eigenvalue (rad/s) the RK4 integrator must resolve for this plant row"""
     m, k = row[_m], row[_k]
-    w1 = math.sqrt((k + 2 * row[_b0] * row[_s0]) / m)
-    rates = [w1, row[_c] / m]
+    w1 = math.sqrt((k + row[P_KC] + 2 * row[_b0] * row[_s0]) / m)
+    rates = [w1, (row[_c] + row[P_CC]) / m]
     if row[P_AMP_W] > 0:
         rates.append(row[P_AMP_W])
     if row[P_SENS_W] > 0:
@@ -108,7 +143,13 @@ def plant_deriv(p, x, v, z, q, qd, ua, ys, c1, c2, u, d):
     av = abs(v)
     x2 = x * x
     psi = x * (p[_p1] + x2 * (p[_p3] + x2 * p[_p5]))
-    dv = (F - p[_c] * v - p[_k] * x - psi - p[_b0] * z + p[_b1] * p[_s1] * av * z + d) / p[_m]
+    # the contact: a spring-damper that only pushes, while the sensor point is beyond x_c (all
+    # zero when off: the force is then exactly 0 whatever the branch)
+    pen = x + q + c1 + c2 - p[P_XC]
+    fc = p[P_KC] * pen + p[P_CC] * (v + qd)
+    if pen <= 0.0 or fc < 0.0:
+        fc = 0.0
+    dv = (F - p[_c] * v - p[_k] * x - psi - p[_b0] * z + p[_b1] * p[_s1] * av * z - fc + d) / p[_m]
     dz = p[_s0] * v - p[_s1] * av * z
     # the realism items without branches: a switched-off item has zero coefficients in the row
     # (pack_plant), so that its derivatives are exactly zero and its states stay where they are
@@ -156,6 +197,27 @@ def rk4_axis(p, s, u, d, h, substeps):
         c1 += h6 * (a[7] + 2.0 * b[7] + 2.0 * c[7] + e[7])
         c2 += h6 * (a[8] + 2.0 * b[8] + 2.0 * c[8] + e[8])
     s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8] = x, v, z, q, qd, ua, ys, c1, c2
+
+
+@nb.njit(cache=True, inline="always")
+def input_hysteresis(p, u, st):
+    """the voltage the plant sees for the held DAC voltage ``u`` [V]: the input-side
+    Prandtl-Ishlinskii operator w0 u + sum_i w_i play_{r_i}[u] (``u`` itself when it is off); the
+    play operators' outputs live in ``st[N_DELAY:]`` and are updated in place"""
+    n = int(p[P_NPLAY])
+    if n == 0:
+        return u
+    acc = p[P_PLAY_W0] * u
+    for i in range(n):
+        r = p[P_PLAY_R + i]
+        y = st[N_DELAY + i]
+        if u - r > y:
+            y = u - r
+        elif u + r < y:
+            y = u + r
+        st[N_DELAY + i] = y
+        acc += p[P_PLAY_W + i] * y
+    return acc
 
 
 @nb.njit(cache=True, inline="always")

@@ -87,6 +87,19 @@ class Realism:
     """Kelvin-Voigt creep amplitude relative to F/k, split over the two elements [-] (0 = off)"""
     creep_tau: tuple[float, float] = (1.0, 10.0)
     """creep time constants [s]"""
+    payload_mass: float = 0.0
+    """a payload mounted on the platform: moving mass added to every axis's true mass [kg] (0 = off)"""
+    contact_stiffness: float = 0.0
+    """an elastic object touched by the end effector: its stiffness k_c relative to the axis's k [-]
+    (0 = off); it pushes back with k_c (x - x_c) + c_c x' while x > x_c and never pulls"""
+    contact_position: float = 15e-6
+    """the position x_c at the sensor point where the object's surface is [m]: the contact engages
+    above it and releases below it"""
+    contact_damping: float = 0.0
+    """the object's damping c_c [N*s/m] (acts only in contact)"""
+    input_play: tuple[tuple[float, float], ...] = ()
+    """input-side Prandtl-Ishlinskii hysteresis on the held DAC voltage: (radius [V], weight [-]) of
+    each play operator, at most 8; the input's own weight is 1 - sum(weights) (empty = off)"""
     mismatch: Mismatch | None = field(default_factory=Mismatch)
     """true-vs-nominal parameter deviation (None = the plant is exactly the nominal model)"""
 
@@ -103,6 +116,13 @@ class Realism:
         if len(tau) != 2:
             raise ParameterError(f"realism.creep_tau must hold 2 time constants, got {self.creep_tau!r}")
         object.__setattr__(self, "creep_tau", tau)
+        object.__setattr__(self, "payload_mass", real("realism.payload_mass", self.payload_mass, nonnegative=True))
+        object.__setattr__(self, "contact_stiffness",
+                           real("realism.contact_stiffness", self.contact_stiffness, nonnegative=True))
+        object.__setattr__(self, "contact_position", real("realism.contact_position", self.contact_position))
+        object.__setattr__(self, "contact_damping", real("realism.contact_damping", self.contact_damping,
+                                                         nonnegative=True))
+        object.__setattr__(self, "input_play", _input_play(self.input_play))
         if self.mismatch is not None and not isinstance(self.mismatch, Mismatch):
             raise ParameterError(f"realism.mismatch must be a Mismatch or None, got {self.mismatch!r}")
 
@@ -132,7 +152,33 @@ class Realism:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["creep_tau"] = list(self.creep_tau)
+        d["input_play"] = [list(op) for op in self.input_play]
         return d
+
+
+#: most play operators of ``Realism.input_play`` (the kernel's fixed-size input state)
+MAX_PLAY = 8
+
+
+def _input_play(ops) -> tuple:
+    """validated (radius [V], weight) pairs of the input-side play operators"""
+    try:
+        pairs = [tuple(op) for op in ops]
+    except TypeError:
+        raise ParameterError(f"realism.input_play must be a list of [radius_V, weight] pairs, got {ops!r}") from None
+    if len(pairs) > MAX_PLAY:
+        raise ParameterError(f"realism.input_play holds at most {MAX_PLAY} play operators, got {len(pairs)}")
+    out = []
+    for i, op in enumerate(pairs):
+        if len(op) != 2:
+            raise ParameterError(f"realism.input_play[{i}] must be a [radius_V, weight] pair, got {op!r}")
+        out.append((real(f"realism.input_play[{i}] radius", op[0], positive=True),
+                    real(f"realism.input_play[{i}] weight", op[1], nonnegative=True)))
+    total = sum(w for _, w in out)
+    if total > 1.0:
+        raise ParameterError(f"realism.input_play weights must sum to at most 1 (the input keeps 1 - sum), "
+                             f"got {total:g}")
+    return tuple(out)
 
 
 #: the two parameter sets printed in the seed (METHOD §1.8), verbatim, with the unit hypothesis;

@@ -18,8 +18,8 @@ from numba import types
 from numba.extending import overload
 
 from ..controllers._dispatch import step_builtin
-from ..models._kernels import (N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_SLEW, SC1, SC2, SQ, SX,
-                               plant_rhs, quantize, rk4_axis, sensor_out)
+from ..models._kernels import (N_INPUT_S, N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_SLEW, SC1, SC2, SQ, SX,
+                               input_hysteresis, plant_rhs, quantize, rk4_axis, sensor_out)
 from ..models.params import IDX
 
 OK = 0
@@ -80,7 +80,8 @@ def _closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps
     C, S: controller params/state per axis (rows). P: packed plant rows. Kf: coupling force gains
     [N/m] (force on i = sum_j Kf[i, j] x_j). R: (n_steps, n_ax, 3) reference and derivatives.
     noise, dext: (n_steps, n_ax) sensor noise [m] and external force [N]. ua (n_ax,): held DAC
-    voltage and buf (n_ax, 8): delay line, both carried in place across calls; k0: global index of
+    voltage and buf (n_ax, N_INPUT_S): input chain state (delay line, input play operators; see
+    ``models._kernels.input_state``), both carried in place across calls; k0: global index of
     the first step (runs may be split into chunks). X: (n_ax, N_PLANT_X) plant state, in place. Outputs per step k (at t_k): out_y measured
     output, out_u voltage held on [t_k, t_k+1), out_x plant state, out_mon selected controller states.
     Returns (status, step index).
@@ -96,6 +97,7 @@ def _closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps
     k4 = np.empty((n_ax, nx))
     Xt = np.empty((n_ax, nx))
     force = np.empty(n_ax)
+    ue = np.empty(n_ax)
     coupled = False
     for i in range(n_ax):
         for j in range(n_ax):
@@ -112,13 +114,14 @@ def _closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps
             if not math.isfinite(u):
                 return NONFINITE_CONTROL, k0 + k
             ua[i] = _input_chain(P[i], u, k0 + k, buf[i], ua[i], dt)
+            ue[i] = input_hysteresis(P[i], ua[i], buf[i])
             out_u[k, i] = ua[i]
             for j in range(n_mon):
                 out_mon[k, i, j] = S[i, mon_idx[j]]
         # integrate the continuous plant over [t_k, t_k+1) with RK4 substeps
         if not coupled:
             for i in range(n_ax):
-                rk4_axis(P[i], X[i], ua[i], dext[k, i], h, substeps)
+                rk4_axis(P[i], X[i], ue[i], dext[k, i], h, substeps)
         for _ in range(substeps if coupled else 0):
             for stage in range(4):
                 if stage == 0:
@@ -134,13 +137,13 @@ def _closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps
                     force[i] = f
                 for i in range(n_ax):
                     if stage == 0:
-                        plant_rhs(P[i], X[i], ua[i], force[i], k1[i])
+                        plant_rhs(P[i], X[i], ue[i], force[i], k1[i])
                     elif stage == 1:
-                        plant_rhs(P[i], Xt[i], ua[i], force[i], k2[i])
+                        plant_rhs(P[i], Xt[i], ue[i], force[i], k2[i])
                     elif stage == 2:
-                        plant_rhs(P[i], Xt[i], ua[i], force[i], k3[i])
+                        plant_rhs(P[i], Xt[i], ue[i], force[i], k3[i])
                     else:
-                        plant_rhs(P[i], Xt[i], ua[i], force[i], k4[i])
+                        plant_rhs(P[i], Xt[i], ue[i], force[i], k4[i])
                 for i in range(n_ax):
                     for j in range(nx):
                         if stage == 0:
@@ -186,11 +189,11 @@ def _closed_loop_batch(step, C, S, P, R, noise, u0, X, dt, substeps, x_limit, ch
             for j in range(nx):
                 Xc[b, j] = X[j, lo + b]
         ua = np.empty(m)
-        buf = np.empty((m, 8))
+        buf = np.empty((m, N_INPUT_S))
         alive = np.ones(m, dtype=np.bool_)
         for b in range(m):
             ua[b] = u0[lo + b]
-            for j in range(8):
+            for j in range(N_INPUT_S):
                 buf[b, j] = u0[lo + b]
             status[0, lo + b] = OK
             status[1, lo + b] = n_steps
@@ -213,7 +216,7 @@ def _closed_loop_batch(step, C, S, P, R, noise, u0, X, dt, substeps, x_limit, ch
                     continue
                 ua[b] = _input_chain(p, u, k, buf[b], ua[b], dt)
                 out_u[k, lo + b] = ua[b]
-                rk4_axis(p, s, ua[b], 0.0, h, substeps)
+                rk4_axis(p, s, input_hysteresis(p, ua[b], buf[b]), 0.0, h, substeps)
                 bad = False
                 for j in range(nx):
                     if not math.isfinite(s[j]):

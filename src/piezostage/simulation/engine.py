@@ -13,7 +13,7 @@ from ..controllers.base import KernelController
 from ..controllers.openloop import OpenLoop
 from ..errors import ParameterError, SimulationError
 from ..models._kernels import (N_PLANT_X, P_AMP_W, P_KAPPA2, SC1, SC2, SQ, SQD, STATE_NAMES, SUA, SX, SYS,
-                               fastest_rate, pack_plant)
+                               fastest_rate, input_state, pack_plant)
 from ..models.params import StageParams
 from ..models.twin import AXES, Realism, Stage
 from ..signals.base import Signal
@@ -248,7 +248,7 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     out_x = np.empty((n_steps, n_ax, N_PLANT_X))
     out_mon = np.empty((n_steps, n_ax, len(mon_names)))
     ua = u_init.copy()
-    buf = np.repeat(u_init[:, None], 8, axis=1)
+    buf = input_state(P, u_init)
     n_chunks = 1 if progress is None else max(1, min(100, n_steps // 2000))
     bounds = np.linspace(0, n_steps, n_chunks + 1).astype(np.int64)
     status = _kernels.OK
