@@ -1,0 +1,126 @@
+"""Learning feedforward (issue 12): the must-show figures, on the full twin at 20 kHz.
+
+    python benchmarks/bench_learning.py            # all sections (a few minutes alone)
+    python benchmarks/bench_learning.py --quick    # 8 Monte Carlo plants instead of 32, 20 trials instead of 50
+
+Every number printed is computed here. Learning: model-inverse ILC on the reference (the linearised
+closed loop's regularised inverse, zero-phase Q-filter at 600 Hz, gain 1 decreasing as 1/(j+1) to 0.1
+(constant 1 for PID and on the raster, Q at 1500 Hz there), the twin's 10 kHz sensor lag shaping the
+reading's target unless said otherwise), 3 periods per trial,
+learning from the last 2. Errors: RMS over the last 2 periods of each trial, per mille of the
+reference range, on the true displacement (and on the reading where said).
+
+1. AISMC (nominal design) + learning on multi: trials 0, 4, 10; and without the sensor bandwidth:
+   the reading's error after 10 trials.
+2. PID + learning on multi: the ratio of the error without learning to that after 10 trials.
+3. Raster, 50 Hz lines, 30 um (fast axis): image-region RMS (central 80 % of each line) without
+   learning for each controller family, and with 10 trials of learning.
+4. 50 trials of AISMC + learning on multi: the largest ratio of a trial's error to the best before it
+   (from trial 5 on).
+5. Robust learning: the learning filter from the nominal model, trials on 32 plants with m, k, beta0
+   drawn uniformly within +-20 %: each plant's error after 10 trials over its own best.
+6. Repetitive control: not implemented (reported as such).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import numpy as np
+
+import piezostage as ps
+from piezostage import learning as L
+
+FS = 20e3
+
+
+def options(**kw):
+    base = dict(gain=1.0, gain_min=0.1, q_cutoff=600.0, sensor_bandwidth=10e3)
+    base.update(kw)
+    return L.ILCOptions(**base)
+
+
+def run(plant, ctrl, ref, trials, *, response, seed=0, **kw):
+    return L.learn(L.TwinTrials(plant, ctrl, seed=seed), ref, trials=trials, options=options(**kw), response=response)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    t_all = time.perf_counter()
+    twin = ps.digital_twin()
+    multi = ps.multi_reference()
+    ras = ps.raster_reference(50.0, range=30e-6)
+    designs = {"aismc": ps.AISMC(ps.design_aismc(twin, fs=FS)), "pid": ps.PID(ps.design_pid(twin, fs=FS)),
+               "smc": ps.SMC(ps.design_smc(twin, fs=FS)), "smc-pi": ps.SMCPI(ps.design_smc_pi(twin, fs=FS))}
+    aismc, pid = designs["aismc"], designs["pid"]
+    T_a = L.closed_loop_response(aismc, twin, y0=20e-6)
+    T_p = L.closed_loop_response(pid, twin, y0=20e-6)
+
+    print("1. AISMC + learning, multi (true displacement, per mille RMS)")
+    res = run(twin, aismc, multi, 10, response=T_a)
+    e = res.column("e_rms_permille")
+    print(f"   rho = {res.rho:.3g}; trial 0: {e[0]:.4f}; after 4 trials: {e[4]:.4f} (target <= 0.05); "
+          f"after 10: {e[10]:.4f} (target <= 0.04); trials 1-10: {' '.join(f'{v:.4f}' for v in e[1:])}")
+    res_ns = run(twin, aismc, multi, 10, response=T_a, sensor_bandwidth=0.0)
+    m = res_ns.column("e_measured_rms_permille")
+    print(f"   sensor bandwidth not given: reading {m[0]:.4f} -> {m[10]:.4f} after 10 (target <= 0.10; noise floor "
+          f"{2e-9 / np.ptp(L.reference_period(multi, FS)) * 1e3:.3f}); true {res_ns.column('e_rms_permille')[10]:.4f}")
+
+    print("2. PID + learning, multi")
+    res = run(twin, pid, multi, 10, response=T_p, gain_min=None)
+    e = res.column("e_rms_permille")
+    print(f"   rho = {res.rho:.3g}; trial 0: {e[0]:.4g}; after 10: {e[10]:.4g}: {e[0] / e[10]:.0f}x lower (target >= 300x)")
+
+    print("3. Raster 50 Hz, 30 um, image region (central 80 %), true displacement")
+    one = L.reference_period(ras.fast, FS)
+
+    def image(t, r, x):
+        return ras.metrics(t, x, r=r)
+    for kind, ctrl in designs.items():
+        T = L.closed_loop_response(ctrl, twin, y0=float(one.mean()))
+        r = L.learn(L.TwinTrials(twin, ctrl), ras.fast, trials=10, options=options(q_cutoff=1500.0, gain_min=None), response=T,
+                    metrics=image)
+        row0, row = r.table[0], r.table[-1]
+        print(f"   {kind:7s} without learning: {row0['image_e_rms_permille']:.4g} per mille ({row0['image_e_rms_nm']:.4g} nm), "
+              f"trace/retrace {row0['image_trace_retrace_rms_nm']:.4g} nm; with 10 trials: "
+              f"{row['image_e_rms_permille']:.4f} per mille ({row['image_e_rms_nm']:.3g} nm; target <= 0.1 per mille), "
+              f"trace/retrace {row['image_trace_retrace_rms_nm']:.3g} nm, line-to-line {row['image_line_dev_rms_nm']:.3g} nm")
+
+    n_long = 20 if args.quick else 50
+    print(f"4. {n_long} trials, AISMC + learning, multi")
+    res = run(twin, aismc, multi, n_long, response=T_a)
+    e = res.column("e_rms_permille")
+    growth = max(e[j] / e[: j + 1].min() for j in range(5, n_long + 1))
+    print(f"   best {e.min():.4f}, last {e[-1]:.4f}, largest error over the best so far (trials 5-{n_long}): "
+          f"{growth:.3f} (target <= 1.10)")
+
+    n_mc = 8 if args.quick else 32
+    print(f"5. Robust learning: nominal learning filter, {n_mc} plants (m, k, beta0 within +-20 %), AISMC, 10 trials")
+    rng = np.random.default_rng(12)
+    ratios, finals, firsts = [], [], []
+    for b in range(n_mc):
+        f = rng.uniform(0.8, 1.2, 3)
+        p = twin.x
+        q = dataclasses.replace(p, m=p.m * f[0], k=p.k * f[1], beta0=p.beta0 * f[2])
+        plant = dataclasses.replace(twin, x=q)
+        r = run(plant, aismc, multi, 10, response=T_a, seed=100 * b)
+        e = r.column("e_rms_permille")
+        ratios.append(e[-1] / e.min())
+        finals.append(e[-1])
+        firsts.append(e[0])
+    ratios, gains = np.array(ratios), np.array(firsts) / np.array(finals)
+    print(f"   without learning {min(firsts):.3f}-{max(firsts):.3f}; after 10 trials {min(finals):.4f}-{max(finals):.4f} "
+          f"per mille; final / own best: worst {ratios.max():.3f} (target < 2), all below 2: {bool(np.all(ratios < 2))}; "
+          f"plants whose error fell >= 10x: {int(np.sum(gains >= 10))} of {n_mc} (the others: "
+          f"{', '.join(f'{a:.3g} -> {b:.3g}' for a, b, g in zip(firsts, finals, gains) if g < 10) or 'none'})")
+
+    print("6. Repetitive control: not implemented")
+    print(f"total {time.perf_counter() - t_all:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
