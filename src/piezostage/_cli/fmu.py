@@ -1,4 +1,5 @@
-"""``piezostage export-fmu``: a designed controller (CONTROLLER.json) as an FMI 2.0 co-simulation FMU."""
+"""``piezostage export-fmu``: a designed controller (CONTROLLER.json), or the plant (``twin`` or an identified
+MODEL.json), as an FMI 2.0 co-simulation FMU."""
 
 from __future__ import annotations
 
@@ -13,34 +14,51 @@ __all__ = ["register"]
 
 
 def _kind_of(source: str) -> str:
-    """"controller" for a CONTROLLER.json written by 'piezostage design'"""
+    """"controller" for a CONTROLLER.json written by 'piezostage design', "plant" for twin or a MODEL.json"""
+    if source == "twin":
+        return "plant"
     path = Path(source)
     if not path.is_file():
-        raise fail(f"SOURCE {source!r} does not exist (give a CONTROLLER.json written by 'piezostage design')")
+        raise fail(f"SOURCE {source!r} does not exist (give a CONTROLLER.json written by 'piezostage design', 'twin' "
+                   "or a MODEL.json written by 'piezostage identify')")
     try:
         fmt = json.loads(path.read_text()).get("format")
     except (ValueError, AttributeError, UnicodeDecodeError):
         raise fail(f"SOURCE {source!r} is not a JSON file written by piezostage") from None
     if fmt == "piezostage-controller":
         return "controller"
-    raise fail(f"SOURCE {source!r}: expected a CONTROLLER.json (format 'piezostage-controller'), got format {fmt!r}")
+    if fmt == "piezostage-identified-model":
+        return "plant"
+    raise fail(f"SOURCE {source!r}: expected a CONTROLLER.json (format 'piezostage-controller') or a MODEL.json (format "
+               f"'piezostage-identified-model'), got format {fmt!r}")
 
 
 def export_fmu_cmd(
-    source: str = typer.Argument(..., metavar="SOURCE", help="CONTROLLER.json written by 'piezostage design'"),
+    source: str = typer.Argument(..., metavar="SOURCE", help="CONTROLLER.json written by 'piezostage design' (controller "
+                                 "FMU), or 'twin' / a MODEL.json written by 'piezostage identify' (plant FMU)"),
     out: Path = typer.Option(..., "--out", help="the .fmu file to write (atomically)"),
-    name: str = typer.Option(None, "--name", help="model identifier (a C identifier; default piezo_KIND)"),
+    name: str = typer.Option(None, "--name", help="model identifier (a C identifier; default piezo_KIND / piezo_stage)"),
+    fs: float = typer.Option(20_000.0, "--fs", help="plant: sampling rate = 1 / communication step [Hz]"),
+    substeps: int = typer.Option(None, "--substeps", help="plant: RK4 steps per period (default: simulate's)"),
+    axis: str = typer.Option("x", "--axis", help="plant: stage axis (x, y or z)"),
+    seed: int = typer.Option(0, "--seed", help="plant: default of the noise-seed parameter"),
+    ideal: bool = typer.Option(False, "--ideal", help="plant: no realism items (no noise, delay, quantisation, lags, "
+                                                      "second mode)"),
 ):
-    """Export a designed controller as an FMI 2.0 co-simulation FMU (binary for this machine + sources)."""
-    from ..deploy.fmu import export_controller_fmu
+    """Export a designed controller, or the plant, as an FMI 2.0 co-simulation FMU (binary for this machine + sources)."""
+    from ..deploy.fmu import export_controller_fmu, export_plant_fmu
 
     if out.suffix != ".fmu":
         raise fail(f"--out must name a .fmu file, got {str(out)!r}")
-    _kind_of(source)
-    from ..controllers.serialization import load_gains
+    if _kind_of(source) == "controller":
+        from ..controllers.serialization import load_gains
 
-    gains = load_gains(Path(source))
-    ex = export_controller_fmu(gains, out, identifier=name)
+        ex = export_controller_fmu(load_gains(Path(source)), out, identifier=name)
+    else:
+        if axis not in ("x", "y", "z"):
+            raise fail(f"--axis must be x, y or z, got {axis!r}")
+        ex = export_plant_fmu(source, out, fs=fs, substeps=substeps, axis=axis, seed=seed, ideal=ideal,
+                              identifier=name or "piezo_stage")
     ins = [v.name for v in ex.variables if v.causality == "input"]
     outs = [v.name for v in ex.variables if v.causality == "output"]
     n_par = sum(v.causality in ("parameter", "calculatedParameter") for v in ex.variables)

@@ -22,9 +22,16 @@ What maps to what:
   helper writes them), ``a.shape[0]`` / ``len(a)`` as an extra length argument, a slice argument
   ``p[lo:hi]`` as ``&p[lo]`` (and ``hi - lo``); a tuple result as out-pointers
   (``rd, rdd = ref_derivatives(...)`` -> ``ref_derivatives(..., &rd, &rdd)``);
+* ``a % b`` of integers (Python's sign rule: the result has the sign of ``b``);
+* a helper's tuple result bound to one name and read by constant index (``d = deriv(...)``,
+  ``d[0]``) -> one C local per element, filled through out-pointers;
 * comments of the Python source are carried into the C.
 
-Anything else (``**``, ``//``, ``%``, exceptions, ``with``, comprehensions, lists, strings, attribute
+:func:`translate_kernel` translates a controller kernel ``step(p, s, y, r, r_dot, r_ddot)`` into
+``NAME_step``; :func:`translate_functions` translates any compiled functions (the plant's kernels
+for the plant FMU) into ``static`` C functions of the same names.
+
+Anything else (``**``, ``//``, ``%`` of floats, exceptions, ``with``, comprehensions, lists, strings, attribute
 access other than ``math.*`` and ``a.shape[0]``, calls of non-compiled functions, ...) raises
 :class:`KernelTranslationError` naming the construct, the file and the line: never wrong C.
 """
@@ -46,7 +53,7 @@ import numpy as np
 from ..controllers.layout import Layout
 from ..errors import ParameterError
 
-__all__ = ["KernelTranslationError", "translate_kernel", "CKernel", "c_literal"]
+__all__ = ["KernelTranslationError", "translate_kernel", "translate_functions", "CKernel", "c_literal"]
 
 
 class KernelTranslationError(ParameterError):
@@ -69,6 +76,8 @@ def _unify(a, b):
         return b
     if b is None or a == b:
         return a
+    if isinstance(a, tuple) and isinstance(b, tuple) and len(a) == len(b):
+        return tuple(_unify(x, y) for x, y in zip(a, b))
     if A in (a, b) or isinstance(a, tuple) or isinstance(b, tuple):
         return "conflict"
     return a if _RANK[a] >= _RANK[b] else b
@@ -371,6 +380,13 @@ class _Translator:
                 for t_, ty in zip(tgt.elts, rt):
                     self._infer_target(sp, t_, ty, types)
                 return
+            if isinstance(tgt, ast.Name) and isinstance(st.value, ast.Call):
+                rt = self.typeof(sp, st.value, types, want_tuple=True)
+                if isinstance(rt, tuple):  # d = helper(...): a tuple local, read as d[0], d[1], ...
+                    if tgt.id in sp.params:
+                        self.fail(src, st, f"binding a tuple to the parameter {tgt.id!r}")
+                    types[tgt.id] = _unify(types.get(tgt.id), rt)
+                    return
             self._infer_target(sp, tgt, self.typeof(sp, st.value, types), types)
         elif isinstance(st, ast.AugAssign):
             if type(st.op) not in _BINOPS:
@@ -488,6 +504,11 @@ class _Translator:
             v = self._global(src, e.id, e)
             return self._const_type(src, e, v)
         if isinstance(e, ast.BinOp):
+            if isinstance(e.op, ast.Mod):
+                lt, rt = self.typeof(sp, e.left, types), self.typeof(sp, e.right, types)
+                if lt not in _INT or rt not in _INT:
+                    self.fail(src, e, "'%' of floats (only integers: fmod rounds differently from Python's %)")
+                return I
             if type(e.op) not in _BINOPS:
                 self.fail(src, e, _UNSUPPORTED_BINOP.get(type(e.op), f"the operator {type(e.op).__name__}"))
             lt, rt = self.typeof(sp, e.left, types), self.typeof(sp, e.right, types)
@@ -537,6 +558,11 @@ class _Translator:
                 if not (isinstance(arr, ast.Name) and types.get(arr.id) == A and _const_int(e.slice) == 0):
                     self.fail(src, e, "a .shape other than array.shape[0]")
                 return I
+            if isinstance(base, ast.Name) and isinstance(types.get(base.id), tuple):
+                k = _const_int(e.slice)
+                if k is None or not 0 <= k < len(types[base.id]):
+                    self.fail(src, e, f"an index of the tuple {base.id!r} that is not a constant in range")
+                return types[base.id][k]
             if isinstance(base, ast.Name) and base.id not in types:
                 self.fail(src, e, f"the global array {base.id!r} (only int and float constants can be frozen into C; "
                                   "put the values in the packed parameters p)")
@@ -783,6 +809,8 @@ class _Emitter:
             self.names[n] = c
             taken.add(c)
         self.taken = taken
+        self.elems = {n: [self._fresh(f"{self.names[n]}_{i}") for i in range(len(t))]
+                      for n, t in sorted(sp.vars.items()) if isinstance(t, tuple)}
         self.lens = {} if top else {n: self._fresh(f"{self.names[n]}_n") for n in sorted(sp.needs_len)}
         self.outs = []
         if isinstance(sp.ret, tuple):
@@ -848,6 +876,12 @@ class _Emitter:
         top_first = self._top_level_first_assignments()
         groups = {}
         for n, t in sorted(self.sp.vars.items()):
+            if isinstance(t, tuple):  # a tuple local: one C local per element
+                for e, et in zip(self.elems[n], t):
+                    et = _promote_b(et)
+                    out.append(f"{ind}{_CTYPE[et]} {e} = {'0.0' if et == F else '0'};")
+                self.declared.add(n)
+                continue
             if n in top_first:
                 continue
             if self._is_loop_only(n):
@@ -1065,6 +1099,9 @@ class _Emitter:
                     self.declared.update(ns)
             call, _ = self.call(st.value, extra=outs, statement=True)
             return decl + [f"{call};"]
+        if isinstance(tgt, ast.Name) and tgt.id in self.elems:
+            call, _ = self.call(st.value, extra=[f"&{e}" for e in self.elems[tgt.id]], statement=True)
+            return [f"{call};"]
         if isinstance(tgt, ast.Name):
             name = tgt.id
             t = self.types[name]
@@ -1163,6 +1200,9 @@ class _Emitter:
             if isinstance(e.value, ast.Name) and self.tr._global(src, e.value.id, e) is math and e.attr in _CONSTANTS:
                 return c_literal(_CONSTANTS[e.attr]), _P_ATOM
             return self._const(e, None, obj)
+        if isinstance(e, ast.BinOp) and isinstance(e.op, ast.Mod):
+            self.tr.intrinsics.add("ps_lmod")
+            return f"ps_lmod({self.coerce(e.left, I)}, {self.coerce(e.right, I)})", _P_ATOM
         if isinstance(e, ast.BinOp):
             op, prec = _BINOPS[type(e.op)]
             t = self.typeof(e)
@@ -1213,6 +1253,8 @@ class _Emitter:
             base = e.value
             if isinstance(base, ast.Attribute) and base.attr == "shape":
                 return self.length_of(base.value.id), _P_ATOM
+            if base.id in self.elems:
+                return self.elems[base.id][_const_int(e.slice)], _P_ATOM
             return f"{self.names[base.id]}[{self.expr(e.slice)[0]}]", _P_ATOM
         if isinstance(e, ast.Call):
             return self.call(e, statement=statement)
@@ -1331,6 +1373,9 @@ _INTRINSIC_C = {
     "ps_fmax": "static inline double ps_fmax(double a, double b) { return b > a ? b : a; }  /* Python's max(a, b) */",
     "ps_lmin": "static inline long long ps_lmin(long long a, long long b) { return b < a ? b : a; }",
     "ps_lmax": "static inline long long ps_lmax(long long a, long long b) { return b > a ? b : a; }",
+    "ps_lmod": ("static inline long long ps_lmod(long long a, long long b)  /* Python's a % b (0 for b = 0, where "
+                "numba raises) */\n{\n    long long r = b == 0 ? 0 : a % b;\n    return (r != 0 && ((r < 0) != (b < 0))) ? "
+                "r + b : r;\n}"),
 }
 
 
@@ -1386,3 +1431,34 @@ def translate_kernel(kernel, *, layouts, name: str) -> CKernel:
     helpers = [_INTRINSIC_C[k] for k in sorted(tr.intrinsics)] + tr.order
     used = list(layouts) + [lay for lay in tr.used_layouts if lay not in layouts]
     return CKernel(helpers="\n\n".join(helpers), step=step, layouts=tuple(used))
+
+
+_ARGTYPES = {"array": A, "int": I, "float": F, "bool": B}
+
+
+def translate_functions(functions, *, layouts=()) -> tuple[str, dict]:
+    """Translate compiled functions (and every helper they call) to ``static inline`` C functions.
+
+    ``functions``: ``[(numba dispatcher, argument types), ...]`` with the types as "array", "int",
+    "float" or "bool" (one specialisation each). ``layouts``: :class:`Layout` objects whose constants
+    become C enum names (their enums are the caller's to emit). Returns (C text, callees first;
+    {Python name: C function name}). A tuple result becomes out-pointers after the arguments, as for
+    the helpers of a kernel. Raises :class:`KernelTranslationError` for an unsupported construct.
+    """
+    functions = list(functions)
+    if not functions:
+        raise KernelTranslationError("translate_functions needs at least one function")
+    tr = _Translator(functions[0][0], layouts)
+    sps = []
+    for fn, types in functions:
+        try:
+            argtypes = tuple(_ARGTYPES[t] for t in types)
+        except KeyError as exc:
+            raise KernelTranslationError(f"argument type {exc.args[0]!r} of {fn!r}: use 'array', 'int', 'float' or "
+                                         "'bool'") from None
+        sps.append(tr.spec(fn, argtypes))
+    tr.reserve_names(None)
+    for sp in sps:
+        tr.emit_helper(sp)
+    helpers = [_INTRINSIC_C[k] for k in sorted(tr.intrinsics)] + tr.order
+    return "\n\n".join(helpers), {sp.src.name: sp.cname for sp in sps}

@@ -157,6 +157,8 @@ class CosimResult:
     """measured displacement the controller saw [m]"""
     u: np.ndarray
     """controller output [V] (before the plant's input chain)"""
+    u_dac: np.ndarray
+    """voltage the plant held over [t_k, t_k+1) [V] (after its input chain: ``simulate``'s ``u``)"""
     x: np.ndarray
     """true displacement [m]"""
     fs: float
@@ -182,8 +184,8 @@ def cosimulate(controller_fmu, plant_fmu, reference, *, duration: float, plant_p
         if R.shape != (n, 3):
             raise DeployError(f"reference must be a Signal or an ({n}, 3) array, got shape {R.shape}")
         c_in, c_u = c.vr(["y", "r", "r_dot", "r_ddot"]), c.vr(["u"])
-        p_u, p_out = p.vr(["u"]), p.vr(["y", "x"])
-        y, u, x = np.empty(n), np.empty(n), np.empty(n)
+        p_u, p_out, p_dac = p.vr(["u"]), p.vr(["y", "x"]), p.vr(["u_dac"])
+        y, u, x, ua = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
         for k in range(n):
             yk, xk = p.fmu.getReal(p_out)
             c.fmu.setReal(c_in, [yk, R[k, 0], R[k, 1], R[k, 2]])
@@ -191,5 +193,5 @@ def cosimulate(controller_fmu, plant_fmu, reference, *, duration: float, plant_p
             uk = c.fmu.getReal(c_u)[0]
             p.fmu.setReal(p_u, [uk])
             p.do_step()
-            y[k], u[k], x[k] = yk, uk, xk
-    return CosimResult(t=np.arange(n) * dt, r=R[:, 0].copy(), y=y, u=u, x=x, fs=1.0 / dt)
+            y[k], u[k], x[k], ua[k] = yk, uk, xk, p.fmu.getReal(p_dac)[0]
+    return CosimResult(t=np.arange(n) * dt, r=R[:, 0].copy(), y=y, u=u, u_dac=ua, x=x, fs=1.0 / dt)

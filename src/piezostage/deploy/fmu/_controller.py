@@ -17,13 +17,10 @@ step ``u`` is the family's safe voltage (``u_safe``, else ``u_min``, else 0).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
-from ...controllers.serialization import field_docs, field_units
-from ...models.params import PARAM_UNITS
 from ..c_export import _check_name, _resolve, c_source
-from ._package import Var, build_fmu, c_ident
+from ._package import Var, build_fmu, c_ident, dataclass_vars
 
 __all__ = ["export_controller_fmu", "controller_variables"]
 
@@ -31,37 +28,6 @@ _INPUTS = (("y", "m", 0.0, "measured displacement y(t_k)"),
            ("r", "m", 0.0, "reference r(t_k)"),
            ("r_dot", "m/s", math.nan, "reference velocity; NaN = not given (backward difference of the r samples)"),
            ("r_ddot", "m/s^2", math.nan, "reference acceleration; NaN = not given (backward difference of r_dot)"))
-
-
-def _design_vars(gains, prefix: str = "design.") -> list:
-    """read-only parameters for every scalar design field (nested gain sets and models flattened)"""
-    from ...models.params import StageParams
-
-    out = []
-    docs = field_docs(type(gains))
-    units = PARAM_UNITS if isinstance(gains, StageParams) else field_units(type(gains))
-    for f in dataclasses.fields(gains):
-        v = getattr(gains, f.name)
-        name = prefix + f.name
-        if dataclasses.is_dataclass(v) and not isinstance(v, type):
-            out += _design_vars(v, name + ".")
-            continue
-        doc = docs.get(f.name, "")
-        unit = units.get(f.name, "-")
-        if isinstance(v, bool):
-            out.append(Var(name, "Boolean", "calculatedParameter", "fixed", v, doc))
-        elif isinstance(v, int | float):
-            if not math.isfinite(float(v)):
-                continue
-            out.append(Var(name, "Real", "calculatedParameter", "fixed", float(v), doc,
-                           unit if unit not in ("-", "samples") else ""))
-        elif isinstance(v, str):
-            out.append(Var(name, "String", "calculatedParameter", "fixed", v, doc))
-        elif isinstance(v, tuple | list) and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
-            for i, x in enumerate(v):
-                out.append(Var(f"{name}[{i + 1}]", "Real", "calculatedParameter", "fixed", float(x), doc,
-                               unit if unit not in ("-", "samples") else ""))
-    return out
 
 
 def _u_start(fam, params) -> float:
@@ -83,7 +49,7 @@ def controller_variables(fam, ctrl) -> list:
                        f"monitor {m} of the {fam.name} controller (state slot {bundle.monitors[m]}) after the step"))
     out.append(Var("fs", "Real", "calculatedParameter", "fixed", float(ctrl.gains.fs),
                    "sampling rate the controller was designed for (communication step 1/fs)", "Hz"))
-    out += _design_vars(ctrl.gains)
+    out += dataclass_vars(ctrl.gains, "design.")
     return out
 
 

@@ -15,6 +15,7 @@ identical GUID.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -36,7 +37,7 @@ from .._c_translate import c_literal
 from ..base import DeployError
 from ..c_build import CFLAGS, _compile, find_compiler
 
-__all__ = ["Var", "FMUExport", "build_fmu", "platform_folder", "unit_definition", "c_ident"]
+__all__ = ["Var", "FMUExport", "build_fmu", "platform_folder", "unit_definition", "c_ident", "dataclass_vars"]
 
 _C_DIR = Path(__file__).with_name("c")
 #: the FMI headers (Modelica Association, 2-clause BSD, vendored unchanged) and the wrapper
@@ -117,6 +118,42 @@ def platform_folder() -> tuple[str, str]:
     if system == "Darwin":
         return f"darwin{bits}", ".dylib"
     return f"linux{bits}", ".so"
+
+
+def dataclass_vars(obj, prefix: str) -> list:
+    """read-only parameters (``calculatedParameter``) of every scalar field of the dataclass ``obj`` (a gain set,
+    StageParams, Realism, ...; nested dataclasses flattened as ``prefix.field.sub``, tuples of numbers as
+    ``name[1]``, ...), with the unit and the description of the field's docstring"""
+    from ...controllers.serialization import field_docs, field_units
+    from ...models.params import PARAM_UNITS, StageParams
+
+    out = []
+    docs = field_docs(type(obj))
+    units = PARAM_UNITS if isinstance(obj, StageParams) else field_units(type(obj))
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        name = prefix + f.name
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            out += dataclass_vars(v, name + ".")
+            continue
+        doc = docs.get(f.name, "")
+        unit = units.get(f.name, "-")
+        if isinstance(v, bool):
+            out.append(Var(name, "Boolean", "calculatedParameter", "fixed", v, doc))
+        elif isinstance(v, int):
+            out.append(Var(name, "Integer", "calculatedParameter", "fixed", v, doc))
+        elif isinstance(v, float):
+            if not math.isfinite(float(v)):
+                continue
+            out.append(Var(name, "Real", "calculatedParameter", "fixed", float(v), doc,
+                           unit if unit not in ("-", "samples") else ""))
+        elif isinstance(v, str):
+            out.append(Var(name, "String", "calculatedParameter", "fixed", v, doc))
+        elif isinstance(v, tuple | list) and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+            for i, x in enumerate(v):
+                out.append(Var(f"{name}[{i + 1}]", "Real", "calculatedParameter", "fixed", float(x), doc,
+                               unit if unit not in ("-", "samples") else ""))
+    return out
 
 
 # ------------------------------------------------------------------------------------------------
