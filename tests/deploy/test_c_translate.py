@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import subprocess
 
 import numba as nb
 import numpy as np
@@ -288,3 +289,34 @@ class _Pow(Zoo):
     def __init__(self, gains):
         KernelController.__init__(self, KernelBundle(k_pow, gains.pack(), np.zeros(ZS.size + 1), {}), 1.0 / gains.fs)
         self.gains = gains
+
+
+def test_translate_functions_modulo_and_tuple_locals(tmp_path, c_compiler):
+    """translate_functions: Python's integer % (sign of the divisor) and a helper's tuple result bound to one name
+    and read by index, compiled and compared with numba"""
+    import ctypes
+
+    import numba as nb
+
+    from piezostage.deploy._c_translate import translate_functions
+
+    @nb.njit
+    def _pair(a, b):
+        return a % b, a * 0.5
+
+    @nb.njit
+    def _use(a, b):
+        t = _pair(a, b)
+        return t[0] + t[1]
+
+    text, names = translate_functions([(_use, ("int", "int"))])
+    assert "ps_lmod" in text and names == {"_use": "use"}
+    src = tmp_path / "m.c"
+    src.write_text("#include <math.h>\n" + text.replace("static inline double use(", "double use(") + "\n")
+    lib = tmp_path / "libm_test.so"
+    subprocess.run([c_compiler, "-O2", "-std=c99", "-Wall", "-Werror", "-fPIC", "-shared", str(src), "-o", str(lib)],
+                   check=True)
+    use = ctypes.CDLL(str(lib)).use
+    use.restype, use.argtypes = ctypes.c_double, [ctypes.c_longlong, ctypes.c_longlong]
+    for a, b in ((7, 3), (-7, 3), (7, -3), (-7, -3), (0, 5), (6, 3)):
+        assert use(a, b) == _use(a, b), (a, b)

@@ -1,12 +1,14 @@
-"""FMI 2.0 co-simulation FMUs of the controllers (and of the plant, below), checked by FMPy, an independent
-FMI importer: its validation passes, and driven through FMPy's FMI binding the controller FMU's output
-equals ``Controller.step()`` bit for bit over the conformance kit's stress inputs at 10 and 20 kHz.
+"""FMI 2.0 co-simulation FMUs of the controllers and of the plant, checked by FMPy, an independent FMI importer:
+its validation passes; driven through FMPy's FMI binding the controller FMU's output equals ``Controller.step()``
+bit for bit over the conformance kit's stress inputs at 10 and 20 kHz; the controller FMU in closed loop with
+the twin FMU gives ``ps.simulate``'s trajectory bit for bit with the noise off, and its statistics with it on.
 
 Without a C compiler these tests skip, except in CI (CI=true), where they fail (tests/conftest.py).
 """
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 import zipfile
 
@@ -18,7 +20,8 @@ from piezostage.testing import stress_inputs
 from piezostage.controllers import registry
 from piezostage.controllers.serialization import controller_from_gains
 from piezostage.deploy import DeployError
-from piezostage.deploy.fmu import FMUSlave, export_controller_fmu, run_controller_fmu, validate_fmu
+from piezostage.deploy.fmu import (FMUSlave, cosimulate, export_controller_fmu, export_plant_fmu, plant_stage,
+                                   run_controller_fmu, validate_fmu)
 
 FAMILIES = registry.builtin_names()
 
@@ -174,3 +177,114 @@ def test_cli_export_fmu(tmp_path, capsys, c_compiler):
         assert main(["export-fmu", *args]) == 2
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err
+
+
+# ------------------------------------------------------------------------------------------------
+# the plant FMU, and the two in closed loop driven by FMPy
+# ------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def plants(twin, tmp_path_factory, c_compiler):
+    folder = tmp_path_factory.mktemp("plant")
+    return {fs: export_plant_fmu("twin", folder / f"stage-{fs:g}.fmu", fs=fs, cc=c_compiler)
+            for fs in (10_000.0, 20_000.0)}
+
+
+def _quiet(twin):
+    return twin.replace(realism=twin.realism.replace(noise_rms=0.0))
+
+
+@pytest.mark.parametrize("fs", [10_000.0, 20_000.0])
+@pytest.mark.parametrize("name", ["aismc", "pid"])
+def test_closed_loop_of_two_fmus_is_simulate_bit_for_bit(exports, plants, twin, name, fs):
+    """controller FMU + twin FMU (full realism: delay, DAC/ADC, amplifier and sensor lags, second mode), driven by
+    FMPy, on the multi-frequency reference with the noise off: the trajectory of ps.simulate, bit for bit"""
+    gains, ctrl = exports[name, fs]
+    assert validate_fmu(plants[fs].path) == []
+    ref = ps.multi_reference()
+    res = cosimulate(ctrl.path, plants[fs].path, ref, duration=0.1, plant_parameters={"noise_rms": 0.0})
+    sim = ps.simulate(_quiet(twin), duration=0.1, fs=fs, controller=controller_from_gains(gains), reference=ref)
+    np.testing.assert_array_equal(res.y, sim.y[:, 0])
+    np.testing.assert_array_equal(res.x, sim.x[:, 0])
+    np.testing.assert_array_equal(res.u_dac, sim.u[:, 0])
+    assert np.ptp(res.x) > 5e-6  # it tracks: the comparison is not of two resting plants
+
+
+def test_noise_has_the_statistics_of_simulate(exports, plants, twin):
+    """noise on: the FMU's own generator (seeded) gives the sensor-noise RMS and the tracking RMS error of simulate"""
+    gains, ctrl = exports["aismc", 10_000.0]
+    ref = ps.multi_reference()
+    rms = lambda e: float(np.sqrt(np.mean(e[e.shape[0] // 2:] ** 2)))  # noqa: E731
+    a = cosimulate(ctrl.path, plants[10_000.0].path, ref, duration=0.3, plant_parameters={"seed": 3})
+    b = cosimulate(ctrl.path, plants[10_000.0].path, ref, duration=0.3, plant_parameters={"seed": 4})
+    quiet = cosimulate(ctrl.path, plants[10_000.0].path, ref, duration=0.3, plant_parameters={"noise_rms": 0.0})
+    sim = ps.simulate(twin, duration=0.3, fs=10_000.0, controller=controller_from_gains(gains), reference=ref, seed=3)
+    assert not np.array_equal(a.y, b.y)
+    # measured minus the noise-free measurement of the same run is noise + ADC rounding (open loop would be exact;
+    # in closed loop the noise also moves the plant, by far less than the noise itself)
+    lsb = twin.realism.adc_range / 2 ** twin.realism.adc_bits
+    expected = math.hypot(twin.realism.noise_rms, lsb / math.sqrt(12))
+    with FMUSlave(plants[10_000.0].path, parameters={"seed": 3}) as p:
+        ys = []
+        for _ in range(4000):
+            p.set("u", 3.0)
+            p.do_step()
+            ys.append((p.get("y"), p.get("state.ys")))
+    d = np.diff(np.array(ys), axis=1)[2000:, 0]
+    assert abs(np.std(d) / expected - 1) < 0.06 and abs(np.mean(d)) < 0.1e-9
+    e_fmu, e_sim, e_quiet = rms(a.y - a.r), rms(sim.y[:, 0] - sim.r[:, 0]), rms(quiet.y - quiet.r)
+    assert e_fmu != e_quiet
+    assert abs(e_fmu / e_sim - 1) < 0.05, (e_fmu, e_sim)
+
+
+def test_plant_parameters_and_errors(plants, twin, tmp_path, c_compiler):
+    """read-only plant and realism parameters with units; seed and noise_rms settable before initialisation only;
+    a bad seed or a non-finite input is an FMI error with a message; an identified stage model exports too"""
+    from fmpy.fmi1 import FMICallException
+
+    from piezostage.identification.model import IdentifiedModel
+
+    ex = plants[10_000.0]
+    with zipfile.ZipFile(ex.path) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    var = {v.get("name"): v for v in root.find("ModelVariables")}
+    assert var["u"].get("causality") == "input" and var["u"][0].get("unit") == "V"
+    assert var["y"].get("causality") == "output" and var["x"][0].get("unit") == "m"
+    assert var["seed"].get("causality") == "parameter" and var["seed"][0].tag == "Integer"
+    assert var["plant.k"].get("causality") == "calculatedParameter" and var["plant.k"][0].get("unit") == "N/m"
+    assert var["realism.delay_samples"][0].tag == "Integer" and "realism.mode2_freq" in var
+    true = twin.true_params("x")
+    with FMUSlave(ex.path) as p:
+        assert p.get("plant.k") == true.k and p.get("noise_rms") == twin.realism.noise_rms
+        assert p.get("realism.delay_samples") == twin.realism.delay_samples
+        with pytest.raises(FMICallException):
+            p.set("seed", 5)
+        with pytest.raises(FMICallException):
+            p.set("plant.k", 1.0)
+        p.set("u", float("nan"))
+        with pytest.raises(FMICallException):
+            p.do_step()
+    with pytest.raises(FMICallException):
+        FMUSlave(ex.path, parameters={"seed": -1})
+    model = IdentifiedModel(family="hfm", params=true, dynamics="full", dt=1e-4, noise_rms=1e-9)
+    path = tmp_path / "MODEL.json"
+    model.save(path)
+    stage, _ = plant_stage(str(path))
+    assert stage.realism.mismatch is None and stage.true_params("x") == true and stage.realism.noise_rms == 1e-9
+    m = export_plant_fmu(str(path), tmp_path / "model.fmu", fs=10_000.0, cc=c_compiler)
+    assert validate_fmu(m.path) == []
+    with pytest.raises(ps.ParameterError, match="neither 'twin' nor an existing MODEL.json"):
+        export_plant_fmu("nope.json", tmp_path / "x.fmu")
+    with pytest.raises(ps.ParameterError, match="substeps"):
+        export_plant_fmu("twin", tmp_path / "x.fmu", fs=10_000.0, substeps=1)
+
+
+def test_cli_export_plant_fmu(tmp_path, capsys, c_compiler):
+    from piezostage.cli import main
+
+    out = tmp_path / "stage.fmu"
+    assert main(["export-fmu", "twin", "--out", str(out), "--fs", "10000", "--axis", "y", "--seed", "7"]) == 0
+    assert "inputs:  u, f_ext" in capsys.readouterr().out
+    with FMUSlave(out) as p:
+        assert p.get("seed") == 7 and p.get("axis") == b"y" and p.get("fs") == 10_000.0
+    assert main(["export-fmu", "twin", "--out", str(out), "--axis", "w"]) == 2
+    assert "--axis must be" in capsys.readouterr().err

@@ -67,11 +67,15 @@ class FMUSlave:
         self.time = float(start_time)
         self.steps = 0
         self._start = float(start_time)
-        self.fmu.setupExperiment(startTime=self.time)
-        self.fmu.enterInitializationMode()
-        for name, value in (parameters or {}).items():
-            self.set(name, value)
-        self.fmu.exitInitializationMode()
+        try:
+            self.fmu.setupExperiment(startTime=self.time)
+            self.fmu.enterInitializationMode()
+            for name, value in (parameters or {}).items():
+                self.set(name, value)
+            self.fmu.exitInitializationMode()
+        except BaseException:
+            self.close()
+            raise
 
     def vr(self, names) -> list[int]:
         try:
@@ -111,6 +115,8 @@ class FMUSlave:
         if self.fmu is not None:
             try:
                 self.fmu.terminate()
+            except Exception:  # noqa: BLE001 - an FMU in its error state only accepts fmi2FreeInstance (FMI 2.0)
+                pass
             finally:
                 self.fmu.freeInstance()
                 self.fmu = None
