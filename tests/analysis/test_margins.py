@@ -79,7 +79,7 @@ def test_unstable_loop_is_reported(twin):
 
 def test_reference_injection_gives_the_loop_of_a_one_dof_controller(twin):
     # PID without feedforward: u = C (r - y), so T = Y/R and L = T/(1 - T) are the loop's
-    pid = ps.PID(ps.PIDGains(fs=20e3, ki=ps.design_pid(twin).ki))
+    pid = ps.PID(ps.PIDGains(fs=20e3, ki=ps.design_pid(twin, kd=0.0, notch=False).ki))
     lin = loop_analysis(pid, twin, true=True)
     meas = measure_loop(pid, twin, injection="reference", amplitude=200e-9, period=0.2, n_periods=4, seed=3)
     assert meas.injection == "reference"

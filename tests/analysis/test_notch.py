@@ -72,7 +72,7 @@ def test_notch_in_the_aismc_multiplies_its_feedback(twin):
 def test_pid_notch_at_the_first_resonance_multiplies_its_feedback_and_buys_gain_margin(twin):
     plant = linearize(twin, true=True, x0=20e-6)
     mode = plant.modes()[0]
-    g = ps.design_pid(twin)
+    g = ps.design_pid(twin, kd=0.0, notch=False)   # METHOD B1 as written: no notch of its own
     n = notches_for([mode], fs=g.fs, style="inverting", depth_db=-20.0)[0]
     gn = apply_notch(g, n)
     assert (gn.notch_freq, gn.notch_zeta) == (n.f_hz, mode["zeta"]) and gn.notch_q == pytest.approx(n.q)
@@ -101,7 +101,7 @@ def test_what_a_notch_buys_the_pid(twin):
 
     zs = twin.x.z_sat
     branches = [linearize(twin, x0=20e-6, direction=d, z0=z) for d, z in ((1, zs), (0, 0.0), (-1, zs))]
-    g = ps.design_pid(twin)
+    g = ps.design_pid(twin, kd=0.0, notch=False)   # METHOD B1 as written: no notch of its own
     hot = ps.PIDGains(fs=g.fs, ki=4 * g.ki, feedforward=g.feedforward)
     notch = design_notch(branches[1].modes()[0]["f_hz"], fs=g.fs, width=1.0)
     plain = [loop_analysis(ps.PID(hot), b, n_points=600) for b in branches]

@@ -18,9 +18,13 @@ from piezostage.errors import DesignError, ParameterError
 FS = 20e3
 
 
+#: METHOD §5's B1 as written: K_P = K_D = 0, no notch (the default design_pid is the strong B1)
+AS_WRITTEN = dict(kd=0.0, notch=False)
+
+
 @pytest.fixture(scope="module")
 def pid_gains(twin):
-    return design_pid(twin, fs=FS)
+    return design_pid(twin, fs=FS, **AS_WRITTEN)
 
 
 @pytest.fixture(scope="module")
@@ -213,15 +217,39 @@ def test_pid_margins_independently(pid_gains, twin):
 
 
 def test_pid_crossover_and_search(twin):
-    g = design_pid(twin, fs=FS, crossover=25.0)
+    g = design_pid(twin, fs=FS, crossover=25.0, **AS_WRITTEN)
     fc = [m["crossover_hz"] for m in pid_margins(g, twin)]
     assert fc[1] == pytest.approx(25.0, rel=0.02)
     with pytest.raises(DesignError, match="unstable"):
-        design_pid(twin, fs=FS, crossover=200.0)
-    g3 = design_pid(twin, fs=FS, kd=None)          # derivative searched too: more K_I, constraints held
-    assert g3.ki >= design_pid(twin, fs=FS).ki
+        design_pid(twin, fs=FS, crossover=200.0, **AS_WRITTEN)
+    # the notch lifts the resonance: 200 Hz is reachable with it
+    gn = design_pid(twin, fs=FS, crossover=200.0)
+    assert pid_margins(gn, twin)[1]["crossover_hz"] == pytest.approx(200.0, rel=0.02)
+    g3 = design_pid(twin, fs=FS, kd=None, notch=False)   # derivative searched too: more K_I, constraints held
+    assert g3.ki >= design_pid(twin, fs=FS, **AS_WRITTEN).ki
     for m in pid_margins(g3, twin):
         assert m["stable"] and m["gm_db"] >= 5.9 and m["ms"] <= 2.02
+
+
+def test_strong_b1_notch_and_derivative(twin, pid_gains):
+    # the default B1: K_D searched and an ideal notch at the design model's small-signal resonance
+    g = design_pid(twin, fs=FS)
+    p = twin.nominal_params("x")
+    f_ss = np.sqrt((p.k + p.beta0 * p.sigma0) / p.m) / (2 * np.pi)
+    assert g.notch_freq == pytest.approx(f_ss) and g.notch_zeta == 0.0 and g.notch_q == pytest.approx(1.0)
+    assert g.kd > 0 and g.ki > 5 * pid_gains.ki
+    for m in pid_margins(g, twin):      # the constraints hold with the notch in the loop (C N P)
+        assert m["stable"] and m["gm_db"] >= 5.9 and m["ms"] <= 2.02
+    # without the notch the same gains are unstable: the notch is what buys the gain
+    bare = ps.PIDGains(fs=g.fs, kp=g.kp, ki=g.ki, kd=g.kd, feedforward=g.feedforward)
+    assert not all(m["stable"] for m in pid_margins(bare, twin))
+    # on the full twin (true plant off the model) it tracks the multi-frequency reference 5x better
+    ref, dur, t0 = REFS["multi"]
+    strong = _metrics(ps.simulate(twin, controller=ps.PID(g), reference=ref, duration=dur, seed=3), t0)
+    plain = _metrics(ps.simulate(twin, controller=ps.PID(pid_gains), reference=ref, duration=dur, seed=3), t0)
+    assert strong[0] < 3.0 and strong[0] < plain[0] / 5, (strong, plain)
+    with pytest.raises(DesignError, match="Nyquist"):
+        design_pid(twin, fs=FS, notch=15e3)
 
 
 # -- closed loops on the full-realism twin ---------------------------------------------------------

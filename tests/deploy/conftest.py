@@ -19,7 +19,7 @@ def aismc_gains(twin):
 @pytest.fixture(scope="session")
 def pid_gains(twin):
     """the virtual controller's default servo (piezostage's PID + feedforward for the twin at 20 kHz)"""
-    return ps.design_pid(twin, fs=GCS_FS)
+    return ps.design_pid(twin, fs=GCS_FS, kd=0.0, notch=False)   # the virtual controller's own servo
 
 
 @pytest.fixture(scope="module")

@@ -30,6 +30,7 @@ import numpy as np
 from .._validation import integer, real
 from ..errors import DesignError, ParameterError
 from ..models.params import StageParams
+from ._common import notch_coefficients
 from .pid import PIDGains
 from .smc import SMCGains, SMCPIGains
 
@@ -145,14 +146,25 @@ def plant_discrete(dp: DesignPlant, fs: float, stiffness: float):
 
 
 def pid_discrete(gains: PIDGains):
-    """the PID kernel's linear part e -> u as a discrete python-control transfer function"""
+    """the PID kernel's feedback path as a discrete python-control transfer function: e -> u, with
+    the notch on the measurement in series when ``gains`` has one (the loop sees C N)"""
     import control as ct
 
     Ts = 1.0 / gains.fs
     wf = 2 * math.pi * gains.derivative_cutoff
     integ = ct.tf([Ts, 0.0], [1.0, -1.0], Ts)                       # I_k = I_{k-1} + Ts e_k
     der = ct.tf([wf, -wf], [1.0 + wf * Ts, -1.0], Ts)               # D_k = (D_{k-1} + wf (e_k - e_{k-1}))/(1 + wf Ts)
-    return gains.kp + gains.ki * integ + gains.kd * der
+    C = gains.kp + gains.ki * integ + gains.kd * der
+    if gains.notch_freq > 0:
+        b0, b1, b2, a1, a2 = notch_coefficients(gains.notch_freq, gains.notch_zeta, 0.5 / gains.notch_q, gains.fs)
+        C = C * ct.tf([b0, b1, b2], [1.0, a1, a2], Ts)
+    return C
+
+
+def _notch_response(z, coefficients) -> np.ndarray:
+    b0, b1, b2, a1, a2 = coefficients
+    zi = 1.0 / z
+    return (b0 + b1 * zi + b2 * zi * zi) / (1.0 + a1 * zi + a2 * zi * zi)
 
 
 class _LoopGrid:
@@ -178,16 +190,18 @@ class _LoopGrid:
             G = plant_discrete(dp, fs, kk)
             self.P.append(np.asarray(G(self.z)).reshape(-1))
 
-    def controller(self, kp, ki, kd, wf):
+    def controller(self, kp, ki, kd, wf, notch=None):
+        """C(z) N(z) on the grid; ``notch`` the notch's biquad coefficients or None"""
         Ts = 1.0 / self.fs
         z = self.z
         integ = Ts * z / (z - 1.0)
         der = wf * (z - 1.0) / ((1.0 + wf * Ts) * z - 1.0)
-        return kp + ki * integ + kd * der
+        C = kp + ki * integ + kd * der
+        return C if notch is None else C * _notch_response(z, notch)
 
-    def metrics(self, kp, ki, kd, wf):
+    def metrics(self, kp, ki, kd, wf, notch=None):
         """worst (gm_db, pm_deg, ms) over the stiffnesses, and the crossover [Hz] per stiffness"""
-        C = self.controller(kp, ki, kd, wf)
+        C = self.controller(kp, ki, kd, wf, notch)
         gm, pm, ms, wc = math.inf, 180.0, 0.0, []
         for P in self.P:
             L = C * P
@@ -245,7 +259,7 @@ def pid_margins(gains: PIDGains, model, *, axis: str = "x") -> list[dict]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             gm, pm, _, _, wgc, _ = ct.stability_margins(L)
-        Lw = grid.controller(gains.kp, gains.ki, gains.kd, 2 * math.pi * gains.derivative_cutoff) * P
+        Lw = grid.controller(gains.kp, gains.ki, gains.kd, 2 * math.pi * gains.derivative_cutoff, _notch_of(gains)) * P
         stable = bool(np.max(np.abs(ct.feedback(L, 1).poles())) < 1.0)
         out.append({"stiffness": kk, "gm_db": 20 * math.log10(gm) if gm and math.isfinite(gm) and gm > 0 else math.inf,
                     "pm_deg": float(pm), "ms": float(np.max(1.0 / np.abs(1.0 + Lw))),
@@ -254,11 +268,23 @@ def pid_margins(gains: PIDGains, model, *, axis: str = "x") -> list[dict]:
     return out
 
 
+def _notch_of(gains: PIDGains):
+    if gains.notch_freq <= 0:
+        return None
+    return notch_coefficients(gains.notch_freq, gains.notch_zeta, 0.5 / gains.notch_q, gains.fs)
+
+
 def design_pid(model, *, fs: float = 20000.0, crossover: float | None = None, kp: float | None = 0.0,
-               kd: float | None = 0.0, derivative_cutoff: float = 3000.0, gain_margin: float = 6.0,
+               kd: float | None = None, derivative_cutoff: float = 3000.0, gain_margin: float = 6.0,
                phase_margin: float = 45.0, max_sensitivity: float = 2.0, feedforward: bool = True,
-               axis: str = "x") -> PIDGains:
+               notch: bool | float = True, notch_width: float = 1.0, axis: str = "x") -> PIDGains:
     """B1: PID + model feedforward (METHOD §5), tuned on the linearised sampled loop.
+
+    The default is the strong B1, what commercial piezo controllers ship: the derivative gain
+    searched together with K_I, and an ideal notch on the measurement at the design model's
+    small-signal resonance, which removes the resonance that limits K_I (on the twin K_I rises
+    7x and the multi-frequency error falls from 30 to 2.1 per mille). METHOD §5's B1 as written
+    is ``kd=0.0, notch=False`` (K_P = K_D = 0, K_I maximised).
 
     Parameters
     ----------
@@ -271,13 +297,21 @@ def design_pid(model, *, fs: float = 20000.0, crossover: float | None = None, kp
         reach it instead of being maximised. A target whose loop is unstable at any design stiffness
         raises :class:`DesignError`; one that only misses the margins is accepted.
     kp, kd : float or None
-        fixed K_P [V/m] and K_D [V s/m]; None searches them together with K_I (default 0, 0).
+        fixed K_P [V/m] and K_D [V s/m]; None searches them together with K_I (default K_P = 0,
+        K_D searched).
     derivative_cutoff : float
         corner of the first-order derivative filter [Hz].
     gain_margin, phase_margin, max_sensitivity : float
         constraints [dB], [deg], [-].
     feedforward : bool
         add u_ff = [m r'' + c r' + k r + Psi(r)]/g_u (nominal model, no hysteresis).
+    notch : bool or float
+        an ideal notch on the measurement (zeros on the unit circle, part of the searched loop):
+        True at the design model's small-signal resonance sqrt((k + beta0 sigma0)/m)/(2 pi), a
+        number at that frequency [Hz] (default True); False none.
+    notch_width : float
+        the notch's relative -3 dB width [-] (pole damping ``notch_width``/2); a wide notch (1)
+        stays effective while the resonance moves with the hysteresis state and a model error.
     axis : str
         axis of a Stage model.
 
@@ -295,9 +329,18 @@ def design_pid(model, *, fs: float = 20000.0, crossover: float | None = None, kp
     grid = _LoopGrid(dp, fs)
     p = dp.params
     g0 = p.g_u / (p.k + p.beta0 * p.sigma0)   # small-signal static gain [m/V]
+    notch_kw = {}
+    if notch is not False and notch is not None:
+        f_n = math.sqrt((p.k + p.beta0 * p.sigma0) / p.m) / (2 * math.pi) if notch is True \
+            else real("notch", notch, positive=True)
+        if f_n >= 0.5 * fs:
+            raise DesignError(f"the notch at {f_n:.4g} Hz is above the Nyquist frequency {0.5 * fs:g} Hz")
+        width = real("notch_width", notch_width, positive=True, high=4.0)
+        notch_kw = {"notch_freq": f_n, "notch_q": 1.0 / width, "notch_zeta": 0.0}
+    nc = notch_coefficients(notch_kw["notch_freq"], 0.0, 0.5 / notch_kw["notch_q"], fs) if notch_kw else None
 
     def feasible(kp_, ki_, kd_):
-        gm, pm, ms, _ = grid.metrics(kp_, ki_, kd_, wf)
+        gm, pm, ms, _ = grid.metrics(kp_, ki_, kd_, wf, nc)
         return gm >= gm_min and pm >= pm_min and ms <= ms_max
 
     def max_ki(kp_, kd_):
@@ -336,13 +379,15 @@ def design_pid(model, *, fs: float = 20000.0, crossover: float | None = None, kp
             mid = 0.5 * (lo + hi)
             Ts = 1.0 / fs
             C = kp_ + mid * Ts * zc / (zc - 1.0) + kd_ * wf * (zc - 1.0) / ((1.0 + wf * Ts) * zc - 1.0)
+            if nc is not None:
+                C = C * _notch_response(zc, nc)
             if abs(C * grid.P[i_mid][idx]) < 1.0:
                 lo = mid
             else:
                 hi = mid
         ki = 0.5 * (lo + hi)
         gains = PIDGains(fs=fs, kp=kp_, ki=ki, kd=kd_, derivative_cutoff=fc,
-                         feedforward=p if feedforward else None, u_min=p.u_min, u_max=p.u_max)
+                         feedforward=p if feedforward else None, u_min=p.u_min, u_max=p.u_max, **notch_kw)
         if not _closed_loop_stable(dp, gains):
             gm = grid.metrics(kp_, ki, kd_, wf)[0]
             raise DesignError(f"PID with crossover {f_c:g} Hz (K_I = {ki:.3g} V/(m s)) gives an unstable sampled loop "
@@ -360,12 +405,12 @@ def design_pid(model, *, fs: float = 20000.0, crossover: float | None = None, kp
         raise DesignError(f"no K_I > 0 meets gain margin >= {gm_min:g} dB, phase margin >= {pm_min:g} deg and "
                           f"M_s <= {ms_max:g} on this plant at fs = {fs:g} Hz")
     gains = PIDGains(fs=fs, kp=kp_, ki=ki, kd=kd_, derivative_cutoff=fc, feedforward=p if feedforward else None,
-                     u_min=p.u_min, u_max=p.u_max)
+                     u_min=p.u_min, u_max=p.u_max, **notch_kw)
     for _ in range(20):   # the grid check missed a pole outside the unit circle: back off
         if _closed_loop_stable(dp, gains):
             return gains
         gains = PIDGains(fs=fs, kp=kp_, ki=gains.ki * 0.9, kd=kd_, derivative_cutoff=fc,
-                         feedforward=p if feedforward else None, u_min=p.u_min, u_max=p.u_max)
+                         feedforward=p if feedforward else None, u_min=p.u_min, u_max=p.u_max, **notch_kw)
     raise DesignError(f"the PID loop is unstable at fs = {fs:g} Hz for every K_I tried")
 
 

@@ -588,7 +588,8 @@ def _servos(servo, stage, fs):
         for a in TWIN_AXES:
             key = stage.nominal_params(a)
             if key not in designs:
-                designs[key] = design_pid(stage, fs=f, axis=a)
+                # a controller's servo as shipped: PID + feedforward, no notch set up yet (METHOD's B1)
+                designs[key] = design_pid(stage, fs=f, axis=a, kd=0.0, notch=False)
         ctrls = [controller_from_gains(designs[stage.nominal_params(a)]) for a in TWIN_AXES]
         return ctrls, "PID + feedforward"
     if isinstance(servo, (str, Path)):
