@@ -54,7 +54,7 @@ def main():
     twin = ps.digital_twin()
     multi = ps.multi_reference()
     ras = ps.raster_reference(50.0, range=30e-6)
-    designs = {"aismc": ps.AISMC(ps.design_aismc(twin, fs=FS)), "pid": ps.PID(ps.design_pid(twin, fs=FS)),
+    designs = {"aismc": ps.AISMC(ps.design_aismc(twin, fs=FS)), "pid": ps.PID(ps.design_pid(twin, fs=FS, kd=0.0, notch=False)),  # METHOD B1
                "smc": ps.SMC(ps.design_smc(twin, fs=FS)), "smc-pi": ps.SMCPI(ps.design_smc_pi(twin, fs=FS))}
     aismc, pid = designs["aismc"], designs["pid"]
     T_a = L.closed_loop_response(aismc, twin, y0=20e-6)

@@ -15,7 +15,7 @@ FS = 20e3
 @pytest.fixture(scope="module")
 def pid_loop():
     twin = ps.digital_twin()
-    ctrl = ps.PID(ps.design_pid(twin, fs=FS))
+    ctrl = ps.PID(ps.design_pid(twin, fs=FS, kd=0.0, notch=False))   # METHOD B1: a servo with much to learn
     return twin, ctrl, L.closed_loop_response(ctrl, twin, y0=20e-6)
 
 
