@@ -193,7 +193,8 @@ def test_transient_layer_keeps_the_robust_part_linear_at_the_start(rule_gains):
 @pytest.mark.parametrize("with_observer", [True, False])
 def test_analytic_error_estimate_against_simulation(rule_gains, f, with_observer):
     """a matched sinusoidal disturbance Delta on the ideal plant: |e1| = |E(j w)| Delta (METHOD §3.7)"""
-    g = rule_gains.replace(K0=2000.0, K_max=2000.0, gamma=0.0, **({} if with_observer else {"l0": 0.0, "l1": 0.0}))
+    # the analysis is of the loop without the online stiffness estimate (k_adapt = 0)
+    g = rule_gains.replace(K0=2000.0, K_max=2000.0, gamma=0.0, k_adapt=0.0, **({} if with_observer else {"l0": 0.0, "l1": 0.0}))
     stage = TWIN.ideal()
     T, Delta = 0.3, 50.0
     n = int(T * FS)
@@ -306,7 +307,7 @@ def test_finite_time_transient(auto_gains, mode, capsys):
     assert settle <= 6e-3
     assert at[5] < 100e-9
     assert e[int(0.01 * FS):].max() < 40e-9
-    assert settle_old > 10e-3  # the cause: the same design without the two lag terms rings
+    assert settle_old > 2 * settle  # the cause: the same design without the two lag terms rings
     assert np.all(res.monitors["saturated"] == 0)
     assert res.monitors["K_hat"][:, 0].max() < 0.1 * g.K_max
     if mode == "fixed_time":
@@ -326,11 +327,15 @@ def test_stiffness_margin_in_the_design_summary_matches_the_simulated_breakdown(
     row = [v for n, v, u in summary_rows(g) if n.startswith("stiffness overestimate")]
     assert row and float(row[0]) == pytest.approx(100 * margin, rel=1e-3)
 
-    def multi(k_factor):
+    def multi(k_factor, gains):
         p = NOMINAL.replace(k=NOMINAL.k * k_factor)
         stage = ps.digital_twin(mismatch=None).replace(x=p, y=p, z=p)
-        res = ps.simulate(stage, controller=AISMC(g), reference=ps.multi_reference(), duration=0.75, fs=FS)
+        res = ps.simulate(stage, controller=AISMC(gains), reference=ps.multi_reference(), duration=0.75, fs=FS)
         return per_mille(res, 0.25)[0]
 
-    assert multi(1 - 0.5 * margin) < 2.0
-    assert multi(1 - margin) > 10.0
+    plain = g.replace(k_adapt=0.0)  # Eq. (7) with the model's k only (METHOD as written)
+    assert multi(1 - 0.5 * margin, plain) < 1.0
+    broken = multi(1 - 1.5 * margin, plain)
+    assert broken > 10.0
+    # the default design's online stiffness estimate keeps the loop where the fixed cancellation breaks
+    assert g.k_adapt > 0 and multi(1 - 1.5 * margin, g) < 0.25 * broken

@@ -110,6 +110,12 @@ WN_TAU = 0.35
 LAG_FRACTION = 0.7
 #: bandwidth margin of the auto-design: the chosen f_n must also be stable at this multiple
 MARGIN = 1.3
+#: design variants: "robust" (default) adds the online stiffness estimate and a wider bandwidth
+#: margin; "as-written" is the METHOD design (no stiffness estimate, margin MARGIN)
+VARIANTS = ("robust", "as-written")
+#: robust variant: bandwidth margin (f_n = f_crit / ROBUST_MARGIN) and stiffness-estimate rate [1/s]
+ROBUST_MARGIN = 1.65
+ROBUST_K_ADAPT = 10.0
 _AUTO_FACTORS = (0.5, 0.7, 1.0, 1.3, 1.7, 2.2)
 _BISECT = 3
 _JUMP = 2.0
@@ -256,7 +262,7 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
                  switching: str = "sat", preview_samples: float = 0.0, notch_freq: float | None = None,
                  z_bound: float | None = None, lag_compensation: float | None = None,
                  layer_lag: float | None = None, axis: str = "x", auto: bool = True,
-                 seed: int = 0) -> AISMCGains:
+                 seed: int = 0, variant: str = "robust", k_adapt: float | None = None) -> AISMCGains:
     """Design the AISMC for ``model`` at the sampling rate ``fs`` [Hz] (see the module docstring).
 
     ``model``: a :class:`StageParams` (nominal model), a :class:`Stage` (its nominal parameters of
@@ -269,7 +275,19 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
     rule-based design without simulating. ``lag_compensation`` [s] and ``layer_lag`` [s]: None =
     0.7 tau_loop and tau_loop + 2/p_o (HGO; tau_loop for Levant), 0 = METHOD Eq. (7) / §3.5 as
     written. ``seed`` fixes the design-time noise.
+
+    ``variant``: "robust" (default) switches on the online stiffness estimate (``k_adapt`` =
+    10 1/s unless given) and keeps the bandwidth at f_crit / 1.65 instead of f_crit / 1.3 (a
+    doubled mass halves the loop gains; measured on the twin: mass x2 unstable at 506 Hz, 0.59 per
+    mille at 400 Hz); "as-written" is the METHOD design without the estimate (``k_adapt`` = 0; with
+    ``lag_compensation=0, layer_lag=0`` also Eq. (7) and §3.5 literally).
     """
+    variant = choice("variant", variant, VARIANTS)
+    robust = variant == "robust"
+    if k_adapt is None:
+        k_adapt = ROBUST_K_ADAPT if robust else 0.0
+    k_adapt = real("k_adapt", k_adapt, nonnegative=True)
+    margin = ROBUST_MARGIN if robust else MARGIN
     fs = real("fs", fs, low=FS_DESIGN_RANGE[0], high=FS_DESIGN_RANGE[1])
     mode = choice("mode", mode, MODES)
     adaptive_law = choice("adaptive_law", adaptive_law, ADAPTIVE_LAWS)
@@ -354,7 +372,7 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
                           adaptive_law=adaptive_law, huang_dead_zone=huang_dead_zone, gamma_sigma=gamma_sigma,
                           l0=l0_v, l1=l1_v, z_bound=z_bound, switching=switching, preview_samples=preview_samples,
                           notch_freq=0.0 if notch_freq is None else notch_freq, lag_compensation=tp_v,
-                          layer_lag=tv_v)
+                          layer_lag=tv_v, k_adapt=k_adapt)
 
     a_v = a_rule if a_forced is None else a_forced
     f0 = f_rule if f_forced is None else f_forced
@@ -409,8 +427,10 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
                     lo = mid
                 else:
                     hi = mid
-        f_n = lo / MARGIN
-        if not run(f_n)["ok"]:
+        f_n = lo / margin
+        # the design point itself: stable (the jump rule, relative to higher bandwidths, does not apply:
+        # a lower bandwidth tracks less tightly by design)
+        if not check(make(f_n))["ok"]:
             return None
         g = make(f_n)
         return rejection_objective(g), f_n, g
