@@ -24,6 +24,7 @@ from piezostage.controllers._common import clip
 from piezostage.controllers._dispatch_gen import render_dispatch
 from piezostage.controllers.base import KernelBundle, KernelController
 from piezostage.controllers.layout import Layout
+from piezostage.controllers.supervisor import Supervisor
 from piezostage.errors import ParameterError
 
 # ------------------------------------------------------------------------------------------------
@@ -152,6 +153,8 @@ def test_extra_family_is_found_by_every_consumer(extra, twin, tmp_path, capsys, 
     # C export: the kernel translated from its source, bit-identical over NaN bursts and both limits
     _, c_text = c_source(ctrl, "iff")
     assert "enum {\n    P_DT = 0," in c_text and "s[S_I] += p[P_DT] * e;" in c_text
+    assert ctrl.supervisor.enabled  # on by default for a family with a voltage range
+    ctrl.supervisor = py_sup = Supervisor.off()  # the kernel alone: the offset bursts below would trip it
     c = load_c(ctrl, "iff", build_dir=tmp_path / "c", cc=c_compiler)
     y = sim.y[:, 0].copy()
     y[100:105] = np.nan
@@ -159,6 +162,7 @@ def test_extra_family_is_found_by_every_consumer(extra, twin, tmp_path, capsys, 
     y[600:700] -= 50e-6
     R = ps.sine_reference(20.0).sample(y.shape[0], 1.0 / FS)
     py = IFF(ctrl.gains)
+    py.supervisor = py_sup
     u_py = np.array([py.step(y[k], R[k, 0]) for k in range(y.shape[0])])
     u_c, _ = c.run(y, R[:, 0])
     assert np.any(u_py == 7.5) and np.any(u_py == 0.0)

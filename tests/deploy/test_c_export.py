@@ -17,6 +17,7 @@ Without a C compiler these tests skip, except in CI (CI=true), where they fail (
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import re
 import shutil
@@ -28,6 +29,7 @@ import pytest
 import piezostage as ps
 from piezostage.testing import stress_inputs
 from piezostage.controllers.serialization import controller_from_gains
+from piezostage.controllers.supervisor import TRIP_CAUSES, Supervisor
 from piezostage.deploy import CExport, c_source, export_c, load_c
 from piezostage.deploy.c_build import CFLAGS
 from piezostage.errors import ParameterError
@@ -115,6 +117,7 @@ def test_c_matches_python_kernel(designs, twin, design, tmp_path, c_compiler):
     samples, saturation at both limits), with the reference derivatives given and derived from samples"""
     gains = designs[design]
     ctrl = controller_from_gains(gains)
+    ctrl.supervisor = Supervisor.off()  # the family's kernel alone (the offset bursts would trip the supervisor)
     c = load_c(ctrl, "ctl", build_dir=tmp_path, cc=c_compiler)
     for with_derivatives in (True, False):
         y, R = _stress_inputs(twin, gains, with_derivatives)
@@ -139,6 +142,38 @@ def test_c_matches_python_kernel(designs, twin, design, tmp_path, c_compiler):
         u_step = np.array([c.step(y[k], R[k, 0], R[k, 1] if with_derivatives else None,
                                   R[k, 2] if with_derivatives else None) for k in range(300)])
         np.testing.assert_array_equal(u_step, u_c[:300])
+
+
+@pytest.mark.parametrize("design", ["aismc-lqr-hgo-plestan", "aismc-fixed_time-levant-huang-notch"] + OTHER_NAMES)
+def test_c_supervisor_trips_like_python(designs, twin, design, tmp_path, c_compiler):
+    """with the default supervisor (on), the stress inputs' offset bursts trip it: the C trips at the same
+    sample for the same cause, and outputs (the safe ramp after the trip), controller and supervisor
+    states are bit-identical to the Python step()"""
+    gains = designs[design]
+    ctrl = controller_from_gains(gains)
+    assert ctrl.supervisor.enabled
+    if ctrl.supervisor.range_time == 0:  # no nominal model, no travel: the range check needs bounds given
+        assert design == "pid-no-feedforward"
+        ctrl.supervisor = dataclasses.replace(ctrl.supervisor, y_min=-20e-6, y_max=100e-6, range_time=0.5e-3)
+    c = load_c(ctrl, "ctl", build_dir=tmp_path, cc=c_compiler)
+    y, R = _stress_inputs(twin, gains, True)
+    u_py, mon_py, state_py = _python_run(ctrl, y, R)
+    # the +100 um burst (the voltage jumps to a limit, the measurement leaves the range)
+    assert ctrl.tripped and ctrl.trip_cause in (TRIP_CAUSES[2], TRIP_CAUSES[3])
+    k_trip = int(round(ctrl.trip_time * FS))
+    assert 1000 <= k_trip < 1120, k_trip
+    # after the trip: a ramp to u_rest at the bounded rate, then rest
+    du = np.abs(np.diff(u_py[k_trip:]))
+    assert du.max() <= ctrl.supervisor.ramp_rate / FS * (1 + 1e-12) and u_py[-1] == ctrl.supervisor.u_rest
+    c.reset()
+    assert not c.tripped
+    u_c, mon_c = c.run(y, R[:, 0], R[:, 1], R[:, 2])
+    assert c.tripped and c.trip_time == ctrl.trip_time
+    np.testing.assert_array_equal(u_c, u_py)
+    np.testing.assert_array_equal(c.state, state_py)
+    np.testing.assert_array_equal(c.supervisor_state, ctrl._w)
+    c.reset()
+    assert not c.tripped and np.isnan(c.trip_time)
 
 
 def test_the_matrix_covers_every_option(designs):

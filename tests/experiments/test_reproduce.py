@@ -53,6 +53,7 @@ def test_metrics_schema(quick):
         for k in RECORD_KEYS[3:]:
             assert isinstance(r[k], float) and r[k] >= 0
         assert r["e_max_permille"] >= r["e_rms_permille"]
+        assert r["tripped"] is False and r["trip_time_s"] is None, r  # never a false trip of the supervisor
         assert r["e_rms_permille"] == pytest.approx(r["e_rms_nm"] / r["range_um"])  # nm / (um * 1e3) * 1e3
     names = {r["experiment"] for r in recs}
     assert {"multi", "transient-lqr", "transient-fixed-time", "coupling-xyz"} <= names

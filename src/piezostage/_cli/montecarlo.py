@@ -103,6 +103,8 @@ def montecarlo_cmd(
     typer.echo(f"{s['n_ok']} of {s['n_draws']} draws ran to the end; failure probability "
                f"{s['failure_probability']['estimate']:.3g} (95 % CI {s['failure_probability']['ci95'][0]:.3g}-"
                f"{s['failure_probability']['ci95'][1]:.3g})" + "".join(f"; {k}: draws {v[:10]}" for k, v in s["failed_draws"].items()))
+    typer.echo(f"supervisor tripped in {s['n_tripped']} of {s['n_draws']} draws"
+               + (f" (draws {s['tripped_draws'][:10]})" if s["n_tripped"] else ""))
     rows = [("e_rms [per mille]", "e_rms_permille"), ("e_max [per mille]", "e_max_permille"), ("e_rms [nm]", "e_rms_nm"),
             ("e_max [nm]", "e_max_nm"), ("saturated share", "sat_frac")]
     typer.echo(f"{'metric':<20}{'mean':>11}{'q50':>11}{'q95':>11}{'max':>11}  worst draw")

@@ -12,6 +12,11 @@ kernel derives them from the reference samples by backward differences (see
 
 Safe action on a non-finite measurement: every kernel holds its last output voltage (the first
 sample's safe output is the controller's ``u_safe``) and leaves its state untouched.
+
+After the family's kernel, every step runs the compiled supervisor
+(:mod:`piezostage.controllers.supervisor`): on by default with bounds derived from the design,
+``controller.supervisor = Supervisor.off()`` disables it; ``tripped`` / ``trip_time`` / ``trip_cause``
+report its status.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import numpy as np
 
 from .._validation import real
 from ..errors import ParameterError
+from . import supervisor as _supervisor
 
 __all__ = ["Controller", "KernelBundle", "KernelController", "check_gain_fields"]
 
@@ -87,15 +93,63 @@ class KernelController:
         self.dt = real("dt", dt, positive=True)
         self._p = np.array(bundle.params)  # kernels never write p; a private copy keeps them honest
         self._state = np.array(bundle.state0)
+        gains = getattr(self, "gains", None)
+        fam = None if gains is None else _family_of(type(gains))
+        self.supervisor = (_supervisor.Supervisor.off() if fam is None
+                           else _supervisor.default_supervisor(gains, bundle.params, fam.params))
 
     # -- protocol -------------------------------------------------------------------------------
     def reset(self) -> None:
         self._state[:] = self._bundle.state0
+        self._w[:] = self._w0
 
     def step(self, y, r, r_dot=None, r_ddot=None) -> float:
         rd = math.nan if r_dot is None else float(r_dot)
         rdd = math.nan if r_ddot is None else float(r_ddot)
-        return float(self._bundle.step(self._p, self._state, float(y), float(r), rd, rdd))
+        y, r = float(y), float(r)
+        s = self._state
+        u = self._bundle.step(self._p, s, y, r, rd, rdd)
+        return float(_supervisor.supervise(self._q, self._w, y, r, u, s[self._watch] if self._watch >= 0 else 0.0))
+
+    # -- the supervisor ---------------------------------------------------------------------------
+    @property
+    def supervisor(self):
+        """the :class:`~piezostage.controllers.supervisor.Supervisor` run after every step"""
+        return self._sup
+
+    @supervisor.setter
+    def supervisor(self, sup) -> None:
+        if sup is None:
+            sup = _supervisor.Supervisor.off()
+        if not isinstance(sup, _supervisor.Supervisor):
+            raise ParameterError(f"supervisor must be a Supervisor or None, got {type(sup).__name__}")
+        q = sup.pack(1.0 / self.dt, self._bundle.monitors)
+        q.setflags(write=False)
+        self._sup, self._q, self._w0 = sup, q, sup.state0()
+        self._w0.setflags(write=False)
+        self._w = np.array(self._w0)
+        self._watch = int(q[_supervisor.SUP_PARAMS["WATCH"]])
+
+    @property
+    def supervisor_kernel(self) -> tuple:
+        """(packed parameters, initial state) of the supervisor (read-only arrays)"""
+        return self._q, self._w0
+
+    @property
+    def trip_cause(self) -> str:
+        """why the supervisor tripped ("" when it has not)"""
+        return _supervisor.TRIP_CAUSES[_supervisor.status_of(self._w)[0]]
+
+    @property
+    def tripped(self) -> bool:
+        """True once the supervisor has switched to its safe action (until ``reset()``)"""
+        return _supervisor.status_of(self._w)[0] != 0
+
+    @property
+    def trip_time(self) -> float:
+        """time of the trip since the last ``reset()`` [s] (NaN when not tripped)"""
+        code, k = _supervisor.status_of(self._w)
+        return k * self.dt if code else math.nan
 
     # -- for the simulator ----------------------------------------------------------------------
     @property
@@ -107,6 +161,11 @@ class KernelController:
     def state(self) -> np.ndarray:
         """a copy of the current state vector"""
         return self._state.copy()
+
+    def _load_state(self, s, w) -> None:
+        """leave the controller in the final state of a compiled run (controller and supervisor rows)"""
+        self._state[:] = s[: self._state.shape[0]]
+        self._w[:] = w
 
     def monitor(self, name: str) -> float:
         """current value of a monitored state quantity (see ``kernel.monitors``)"""
@@ -123,3 +182,9 @@ class KernelController:
 
     def __repr__(self):
         return f"{type(self).__name__}(dt={self.dt!r})"
+
+
+def _family_of(cls):
+    from .registry import family_of
+
+    return family_of(cls)

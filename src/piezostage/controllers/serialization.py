@@ -11,8 +11,13 @@ bit for bit::
       "units": {field: unit, ...},
       "model": {... the nominal StageParams.to_dict() ...},    (null for a PID without feedforward)
       "model_units": {parameter: unit, ...},
-      "meta": {... free design notes (optional) ...}
+      "meta": {... free design notes (optional) ...},
+      "supervisor": {... Supervisor.to_dict(): bounds [m, V, s], safe action ...}
     }
+
+The ``supervisor`` entry (:mod:`piezostage.controllers.supervisor`) is the controller's supervisor (the
+default one derived from the design when a gain set is saved; ``{"enabled": false, ...}`` when it is
+switched off); a file without it (older files) loads with the default supervisor.
 
 Supported kinds: every registered controller family (:mod:`piezostage.controllers.registry`): the
 built-in AISMC, PID (B1), SMC (B2) and SMC-PI (B3), and any family registered at run time.
@@ -35,6 +40,7 @@ from collections.abc import Mapping
 from ..errors import DataError, ParameterError
 from ..models.params import PARAM_UNITS, StageParams
 from . import registry
+from .supervisor import Supervisor
 
 __all__ = ["save_controller", "load_controller", "load_gains", "controller_from_gains", "gains_to_dict",
            "FORMAT", "FORMAT_VERSION", "KINDS"]
@@ -163,6 +169,8 @@ def save_controller(controller_or_gains, path, *, meta: dict | None = None) -> P
         "model": None if model is None else model.to_dict(),
         "model_units": dict(PARAM_UNITS),
         "meta": {} if meta is None else meta,
+        "supervisor": (obj.supervisor if obj is not gains and hasattr(obj, "supervisor")
+                       else Supervisor.default_for(gains)).to_dict(),
     }
     return write_json(path, doc)
 
@@ -232,4 +240,11 @@ def load_controller(path):
     and ``step(y, r, r_dot=None, r_ddot=None) -> u``. Raises :class:`DataError` for a missing,
     unreadable or corrupt file, an unknown kind or missing/invalid fields.
     """
-    return controller_from_gains(load_gains(path))
+    ctrl = controller_from_gains(load_gains(path))
+    sup = _read(path).get("supervisor")
+    if sup is not None:
+        try:
+            ctrl.supervisor = Supervisor.from_dict(sup)
+        except (ParameterError, TypeError) as exc:
+            raise DataError(f"controller file {str(path)!r}: invalid supervisor: {exc}") from exc
+    return ctrl

@@ -30,6 +30,12 @@ HEADER = r"""/* ${name}.h -- ${kind} controller exported by piezostage ${version
  *
  * Design (packed into ${NAME}_PARAMS in ${name}.c):
 ${design}
+ *
+ * Supervisor (after the controller in every ${name}_step; packed into ${NAME}_SV_PARAMS, times in s,
+ * bounds in m and V; piezostage.controllers.supervisor): once a bound is exceeded long enough it
+ * trips, latched until ${name}_reset, and the output becomes its safe action;
+ * ${name}_trip_cause / ${name}_trip_sample report it.
+${supervisor}
  */
 #ifndef ${NAME}_H
 #define ${NAME}_H
@@ -43,10 +49,13 @@ extern "C" {
 #define ${NAME}_N_PARAMS ${n_params}
 #define ${NAME}_N_STATE ${n_state}
 #define ${NAME}_N_MONITORS ${n_mon}
+#define ${NAME}_SV_N_PARAMS ${n_sv_params}
+#define ${NAME}_SV_N_STATE ${n_sv_state}
 
-/* the controller's whole state (layout of the Python kernel's state vector) */
+/* the controller's whole state (layouts of the Python kernel's and of the supervisor's state vectors) */
 typedef struct {
     double s[${NAME}_N_STATE];
+    double sv[${NAME}_SV_N_STATE];
 } ${name}_state;
 
 /* monitored quantities (read with ${name}_monitor) */
@@ -68,6 +77,16 @@ const char *${name}_monitor_name(int which);
 
 /* ${NAME}_N_STATE, for bindings that cannot read the macro */
 int ${name}_n_state(void);
+
+/* sizeof(${name}_state) / sizeof(double), for bindings that allocate the state */
+int ${name}_state_doubles(void);
+
+/* why the supervisor tripped: 0 = it has not, 1 tracking error, 2 position range, 3 voltage activity,
+   4 watched quantity (piezostage.controllers.supervisor.TRIP_CAUSES) */
+int ${name}_trip_cause(const ${name}_state *st);
+
+/* the sample (periods since reset, from 0) of the trip, -1 when it has not tripped */
+long ${name}_trip_sample(const ${name}_state *st);
 
 #ifdef __cplusplus
 }
@@ -96,6 +115,14 @@ static const double ${NAME}_STATE0[${NAME}_N_STATE] = {
 ${state0}
 };
 
+static const double ${NAME}_SV_PARAMS[${NAME}_SV_N_PARAMS] = {
+${sv_params}
+};
+
+static const double ${NAME}_SV_STATE0[${NAME}_SV_N_STATE] = {
+${sv_state0}
+};
+
 static const int ${NAME}_MON_INDEX[${NAME}_N_MONITORS > 0 ? ${NAME}_N_MONITORS : 1] = {${mon_index}};
 static const char *const ${NAME}_MON_NAME[${NAME}_N_MONITORS > 0 ? ${NAME}_N_MONITORS : 1] = {${mon_names}};
 
@@ -105,9 +132,32 @@ void ${name}_reset(${name}_state *st)
 {
     int i;
     for (i = 0; i < ${NAME}_N_STATE; ++i) st->s[i] = ${NAME}_STATE0[i];
+    for (i = 0; i < ${NAME}_SV_N_STATE; ++i) st->sv[i] = ${NAME}_SV_STATE0[i];
 }
 
 ${step}
+
+double ${name}_step(${name}_state *st, double y_m, double r_m, double r_dot, double r_ddot)
+{
+    double u = ${name}_control(st, y_m, r_m, r_dot, r_ddot);
+    long long iw = (long long)${NAME}_SV_PARAMS[SVP_WATCH];  /* the watched controller state, if any */
+    return ${name}_supervise(st, y_m, r_m, u, iw >= 0 ? st->s[iw] : 0.0);
+}
+
+int ${name}_trip_cause(const ${name}_state *st)
+{
+    return (int)st->sv[SVS_STATUS];
+}
+
+long ${name}_trip_sample(const ${name}_state *st)
+{
+    return (long)st->sv[SVS_KTRIP];
+}
+
+int ${name}_state_doubles(void)
+{
+    return (int)(sizeof(${name}_state) / sizeof(double));
+}
 
 double ${name}_monitor(const ${name}_state *st, int which)
 {

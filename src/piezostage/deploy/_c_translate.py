@@ -1391,10 +1391,14 @@ class CKernel:
     """the layouts whose C enum names the code uses (the family's first)"""
 
 
-def translate_kernel(kernel, *, layouts, name: str) -> CKernel:
+def translate_kernel(kernel, *, layouts, name: str, function: str | None = None, static: bool = False,
+                     params_array: str | None = None, state: str = "s") -> CKernel:
     """Translate ``kernel`` (a numba ``step(p, s, y, r, r_dot, r_ddot) -> u``) to C for the export ``name``.
 
     ``layouts``: the family's parameter and state :class:`Layout` (their constants become C enum names).
+    The C function is ``double FUNCTION(NAME_state *st, ...)`` (default ``name_step``; ``static``: a
+    file-local one) over the parameter array ``params_array`` (default ``NAME_PARAMS``; its length is the
+    same name with ``_PARAMS`` replaced by ``_N_PARAMS``) and the state array ``st->STATE``.
     Raises :class:`KernelTranslationError` for a construct the translation does not support.
     """
     tr = _Translator(kernel, layouts)
@@ -1414,20 +1418,22 @@ def translate_kernel(kernel, *, layouts, name: str) -> CKernel:
         raise KernelTranslationError(f"cannot export kernel {src.name!r} to C: it writes its parameter vector "
                                      f"{p_name!r}, which is read-only ({src.where(node)})")
     NAME = name.upper()
-    sp.cname = f"{name}_step"
+    parr = f"{NAME}_PARAMS" if params_array is None else params_array
+    sp.cname = f"{name}_step" if function is None else function
     tr.cnames.add(sp.cname)
     tr.reserve_names(sp)
-    em = _Emitter(tr, sp, top=True, c_name=name, params_name=f"{NAME}_N_PARAMS")
+    em = _Emitter(tr, sp, top=True, c_name=name, params_name=parr[:-len("_PARAMS")] + "_N_PARAMS"
+                  if parr.endswith("_PARAMS") else f"{NAME}_N_PARAMS")
     st = "st"  # reserved: no local takes it
-    body = ["{", f"    const double *{em.names[p_name]} = {NAME}_PARAMS;", f"    double *{em.names[s_name]} = {st}->s;"]
+    body = ["{", f"    const double *{em.names[p_name]} = {parr};", f"    double *{em.names[s_name]} = {st}->{state};"]
     body += em.prologue("    ")
     body += em.block(src.tree.body, "    ")
     body.append("}")
     y, r, rd, rdd = (em.names[n] for n in params[2:])
     doc = ast.get_docstring(src.tree)
     head = f"/* {_short(src.file)}:{src.first} {src.name}" + (f": {_comment(doc.splitlines()[0])}" if doc else "") + " */"
-    step = "\n".join([head, f"double {name}_step({name}_state *{st}, double {y}, double {r}, double {rd}, double {rdd})"]
-                     + body)
+    step = "\n".join([head, f"{'static inline ' if static else ''}double {sp.cname}({name}_state *{st}, double {y}, double {r}, "
+                             f"double {rd}, double {rdd})"] + body)
     helpers = [_INTRINSIC_C[k] for k in sorted(tr.intrinsics)] + tr.order
     used = list(layouts) + [lay for lay in tr.used_layouts if lay not in layouts]
     return CKernel(helpers="\n\n".join(helpers), step=step, layouts=tuple(used))

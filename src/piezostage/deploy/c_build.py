@@ -66,7 +66,15 @@ class CController:
         n_state = getattr(lib, f"{name}_n_state")
         n_state.restype = ctypes.c_int
         self.n_state = int(n_state())
-        self._st = (ctypes.c_double * self.n_state)()
+        size = getattr(lib, f"{name}_state_doubles")
+        size.restype = ctypes.c_int
+        self._st = (ctypes.c_double * int(size()))()
+        self._cause = getattr(lib, f"{name}_trip_cause")
+        self._cause.restype = ctypes.c_int
+        self._cause.argtypes = [ctypes.c_void_p]
+        self._ktrip = getattr(lib, f"{name}_trip_sample")
+        self._ktrip.restype = ctypes.c_long
+        self._ktrip.argtypes = [ctypes.c_void_p]
         self._step = getattr(lib, f"{name}_step")
         self._step.restype = ctypes.c_double
         self._step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_double]
@@ -92,7 +100,22 @@ class CController:
     @property
     def state(self) -> np.ndarray:
         """a copy of the C state vector (same layout as the Python kernel's)"""
-        return np.array(self._st[:], dtype=float)
+        return np.array(self._st[: self.n_state], dtype=float)
+
+    @property
+    def supervisor_state(self) -> np.ndarray:
+        """a copy of the C supervisor state (layout ``controllers.supervisor.SUP_STATE``)"""
+        return np.array(self._st[self.n_state:], dtype=float)
+
+    @property
+    def tripped(self) -> bool:
+        """True once the exported supervisor has tripped (until ``reset()``)"""
+        return self._cause(self._ptr) != 0
+
+    @property
+    def trip_time(self) -> float:
+        """time of the trip since the last reset [s] (NaN when not tripped)"""
+        return self._ktrip(self._ptr) * self.dt if self.tripped else math.nan
 
     def run(self, y, r, r_dot=None, r_ddot=None, *, monitors: bool = True) -> tuple[np.ndarray, dict]:
         """run len(y) periods from the current state in one C loop; returns (u (n,) [V], {monitor: (n,)})

@@ -35,6 +35,7 @@ from string import Template
 import numpy as np
 
 from ..controllers import registry
+from ..controllers.supervisor import SUP_PARAMS, SUP_STATE, supervise
 from ..errors import ParameterError
 from . import _c_templates as src
 from ._c_translate import KernelTranslationError, c_literal, translate_kernel
@@ -151,17 +152,27 @@ def c_source(controller, name: str = "piezo_ctrl") -> tuple[str, str]:
     name = _check_name(name)
     fam, ctrl = _resolve(controller)
     bundle = ctrl.kernel
-    ck = translate_kernel(bundle.step, layouts=(fam.params, fam.state), name=name)
+    NAME = name.upper()
+    ck = translate_kernel(bundle.step, layouts=(fam.params, fam.state), name=name, function=f"{name}_control",
+                          static=True)
+    sv = translate_kernel(supervise, layouts=(SUP_PARAMS, SUP_STATE), name=name, function=f"{name}_supervise",
+                          static=True, params_array=f"{NAME}_SV_PARAMS", state="sv")
+    q, w0 = ctrl.supervisor_kernel
     from .. import __version__
 
     mons = tuple(bundle.monitors)
-    NAME = name.upper()
     mon_ids = [re.sub(r"\W", "_", m).upper() for m in mons]
     u_range, u_safe = _voltage_notes(fam, bundle.params)
     py = bundle.step.py_func
     enums = []
-    for lay, what in zip(ck.layouts, ["packed parameters", "state vector"] + ["indices"] * len(ck.layouts)):
+    whats = ["packed parameters", "state vector"] + ["indices"] * (len(ck.layouts) - 2)
+    whats += ["supervisor parameters", "supervisor state"] + ["indices"] * (len(sv.layouts) - 2)
+    for lay, what in zip(ck.layouts + sv.layouts, whats):
         enums.append(f"/* {what}: layout {lay.module}.{_layout_name(lay)} */\nenum {{\n{lay.c_enum()}\n}};")
+    helpers = []
+    for text in (ck.helpers + "\n\n" + sv.helpers).split("\n\n"):  # a helper both use is written once
+        if text.strip() and text not in helpers:
+            helpers.append(text)
     subs = dict(
         name=name, NAME=NAME, kind=fam.name, version=__version__, kernel=f"{py.__module__}.{py.__name__}",
         fs=_c_double(ctrl.gains.fs), dt=_c_double(ctrl.dt),
@@ -173,9 +184,18 @@ def c_source(controller, name: str = "piezo_ctrl") -> tuple[str, str]:
         params=_array_lines(bundle.params), state0=_array_lines(bundle.state0),
         mon_index=", ".join(str(int(bundle.monitors[m])) for m in mons) or "0",
         mon_names=", ".join(f'"{m}"' for m in mons) or '""',
-        helpers=ck.helpers, step=ck.step,
+        helpers="\n\n".join(helpers), step=ck.step + "\n\n" + sv.step,
+        n_sv_params=q.shape[0], n_sv_state=w0.shape[0], sv_params=_array_lines(q), sv_state0=_array_lines(w0),
+        supervisor=_supervisor_block(ctrl.supervisor),
     )
     return Template(src.HEADER).substitute(subs), Template(src.SOURCE).substitute(subs)
+
+
+def _supervisor_block(sup) -> str:
+    """' *   name = value' lines of the supervisor's settings"""
+    if not sup.enabled:
+        return " *   off (the controller's voltage passes unchanged)"
+    return "\n".join(f" *   {_comment_safe(k)} = {v!r}" for k, v in sup.to_dict().items())
 
 
 def _layout_name(lay) -> str:

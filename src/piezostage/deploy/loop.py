@@ -84,6 +84,19 @@ class LoopResult:
     stop_reason: str = ""
     """"" for a complete run, else the SafetyStopError reason or "interrupted" / "error" """
     meta: dict = field(default_factory=dict)
+    trip_time: np.ndarray | None = None
+    """(n_axes,) time of each controller's supervisor trip [s] (NaN: not tripped, or no supervisor);
+    after a trip the controller wrote its safe action (``controllers.supervisor``), the run went on"""
+
+    def __post_init__(self):
+        n_ax = self.u.shape[1] if self.u.ndim == 2 else 1
+        tt = np.full(n_ax, np.nan) if self.trip_time is None else np.asarray(self.trip_time, dtype=float).reshape(n_ax)
+        object.__setattr__(self, "trip_time", tt)
+
+    @property
+    def tripped(self) -> np.ndarray:
+        """(n_axes,) bool: that axis's controller supervisor tripped during the run"""
+        return np.isfinite(self.trip_time)
 
     @property
     def n_steps(self) -> int:
@@ -424,7 +437,9 @@ class RealTimeLoop:
                 "units": {"t": "s", "r": "m", "y": "m", "u": "V", "compute": "s", "lateness": "s"}}
 
     def _finish(self, rec, n_done, overruns, stop, meta, ckpt) -> LoopResult:
-        meta = {**meta, "n_steps": n_done, "overruns": overruns, "stop_reason": stop}
+        trips = [float(getattr(c, "trip_time", math.nan)) for c in self.controllers]
+        meta = {**meta, "n_steps": n_done, "overruns": overruns, "stop_reason": stop,
+                "trip_time_s": [t if math.isfinite(t) else None for t in trips]}
         arrays = {name: rec[name][:n_done].copy() for name in _ARRAYS}
         if ckpt is not None:
             ckpt.finish()
@@ -436,12 +451,16 @@ class RealTimeLoop:
                 part.unlink(missing_ok=True)
         if ckpt is not None and ckpt.error is not None and not stop:
             raise DataError(f"writing a checkpoint of {str(self.recording)!r} failed: {ckpt.error}") from ckpt.error
-        return LoopResult(**arrays, fs=self.fs, realtime=self.realtime, overruns=overruns, stop_reason=stop, meta=meta)
+        return LoopResult(**arrays, fs=self.fs, realtime=self.realtime, overruns=overruns, stop_reason=stop, meta=meta,
+                          trip_time=np.array(trips))
 
 
 def _result_from(arrays: dict, meta: dict) -> LoopResult:
+    trips = meta.get("trip_time_s")
+    trip_time = None if trips is None else np.array([math.nan if t is None else float(t) for t in trips])
     return LoopResult(**{n: arrays[n] for n in _ARRAYS}, fs=float(meta["fs"]), realtime=bool(meta["realtime"]),
-                      overruns=int(meta.get("overruns", 0)), stop_reason=str(meta.get("stop_reason", "")), meta=meta)
+                      overruns=int(meta.get("overruns", 0)), stop_reason=str(meta.get("stop_reason", "")), meta=meta,
+                      trip_time=trip_time)
 
 
 def _read_npz(path: Path) -> tuple[dict, dict]:

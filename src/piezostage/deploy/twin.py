@@ -22,6 +22,7 @@ import numpy as np
 from .._validation import integer, real
 from ..controllers.registry import builtin_kind
 from ..controllers.openloop import openloop_step
+from ..controllers.supervisor import Supervisor
 from ..errors import SimulationError
 from ..models._kernels import (
     N_PLANT_X,
@@ -127,6 +128,9 @@ class TwinInterface(InterfaceBase):
         # one-period work arrays of the simulator's loop (the open-loop kernel outputs R[0, i, 0] as u)
         self._C = np.zeros((n, 1))
         self._S = np.zeros((n, 1))
+        off = Supervisor.off()  # the twin itself is not supervised: the loop's controller is
+        self._Q = np.stack([off.pack(self.fs)] * n)
+        self._W = np.stack([off.state0()] * n)
         self._R = np.full((1, n, 3), np.nan)
         self._dext = np.zeros((1, n))
         self._out_y = np.empty((1, n))
@@ -163,7 +167,8 @@ class TwinInterface(InterfaceBase):
         else:
             self._R[0, :, 0] = np.asarray(u, dtype=float).reshape(self.n_axes)
         noise = self._noise_row(self._k)
-        status, _ = _sk.closed_loop(_OPEN_LOOP, self._C, self._S, self._P, self._Kf, self._R, noise[None, :],
+        status, _ = _sk.closed_loop(_OPEN_LOOP, self._C, self._S, self._Q, self._W, self._P, self._Kf, self._R,
+                                    noise[None, :],
                                     self._dext, self._ua, self._buf, self._X, self._k, self.dt, self.substeps,
                                     X_LIMIT, self._out_y, self._out_u, self._out_x, self._mon_idx, self._out_mon)
         if status != _sk.OK:
@@ -212,7 +217,7 @@ class TwinInterface(InterfaceBase):
         R = np.full((n, self.n_axes, 3), np.nan)
         R[:, :, 0] = v
         if controllers is None:
-            step, loop, C, S = _OPEN_LOOP, _sk.closed_loop, self._C, self._S
+            step, loop, C, S, Q, W = _OPEN_LOOP, _sk.closed_loop, self._C, self._S, self._Q, self._W
         else:
             ctrls = list(controllers)
             if len(ctrls) != self.n_axes or len({c.kernel.step for c in ctrls}) != 1:
@@ -222,15 +227,17 @@ class TwinInterface(InterfaceBase):
             step, loop = _loop_for(ctrls[0].kernel.step, _sk.closed_loop, _sk.closed_loop_custom)
             C = _stack_padded([c.kernel.params for c in ctrls])
             S = _stack_padded([c._state for c in ctrls])  # the controllers' live state, copied back below
+            Q = np.ascontiguousarray(np.stack([c.supervisor_kernel[0] for c in ctrls]))
+            W = np.ascontiguousarray(np.stack([c._w for c in ctrls]))  # the supervisors' live state
         noise = self._noise_rows(self._k, n)
         out_y, out_u = np.empty((n, self.n_axes)), np.empty((n, self.n_axes))
         out_x = np.empty((n, self.n_axes, N_PLANT_X))
-        status, k_fail = loop(step, C, S, self._P, self._Kf, R, noise, np.zeros((n, self.n_axes)), self._ua,
+        status, k_fail = loop(step, C, S, Q, W, self._P, self._Kf, R, noise, np.zeros((n, self.n_axes)), self._ua,
                               self._buf, self._X, self._k, self.dt, self.substeps, X_LIMIT, out_y, out_u, out_x,
                               self._mon_idx, np.empty((n, self.n_axes, 0)))
         if controllers is not None:
-            for c, row in zip(ctrls, S):
-                c._state[:] = row[: c._state.shape[0]]
+            for c, row, wrow in zip(ctrls, S, W):
+                c._load_state(row, wrow)
         done = (k_fail - self._k) if status != _sk.OK else n
         if done > 0:
             self._out_u[0] = out_u[done - 1]

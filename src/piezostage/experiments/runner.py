@@ -342,6 +342,11 @@ def run_experiment(config: SuiteConfig, exp: ExperimentConfig, gains: dict, out:
                 rec.update(transient_metrics(res.t, res.r[:, j], res.x[:, j], res.u[:, j]))
             rec["duration_s"] = exp.duration
             rec["seed"] = exp.seed
+            # the controller's supervisor (controllers.supervisor): a trip means the run ended in its safe action
+            rec["tripped"] = bool(res.tripped[j])
+            rec["trip_time_s"] = float(res.trip_time[j]) if res.tripped[j] else None
+            if res.tripped[j]:
+                rec["trip_cause"] = res.trip_causes[j]
             records.append(rec)
         if res is not None:
             runs[name] = res

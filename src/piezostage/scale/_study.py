@@ -36,7 +36,7 @@ FORMAT = "piezostage-scale-study"
 FORMAT_VERSION = 1
 #: spec keys that may change between a run and its resume (the draws do not depend on them)
 _FREE_KEYS = ("draws", "chunk_draws", "piezostage_version")
-_CHUNK_KEYS = ("draw", "status", "fail_step", "params") + METRICS
+_CHUNK_KEYS = ("draw", "status", "fail_step", "trip_step", "params") + METRICS
 
 
 @dataclass(frozen=True)
@@ -138,7 +138,8 @@ def controller_record(ctrl: KernelController) -> dict:
 
     b = ctrl.kernel
     digest = hashlib.sha256(b.params.tobytes() + b"|" + b.state0.tobytes()).hexdigest()
-    rec = {"kind": getattr(ctrl, "kind", type(ctrl).__name__), "kernel_sha256": digest}
+    rec = {"kind": getattr(ctrl, "kind", type(ctrl).__name__), "kernel_sha256": digest,
+           "supervisor": ctrl.supervisor.to_dict()}
     gains = getattr(ctrl, "gains", None)
     if gains is not None:
         try:
@@ -275,10 +276,11 @@ def run_study(kind: str, s: Settings, controllers: list, extra_spec: dict, *, ou
     return out_points
 
 
-def summarise(metrics: dict, status: np.ndarray, draws: np.ndarray, quantiles=(0.05, 0.5, 0.95, 0.99)) -> dict:
+def summarise(metrics: dict, status: np.ndarray, draws: np.ndarray, quantiles=(0.05, 0.5, 0.95, 0.99),
+              trip_step: np.ndarray | None = None) -> dict:
     """summary statistics over the draws with ``status == "ok"``, the failed draws by status (first 50
-    of each) with a 95 % Clopper-Pearson interval of the failure probability, and the worst draw of
-    each metric"""
+    of each) with a 95 % Clopper-Pearson interval of the failure probability, the worst draw of
+    each metric, and the draws whose controller supervisor tripped (``n_tripped``, first 50)"""
     from scipy.stats import beta
 
     ok = status == "ok"
@@ -290,6 +292,10 @@ def summarise(metrics: dict, status: np.ndarray, draws: np.ndarray, quantiles=(0
            "failure_probability": {"estimate": n_fail / n, "ci95": [lo, hi]},
            "failed_draws": {str(c): [int(d) for d in draws[status == c][:50]] for c in np.unique(status[~ok])},
            "metrics": {}}
+    if trip_step is not None:
+        tripped = trip_step >= 0
+        out["n_tripped"] = int(tripped.sum())
+        out["tripped_draws"] = [int(d) for d in draws[tripped][:50]]
     for name in METRICS:
         v = metrics[name][ok]
         if v.size == 0:

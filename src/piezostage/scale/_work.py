@@ -80,12 +80,14 @@ def _numba_threads(n):
 
 def run_chunk(chunk: Chunk, R: np.ndarray) -> dict[str, np.ndarray]:
     """simulate the chunk's draws against the sampled reference ``R`` (n_steps, 3) [m, m/s, m/s^2];
-    returns per-draw arrays: ``draw``, ``status``, ``fail_step``, ``params`` (n, len(PARAM_ORDER)) and
+    returns per-draw arrays: ``draw``, ``status``, ``fail_step``, ``trip_step`` (the sample of the
+    controller supervisor's trip, -1 = none), ``params`` (n, len(PARAM_ORDER)) and
     every entry of :data:`METRICS` (NaN for a draw that did not run to the end)"""
     draws = np.arange(chunk.lo, chunk.hi, dtype=np.int64)
     n = draws.size
     plants = [chunk.uncertainty.draw(chunk.nominal, chunk.seed, int(b)) for b in draws]
     out = {"draw": draws, "status": np.zeros(n, dtype=np.int64), "fail_step": np.full(n, -1, dtype=np.int64),
+           "trip_step": np.full(n, -1, dtype=np.int64),
            "params": np.array([[p.to_dict()[k] for k in PARAM_ORDER] for p in plants], dtype=float)}
     for name in METRICS:
         out[name] = np.full(n, np.nan)
@@ -125,6 +127,8 @@ def _consecutive(idx):
 def _metrics_into(out, j, res, i, chunk: Chunk, plant: StageParams) -> None:
     code = int(res.status[0, i])
     out["status"][j] = code
+    if res.tripped[i]:
+        out["trip_step"][j] = int(res.trip[1, i])
     if code != _kernels.OK:
         out["fail_step"][j] = int(res.status[1, i])
         return

@@ -35,7 +35,8 @@ class MonteCarloResult:
       the voltage increments); NaN for a draw that did not run to the end
     * ``status`` (n,) "ok", "diverged", "nonfinite_state", "nonfinite_control" or "unresolved" (the
       RK4 step cannot resolve the draw's dynamics: raise ``substeps``); ``fail_step`` (n,) the
-      sample at which a draw failed (-1 if it did not)
+      sample at which a draw failed (-1 if it did not); ``trip_step`` (n,) the sample at which the
+      controller's supervisor tripped (-1 if it did not; ``tripped``, counted in the summary's ``n_tripped``)
     * ``spec`` the study settings (JSON-ready, as stored in the study folder's spec.json)
     """
 
@@ -45,9 +46,12 @@ class MonteCarloResult:
     status: np.ndarray
     fail_step: np.ndarray
     spec: dict = field(repr=False)
+    trip_step: np.ndarray | None = None
 
     def __post_init__(self):
-        for name in ("draw", "status", "fail_step"):
+        if self.trip_step is None:
+            object.__setattr__(self, "trip_step", np.full(np.shape(self.draw), -1, dtype=np.int64))
+        for name in ("draw", "status", "fail_step", "trip_step"):
             object.__setattr__(self, name, _ro(getattr(self, name)))
         object.__setattr__(self, "params", {k: _ro(v) for k, v in self.params.items()})
         object.__setattr__(self, "metrics", {k: _ro(v) for k, v in self.metrics.items()})
@@ -57,7 +61,7 @@ class MonteCarloResult:
         return cls(draw=arr["draw"], params={k: arr["params"][:, i] for i, k in enumerate(PARAM_ORDER)},
                    metrics={k: arr[k] for k in METRICS},
                    status=np.array([STATUS_NAMES.get(int(c), str(int(c))) for c in arr["status"]]),
-                   fail_step=arr["fail_step"], spec=spec)
+                   fail_step=arr["fail_step"], spec=spec, trip_step=arr.get("trip_step"))
 
     @property
     def n_draws(self) -> int:
@@ -69,6 +73,11 @@ class MonteCarloResult:
         return self.status == "ok"
 
     @property
+    def tripped(self) -> np.ndarray:
+        """(n,) True for the draws whose controller supervisor tripped (the safe action took over)"""
+        return self.trip_step >= 0
+
+    @property
     def uncertain_fields(self) -> tuple[str, ...]:
         return tuple(self.spec["uncertainty"]["spreads"])
 
@@ -76,7 +85,7 @@ class MonteCarloResult:
         """mean, sem, std, min, quantiles q05/q50/q95/q99, max and worst draw of every metric over the
         draws that ran to the end, the number of failed draws (by status) and a 95 % Clopper-Pearson
         interval of the failure probability"""
-        out = summarise(self.metrics, self.status, self.draw)
+        out = summarise(self.metrics, self.status, self.draw, trip_step=self.trip_step)
         out["metric_units"] = {k: METRIC_UNITS[k] for k in METRICS}
         return out
 
@@ -99,7 +108,7 @@ class MonteCarloResult:
     def columns(self) -> dict:
         """the draws.csv columns: draw, status, fail_step, the uncertain parameters with units
         (e.g. ``m_kg``, ``k_N_per_m``) and the metrics"""
-        cols = {"draw": self.draw, "status": self.status, "fail_step": self.fail_step}
+        cols = {"draw": self.draw, "status": self.status, "fail_step": self.fail_step, "trip_step": self.trip_step}
         params = np.column_stack([self.params[k] for k in PARAM_ORDER])
         cols.update(param_columns(params, self.uncertain_fields))
         cols.update(self.metrics)

@@ -18,6 +18,7 @@ from numba import types
 from numba.extending import overload
 
 from ..controllers._dispatch import step_builtin
+from ..controllers.supervisor import supervise, watched_value
 from ..models._kernels import (N_INPUT_S, N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_SLEW, SC1, SC2, SQ, SX,
                                input_hysteresis, plant_rhs, quantize, rk4_axis, sensor_out)
 from ..models.params import IDX
@@ -73,11 +74,12 @@ def _invoke_overload(step, p, s, y, r, r_dot, r_ddot):
     return lambda step, p, s, y, r, r_dot, r_ddot: step(p, s, y, r, r_dot, r_ddot)
 
 
-def _closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps, x_limit,
+def _closed_loop(step, C, S, Q, W, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps, x_limit,
                 out_y, out_u, out_x, mon_idx, out_mon):
     """Run n_steps = R.shape[0] control periods for n_ax = P.shape[0] coupled axes.
 
-    C, S: controller params/state per axis (rows). P: packed plant rows. Kf: coupling force gains
+    C, S: controller params/state per axis (rows); Q, W: supervisor params/state per axis (rows, W in
+    place: the supervisor runs after the controller, ``controllers.supervisor``). P: packed plant rows. Kf: coupling force gains
     [N/m] (force on i = sum_j Kf[i, j] x_j). R: (n_steps, n_ax, 3) reference and derivatives.
     noise, dext: (n_steps, n_ax) sensor noise [m] and external force [N]. ua (n_ax,): held DAC
     voltage and buf (n_ax, N_INPUT_S): input chain state (delay line, input play operators; see
@@ -111,6 +113,7 @@ def _closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps
             for j in range(nx):
                 out_x[k, i, j] = X[i, j]
             u = _invoke(step, C[i], S[i], y, R[k, i, 0], R[k, i, 1], R[k, i, 2])
+            u = supervise(Q[i], W[i], y, R[k, i, 0], u, watched_value(Q[i], S[i]))
             if not math.isfinite(u):
                 return NONFINITE_CONTROL, k0 + k
             ua[i] = _input_chain(P[i], u, k0 + k, buf[i], ua[i], dt)
@@ -164,11 +167,12 @@ def _closed_loop(step, C, S, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps
     return OK, k0 + n_steps
 
 
-def _closed_loop_batch(step, C, S, P, R, noise, u0, X, dt, substeps, x_limit, chunk, out_x, out_u, status):
+def _closed_loop_batch(step, C, S, Q, W, P, R, noise, u0, X, dt, substeps, x_limit, chunk, out_x, out_u, status):
     """Batched single-axis loop over n_b plants (no cross-coupling), shared reference.
 
     Structure of arrays: P (n_p, n_b), X (N_PLANT_X, n_b), noise (n_steps, n_b), outputs
-    out_x / out_u (n_steps, n_b) true displacement and held voltage. Controllers C, S are (n_b, .) rows.
+    out_x / out_u (n_steps, n_b) true displacement and held voltage. Controllers C, S and supervisors Q, W (in
+    place) are (n_b, .) rows.
     Threads take chunks of ``chunk`` plants; inside a chunk the time loop is outermost and the plants
     innermost. ``status`` (2, n_b) receives (code, step) per plant.
     """
@@ -208,6 +212,7 @@ def _closed_loop_batch(step, C, S, P, R, noise, u0, X, dt, substeps, x_limit, ch
                 out_x[k, lo + b] = s[SX] + s[SQ] + s[SC1] + s[SC2]
                 y = quantize(sensor_out(p, s) + noise[k, lo + b], p[P_ADC_LSB])
                 u = _invoke(step, C[lo + b], S[lo + b], y, R[k, 0], R[k, 1], R[k, 2])
+                u = supervise(Q[lo + b], W[lo + b], y, R[k, 0], u, watched_value(Q[lo + b], S[lo + b]))
                 if not math.isfinite(u):
                     status[0, lo + b] = NONFINITE_CONTROL
                     status[1, lo + b] = k

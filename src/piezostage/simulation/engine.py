@@ -11,6 +11,7 @@ from .._validation import integer, real
 from ..controllers.registry import builtin_kind
 from ..controllers.base import KernelController
 from ..controllers.openloop import OpenLoop
+from ..controllers.supervisor import status_of
 from ..errors import ParameterError, SimulationError
 from ..models._kernels import (N_PLANT_X, P_AMP_W, P_KAPPA2, SC1, SC2, SQ, SQD, STATE_NAMES, SUA, SX, SYS,
                                fastest_rate, input_state, pack_plant)
@@ -121,6 +122,12 @@ def _stack_padded(rows) -> np.ndarray:
     for i, r in enumerate(rows):
         out[i, : r.shape[0]] = r
     return out
+
+
+def _supervisors(ctrls) -> tuple[np.ndarray, np.ndarray]:
+    """(Q, W): the supervisors' packed parameters and initial states, one row per controller"""
+    rows = [c.supervisor_kernel for c in ctrls]
+    return (np.ascontiguousarray(np.stack([q for q, _ in rows])), np.ascontiguousarray(np.stack([w for _, w in rows])))
 
 
 def _loop_for(step, builtin_loop, custom_loop):
@@ -240,6 +247,7 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     step, loop = _loop_for(bundles[0].step, _kernels.closed_loop, _kernels.closed_loop_custom)
     C = _stack_padded([b.params for b in bundles])
     S = _stack_padded([b.state0 for b in bundles])
+    Q, W = _supervisors(ctrls)
     mon_names = tuple(bundles[0].monitors)
     mon_idx = np.array([bundles[0].monitors[n] for n in mon_names], dtype=np.int64)
 
@@ -253,7 +261,7 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     bounds = np.linspace(0, n_steps, n_chunks + 1).astype(np.int64)
     status = _kernels.OK
     for lo, hi in zip(bounds[:-1], bounds[1:]):
-        status, k_fail = loop(step, C, S, P, Kf, R[lo:hi], noise[lo:hi], dext[lo:hi], ua, buf, X, lo,
+        status, k_fail = loop(step, C, S, Q, W, P, Kf, R[lo:hi], noise[lo:hi], dext[lo:hi], ua, buf, X, lo,
                                               dt, substeps, X_LIMIT, out_y[lo:hi], out_u[lo:hi], out_x[lo:hi],
                                               mon_idx, out_mon[lo:hi])
         if status != _kernels.OK:
@@ -262,14 +270,15 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
             progress(hi / n_steps)
     if status != _kernels.OK:
         raise SimulationError(f"simulation failed at step {k_fail} (t = {k_fail * dt:.6g} s): {_kernels.STATUS_TEXT[status]}")
-    for c, srow in zip(ctrls, S):
-        c._state[:] = srow  # leave the Python-side controller in its final state
+    for c, srow, wrow in zip(ctrls, S, W):
+        c._load_state(srow, wrow)  # leave the Python-side controller in its final state
     t = np.arange(n_steps) * dt
     xt = out_x[:, :, 0] + out_x[:, :, 3] + out_x[:, :, 7] + out_x[:, :, 8]
     return SimulationResult(
         t=t, r=R[:, :, 0].copy(), y=out_y, u=out_u, x=xt, state=out_x, state_names=STATE_NAMES, axes=axes,
         fs=fs, substeps=substeps, closed_loop=closed,
         monitors={n: out_mon[:, :, j].copy() for j, n in enumerate(mon_names)},
+        trip=np.array([status_of(w) for w in W], dtype=np.int64).reshape(n_ax, 2),
         meta={"seed": seed, "stage": stage.name, "ideal": stage.realism.is_ideal,
               "controller": ctrls[0].kind, "duration_s": n_steps * dt},
     )
@@ -310,13 +319,16 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     X[SUA] = u_init
     C = _stack_padded([c.kernel.params for c in ctrls])
     S = _stack_padded([c.kernel.state0 for c in ctrls])
+    Q, W = _supervisors(ctrls)
     out_x = np.empty((n_steps, n_b))
     out_u = np.empty((n_steps, n_b))
     status = np.zeros((2, n_b), dtype=np.int64)
     step, loop = _loop_for(ctrls[0].kernel.step, _kernels.closed_loop_batch, _kernels.closed_loop_batch_custom)
-    loop(step, C, S, P, R, noise, u_init, X, dt, substeps, X_LIMIT, chunk,
+    loop(step, C, S, Q, W, P, R, noise, u_init, X, dt, substeps, X_LIMIT, chunk,
                                out_x, out_u, status)
     if raise_on_failure and np.any(status[0] != _kernels.OK):
         b = int(np.flatnonzero(status[0] != _kernels.OK)[0])
         raise SimulationError(f"batch draw {b} failed at step {status[1, b]}: {_kernels.STATUS_TEXT[int(status[0, b])]}")
-    return BatchResult(t=np.arange(n_steps) * dt, r=R[:, 0].copy(), x=out_x, u=out_u, status=status, fs=fs, substeps=substeps)
+    trip = np.array([status_of(w) for w in W], dtype=np.int64).reshape(n_b, 2).T.copy()
+    return BatchResult(t=np.arange(n_steps) * dt, r=R[:, 0].copy(), x=out_x, u=out_u, status=status, fs=fs,
+                       substeps=substeps, trip=trip)

@@ -28,6 +28,8 @@ class SimulationResult:
     * ``x`` (n, n_ax): true displacement at the sensor point at t_k [m] (platform + 2nd mode + creep)
     * ``state`` (n, n_ax, 9): true plant state, names in ``state_names``
     * ``monitors``: name -> (n, n_ax) controller quantities (e.g. the adaptive gain)
+    * ``trip`` (n_ax, 2): the supervisor's (cause code, sample of the trip; -1 = none) per axis, as
+      ``tripped`` / ``trip_time`` / ``trip_causes`` (``controllers.supervisor``)
     """
 
     t: np.ndarray
@@ -43,11 +45,31 @@ class SimulationResult:
     closed_loop: bool
     monitors: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    trip: np.ndarray | None = None
 
     def __post_init__(self):
         for name in ("t", "r", "y", "u", "x", "state"):
             object.__setattr__(self, name, _ro(getattr(self, name)))
         object.__setattr__(self, "monitors", {k: _ro(v) for k, v in self.monitors.items()})
+        trip = np.tile([0, -1], (self.y.shape[1], 1)) if self.trip is None else np.asarray(self.trip, dtype=np.int64)
+        object.__setattr__(self, "trip", _ro(trip))
+
+    @property
+    def tripped(self) -> np.ndarray:
+        """(n_ax,) bool: the supervisor switched to its safe action on that axis"""
+        return self.trip[:, 0] != 0
+
+    @property
+    def trip_time(self) -> np.ndarray:
+        """(n_ax,) time of the supervisor's trip [s] (NaN where it did not trip)"""
+        return np.where(self.tripped, self.trip[:, 1] / self.fs, np.nan)
+
+    @property
+    def trip_causes(self) -> tuple:
+        """per axis, why the supervisor tripped ("" where it did not)"""
+        from ..controllers.supervisor import TRIP_CAUSES
+
+        return tuple(TRIP_CAUSES[int(c)] for c in self.trip[:, 0])
 
     @property
     def n_steps(self) -> int:
@@ -100,10 +122,25 @@ class BatchResult:
     status: np.ndarray
     fs: float
     substeps: int
+    trip: np.ndarray | None = None
+    """(2, n_b): the supervisor's (cause code, sample of the trip; -1 = none) per draw"""
 
     def __post_init__(self):
         for name in ("t", "r", "x", "u", "status"):
             object.__setattr__(self, name, _ro(getattr(self, name)))
+        n_b = self.x.shape[1]
+        trip = np.tile([[0], [-1]], (1, n_b)) if self.trip is None else np.asarray(self.trip, dtype=np.int64)
+        object.__setattr__(self, "trip", _ro(trip))
+
+    @property
+    def tripped(self) -> np.ndarray:
+        """(n_b,) bool: the supervisor switched to its safe action in that draw"""
+        return self.trip[0] != 0
+
+    @property
+    def trip_time(self) -> np.ndarray:
+        """(n_b,) time of the supervisor's trip [s] (NaN where it did not trip)"""
+        return np.where(self.tripped, self.trip[1] / self.fs, np.nan)
 
     @property
     def n_batch(self) -> int:
