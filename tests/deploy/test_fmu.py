@@ -19,6 +19,7 @@ import piezostage as ps
 from piezostage.testing import stress_inputs
 from piezostage.controllers import registry
 from piezostage.controllers.serialization import controller_from_gains
+from piezostage.controllers.supervisor import Supervisor
 from piezostage.deploy import DeployError
 from piezostage.deploy.fmu import (FMUSlave, cosimulate, export_controller_fmu, export_plant_fmu, plant_stage,
                                    run_controller_fmu, validate_fmu)
@@ -39,12 +40,21 @@ def exports(twin, tmp_path_factory, c_compiler):
     for fs in (10_000.0, 20_000.0):
         for name in FAMILIES:
             gains = _design(name, twin, fs)
-            out[name, fs] = gains, export_controller_fmu(gains, folder / f"{name}-{fs:g}.fmu", cc=c_compiler)
+            out[name, fs] = gains, export_controller_fmu(_unsupervised(gains), folder / f"{name}-{fs:g}.fmu",
+                                                         cc=c_compiler)
     return out
 
 
-def _python_run(gains, y, R):
+def _unsupervised(gains):
+    """the family's kernel alone: the stress inputs' offset bursts would trip the supervisor (its C is
+    checked through a trip in test_c_export.py)"""
     ctrl = controller_from_gains(gains)
+    ctrl.supervisor = Supervisor.off()
+    return ctrl
+
+
+def _python_run(gains, y, R):
+    ctrl = _unsupervised(gains)
     ctrl.reset()
     mons = tuple(ctrl.kernel.monitors)
     u = np.empty(y.shape[0])
