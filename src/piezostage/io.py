@@ -117,11 +117,15 @@ def atomic_write_bytes(path, data: bytes) -> Path:
 
 
 def atomic_write_text(path, text: str) -> Path:
+    """write ``text`` to ``path`` atomically (a temporary file, then a rename)"""
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def write_json(path, obj) -> Path:
-    """atomic JSON write; non-finite floats are refused (JSON has no NaN)"""
+    """atomic JSON write; non-finite floats are refused (JSON has no NaN)
+
+    ``path``: the file; ``obj``: a JSON-ready object.
+    """
     try:
         text = json.dumps(obj, indent=2, allow_nan=False, default=_json_default)
     except ValueError as exc:
@@ -140,7 +144,10 @@ def _json_default(o):
 
 
 def write_csv(path, columns: dict[str, np.ndarray], *, fmt: str = "%.10g") -> Path:
-    """atomic CSV write: header line of column names, then one row per sample, no comment lines"""
+    """atomic CSV write: header line of column names, then one row per sample, no comment lines
+
+    ``path``: the file; ``columns``: name -> 1-D array (one length); ``fmt``: the number format.
+    """
     names = list(columns)
     data = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
     if not np.all(np.isfinite(data)):
@@ -151,7 +158,10 @@ def write_csv(path, columns: dict[str, np.ndarray], *, fmt: str = "%.10g") -> Pa
 
 
 def write_npz(path, arrays: dict[str, np.ndarray]) -> Path:
-    """atomic NPZ write of named arrays"""
+    """atomic NPZ write of named arrays
+
+    ``path``: the file; ``arrays``: name -> array.
+    """
     buf = io.BytesIO()
     np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
     return atomic_write_bytes(path, buf.getvalue())

@@ -64,6 +64,8 @@ class LinearController:
     declares them, else ``s[i]``). ``exact`` is False when the kernel is not differentiable at the
     operating point (then ``disagreement`` is the relative change of the Jacobian between two
     step sizes). ``operating_point``: y0 [m], u0 [V], how it was reached.
+
+    ``kind``: the controller family; ``note``: how the linearisation was obtained.
     """
 
     A: np.ndarray

@@ -45,7 +45,11 @@ _LPM_CHUNK = 8192
 class FRF:
     """A measured frequency response: ``f`` [Hz] (n,), complex ``H`` (n,) output/input, ``coherence``
     (n,) in [0, 1]; ``method`` ("h1-periodic", "h1-welch", "lpm"), ``n_averages`` (periods or
-    segments; 1 for lpm), ``resolution`` [Hz] and ``notes`` on what was done."""
+    segments; 1 for lpm), ``resolution`` [Hz] and ``notes`` on what was done.
+
+    ``fs`` [Hz] of the record; ``input_unit``, ``output_unit`` of H's numerator and denominator;
+    ``info``: the estimator's settings.
+    """
 
     f: np.ndarray
     H: np.ndarray
@@ -76,7 +80,10 @@ class FRF:
         return np.degrees(np.unwrap(np.angle(self.H)))
 
     def scaled(self, factor: float, *, output_unit: str | None = None) -> "FRF":
-        """the same FRF with H multiplied by ``factor`` (unit conversion)"""
+        """the same FRF with H multiplied by ``factor`` (unit conversion)
+
+        ``output_unit``: the new output unit (default unchanged).
+        """
         import dataclasses
 
         return dataclasses.replace(self, H=self.H * factor, output_unit=self.output_unit if output_unit is None else output_unit)
@@ -93,7 +100,10 @@ class FRF:
         return {"f_Hz": self.f, "mag_dB": self.mag_db, "phase_deg": self.phase_deg, "coherence": self.coherence}
 
     def to_csv(self, path):
-        """write :meth:`columns` as CSV, atomically"""
+        """write :meth:`columns` as CSV, atomically
+
+        ``path``: the file written.
+        """
         from ..io import write_csv
 
         return write_csv(path, self.columns(), fmt="%.10g")
@@ -329,6 +339,8 @@ def estimate_frf(u, y, *, fs: float, method: str = "h1", period: int | None = No
         periodic records that start with the excitation: drop the first period (the start-up).
     order, half_width : int
         lpm: polynomial degree and bins either side (default ``order + 3``).
+    input_unit, output_unit : str
+        the units of ``u`` and ``y`` for the FRF's labels and CSV ("" when unknown).
     """
     fs = real("fs", fs, positive=True)
     method = choice("method", method, METHODS)

@@ -142,6 +142,8 @@ class LinearPlant:
     identified dead time). Use :meth:`statespace` for python-control's continuous model,
     :meth:`to_discrete` for the sampled plant of a digital loop and :meth:`frequency_response`
     for the exact continuous response (delay included).
+
+    ``input_unit``, ``output_unit``: "V" (or "N") and "m".
     """
 
     A: np.ndarray
@@ -195,7 +197,10 @@ class LinearPlant:
         return ct.ss(Ad, Bd, Cd, Dd, 1.0 / fs, inputs=["u_V"], outputs=["y_m"], name="plant")
 
     def discrete_response(self, f_hz, fs: float) -> np.ndarray:
-        """frequency response of the sampled plant (:meth:`to_discrete`) at ``f_hz`` [Hz], [m/V]"""
+        """frequency response of the sampled plant (:meth:`to_discrete`) at ``f_hz`` [Hz], [m/V]
+
+        ``fs``: the sampling rate [Hz].
+        """
         fs = real("fs", fs, positive=True)
         Ad, Bd, Cd, Dd = zoh_discretize(self.A, self.B, self.C, self.D, 1.0 / fs, self.delay)
         z = np.exp(2j * np.pi * np.asarray(f_hz, dtype=float) / fs)

@@ -37,7 +37,11 @@ DEFAULT_Y0 = 20e-6
 class LoopAnalysis:
     """The linearised sampled loop: ``f`` [Hz], complex ``L``, ``S``, ``T`` on that grid, the
     :class:`Margins`, closed-loop ``stable`` and the largest closed-loop pole magnitude, the
-    linear ``plant`` and ``controller`` it came from."""
+    linear ``plant`` and ``controller`` it came from.
+
+    ``P`` and ``K`` the plant's and controller's responses on ``f``; ``margins``; ``max_pole`` the
+    largest closed-loop pole magnitude; ``fs`` the loop's rate [Hz].
+    """
 
     f: np.ndarray
     L: np.ndarray
@@ -66,7 +70,11 @@ class LoopAnalysis:
 
 
 def loop_plant(model, *, fs: float, axis: str = "x", y0: float = DEFAULT_Y0, true: bool = False) -> LinearPlant:
-    """the linear plant that ``model`` stands for in a loop at ``fs`` (see the module docstring)"""
+    """the linear plant that ``model`` stands for in a loop at ``fs`` (see the module docstring)
+
+    ``axis`` of a Stage; ``y0`` [m] the operating point; ``true``: the twin's true plant instead of
+    its nominal model.
+    """
     from ..models.params import StageParams
     from ..models.twin import Stage
 

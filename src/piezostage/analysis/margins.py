@@ -32,7 +32,11 @@ _SQ = 1.0 / math.sqrt(2.0)
 
 @dataclass(frozen=True)
 class Margins:
-    """Margins of a loop gain; frequencies in Hz, ``nan`` where a crossing does not exist."""
+    """Margins of a loop gain; frequencies in Hz, ``nan`` where a crossing does not exist.
+
+    ``phase_crossover_hz`` where the phase crosses -180 deg (the gain margin's frequency),
+    ``gain_crossover_hz`` where |L| = 1 (the phase margin's), ``peak_sensitivity_hz`` where |S| peaks.
+    """
 
     gain_margin_db: float
     """gain margin [dB] at the phase crossover nearest to instability (inf: no phase crossover)"""

@@ -58,6 +58,9 @@ class InjectedController:
         self._k = 0
 
     def step(self, y, r, r_dot=None, r_ddot=None) -> float:
+        """one period of the wrapped controller with the injection added: ``y`` [m], ``r`` [m], ``r_dot``,
+        ``r_ddot`` as in :meth:`Controller.step`
+        """
         u = self.inner.step(y, r, r_dot, r_ddot)
         k = self._k
         self._k = k + 1
@@ -69,7 +72,12 @@ class LoopMeasurement:
     """A measured loop: ``f`` [Hz] the excited lines, complex ``L``, ``S``, ``T`` there, ``snr``
     the per-line signal-to-noise power ratio of the estimate of L (|L|^2 / var L, the noise
     variances from the non-excited bins), :class:`Margins` of the measured L (on the lines with
-    snr >= ``min_snr``), and the recording."""
+    snr >= ``min_snr``), and the recording.
+
+    ``margins`` of the measured L; ``injection`` point ("input" or "output"); ``y0`` [m] operating
+    point; ``amplitude`` of the injected multisine; ``n_periods`` of ``period`` [s] averaged at ``fs``
+    [Hz]; ``record`` the raw signals; ``notes`` on what was done.
+    """
 
     f: np.ndarray
     L: np.ndarray
@@ -160,6 +168,8 @@ def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str 
     min_snr : float
         lines whose loop-gain estimate has a lower signal-to-noise power ratio are left out of the
         margins (they stay in the result).
+    axis : str
+        the measured axis of a Stage.
     """
     from ..deploy.loop import RealTimeLoop
     from ..signals.broadband import multisine

@@ -49,7 +49,11 @@ class Resonance:
 
 def fit_mode(f, H, *, weights=None, f_ref: float | None = None, iterations: int = 20) -> tuple[float, float, float]:
     """(f_n [Hz], zeta [-], relative RMS misfit) of the local second-order model fitted to the
-    complex response ``H`` at ``f`` [Hz] (see the module docstring)"""
+    complex response ``H`` at ``f`` [Hz] (see the module docstring)
+
+    ``weights``: per-line weights (default uniform); ``f_ref`` [Hz] the starting guess (default the
+    peak); ``iterations`` of the Steiglitz-McBride refinement.
+    """
     f = np.asarray(f, dtype=float)
     H = np.asarray(H, dtype=complex)
     if f.size < 6:
@@ -93,6 +97,8 @@ def find_resonances(frf: FRF, *, f_min: float | None = None, f_max: float | None
     ``min_points``, widened symmetrically when the peak is sharp for the line spacing); a peak whose
     band has a median coherence below ``min_coherence`` is noise; a peak whose local second-order model misses
     the data by more than ``max_fit_error`` (relative RMS) is not a resonance (noise, a notch edge).
+
+    ``f_min``, ``f_max`` [Hz]: the band searched (default all); ``max_modes``: at most this many.
     """
     from scipy.signal import find_peaks
 

@@ -77,7 +77,10 @@ class Notch:
         return notch_coefficients(self.f_hz, self.zeta_zero, self.zeta_pole, self.fs)
 
     def frequency_response(self, f_hz) -> np.ndarray:
-        """N(e^{j 2 pi f / fs}) of the discrete filter"""
+        """N(e^{j 2 pi f / fs}) of the discrete filter
+
+        ``f_hz``: frequencies [Hz].
+        """
         b0, b1, b2, a1, a2 = self.coefficients()
         zi = np.exp(-2j * np.pi * np.asarray(f_hz, dtype=float) / self.fs)
         return (b0 + b1 * zi + b2 * zi * zi) / (1 + a1 * zi + a2 * zi * zi)
@@ -124,7 +127,10 @@ def design_notch(f_hz: float, *, fs: float, zeta: float = 0.0, zeta_pole: float 
 
 def design_inverse_notch(f_hz: float, *, fs: float, zeta: float, zeta_zero: float = 0.5) -> Notch:
     """An inverse notch cancelling an anti-resonance at ``f_hz`` [Hz] of damping ``zeta`` [-] (its
-    poles), with zeros of damping ``zeta_zero`` [-] (> zeta)"""
+    poles), with zeros of damping ``zeta_zero`` [-] (> zeta)
+
+    ``fs``: the loop's sampling rate [Hz].
+    """
     zeta = real("zeta", zeta, positive=True)
     zz = real("zeta_zero", zeta_zero, positive=True)
     if zz <= zeta:
@@ -146,6 +152,8 @@ def notches_for(modes, *, fs: float, f_min: float = 0.0, max_zeta: float = 0.1, 
 
     ``style`` "ideal": zeros on the unit circle, pole damping ``width``/2; "inverting": zeros at
     the mode's damping, poles ``depth_db`` deeper.
+
+    ``fs``: the loop's sampling rate [Hz].
     """
     fs = real("fs", fs, positive=True)
     choice("style", style, ("ideal", "inverting"))

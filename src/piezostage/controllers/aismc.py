@@ -500,7 +500,10 @@ class AISMCGains:
 
     @classmethod
     def from_dict(cls, d: dict) -> "AISMCGains":
-        """inverse of :meth:`to_dict`; unknown keys are an error"""
+        """inverse of :meth:`to_dict`; unknown keys are an error
+
+        ``d``: the dict of :meth:`to_dict`.
+        """
         d = dict(d)
         kind = d.pop("kind", "aismc")
         if kind != "aismc":

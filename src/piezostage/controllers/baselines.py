@@ -456,6 +456,8 @@ def design_smc(model, *, fs: float = 20000.0, bandwidth: float | None = None, si
     the loop lag is longer than the paper's, see :func:`smc_defaults`); K = ``gain_factor`` x
     1.2 beta0 sigma0/(sigma1 m) (320 m/s^2 on the twin); phi = K T_s/0.1 (a = K/phi = 0.1/T_s), or
     phi = 0 with ``sign=True`` (variant B2-sign). Observer pole as the AISMC's (p_o T_s <= 1).
+
+    ``model``: the design model (see :func:`design_pid`); ``fs`` [Hz]; ``axis`` of a Stage model.
     """
     d = smc_defaults(model, fs=fs, bandwidth=bandwidth, axis=axis)
     fs = _fs(fs)
@@ -543,6 +545,9 @@ def design_smc_pi(model, *, fs: float = 20000.0, span=(10e-6, 40e-6), record=Non
     dt [s])`` spanning the operating displacement interval ``span`` [m]; n operators with thresholds
     r_i = i dw/(2n). Without a record one is made by :func:`pi_record` (simulating the Stage itself,
     or the nominal model).
+
+    ``fs`` [Hz]; ``n_operators``: play operators of the inverse; ``bandwidth`` [Hz] of the surface
+    (as B2); ``axis`` of a Stage model.
     """
     from ..models.hysteresis.prandtl_ishlinskii import fit_direct_inverse
 

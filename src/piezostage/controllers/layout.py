@@ -42,6 +42,8 @@ class Layout:
     them). ``c_prefix``: prefix of the C enum names ("P_" for parameters, "S_" for state).
     ``tail``: optional name of the first index after the fixed fields (variable-length data).
     ``bind``: a module namespace (``globals()``) to bind ``prefix + NAME = index`` in.
+
+    ``base``: the layout this one continues (see :meth:`extend`).
     """
 
     __slots__ = ("fields", "index", "width", "size", "tail", "c_prefix", "prefix", "module", "base")
@@ -104,7 +106,10 @@ class Layout:
         return self
 
     def extend(self, fields, *, tail: str | None = None, bind: dict | None = None) -> "Layout":
-        """a layout that continues this one: its fields, then ``fields`` (same C prefix)"""
+        """a layout that continues this one: its fields, then ``fields`` (same C prefix)
+
+        ``tail``, ``bind``: as for :class:`Layout`.
+        """
         return Layout(fields, c_prefix=self.c_prefix, tail=tail, bind=bind, prefix=self.prefix, base=self)
 
     def __getitem__(self, name: str) -> int:
@@ -119,7 +124,10 @@ class Layout:
         return self.size
 
     def field_of(self, python_name: str) -> str | None:
-        """the field (or tail) a Python constant name such as ``_DT`` stands for, or None"""
+        """the field (or tail) a Python constant name such as ``_DT`` stands for, or None
+
+        ``python_name``: the constant's name.
+        """
         if not python_name.startswith(self.prefix):
             return None
         name = python_name[len(self.prefix):]
@@ -133,7 +141,10 @@ class Layout:
         return self.c_prefix + name
 
     def c_enum(self, indent: str = "    ") -> str:
-        """the body of a C ``enum { ... }`` with every field (a multi-slot field gives its first index)"""
+        """the body of a C ``enum { ... }`` with every field (a multi-slot field gives its first index)
+
+        ``indent``: the indentation of each line.
+        """
         items = [f"{indent}{self.c_prefix}{n} = {i}" + ("" if self.width[n] == 1 else f"  /* {self.width[n]} slots */")
                  for n, i in self.index.items()]
         if self.tail is not None:

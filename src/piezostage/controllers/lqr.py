@@ -66,7 +66,10 @@ def lqr_gains_from_weights(Q, r: float = 1.0) -> np.ndarray:
 
 
 def lqr_gains(f_n: float, zeta: float = _ZETA_MIN, *, r: float = 1.0) -> np.ndarray:
-    """LQR gains [k1 (1/s^2), k2 (1/s)] for the closed-loop natural frequency f_n [Hz] and damping zeta"""
+    """LQR gains [k1 (1/s^2), k2 (1/s)] for the closed-loop natural frequency f_n [Hz] and damping zeta
+
+    ``r``: the control weight of the LQR cost (the state weights follow from f_n and zeta).
+    """
     Q, r = lqr_weights(f_n, zeta, r=r)
     return lqr_gains_from_weights(Q, r)
 

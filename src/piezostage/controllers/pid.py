@@ -144,7 +144,10 @@ class PIDGains:
 
     @classmethod
     def from_dict(cls, d: dict) -> "PIDGains":
-        """inverse of :meth:`to_dict`; unknown keys are an error"""
+        """inverse of :meth:`to_dict`; unknown keys are an error
+
+        ``d``: the dict of :meth:`to_dict`.
+        """
         d = dict(d)
         check_gain_fields(cls, d, "PID")
         ff = d.get("feedforward")

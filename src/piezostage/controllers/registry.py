@@ -153,16 +153,23 @@ class ControllerFamily:
 
     # -- gains <-> controller / dict ---------------------------------------------------------------
     def make(self, gains) -> KernelController:
-        """the controller of a gain set"""
+        """the controller of a gain set
+
+        ``gains``: a gain set of this family.
+        """
         return self.controller(gains)
 
     def gains_to_dict(self, gains) -> dict:
-        """JSON-ready dict of a gain set (without a "kind" key)"""
+        """JSON-ready dict of a gain set (without a "kind" key)
+
+        ``gains``: a gain set of this family.
+        """
         d = dict(gains.to_dict())
         d.pop("kind", None)
         return d
 
     def gains_from_dict(self, d: dict):
+        """the gain set of the dict ``d`` that :meth:`gains_to_dict` wrote"""
         return self.gains.from_dict(d)
 
     @property
@@ -191,6 +198,8 @@ def register(fam: ControllerFamily, *, replace: bool = False) -> ControllerFamil
 
     A name or a gain-set class that is already registered is an error unless ``replace=True``. The
     controller class's ``kind`` is set to the family name.
+
+    ``fam``: the :class:`ControllerFamily`.
     """
     if not isinstance(fam, ControllerFamily):
         raise ParameterError(f"register needs a ControllerFamily, got {type(fam).__name__}")
@@ -259,7 +268,10 @@ def family(name: str) -> ControllerFamily:
 
 
 def family_of(obj) -> ControllerFamily | None:
-    """the family of a gain set, a controller, or either class; None when not registered"""
+    """the family of a gain set, a controller, or either class; None when not registered
+
+    ``obj``: a gain set, controller or class.
+    """
     cls = obj if isinstance(obj, type) else type(obj)
     for fam in _loaded().values():
         if cls is fam.gains or cls is fam.controller:

@@ -148,6 +148,8 @@ def save_controller(controller_or_gains, path, *, meta: dict | None = None) -> P
     """Write a controller (or its gain set) to ``path`` as JSON (atomically); returns the path.
 
     ``meta`` is an optional JSON-ready dict of design notes stored alongside (e.g. the design summary).
+
+    ``controller_or_gains``: a controller or its gain set.
     """
     from .. import __version__
     from ..io import write_json
@@ -200,7 +202,10 @@ def _read(path) -> dict:
 
 def load_gains(path):
     """the gain set stored in a controller file (AISMCGains, PIDGains, SMCGains, SMCPIGains or the gain
-    set of another registered family)"""
+    set of another registered family)
+
+    ``path``: the controller JSON file.
+    """
     doc = _read(path)
     p = str(path)
     for key in ("kind", "gains", "fs"):
@@ -239,6 +244,8 @@ def load_controller(path):
     Returns the family's controller (:class:`AISMC`, :class:`PID`, :class:`SMC`, :class:`SMCPI`, ...) with ``dt``, ``reset()``
     and ``step(y, r, r_dot=None, r_ddot=None) -> u``. Raises :class:`DataError` for a missing,
     unreadable or corrupt file, an unknown kind or missing/invalid fields.
+
+    ``path``: the controller JSON file.
     """
     ctrl = controller_from_gains(load_gains(path))
     sup = _read(path).get("supervisor")

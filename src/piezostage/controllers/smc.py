@@ -209,6 +209,7 @@ class SMCGains:
 
     @classmethod
     def from_dict(cls, d: dict) -> "SMCGains":
+        """inverse of :meth:`to_dict` (``d``); unknown keys are an error"""
         d = dict(d)
         if "model" not in d:
             raise ParameterError("SMC gains need 'model' (the nominal StageParams)")
@@ -302,6 +303,7 @@ class SMCPIGains:
 
     @classmethod
     def from_dict(cls, d: dict) -> "SMCPIGains":
+        """inverse of :meth:`to_dict` (``d``); unknown keys are an error"""
         d = dict(d)
         check_gain_fields(cls, d, "SMC-PI")
         if "smc" not in d:

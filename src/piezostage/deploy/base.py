@@ -55,7 +55,10 @@ class StageInterface(Protocol):
         """measured displacement [m] (float, or n_axes floats)"""
 
     def write(self, u) -> None:
-        """DAC voltage [V] (float, or n_axes floats)"""
+        """DAC voltage [V] (float, or n_axes floats)
+
+        ``u``: the voltage(s).
+        """
 
     def close(self) -> None:
         """make safe and release the IO"""

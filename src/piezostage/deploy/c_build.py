@@ -52,6 +52,9 @@ class CController:
     ``step(y, r, r_dot=None, r_ddot=None) -> u`` [m, m, m/s, m/s^2 -> V], ``reset()``,
     ``monitor(name)``, and ``run(y, r, r_dot, r_ddot) -> (u, monitors)`` for a whole sequence in
     one call (the fast path of the verification and of the timing benchmark).
+
+    ``library``: the compiled shared library; ``name`` the C prefix; ``fs`` the rate [Hz];
+    ``monitors`` the monitored quantities' names.
     """
 
     kind = "c-export"
@@ -92,9 +95,13 @@ class CController:
         self._reset(self._ptr)
 
     def step(self, y, r, r_dot=None, r_ddot=None) -> float:
+        """one control period: measurement ``y`` [m], reference ``r`` [m], ``r_dot`` [m/s], ``r_ddot``
+        [m/s^2] (None: derived) -> voltage [V]
+        """
         return self._step(self._ptr, y, r, math.nan if r_dot is None else r_dot, math.nan if r_ddot is None else r_ddot)
 
     def monitor(self, name: str) -> float:
+        """the current value of the monitored quantity ``name``"""
         return float(self._mon(self._ptr, self.monitors.index(name)))
 
     @property
@@ -119,7 +126,10 @@ class CController:
 
     def run(self, y, r, r_dot=None, r_ddot=None, *, monitors: bool = True) -> tuple[np.ndarray, dict]:
         """run len(y) periods from the current state in one C loop; returns (u (n,) [V], {monitor: (n,)})
-        (``monitors=False``: outputs only, the timing of the bare step)"""
+        (``monitors=False``: outputs only, the timing of the bare step)
+
+        ``y``, ``r``, ``r_dot``, ``r_ddot``: the sequences (derivatives derived when None).
+        """
         y = np.ascontiguousarray(y, dtype=float).ravel()
         n = y.shape[0]
 
@@ -150,6 +160,8 @@ def load_c(controller_or_folder, name: str = "piezo_ctrl", *, cc: str | None = N
     ``build_dir``). ``cc``: compiler (default: $CC, ``cc``, ``gcc``, ``clang``). The shared library
     goes to ``build_dir`` (default: a fresh temporary folder). Raises :class:`DeployError` when no
     compiler is found or the build fails (the compiler's message included).
+
+    ``flags``: compiler flags (the default keeps IEEE semantics: no contraction into FMA).
     """
     from ..io import atomic_write_text, ensure_dir
     from . import _c_templates as src

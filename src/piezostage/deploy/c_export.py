@@ -148,7 +148,10 @@ def _voltage_notes(fam, params) -> tuple[str, str]:
 
 
 def c_source(controller, name: str = "piezo_ctrl") -> tuple[str, str]:
-    """the (header, source) texts :func:`export_c` writes, without writing them"""
+    """the (header, source) texts :func:`export_c` writes, without writing them
+
+    ``controller``: a controller or gain set; ``name``: the C prefix.
+    """
     name = _check_name(name)
     fam, ctrl = _resolve(controller)
     bundle = ctrl.kernel

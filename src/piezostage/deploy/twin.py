@@ -159,7 +159,10 @@ class TwinInterface(InterfaceBase):
         return float(self._y[0]) if self._single else self._y.copy()
 
     def write(self, u) -> None:
-        """apply u_k [V] and advance the plant one control period"""
+        """apply u_k [V] and advance the plant one control period
+
+        ``u``: the voltage(s) [V].
+        """
         if not self._open:
             raise DeployError("TwinInterface.write() before open()")
         if self._single:

@@ -425,6 +425,7 @@ class SuiteConfig(Table):
         return tuple(dict.fromkeys(self.quick_table.experiments or ()))
 
     def experiment(self, name: str) -> ExperimentConfig:
+        """the experiment called ``name`` (a ConfigError naming the known ones otherwise)"""
         for e in self.experiments:
             if e.name == name:
                 return e
@@ -475,7 +476,10 @@ class SuiteConfig(Table):
         return {a: p for a in AXES}
 
     def stage(self, overrides: dict | None = None) -> Stage:
-        """the simulated plant as a :class:`Stage`"""
+        """the simulated plant as a :class:`Stage`
+
+        ``overrides``: realism items to change for one experiment.
+        """
         nom = self.nominal_params()
         name = "digital-twin" if self.plant.model == "twin" else f"model:{Path(self.plant.model).name}"
         return Stage(x=nom["x"], y=nom["y"], z=nom["z"], realism=self.realism(overrides), name=name)
@@ -507,7 +511,10 @@ def _load_model_params(path: str) -> StageParams:
 # reading, and turning the schema's errors into one ConfigError that names key, rule and value
 # ------------------------------------------------------------------------------------------------
 def load_config(path=None) -> SuiteConfig:
-    """read and validate an experiment suite TOML file (default: the shipped ``suite.toml``)"""
+    """read and validate an experiment suite TOML file (default: the shipped ``suite.toml``)
+
+    ``path``: the TOML file (default the shipped ``suite.toml``).
+    """
     p = default_config_path() if path is None else Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -526,7 +533,10 @@ def load_config(path=None) -> SuiteConfig:
 
 def parse_config(data: dict, *, source: str = "<dict>", base=None) -> SuiteConfig:
     """validate a suite given as a dict (the parsed TOML); a relative ``plant.model`` path is taken
-    relative to ``base`` (the config file's folder; default the working directory)"""
+    relative to ``base`` (the config file's folder; default the working directory)
+
+    ``data``: the dict; ``source``: its name in error messages.
+    """
     try:
         cfg = SuiteConfig.model_validate(data, context={"base": base})
     except ValidationError as exc:
@@ -551,7 +561,10 @@ def reference_bounds(exp: ExperimentConfig) -> dict:
 
 def check_reachable(config: SuiteConfig) -> dict:
     """raise ConfigError if a reference leaves the reachable band of the plant's nominal model;
-    returns axis -> band [m]"""
+    returns axis -> band [m]
+
+    ``config``: the validated suite.
+    """
     nominal = config.nominal_params()
     bands = {a: reachable_band(nominal[a]) for a in AXES}
     for e in config.experiments:

@@ -94,7 +94,10 @@ def transient_metrics(t, r, x, u, *, times=TRANSIENT_TIMES, band: float = SETTLI
                       horizon: float = EFFORT_HORIZON) -> dict:
     """The finite-time transient test of METHOD §6.1: |e| [nm] at ``times`` after the start, the
     settling time [ms] to |e| < ``band`` for good (None if the run never settles), and the control
-    effort over the first ``horizon`` seconds: peak voltage [V] and total variation [V]."""
+    effort over the first ``horizon`` seconds: peak voltage [V] and total variation [V].
+
+    ``t`` [s], ``r`` reference [m], ``x`` displacement [m], ``u`` voltage [V], one axis.
+    """
     t = _vec("t", t)
     n = t.shape[0]
     r, x, u = (_vec(nm, v, n) for nm, v in (("r", r), ("x", x), ("u", u)))

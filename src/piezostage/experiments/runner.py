@@ -414,7 +414,10 @@ def _sorted_records(config, outcomes) -> list:
 
 
 def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures: bool = True) -> StudyResult:
-    """run the whole study of ``config`` and write its outputs to the folder ``out``"""
+    """run the whole study of ``config`` and write its outputs to the folder ``out``
+
+    ``jobs``: worker processes; ``progress``: a progress callback; ``figures``: write the figures.
+    """
     progress = progress or NullProgress()
     jobs = int(jobs)
     if jobs < 1:

@@ -59,7 +59,10 @@ class Feedforward:
         return np.tile(one, (reps, 1))[: int(n_steps)]
 
     def save(self, path) -> Path:
-        """write ``feedforward.npz`` atomically (values [m], fs [Hz], adds_to, reference, info as JSON)"""
+        """write ``feedforward.npz`` atomically (values [m], fs [Hz], adds_to, reference, info as JSON)
+
+        ``path``: the file written.
+        """
         import json
 
         from .. import io as pio
@@ -70,7 +73,10 @@ class Feedforward:
 
 
 def load_feedforward(path) -> Feedforward:
-    """read what :meth:`Feedforward.save` wrote; a clear :class:`DataError` otherwise"""
+    """read what :meth:`Feedforward.save` wrote; a clear :class:`DataError` otherwise
+
+    ``path``: the ``.npz`` file.
+    """
     import json
 
     p = Path(path)

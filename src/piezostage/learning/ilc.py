@@ -84,7 +84,10 @@ class ILCOptions:
 def closed_loop_response(controller, model, *, axis: str = "x", y0: float | None = None, true: bool = False):
     """the reference-to-reading response T(f) = P K_r / (1 + K P) of ``controller`` on ``model``
     (a Stage, StageParams or identified model), linearised about ``y0`` [m] (default 20 um), as a
-    function of f [Hz] (the loop's sampled response, exact at any frequency)"""
+    function of f [Hz] (the loop's sampled response, exact at any frequency)
+
+    ``axis`` of a Stage; ``true``: linearise the twin's true plant instead of its nominal model.
+    """
     from ..analysis import loop_analysis
 
     la = loop_analysis(controller, model, axis=axis, **({} if y0 is None else {"y0": y0}), true=true, n_points=200)
@@ -126,7 +129,10 @@ def reference_period(reference, fs: float, period: float | None = None) -> np.nd
 class ILC:
     """The learning law for one period ``r`` [m] at ``fs`` [Hz] (see the module docstring);
     ``response``: the closed loop's reference-to-reading response, a function of f [Hz] or an array
-    at :attr:`f` (required by ``method="inverse"``; with phase-lead it gives :attr:`rho`)."""
+    at :attr:`f` (required by ``method="inverse"``; with phase-lead it gives :attr:`rho`).
+
+    ``options``: the :class:`ILCOptions`.
+    """
 
     def __init__(self, r, fs: float, options: ILCOptions = ILCOptions(), response=None):
         self.r = np.asarray(r, dtype=float)
@@ -168,7 +174,10 @@ class ILC:
 
     def update(self, delta, e) -> np.ndarray:
         """the next correction from the current one and the trial's error e = target - y (one period) [m];
-        each call is one trial further in the gain schedule"""
+        each call is one trial further in the gain schedule
+
+        ``delta``: the current correction (one period) [m].
+        """
         scale = self.gain_of(self.trial) / self.options.gain
         self.trial += 1
         D = np.fft.rfft(np.asarray(delta, dtype=float)) + scale * self.L * np.fft.rfft(np.asarray(e, dtype=float))
@@ -189,6 +198,7 @@ class LearningResult:
     options: ILCOptions
 
     def column(self, key: str) -> np.ndarray:
+        """the per-trial values of the table column ``key`` as an array"""
         return np.array([row.get(key, math.nan) for row in self.table], dtype=float)
 
 
@@ -211,6 +221,9 @@ def learn(target, reference, *, trials: int = 10, options: ILCOptions = ILCOptio
     ``metrics(t, r, x) -> dict``, if given, adds its figures of each trial's true displacement (or
     reading) to the table (e.g. a raster's image metrics, keys prefixed ``image_``). ``callback(row)``
     is called after each trial. Trial 0 is the loop without learning (or with ``initial``).
+
+    ``options``: the :class:`ILCOptions`; ``period`` [s] of the reference (default its own);
+    ``name``: a label for the result.
     """
     trials = integer("trials", trials, low=1, high=10_000)
     fs = real("fs", getattr(target, "fs", None) if fs is None else fs, positive=True)

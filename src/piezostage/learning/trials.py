@@ -36,6 +36,8 @@ class TwinTrials:
     the controller's rate [m] (its derivatives, which model-based controllers read, are the exact
     ones of the period's trigonometric interpolant) or a :class:`~piezostage.signals.Signal` with a
     ``period`` (or give ``duration``) -> :class:`TwinRecord`.
+
+    ``substeps``: RK4 substeps per control period (default the simulator's).
     """
 
     def __init__(self, plant, controller, *, axis: str = "x", seed: int = 0, substeps: int | None = None):
@@ -46,6 +48,9 @@ class TwinTrials:
         self.trials = 0
 
     def run_trial(self, signal, *, cycles: int = 3, unit: str = "m", duration: float | None = None) -> TwinRecord:
+        """Play ``signal`` (one period of samples at the controller's rate, in ``unit`` "m") for ``cycles``
+        periods (or ``duration`` [s]) from rest; returns the record (reading y, true x, fs).
+        """
         from ..signals.base import Signal
         from ..simulation import simulate
 

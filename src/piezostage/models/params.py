@@ -165,7 +165,10 @@ class StageParams:
 
     @classmethod
     def from_dict(cls, d: dict) -> "StageParams":
-        """inverse of :meth:`to_dict`; also accepts ``psi`` as a list; unknown keys are an error"""
+        """inverse of :meth:`to_dict`; also accepts ``psi`` as a list; unknown keys are an error
+
+        ``d``: the dict of :meth:`to_dict` (SI units).
+        """
         d = dict(d)
         if "psi" not in d:
             d["psi"] = (d.pop("psi1", 0.0), d.pop("psi3", 0.0), d.pop("psi5", 0.0))

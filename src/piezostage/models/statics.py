@@ -10,7 +10,10 @@ __all__ = ["static_displacement", "reachable_band"]
 
 def static_displacement(params: StageParams, force: float) -> float:
     """the displacement x >= 0 [m] at which the spring and the stiffness polynomial balance
-    ``force`` [N]: k x + Psi(x) = force (bisection; monotone for psi3, psi5 >= 0). 0 for force <= 0."""
+    ``force`` [N]: k x + Psi(x) = force (bisection; monotone for psi3, psi5 >= 0). 0 for force <= 0.
+
+    ``params``: the axis's :class:`StageParams`.
+    """
     if force <= 0:
         return 0.0
     lo, hi = 0.0, force / params.k
@@ -40,6 +43,8 @@ def reachable_band(params: StageParams) -> tuple[float, float]:
     >>> low, high = reachable_band(StageParams())
     >>> round(low * 1e6, 2), 78 < high * 1e6 < 84
     (7.27, True)
+
+    ``params``: the axis's nominal :class:`StageParams`.
     """
     zf = params.beta0 * params.z_sat if params.sigma1 > 0 else 0.0
     low = static_displacement(params, zf + params.g_u * params.u_min)

@@ -31,7 +31,12 @@ AXES = ("x", "y", "z")
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Mismatch:
-    """Relative deviation of the true plant from the nominal model (METHOD §6.4); 0.05 = +5 %."""
+    """Relative deviation of the true plant from the nominal model (METHOD §6.4); 0.05 = +5 %.
+
+    Each field is the relative error of the true plant's parameter of the same name: ``m`` mass,
+    ``k`` stiffness, ``b`` damping, ``beta0`` and ``sigma1`` hysteresis, ``g_u`` voltage gain,
+    ``psi3`` cubic stiffness.
+    """
 
     m: float = 0.05
     k: float = -0.05
@@ -209,6 +214,9 @@ class Stage:
 
     ``coupling[i][j]`` is the *shape* of the cross-coupling: the force on axis i from axis j is
     ``realism.coupling_xy * coupling[i][j] * k_i * x_j``. The default couples X and Y only.
+
+    ``x``, ``y``, ``z``: the nominal :class:`StageParams` of each axis; ``realism``: the
+    :class:`Realism` items; ``name``: a label for reports and files.
     """
 
     x: StageParams = field(default_factory=StageParams)

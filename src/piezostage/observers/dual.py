@@ -43,6 +43,7 @@ class DualObserver:
         self.reset()
 
     def reset(self, z0: float = 0.0, z1: float = 0.0) -> None:
+        """restart from ``z0``, ``z1`` [m] (default the virgin state 0, 0)"""
         self._s = np.array([real("z0", z0), real("z1", z1)])
 
     @property
@@ -51,7 +52,10 @@ class DualObserver:
         return self._s.copy()
 
     def run(self, v_hat, s) -> np.ndarray:
-        """feed velocity estimates [m/s] and sliding-variable samples [m/s]; returns (n, 2) estimates"""
+        """feed velocity estimates [m/s] and sliding-variable samples [m/s]; returns (n, 2) estimates
+
+        ``v_hat``: the velocity estimates, ``s``: the sliding-variable samples (one per velocity).
+        """
         v = finite_array("v_hat", v_hat, ndim=1)
         sv = finite_array("s", s, ndim=1)
         if v.shape != sv.shape:
@@ -62,11 +66,15 @@ class DualObserver:
         return out
 
     def update(self, v_hat: float, s: float) -> tuple[float, float]:
+        """one sample: velocity estimate ``v_hat`` [m/s], sliding variable ``s`` [m/s] -> (z0_hat, z1_hat) [m]"""
         out = self.run(np.array([real("v_hat", v_hat)]), np.array([real("s", s)]))
         return float(out[0, 0]), float(out[0, 1])
 
     def force(self, v_hat: float) -> float:
-        """observed hysteresis force beta0 z0 - beta1 sigma1 |v| z1 [N] at the current state"""
+        """observed hysteresis force beta0 z0 - beta1 sigma1 |v| z1 [N] at the current state
+
+        ``v_hat``: the velocity estimate [m/s].
+        """
         p = self.params
         return float(hysteresis_force(self._s[0], self._s[1], float(v_hat), p.beta0, p.beta1, p.sigma1))
 
@@ -75,7 +83,11 @@ class DualObserver:
 
 
 def lyapunov_function(s, z_err0, z_err1, params: StageParams, l0: float, l1: float):
-    """V = s^2/2 + beta0/(2 m l0) z0~^2 + beta1 sigma1/(2 m l1) z1~^2 (METHOD §2.2), elementwise"""
+    """V = s^2/2 + beta0/(2 m l0) z0~^2 + beta1 sigma1/(2 m l1) z1~^2 (METHOD §2.2), elementwise
+
+    ``s`` sliding variable [m/s]; ``z_err0``, ``z_err1`` the two observers' errors [m];
+    ``params`` the :class:`StageParams`; ``l0``, ``l1`` the observer gains.
+    """
     p = params
     s, e0, e1 = (np.asarray(a, dtype=float) for a in (s, z_err0, z_err1))
     return 0.5 * s**2 + p.beta0 / (2 * p.m * l0) * e0**2 + p.beta1 * p.sigma1 / (2 * p.m * l1) * e1**2
@@ -83,7 +95,11 @@ def lyapunov_function(s, z_err0, z_err1, params: StageParams, l0: float, l1: flo
 
 def lyapunov_derivative(v, z_err0, z_err1, params: StageParams, l0: float, l1: float):
     """dV/dt = -(beta0 sigma1/(m l0)) |v| z0~^2 - (beta1 sigma1^2/(m l1)) |v| z1~^2 <= 0 with exact
-    velocity ``v`` and exact parameters (no contribution of the switching term)"""
+    velocity ``v`` and exact parameters (no contribution of the switching term)
+
+    ``v`` velocity [m/s]; ``z_err0``, ``z_err1`` the two observers' errors [m]; ``params`` the
+    :class:`StageParams`; ``l0``, ``l1`` the observer gains.
+    """
     p = params
     v, e0, e1 = (np.asarray(a, dtype=float) for a in (v, z_err0, z_err1))
     return -(p.beta0 * p.sigma1 / (p.m * l0)) * np.abs(v) * e0**2 - (p.beta1 * p.sigma1**2 / (p.m * l1)) * np.abs(v) * e1**2

@@ -41,7 +41,10 @@ def hgo_matrices(p_o: float, dt: float, method: str = "euler") -> tuple[np.ndarr
 
 def hgo_noise_rms(p_o: float, dt: float, noise_rms: float, method: str = "euler") -> float:
     """RMS of the velocity estimate [m/s] caused by white measurement noise of RMS ``noise_rms`` [m]
-    per sample (stationary variance from the discrete Lyapunov equation)."""
+    per sample (stationary variance from the discrete Lyapunov equation).
+
+    ``p_o``: observer pole [rad/s]; ``dt``: sample period [s]; ``method``: "euler" or "alpha-beta".
+    """
     F, G = hgo_matrices(p_o, dt, method)
     rho = float(np.max(np.abs(np.linalg.eigvals(F))))
     if rho >= 1.0:

@@ -22,6 +22,8 @@ class LevantDifferentiator:
 
     ``L`` Lipschitz constant of the derivative [m/s^2], ``dt`` [s]. The first sample initialises
     zeta0 = y, zeta1 = 0.
+
+    ``lam1``, ``lam0``: the differentiator's gains (1.5 and 1.1, Levant's choice for order 1).
     """
 
     def __init__(self, L: float, dt: float, *, lam1: float = 1.5, lam0: float = 1.1):
@@ -41,12 +43,14 @@ class LevantDifferentiator:
         return self._s.copy()
 
     def run(self, y) -> np.ndarray:
+        """feed the samples ``y`` [m]; returns (n, 2) estimates (zeta0 [m], zeta1 [m/s]) after each sample"""
         y = finite_array("y", y, ndim=1)
         out = np.empty((y.shape[0], 2))
         self._started = bool(levant_run(self._s, y, self.L, self.lam1, self.lam0, self.dt, self._started, out))
         return out
 
     def update(self, y: float) -> tuple[float, float]:
+        """one sample ``y`` [m] -> (zeta0 [m], zeta1 [m/s])"""
         out = self.run(np.array([real("y", y)]))
         return float(out[0, 0]), float(out[0, 1])
 

@@ -113,6 +113,7 @@ class SweepResult:
       and units as :class:`MonteCarloResult`
     * ``status`` (n_points, n_draws) per-draw status ("design_failed" for a failed design)
     * ``draw`` (n_draws,) draw indices, the same plants for every point
+    * ``spec`` the sweep's specification (what :func:`sweep` was asked)
     """
 
     points: tuple
@@ -166,18 +167,27 @@ class SweepResult:
         return cols
 
     def to_csv(self, path):
-        """write :meth:`columns` atomically (``nan`` where a statistic is undefined)"""
+        """write :meth:`columns` atomically (``nan`` where a statistic is undefined)
+
+        ``path``: the file written.
+        """
         return pio.atomic_write_text(path, table_text(self.columns()))
 
     def draws_to_csv(self, path):
-        """one row per (point, draw): point, draw, status and the metrics"""
+        """one row per (point, draw): point, draw, status and the metrics
+
+        ``path``: the file written (atomically).
+        """
         i, b = np.meshgrid(np.arange(self.n_points), np.arange(self.draw.size), indexing="ij")
         cols = {"point": i.ravel(), "draw": self.draw[b.ravel()], "status": self.status.ravel()}
         cols.update({k: v.ravel() for k, v in self.metrics.items()})
         return pio.atomic_write_text(path, table_text(cols))
 
     def to_json(self, path):
-        """write the spec, the points with their design status and per-point summaries, atomically"""
+        """write the spec, the points with their design status and per-point summaries, atomically
+
+        ``path``: the file written.
+        """
         pts = [{"point": i, "values": _normalise(p), "design_status": str(self.design_status[i]),
                 "summary": self.point_summary(i)} for i, p in enumerate(self.points)]
         return pio.write_json(path, {"spec": self.spec, "metric_units": METRIC_UNITS, "points": pts})
@@ -199,6 +209,11 @@ def sweep(design, grid, *, reference, duration: float, uncertainty=None, draws: 
     point on the nominal plant only. ``fs`` defaults to the first designed controller's rate. The
     other arguments are those of :func:`monte_carlo` (``out`` holds spec.json, chunks/, sweep.csv,
     draws.csv and summary.json).
+
+    ``reference`` and ``duration`` [s] of each run; ``seed`` of the draws; ``axis``, ``realism``,
+    ``substeps``, ``window`` [s] as in :func:`~piezostage.scale.monte_carlo`; ``chunk_draws``, ``backend``
+    ("local", "processes" or a Dask address), ``workers``, ``threads``: how the work is split;
+    ``resume``/``overwrite`` an existing ``out`` folder; ``progress``: a callback.
     """
     if not callable(design):
         raise ParameterError(f"design must be callable as design(**point) -> controller, got {type(design).__name__}")

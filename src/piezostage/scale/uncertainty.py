@@ -133,7 +133,10 @@ class Uncertainty:
     @classmethod
     def parse(cls, text: str, *, truncation: float = 3.0) -> Uncertainty:
         """from the CLI spelling ``m=0.1,k=0.05:uniform,psi3=0.2`` (relative spreads; ``:uniform`` or
-        ``:normal`` picks the distribution, normal by default)"""
+        ``:normal`` picks the distribution, normal by default)
+
+        ``text``: the spelling; ``truncation``: normal draws are truncated at this many sigmas.
+        """
         if not isinstance(text, str):
             raise ParameterError(f"spread must be text like 'm=0.1,k=0.1', got {type(text).__name__}")
         spreads = {}
@@ -164,6 +167,7 @@ class Uncertainty:
 
     @classmethod
     def from_dict(cls, d: dict) -> Uncertainty:
+        """the uncertainty of the dict ``d`` that :meth:`to_dict` wrote"""
         return cls({k: Spread(**v) for k, v in d["spreads"].items()}, truncation=d["truncation"])
 
     def check_nominal(self, nominal: StageParams) -> None:
@@ -186,7 +190,10 @@ class Uncertainty:
         return out
 
     def draw(self, nominal: StageParams, seed: int, draw: int) -> StageParams:
-        """the true plant of draw ``draw``: ``nominal`` with every uncertain field scaled by its factor"""
+        """the true plant of draw ``draw``: ``nominal`` with every uncertain field scaled by its factor
+
+        ``seed``: the study's seed; with ``draw`` it fixes the draw's random numbers.
+        """
         values = nominal.to_dict()
         for name, f in self.factors(seed, draw).items():
             values[name] *= f

@@ -46,7 +46,10 @@ class Signal(abc.ABC):
 
 
 class Sum(Signal):
-    """sum of signals"""
+    """sum of signals
+
+    ``parts``: the signals added (one unit).
+    """
 
     def __init__(self, parts):
         self.parts = tuple(parts)

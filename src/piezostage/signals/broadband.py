@@ -52,6 +52,8 @@ class Multisine(Sines):
 
     Attributes beyond :class:`Sines`: ``period`` [s], ``harmonics`` (the integers k_i),
     ``phase_rule`` and the crest factor :meth:`crest` on a sampling grid.
+
+    ``amplitudes`` a_i and ``phases`` phi_i [rad] per harmonic; ``unit`` of the values ("m" or "V").
     """
 
     def __init__(self, offset, amplitudes, harmonics, phases, *, period: float, unit: str = "", phase_rule: str = ""):
@@ -245,7 +247,10 @@ def log_chirp(*, f0: float, f1: float, duration: float, amplitude: float, offset
               taper: float = 0.05, unit: str = "") -> Chirp:
     """logarithmic (exponential) sweep from f0 to f1 [Hz] over ``duration`` [s], amplitude
     ``amplitude`` about ``offset``, with raised-cosine fade-in and fade-out over ``taper`` of the
-    duration each (0 = none), exact derivatives; zero outside [0, duration] apart from ``offset``"""
+    duration each (0 = none), exact derivatives; zero outside [0, duration] apart from ``offset``
+
+    ``unit``: the unit of the values ("m" or "V").
+    """
     return Chirp(amplitude=amplitude, f0=f0, f1=f1, duration=duration, offset=offset, method="exponential",
                  taper=taper, unit=unit)
 

@@ -29,7 +29,10 @@ __all__ = [
 
 
 class Constant(Signal):
-    """s(t) = value"""
+    """s(t) = value
+
+    ``unit``: the unit of the value ("m" or "V").
+    """
 
     def __init__(self, value: float, unit: str = ""):
         self.value = real("value", value)
@@ -44,7 +47,10 @@ class Constant(Signal):
 
 
 class Sines(Signal):
-    """s(t) = offset + sum_i a_i sin(2 pi f_i t + phi_i)"""
+    """s(t) = offset + sum_i a_i sin(2 pi f_i t + phi_i)
+
+    ``offset``; ``amplitudes`` a_i, ``frequencies`` f_i [Hz], ``phases`` phi_i [rad]; ``unit`` of the values.
+    """
 
     def __init__(self, offset: float, amplitudes, frequencies, phases, unit: str = ""):
         self.offset = real("offset", offset)
@@ -105,7 +111,10 @@ def seed_multi() -> Sines:
 
 
 def sine_reference(frequency: float, *, span: float = 20e-6, bias: float = 10e-6, phase: float = 0.0) -> Sines:
-    """biased sinusoid x_d = bias + (span/2)(1 - cos(2 pi f t + phase)) [m] (METHOD §6.1)"""
+    """biased sinusoid x_d = bias + (span/2)(1 - cos(2 pi f t + phase)) [m] (METHOD §6.1)
+
+    ``frequency`` f [Hz], ``span`` [m], ``bias`` [m], ``phase`` [rad].
+    """
     f = real("frequency", frequency, positive=True)
     span = real("span", span, positive=True)
     bias = real("bias", bias)
@@ -115,7 +124,10 @@ def sine_reference(frequency: float, *, span: float = 20e-6, bias: float = 10e-6
 
 
 def multi_reference(*, amplitude: float = 5e-6, bias: float = 10e-6) -> Sines:
-    """multi-frequency reference x_d = bias + A [3 - 1.8 cos(2 pi 20 t) - 1.2 cos(2 pi 16 t)] [m] (METHOD §6.1)"""
+    """multi-frequency reference x_d = bias + A [3 - 1.8 cos(2 pi 20 t) - 1.2 cos(2 pi 16 t)] [m] (METHOD §6.1)
+
+    ``amplitude`` A [m] and ``bias`` [m].
+    """
     a = real("amplitude", amplitude, positive=True)
     b = real("bias", bias)
     s = Sines(b + 3 * a, [-1.8 * a, -1.2 * a], [20.0, 16.0], [math.pi / 2, math.pi / 2], unit="m")
@@ -124,7 +136,10 @@ def multi_reference(*, amplitude: float = 5e-6, bias: float = 10e-6) -> Sines:
 
 
 def transient_reference(*, mean: float = 20e-6, amplitude: float = 10e-6, frequency: float = 10.0) -> Sines:
-    """finite-time transient test reference x_d = 20 um + 10 um sin(2 pi 10 t) (METHOD §6.1)"""
+    """finite-time transient test reference x_d = 20 um + 10 um sin(2 pi 10 t) (METHOD §6.1)
+
+    ``mean`` [m] + ``amplitude`` [m] x sin(2 pi ``frequency`` [Hz] t), by default the values above.
+    """
     s = Sines(real("mean", mean), [real("amplitude", amplitude)], [real("frequency", frequency, positive=True)], [0.0], unit="m")
     s.name = "transient"
     return s
@@ -133,7 +148,10 @@ def transient_reference(*, mean: float = 20e-6, amplitude: float = 10e-6, freque
 class Chirp(Signal):
     """s(t) = offset + a w(t) sin(phi(t)), linear (f0 + (f1-f0) t/T) or exponential frequency sweep over T;
     ``taper`` > 0 fades the sweep in and out with raised-cosine windows w(t) over that fraction of T
-    each (exact derivatives; w = 0 outside [0, T]); taper = 0 is the plain sweep (w = 1)"""
+    each (exact derivatives; w = 0 outside [0, T]); taper = 0 is the plain sweep (w = 1)
+
+    ``amplitude`` a, ``duration`` T [s], ``method`` "linear" or "exponential", ``unit`` of the values.
+    """
 
     def __init__(self, *, amplitude: float, f0: float, f1: float, duration: float, offset: float = 0.0,
                  method: str = "linear", taper: float = 0.0, unit: str = ""):
@@ -198,7 +216,10 @@ class Chirp(Signal):
 
 class Step(Signal):
     """step from ``initial`` to ``final`` at ``t0``; with ``rise > 0`` a C2 quintic ramp over ``rise`` seconds
-    (finite derivatives), with ``rise = 0`` an ideal step (derivatives zero almost everywhere)"""
+    (finite derivatives), with ``rise = 0`` an ideal step (derivatives zero almost everywhere)
+
+    ``unit``: the unit of the values ("m" or "V").
+    """
 
     def __init__(self, *, final: float, initial: float = 0.0, t0: float = 0.0, rise: float = 0.0, unit: str = ""):
         self.initial = real("initial", initial)
@@ -227,7 +248,10 @@ class Step(Signal):
 class Triangle(Signal):
     """symmetric triangle wave between ``low`` and ``high`` with frequency ``frequency``, starting at
     ``low`` and rising; first derivative piecewise constant, second derivative zero (except at the
-    corners, where it is undefined and reported as 0)"""
+    corners, where it is undefined and reported as 0)
+
+    ``unit``: the unit of the values ("m" or "V").
+    """
 
     def __init__(self, *, low: float, high: float, frequency: float, unit: str = ""):
         self.low = real("low", low)

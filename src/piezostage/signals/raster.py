@@ -37,6 +37,8 @@ class ScanTriangle(Signal):
     v cos(pi s) (s from 0 to 1 across it): acceleration continuous and zero where it joins the
     straight segment, peak v pi / T_turn at the turning point. Starts at ``low`` at rest (t = 0 is
     the middle of the lower turnaround) and rises. ``turnaround = 1`` is a pure cosine.
+
+    ``unit``: the unit of the values ("m").
     """
 
     def __init__(self, *, low: float, high: float, frequency: float, turnaround: float = DEFAULT_TURNAROUND,
@@ -88,7 +90,10 @@ class ScanTriangle(Signal):
 class Staircase(Signal):
     """``levels`` equally spaced levels from ``low`` to ``high`` [m], one per ``step_period`` [s], up
     then back down (period 2 levels step_period); each step is a C2 quintic of ``rise`` [s] centred
-    on the boundary between two periods (t = m step_period), exact derivatives."""
+    on the boundary between two periods (t = m step_period), exact derivatives.
+
+    ``unit``: the unit of the values ("m").
+    """
 
     def __init__(self, *, low: float, high: float, levels: int, step_period: float, rise: float, unit: str = "m"):
         self.low = real("low", low)
@@ -132,7 +137,10 @@ class Staircase(Signal):
 
 class Raster:
     """A two-axis raster scan: ``fast`` (x, :class:`ScanTriangle`) and ``slow`` (y, :class:`Staircase`
-    or a slow :class:`ScanTriangle` for a ramp) with the metrics' ``image`` share of each line."""
+    or a slow :class:`ScanTriangle` for a ramp) with the metrics' ``image`` share of each line.
+
+    ``lines``: image lines per frame; ``name``: a label for reports.
+    """
 
     def __init__(self, fast: ScanTriangle, slow: Signal, *, lines: int, image: float = DEFAULT_IMAGE, name: str = ""):
         self.fast, self.slow = fast, slow
@@ -160,7 +168,10 @@ class Raster:
         return {"x": self.fast, "y": self.slow}
 
     def metrics(self, t, x, *, r=None, t_start: float = 0.0) -> dict:
-        """:func:`raster_metrics` of the fast axis's displacement ``x`` [m] (``r`` default: the reference)"""
+        """:func:`raster_metrics` of the fast axis's displacement ``x`` [m] (``r`` default: the reference)
+
+        ``t`` sample times [s]; ``t_start`` [s]: whole lines from this time on are evaluated.
+        """
         t = finite_array("t", t, ndim=1)
         return raster_metrics(t, self.fast(t) if r is None else r, x, line_rate=self.line_rate, image=self.image,
                               t_start=t_start)
@@ -204,7 +215,10 @@ RASTER_SPEC_HELP = ("raster:RATE[,range=UM,offset=UM,lines=N,slow=staircase|ramp
 
 def raster_from_spec(spec: str) -> Raster:
     """the :class:`Raster` of a text spelling ``raster:50,range=30,lines=64`` (see ``RASTER_SPEC_HELP``;
-    lengths in um); a bad spelling is a :class:`ParameterError` naming the item"""
+    lengths in um); a bad spelling is a :class:`ParameterError` naming the item
+
+    ``spec``: the text, e.g. ``raster:50,range=30``.
+    """
     name, _, rest = str(spec).strip().partition(":")
     if name.strip().lower() != "raster" or not rest.strip():
         raise ParameterError(f"a raster is spelled {RASTER_SPEC_HELP}, got {spec!r}")
@@ -253,6 +267,8 @@ def raster_metrics(t, r, x, *, line_rate: float, image: float = DEFAULT_IMAGE, t
       profile minus the mean profile (the image distortion that differs from line to line);
     * ``trace_retrace_rms``: RMS of x(trace) - x(retrace) at the same commanded position (sample k
       against N - k of each line of N samples): the mismatch between the two images.
+
+    ``line_rate``: lines per second of the fast axis [Hz] (one line = half a triangle period).
     """
     t = finite_array("t", t, ndim=1)
     n = t.shape[0]

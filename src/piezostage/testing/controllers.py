@@ -48,7 +48,10 @@ def kit_stage(stage=None) -> ps.Stage:
 def stress_inputs(gains, stage, *, fs: float, duration: float = 0.25, seed: int = 1, y=None):
     """(y, R) stress inputs of a controller at ``fs``: the y of a closed-loop run of ``stage`` on a 50 Hz sine
     (or the given ``y``) with a lost sample, a burst of lost samples, an inf, offset bursts of +-100 um that
-    drive the output into both limits and lost samples while saturated; R the reference's (n, 3) samples"""
+    drive the output into both limits and lost samples while saturated; R the reference's (n, 3) samples
+
+    ``gains``: the controller's gain set; ``duration`` [s]; ``seed`` of the noise.
+    """
     from piezostage.controllers.serialization import controller_from_gains
 
     ref = ps.sine_reference(50.0)

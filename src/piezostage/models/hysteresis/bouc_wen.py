@@ -261,5 +261,7 @@ def simulate_oscillator(params: BoucWenOscillatorParams, u, fs, *, upsample: int
     >>> y = simulate_oscillator(p, 1.0 * np.sin(2 * np.pi * 1.0 * t), 750.0)   # 1 N at 1 Hz
     >>> round(float(y.max()) * 1e6, 2)     # quasi-static, small signal: about 1 N / (k_L + alpha) [um]
     10.15
+
+    ``params``: the oscillator's :class:`BoucWenOscillatorParams`.
     """
     return simulate_oscillator_states(params, u, fs, upsample=upsample, x0=x0, periodic=periodic)[:, 0]

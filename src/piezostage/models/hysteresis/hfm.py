@@ -61,7 +61,10 @@ class HFMParams:
 
     @classmethod
     def from_stage(cls, params: StageParams) -> "HFMParams":
-        """the sigma0, sigma1, beta0 of a :class:`~piezostage.models.StageParams`"""
+        """the sigma0, sigma1, beta0 of a :class:`~piezostage.models.StageParams`
+
+        ``params``: the axis's :class:`~piezostage.models.StageParams`.
+        """
         if not isinstance(params, StageParams):
             raise TypeError(f"params must be a StageParams, got {type(params).__name__}")
         return cls(sigma0=params.sigma0, sigma1=params.sigma1, beta0=params.beta0)
@@ -120,7 +123,10 @@ class HysteresisFriction(HysteresisModel):
 
     @classmethod
     def from_stage(cls, params: StageParams, *, x0: float = 0.0, z0: float = 0.0) -> "HysteresisFriction":
-        """the operator of a stage axis (its sigma0, sigma1, beta0), from ``x0`` [m], ``z0`` [m]"""
+        """the operator of a stage axis (its sigma0, sigma1, beta0), from ``x0`` [m], ``z0`` [m]
+
+        ``params``: the axis's :class:`~piezostage.models.StageParams`.
+        """
         return cls(HFMParams.from_stage(params), x0=x0, z0=z0)
 
     def init_state(self) -> np.ndarray:

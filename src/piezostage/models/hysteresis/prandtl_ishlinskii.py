@@ -147,7 +147,10 @@ class PrandtlIshlinskii(HysteresisModel):
         return out
 
     def play_outputs(self, w, *, state=None) -> np.ndarray:
-        """play outputs F_{r_i}[w] [input unit] along ``w``, shape (len(w), n)"""
+        """play outputs F_{r_i}[w] [input unit] along ``w``, shape (len(w), n)
+
+        ``state``: the play operators' states to start from [input unit] (default the operator's own).
+        """
         x = self._path(w)
         st = self._state(state, self.params.n_operators)
         out = np.empty((x.shape[0], self.params.n_operators))
@@ -187,7 +190,10 @@ class PrandtlIshlinskii(HysteresisModel):
 # fitting helpers
 # ------------------------------------------------------------------------------------------------
 def default_thresholds(w, n_operators: int = 10) -> np.ndarray:
-    """r_i = i * span / (2 n), i = 0 .. n-1, with span = max(w) - min(w) [input unit] (METHOD §5 B3)"""
+    """r_i = i * span / (2 n), i = 0 .. n-1, with span = max(w) - min(w) [input unit] (METHOD §5 B3)
+
+    ``n_operators``: the number of play operators n.
+    """
     x = finite_array("w", w, ndim=1)
     n = integer("n_operators", n_operators, low=1)
     span = float(x.max() - x.min()) if x.size else 0.0
@@ -198,7 +204,10 @@ def default_thresholds(w, n_operators: int = 10) -> np.ndarray:
 
 def play_outputs(w, thresholds, *, states0=None) -> np.ndarray:
     """play-operator outputs F_{r_i}[w] [input unit] along ``w``, shape (len(w), n); initial
-    states ``states0`` (default zeros) [input unit]"""
+    states ``states0`` (default zeros) [input unit]
+
+    ``thresholds``: the play radii r_i [input unit], one per operator.
+    """
     return PrandtlIshlinskii(PIParams(p0=0.0, weights=np.zeros(len(np.atleast_1d(thresholds))),
                                       thresholds=thresholds), states0=states0).play_outputs(w)
 
@@ -279,5 +288,8 @@ def fit_direct_inverse(w, u, n_operators: int = 10, thresholds=None, offset: boo
     negative, hence unconstrained by default. ``thresholds`` default to :func:`default_thresholds`
     of ``w`` (use an excitation spanning the reference's displacement interval). Returns
     (PrandtlIshlinskii, offset [V]).
+
+    ``n_operators``: play operators of the inverse (with the default thresholds); ``nonnegative``:
+    constrain the weights to be >= 0 (bounded least squares).
     """
     return _fit_pi(w, u, n_operators, thresholds, bool(nonnegative), bool(offset), "u")
