@@ -10,7 +10,7 @@ import sys
 
 import typer
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False, rich_markup_mode=None,
                   help="piezostage: identify, control and simulate piezo-driven nanopositioning stages.")
 
 # -- command registration: one line per command module -----------------------------------------

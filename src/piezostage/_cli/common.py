@@ -8,11 +8,12 @@ from enum import Enum
 
 import click
 import typer
+import typer.core
 import typer.main
 
 from ..errors import PiezostageError
 
-__all__ = ["run_app", "fail", "progress", "console", "Axis"]
+__all__ = ["run_app", "fail", "progress", "console", "Axis", "late_help"]
 
 
 # typer >= 0.29 vendors its own click; accept both families of exceptions
@@ -49,6 +50,21 @@ def fail(message: str) -> "typer.Exit":
     """print a one-paragraph error and return an Exit(2) to raise"""
     _echo_error(message)
     return typer.Exit(2)
+
+
+def late_help(**helps):
+    """a command class whose options' help texts are computed only when the help is shown
+    (``piezostage CMD --help``), e.g. the registered controller families, which takes importing the
+    kernels: ``app.command("design", cls=late_help(controller=fn))``, ``fn()`` -> the --controller help"""
+
+    class LateHelpCommand(typer.core.TyperCommand):
+        def format_help(self, ctx, formatter):
+            for param in self.params:
+                if param.name in helps:
+                    param.help = helps[param.name]()
+            return super().format_help(ctx, formatter)
+
+    return LateHelpCommand
 
 
 _COMMANDS: dict = {}

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from .common import Axis, fail
+from .common import Axis, fail, late_help
 
 __all__ = ["register", "load_design_model", "summary_rows", "controller_family", "controller_help"]
 
@@ -114,7 +114,7 @@ def controller_family(name: str):
 def design_cmd(
     model: str = typer.Argument(..., metavar="MODEL.json|twin",
                                 help="identified model written by 'piezostage identify', or 'twin' for the digital twin"),
-    controller: str = typer.Option(..., "--controller", help=controller_help()),
+    controller: str = typer.Option(..., "--controller", help="controller family to design"),
     out: Path = typer.Option(..., "--out", help="controller file to write (JSON, replaced atomically)"),
     fs: float = typer.Option(20000.0, "--fs", help="sampling rate [Hz], 1e3 to 1e5"),
     mode: Mode = typer.Option(None, "--mode", help="AISMC nominal law (default lqr)"),
@@ -180,4 +180,4 @@ def design_cmd(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("design")(design_cmd)
+    app.command("design", cls=late_help(controller=controller_help))(design_cmd)

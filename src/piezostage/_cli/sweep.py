@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from .common import Axis, fail, progress
+from .common import Axis, fail, late_help, progress
 from .design import controller_family, controller_help, load_design_model
 from .montecarlo import (CHUNK_DRAWS_OPTION, DURATION_OPTION, OVERWRITE_OPTION, RESUME_OPTION, SCHEDULER_OPTION,
                          SEED_OPTION, SPREAD_HELP, SUBSTEPS_OPTION, WINDOW_OPTION, WORKERS_OPTION, check_backend,
@@ -54,7 +54,7 @@ def parse_grid(items: list[str]) -> dict:
 def sweep_cmd(
     model: str = typer.Argument(..., metavar="MODEL.json|twin",
                                 help="design model: identified model written by 'piezostage identify', or 'twin'"),
-    controller: str = typer.Option(..., "--controller", help=controller_help("controller family to design at every point")),
+    controller: str = typer.Option(..., "--controller", help="controller family to design at every point"),
     grid: list[str] = typer.Option(..., "--grid", help=GRID_HELP),
     out: Path = typer.Option(..., "--out", help="study folder: spec.json, chunks/, sweep.csv, draws.csv, summary.json"),
     reference: str = typer.Option("multi", "--reference", help="reference: " + REFERENCES_HELP),
@@ -142,4 +142,5 @@ def sweep_cmd(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("sweep")(sweep_cmd)
+    app.command("sweep", cls=late_help(controller=lambda: controller_help("controller family to design at every point")))(
+        sweep_cmd)

@@ -1,0 +1,81 @@
+"""Quick start (issue 16 item 3): process wall time of ``piezostage --help``, ``piezostage CMD --help``,
+error exits and ``import piezostage``, against ``python -c pass`` run side by side, and the heavy
+modules (numba, scipy, matplotlib, dask, control) each one imports.
+
+    python benchmarks/bench_startup.py           # best of 5 per row (about 30 s on 2 cores)
+    python benchmarks/bench_startup.py 9         # best of 9
+
+Every row runs in a fresh interpreter of this tree (``PYTHONPATH=src``), the CLI as its console
+script does (``from piezostage.cli import main``); the rounds alternate the rows so that a busy
+machine slows all of them alike. Goal: ``--help`` and ``import piezostage`` <= 0.3 s.
+The modules are read from ``python -X importtime`` of one extra run.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+HEAVY = ("numba", "scipy", "matplotlib", "dask", "distributed", "control", "llvmlite", "pandas")
+CLI = "import sys; from piezostage.cli import main; sys.exit(main())"
+
+
+def rows(tmp: Path) -> list[tuple[str, list[str]]]:
+    missing = str(tmp / "missing.csv")
+    py = [sys.executable]
+    return [
+        ("python -c pass (anchor)", py + ["-c", "pass"]),
+        ("import piezostage", py + ["-c", "import piezostage"]),
+        ("piezostage --help", py + ["-c", CLI, "--help"]),
+        ("piezostage reproduce --help", py + ["-c", CLI, "reproduce", "--help"]),
+        ("piezostage simulate --help", py + ["-c", CLI, "simulate", "--help"]),
+        ("piezostage design --help (lists the controller families)", py + ["-c", CLI, "design", "--help"]),
+        ("error: reproduce --jobs 0", py + ["-c", CLI, "reproduce", "--jobs", "0", "--out", str(tmp / "o")]),
+        ("error: identify MISSING.csv", py + ["-c", CLI, "identify", missing, "--out", str(tmp / "o")]),
+        ("error: simulate --excitation bogus", py + ["-c", CLI, "simulate", "--out", str(tmp / "o"),
+                                                     "--excitation", "bogus"]),
+        ("error: design MISSING.json", py + ["-c", CLI, "design", str(tmp / "missing.json"), "--controller",
+                                             "aismc", "--out", str(tmp / "c.json")]),
+    ]
+
+
+def wall(cmd, env) -> tuple[float, int]:
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0, r.returncode
+
+
+def heavy_modules(cmd, env) -> list[str]:
+    r = subprocess.run([cmd[0], "-X", "importtime", *cmd[1:]], env=env, capture_output=True, text=True)
+    tops = {line.split("|")[-1].strip().split(".")[0] for line in r.stderr.splitlines() if line.startswith("import time:")}
+    return sorted(tops & set(HEAVY))
+
+
+def main(repeat: int = 5) -> None:
+    env = dict(os.environ, PYTHONPATH=str(REPO / "src"), NUMBA_NUM_THREADS="1")
+    with tempfile.TemporaryDirectory() as d:
+        table = rows(Path(d))
+        for _, cmd in table:  # warm: byte code and numba's cache written once
+            wall(cmd, env)
+        best = {name: float("inf") for name, _ in table}
+        codes = {}
+        for _ in range(repeat):
+            for name, cmd in table:
+                t, codes[name] = wall(cmd, env)
+                best[name] = min(best[name], t)
+        anchor = best[table[0][0]]
+        print(f"best of {repeat}, {os.cpu_count()} cores, python {sys.version.split()[0]}")
+        print("| run | exit | wall [s] | / python -c pass | heavy modules imported |")
+        print("| --- | --- | --- | --- | --- |")
+        for name, cmd in table:
+            mods = ", ".join(heavy_modules(cmd, env)) or "none"
+            print(f"| {name} | {codes[name]} | {best[name]:.3f} | {best[name] / anchor:.2f} | {mods} |")
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 5)
