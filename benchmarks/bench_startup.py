@@ -2,8 +2,10 @@
 error exits and ``import piezostage``, against ``python -c pass`` run side by side, and the heavy
 modules (numba, scipy, matplotlib, dask, control) each one imports.
 
-    python benchmarks/bench_startup.py           # best of 5 per row (about 30 s on 2 cores)
-    python benchmarks/bench_startup.py 9         # best of 9
+    python benchmarks/bench_startup.py                     # best of 5 per row (about 30 s on 2 cores)
+    python benchmarks/bench_startup.py 9                   # best of 9
+    python benchmarks/bench_startup.py 5 /path/to/other    # and the same rows with another tree's src/,
+                                                           # side by side (e.g. a worktree of the old main)
 
 Every row runs in a fresh interpreter of this tree (``PYTHONPATH=src``), the CLI as its console
 script does (``from piezostage.cli import main``); the rounds alternate the rows so that a busy
@@ -21,7 +23,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-HEAVY = ("numba", "scipy", "matplotlib", "dask", "distributed", "control", "llvmlite", "pandas")
+HEAVY = ("numba", "scipy", "matplotlib", "dask", "distributed", "control", "llvmlite", "pandas", "pydantic")
 CLI = "import sys; from piezostage.cli import main; sys.exit(main())"
 
 
@@ -56,26 +58,30 @@ def heavy_modules(cmd, env) -> list[str]:
     return sorted(tops & set(HEAVY))
 
 
-def main(repeat: int = 5) -> None:
-    env = dict(os.environ, PYTHONPATH=str(REPO / "src"), NUMBA_NUM_THREADS="1")
+def main(repeat: int = 5, other: Path | None = None) -> None:
+    trees = {"this tree": REPO} | ({"other tree": other.resolve()} if other is not None else {})
+    envs = {k: dict(os.environ, PYTHONPATH=str(root / "src"), NUMBA_NUM_THREADS="1") for k, root in trees.items()}
     with tempfile.TemporaryDirectory() as d:
         table = rows(Path(d))
-        for _, cmd in table:  # warm: byte code and numba's cache written once
-            wall(cmd, env)
-        best = {name: float("inf") for name, _ in table}
+        runs = [(tree, name, cmd) for name, cmd in table for tree in trees]
+        for tree, _, cmd in runs:  # warm: byte code and numba's cache written once
+            wall(cmd, envs[tree])
+        best = {(tree, name): float("inf") for tree, name, _ in runs}
         codes = {}
         for _ in range(repeat):
-            for name, cmd in table:
-                t, codes[name] = wall(cmd, env)
-                best[name] = min(best[name], t)
-        anchor = best[table[0][0]]
-        print(f"best of {repeat}, {os.cpu_count()} cores, python {sys.version.split()[0]}")
-        print("| run | exit | wall [s] | / python -c pass | heavy modules imported |")
-        print("| --- | --- | --- | --- | --- |")
-        for name, cmd in table:
-            mods = ", ".join(heavy_modules(cmd, env)) or "none"
-            print(f"| {name} | {codes[name]} | {best[name]:.3f} | {best[name] / anchor:.2f} | {mods} |")
+            for tree, name, cmd in runs:
+                t, codes[tree, name] = wall(cmd, envs[tree])
+                best[tree, name] = min(best[tree, name], t)
+        print(f"best of {repeat}, {os.cpu_count()} cores, python {sys.version.split()[0]}, "
+              + ", ".join(f"{k}: {v}" for k, v in trees.items()))
+        print("| run | tree | exit | wall [s] | / python -c pass | heavy modules imported |")
+        print("| --- | --- | --- | --- | --- | --- |")
+        for tree, name, cmd in runs:
+            anchor = best[tree, table[0][0]]
+            mods = ", ".join(heavy_modules(cmd, envs[tree])) or "none"
+            print(f"| {name} | {tree} | {codes[tree, name]} | {best[tree, name]:.3f} | {best[tree, name] / anchor:.2f} "
+                  f"| {mods} |")
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 5)
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 5, Path(sys.argv[2]) if len(sys.argv) > 2 else None)

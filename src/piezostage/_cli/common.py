@@ -76,7 +76,25 @@ def _command(app):
     cmd = _COMMANDS.get(id(app))
     if cmd is None:
         cmd = _COMMANDS[id(app)] = typer.main.get_command(app)
+        _plain_flags(cmd)
     return cmd
+
+
+def _plain_flags(cmd) -> None:
+    """boolean flags (--help, --quiet, ...) keep their value as it is: typer would otherwise build a
+    pydantic validator for a flag left unset, so that ``piezostage CMD --help`` imported pydantic
+    (about 0.15 s) for the group's own --help. The values are already True, False or None, which that
+    validator returns unchanged. A typer without these internals keeps its own path."""
+    try:
+        from typer._coercion import PassThroughRuntimeParam
+    except ImportError:  # pragma: no cover - another typer
+        return
+    for sub in [cmd, *getattr(cmd, "commands", {}).values()]:
+        help_option = sub.get_help_option(sub.context_class(sub, **sub.context_settings))  # built once, cached
+        for param in [*sub.params, *([help_option] if help_option is not None else [])]:
+            desc = getattr(param, "type_descriptor", None)
+            if getattr(desc, "validation_annotation", None) is bool and getattr(param, "_runtime_param", 0) is None:
+                param._runtime_param = PassThroughRuntimeParam(parameter_info=desc.parameter_info, annotation=bool)
 
 
 def run_app(app, argv=None) -> int:

@@ -81,14 +81,14 @@ def reproduce_cmd(
     """Run the paper's study on the digital twin: identify, design AISMC and the baselines from the
     identified model, run the tracking experiments, and write report.html, report.md, metrics.json,
     run.json and SVG figures to --out."""
-    from ..experiments.config import load_config
-    from ..experiments.runner import preflight, run_study
-
     if not 1 <= jobs <= 64:
         raise fail(f"--jobs must be an integer within [1, 64], got {jobs}")
     if config is not None and not config.is_file():
         raise fail(f"--config {str(config)!r} is not a file" if config.exists()
                    else f"--config file {str(config)!r} does not exist")
+    from ..experiments.config import load_config  # after the cheap checks: these import the kernels
+    from ..experiments.runner import preflight, run_study
+
     cfg = load_config(config)
     if quick:
         cfg = cfg.for_quick()
