@@ -35,13 +35,21 @@ def _fmpy():
 
 
 def validate_fmu(path) -> list[str]:
-    """FMPy's validation problems of the FMU ``path`` (an empty list: it is valid)"""
+    """FMPy's validation problems of the FMU ``path`` (archive, schema, and the model description with its
+    variable names and model structure checked); an empty list: it is valid"""
     _fmpy()
     from fmpy.validation import validate_fmu as _validate
 
+    from fmpy import read_model_description
+    from fmpy.validation import validate_model_description
+
     if not Path(path).is_file():
         raise DeployError(f"FMU {str(path)!r} does not exist")
-    return list(_validate(str(path)))
+    problems = list(_validate(str(path)))
+    if not problems:  # the stricter checks too: structured variable names, the model structure
+        md = read_model_description(str(path), validate=False)
+        problems = list(validate_model_description(md, validate_variable_names=True, validate_model_structure=True))
+    return problems
 
 
 class FMUSlave:
