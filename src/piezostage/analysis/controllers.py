@@ -250,6 +250,11 @@ def linearize_controller(controller, plant: LinearPlant | None = None, *, y0: fl
             y0 = 20e-6
     y0 = real("y0", y0)
     settle_steps = integer("settle_steps", settle_steps, low=10, high=10_000_000)
+    # a controller whose slow online estimates act only to second order about an equilibrium (the
+    # AISMC's stiffness estimate: its gradient is a product of two deviations) linearises with them frozen
+    frozen = getattr(controller, "frozen_for_linearization", None)
+    if callable(frozen):
+        controller = frozen()
     dt = controller.dt
     fs = 1.0 / dt
     bundle = controller.kernel

@@ -540,6 +540,12 @@ class AISMC(KernelController):
         """(u_min, u_max) [V]"""
         return self.gains.model.u_min, self.gains.model.u_max
 
+    def frozen_for_linearization(self) -> "AISMC":
+        """the controller the frequency-domain analysis linearises: the online stiffness estimate
+        frozen at 0 (its gradient is second order about an equilibrium; without the freeze the
+        running mean of y, still settling, makes finite differences see a spurious adaptive loop)"""
+        return self if self.gains.k_adapt == 0 else AISMC(self.gains.replace(k_adapt=0.0))
+
     def __repr__(self):
         g = self.gains
         return f"AISMC(fs={g.fs:g}, mode={g.mode!r}, f_n={g.f_n:.4g} Hz, a={g.a:.4g}, p_o={g.p_o:.4g})"
