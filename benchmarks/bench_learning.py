@@ -2,6 +2,7 @@
 
     python benchmarks/bench_learning.py            # all sections (a few minutes alone)
     python benchmarks/bench_learning.py --quick    # 8 Monte Carlo plants instead of 32, 20 trials instead of 50
+    python benchmarks/bench_learning.py --only 7   # some sections (comma separated)
 
 Every number printed is computed here. Learning: model-inverse ILC on the reference (the linearised
 closed loop's regularised inverse, zero-phase Q-filter at 600 Hz, gain 1 decreasing as 1/(j+1) to 0.1
@@ -20,6 +21,11 @@ reference range, on the true displacement (and on the reading where said).
 5. Robust learning: the learning filter from the nominal model, trials on 32 plants with m, k, beta0
    drawn uniformly within +-20 %: each plant's error after 10 trials over its own best.
 6. Repetitive control: not implemented (reported as such).
+7. Through the PI GCS bridge (issue 15): learn() driving ps.deploy.pi.PIStage on the virtual GCS
+   controller (serve-gcs in this process, lockstep; the twin under its plain PID servo), multi, 10
+   trials, learning from the last of 2 periods; the reading's error (the bridge has no true
+   displacement); then the learned reference uploaded to the wave table and played by the
+   controller's own generator.
 """
 
 from __future__ import annotations
@@ -49,7 +55,12 @@ def run(plant, ctrl, ref, trials, *, response, seed=0, **kw):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", default="", help="sections to run, e.g. 1,7 (default: all)")
     args = ap.parse_args()
+    only = {int(v) for v in args.only.split(",") if v.strip()}
+
+    def want(k):
+        return not only or k in only
     t_all = time.perf_counter()
     twin = ps.digital_twin()
     multi = ps.multi_reference()
@@ -60,65 +71,96 @@ def main():
     T_a = L.closed_loop_response(aismc, twin, y0=20e-6)
     T_p = L.closed_loop_response(pid, twin, y0=20e-6)
 
-    print("1. AISMC + learning, multi (true displacement, per mille RMS)")
-    res = run(twin, aismc, multi, 10, response=T_a)
-    e = res.column("e_rms_permille")
-    print(f"   rho = {res.rho:.3g}; trial 0: {e[0]:.4f}; after 4 trials: {e[4]:.4f} (target <= 0.05); "
-          f"after 10: {e[10]:.4f} (target <= 0.04); trials 1-10: {' '.join(f'{v:.4f}' for v in e[1:])}")
-    res_ns = run(twin, aismc, multi, 10, response=T_a, sensor_bandwidth=0.0)
-    m = res_ns.column("e_measured_rms_permille")
-    print(f"   sensor bandwidth not given: reading {m[0]:.4f} -> {m[10]:.4f} after 10 (target <= 0.10; noise floor "
-          f"{2e-9 / np.ptp(L.reference_period(multi, FS)) * 1e3:.3f}); true {res_ns.column('e_rms_permille')[10]:.4f}")
+    if want(1):
+        print("1. AISMC + learning, multi (true displacement, per mille RMS)")
+        res = run(twin, aismc, multi, 10, response=T_a)
+        e = res.column("e_rms_permille")
+        print(f"   rho = {res.rho:.3g}; trial 0: {e[0]:.4f}; after 4 trials: {e[4]:.4f} (target <= 0.05); "
+              f"after 10: {e[10]:.4f} (target <= 0.04); trials 1-10: {' '.join(f'{v:.4f}' for v in e[1:])}")
+        res_ns = run(twin, aismc, multi, 10, response=T_a, sensor_bandwidth=0.0)
+        m = res_ns.column("e_measured_rms_permille")
+        print(f"   sensor bandwidth not given: reading {m[0]:.4f} -> {m[10]:.4f} after 10 (target <= 0.10; noise floor "
+              f"{2e-9 / np.ptp(L.reference_period(multi, FS)) * 1e3:.3f}); true {res_ns.column('e_rms_permille')[10]:.4f}")
 
-    print("2. PID + learning, multi")
-    res = run(twin, pid, multi, 10, response=T_p, gain_min=None)
-    e = res.column("e_rms_permille")
-    print(f"   rho = {res.rho:.3g}; trial 0: {e[0]:.4g}; after 10: {e[10]:.4g}: {e[0] / e[10]:.0f}x lower (target >= 300x)")
+    if want(2):
+        print("2. PID + learning, multi")
+        res = run(twin, pid, multi, 10, response=T_p, gain_min=None)
+        e = res.column("e_rms_permille")
+        print(f"   rho = {res.rho:.3g}; trial 0: {e[0]:.4g}; after 10: {e[10]:.4g}: {e[0] / e[10]:.0f}x lower (target >= 300x)")
 
-    print("3. Raster 50 Hz, 30 um, image region (central 80 %), true displacement")
-    one = L.reference_period(ras.fast, FS)
+    if want(3):
+        print("3. Raster 50 Hz, 30 um, image region (central 80 %), true displacement")
+        one = L.reference_period(ras.fast, FS)
 
-    def image(t, r, x):
-        return ras.metrics(t, x, r=r)
-    for kind, ctrl in designs.items():
-        T = L.closed_loop_response(ctrl, twin, y0=float(one.mean()))
-        r = L.learn(L.TwinTrials(twin, ctrl), ras.fast, trials=10, options=options(q_cutoff=1500.0, gain_min=None), response=T,
-                    metrics=image)
-        row0, row = r.table[0], r.table[-1]
-        print(f"   {kind:7s} without learning: {row0['image_e_rms_permille']:.4g} per mille ({row0['image_e_rms_nm']:.4g} nm), "
-              f"trace/retrace {row0['image_trace_retrace_rms_nm']:.4g} nm; with 10 trials: "
-              f"{row['image_e_rms_permille']:.4f} per mille ({row['image_e_rms_nm']:.3g} nm; target <= 0.1 per mille), "
-              f"trace/retrace {row['image_trace_retrace_rms_nm']:.3g} nm, line-to-line {row['image_line_dev_rms_nm']:.3g} nm")
+        def image(t, r, x):
+            return ras.metrics(t, x, r=r)
+        for kind, ctrl in designs.items():
+            T = L.closed_loop_response(ctrl, twin, y0=float(one.mean()))
+            r = L.learn(L.TwinTrials(twin, ctrl), ras.fast, trials=10, options=options(q_cutoff=1500.0, gain_min=None), response=T,
+                        metrics=image)
+            row0, row = r.table[0], r.table[-1]
+            print(f"   {kind:7s} without learning: {row0['image_e_rms_permille']:.4g} per mille ({row0['image_e_rms_nm']:.4g} nm), "
+                  f"trace/retrace {row0['image_trace_retrace_rms_nm']:.4g} nm; with 10 trials: "
+                  f"{row['image_e_rms_permille']:.4f} per mille ({row['image_e_rms_nm']:.3g} nm; target <= 0.1 per mille), "
+                  f"trace/retrace {row['image_trace_retrace_rms_nm']:.3g} nm, line-to-line {row['image_line_dev_rms_nm']:.3g} nm")
 
-    n_long = 20 if args.quick else 50
-    print(f"4. {n_long} trials, AISMC + learning, multi")
-    res = run(twin, aismc, multi, n_long, response=T_a)
-    e = res.column("e_rms_permille")
-    growth = max(e[j] / e[: j + 1].min() for j in range(5, n_long + 1))
-    print(f"   best {e.min():.4f}, last {e[-1]:.4f}, largest error over the best so far (trials 5-{n_long}): "
-          f"{growth:.3f} (target <= 1.10)")
+    if want(4):
+        n_long = 20 if args.quick else 50
+        print(f"4. {n_long} trials, AISMC + learning, multi")
+        res = run(twin, aismc, multi, n_long, response=T_a)
+        e = res.column("e_rms_permille")
+        growth = max(e[j] / e[: j + 1].min() for j in range(5, n_long + 1))
+        print(f"   best {e.min():.4f}, last {e[-1]:.4f}, largest error over the best so far (trials 5-{n_long}): "
+              f"{growth:.3f} (target <= 1.10)")
 
-    n_mc = 8 if args.quick else 32
-    print(f"5. Robust learning: nominal learning filter, {n_mc} plants (m, k, beta0 within +-20 %), AISMC, 10 trials")
-    rng = np.random.default_rng(12)
-    ratios, finals, firsts = [], [], []
-    for b in range(n_mc):
-        f = rng.uniform(0.8, 1.2, 3)
-        p = twin.x
-        q = dataclasses.replace(p, m=p.m * f[0], k=p.k * f[1], beta0=p.beta0 * f[2])
-        plant = dataclasses.replace(twin, x=q)
-        r = run(plant, aismc, multi, 10, response=T_a, seed=100 * b)
-        e = r.column("e_rms_permille")
-        ratios.append(e[-1] / e.min())
-        finals.append(e[-1])
-        firsts.append(e[0])
-    ratios, gains = np.array(ratios), np.array(firsts) / np.array(finals)
-    print(f"   without learning {min(firsts):.3f}-{max(firsts):.3f}; after 10 trials {min(finals):.4f}-{max(finals):.4f} "
-          f"per mille; final / own best: worst {ratios.max():.3f} (target < 2), all below 2: {bool(np.all(ratios < 2))}; "
-          f"plants whose error fell >= 10x: {int(np.sum(gains >= 10))} of {n_mc} (the others: "
-          f"{', '.join(f'{a:.3g} -> {b:.3g}' for a, b, g in zip(firsts, finals, gains) if g < 10) or 'none'})")
+    if want(5):
+        n_mc = 8 if args.quick else 32
+        print(f"5. Robust learning: nominal learning filter, {n_mc} plants (m, k, beta0 within +-20 %), AISMC, 10 trials")
+        rng = np.random.default_rng(12)
+        ratios, finals, firsts = [], [], []
+        for b in range(n_mc):
+            f = rng.uniform(0.8, 1.2, 3)
+            p = twin.x
+            q = dataclasses.replace(p, m=p.m * f[0], k=p.k * f[1], beta0=p.beta0 * f[2])
+            plant = dataclasses.replace(twin, x=q)
+            r = run(plant, aismc, multi, 10, response=T_a, seed=100 * b)
+            e = r.column("e_rms_permille")
+            ratios.append(e[-1] / e.min())
+            finals.append(e[-1])
+            firsts.append(e[0])
+        ratios, gains = np.array(ratios), np.array(firsts) / np.array(finals)
+        print(f"   without learning {min(firsts):.3f}-{max(firsts):.3f}; after 10 trials {min(finals):.4f}-{max(finals):.4f} "
+              f"per mille; final / own best: worst {ratios.max():.3f} (target < 2), all below 2: {bool(np.all(ratios < 2))}; "
+              f"plants whose error fell >= 10x: {int(np.sum(gains >= 10))} of {n_mc} (the others: "
+              f"{', '.join(f'{a:.3g} -> {b:.3g}' for a, b, g in zip(firsts, finals, gains) if g < 10) or 'none'})")
 
-    print("6. Repetitive control: not implemented")
+    if want(6):
+        print("6. Repetitive control: not implemented")
+    if want(7):
+        print("7. Through the PI GCS bridge: learn() driving PIStage on the virtual controller (plain PID servo), multi")
+        from piezostage.deploy import pi
+        from piezostage.deploy.gcs import GCSServer, VirtualController
+
+        vc = VirtualController(servo=ps.design_pid(twin, fs=FS, kd=0.0, notch=False), lockstep=True, seed=0)
+        one = L.reference_period(multi, FS)
+        T_vc = L.closed_loop_response(vc.servos[0], twin, y0=float(one.mean()))
+        with GCSServer(vc, port=0) as srv, pi.PIStage(f"pi://127.0.0.1:{srv.port}", axis="1") as stage:
+            t0 = time.perf_counter()
+            res = L.learn(stage, multi, trials=10, response=T_vc,
+                          options=L.ILCOptions(gain=1.0, q_cutoff=600.0, periods=2, settle=1))
+            wall = time.perf_counter() - t0
+            stage.upload_feedforward(multi, res.feedforward, cycles=2)
+            stage.configure_recorder()
+            stage.start(2)
+            while stage.running():
+                time.sleep(0.01)
+            _, data = stage.read_record(2 * one.size)
+            stage.stop()
+        e = res.column("e_measured_rms_permille")
+        played = np.sqrt(np.mean((data[one.size:, 1] * 1e-6 - one) ** 2)) / np.ptp(one) * 1e3
+        print(f"   rho = {res.rho:.3g}; reading: trial 0: {e[0]:.4g}; after 10: {e[10]:.4g} per mille: {e[0] / e[10]:.0f}x "
+              f"lower (target >= 10x); trials 1-10: {' '.join(f'{v:.3g}' for v in e[1:])}; {wall:.1f} s for 11 trials")
+        print(f"   the learned reference in the wave table, played by the controller's generator: {played:.4g} per mille")
     print(f"total {time.perf_counter() - t_all:.0f} s")
 
 

@@ -275,6 +275,44 @@ def test_run_trial_fits_a_learning_loop(server, fresh):
     assert rms[-1] < rms[0] / 10 and all(b < a for a, b in zip(rms, rms[1:]))
 
 
+def test_learning_through_the_gcs_bridge(server, fresh, twin):
+    """issue 15's must-show: ps.learning.learn() driving PIStage on the virtual controller (the twin
+    under its plain PID servo) cuts the reading's tracking error on the multi-frequency reference
+    >= 10x in 10 trials (model-inverse ILC from the servo's linearised loop); the learned reference,
+    uploaded to the controller's wave table and played by its own generator, keeps that error."""
+    from piezostage import learning as L
+
+    ref = ps.multi_reference()
+    one = L.reference_period(ref, FS)
+    n = one.size
+    T = L.closed_loop_response(fresh.servos[0], twin, y0=float(one.mean()))
+    opts = L.ILCOptions(gain=1.0, q_cutoff=600.0, periods=2, settle=1)
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", axis="1") as stage:
+        res = L.learn(stage, ref, trials=10, options=opts, response=T)
+        e = res.column("e_measured_rms_permille")
+        assert res.rho < 1 and np.all(np.isnan(res.column("e_rms_permille")))   # the bridge has no true x
+        assert e[0] > 10.0                                   # the PID alone lags the reference (~30 per mille)
+        assert e[0] / e[10] >= 10.0 and e[0] / e.min() >= 100.0
+        assert all(b < a for a, b in zip(e[:4], e[1:4]))    # monotonic while far above the noise
+        ff = res.feedforward
+        with pytest.raises(ParameterError, match="samples per period"):
+            stage.upload_feedforward(ps.sine_reference(50.0), ff)
+        points = stage.upload_feedforward(ref, ff, cycles=2)
+        gen = fresh.generators[0]
+        assert not gen.running and gen.cycles == 2 and stage.servo_on
+        np.testing.assert_allclose(points, one + ff.values, rtol=0, atol=0)
+        np.testing.assert_allclose(fresh.tables[0], points * 1e6, rtol=1e-11)    # PIPython's 12 digits
+        stage.configure_recorder()
+        stage.start(2)
+        while stage.running():
+            time.sleep(0.01)
+        _, data = stage.read_record(2 * n)
+        stage.stop()
+    played = data[n:, 1] * 1e-6 - one                       # the second cycle against the reference
+    rms = np.sqrt(np.mean(played ** 2)) / np.ptp(one) * 1e3
+    assert rms < e[0] / 10 and rms < 2 * e[-1]
+
+
 def test_real_time_trial_is_the_twin_record_too(pid_gains, twin):
     """with the real-time clock the commands land on whatever cycles the wall clock gives; the
     command log says which, and the record equals simulate() of that input sequence"""

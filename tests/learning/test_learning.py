@@ -113,3 +113,16 @@ def test_periodic_operations_are_exact():
     g = 1 / (1 + 1j * 150.0 / 1e3)
     np.testing.assert_allclose(apply_response(np.sin(w * t), S), abs(g) * np.sin(w * t + np.angle(g)), atol=1e-12)
     assert np.all(first_order_lag(harmonics(n, fs), 0.0) == 1.0)
+
+
+def test_feedforward_applied_to_its_reference():
+    """applied(reference) is one period of the reference plus the correction, sample for sample"""
+    ref = ps.sine_reference(20.0)
+    one = L.reference_period(ref, FS)
+    ff = L.Feedforward(values=1e-9 * np.cos(2 * np.pi * np.arange(one.size) / one.size), fs=FS)
+    np.testing.assert_array_equal(ff.applied(ref), one + ff.values)
+    np.testing.assert_array_equal(ff.applied(one), one + ff.values)
+    with pytest.raises(ParameterError, match="samples per period"):
+        ff.applied(ps.sine_reference(50.0))
+    with pytest.raises(ParameterError, match="reference"):
+        ff.applied(np.array([0.0, np.inf]))

@@ -390,11 +390,15 @@ class PIStage:
                    "&" if append else "X", integer("speed_up_down", speed_up_down, low=0),
                    float(stop) - float(start), float(start), seg)
 
-    def start(self, cycles: int = 1) -> None:
-        """connect the wave table, set the cycles and start the wave generator"""
+    def select(self, cycles: int = 1) -> None:
+        """connect the wave table to the wave generator and set its cycles (0: until stopped)"""
         c = integer("cycles", cycles, low=0)
         self._call(f"WSL {self.generator} {self.wave_table}", self.device.WSL, self.generator, self.wave_table)
         self._call(f"WGC {self.generator} {c}", self.device.WGC, self.generator, c)
+
+    def start(self, cycles: int = 1) -> None:
+        """connect the wave table, set the cycles (0: until stopped) and start the wave generator"""
+        self.select(cycles)
         self._call(f"WGO {self.generator} 1", self.device.WGO, self.generator, 1)
 
     def stop(self) -> None:
@@ -482,6 +486,34 @@ class PIStage:
         return TrialRecord(t=np.arange(n) * dt, r=data[:, 0] * 1e-6, y=data[:, 1] * 1e-6, u=data[:, 2].copy(),
                            command=np.tile(values, cyc), fs=1.0 / dt, closed_loop=closed, axis=self.axis,
                            cycles=cyc, source=f"{self.url} ({self.identity})", header=header, raw=data)
+
+    def upload_feedforward(self, reference, feedforward, *, cycles: int = 0, start: bool = False,
+                           period: float | None = None) -> np.ndarray:
+        """Put a learned feedforward on the controller: one period of ``reference`` plus
+        ``feedforward`` (a :class:`~piezostage.learning.Feedforward` learned at this servo rate, e.g.
+        by :func:`~piezostage.learning.learn` with this stage as the target) goes into the axis's wave
+        table, connected to its wave generator with ``cycles`` (0: until stopped); the servo is
+        switched on and the axis moved to the first point. ``start``: start the generator now
+        (otherwise :meth:`start` or the user's own ``WGO`` does). Returns the points [m]."""
+        from ..learning.feedforward import Feedforward
+
+        if not isinstance(feedforward, Feedforward):
+            raise ParameterError(f"feedforward must be a piezostage.learning.Feedforward, got {type(feedforward).__name__}")
+        if abs(feedforward.fs - self.fs) > 1e-9 * self.fs:
+            raise ParameterError(f"the feedforward was learned at {feedforward.fs:g} Hz, this controller's servo "
+                                 f"runs at {self.fs:g} Hz")
+        values = feedforward.applied(reference, period)
+        c = integer("cycles", cycles, low=0)
+        self.stop()
+        if not self.servo_on:
+            self.servo(True)
+        self.move(values[0])
+        self.upload(values * 1e6)
+        if start:
+            self.start(c)
+        else:
+            self.select(c)
+        return values
 
     def _wait_generator(self, length: float) -> None:
         end = time.monotonic() + length + self.timeout

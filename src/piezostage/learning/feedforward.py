@@ -50,6 +50,20 @@ class Feedforward:
         """[s]"""
         return self.n / self.fs
 
+    def applied(self, reference, period: float | None = None) -> np.ndarray:
+        """one period of ``reference`` (a periodic Signal, or one period of samples at ``fs`` [m])
+        with the correction added: what a wave generator plays from then on (the learned reference)"""
+        if isinstance(reference, np.ndarray) or isinstance(reference, (list, tuple)):
+            r = finite_array("reference", reference, ndim=1)
+        else:
+            from .ilc import reference_period
+
+            r = reference_period(reference, self.fs, period)
+        if r.shape[0] != self.n:
+            raise ParameterError(f"the feedforward has {self.n} samples per period at {self.fs:g} Hz, "
+                                 f"the reference's period has {r.shape[0]}")
+        return r + self.values
+
     def samples(self, n_steps: int, dt: float) -> np.ndarray:
         """(n_steps, 3) value and exact derivatives (of the period's trigonometric interpolant) at t_k = k dt"""
         if abs(dt * self.fs - 1.0) > 1e-9:
