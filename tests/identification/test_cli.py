@@ -138,3 +138,29 @@ def test_unknown_model_and_corrupt_model_file(record, tmp_path, capsys):
         assert pc.read_text() == "sentinel"
     rc, _, err = _run(capsys, "predict", tmp_path / "absent.json", rec, "--input", "u_V", "--out", pc)
     assert rc == 2 and "does not exist" in " ".join(err.split())
+
+
+def test_identify_auto_reports_every_candidate(record, capsys):
+    folder, rec, _ = record
+    mj = folder / "AUTO.json"
+    rc, out, err = _run(capsys, "identify", rec, "--model", "auto", "--input", "u_V", "--output", "y_um",
+                        "--output-unit", "um", "--out", mj, "--quiet")
+    assert rc == 0, err
+    d = json.loads(mj.read_text())
+    sel = d["provenance"]["selection"]
+    assert len(sel["candidates"]) == 12 and sum(r["selected"] for r in sel["candidates"]) == 1
+    best = min((r for r in sel["candidates"] if "validation_rmse" in r), key=lambda r: r["validation_rmse"])
+    assert best["selected"] and sel["selected"] == best["label"] and f"selected: {best['label']}" in out
+    assert "held-out last" in out and "hfm + log creep (input)" in out
+    assert d["family"] == best["family"] and (d["creep"] is not None) == bool(best["options"].get("creep"))
+
+
+@pytest.mark.parametrize("args,msg", [(["--creep", "x"], "--creep must be"), (["--creep-drive", "y"], "--creep-drive"),
+                                      (["--model", "auto", "--creep", "log"], "chosen by --model auto")])
+def test_identify_bad_creep_options(record, capsys, args, msg):
+    folder, rec, _ = record
+    base = ["identify", rec, "--input", "u_V", "--output", "y_um", "--out", folder / "BAD.json", "--quiet"]
+    if "--model" not in args:
+        base += ["--model", "hfm"]
+    rc, _, err = _run(capsys, *base, *args)
+    assert rc == 2 and msg in err and not (folder / "BAD.json").exists()

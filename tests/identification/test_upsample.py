@@ -32,6 +32,28 @@ def test_sinc_accurate_in_band_and_keeps_samples():
     assert np.max(np.abs(lin - exact)[inner]) > 10 * np.max(np.abs(fine - exact)[inner])
 
 
+@pytest.mark.parametrize("band", [0.1, 0.5, 0.8])
+def test_sinc_matches_a_band_limited_generator(band):
+    """a band-limited generator (30 random sines below ``band`` of the Nyquist rate, known at the
+    samples only): the interpolation is within 1e-7 of the signal's RMS more than 100 samples from the
+    ends (the Kaiser-8 filter used before: 4e-5), and far better than linear interpolation"""
+    fs, n, f = 750.0, 6000, 40
+    rng = np.random.default_rng(7)
+    fr = rng.uniform(0.02, band, 30) * fs / 2
+    ph = rng.uniform(0, 2 * np.pi, 30)
+
+    def g(t):
+        return np.sum(np.sin(2 * np.pi * fr[:, None] * t[None, :] + ph[:, None]), axis=0)
+
+    exact = g(np.arange(f * (n - 1) + 1) / (f * fs))
+    fine = upsample(g(np.arange(n) / fs), f, method="sinc")
+    inner = slice(100 * f, -100 * f)
+    rel = np.sqrt(np.mean((fine - exact)[inner] ** 2)) / np.std(exact)
+    assert rel < 1e-7
+    lin = upsample(g(np.arange(n) / fs), f, method="linear")
+    assert np.sqrt(np.mean((lin - exact)[inner] ** 2)) / np.std(exact) > 1e3 * rel
+
+
 def test_zoh_and_validation():
     assert upsample([1.0, 2.0, 3.0], 2, method="zoh").tolist() == [1.0, 1.0, 2.0, 2.0, 3.0]
     with pytest.raises(ValueError, match="method"):

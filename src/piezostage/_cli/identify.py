@@ -64,7 +64,9 @@ def _figure(model, rec, y_fit, path: Path, scale: float, unit: str) -> None:
 
 def identify_cmd(
     record: Path = typer.Argument(None, help="record file: CSV (header line), NPZ, MAT or PI data-recorder text"),
-    model: str = typer.Option(..., "--model", help="model family: hfm, bouc-wen, prandtl-ishlinskii or linear"),
+    model: str = typer.Option(..., "--model", help="model family: hfm, bouc-wen, prandtl-ishlinskii, linear, or "
+                              "auto (every family, with and without creep, chosen by its error on held-out data or "
+                              "on the --validate record)"),
     input: str = typer.Option(None, "--input", help="input column (voltage or force)"),
     output: str = typer.Option(None, "--output", help="measured output column (displacement)"),
     out: Path = typer.Option(..., "--out", help="MODEL.json to write (the figure goes to MODEL.png)"),
@@ -75,6 +77,10 @@ def identify_cmd(
     dynamics: str = typer.Option("auto", "--dynamics", help="auto, full or quasi-static"),
     validate: Path = typer.Option(None, "--validate", help="second record (same columns) to validate on"),
     seed: int = typer.Option(0, "--seed", help="seed of the global optimisation stage"),
+    creep: str = typer.Option("0", "--creep", help="creep: 0 (none), N first-order lags (1-8) or log (a "
+                              "logarithmic creep, one gain); not with --model auto, which tries them"),
+    creep_drive: str = typer.Option("displacement", "--creep-drive", help="what drives the creep: displacement "
+                                    "(the hysteresis output) or input"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
     device: str = typer.Option(None, "--device", help="record on a PI controller instead of a file: pi://HOST[:PORT] "
                                "(wave generator + data recorder, open loop; needs PIPython); the record is saved "
@@ -91,8 +97,15 @@ def identify_cmd(
     from ..identification import evaluate_model
     from ..identification.data import OUTPUT_UNITS
 
-    if model not in _FAMILIES:
-        raise fail(f"unknown model {model!r}; choose one of {', '.join(_FAMILIES)}")
+    if model not in _FAMILIES + ("auto",):
+        raise fail(f"unknown model {model!r}; choose one of {', '.join(_FAMILIES)} or auto")
+    if creep != "log" and not (creep.isdigit() and 0 <= int(creep) <= 8):
+        raise fail(f"--creep must be 0 to 8 or log, got {creep!r}")
+    creep_opt = creep if creep == "log" else int(creep)
+    if model == "auto" and creep_opt:
+        raise fail("--creep is chosen by --model auto itself; give it with a model family")
+    if creep_drive not in ("displacement", "input"):
+        raise fail(f"--creep-drive must be displacement or input, got {creep_drive!r}")
     if dynamics not in _DYN:
         raise fail(f"--dynamics must be one of {', '.join(_DYN)}, got {dynamics!r}")
     if input_unit not in ("V", "N"):
@@ -133,9 +146,15 @@ def identify_cmd(
                 adv(frac - last[0])
                 last[0] = frac
 
-        est = estimator(model, dynamics=dynamics, input_unit=input_unit, output_unit=output_unit, seed=seed,
-                        progress=cb)
-        est.fit(rec.u, rec.y, dt=rec.dt)
+        common = dict(dynamics=dynamics, input_unit=input_unit, output_unit=output_unit, seed=seed)
+        if model == "auto":
+            from ..identification import select_model
+
+            est = select_model(rec.u, rec.y, dt=rec.dt, validation=None if val is None else (val.u, val.y),
+                               progress=cb, **common)
+        else:
+            est = estimator(model, creep=creep_opt, creep_drive=creep_drive, progress=cb, **common)
+            est.fit(rec.u, rec.y, dt=rec.dt)
         adv(1.0 - last[0])
     mdl = est.model_
     metrics = dict(mdl.metrics)
@@ -152,7 +171,21 @@ def identify_cmd(
     mdl = dataclasses.replace(mdl, metrics=metrics, provenance=prov)
 
     # report
+    if "selection" in prov:
+        sel = prov["selection"]
+        typer.echo(f"model selection: {sel['method']}")
+        typer.echo(f"  {'candidate':46s} {'val. RMSE [' + output_unit + ']':>18s} {'val. NRMSE':>11s} {'fit [s]':>8s}")
+        for r in sel["candidates"]:
+            if "validation_rmse" in r:
+                typer.echo(f"{'*' if r['selected'] else ' '} {r['label']:46s} {r['validation_rmse'] / scale:18.6g} "
+                           f"{r['validation_nrmse']:11.5f} {r['fit_s']:8.1f}")
+            else:
+                typer.echo(f"  {r['label']:46s} not fitted: {r['error']}")
+        typer.echo(f"selected: {sel['selected']} (refitted on the whole record)")
     typer.echo(f"model: {mdl.family}, dynamics: {mdl.dynamics} ({prov['dynamics_reason']})")
+    if mdl.creep_taus:
+        typer.echo(f"creep: {len(mdl.creep_taus)} lags driven by the {mdl.creep_drive}, time constants "
+                   f"{', '.join(f'{t:.3g}' for t in mdl.creep_taus)} s, gains {', '.join(f'{g:.4g}' for g in mdl.creep_gains)}")
     typer.echo(f"fixed: {prov['fixed']['statement']}")
     if "decimation" in prov:
         typer.echo(prov["decimation"]["statement"])

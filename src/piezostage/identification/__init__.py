@@ -16,7 +16,8 @@ Layout: ``base.py`` the estimator interface, one module per family (``hfm``, ``b
 ``prandtl_ishlinskii``, ``linear``), and the shared pieces each in its own module: ``analysis``
 (record analysis), ``delay`` (dead time), ``upsample`` (resampling), ``problem`` (the fitting
 problem), ``optimise`` (multi-start least squares), ``model`` (IdentifiedModel and its JSON),
-``_simulate`` (open-loop simulators shared by families), ``_registry`` (family name -> class),
+``_simulate`` (open-loop simulators shared by families), ``creep`` (creep lags, fitted linearly),
+``select`` (:func:`select_model`: the candidate that predicts held-out data best), ``_registry`` (family name -> class),
 ``_kernels`` (compiled).
 """
 
@@ -27,6 +28,7 @@ from .base import Estimator
 from .data import INPUT_UNITS, OUTPUT_UNITS, Record, load_record, read_table
 from .model import IdentifiedModel, evaluate_model, load_model
 from .upsample import upsample
+from .select import select_model
 
 # the families (each registers its estimator class with ._registry when imported)
 from .bouc_wen import BoucWenEstimator
@@ -47,5 +49,5 @@ def estimator(family: str, **options) -> Estimator:
 
 __all__ = ["Estimator", "IdentifiedModel", "HFMEstimator", "BoucWenEstimator", "PrandtlIshlinskiiEstimator",
            "LinearEstimator", "ESTIMATORS", "estimator", "load_model", "load_record", "read_table", "Record",
-           "fit_metrics", "evaluate_model", "detect_period", "estimate_noise", "resolve_dynamics", "upsample", "FAMILIES", "DYNAMICS",
+           "fit_metrics", "evaluate_model", "detect_period", "estimate_noise", "resolve_dynamics", "upsample", "FAMILIES", "DYNAMICS", "select_model",
            "INPUT_UNITS", "OUTPUT_UNITS"]

@@ -117,6 +117,12 @@ class Estimator:
       at most that many (polyphase FIR, zero phase) when the model is rate-independent
       (quasi-static) and the input's band stays below 0.4 of the decimated Nyquist rate, and the
       model says so in its provenance; otherwise the fit is refused with a message;
+    * ``creep``: number of creep lags (0: none; 3 to 4 cover the decades of a record), see
+      :mod:`.creep`; their gains are fitted linearly with the offset. A periodic record that does
+      not start at rest is then simulated from rest after the warm-up periods and compared sample by
+      sample (a creeping output is not periodic);
+    * ``creep_drive``: "displacement" (hysteresis on the input side, the lags act on its output) or
+      "input" (a creep branch driven by the input, in parallel);
     * ``progress``: callable(fraction, message) or None.
     """
 
@@ -126,7 +132,8 @@ class Estimator:
 
     def __init__(self, *, dynamics: str = "auto", input_unit: str = "V", output_unit: str = "m",
                  max_dead_time: float | None = None, u_limits=None, seed: int = 0, n_global: int = 24,
-                 n_starts: int = 3, max_nfev: int = 200, max_samples: int = 100_000, progress=None):
+                 n_starts: int = 3, max_nfev: int = 200, max_samples: int = 100_000, creep: int = 0,
+                 creep_drive: str = "displacement", progress=None):
         self.dynamics = dynamics
         self.input_unit = input_unit
         self.output_unit = output_unit
@@ -137,6 +144,8 @@ class Estimator:
         self.n_starts = n_starts
         self.max_nfev = max_nfev
         self.max_samples = max_samples
+        self.creep = creep
+        self.creep_drive = creep_drive
         self.progress = progress
 
     # -- public API ------------------------------------------------------------------------------
@@ -176,12 +185,36 @@ class Estimator:
             noise = estimate_noise(y, period)
         else:  # from rest: the first periods are transients, use the third differences
             noise = estimate_noise(y)
-        prob = Problem(u, y, dt, period=period, initial=initial, skip=skip, n_warm=n_warm)
+        creep = None
+        if self.creep:
+            from .creep import creep_taus, log_taus
+
+            if self.creep == "log":
+                creep = (log_taus(dt, u.size * dt), self.creep_drive, "log")
+            else:
+                creep = (creep_taus(self.creep, dt, u.size * dt), self.creep_drive, "lags")
+            if initial == "periodic":
+                # a creeping output is not periodic: compare sample by sample after warm-up periods
+                # (how long the input ran before the record is searched below)
+                initial = "warm"
+        prob = Problem(u, y, dt, period=period, initial=initial, skip=skip, n_warm=n_warm, creep=creep)
         prob.noise_rms = noise
         max_d = 10 if self.max_dead_time is None else int(round(real("max_dead_time", self.max_dead_time,
                                                                         nonnegative=True) / dt))
         self._prob = prob
         model, fit_info = self._fit(prob, dyn, max_d)
+        if creep is not None:  # the creep gains and the offset for the fitted family part
+            if initial == "warm":
+                prob, n_warm = self._creep_history(model, prob, n_warm)
+                fit_info["creep_history_periods"] = n_warm
+            x_h = self._simulate_problem(model, prob, model.dead_time_samples)
+            off, gains, _ = prob.linear_part(x_h)
+            model = dataclasses.replace(model, offset=off, creep_taus=creep[0], creep_gains=tuple(gains),
+                                        creep_drive=self.creep_drive)
+            fit_info["creep"] = {"drive": self.creep_drive, "time_constants_s": list(creep[0]),
+                                 "statement": f"{len(creep[0])} first-order creep lags, time constants fixed "
+                                              "(geometric, record length / 100 to 3 x record length), gains fitted "
+                                              "linearly with the offset"}
         x_sim = self._simulate_problem(model, prob, model.dead_time_samples)
         y_full = prob.full_prediction(x_sim, model.offset)
         m_est = fit_metrics(y[skip:], y_full[skip:])
@@ -196,7 +229,8 @@ class Estimator:
             "dynamics_reason": why,
             "method": "output-error least squares on the compiled simulator (multi-start + bounded trust-region)",
             "initial_state": ("periodic steady state: " + f"{n_warm} input period(s) of {period} samples simulated first")
-            if initial == "periodic" else "rest (zero state)",
+            if initial == "periodic" else (f"rest (zero state), then {n_warm} input period(s) of {period} samples "
+                                           "before the record" if initial == "warm" else "rest (zero state)"),
             "period_samples": period,
             "skipped_startup_samples": skip,
             "n_samples": int(u_all.size),
@@ -221,6 +255,27 @@ class Estimator:
             self.y_fit_ = y_full
         del self._prob
         return self
+
+    def _creep_history(self, model, prob: Problem, n_warm: int) -> tuple[Problem, int]:
+        """a record that starts in periodic steady state: the input ran for an unknown time before
+        it, which sets the creep's state. The number of input periods before the record is chosen
+        from a geometric grid (``n_warm`` to 64 x ``n_warm``, at most the record's length x 8) by
+        the residual of the fitted model with its creep gains and offset re-fitted. Returns the
+        problem of the best history and its number of periods."""
+        best = None
+        k = n_warm
+        while True:
+            p = prob if k == n_warm else Problem(prob.u, prob.y, prob.dt, period=prob.period, initial="warm",
+                                                  skip=prob.skip, n_warm=k, creep=prob.creep)
+            p.noise_rms = prob.noise_rms
+            _, _, r = p.linear_part(self._simulate_problem(model, p, model.dead_time_samples))
+            c = float(r @ r)
+            if best is None or c < best[0]:
+                best = (c, p, k)
+            k *= 2
+            if k > 64 * n_warm or k * prob.period > 8 * prob.n:
+                break
+        return best[1], best[2]
 
     def predict(self, u, *, dt: float | None = None, x0=None) -> np.ndarray:
         """**free-run simulation** of the fitted model: the predicted output [m] for the input
@@ -250,6 +305,11 @@ class Estimator:
         integer("n_starts", self.n_starts, low=1)
         integer("max_nfev", self.max_nfev, low=1)
         integer("max_samples", self.max_samples, low=100)
+        if self.creep != "log":
+            integer("creep", self.creep, low=0, high=8)
+        from .creep import DRIVES
+
+        choice("creep_drive", self.creep_drive, DRIVES)
 
     def _limits(self, u) -> tuple[float | None, float | None, str]:
         if self.u_limits is not None:

@@ -75,11 +75,12 @@ class BoucWenEstimator(Estimator):
     def __init__(self, *, m: float = 1.0, nu: float | None = 1.0, upsample: int = 20, dynamics: str = "auto",
                  input_unit: str = "V", output_unit: str = "m", max_dead_time: float | None = None, u_limits=None,
                  seed: int = 0, n_global: int = 24, n_starts: int = 3, max_nfev: int = 200,
-                 max_samples: int = 100_000, progress=None):
+                 max_samples: int = 100_000, creep: int = 0, creep_drive: str = "displacement",
+                 progress=None):
         super().__init__(dynamics=dynamics, input_unit=input_unit, output_unit=output_unit,
                          max_dead_time=max_dead_time, u_limits=u_limits, seed=seed, n_global=n_global,
-                         n_starts=n_starts, max_nfev=max_nfev, max_samples=max_samples,
-                         progress=progress)
+                         n_starts=n_starts, max_nfev=max_nfev, max_samples=max_samples, creep=creep,
+                         creep_drive=creep_drive, progress=progress)
         self.m = m
         self.nu = nu
         self.upsample = upsample

@@ -69,6 +69,12 @@ class IdentifiedModel:
     """inter-sample input: "zoh" (DAC hold) or "smooth" (band-limited interpolation)"""
     substeps: int = 10
     """integration steps per sample (full dynamics)"""
+    creep_taus: tuple = ()
+    """time constants [s] of the creep lags (empty: no creep), see :mod:`.creep`"""
+    creep_gains: tuple = ()
+    """gains of the creep lags ([-] for ``creep_drive`` "displacement", [m per input unit] for "input")"""
+    creep_drive: str = "displacement"
+    """what drives the creep lags: the family's output ("displacement") or the input ("input")"""
     metrics: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
 
@@ -78,6 +84,14 @@ class IdentifiedModel:
         real("dt", self.dt, positive=True)
         real("dead_time", self.dead_time, nonnegative=True)
         real("offset", self.offset)
+        from .creep import DRIVES
+
+        choice("creep_drive", self.creep_drive, DRIVES)
+        if len(self.creep_taus) != len(self.creep_gains):
+            raise ParameterError(f"creep_taus and creep_gains must have the same length, got "
+                                 f"{len(self.creep_taus)} and {len(self.creep_gains)}")
+        object.__setattr__(self, "creep_taus", tuple(float(t) for t in self.creep_taus))
+        object.__setattr__(self, "creep_gains", tuple(float(g) for g in self.creep_gains))
 
     @property
     def dead_time_samples(self) -> float:
@@ -109,11 +123,22 @@ class IdentifiedModel:
                 raise ParameterError(f"x0 must have {len(names)} entries ({', '.join(names)}), got {x0.size}")
         ud, d, f, before = delay_input(u, self.dead_time / dt, periodic=bool(periodic))
         x = simulate_family(self, ud, dt, d=d, frac=f, u_before=before, x0=x0, periodic=bool(periodic))
+        x = x + self.creep(x, u, dt)
         if not np.all(np.isfinite(x)):
             raise SimulationError("the model's simulation became non-finite; is the input within the identified range?")
         return x + self.offset
 
     predict = simulate
+
+    def creep(self, x_h, u, dt: float | None = None) -> np.ndarray:
+        """the creep term [m] added to the family's displacement ``x_h`` [m] for the (undelayed)
+        input ``u``, both sampled every ``dt`` [s], from rest (zeros if the model has no creep)"""
+        from .creep import creep_output
+
+        if not self.creep_taus:
+            return np.zeros(np.shape(x_h))
+        return creep_output(self.creep_drive, self.creep_taus, self.creep_gains, x_h, u,
+                            self.dt if dt is None else dt)
 
     def parameters(self) -> dict[str, dict]:
         """the parameters with units: name -> {"value", "unit"}"""
@@ -141,12 +166,21 @@ class IdentifiedModel:
             "input_gain": self.input_gain,
             "hold": self.hold,
             "substeps": self.substeps,
+            "creep": self._creep_json(),
             "dt_s": self.dt,
             "state_names": list(self.state_names),
             "metrics": self.metrics,
             "provenance": self.provenance,
         }
         return out
+
+    def _creep_json(self) -> dict | None:
+        if not self.creep_taus:
+            return None
+        from .creep import GAIN_UNITS
+
+        return {"drive": self.creep_drive, "time_constants_s": list(self.creep_taus), "gains": list(self.creep_gains),
+                "gain_unit": GAIN_UNITS[self.creep_drive].format(unit=self.input_unit)}
 
     @classmethod
     def from_dict(cls, d: dict, *, source: str = "model") -> "IdentifiedModel":
@@ -165,7 +199,7 @@ class IdentifiedModel:
                         input_unit=d["input_unit"], output_unit=d["output_unit"], u_min=lim.get("u_min"),
                         u_max=lim.get("u_max"), noise_rms=float(d["noise_rms_m"]),
                         input_gain=float(d.get("input_gain", 1.0)), hold=d.get("hold", "zoh"),
-                        substeps=int(d.get("substeps", 10)), metrics=dict(d.get("metrics", {})),
+                        substeps=int(d.get("substeps", 10)), **_creep_fields(d.get("creep")), metrics=dict(d.get("metrics", {})),
                         provenance=dict(d.get("provenance", {})))
             params = fam.params_from_json(d["parameters"], proto)
         except DataError:
@@ -189,6 +223,14 @@ class IdentifiedModel:
         return write_json(path, self.to_dict())
 
 
+def _creep_fields(c) -> dict:
+    """IdentifiedModel fields of a MODEL.json ``creep`` block (None: no creep)"""
+    if c is None:
+        return {}
+    return {"creep_drive": c["drive"], "creep_taus": tuple(float(t) for t in c["time_constants_s"]),
+            "creep_gains": tuple(float(g) for g in c["gains"])}
+
+
 def evaluate_model(model: IdentifiedModel, u, y, *, dt: float) -> tuple[dict, np.ndarray]:
     """fit metrics of ``model`` on a record, simulated as in fitting: from rest, or in periodic
     steady state (input periods simulated first) when the record's input repeats and does not
@@ -201,6 +243,8 @@ def evaluate_model(model: IdentifiedModel, u, y, *, dt: float) -> tuple[dict, np
     period = detect_period(u)
     initial, skip = classify_start(u, y, period)
     n_warm = warm_periods(period, model.dynamics) if initial == "periodic" else 0
+    if initial == "periodic" and model.creep_taus:  # a creeping output is not periodic (see Estimator.fit)
+        initial = "warm"
     prob = Problem(u, y, dt, period=period, initial=initial, skip=skip, n_warm=n_warm)
     x = simulate_problem(model, prob, model.dead_time / dt)
     yp = prob.full_prediction(x, model.offset)
@@ -226,8 +270,9 @@ def simulate_family(model: IdentifiedModel, ui: np.ndarray, dt: float, *, d: int
 def simulate_problem(model: IdentifiedModel, prob: Problem, delay: float) -> np.ndarray:
     """simulate ``model`` (offset excluded) on a problem's simulator input, dead time ``delay`` [samples]"""
     d, f = split_delay(delay)
-    return simulate_family(model, prob.sim_input(d), prob.dt, d=d, frac=f, u_before=prob.held_before(d),
-                           periodic=prob.periodic, prob=prob)
+    x = simulate_family(model, prob.sim_input(d), prob.dt, d=d, frac=f, u_before=prob.held_before(d),
+                        periodic=prob.periodic, prob=prob)
+    return x + model.creep(x, prob.sim_input(0), prob.dt)
 
 
 def load_model(path) -> IdentifiedModel:

@@ -20,9 +20,16 @@ __all__ = ["Problem", "eq_signals", "path_repeat"]
 
 
 class Problem:
-    """one identification record prepared for output-error fitting (internal)"""
+    """one identification record prepared for output-error fitting (internal).
 
-    def __init__(self, u, y, dt, *, period=None, initial="rest", skip=0, n_warm=1):
+    ``initial``: "rest" (simulated from the zero state, the whole record compared), "periodic"
+    (``n_warm`` input periods simulated first, the last period compared with the period average of
+    the record) or "warm" (``n_warm`` input periods simulated first, then the whole record,
+    compared sample by sample: a periodic record whose output is not periodic, e.g. it creeps).
+    ``creep``: None or (time constants [s], drive), see :mod:`.creep`; its gains are projected
+    out with the offset."""
+
+    def __init__(self, u, y, dt, *, period=None, initial="rest", skip=0, n_warm=1, creep=None):
         self.u = np.ascontiguousarray(u, dtype=float)
         self.y = np.ascontiguousarray(y, dtype=float)
         self.dt = float(dt)
@@ -34,6 +41,9 @@ class Problem:
         self._cache: dict = {}
         #: estimated sensor-noise RMS of the record [m] (set by the estimator; 0 = unknown)
         self.noise_rms = 0.0
+        self.creep = creep
+        #: samples simulated before the record's first one ("warm": the warm-up periods)
+        self.n_pre = self.n_warm * period if initial == "warm" else 0
         if initial == "periodic":
             P = period
             idx = np.arange(self.n) % P
@@ -57,6 +67,10 @@ class Problem:
             if self.initial == "periodic":
                 up = np.roll(self.u[: self.period], d)
                 self._cache[key] = np.tile(up, self.n_warm + 1)
+            elif self.initial == "warm":
+                P = self.period
+                ext = np.concatenate((np.tile(self.u[:P], self.n_warm + 1), self.u))
+                self._cache[key] = ext[P - d: P - d + self.n_pre + self.n]
             else:
                 self._cache[key] = np.concatenate((np.full(d, self.u[0]), self.u[: self.n - d]))
         return self._cache[key]
@@ -66,7 +80,13 @@ class Problem:
         delay shifts in): u[0] from rest, the period's last value in periodic steady state"""
         if self.periodic:
             return float(self.sim_input(d)[self.period - 1])
+        if self.initial == "warm":
+            return float(self.u[(-d - 1) % self.period])
         return float(self.u[0])
+
+    def record_input(self, d: int) -> np.ndarray:
+        """the simulator input for dead time ``d`` at the record's own samples (warm-up excluded)"""
+        return self.sim_input(d)[self.n_pre:]
 
     @property
     def periodic(self) -> bool:
@@ -99,15 +119,53 @@ class Problem:
         """the part of a simulated output comparable with ``target``"""
         if self.periodic:
             return x[-self.period:]
-        return x[self.skip:]
+        return x[self.n_pre + self.skip:]
 
-    def residual(self, x_sim: np.ndarray) -> tuple[np.ndarray, float]:
-        """weighted residual with the optimal offset, and that offset [m]"""
+    def creep_regressors(self, x_sim: np.ndarray) -> np.ndarray:
+        """(len(target), n_lags): the creep lags on the comparison window, driven by the simulated
+        displacement ``x_sim`` or by the (undelayed) input, see :mod:`.creep`"""
+        from .creep import lag_bank
+
+        taus, drive = self.creep[:2]
+        if drive == "input":
+            key = ("creep_input", tuple(taus))
+            if key not in self._cache:
+                self._cache[key] = self.extract(lag_bank(self.sim_input(0), self.dt, taus))
+            return self._cache[key]
+        return self.extract(lag_bank(x_sim, self.dt, taus))
+
+    def linear_part(self, x_sim: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """(offset [m], creep gains, residual): the linear parameters that best fit the target
+        given the simulated displacement ``x_sim`` (weighted least squares)"""
         xe = self.extract(x_sim)
         if not np.all(np.isfinite(xe)):
-            return np.full(self.target.size, 1e3 * self.scale), 0.0
-        off = float(np.sum(self.w2 * (self.target - xe)) / np.sum(self.w2))
-        return self.weights * (xe + off - self.target), off
+            return 0.0, np.zeros(len(self.creep[0]) if self.creep else 0), np.full(self.target.size, 1e3 * self.scale)
+        if not self.creep:
+            off = float(np.sum(self.w2 * (self.target - xe)) / np.sum(self.w2))
+            return off, np.zeros(0), self.weights * (xe + off - self.target)
+        from scipy.optimize import lsq_linear
+
+        R = self.creep_regressors(x_sim)
+        log = len(self.creep) > 2 and self.creep[2] == "log"
+        if log:  # one gain on every lag: a logarithmic step response
+            R = R.sum(axis=1, keepdims=True)
+        A = np.column_stack((np.ones(xe.size), R)) * self.weights[:, None]
+        sc = np.max(np.abs(A), axis=0)
+        sc[sc == 0] = 1.0
+        b = self.weights * (self.target - xe)
+        # a creep moves on in the direction of the last input change: gains >= 0 (which also keeps
+        # long lags, nearly collinear over a short record, from cancelling each other)
+        lo = np.zeros(A.shape[1])
+        lo[0] = -np.inf
+        theta = lsq_linear(A / sc, b, bounds=(lo, np.inf), method="bvls").x / sc
+        r = A @ theta - b
+        gains = np.full(len(self.creep[0]), theta[1]) if log else theta[1:]
+        return float(theta[0]), gains, r
+
+    def residual(self, x_sim: np.ndarray) -> tuple[np.ndarray, float]:
+        """weighted residual with the optimal offset (and creep gains, if any), and that offset [m]"""
+        off, _, r = self.linear_part(x_sim)
+        return r, off
 
     def full_prediction(self, x_sim: np.ndarray, offset: float) -> np.ndarray:
         """the simulated output over the whole record (periodic: the steady-state period tiled)"""
@@ -115,7 +173,7 @@ class Problem:
             per = x_sim[-self.period:]
             reps = -(-self.n // self.period)
             return np.tile(per, reps)[: self.n] + offset
-        return x_sim + offset
+        return x_sim[self.n_pre:] + offset
 
 
 def eq_signals(prob: "Problem", d: int, *, zoh: bool = False, f_band: float | None = None):
@@ -142,7 +200,7 @@ def eq_signals(prob: "Problem", d: int, *, zoh: bool = False, f_band: float | No
         return u, ys, yd, ydd, True
     from scipy.signal import savgol_filter
 
-    u = prob.sim_input(d).copy()
+    u = prob.record_input(d).copy()
     y = prob.y
     win = int(fs / (10.0 * max(fb, 1e-9)))
     win = max(7, min(101, win | 1))

@@ -2,9 +2,12 @@
 
 * periodic records: band-limited (zero-padded FFT) interpolation of whole periods, exact for a
   periodic band-limited input;
-* other records: windowed-sinc (Kaiser, beta 8) polyphase FIR interpolation (``scipy.signal.
-  resample_poly``) after padding with reflected samples, accurate over the input's band up to
-  about 0.8 of the Nyquist frequency; a zero-order hold (``"zoh"``) repeats each sample, which is
+* other records: windowed-sinc polyphase FIR interpolation (``scipy.signal.resample_poly``; a
+  Kaiser-window FIR of +-64 input samples, cut-off at 0.9 of the Nyquist rate, 140 dB stop band)
+  after padding with reflected samples: it matches a band-limited generator (the input's samples
+  of a signal without content above ~0.8 of the Nyquist rate) to about 1e-8 of the signal's RMS
+  more than 64 samples from the record's ends (Kaiser beta 8 with +-10 samples, used before: 4e-5;
+  linear interpolation: 5e-3 at 0.1 of the Nyquist rate); a zero-order hold (``"zoh"``) repeats each sample, which is
   what a DAC does.
 
 All functions return the values on the grid t = j*dt/factor, j = 0 .. factor*(n-1) (the last
@@ -37,13 +40,24 @@ def _fft(u: np.ndarray, factor: int) -> np.ndarray:
     return np.concatenate((fine, fine[:1]))[: factor * (n - 1) + 1] if n > 1 else fine[:1]
 
 
+#: the windowed-sinc interpolator: half-length [input samples], cut-off [fraction of the input's
+#: Nyquist rate] and stop-band attenuation [dB] of its Kaiser-window FIR
+SINC_HALF, SINC_CUT, SINC_ATTEN = 64, 0.9, 140.0
+
+
+def _sinc_filter(factor: int) -> np.ndarray:
+    from scipy.signal import firwin, kaiser_beta
+
+    return firwin(2 * SINC_HALF * factor + 1, SINC_CUT / factor, window=("kaiser", kaiser_beta(SINC_ATTEN)))
+
+
 def _sinc(u: np.ndarray, factor: int) -> np.ndarray:
     from scipy.signal import resample_poly
 
     n = u.shape[0]
-    pad = min(n - 1, 64)
+    pad = min(n - 1, SINC_HALF + 16)
     ext = np.concatenate((2 * u[0] - u[pad:0:-1], u, 2 * u[-1] - u[-2:-pad - 2:-1])) if pad > 0 else u
-    fine = resample_poly(ext, factor, 1, window=("kaiser", 8.0), padtype="line")
+    fine = resample_poly(ext, factor, 1, window=_sinc_filter(factor), padtype="line")
     start = pad * factor
     out = fine[start:start + factor * (n - 1) + 1].copy()
     out[::factor] = u  # keep the samples themselves exact
