@@ -1,7 +1,7 @@
 """Identification benchmark (issue #3): prints the tables recorded in benchmarks/RESULTS.md.
 
     python benchmarks/bench_identification.py            # everything (about 5 minutes on 2 cores)
-    python benchmarks/bench_identification.py twin bw    # only some sections: speed, twin, bwsys, bw, p885, v150
+    python benchmarks/bench_identification.py twin bw    # only some sections: speed, twin, bwsys, bw, sweep, p885, v150
     python benchmarks/bench_identification.py speed --anchor REF   # anchor commit (default: ANCHOR below)
 
 Sections
@@ -17,8 +17,13 @@ bwsys  the same for a simulated Bouc-Wen system (benchmark's true parameters)
 bw     Bouc-Wen benchmark training records (full 40960 samples): fit time, simulation RMSE on an
        own multisine (true parameters, 5-150 Hz, 50 N RMS, steady state) and on an own sine sweep
        from rest (40 N, 18 -> 52 Hz over 204 s)
+sweep  a Bouc-Wen sine sweep made by the benchmark's recipe (input known at 750 Hz only, band-limited,
+       20x RK4, 2-2-5 FIR decimation, from rest) predicted from its 750 Hz input by the model fitted
+       on each training record; the input interpolation of this tree and of the one before
 p885   measured PI P-885.91 identification record: RMSE / NRMSE of hfm, bouc-wen,
-       prandtl-ishlinskii and the linear gain, on the whole record and on held-out halves
+       prandtl-ishlinskii and the linear gain, hfm with creep, and ``--model auto`` (select_model),
+       on the whole record and on held-out halves (fit on one half, predict the other); the
+       candidates' validation errors of each auto fit
 v150   the measured 150 V, 1 Hz record, likewise
 
 The held-out test sets (Bouc-Wen official tests, P-885 tracking record) are not used anywhere.
@@ -38,7 +43,7 @@ import numpy as np
 
 import piezostage as ps
 from piezostage.identification import BoucWenEstimator, HFMEstimator, estimator
-from piezostage.identification import evaluate_model, fit_metrics
+from piezostage.identification import evaluate_model, fit_metrics, select_model
 from piezostage.models.hysteresis import BoucWenOscillatorParams, simulate_oscillator
 from piezostage.signals import Chirp, multisine
 
@@ -253,19 +258,60 @@ def bw():
            "sweep RMSE [m] (a)", "multisine RMSE [m] (b)", "sweep RMSE [m] (b)", "parameters (beta = 1)"], rows)
     print("(a) fitted parameters simulated by the same simulator that made the truth; (b) IdentifiedModel.simulate "
           "(its own input interpolation). Targets: <= 5e-6 m on both; fit time <= 120 s.\n")
-    # a sweep made as the benchmark's recipe says: the input known only at 750 Hz, interpolated
-    # band-limited (zero-padded FFT: at rest before and after) onto the integrator's grid, 20x
-    # upsampled integration (RK4 at 15 kHz, half-step input grid), output low-passed and decimated
-    # with 30th-order FIR filters in steps 2-2-5, from rest; predicted from its 750 Hz input alone
+
+
+def sweep():
+    """a sweep made as the benchmark's recipe says: the input known only at 750 Hz, interpolated
+    band-limited (zero-padded FFT: at rest before and after) onto the integrator's grid, 20x
+    upsampled integration (RK4 at 15 kHz, half-step input grid), output low-passed and decimated
+    with 30th-order FIR filters in steps 2-2-5, from rest; predicted from its 750 Hz input alone by
+    the model fitted on each training record, with this tree's windowed sinc and with the one before
+    (Kaiser beta 8, +-10 samples: the anchor)"""
+    U = sys.modules["piezostage.identification.upsample"]  # the module (the package exports a function of its name)
+
+    fs = 750.0
+    truep = BoucWenOscillatorParams()
+    n_sw = 153_000
+    chirp = Chirp(amplitude=40.0, f0=18.0, f1=18.0 + n_sw / fs / 6.0, duration=n_sw / fs)
+    u_sw = chirp(np.arange(n_sw) / fs)
     y_rec = _recipe_sweep(truep, u_sw, fs)
-    rows = []
+    uh = _recipe_input(u_sw, 40)
+    print(f"### Bouc-Wen sine sweep made by the benchmark's recipe ({n_sw} samples at 750 Hz, 40 N, 18 -> "
+          f"{18 + n_sw / fs / 6:.1f} Hz, from rest)\n")
+    new_filter = U._sinc_filter
+    rows, acc = [], {}
     for name in ("forgione", "ehh"):
         d = np.load(DATA / "boucwen" / f"boucwen_train_{name}.npz")
         mdl = BoucWenEstimator(input_unit="N").fit(d["u"], d["y"], dt=1 / fs).model_
-        e = mdl.simulate(u_sw) - mdl.offset - y_rec
-        rows.append([name, f"{rms(e):.2e}", f"{rms(e[: int(10 * fs)]):.2e}", "yes" if rms(e) <= 1e-6 else "NO"])
-    table(["training record", "recipe sweep RMSE [m] (IdentifiedModel.simulate from the 750 Hz input)",
+        row = [name]
+        for label, filt in (("anchor", lambda f: ("kaiser", 8.0)), ("this tree", new_filter)):
+            U._sinc_filter = filt
+            try:
+                e = mdl.simulate(u_sw) - mdl.offset - y_rec
+                if name == "forgione":
+                    ei = U.upsample(u_sw, 40, method="sinc") - uh
+                    acc[label] = rms(ei[40 * 200: -40 * 200]) / rms(uh)
+            finally:
+                U._sinc_filter = new_filter
+            row += [f"{rms(e):.2e}", f"{rms(e[: int(10 * fs)]):.2e}"]
+        row.append("yes" if float(row[-2]) <= 1e-6 else "NO")
+        rows.append(row)
+    table(["training record", "RMSE [m] anchor interpolation", "first 10 s [m]", "RMSE [m] this tree",
            "first 10 s [m]", "<= 1e-6 m"], rows)
+    print(f"input interpolation vs the recipe's band-limited input on the 15 kHz half-step grid (relative RMS, "
+          f"200 samples from the ends): anchor {acc['anchor']:.1e}, this tree {acc['this tree']:.1e}\n")
+
+
+def _recipe_input(u, f):
+    """``u`` interpolated band-limited ``f`` times finer (zero-padded FFT, at rest before and after)"""
+    n = u.size
+    x = np.concatenate((u, np.zeros(4096)))  # at rest after the record too: no wrap-around
+    X = np.fft.rfft(x)
+    Y = np.zeros(x.size * f // 2 + 1, dtype=complex)
+    Y[: X.size] = X
+    if x.size % 2 == 0:
+        Y[x.size // 2] *= 0.5
+    return np.fft.irfft(Y, x.size * f)[: (n - 1) * f + 1] * f
 
 
 def _recipe_sweep(p, u, fs, up=20):
@@ -277,14 +323,7 @@ def _recipe_sweep(p, u, fs, up=20):
     from piezostage.models.hysteresis._kernels import bw_oscillator
 
     n = u.size
-    f = 2 * up
-    x = np.concatenate((u, np.zeros(4096)))  # at rest after the record too: no wrap-around
-    X = np.fft.rfft(x)
-    Y = np.zeros(x.size * f // 2 + 1, dtype=complex)
-    Y[: X.size] = X
-    if x.size % 2 == 0:
-        Y[x.size // 2] *= 0.5
-    uh = np.fft.irfft(Y, x.size * f)[: (n - 1) * f + 1] * f
+    uh = _recipe_input(u, 2 * up)
     out = np.empty((up * (n - 1) + 1, 3))
     bw_oscillator(p.pack(), uh, 1.0 / (up * fs), 1, np.zeros(3), out)
     yf = np.concatenate((out[:, 0], np.zeros(up - 1)))
@@ -294,27 +333,53 @@ def _recipe_sweep(p, u, fs, up=20):
 
 
 # ------------------------------------------------------------------------------------------------
-def _families(u, y, fs, splits, label):
-    rows = []
-    for fam in FAMILIES:
+#: the rows of the measured-record tables besides the plain families: creep variants and --model auto
+CREEP_ROWS = (("hfm", {"creep": 3, "creep_drive": "displacement"}), ("hfm", {"creep": "log", "creep_drive": "input"}))
+
+
+def _fit_any(fam, opts, u, y, fs):
+    if fam == "auto":
+        return select_model(u, y, dt=1 / fs, **opts)
+    return estimator(fam, **opts).fit(u, y, dt=1 / fs)
+
+
+def _families(u, y, fs, splits, label, *, auto=True, creep=True):
+    from piezostage.identification.analysis import classify_start, detect_period
+    from piezostage.identification.select import candidate_label
+
+    # the recorder's start-up transient (as a model without creep detects it) is not scored, for every row
+    startup = classify_start(u, y, detect_period(u))[1]
+    rows, selections = [], []
+    todo = [(f, {}) for f in FAMILIES] + (list(CREEP_ROWS) if creep else []) + ([("auto", {})] if auto else [])
+    for fam, opts in todo:
         t0 = time.perf_counter()
-        est = estimator(fam).fit(u, y, dt=1 / fs)
+        est = _fit_any(fam, opts, u, y, fs)
         tf = time.perf_counter() - t0
         m = est.metrics_["estimation"]
-        row = [fam, est.dynamics_, f"{tf:.1f}", f"{est.dead_time_ * fs:.2f}", f"{m['rmse'] * 1e6:.4f}", f"{m['nrmse']:.4f}"]
+        name = "auto -> " + est.model_.provenance["selection"]["selected"] if fam == "auto" else candidate_label(fam, opts)
+        row = [name, est.dynamics_, f"{tf:.1f}", f"{est.dead_time_ * fs:.2f}", f"{m['rmse'] * 1e6:.4f}", f"{m['nrmse']:.4f}"]
         for a, b, c, d in splits:
             # fit on [a, b), then simulate the WHOLE record as in fitting (periodic steady state or from
             # rest) and score only the held-out samples [c, d)
-            e2 = estimator(fam).fit(u[a:b], y[a:b], dt=1 / fs)
-            mf, yp = evaluate_model(e2.model_, u, y, dt=1 / fs)
-            c = max(c, mf["skipped_startup_samples"])  # the recorder's start-up transient is not scored
-            mv = fit_metrics(y[c:d], yp[c:d])
+            e2 = _fit_any(fam, opts, u[a:b], y[a:b], fs)
+            _, yp = evaluate_model(e2.model_, u, y, dt=1 / fs)
+            mv = fit_metrics(y[max(c, startup):d], yp[max(c, startup):d])
             row += [f"{mv['rmse'] * 1e6:.4f}", f"{mv['nrmse']:.4f}"]
+            if fam == "auto":
+                row[-2] = f"**{row[-2]}** ({e2.model_.provenance['selection']['selected']})"
+                selections.append((label(a, b), e2.selection_))
         rows.append(row)
     head = ["model", "dynamics", "fit [s]", "dead time [samples]", "RMSE [um]", "NRMSE"]
     for a, b, c, d in splits:
         head += [f"val. RMSE [um] ({label(a, b)} -> {label(c, d)})", "val. NRMSE"]
     table(head, rows)
+    for lab, sel in selections:
+        print(f"--model auto fitted on {lab}: every candidate's validation error (fit on the first 70 %, the "
+              "rest held out)\n")
+        table(["candidate", "val. RMSE [um]", "val. NRMSE", "fit [s]", "selected"],
+              [[r["label"], f"{r['validation_rmse'] * 1e6:.4f}" if "validation_rmse" in r else r["error"],
+                f"{r.get('validation_nrmse', float('nan')):.4f}", f"{r['fit_s']:.1f}", "yes" if r["selected"] else ""]
+               for r in sel])
 
 
 def p885():
@@ -331,10 +396,10 @@ def v150():
     u, y, fs = d["voltage_V"], d["displacement_um"] * 1e-6, float(d["fs"])
     print("### Measured 150 V, 1 Hz record (5 kHz, 50001 samples; rest until 3.257 s)\n")
     print("Validation: fit on 0-7 s, free-run simulation of the whole record from rest, scored on 7-10 s only.\n")
-    _families(u, y, fs, [(0, 35000, 35000, 50001)], lambda a, b: f"{a / fs:g}-{b / fs:g} s")
+    _families(u, y, fs, [(0, 35000, 35000, 50001)], lambda a, b: f"{a / fs:g}-{b / fs:g} s", auto=False, creep=False)
 
 
-SECTIONS = {"speed": speed, "twin": twin, "bwsys": bwsys, "bw": bw, "p885": p885, "v150": v150}
+SECTIONS = {"speed": speed, "twin": twin, "bwsys": bwsys, "bw": bw, "sweep": sweep, "p885": p885, "v150": v150}
 
 if __name__ == "__main__":
     args = sys.argv[1:]

@@ -148,7 +148,7 @@ def test_identify_auto_reports_every_candidate(record, capsys):
     assert rc == 0, err
     d = json.loads(mj.read_text())
     sel = d["provenance"]["selection"]
-    assert len(sel["candidates"]) == 12 and sum(r["selected"] for r in sel["candidates"]) == 1
+    assert len(sel["candidates"]) == 10 and sum(r["selected"] for r in sel["candidates"]) == 1
     best = min((r for r in sel["candidates"] if "validation_rmse" in r), key=lambda r: r["validation_rmse"])
     assert best["selected"] and sel["selected"] == best["label"] and f"selected: {best['label']}" in out
     assert "held-out last" in out and "hfm + log creep (input)" in out

@@ -187,16 +187,15 @@ class Estimator:
             noise = estimate_noise(y)
         creep = None
         if self.creep:
-            from .creep import creep_taus, log_taus
+            from .creep import creep_start, creep_taus, log_taus
 
             if self.creep == "log":
                 creep = (log_taus(dt, u.size * dt), self.creep_drive, "log")
             else:
                 creep = (creep_taus(self.creep, dt, u.size * dt), self.creep_drive, "lags")
             if initial == "periodic":
-                # a creeping output is not periodic: compare sample by sample after warm-up periods
-                # (how long the input ran before the record is searched below)
-                initial = "warm"
+                # a creeping output is not periodic: compare sample by sample (see creep_start)
+                initial, n_warm, skip = creep_start(skip, n_warm, period)
         prob = Problem(u, y, dt, period=period, initial=initial, skip=skip, n_warm=n_warm, creep=creep)
         prob.noise_rms = noise
         max_d = 10 if self.max_dead_time is None else int(round(real("max_dead_time", self.max_dead_time,

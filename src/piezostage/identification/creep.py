@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["DRIVES", "creep_taus", "lag_bank", "creep_output", "GAIN_UNITS"]
+__all__ = ["DRIVES", "creep_taus", "log_taus", "creep_start", "lag_bank", "creep_output", "GAIN_UNITS"]
 
 #: what drives the lags (see the module doc)
 DRIVES = ("displacement", "input")
@@ -53,6 +53,19 @@ def log_taus(dt: float, duration: float, ratio: float = 3.0) -> tuple[float, ...
     hi = 30.0 * duration
     n = int(math.ceil(math.log(hi / lo) / math.log(ratio))) + 1
     return tuple(float(t) for t in np.geomspace(lo, hi, n))
+
+
+def creep_start(skip: int, n_warm: int, period: int) -> tuple[str, int, int]:
+    """(initial, n_warm, skip) of a model with creep on a record whose input repeats and does not start
+    at rest (which a model without creep fits in periodic steady state): a creeping output is not
+    periodic, so the record is compared sample by sample. A start-up transient of the output
+    (``skip`` > 0) says the stage was at rest before the record: it is simulated from rest, and its
+    first input period is not compared (the hysteresis state before it is unknown). Without one, the
+    input ran before the record: ``n_warm`` periods are simulated first (the estimator searches how
+    many)."""
+    if skip > 0:
+        return "rest", 0, max(skip, period)
+    return "warm", n_warm, skip
 
 
 def lag_bank(v, dt: float, taus) -> np.ndarray:

@@ -244,7 +244,9 @@ def evaluate_model(model: IdentifiedModel, u, y, *, dt: float) -> tuple[dict, np
     initial, skip = classify_start(u, y, period)
     n_warm = warm_periods(period, model.dynamics) if initial == "periodic" else 0
     if initial == "periodic" and model.creep_taus:  # a creeping output is not periodic (see Estimator.fit)
-        initial = "warm"
+        from .creep import creep_start
+
+        initial, n_warm, skip = creep_start(skip, n_warm, period)
     prob = Problem(u, y, dt, period=period, initial=initial, skip=skip, n_warm=n_warm)
     x = simulate_problem(model, prob, model.dead_time / dt)
     yp = prob.full_prediction(x, model.offset)

@@ -31,13 +31,16 @@ __all__ = ["select_model", "default_candidates", "candidate_label"]
 
 
 def default_candidates() -> list[tuple[str, dict]]:
-    """every family without creep, with a logarithmic creep driven by the input, and with three creep
-    lags driven by the family's displacement"""
+    """every family without creep, and each family whose fit optimises its residual with the creep
+    gains projected out (all but prandtl-ishlinskii, whose operator weights are a bounded linear
+    fit of their own) also with a logarithmic creep driven by the input and with three creep lags
+    driven by its displacement"""
     out = []
     for fam in FAMILIES:
         out.append((fam, {}))
-        out.append((fam, {"creep": "log", "creep_drive": "input"}))
-        out.append((fam, {"creep": 3, "creep_drive": "displacement"}))
+        if fam != "prandtl-ishlinskii":
+            out.append((fam, {"creep": "log", "creep_drive": "input"}))
+            out.append((fam, {"creep": 3, "creep_drive": "displacement"}))
     return out
 
 
