@@ -79,6 +79,7 @@ d = np.load(sys.argv[1])
 u, y, fs, seed = d["u"], d["y"], float(d["fs"]), int(d["seed"])
 what = sys.argv[2]
 t0 = time.perf_counter()
+c0 = time.process_time()
 if what == "fit":
     est = HFMEstimator(dynamics="full", seed=seed).fit(u, y, dt=1 / fs)
     out = {"rmse": est.metrics_["estimation"]["rmse"], "invariants": est.model_.invariants(),
@@ -87,6 +88,7 @@ else:
     ident = runner.identify(load_config())
     out = {"records": {k: v["model_rms_nm"] for k, v in ident.summary["records"].items()}}
 out["s"] = time.perf_counter() - t0
+out["cpu"] = time.process_time() - c0
 print("RESULT " + json.dumps(out))
 """
 
@@ -126,22 +128,25 @@ def speed(anchor: str = ANCHOR, repeats: int = 3):
             for _ in range(repeats):
                 for k, src in sides.items():
                     res[k].append(_run_timer(src, rec, what))
-            best = {k: min(v, key=lambda r: r["s"]) for k, v in res.items()}
-            ratio = best["anchor"]["s"] / best["this tree"]["s"]
+            # CPU time of the process (single-threaded numba): what the work costs on a loaded machine,
+            # where the wall time also counts the other processes' turns
+            best = {k: min(v, key=lambda r: r["cpu"]) for k, v in res.items()}
+            ratio = best["anchor"]["cpu"] / best["this tree"]["cpu"]
             if what == "fit":
-                rows = [[k, f"{b['s']:.2f}", ", ".join(f"{r['s']:.2f}" for r in res[k]), f"{b['rmse'] * 1e9:.4f}",
-                         f"{b['dead_time_samples']:.3f}"] for k, b in best.items()]
-                table(["code", "fit time [s] (best)", "all runs [s]", "fit RMSE [nm]", "dead time [samples]"], rows)
-                print(f"fit: anchor / this tree = **{ratio:.2f}x** faster (target: <= 4 s)\n")
+                rows = [[k, f"{b['cpu']:.2f}", f"{b['s']:.2f}", ", ".join(f"{r['cpu']:.2f}" for r in res[k]),
+                         f"{b['rmse'] * 1e9:.4f}", f"{b['dead_time_samples']:.3f}"] for k, b in best.items()]
+                table(["code", "fit CPU time [s] (best)", "its wall time [s]", "all runs, CPU [s]", "fit RMSE [nm]",
+                       "dead time [samples]"], rows)
+                print(f"fit: anchor / this tree = **{ratio:.2f}x** faster in CPU time (target: <= 4 s)\n")
                 inv_a, inv_b = best["anchor"]["invariants"], best["this tree"]["invariants"]
                 table(["invariant", "anchor", "this tree", "relative difference"],
                       [[k, f"{inv_a[k]:.6g}", f"{inv_b[k]:.6g}", f"{inv_b[k] / inv_a[k] - 1:+.2e}"] for k in inv_a])
             else:
-                rows = [[k, f"{b['s']:.2f}", ", ".join(f"{r['s']:.2f}" for r in res[k])]
+                rows = [[k, f"{b['cpu']:.2f}", f"{b['s']:.2f}", ", ".join(f"{r['cpu']:.2f}" for r in res[k])]
                         + [f"{v:.3f}" for v in b["records"].values()] for k, b in best.items()]
-                table(["code", "identification phase [s] (best)", "all runs [s]"]
+                table(["code", "identification phase CPU [s] (best)", "its wall time [s]", "all runs, CPU [s]"]
                       + [f"model RMS on {n} [nm]" for n in best["anchor"]["records"]], rows)
-                print(f"phase: anchor / this tree = **{ratio:.2f}x** faster (target: <= 5 s)\n")
+                print(f"phase: anchor / this tree = **{ratio:.2f}x** faster in CPU time (target: <= 5 s)\n")
 
 
 # ------------------------------------------------------------------------------------------------
