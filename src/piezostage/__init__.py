@@ -27,4 +27,4 @@ __getattr__, __dir__, __all__ = _attach(__name__, {
     ".errors": ("PiezostageError", "ParameterError", "DataError", "SimulationError", "DesignError",
                 "IdentificationError", "ConfigError"),
 }, submodules=("models", "signals", "simulation", "controllers", "identification", "observers", "analysis", "deploy",
-               "scale", "experiments", "reports", "testing", "learning"))
+               "scale", "experiments", "reports", "testing", "learning", "tuning"))
