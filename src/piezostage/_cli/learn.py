@@ -29,33 +29,14 @@ def _plant(target: str, ideal: bool):
 
 def learning_figure(table, path: Path, *, title: str) -> Path:
     """error per trial (log scale), true and measured, per mille; written atomically as PNG"""
-    import io
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .. import io as pio
+    from ..reports.learning_figures import learning_figure as draw
 
     trials = [row["trial"] for row in table]
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=110)
-    for key, label, style in (("e_rms_permille", "true displacement", "o-"),
-                              ("e_measured_rms_permille", "reading", "s--"),
-                              ("image_e_rms_permille", "true, image region", "^-")):
-        vals = [row.get(key) for row in table]
-        if all(v is not None for v in vals):
-            ax.semilogy(trials, vals, style, label=label)
-    ax.set_xlabel("trial (0 = without learning)")
-    ax.set_ylabel("RMS tracking error [per mille of the range]")
-    ax.set_title(title, fontsize=10)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    buf = io.BytesIO()
-    fig.tight_layout()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return pio.atomic_write_bytes(path, buf.getvalue())
+    return draw([(label, trials, [row.get(key) for row in table], style, None)
+                 for key, label, style in (("e_rms_permille", "true displacement", "o-"),
+                                           ("e_measured_rms_permille", "reading", "s--"),
+                                           ("image_e_rms_permille", "true, image region", "^-"))],
+                path, title=title)
 
 
 def learn_cmd(

@@ -390,7 +390,9 @@ def comparison_rows(records: list, metric: str = "e_rms_permille") -> list:
     return rows
 
 
-def _metrics_doc(config, records, ident, status, loops=None) -> dict:
+def _metrics_doc(config, records, ident, status, loops=None, **phases) -> dict:
+    """metrics.json: the records, the identification, and each study phase's document (``loops``,
+    and the phases given by keyword, e.g. ``learning``) when it ran"""
     from .. import __version__
 
     doc = {"version": __version__, "suite": config.name, "quick": config.quick, "status": status,
@@ -399,6 +401,7 @@ def _metrics_doc(config, records, ident, status, loops=None) -> dict:
            "identification": _jsonable(ident), "experiments": _jsonable(records)}
     if loops is not None:
         doc["loops"] = _jsonable(loops)
+    doc.update({k: _jsonable(v) for k, v in phases.items() if v is not None})
     return doc
 
 
@@ -481,6 +484,18 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
         fig_files.extend(loop_figs)
         timings["loops_s"] = time.perf_counter() - t0
 
+        # 2c. a learned feedforward on top of each controller kind (issue 12)
+        t0 = time.perf_counter()
+        from .learning_phase import learning_phase
+
+        multi_exp = _reference_experiment(config)
+        learning, learning_figs = learning_phase(
+            _phase_designs(config, keys, gains, multi_exp), ident.model, plant, folder,
+            multi=multi_exp.signals()["x"] if multi_exp is not None else None, fs=config.fs, quick=config.quick,
+            figures=figures, seed=derived_seed(config.seed, "learning"), substeps=config.substeps, progress=progress)
+        fig_files.extend(learning_figs)
+        timings["learning_s"] = time.perf_counter() - t0
+
         # 3.-4. experiments
         t0 = time.perf_counter()
         if pool is not None:
@@ -497,7 +512,7 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
             exp_times[oc.name] = oc.seconds
             fig_files.extend(oc.figures)
             pio.write_json(folder / "metrics.json", _metrics_doc(config, _sorted_records(config, outcomes),
-                                                                 ident.summary, "partial", loops))
+                                                                 ident.summary, "partial", loops, learning=learning))
             best = [r for r in oc.records if r.get("e_rms_permille") is not None and r["controller"] == "aismc"]
             note = f" (AISMC {best[0]['e_rms_permille']:.2f} per mille)" if best else ""
             progress.advance(f"{oc.name}{note}")
@@ -510,7 +525,8 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
     # 5. report
     t0 = time.perf_counter()
     records = _sorted_records(config, outcomes)
-    metrics_path = pio.write_json(folder / "metrics.json", _metrics_doc(config, records, ident.summary, "complete", loops))
+    metrics_path = pio.write_json(folder / "metrics.json",
+                                  _metrics_doc(config, records, ident.summary, "complete", loops, learning=learning))
     traces = {name: oc.trace for name, oc in outcomes.items() if oc.trace}
     if figures:
         from ..reports import experiment_figures as ef
@@ -533,12 +549,34 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
     pio.write_json(folder / "run.json", _jsonable(run_info))
     from ..reports.report import write_report
 
-    report_path = write_report(folder, metrics=_metrics_doc(config, records, ident.summary, "complete", loops),
+    report_path = write_report(folder,
+                               metrics=_metrics_doc(config, records, ident.summary, "complete", loops, learning=learning),
                                run=_jsonable(run_info), figures=[Path(f).name for f in fig_files])
     timings["total_s"] = time.perf_counter() - t_all
     progress.advance("report written")
     return StudyResult(records=records, identification=ident.summary, designs=designs, timings=timings,
                        figures=fig_files, out=folder, metrics_path=metrics_path, report_path=report_path)
+
+
+def _reference_experiment(config: SuiteConfig):
+    """the suite's multi-frequency experiment on axis x (the paper's headline), or None"""
+    return next((e for e in config.experiments if e.reference.kind == "multi" and "x" in e.axes), None)
+
+
+def _phase_designs(config: SuiteConfig, keys: list, gains: dict, exp=None) -> dict:
+    """controller kind -> (design label, gains or None) of its design for ``exp`` on axis x (a study
+    phase that runs each kind once), else its first design"""
+    out = {}
+    for key in keys:
+        kind = key[0]
+        if kind in out:
+            continue
+        if exp is not None and kind in exp.controllers:
+            k = _design_key(kind, exp, "x")
+            out[kind] = (_design_label(k), gains.get(k))
+        else:
+            out[kind] = (_design_label(key), gains[key])
+    return out
 
 
 def _pool(jobs: int) -> ProcessPoolExecutor:

@@ -133,6 +133,7 @@ def report_sections() -> list:
     """the registered sections in report order"""
     import_module(f"{__package__}.study_sections")  # registers the built-in sections
     import_module(f"{__package__}.loop_sections")
+    import_module(f"{__package__}.learning_sections")
 
     return sorted(_SECTIONS.values(), key=lambda s: (s.order, s.id))
 
