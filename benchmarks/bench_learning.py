@@ -15,7 +15,10 @@ reference range, on the true displacement (and on the reading where said).
    the reading's error after 10 trials.
 2. PID + learning on multi: the ratio of the error without learning to that after 10 trials.
 3. Raster, 50 Hz lines, 30 um (fast axis): image-region RMS (central 80 % of each line) without
-   learning for each controller family, and with 10 trials of learning.
+   learning for each controller family, and with 10 trials of learning; each trial lets the loop
+   settle from rest for 10 lines (200 ms) and learns from the next 2 (a start-up transient that
+   outlives the settle periods is not repetitive: with 1 settle line it left 16-25 nm of
+   line-to-line deviation under the baselines).
 4. 50 trials of AISMC + learning on multi: the largest ratio of a trial's error to the best before it
    (from trial 5 on).
 5. Robust learning: the learning filter from the nominal model, trials on 32 plants with m, k, beta0
@@ -96,8 +99,8 @@ def main():
             return ras.metrics(t, x, r=r)
         for kind, ctrl in designs.items():
             T = L.closed_loop_response(ctrl, twin, y0=float(one.mean()))
-            r = L.learn(L.TwinTrials(twin, ctrl), ras.fast, trials=10, options=options(q_cutoff=1500.0, gain_min=None), response=T,
-                        metrics=image)
+            r = L.learn(L.TwinTrials(twin, ctrl), ras.fast, trials=10, response=T, metrics=image,
+                        options=options(q_cutoff=1500.0, gain_min=None, periods=12, settle=10))
             row0, row = r.table[0], r.table[-1]
             print(f"   {kind:7s} without learning: {row0['image_e_rms_permille']:.4g} per mille ({row0['image_e_rms_nm']:.4g} nm), "
                   f"trace/retrace {row0['image_trace_retrace_rms_nm']:.4g} nm; with 10 trials: "

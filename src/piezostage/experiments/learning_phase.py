@@ -5,8 +5,9 @@ the identified model), trials of model-inverse ILC on the reference (:func:`piez
 on the study's plant: the learning filter from the loop linearised on the *design model* (not on the
 plant the trials run on), the plant's datasheet sensor bandwidth shaping the reading's target.
 References: the suite's multi-frequency reference and the fast axis of a 50 Hz, 30 um raster scan
-(image region: the central 80 % of each line). ``reproduce --quick`` runs 3 trials of 2 periods,
-the full study 10 trials of 3 periods. Results go to ``metrics.json`` under ``"learning"``; the
+(image region: the central 80 % of each line). Each trial lets the loop settle from rest over
+whole periods covering at least ``SETTLE_S``, then learns from 1 period under ``reproduce --quick``
+(3 trials) and 2 in the full study (10 trials). Results go to ``metrics.json`` under ``"learning"``; the
 report's "Learning feedforward" section (:mod:`piezostage.reports.learning_sections`) shows them.
 """
 
@@ -23,6 +24,8 @@ __all__ = ["learning_phase", "TRIALS", "QUICK_TRIALS", "RASTER_LINE_RATE"]
 TRIALS, QUICK_TRIALS = 10, 3
 #: the raster scan's line rate [Hz] and range [m] (issue 12's must-show scan)
 RASTER_LINE_RATE, RASTER_RANGE = 50.0, 30e-6
+#: time [s] the loop settles from rest in each trial before the periods the learning reads
+SETTLE_S = 0.2
 #: the per-trial columns kept in metrics.json
 _COLUMNS = ("e_rms_permille", "e_rms_nm", "e_measured_rms_permille", "image_e_rms_permille", "image_e_rms_nm",
             "image_line_dev_rms_nm", "image_trace_retrace_rms_nm")
@@ -59,17 +62,22 @@ def learning_phase(designs: dict, model, plant, folder, *, multi, fs: float, qui
     trials = QUICK_TRIALS if quick else TRIALS
     periods = 2 if quick else 3
     bandwidth = float(plant.realism.sensor_bandwidth)
-    doc = {"trials": trials, "periods": periods, "learned_from_periods": periods - 1,
+    doc = {"trials": trials, "learned_from_periods": periods - 1, "settle_s": SETTLE_S,
            "sensor_bandwidth_hz": bandwidth, "method": "inverse", "references": [], "runs": []}
     files = []
     for r_i, (name, ref, raster, over, description) in enumerate(learning_references(multi)):
+        one = reference_period(ref, fs)
+        # the loop settles from rest for at least SETTLE_S before the periods the learning reads: a
+        # transient that outlives the settle periods is not repetitive, and no learning removes it
+        # (with one 20 ms period of the raster it left 16-25 nm of line-to-line deviation)
+        settle = max(1, math.ceil(SETTLE_S * fs / one.size - 1e-9))
         base = dict(method="inverse", gain=1.0, gain_min=0.1, q_cutoff=600.0, sensor_bandwidth=bandwidth,
-                    periods=periods, settle=1)
+                    periods=settle + periods - 1, settle=settle)
         base.update(over)
         opts = ILCOptions(**base)
-        one = reference_period(ref, fs)
         doc["references"].append({"name": name, "description": description, "period_s": one.size / fs,
                                   "range_um": float(one.max() - one.min()) * 1e6, "image": raster is not None,
+                                  "periods": opts.periods, "settle_periods": opts.settle,
                                   "options": opts.to_dict()})
         metrics = None
         if raster is not None:

@@ -92,8 +92,8 @@ def _body(ctx: ReportContext) -> list:
     bw = doc.get("sensor_bandwidth_hz") or 0.0
     out = [Para(f"A learned feedforward on top of each controller: {doc['trials']} trials of reference-modification "
                 f"iterative learning (ps.learning; the regularised inverse of the loop linearised on the identified "
-                f"design model, a zero-phase Q-filter, gain 1), {doc['periods']} periods per trial from rest, learning "
-                f"from the last {doc['learned_from_periods']}"
+                f"design model, a zero-phase Q-filter, gain 1); each trial starts from rest, lets the loop settle for whole periods "
+                f"covering at least {fmt(doc['settle_s'] * 1e3)} ms and learns from the next {doc['learned_from_periods']}"
                 + (f", the sensor's datasheet bandwidth ({fmt(bw / 1e3)} kHz) shaping the reading's target" if bw else "")
                 + ". Trial 0 is the controller alone; errors on the true displacement over the learned periods "
                 "(the reading, which the learning makes follow the reference through the sensor's lag, is shown "
@@ -116,7 +116,8 @@ def _body(ctx: ReportContext) -> list:
         if failed:
             reading += " Failed: " + "; ".join(f"{ctx.short(r['controller'])} ({r['error']})" for r in failed) + "."
         blocks = [Para(f"Reference: {ref['description']}; period {fmt(ref['period_s'] * 1e3)} ms, range "
-                       f"{fmt(ref['range_um'])} µm.", role="note")]
+                       f"{fmt(ref['range_um'])} µm; {ref['periods']} periods per trial, the first "
+                       f"{ref['settle_periods']} to settle.", role="note")]
         side = (Para(reading, role="reading"), _table(ctx, runs, bool(ref.get("image")), doc["trials"]))
         fig = ref.get("figure")
         if fig and ctx.figure(fig.rsplit(".", 1)[0]):
