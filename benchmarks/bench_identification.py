@@ -94,7 +94,11 @@ print("RESULT " + json.dumps(out))
 
 
 def _run_timer(src, rec, what):
-    env = dict(os.environ, PYTHONPATH=str(src))
+    # one core for each side: numba and the BLAS (numpy's lstsq/SVD) single-threaded; on a shared machine a
+    # multi-threaded BLAS spends its time waiting for its threads (the fit: 30 s wall, 5.7 s CPU with it,
+    # 1.6 s CPU without, same result)
+    env = dict(os.environ, PYTHONPATH=str(src), NUMBA_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
+               MKL_NUM_THREADS="1")
     r = subprocess.run([sys.executable, "-c", _TIMER, str(rec), what], env=env, capture_output=True, text=True,
                        check=False)
     for line in r.stdout.splitlines():
