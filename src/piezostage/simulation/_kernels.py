@@ -19,8 +19,8 @@ from numba.extending import overload
 
 from ..controllers._dispatch import step_builtin
 from ..controllers.supervisor import supervise, watched_value
-from ..models._kernels import (N_INPUT_S, N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_SLEW, SC1, SC2, SQ, SX,
-                               input_hysteresis, plant_rhs, quantize, rk4_axis, sensor_out)
+from ..models._kernels import (N_INPUT_S, N_PLANT_P, N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_SLEW, SC1, SC2, SQ, SX,
+                               input_hysteresis, plant_deriv, plant_rhs, quantize, rk4_axis, sensor_out, x_true)
 from ..models.params import IDX
 
 OK = 0
@@ -167,82 +167,202 @@ def _closed_loop(step, C, S, Q, W, P, Kf, R, noise, dext, ua, buf, X, k0, dt, su
     return OK, k0 + n_steps
 
 
-def _closed_loop_batch(step, C, S, Q, W, P, R, noise, u0, X, dt, substeps, x_limit, chunk, out_x, out_u, status):
-    """Batched single-axis loop over n_b plants (no cross-coupling), shared reference.
+#: lanes of one vector block of the batched loop (a compile-time constant: with it the block's rows
+#: sit at constant offsets of one array, so that LLVM vectorises the lane loop without runtime alias checks)
+LANES = 16
+#: rows of a vector block: the packed plant column, the plant state, the input voltage the plant sees
+_RX = N_PLANT_P
+_RU = N_PLANT_P + N_PLANT_X
+N_BLOCK_ROWS = _RU + 1
 
-    Structure of arrays: P (n_p, n_b), X (N_PLANT_X, n_b), noise (n_steps, n_b), outputs
-    out_x / out_u (n_steps, n_b) true displacement and held voltage. Controllers C, S and supervisors Q, W (in
-    place) are (n_b, .) rows.
-    Threads take chunks of ``chunk`` plants; inside a chunk the time loop is outermost and the plants
-    innermost. ``status`` (2, n_b) receives (code, step) per plant.
+# ``_column(L, i, b)``: the packed plant column of lane b of block i as a tuple (register values, no array
+# view: a view inside the lane loop costs reference counting calls that stop the vectoriser); generated
+# for N_PLANT_P entries
+_ns: dict = {}
+exec("def _column(L, i, b):\n    return (" + ", ".join(f"L[i, {j}, b]" for j in range(N_PLANT_P)) + ",)\n", _ns)
+_column = nb.njit(inline="always")(_ns.pop("_column"))  # inlined into the cached loop
+
+
+@nb.njit(cache=True, inline="always")
+def _rk4_lanes(L, i, h, substeps):
+    """``substeps`` RK4 steps of length h [s] of the LANES plants of vector block i, lanes innermost:
+    the arithmetic of ``models._kernels.rk4_axis`` step by step (bitwise the same), branch-free"""
+    hh = 0.5 * h
+    h6 = h / 6.0
+    for _ in range(substeps):
+        for b in range(LANES):
+            p = _column(L, i, b)
+            x, v, z, q, qd = L[i, _RX, b], L[i, _RX + 1, b], L[i, _RX + 2, b], L[i, _RX + 3, b], L[i, _RX + 4, b]
+            ua, ys, c1, c2 = L[i, _RX + 5, b], L[i, _RX + 6, b], L[i, _RX + 7, b], L[i, _RX + 8, b]
+            u = L[i, _RU, b]
+            a = plant_deriv(p, x, v, z, q, qd, ua, ys, c1, c2, u, 0.0)
+            bb = plant_deriv(p, x + hh * a[0], v + hh * a[1], z + hh * a[2], q + hh * a[3], qd + hh * a[4],
+                             ua + hh * a[5], ys + hh * a[6], c1 + hh * a[7], c2 + hh * a[8], u, 0.0)
+            c = plant_deriv(p, x + hh * bb[0], v + hh * bb[1], z + hh * bb[2], q + hh * bb[3], qd + hh * bb[4],
+                            ua + hh * bb[5], ys + hh * bb[6], c1 + hh * bb[7], c2 + hh * bb[8], u, 0.0)
+            e = plant_deriv(p, x + h * c[0], v + h * c[1], z + h * c[2], q + h * c[3], qd + h * c[4],
+                            ua + h * c[5], ys + h * c[6], c1 + h * c[7], c2 + h * c[8], u, 0.0)
+            L[i, _RX, b] = x + h6 * (a[0] + 2.0 * bb[0] + 2.0 * c[0] + e[0])
+            L[i, _RX + 1, b] = v + h6 * (a[1] + 2.0 * bb[1] + 2.0 * c[1] + e[1])
+            L[i, _RX + 2, b] = z + h6 * (a[2] + 2.0 * bb[2] + 2.0 * c[2] + e[2])
+            L[i, _RX + 3, b] = q + h6 * (a[3] + 2.0 * bb[3] + 2.0 * c[3] + e[3])
+            L[i, _RX + 4, b] = qd + h6 * (a[4] + 2.0 * bb[4] + 2.0 * c[4] + e[4])
+            L[i, _RX + 5, b] = ua + h6 * (a[5] + 2.0 * bb[5] + 2.0 * c[5] + e[5])
+            L[i, _RX + 6, b] = ys + h6 * (a[6] + 2.0 * bb[6] + 2.0 * c[6] + e[6])
+            L[i, _RX + 7, b] = c1 + h6 * (a[7] + 2.0 * bb[7] + 2.0 * c[7] + e[7])
+            L[i, _RX + 8, b] = c2 + h6 * (a[8] + 2.0 * bb[8] + 2.0 * c[8] + e[8])
+
+
+#: per-draw metric accumulators of the batched loop (rows of ``acc``), over the samples k >= w0:
+#: number of samples, Neumaier sum of e^2 (and its compensation), max |e|, samples at a voltage
+#: limit, the previous held voltage, Welford mean and M2 of the voltage increments
+A_N, A_SE2, A_CE2, A_EMAX, A_NSAT, A_UPREV, A_DMEAN, A_DM2 = range(8)
+N_ACC = 8
+
+
+def _closed_loop_batch(step, C, S, Q, W, P, R, noise, ua, buf, X, k0, dt, substeps, x_limit, chunk,
+                       out_x, out_u, status, w0, sat_tol, acc):
+    """Batched single-axis loop over n_b plants (no cross-coupling), shared reference: time-major,
+    structure of arrays, the draws innermost.
+
+    P (n_p, n_b) packed plant columns; X (N_PLANT_X, n_b) plant state, ua (n_b,) held DAC voltage
+    and buf (n_b, N_INPUT_S) input chain state, all carried in place across calls (a run may be
+    split in time blocks; k0 is the global index of the block's first step); controllers C, S and
+    supervisors Q, W (in place) are (n_b, .) rows. R (n_steps, 3) reference, noise (n_steps, n_b).
+    ``status`` (2, n_b), in place: (code, step) per plant; a plant whose code is not OK is not
+    simulated any more (its state is then meaningless). Outputs: out_x / out_u (n_steps, n_b) true
+    displacement and held voltage (NaN once failed), or 0 rows to record nothing; ``acc``
+    (N_ACC, n_b), in place: the metrics over the global steps k >= w0 (w0 < 0: none).
+
+    Threads take chunks of ``chunk`` plants. Per control period, the sampling, the controller, the
+    supervisor and the input chain run lane by lane (scalar kernels, branches and all); the RK4
+    substeps then run with the lanes innermost over the SoA columns, branch-free (selects), so that
+    LLVM vectorises them. Every operation is the scalar path's, in the same order: the results are
+    bitwise those of :func:`closed_loop` (no fastmath; division by zero gives inf instead of raising).
     """
     n_steps = R.shape[0]
     n_p, n_b = P.shape
     nx = N_PLANT_X
     h = dt / substeps
+    record = out_x.shape[0] > 0
     n_chunks = (n_b + chunk - 1) // chunk
     for c in nb.prange(n_chunks):
         lo = c * chunk
-        hi = min(n_b, lo + chunk)
-        m = hi - lo
+        m = min(n_b, lo + chunk) - lo
+        n_blk = (m + LANES - 1) // LANES
+        # the chunk's lanes in vector blocks (padding lanes: copies of the chunk's first plant, never read)
+        L = np.empty((n_blk, N_BLOCK_ROWS, LANES))
         Pc = np.empty((m, n_p))
-        Xc = np.empty((m, nx))
+        for i in range(n_blk):
+            for b in range(LANES):
+                g = lo + i * LANES + b if i * LANES + b < m else lo
+                for j in range(n_p):
+                    L[i, j, b] = P[j, g]
+                for j in range(nx):
+                    L[i, _RX + j, b] = X[j, g]
+                L[i, _RU, b] = 0.0
         for b in range(m):
             for j in range(n_p):
                 Pc[b, j] = P[j, lo + b]
-            for j in range(nx):
-                Xc[b, j] = X[j, lo + b]
-        ua = np.empty(m)
-        buf = np.empty((m, N_INPUT_S))
-        alive = np.ones(m, dtype=np.bool_)
-        for b in range(m):
-            ua[b] = u0[lo + b]
-            for j in range(N_INPUT_S):
-                buf[b, j] = u0[lo + b]
-            status[0, lo + b] = OK
-            status[1, lo + b] = n_steps
+        xs = np.empty(nx)
         for k in range(n_steps):
+            kg = k0 + k
+            # sample, control, supervise, hold: lane by lane (scalar kernels)
             for b in range(m):
-                if not alive[b]:
-                    out_x[k, lo + b] = np.nan
-                    out_u[k, lo + b] = np.nan
+                g = lo + b
+                i, ln = b // LANES, b % LANES
+                if status[0, g] != OK:
+                    if record:
+                        out_x[k, g] = np.nan
+                        out_u[k, g] = np.nan
                     continue
                 p = Pc[b]
-                s = Xc[b]
-                out_x[k, lo + b] = s[SX] + s[SQ] + s[SC1] + s[SC2]
-                y = quantize(sensor_out(p, s) + noise[k, lo + b], p[P_ADC_LSB])
-                u = _invoke(step, C[lo + b], S[lo + b], y, R[k, 0], R[k, 1], R[k, 2])
-                u = supervise(Q[lo + b], W[lo + b], y, R[k, 0], u, watched_value(Q[lo + b], S[lo + b]))
+                for j in range(nx):
+                    xs[j] = L[i, _RX + j, ln]
+                xt = x_true(xs)
+                if record:
+                    out_x[k, g] = xt
+                y = quantize(sensor_out(p, xs) + noise[k, g], p[P_ADC_LSB])
+                u = _invoke(step, C[g], S[g], y, R[k, 0], R[k, 1], R[k, 2])
+                u = supervise(Q[g], W[g], y, R[k, 0], u, watched_value(Q[g], S[g]))
                 if not math.isfinite(u):
-                    status[0, lo + b] = NONFINITE_CONTROL
-                    status[1, lo + b] = k
-                    alive[b] = False
-                    out_u[k, lo + b] = np.nan
+                    status[0, g] = NONFINITE_CONTROL
+                    status[1, g] = kg
+                    if record:
+                        out_u[k, g] = np.nan
+                    _park(L, i, ln)
                     continue
-                ua[b] = _input_chain(p, u, k, buf[b], ua[b], dt)
-                out_u[k, lo + b] = ua[b]
-                rk4_axis(p, s, input_hysteresis(p, ua[b], buf[b]), 0.0, h, substeps)
+                ua[g] = _input_chain(p, u, kg, buf[g], ua[g], dt)
+                L[i, _RU, ln] = input_hysteresis(p, ua[g], buf[g])
+                if record:
+                    out_u[k, g] = ua[g]
+                if w0 >= 0 and kg >= w0:
+                    _accumulate(acc, g, xt - R[k, 0], ua[g], p[_UMIN], p[_UMAX], sat_tol)
+            # the plant over [t_k, t_k+1): RK4 substeps, lanes innermost (vectorised)
+            for i in range(n_blk):
+                _rk4_lanes(L, i, h, substeps)
+            for b in range(m):
+                g = lo + b
+                i, ln = b // LANES, b % LANES
+                if status[0, g] != OK:
+                    continue
                 bad = False
                 for j in range(nx):
-                    if not math.isfinite(s[j]):
+                    if not math.isfinite(L[i, _RX + j, ln]):
                         bad = True
                 if bad:
-                    status[0, lo + b] = NONFINITE_STATE
-                    status[1, lo + b] = k
-                    alive[b] = False
-                elif abs(s[SX]) > x_limit:
-                    status[0, lo + b] = DIVERGED
-                    status[1, lo + b] = k
-                    alive[b] = False
+                    status[0, g] = NONFINITE_STATE
+                elif abs(L[i, _RX + SX, ln]) > x_limit:
+                    status[0, g] = DIVERGED
+                else:
+                    continue
+                status[1, g] = kg
+                _park(L, i, ln)
         for b in range(m):
             for j in range(nx):
-                X[j, lo + b] = Xc[b, j]
+                X[j, lo + b] = L[b // LANES, _RX + j, b % LANES]
     return 0
+
+
+@nb.njit(cache=True, inline="always")
+def _park(L, i, b):
+    """a failed lane: its plant at rest under 0 V, so that its (ignored) integration stays finite"""
+    for j in range(N_PLANT_X + 1):
+        L[i, _RX + j, b] = 0.0
+
+
+@nb.njit(cache=True, inline="always")
+def _accumulate(acc, g, e, u, u_min, u_max, sat_tol):
+    """one sample of the streamed metrics of lane g (see ``A_N`` ..): tracking error e [m], held voltage u [V]"""
+    n = acc[A_N, g]
+    # Neumaier-compensated sum of e^2
+    v = e * e
+    s = acc[A_SE2, g]
+    t = s + v
+    if abs(s) >= abs(v):
+        acc[A_CE2, g] += (s - t) + v
+    else:
+        acc[A_CE2, g] += (v - t) + s
+    acc[A_SE2, g] = t
+    ae = abs(e)
+    if ae > acc[A_EMAX, g] or n == 0.0:
+        acc[A_EMAX, g] = ae
+    if u <= u_min + sat_tol or u >= u_max - sat_tol:
+        acc[A_NSAT, g] += 1.0
+    if n > 0.0:
+        # Welford: mean and M2 of the increments u_k - u_{k-1}
+        d = u - acc[A_UPREV, g]
+        mean = acc[A_DMEAN, g]
+        mean_new = mean + (d - mean) / n
+        acc[A_DM2, g] += (d - mean) * (d - mean_new)
+        acc[A_DMEAN, g] = mean_new
+    acc[A_UPREV, g] = u
+    acc[A_N, g] = n + 1.0
 
 
 #: the loops for built-in kernels (``step`` = integer kind): compiled once, cached on disk
 closed_loop = nb.njit(cache=True)(_closed_loop)
-closed_loop_batch = nb.njit(cache=True, parallel=True)(_closed_loop_batch)
+closed_loop_batch = nb.njit(cache=True, parallel=True, error_model="numpy")(_closed_loop_batch)
 #: the same loops for user kernels passed as functions (not cacheable across processes)
 closed_loop_custom = nb.njit(cache=False)(_closed_loop)
-closed_loop_batch_custom = nb.njit(cache=False, parallel=True)(_closed_loop_batch)
+closed_loop_batch_custom = nb.njit(cache=False, parallel=True, error_model="numpy")(_closed_loop_batch)

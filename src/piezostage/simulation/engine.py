@@ -284,16 +284,41 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     )
 
 
+def _auto_chunk(n_b: int) -> int:
+    """lanes per thread task: every thread busy, whole vector blocks (``_kernels.LANES``), at most 4 blocks
+    (the chunk's plant rows and states stay in the core's caches)"""
+    import numba
+
+    w = _kernels.LANES
+    per = -(-n_b // max(1, numba.get_num_threads()))
+    return int(min(4 * w, max(w, -(-per // w) * w)))
+
+
+#: steps per time block of a metrics-only batch: about 2**21 noise samples in memory at a time
+_BLOCK_SAMPLES = 1 << 21
+
+
 def simulate_batch(plants, controllers, *, reference, duration: float, fs: float = DEFAULT_FS,
                    substeps: int | None = None, realism: Realism | None = None, seed: int = 0,
-                   chunk: int = 16, raise_on_failure: bool = True, first_draw: int = 0) -> BatchResult:
-    """Batched single-axis closed loop over many plant parameter draws (threads, plants innermost).
+                   chunk: int | None = None, raise_on_failure: bool = True, first_draw: int = 0,
+                   record: str = "trajectories", window: float | None = None, sat_tol: float = 1e-4) -> BatchResult:
+    """Batched single-axis closed loop over many plant parameter draws (time-major, draws innermost,
+    the plant vectorised across draws; threads over chunks of ``chunk`` draws, default automatic).
 
     ``plants``: sequence of true :class:`StageParams` (one per draw); ``controllers``: one controller
     per draw (same type) or a single controller used for all draws. The realism items (default:
     ideal) are shared; cross-coupling is not modelled in the batched form. Noise draw b uses the
     generator seeded with ``(seed, first_draw + b)``, so each draw is reproducible on its own (and a
     batch that holds draws ``first_draw ..`` of a larger study gets the same noise as the whole study).
+    Each draw's trajectory is bitwise the one :func:`simulate` computes for it with that noise.
+
+    ``record="trajectories"`` (default) stores x and u, (n_steps, n_draws) each; ``record="metrics"``
+    stores no trajectory: the run is streamed in time blocks (memory independent of the duration) and
+    ``BatchResult.metrics`` holds per draw, over the samples t >= ``window`` [s] (default: the last
+    half): ``e_rms`` and ``e_max`` [m] of x - r, ``sat_frac`` (share of samples with u within
+    ``sat_tol`` [V] of a limit) and ``du_std`` [V] (std of the voltage increments). e_max and
+    sat_frac equal the numpy values from the trajectories exactly, e_rms and du_std to a few ulp
+    (streamed sums: compensated, Welford; relative difference < 1e-12, tests/simulation/test_batch_soa.py).
     """
     plants = list(plants)
     if not plants or not all(isinstance(p, StageParams) for p in plants):
@@ -301,8 +326,18 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     n_b = len(plants)
     realism = Realism.ideal() if realism is None else realism
     fs, substeps, dt, n_steps = _timing(duration, fs, substeps)
-    chunk = integer("chunk", chunk, low=1)
+    chunk = _auto_chunk(n_b) if chunk is None else integer("chunk", chunk, low=1)
     first_draw = integer("first_draw", first_draw, low=0)
+    if record not in ("trajectories", "metrics"):
+        raise ParameterError(f"record must be 'trajectories' or 'metrics', got {record!r}")
+    metrics = record == "metrics"
+    if window is None:
+        w0 = n_steps // 2
+    else:
+        w0 = int(math.ceil(real("window", window, nonnegative=True) * fs - 1e-9))
+        if w0 > n_steps - 2:
+            raise ParameterError(f"window={window!r} s leaves fewer than 2 samples of the {n_steps * dt:g} s run")
+    sat_tol = real("sat_tol", sat_tol, nonnegative=True)
     ctrls = list(controllers) if isinstance(controllers, (list, tuple)) else [controllers] * n_b
     if len(ctrls) != n_b:
         raise ParameterError(f"got {len(ctrls)} controllers for {n_b} plants")
@@ -311,24 +346,50 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     check_rate(fs, substeps, rows)
     P = np.ascontiguousarray(np.stack(rows, axis=1))
     R = np.ascontiguousarray(_sample("reference", reference, n_steps, dt))
-    noise = np.empty((n_steps, n_b))
-    for b in range(n_b):
-        noise[:, b] = np.random.default_rng([seed, first_draw + b]).standard_normal(n_steps) * realism.noise_rms
+    rngs = [np.random.default_rng([seed, first_draw + b]) for b in range(n_b)]
     u_init = np.array([p.u_min for p in plants])
     X = np.zeros((N_PLANT_X, n_b))
     X[SUA] = u_init
+    ua = u_init.copy()
+    buf = input_state(P.T, u_init)
     C = _stack_padded([c.kernel.params for c in ctrls])
     S = _stack_padded([c.kernel.state0 for c in ctrls])
     Q, W = _supervisors(ctrls)
-    out_x = np.empty((n_steps, n_b))
-    out_u = np.empty((n_steps, n_b))
     status = np.zeros((2, n_b), dtype=np.int64)
+    status[1] = n_steps
+    acc = np.zeros((_kernels.N_ACC, n_b))
     step, loop = _loop_for(ctrls[0].kernel.step, _kernels.closed_loop_batch, _kernels.closed_loop_batch_custom)
-    loop(step, C, S, Q, W, P, R, noise, u_init, X, dt, substeps, X_LIMIT, chunk,
-                               out_x, out_u, status)
+    if metrics:
+        out_x = out_u = np.empty((0, n_b))
+        block = max(1, min(n_steps, _BLOCK_SAMPLES // n_b))
+    else:
+        out_x = np.empty((n_steps, n_b))
+        out_u = np.empty((n_steps, n_b))
+        block = n_steps
+    noise = np.empty((block, n_b))
+    for lo in range(0, n_steps, block):
+        hi = min(n_steps, lo + block)
+        for b, g in enumerate(rngs):
+            # drawn block by block: the same stream as one draw of n_steps samples
+            noise[: hi - lo, b] = g.standard_normal(hi - lo) * realism.noise_rms
+        ox, ou = (out_x, out_u) if metrics else (out_x[lo:hi], out_u[lo:hi])
+        loop(step, C, S, Q, W, P, R[lo:hi], noise[: hi - lo], ua, buf, X, lo, dt, substeps, X_LIMIT, chunk,
+             ox, ou, status, w0 if metrics else -1, sat_tol, acc)
+        if np.all(status[0] != _kernels.OK):
+            break
     if raise_on_failure and np.any(status[0] != _kernels.OK):
         b = int(np.flatnonzero(status[0] != _kernels.OK)[0])
         raise SimulationError(f"batch draw {b} failed at step {status[1, b]}: {_kernels.STATUS_TEXT[int(status[0, b])]}")
     trip = np.array([status_of(w) for w in W], dtype=np.int64).reshape(n_b, 2).T.copy()
+    mets = None
+    if metrics:
+        n = acc[_kernels.A_N]
+        ok = status[0] == _kernels.OK
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mets = {"e_rms": np.sqrt((acc[_kernels.A_SE2] + acc[_kernels.A_CE2]) / n),
+                    "e_max": acc[_kernels.A_EMAX].copy(), "sat_frac": acc[_kernels.A_NSAT] / n,
+                    "du_std": np.sqrt(acc[_kernels.A_DM2] / (n - 1))}
+        for v in mets.values():
+            v[~ok] = np.nan
     return BatchResult(t=np.arange(n_steps) * dt, r=R[:, 0].copy(), x=out_x, u=out_u, status=status, fs=fs,
-                       substeps=substeps, trip=trip)
+                       substeps=substeps, trip=trip, metrics=mets)

@@ -113,7 +113,8 @@ class SimulationResult:
 
 @dataclass(frozen=True)
 class BatchResult:
-    """A batched run of one axis over n_b plants: ``x`` and ``u`` are (n, n_b)."""
+    """A batched run of one axis over n_b plants: ``x`` and ``u`` are (n, n_b) (0 rows when only
+    metrics were recorded)."""
 
     t: np.ndarray
     r: np.ndarray
@@ -124,10 +125,15 @@ class BatchResult:
     substeps: int
     trip: np.ndarray | None = None
     """(2, n_b): the supervisor's (cause code, sample of the trip; -1 = none) per draw"""
+    metrics: dict | None = None
+    """``record="metrics"``: name -> (n_b,) streamed per-draw metrics (``simulate_batch``); x and u
+    then have 0 rows"""
 
     def __post_init__(self):
         for name in ("t", "r", "x", "u", "status"):
             object.__setattr__(self, name, _ro(getattr(self, name)))
+        if self.metrics is not None:
+            object.__setattr__(self, "metrics", {k: _ro(v) for k, v in self.metrics.items()})
         n_b = self.x.shape[1]
         trip = np.tile([[0], [-1]], (1, n_b)) if self.trip is None else np.asarray(self.trip, dtype=np.int64)
         object.__setattr__(self, "trip", _ro(trip))
