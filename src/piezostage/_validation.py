@@ -10,10 +10,28 @@ import numpy as np
 from .errors import ParameterError
 
 
+def plain(value) -> str:
+    """``value`` as a person reads it in a message: a number as a plain number (``nan``, ``0.25``,
+    ``3``; never ``np.float64(nan)``), a sequence of numbers as ``[1, 2.5]``, anything else as its repr"""
+    if isinstance(value, (bool, np.bool_)):
+        return str(bool(value))
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        return plain(value.item())
+    if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.size <= 8):
+        items = value.tolist() if isinstance(value, np.ndarray) else value
+        text = ", ".join(plain(v) for v in items)
+        return f"({text})" if isinstance(value, tuple) else f"[{text}]"
+    return repr(value)
+
+
 def _describe(value) -> str:
-    if isinstance(value, np.ndarray):
+    if isinstance(value, np.ndarray) and value.ndim > 0:
         return f"array of shape {value.shape} and dtype {value.dtype}"
-    return f"{value!r} ({type(value).__name__})"
+    return f"{plain(value)} ({type(value).__name__})"
 
 
 def real(name: str, value, *, positive: bool = False, nonnegative: bool = False,
@@ -65,5 +83,5 @@ def finite_array(name: str, value, *, ndim: int | None = None) -> np.ndarray:
         raise ParameterError(f"{name} must be {ndim}-dimensional, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         bad = int(np.flatnonzero(~np.isfinite(arr.ravel()))[0])
-        raise ParameterError(f"{name} must be finite; entry {bad} is {arr.ravel()[bad]!r}")
+        raise ParameterError(f"{name} must be finite; entry {bad} is {plain(arr.ravel()[bad])}")
     return arr

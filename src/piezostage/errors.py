@@ -6,6 +6,8 @@ derives from the matching built-in exception so that ``except ValueError`` keeps
 
 from __future__ import annotations
 
+import re
+
 __all__ = [
     "PiezostageError",
     "ParameterError",
@@ -17,8 +19,23 @@ __all__ = [
 ]
 
 
+#: a NumPy scalar's repr inside a message (NumPy >= 2: ``np.float64(nan)``), read as the plain number
+_NUMPY_REPR = re.compile(r"\bnp\.(?:float|int|uint|complex|longdouble|bool)\w*\(([^()]*)\)")
+
+
+def plain_text(message: str) -> str:
+    """``message`` with every NumPy scalar repr (``np.float64(0.5)``) replaced by its plain number"""
+    return _NUMPY_REPR.sub(r"\1", message)
+
+
 class PiezostageError(Exception):
-    """Base class of every error raised by piezostage."""
+    """Base class of every error raised by piezostage. A message reads numbers plainly: a NumPy
+    scalar's repr (``np.float64(nan)``) is shown as the number (``nan``)."""
+
+    def __init__(self, *args):
+        if args and isinstance(args[0], str):
+            args = (plain_text(args[0]),) + args[1:]
+        super().__init__(*args)
 
 
 class ParameterError(PiezostageError, ValueError):

@@ -1,4 +1,8 @@
-"""Shared CLI plumbing: error reporting (exit 2, one paragraph), progress bars, unit helpers."""
+"""Shared CLI plumbing: error reporting (exit 2, one line), progress bars, unit helpers.
+
+Nothing here depends on the terminal: an error is one unwrapped line on stderr (whatever COLUMNS,
+the path lengths or whether stderr is a terminal), numbers in it read plainly, and rich output on
+stderr soft-wraps (a long line stays one line for a script that reads it)."""
 
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ import typer
 import typer.core
 import typer.main
 
-from ..errors import PiezostageError
+from ..errors import PiezostageError, plain_text
 
 __all__ = ["run_app", "fail", "progress", "console", "Axis", "late_help"]
 
@@ -34,16 +38,32 @@ class UserError(Exception):
     """raised by command code for a user's mistake that is not a PiezostageError"""
 
 
-def console():
+def console(*, stderr: bool = True):
+    """a rich console on stderr (or stdout) that never hard-wraps text: a line longer than the
+    terminal soft-wraps on a terminal and stays one line in a file or pipe"""
     from rich.console import Console
 
-    return Console(stderr=True)
+    return Console(stderr=stderr, soft_wrap=True)
+
+
+def one_line(message) -> str:
+    """``message`` as one line: white space (newlines included) collapsed, NumPy reprs as numbers"""
+    return " ".join(plain_text(str(message)).split())
 
 
 def _echo_error(message: str) -> None:
     """one unwrapped line on stderr: a script can grep it whatever the terminal width or path length"""
-    sys.stderr.write("error: " + " ".join(str(message).split()) + "\n")
+    sys.stderr.write("error: " + one_line(message) + "\n")
     sys.stderr.flush()
+
+
+def _usage_message(exc) -> str:
+    """a click usage error as one line: the problem, then where the help is"""
+    msg = exc.format_message()
+    ctx = getattr(exc, "ctx", None)
+    if ctx is not None and getattr(ctx, "command_path", None):
+        msg += f" (see '{ctx.command_path} --help')"
+    return msg
 
 
 def fail(message: str) -> "typer.Exit":
@@ -107,8 +127,8 @@ def run_app(app, argv=None) -> int:
     except _ABORT:
         typer.echo("aborted", err=True)
         return 130
-    except _USAGE as exc:  # usage errors: unknown option, bad choice, missing argument
-        exc.show()
+    except _USAGE as exc:  # usage errors: unknown option, bad choice, missing argument: one line too
+        _echo_error(_usage_message(exc))
         return 2
     except (PiezostageError, UserError, FileNotFoundError, PermissionError, IsADirectoryError) as exc:
         msg = str(exc)

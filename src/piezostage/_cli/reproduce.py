@@ -60,7 +60,7 @@ def _print_table(records, out: Path, timings: dict, quick: bool) -> None:
         table.add_column(h, justify="left" if i < 2 else "right")
     for row in rows:
         table.add_row(*[str(c) for c in row])
-    con = Console(width=max(100, Console().width))
+    con = Console(width=max(100, Console().width), soft_wrap=True)   # the table at >= 100 columns, text unwrapped
     con.print(table)
     h = headline(records)
     if h is not None:
