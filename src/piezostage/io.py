@@ -1,4 +1,5 @@
-"""Atomic file writing: every result lands complete or not at all (temporary file, then rename)."""
+"""Atomic file writing: every result lands complete or not at all (temporary file, then rename);
+one writer per output folder (:func:`folder_lock`)."""
 
 from __future__ import annotations
 
@@ -10,13 +11,16 @@ import os
 import stat
 import sys
 import tempfile
+import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from .errors import DataError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "write_json", "write_csv", "write_npz", "ensure_dir"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "write_json", "write_csv", "write_npz", "ensure_dir",
+           "folder_lock", "FolderBusyError"]
 
 
 def _umask() -> int:
@@ -165,3 +169,109 @@ def write_npz(path, arrays: dict[str, np.ndarray]) -> Path:
     buf = io.BytesIO()
     np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
     return atomic_write_bytes(path, buf.getvalue())
+
+
+# ------------------------------------------------------------------------------------------------
+# one writer per output folder
+# ------------------------------------------------------------------------------------------------
+LOCK_NAME = ".piezostage.lock"
+
+
+class FolderBusyError(DataError):
+    """another process holds the output folder (:func:`folder_lock`)"""
+
+
+#: file descriptors of the folder locks this process holds (closed in a forked child: see below)
+_HELD: dict[int, Path] = {}
+
+
+def _close_held_in_child() -> None:
+    # a forked child (a worker of a process pool) shares the parent's open lock; closing its copy
+    # leaves the parent's lock in force and lets the lock go when the parent dies, whatever the
+    # children do (a flock is released when the last descriptor of it is closed)
+    for fd in list(_HELD):
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _HELD.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_close_held_in_child)
+
+
+def _temp_leftovers(folder: Path):
+    """the hidden temporary files of interrupted atomic writes (``.NAME.XXXX.tmp``, write probes)"""
+    for pattern in (".*.tmp", ".write-probe.*"):
+        yield from folder.glob(pattern)
+
+
+@contextmanager
+def folder_lock(folder, *, what: str = "output folder", subfolders=()):
+    """hold ``folder`` (created if needed) for this process: a second process asking for the same
+    folder meanwhile gets :class:`FolderBusyError` at once, naming the folder and the holder's pid,
+    instead of writing a mix of two runs into it. The lock (``flock`` on ``folder/.piezostage.lock``)
+    goes with the process: a killed run leaves no stale lock. Once held, the temporary files an
+    interrupted run left behind (in ``folder`` and its ``subfolders``) are removed: no other process
+    can be writing them."""
+    p = ensure_dir(folder)
+    if p.resolve() in {q.resolve() for q in _HELD.values()}:  # already held by this process (nested use)
+        yield p
+        return
+    lock_path = p / LOCK_NAME
+    try:
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+    except OSError as exc:
+        raise DataError(f"cannot lock {what} {str(p)!r}: {exc.strerror or exc}") from exc
+    try:
+        _lock(fd, p, what)
+    except BaseException:
+        os.close(fd)
+        raise
+    _HELD[fd] = p
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()} {time.strftime('%Y-%m-%dT%H:%M:%S%z')}\n".encode(), 0)
+        for sub in (p, *(p / s for s in subfolders)):
+            if sub.is_dir():
+                for f in _temp_leftovers(sub):
+                    try:
+                        f.unlink()
+                    except OSError:
+                        pass
+        yield p
+    finally:
+        _HELD.pop(fd, None)
+        try:
+            os.ftruncate(fd, 0)
+        except OSError:
+            pass
+        os.close(fd)  # releases the lock
+
+
+def _lock(fd: int, folder: Path, what: str) -> None:
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows: an exclusive byte-range lock instead
+        import msvcrt
+
+        try:
+            msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+        except OSError:
+            raise FolderBusyError(f"{what} {str(folder)!r} is in use by another piezostage run; wait for it to "
+                                  f"finish or choose another folder") from None
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        try:
+            holder = os.pread(fd, 200, 0).decode("utf-8", "replace").split()
+        except OSError:
+            holder = []
+        who = f" (pid {holder[0]}, since {holder[1]})" if len(holder) >= 2 else ""
+        raise FolderBusyError(f"{what} {str(folder)!r} is in use by another piezostage run{who}; wait for it to "
+                              f"finish or choose another folder") from None
+    except OSError as exc:  # a file system without locks (some network mounts): go on unlocked
+        if exc.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EINVAL):
+            raise DataError(f"cannot lock {what} {str(folder)!r}: {exc.strerror or exc}") from exc

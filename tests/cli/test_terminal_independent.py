@@ -1,6 +1,7 @@
 """Output that does not depend on the terminal: every error is one unwrapped line whatever the width
 (COLUMNS), the path lengths or whether stderr is a terminal, and numbers in it read plainly."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -11,8 +12,8 @@ import pytest
 from piezostage._validation import finite_array, plain, real
 from piezostage.cli import main
 from piezostage.errors import DataError, ParameterError, plain_text
+from runenv import python_env
 
-SRC = Path(__file__).resolve().parents[2] / "src"
 
 
 def _errors(capsys) -> list[str]:
@@ -45,7 +46,7 @@ def test_a_long_path_is_not_split_across_lines(tmp_path, columns, capsys, monkey
 def test_in_a_subprocess_with_a_narrow_terminal_the_error_is_still_one_line(tmp_path):
     """the real script: stderr a pipe, COLUMNS=20, a long path"""
     deep = tmp_path.joinpath(*["another-long-folder-name"] * 6) / "records.csv"
-    env = {"COLUMNS": "20", "PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin", "TERM": "xterm"}
+    env = python_env({"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "TERM": "xterm"}, COLUMNS="20")
     res = subprocess.run([sys.executable, "-m", "piezostage.cli", "identify", str(deep), "--model", "hfm", "--input", "u", "--output", "y", "--out", str(tmp_path / "m.json")],
                          capture_output=True, text=True, env=env, timeout=300)
     assert res.returncode == 2 and "Traceback" not in res.stderr

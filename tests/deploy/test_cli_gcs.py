@@ -18,6 +18,7 @@ import piezostage as ps
 from piezostage import io as pio
 from piezostage.cli import main
 from piezostage.deploy import pi
+from runenv import python_env
 
 pipython = pytest.importorskip("pipython")
 from pipython import GCSDevice  # noqa: E402
@@ -42,7 +43,7 @@ def _read_port(proc, timeout=300.0) -> int:
 
 
 def test_serve_gcs_subprocess_serves_pipython():
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO / "src"), os.environ.get("PYTHONPATH", "")]))
+    env = python_env()
     proc = subprocess.Popen([sys.executable, "-m", "piezostage.cli", "serve-gcs", "--port", "0", "--lockstep"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
     try:

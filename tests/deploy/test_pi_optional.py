@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from runenv import python_env
+
 TESTS = Path(__file__).resolve().parents[1]
 REPO = TESTS.parent
 
@@ -17,7 +19,7 @@ import sys
 class _HidePIPython:
     def find_spec(self, name, path=None, target=None):
         if name == "pipython" or name.startswith("pipython."):
-            raise ImportError(f"{name} is hidden for this test")
+            raise ModuleNotFoundError(f"{name} is hidden for this test", name=name)  # what importorskip skips on
         return None
 sys.meta_path.insert(0, _HidePIPython())
 for _m in [m for m in sys.modules if m == "pipython" or m.startswith("pipython.")]:
@@ -26,7 +28,7 @@ for _m in [m for m in sys.modules if m == "pipython" or m.startswith("pipython."
 
 
 def _run(code: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO / "src"), os.environ.get("PYTHONPATH", "")]))
+    env = python_env()
     return subprocess.run([sys.executable, "-c", HIDE + code], capture_output=True, text=True, timeout=timeout,
                           cwd=REPO, env=env)
 

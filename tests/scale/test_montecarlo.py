@@ -93,6 +93,30 @@ def test_summary_and_files(base, tmp_path):
     assert doc["summary"]["n_draws"] == 7 and doc["spec"]["uncertainty"]["spreads"]["T"]["distribution"] == "uniform"
 
 
+def test_the_summary_tells_success_from_accuracy(base):
+    """the probability of missing the tolerance (e_max above it, or a failed run), with the exact 95 %
+    interval, next to the probability of a failed run"""
+    from dataclasses import replace
+
+    from scipy.stats import binomtest
+
+    e = base.metrics["e_max_permille"]
+    assert base.ok.all() and base.tolerance == 10.0
+    for tol in (0.5 * float(np.min(e)), float(np.median(e)), 2.0 * float(np.max(e))):
+        s = replace(base, tolerance=tol).summary()
+        t = s["tolerance"]
+        k = int(np.sum(e > tol))
+        assert t["metric"] == "e_max_permille" and t["permille"] == tol and t["n_exceeding"] == k
+        assert t["exceeding_draws"] == [int(d) for d in base.draw[e > tol]]
+        ci = binomtest(k, base.n_draws).proportion_ci(0.95, method="exact")
+        assert t["exceedance_probability"]["estimate"] == k / base.n_draws
+        assert t["exceedance_probability"]["ci95"] == pytest.approx([ci.low, ci.high], rel=1e-9, abs=1e-12)
+        assert s["failure_probability"]["estimate"] == 0.0   # every run ended: success is not accuracy
+    assert replace(base, tolerance=0.5 * float(np.min(e))).summary()["tolerance"]["n_exceeding"] == base.n_draws
+    with pytest.raises(ParameterError, match="tolerance"):
+        replace(base, tolerance=-1.0)
+
+
 def test_unresolvable_draws_are_a_result_not_a_crash(aismc, reference):
     """with few RK4 substeps the stiffest draws cannot be integrated: they get a status, the rest run"""
     base_p = ps.digital_twin().nominal_params("x")
@@ -112,6 +136,8 @@ def test_unresolvable_draws_are_a_result_not_a_crash(aismc, reference):
     s = res.summary()
     assert s["n_failed"] == int(bad.sum()) and s["failed_draws"]["unresolved"] == [int(b) for b in res.draw[bad]]
     assert 0 < s["failure_probability"]["ci95"][0] < s["failure_probability"]["estimate"] < s["failure_probability"]["ci95"][1]
+    assert s["tolerance"]["n_exceeding"] >= s["n_failed"]   # a failed run misses the tolerance too
+    assert set(s["failed_draws"]["unresolved"]) <= set(s["tolerance"]["exceeding_draws"])
 
 
 class _Stop(Exception):

@@ -28,6 +28,7 @@ def test_cli_writes_the_study(app, ctrl_file, tmp_path, capsys):
     assert run_app(app, _args(ctrl_file, out)) == 0
     text = capsys.readouterr().out
     assert "5 of 5 draws ran to the end" in text and "e_max [per mille]" in text
+    assert "miss the tolerance e_max <= 10 per mille" in text and "failed-run probability 0 (95 % CI 0 to" in text
     with open(out / "draws.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 5 and {"m_kg", "k_N_per_m", "beta0_N_per_m", "e_rms_permille"} <= set(rows[0])
@@ -48,6 +49,8 @@ def test_cli_writes_the_study(app, ctrl_file, tmp_path, capsys):
     (["--duration", "-1"], ["--duration"]),
     (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], ["--workers"]),
     (["--window", "5"], ["window"]),
+    (["--tolerance", "0"], ["--tolerance", "positive"]),
+    (["--tolerance", "nan"], ["--tolerance", "nan"]),
 ])
 def test_cli_bad_input_exit_2_with_one_paragraph(app, ctrl_file, tmp_path, capsys, extra, words):
     assert run_app(app, _args(ctrl_file, tmp_path / "o", *extra)) == 2
@@ -60,3 +63,15 @@ def test_cli_bad_input_exit_2_with_one_paragraph(app, ctrl_file, tmp_path, capsy
 def test_cli_missing_controller_file(app, tmp_path, capsys):
     assert run_app(app, _args(str(tmp_path / "none.json"), tmp_path / "o")) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_cli_tolerance_changes_the_summary_not_the_draws(app, ctrl_file, tmp_path, capsys):
+    out = tmp_path / "mc"
+    assert run_app(app, _args(ctrl_file, out, "--no-figure", "--tolerance", "1e-6")) == 0
+    assert "5 of 5 draws miss the tolerance e_max <= 1e-06 per mille" in capsys.readouterr().out
+    first = (out / "draws.csv").read_bytes()
+    t = json.loads((out / "summary.json").read_text())["summary"]["tolerance"]
+    assert t["n_exceeding"] == 5 and t["exceedance_probability"]["ci95"][1] == 1.0
+    assert run_app(app, _args(ctrl_file, out, "--no-figure", "--resume", "--tolerance", "1e6")) == 0
+    assert "0 of 5 draws miss the tolerance" in capsys.readouterr().out
+    assert (out / "draws.csv").read_bytes() == first

@@ -137,7 +137,9 @@ def run_app(app, argv=None) -> int:
         _echo_error(msg)
         return 2
     except KeyboardInterrupt:
-        typer.echo("interrupted: files already written are complete", err=True)
+        rc = 130
+    if rc == 130:  # Ctrl-C (typer turns a KeyboardInterrupt into exit code 130 without a word)
+        sys.stderr.write("interrupted: the files already written are complete; run the command again to redo it\n")
         return 130
     return int(rc) if isinstance(rc, int) else 0
 

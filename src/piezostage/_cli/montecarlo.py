@@ -65,6 +65,9 @@ def montecarlo_cmd(
     chunk_draws: int = CHUNK_DRAWS_OPTION,
     resume: bool = RESUME_OPTION,
     overwrite: bool = OVERWRITE_OPTION,
+    tolerance: float = typer.Option(10.0, "--tolerance", help="accuracy a plant must reach: e_max within this many "
+                                    "per mille of the reference range (the summary gives the probability of missing "
+                                    "it, next to that of a failed run)"),
     no_figure: bool = typer.Option(False, "--no-figure", help="skip montecarlo.png"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ):
@@ -77,6 +80,7 @@ def montecarlo_cmd(
     from ..models.twin import digital_twin
     from ..scale import Uncertainty, monte_carlo
     from ..scale._figure import montecarlo_figure, most_influential
+    from ..scale._study import study_lock
 
     ctrl = load_controller(controller)
     ref = parse_reference(reference)
@@ -84,25 +88,31 @@ def montecarlo_cmd(
     if not 1 <= draws <= 10_000_000:
         raise fail(f"--draws must be an integer within [1, 10000000], got {draws}")
     check_backend(scheduler, workers)
+    if not (tolerance > 0 and tolerance < float("inf")):
+        raise fail(f"--tolerance must be a positive number of per mille, got {tolerance:g}")
     try:
         unc = Uncertainty.parse(spread)
     except ParameterError as exc:
         raise fail(f"--spread {spread!r}: {exc}") from None
     stage = digital_twin(ideal=ideal)
     n_total = draws
-    with progress(f"{draws} draws of {ctrl.kind} tracking {reference}", n_total, enabled=not quiet) as adv:
-        res = monte_carlo(ctrl, unc, reference=ref, duration=duration, draws=draws, seed=seed, plant=stage,
-                          axis=axis.value, substeps=substeps, window=window, chunk_draws=chunk_draws,
-                          backend=scheduler, workers=workers, out=out, resume=resume, overwrite=overwrite,
-                          progress=done_callback(adv))
     folder = Path(out)
-    if not no_figure:
-        montecarlo_figure(res, folder / "montecarlo.png", kind=ctrl.kind,
-                          title=f"{ctrl.kind} on {draws} plants around the twin's {axis.value} axis ({spread})")
+    with study_lock(folder):  # the figure too: another run on --out refuses until this one is done
+        with progress(f"{draws} draws of {ctrl.kind} tracking {reference}", n_total, enabled=not quiet) as adv:
+            res = monte_carlo(ctrl, unc, reference=ref, duration=duration, draws=draws, seed=seed, plant=stage,
+                              axis=axis.value, substeps=substeps, window=window, chunk_draws=chunk_draws,
+                              backend=scheduler, workers=workers, out=out, resume=resume, overwrite=overwrite,
+                              progress=done_callback(adv), tolerance=tolerance)
+        if not no_figure:
+            montecarlo_figure(res, folder / "montecarlo.png", kind=ctrl.kind,
+                              title=f"{ctrl.kind} on {draws} plants around the twin's {axis.value} axis ({spread})")
     s = res.summary()
-    typer.echo(f"{s['n_ok']} of {s['n_draws']} draws ran to the end; failure probability "
-               f"{s['failure_probability']['estimate']:.3g} (95 % CI {s['failure_probability']['ci95'][0]:.3g}-"
-               f"{s['failure_probability']['ci95'][1]:.3g})" + "".join(f"; {k}: draws {v[:10]}" for k, v in s["failed_draws"].items()))
+    typer.echo(f"{s['n_ok']} of {s['n_draws']} draws ran to the end: failed-run probability "
+               f"{_probability(s['failure_probability'])}" + "".join(f"; {k}: draws {v[:10]}" for k, v in s["failed_draws"].items()))
+    t = s["tolerance"]
+    typer.echo(f"{t['n_exceeding']} of {s['n_draws']} draws miss the tolerance e_max <= {t['permille']:g} per mille "
+               f"(a failed run counts as a miss): probability {_probability(t['exceedance_probability'])}"
+               + (f"; draws {t['exceeding_draws'][:10]}" if t["exceeding_draws"] else ""))
     typer.echo(f"supervisor tripped in {s['n_tripped']} of {s['n_draws']} draws"
                + (f" (draws {s['tripped_draws'][:10]})" if s["n_tripped"] else ""))
     rows = [("e_rms [per mille]", "e_rms_permille"), ("e_max [per mille]", "e_max_permille"), ("e_rms [nm]", "e_rms_nm"),
@@ -117,6 +127,10 @@ def montecarlo_cmd(
     if f is not None:
         typer.echo(f"most influential parameter on e_max: {f} (Spearman rho = {rho:.2f})")
     typer.echo(f"wrote {folder / 'draws.csv'}, {folder / 'summary.json'}" + ("" if no_figure else f", {folder / 'montecarlo.png'}"))
+
+
+def _probability(p: dict) -> str:
+    return f"{p['estimate']:.3g} (95 % CI {p['ci95'][0]:.3g} to {p['ci95'][1]:.3g})"
 
 
 def register(app: typer.Typer) -> None:

@@ -420,11 +420,19 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
     """run the whole study of ``config`` and write its outputs to the folder ``out``
 
     ``jobs``: worker processes; ``progress``: a progress callback; ``figures``: write the figures.
+    The folder is held for the run (:func:`piezostage.io.folder_lock`): a second run on it refuses
+    at once. Every file is replaced atomically, so an interrupted run leaves complete files only,
+    and a rerun writes the same study, byte for byte (outside the provenance).
     """
     progress = progress or NullProgress()
     jobs = int(jobs)
     if jobs < 1:
         raise ConfigError(f"jobs must be >= 1, got {jobs}")
+    with pio.folder_lock(out, what="output folder"):
+        return _run_study(config, out, jobs=jobs, progress=progress, figures=figures)
+
+
+def _run_study(config: SuiteConfig, out, *, jobs: int, progress, figures: bool) -> StudyResult:
     t_all = time.perf_counter()
     folder = preflight(config, out)
     timings = {}
@@ -518,6 +526,10 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
             progress.advance(f"{oc.name}{note}")
         timings["experiments_s"] = time.perf_counter() - t0
         timings["experiment_s"] = exp_times
+    except BaseException:  # Ctrl-C or an error: the workers stop now (their files are complete or absent)
+        if pool is not None:
+            _stop_workers(pool)
+        raise
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
@@ -583,7 +595,34 @@ def _pool(jobs: int) -> ProcessPoolExecutor:
     import multiprocessing as mp
 
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),))
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        try:
+            proc.terminate()
+        except (OSError, ValueError, AttributeError):
+            pass
+
+
+def _worker_init(parent: int) -> None:
+    """a pool worker ends with the run: killed with its parent (Linux: the parent-death signal), so a
+    killed run leaves no orphan writing figures into the folder after it. Ctrl-C is the parent's to
+    handle: it stops the workers (a worker interrupted on its own would print a traceback)."""
+    import signal
+    import sys
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
 
 
 def _warm_up(config: SuiteConfig, gains: dict) -> None:

@@ -51,7 +51,7 @@ import numpy as np
 
 from .._validation import choice, finite_array, integer, real
 from .._version import __version__
-from ..errors import IdentificationError, ParameterError
+from ..errors import DataError, IdentificationError, ParameterError
 from .analysis import DYNAMICS, band_limit, classify_start, detect_period, estimate_noise, fit_metrics, resolve_dynamics, \
     warm_periods
 from .data import OUTPUT_UNITS, check_cycles
@@ -63,6 +63,9 @@ __all__ = ["Estimator", "decimate_record"]
 
 #: the decimated input's 99.9 % band must stay below this fraction of the decimated Nyquist rate
 DECIMATE_BAND = 0.4
+#: the fewest samples a fit accepts, in all and per input period (a loop drawn by fewer has no shape)
+MIN_FIT_SAMPLES = 32
+MIN_PERIOD_SAMPLES = 8
 
 
 def decimate_record(u, y, dt: float, dynamics: str, max_samples: int):
@@ -165,6 +168,8 @@ class Estimator:
         if u.shape != y.shape:
             raise ParameterError(f"u and y must have the same length, got {u.size} and {y.size}")
         self._check_options()
+        if u.size < MIN_FIT_SAMPLES:
+            raise DataError(f"the record has {u.size} samples; identification needs at least {MIN_FIT_SAMPLES}")
         check_cycles(u, dt)
         dyn, why = resolve_dynamics(self.dynamics, u, dt)
         if dyn == "full" and not self.supports_full:
@@ -177,6 +182,9 @@ class Estimator:
         if u.size > self.max_samples:
             u, y, dt, decimation = decimate_record(u, y, dt, dyn, self.max_samples)
         period = detect_period(u)
+        if period is not None and period < MIN_PERIOD_SAMPLES:
+            raise DataError(f"the input repeats every {period} samples; a hysteresis loop needs at least "
+                            f"{MIN_PERIOD_SAMPLES} samples per period (sample faster)")
         initial, skip = classify_start(u, y, period)
         n_warm = warm_periods(period, dyn) if initial == "periodic" else 0
         if initial == "periodic" and skip > 0 and y.size >= 3 * period:

@@ -46,6 +46,19 @@ TIME_COLUMNS = ("t", "t_s", "time", "time_s")
 FS_TOLERANCE = 1e-3
 #: relative tolerance on one step of a time column
 STEP_TOLERANCE = 1e-2
+#: the largest input magnitude a record may hold [V or N]: beyond it, a column or unit is wrong
+MAX_INPUT = 1e6
+#: the largest output magnitude a record may hold [m]: no positioning stage travels a metre
+MAX_OUTPUT_M = 1.0
+
+
+def _check_magnitude(path, name: str, v: np.ndarray, limit: float, unit: str, hint: str) -> None:
+    """refuse a column whose values no stage can have (the wrong column or unit): the fit would
+    overflow or lose every digit"""
+    i = int(np.argmax(np.abs(v)))
+    if abs(v[i]) > limit:
+        raise DataError(f"{path}: column {name!r} reaches {float(v[i]):.4g} {unit} (sample {i}); a stage record stays "
+                        f"within +-{limit:g} {unit}: check the column and {hint}")
 
 
 @dataclass(frozen=True)
@@ -406,6 +419,9 @@ def load_record(path, *, input: str, output: str | None = None, time: str | None
                             f"gives {1 / other:.6g} Hz")
     if u.size < 8:
         raise DataError(f"{table.path}: only {u.size} samples; a record needs at least 8")
+    _check_magnitude(table.path, ucol, u, MAX_INPUT, input_unit, "--input-unit")
+    if y is not None:
+        _check_magnitude(table.path, ycol, y, MAX_OUTPUT_M, "m", f"--output-unit (now {ou})")
     return Record(u=u, y=y, dt=float(dt), t0=t0, source=str(path), input_name=ucol, output_name=ycol,
                   input_unit=input_unit, output_unit=ou, time_source=src)
 

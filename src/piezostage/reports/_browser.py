@@ -70,6 +70,23 @@ class PageCheck:
     """PNG of the first screen (the viewport)"""
 
 
+#: Chromium puts unix sockets (its process singleton) in its profile and temporary folders; a socket
+#: path is limited to 107 bytes, so a long TMPDIR (as on macOS, or a CI's) makes it fail to start
+_MAX_TEMP_DIR = 60
+
+
+def _short_temp_dir() -> str | None:
+    """a temporary folder short enough for Chromium's sockets: TMPDIR when it is, else /tmp, /var/tmp or
+    /dev/shm (the first writable one); None (the default) when none is"""
+    default = tempfile.gettempdir()
+    if len(default) <= _MAX_TEMP_DIR:
+        return None
+    for d in ("/tmp", "/var/tmp", "/dev/shm"):
+        if os.path.isdir(d) and os.access(d, os.W_OK | os.X_OK):
+            return d
+    return None
+
+
 class _Pipe:
     def __init__(self, binary: str, profile: str):
         to_child_r, self._w = os.pipe()
@@ -79,7 +96,7 @@ class _Pipe:
                    (os.POSIX_SPAWN_OPEN, 1, os.devnull, os.O_WRONLY, 0),
                    (os.POSIX_SPAWN_OPEN, 2, os.devnull, os.O_WRONLY, 0)]
         self.pid = os.posix_spawn(binary, [binary, *_FLAGS, f"--user-data-dir={profile}", "about:blank"],
-                                  dict(os.environ), file_actions=actions)
+                                  dict(os.environ, TMPDIR=str(Path(profile).parent)), file_actions=actions)
         os.close(to_child_r)
         os.close(from_child_w)
         self._buf = b""
@@ -149,7 +166,7 @@ def check_page(path, *, width: int = 1280, height: int = 1200, selectors=("#summ
     if binary is None:
         raise FileNotFoundError("no Chromium binary on PATH (Debian: apt-get install chromium)")
     url = Path(path).resolve().as_uri()
-    with tempfile.TemporaryDirectory(prefix="piezostage-chromium-") as profile:
+    with tempfile.TemporaryDirectory(prefix="piezostage-chromium-", dir=_short_temp_dir()) as profile:
         cdp = _Pipe(binary, profile)
         try:
             target = cdp.send("Target.createTarget", {"url": "about:blank"}, timeout=timeout)["targetId"]

@@ -30,14 +30,8 @@ def _drawing_order() -> list:
     return [f.name for f in fams if not f.emphasis] + [f.name for f in fams if f.emphasis]
 
 
-_RC = {"font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9, "legend.fontsize": 8, "xtick.labelsize": 8,
-       "ytick.labelsize": 8, "axes.spines.top": False, "axes.spines.right": False, "lines.linewidth": 1.0}
-
-
 def _style():
-    plt = _plt()
-    plt.rcParams.update(_RC)
-    return plt
+    return _plt()  # the house style (figures.STYLE_RC) comes with it
 
 
 def _time_axis(duration: float):

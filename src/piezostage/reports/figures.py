@@ -33,12 +33,19 @@ _SAVE_RC = {"svg.hashsalt": "piezostage", "svg.fonttype": "none", "path.simplify
 _METADATA = {".svg": {"Date": None}, ".png": {"Software": None}}
 
 
+#: the house style of every figure, set before each one is drawn: a figure looks the same whichever
+#: figures the process drew before it (a rerun in one process is byte-identical to the first run)
+STYLE_RC = {"font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9, "legend.fontsize": 8, "xtick.labelsize": 8,
+            "ytick.labelsize": 8, "axes.spines.top": False, "axes.spines.right": False, "lines.linewidth": 1.0}
+
+
 def _plt():
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
+    plt.rcParams.update(STYLE_RC)
     return plt
 
 

@@ -30,7 +30,7 @@ from ._work import METRICS, PARAM_ORDER, Chunk
 from .backends import run_chunks
 from .uncertainty import Uncertainty
 
-__all__ = ["Settings", "settings", "run_study", "controller_record", "FORMAT"]
+__all__ = ["Settings", "settings", "run_study", "controller_record", "study_lock", "FORMAT"]
 
 FORMAT = "piezostage-scale-study"
 FORMAT_VERSION = 1
@@ -161,6 +161,15 @@ def _normalise(obj):
 # ------------------------------------------------------------------------------------------------
 # the study folder
 # ------------------------------------------------------------------------------------------------
+def study_lock(out):
+    """hold the study folder ``out`` for this process while a study writes it (nothing if None): a
+    second run on the same folder refuses at once (:class:`~piezostage.io.FolderBusyError`), so the
+    folder never mixes two runs; nested calls in one process share the lock"""
+    from contextlib import nullcontext
+
+    return nullcontext() if out is None else pio.folder_lock(out, what="study folder", subfolders=("chunks",))
+
+
 def _chunk_path(folder: Path, point: int, lo: int, hi: int) -> Path:
     return folder / "chunks" / f"p{point:04d}_d{lo:09d}-{hi:09d}.npz"
 
@@ -276,26 +285,47 @@ def run_study(kind: str, s: Settings, controllers: list, extra_spec: dict, *, ou
     return out_points
 
 
-def summarise(metrics: dict, status: np.ndarray, draws: np.ndarray, quantiles=(0.05, 0.5, 0.95, 0.99),
-              trip_step: np.ndarray | None = None) -> dict:
-    """summary statistics over the draws with ``status == "ok"``, the failed draws by status (first 50
-    of each) with a 95 % Clopper-Pearson interval of the failure probability, the worst draw of
-    each metric, and the draws whose controller supervisor tripped (``n_tripped``, first 50)"""
+def clopper_pearson(k: int, n: int, level: float = 0.95) -> list[float]:
+    """the exact (Clopper-Pearson) two-sided ``level`` interval of a probability seen ``k`` times in ``n`` trials"""
     from scipy.stats import beta
 
+    a = 0.5 * (1.0 - level)
+    lo = 0.0 if k == 0 else float(beta.ppf(a, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1.0 - a, k + 1, n - k))
+    return [lo, hi]
+
+
+#: the metric a tolerance applies to: the largest tracking error over the evaluation window
+TOLERANCE_METRIC = "e_max_permille"
+
+
+def summarise(metrics: dict, status: np.ndarray, draws: np.ndarray, quantiles=(0.05, 0.5, 0.95, 0.99),
+              trip_step: np.ndarray | None = None, *, tolerance: float | None = None) -> dict:
+    """summary statistics over the draws with ``status == "ok"``, the failed draws by status (first 50
+    of each) with a 95 % Clopper-Pearson interval of the failure probability (a run that did not end),
+    the worst draw of each metric, and the draws whose controller supervisor tripped (``n_tripped``,
+    first 50). With ``tolerance`` [per mille]: the probability that a plant
+    misses it (its ``e_max_permille`` above it, or its run failed), with its 95 % interval: success
+    told from accuracy."""
     ok = status == "ok"
     n, n_ok = int(status.size), int(ok.sum())
     n_fail = n - n_ok
-    lo = 0.0 if n_fail == 0 else float(beta.ppf(0.025, n_fail, n - n_fail + 1))
-    hi = 1.0 if n_fail == n else float(beta.ppf(0.975, n_fail + 1, n - n_fail))
     out = {"n_draws": n, "n_ok": n_ok, "n_failed": n_fail,
-           "failure_probability": {"estimate": n_fail / n, "ci95": [lo, hi]},
+           "failure_probability": {"estimate": n_fail / n, "ci95": clopper_pearson(n_fail, n)},
            "failed_draws": {str(c): [int(d) for d in draws[status == c][:50]] for c in np.unique(status[~ok])},
            "metrics": {}}
     if trip_step is not None:
         tripped = trip_step >= 0
         out["n_tripped"] = int(tripped.sum())
         out["tripped_draws"] = [int(d) for d in draws[tripped][:50]]
+    if tolerance is not None:
+        tol = real("tolerance", tolerance, positive=True)
+        over = ok & (np.nan_to_num(metrics[TOLERANCE_METRIC], nan=np.inf) > tol)
+        k = int(over.sum()) + n_fail
+        out["tolerance"] = {"metric": TOLERANCE_METRIC, "permille": tol, "n_exceeding": k,
+                            "n_exceeding_ok": int(over.sum()),
+                            "exceedance_probability": {"estimate": k / n, "ci95": clopper_pearson(k, n)},
+                            "exceeding_draws": [int(d) for d in draws[over | ~ok][:50]]}
     for name in METRICS:
         v = metrics[name][ok]
         if v.size == 0:

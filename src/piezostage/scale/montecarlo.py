@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import io as pio
+from .._validation import real
 from ..errors import ParameterError
 from ..models.params import StageParams
 from ..simulation.results import _ro
@@ -20,7 +21,10 @@ from ._study import (
 )
 from ._work import METRIC_UNITS, METRICS, PARAM_ORDER, STATUS_NAMES
 
-__all__ = ["monte_carlo", "MonteCarloResult"]
+__all__ = ["monte_carlo", "MonteCarloResult", "DEFAULT_TOLERANCE"]
+
+#: the default accuracy a plant must reach: e_max within 10 per mille (1 %) of the reference range
+DEFAULT_TOLERANCE = 10.0
 
 
 @dataclass(frozen=True)
@@ -38,6 +42,8 @@ class MonteCarloResult:
       sample at which a draw failed (-1 if it did not); ``trip_step`` (n,) the sample at which the
       controller's supervisor tripped (-1 if it did not; ``tripped``, counted in the summary's ``n_tripped``)
     * ``spec`` the study settings (JSON-ready, as stored in the study folder's spec.json)
+    * ``tolerance`` [per mille]: :meth:`summary` gives the probability that a plant misses it (its
+      ``e_max_permille`` above it, or its run failed) next to the probability that a run fails
     """
 
     draw: np.ndarray
@@ -47,21 +53,24 @@ class MonteCarloResult:
     fail_step: np.ndarray
     spec: dict = field(repr=False)
     trip_step: np.ndarray | None = None
+    tolerance: float = DEFAULT_TOLERANCE
+    """the accuracy a plant must reach [per mille of the reference range, on ``e_max_permille``]"""
 
     def __post_init__(self):
         if self.trip_step is None:
             object.__setattr__(self, "trip_step", np.full(np.shape(self.draw), -1, dtype=np.int64))
+        object.__setattr__(self, "tolerance", real("tolerance", self.tolerance, positive=True))
         for name in ("draw", "status", "fail_step", "trip_step"):
             object.__setattr__(self, name, _ro(getattr(self, name)))
         object.__setattr__(self, "params", {k: _ro(v) for k, v in self.params.items()})
         object.__setattr__(self, "metrics", {k: _ro(v) for k, v in self.metrics.items()})
 
     @classmethod
-    def _from_arrays(cls, arr: dict, spec: dict) -> MonteCarloResult:
+    def _from_arrays(cls, arr: dict, spec: dict, tolerance: float = DEFAULT_TOLERANCE) -> MonteCarloResult:
         return cls(draw=arr["draw"], params={k: arr["params"][:, i] for i, k in enumerate(PARAM_ORDER)},
                    metrics={k: arr[k] for k in METRICS},
                    status=np.array([STATUS_NAMES.get(int(c), str(int(c))) for c in arr["status"]]),
-                   fail_step=arr["fail_step"], spec=spec, trip_step=arr.get("trip_step"))
+                   fail_step=arr["fail_step"], spec=spec, trip_step=arr.get("trip_step"), tolerance=tolerance)
 
     @property
     def n_draws(self) -> int:
@@ -84,8 +93,9 @@ class MonteCarloResult:
     def summary(self) -> dict:
         """mean, sem, std, min, quantiles q05/q50/q95/q99, max and worst draw of every metric over the
         draws that ran to the end, the number of failed draws (by status) and a 95 % Clopper-Pearson
-        interval of the failure probability"""
-        out = summarise(self.metrics, self.status, self.draw, trip_step=self.trip_step)
+        interval of the failure probability; under ``"tolerance"`` the probability (and its 95 %
+        Clopper-Pearson interval) that a plant misses :attr:`tolerance`"""
+        out = summarise(self.metrics, self.status, self.draw, trip_step=self.trip_step, tolerance=self.tolerance)
         out["metric_units"] = {k: METRIC_UNITS[k] for k in METRICS}
         return out
 
@@ -127,7 +137,7 @@ def monte_carlo(controller, uncertainty, *, reference, duration: float, draws: i
                 plant=None, axis: str = "x", realism=None, fs: float | None = None, substeps: int | None = None,
                 window: float | None = None, chunk_draws: int = 32, backend="local", workers: int | None = None,
                 threads: int | None = None, out=None, resume: bool = False, overwrite: bool = False,
-                progress=None) -> MonteCarloResult:
+                progress=None, tolerance: float = DEFAULT_TOLERANCE) -> MonteCarloResult:
     """Run ``controller`` on ``draws`` true plants drawn around the nominal model.
 
     Parameters
@@ -169,22 +179,28 @@ def monte_carlo(controller, uncertainty, *, reference, duration: float, draws: i
         either is an error.
     progress : callable, optional
         ``progress(done_draws, total_draws)``, called as chunks complete.
+    tolerance : float
+        the accuracy a plant must reach [per mille of the reference range, on ``e_max_permille``;
+        default 10]: the summary tells the probability of missing it from that of a failed run. It
+        does not change the draws (a study may be resumed with another tolerance).
     """
+    tolerance = real("tolerance", tolerance, positive=True)
     s = settings(plant=plant, axis=axis, uncertainty=uncertainty, realism=realism, reference=reference,
                  duration=duration, fs=_fs_of(controller, fs), substeps=substeps, draws=draws, seed=seed,
                  window=window, chunk_draws=chunk_draws, threads=threads)
     ctrl = check_controller("controller", controller, s.fs)
-    (arr,) = run_study("monte_carlo", s, [ctrl], {}, out=out, resume=resume, overwrite=overwrite, backend=backend,
-                       workers=workers, progress=progress)
-    from ._study import _normalise, controller_record
+    from ._study import _normalise, controller_record, study_lock
 
-    spec = _normalise({"kind": "monte_carlo", **s.spec(), "controller": controller_record(ctrl)})
-    res = MonteCarloResult._from_arrays(arr, spec)
-    if out is not None:
-        from pathlib import Path
+    with study_lock(out):
+        (arr,) = run_study("monte_carlo", s, [ctrl], {}, out=out, resume=resume, overwrite=overwrite, backend=backend,
+                           workers=workers, progress=progress)
+        spec = _normalise({"kind": "monte_carlo", **s.spec(), "controller": controller_record(ctrl)})
+        res = MonteCarloResult._from_arrays(arr, spec, tolerance)
+        if out is not None:
+            from pathlib import Path
 
-        res.to_csv(Path(out) / "draws.csv")
-        res.to_json(Path(out) / "summary.json")
+            res.to_csv(Path(out) / "draws.csv")
+            res.to_json(Path(out) / "summary.json")
     return res
 
 

@@ -242,25 +242,28 @@ def sweep(design, grid, *, reference, duration: float, uncertainty=None, draws: 
         if c is not None:
             check_controller(f"the design of grid point {i} ({points[i]})", c, s.fs)
     extra = {"points": _normalise(points)}
-    arrs = run_study("sweep", s, ctrls, extra, out=out, resume=resume, overwrite=overwrite, backend=backend,
-                     workers=workers, progress=progress)
-    n_p, n_d = len(points), s.draws
-    metrics = {k: np.full((n_p, n_d), np.nan) for k in METRICS}
-    status = np.full((n_p, n_d), "design_failed", dtype=object)
-    for i, a in enumerate(arrs):
-        if a is None:
-            continue
-        for k in METRICS:
-            metrics[k][i] = a[k]
-        status[i] = [STATUS_NAMES.get(int(c), str(int(c))) for c in a["status"]]
-    from ._study import controller_record
+    from ._study import study_lock
 
-    spec = _normalise({"kind": "sweep", **s.spec(), **extra, "design_status": statuses,
-                       "controllers": [None if c is None else controller_record(c) for c in ctrls]})
-    res = SweepResult(points=tuple(points), design_status=np.array(statuses, dtype=object),
-                      draw=np.arange(n_d), metrics=metrics, status=status.astype(str), spec=spec)
-    if out is not None:
-        res.to_csv(Path(out) / "sweep.csv")
-        res.draws_to_csv(Path(out) / "draws.csv")
-        res.to_json(Path(out) / "summary.json")
+    with study_lock(out):
+        arrs = run_study("sweep", s, ctrls, extra, out=out, resume=resume, overwrite=overwrite, backend=backend,
+                         workers=workers, progress=progress)
+        n_p, n_d = len(points), s.draws
+        metrics = {k: np.full((n_p, n_d), np.nan) for k in METRICS}
+        status = np.full((n_p, n_d), "design_failed", dtype=object)
+        for i, a in enumerate(arrs):
+            if a is None:
+                continue
+            for k in METRICS:
+                metrics[k][i] = a[k]
+            status[i] = [STATUS_NAMES.get(int(c), str(int(c))) for c in a["status"]]
+        from ._study import controller_record
+
+        spec = _normalise({"kind": "sweep", **s.spec(), **extra, "design_status": statuses,
+                           "controllers": [None if c is None else controller_record(c) for c in ctrls]})
+        res = SweepResult(points=tuple(points), design_status=np.array(statuses, dtype=object),
+                          draw=np.arange(n_d), metrics=metrics, status=status.astype(str), spec=spec)
+        if out is not None:
+            res.to_csv(Path(out) / "sweep.csv")
+            res.draws_to_csv(Path(out) / "draws.csv")
+            res.to_json(Path(out) / "summary.json")
     return res

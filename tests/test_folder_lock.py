@@ -1,0 +1,102 @@
+"""io.folder_lock: one writer per output folder; the lock goes with its process (no stale lock after a
+kill); the temporary files of an interrupted write are cleared by the next holder."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from piezostage import io as pio
+from piezostage.cli import main
+from runenv import python_env
+
+
+
+def _holder(folder: Path) -> subprocess.Popen:
+    """a subprocess that holds ``folder`` until its stdin closes; returns once it holds it"""
+    code = textwrap.dedent(f"""
+        import sys
+        from piezostage import io as pio
+        with pio.folder_lock({str(folder)!r}):
+            print("held", flush=True)
+            sys.stdin.read()
+    """)
+    env = python_env()
+    p = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    assert p.stdout.readline().strip() == "held"
+    return p
+
+
+def test_a_second_process_is_refused_naming_the_folder_and_the_holder(tmp_path):
+    out = tmp_path / "study"
+    p = _holder(out)
+    try:
+        with pytest.raises(pio.FolderBusyError) as e:
+            with pio.folder_lock(out):
+                pass
+        assert str(out) in str(e.value) and f"pid {p.pid}" in str(e.value)
+    finally:
+        p.stdin.close()
+        p.wait(timeout=120)
+    with pio.folder_lock(out):  # released when the holder ends
+        pass
+
+
+def test_a_killed_holder_leaves_no_stale_lock_and_its_temporary_files_are_cleared(tmp_path):
+    out = tmp_path / "study"
+    p = _holder(out)
+    (out / "chunks").mkdir()
+    leftovers = [out / ".metrics.json.abc123.tmp", out / "chunks" / ".p0000_d0-1.npz.x.tmp", out / ".write-probe.q"]
+    for f in leftovers:
+        f.write_bytes(b"half")
+    (out / "keep.json").write_text("{}")
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait(timeout=120)
+    with pio.folder_lock(out, subfolders=("chunks",)) as held:
+        assert held == out
+        assert not any(f.exists() for f in leftovers) and (out / "keep.json").read_text() == "{}"
+        with pio.folder_lock(out):  # nested in the same process: shared, not refused
+            pass
+
+
+def test_a_forked_child_does_not_keep_the_lock(tmp_path):
+    out = tmp_path / "study"
+    with pio.folder_lock(out):
+        r, w = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child outlives the parent's lock; it must not hold the folder
+            os.close(r)
+            os.write(w, b"x")
+            time.sleep(30)
+            os._exit(0)
+        os.close(w)
+        assert os.read(r, 1) == b"x"
+        os.close(r)
+    try:
+        with pio.folder_lock(out):  # the parent let go; the sleeping child does not hold it
+            pass
+    finally:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+
+
+def test_a_busy_folder_is_a_one_line_cli_error_and_stays_untouched(tmp_path, capsys, twin):
+    import piezostage as ps
+
+    out = tmp_path / "study"
+    ctrl = ps.save_controller(ps.PID(ps.design_pid(twin, fs=10_000.0)), tmp_path / "c.json")
+    p = _holder(out)
+    try:
+        rc = main(["montecarlo", "--controller", str(ctrl), "--reference", "multi", "--draws", "2",
+                   "--duration", "0.02", "--out", str(out), "--quiet", "--no-figure"])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and "in use by another piezostage run" in err[0] and str(out) in err[0]
+        assert sorted(f.name for f in out.iterdir()) == [pio.LOCK_NAME]
+    finally:
+        p.stdin.close()
+        p.wait(timeout=120)
