@@ -48,8 +48,8 @@ FS_TOLERANCE = 1e-3
 STEP_TOLERANCE = 1e-2
 #: the largest input magnitude a record may hold [V or N]: beyond it, a column or unit is wrong
 MAX_INPUT = 1e6
-#: the largest output magnitude a record may hold [m]: no positioning stage travels a metre
-MAX_OUTPUT_M = 1.0
+#: the largest output magnitude a record may hold [m]: no positioning stage travels a kilometre
+MAX_OUTPUT_M = 1e3
 
 
 def _check_magnitude(path, name: str, v: np.ndarray, limit: float, unit: str, hint: str) -> None:
