@@ -40,6 +40,12 @@ def test_design_twin_each_controller(tmp_path, kind, capsys):
     assert type(c).__name__ == KINDS[kind] and c.dt == pytest.approx(5e-5)
     d = json.loads(out.read_text())
     assert d["kind"] == kind and d["meta"]["model"].startswith("digital twin") and d["meta"]["summary"]
+    if kind == "aismc":  # measured on the default uncertainty set (issue 10)
+        rows = {r["name"]: r["value"] for r in d["meta"]["summary"]}
+        assert rows["robustness set"].startswith("m=0.3:uniform,k=0.3:uniform")
+        median, worst = (float(v) for v in rows["measured median / worst RMS over the set"].split(" / "))
+        assert 0 < median <= worst
+        assert any(n.startswith("stiffness deviation survived") for n in rows)
 
 
 @pytest.mark.parametrize("fs", [10000, 20000, 50000])
@@ -129,6 +135,10 @@ def test_bad_input_exits_2(tmp_path, model_file, capsys):
     assert "--mode applies" in _err(capsys)
     assert run("design", "twin", "--controller", "pid", "--fs", "500", "--out", out) == 2
     assert "--fs" in _err(capsys)
+    assert run("design", "twin", "--controller", "pid", "--robust", "k=0.3", "--out", out) == 2
+    assert "--robust applies to --controller aismc" in _err(capsys)
+    assert run("design", "twin", "--controller", "aismc", "--robust", "mass=0.3", "--out", out) == 2
+    assert "unknown uncertain parameter" in _err(capsys)
     assert not out.exists()
     # simulate: bad controller file, bad reference, rate mismatch
     assert run("simulate", "--controller", bad, "--reference", "multi", "--out", tmp_path / "o") == 2

@@ -126,6 +126,10 @@ def design_cmd(
     span: str = typer.Option(None, "--span", help="smc-pi: operating displacement interval LO:HI in um (default 10:40)"),
     axis: Axis = typer.Option(Axis.x, "--axis", help="axis of the twin to design for"),
     seed: int = typer.Option(0, "--seed", help="design-time noise seed"),
+    robust: str = typer.Option(None, "--robust", help="aismc: choose the stiffness-estimate settings by simulating "
+                               "candidates on this uncertainty set (montecarlo's text, e.g. 'm=0.3,k=0.3:uniform', or "
+                               "'default') and report it; without it the design is measured on the default set "
+                               "m,k,beta0,sigma1,psi3 +-30 %, T +-10 % (uniform)"),
 ):
     """Design a controller and write CONTROLLER.json (load it with piezostage.load_controller)."""
     from rich.console import Console
@@ -161,12 +165,30 @@ def design_cmd(
     for key, value in (("axis", ax), ("seed", seed)):
         if fam.accepts(key):
             options[key] = value
-    gains = fam.design_gains(m, fs=fs, **options)
+    if robust is not None and kind != "aismc":
+        raise fail(f"--robust applies to --controller aismc only (got --controller {kind})")
+    report = None
+    if kind == "aismc":
+        from ..errors import ParameterError
+        from ..tuning import DEFAULT_UNCERTAINTY, robust_aismc, robustness_report
+
+        try:
+            if robust is not None:
+                text = DEFAULT_UNCERTAINTY if robust.strip().lower() == "default" else robust
+                gains, report = robust_aismc(m, uncertainty=text, fs=fs, **options)
+            else:
+                gains = fam.design_gains(m, fs=fs, **options)
+                report = robustness_report(gains, m, axis=ax, seed=seed)
+        except ParameterError as exc:
+            raise fail(f"--robust: {exc}" if robust is not None else str(exc)) from None
+    else:
+        gains = fam.design_gains(m, fs=fs, **options)
     source = "digital twin (nominal model + realism)" if model == "twin" else str(model)
-    rows = summary_rows(gains, m)
+    rows = summary_rows(gains, m) + ([] if report is None else report.rows())
     meta = {"model": source, "axis": ax, "command": {"controller": kind, "fs": fs, "mode": None if mode is None else mode.value,
                                                      "bandwidth": bandwidth, "observer_pole_hz": observer_pole,
-                                                     "layer_gain": layer_gain, "sign": sign, "span_um": span, "seed": seed},
+                                                     "layer_gain": layer_gain, "sign": sign, "span_um": span, "seed": seed,
+                                                     "robust": robust},
             "summary": [{"name": n, "value": v, "unit": u} for n, v, u in rows]}
     path = save_controller(gains, out, meta=meta)
     table = Table(title=f"{kind} design for {source}, axis {ax}")

@@ -115,7 +115,11 @@ MARGIN = 1.3
 VARIANTS = ("robust", "as-written")
 #: robust variant: bandwidth margin (f_n = f_crit / ROBUST_MARGIN) and stiffness-estimate rate [1/s]
 ROBUST_MARGIN = 1.65
-ROBUST_K_ADAPT = 10.0
+ROBUST_K_ADAPT = 5.0
+#: robust variant: running-mean window of the stiffness estimate [Hz] (a 1 Hz window let the estimate
+#: ripple with the reference and ring with the loop near f_n on plants whose stiffness and force per
+#: volt are both off; chosen by the scenario search of piezostage.tuning on the default set)
+ROBUST_K_WINDOW_HZ = 0.15
 _AUTO_FACTORS = (0.5, 0.7, 1.0, 1.3, 1.7, 2.2)
 _BISECT = 3
 _JUMP = 2.0
@@ -277,7 +281,7 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
     written. ``seed`` fixes the design-time noise.
 
     ``variant``: "robust" (default) switches on the online stiffness estimate (``k_adapt`` =
-    10 1/s unless given) and keeps the bandwidth at f_crit / 1.65 instead of f_crit / 1.3 (a
+    5 1/s unless given, running-mean window 0.15 Hz) and keeps the bandwidth at f_crit / 1.65 instead of f_crit / 1.3 (a
     doubled mass halves the loop gains; measured on the twin: mass x2 unstable at 506 Hz, 0.59 per
     mille at 400 Hz); "as-written" is the METHOD design without the estimate (``k_adapt`` = 0; with
     ``lag_compensation=0, layer_lag=0`` also Eq. (7) and §3.5 literally).
@@ -287,6 +291,7 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
     if k_adapt is None:
         k_adapt = ROBUST_K_ADAPT if robust else 0.0
     k_adapt = real("k_adapt", k_adapt, nonnegative=True)
+    k_window = 2 * math.pi * (ROBUST_K_WINDOW_HZ if robust else 1.0)  # as-written: the field default (1 Hz), unused
     margin = ROBUST_MARGIN if robust else MARGIN
     fs = real("fs", fs, low=FS_DESIGN_RANGE[0], high=FS_DESIGN_RANGE[1])
     mode = choice("mode", mode, MODES)
@@ -372,7 +377,7 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
                           adaptive_law=adaptive_law, huang_dead_zone=huang_dead_zone, gamma_sigma=gamma_sigma,
                           l0=l0_v, l1=l1_v, z_bound=z_bound, switching=switching, preview_samples=preview_samples,
                           notch_freq=0.0 if notch_freq is None else notch_freq, lag_compensation=tp_v,
-                          layer_lag=tv_v, k_adapt=k_adapt)
+                          layer_lag=tv_v, k_adapt=k_adapt, k_window=k_window)
 
     a_v = a_rule if a_forced is None else a_forced
     f0 = f_rule if f_forced is None else f_forced

@@ -108,7 +108,7 @@ BUILTIN = (
     register(ControllerFamily(
         name="aismc", label="AISMC (proposed)", gains=aismc.AISMCGains, controller=aismc.AISMC,
         kernel=aismc.aismc_step, params=aismc.PARAMS, state=aismc.STATE, monitors=aismc.MONITORS,
-        design="piezostage.controllers.design:design_aismc", color="#d62728", emphasis=True,
+        design="piezostage.tuning.aismc:design_aismc", color="#d62728", emphasis=True,
         summary=_aismc_summary, c_notes=_aismc_c_notes,
         description="adaptive integral sliding-mode control with dual-observer hysteresis compensation (the paper)")),
     register(ControllerFamily(
