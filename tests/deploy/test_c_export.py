@@ -152,6 +152,9 @@ def test_c_supervisor_trips_like_python(designs, twin, design, tmp_path, c_compi
     gains = designs[design]
     ctrl = controller_from_gains(gains)
     assert ctrl.supervisor.enabled
+    if design == "smc-sign":  # B2-sign chatters by design (METHOD §5): the activity check trips it at once, as it
+        # should; here the trip at the offset burst is compared, so that check is off
+        ctrl.supervisor = dataclasses.replace(ctrl.supervisor, activity_time=0.0)
     if ctrl.supervisor.range_time == 0:  # no nominal model, no travel: the range check needs bounds given
         assert design == "pid-no-feedforward"
         ctrl.supervisor = dataclasses.replace(ctrl.supervisor, y_min=-20e-6, y_max=100e-6, range_time=0.5e-3)

@@ -20,13 +20,13 @@ def _args(out, *extra):
 
 def test_sweep_writes_one_row_per_point_and_names_the_best(app, tmp_path, capsys):
     out = tmp_path / "sw"
-    code = run_app(app, _args(out, "--grid", "crossover=20,40,200", "--spread", "m=0.1,k=0.1", "--draws", "3"))
+    code = run_app(app, _args(out, "--grid", "crossover=20,40,2000", "--spread", "m=0.1,k=0.1", "--draws", "3"))
     assert code == 0
     text = capsys.readouterr().out
     with open(out / "sweep.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert [float(r["crossover"]) for r in rows] == [20.0, 40.0, 200.0]
-    # 200 Hz breaks the PID design rule: recorded, not fatal; the faster stable design tracks better
+    assert [float(r["crossover"]) for r in rows] == [20.0, 40.0, 2000.0]
+    # 2 kHz breaks the PID design rule: recorded, not fatal; the faster stable design tracks better
     assert [r["design_status"] for r in rows] == ["ok", "ok", "design_failed"]
     assert float(rows[1]["e_max_permille_q95"]) < float(rows[0]["e_max_permille_q95"])
     assert "best point by q95 of e_max_permille: 1 {'crossover': 40.0}" in text
@@ -35,8 +35,8 @@ def test_sweep_writes_one_row_per_point_and_names_the_best(app, tmp_path, capsys
     assert len(draws) == 3 * 3  # points x draws, the same draw indices for every point
     assert {r["draw"] for r in draws if r["point"] == "0"} == {r["draw"] for r in draws if r["point"] == "1"}
     # the study folder is protected: again without --resume is an error, with --resume it is complete
-    assert run_app(app, _args(out, "--grid", "crossover=20,40,200", "--spread", "m=0.1,k=0.1", "--draws", "3")) == 2
-    assert run_app(app, _args(out, "--grid", "crossover=20,40,200", "--spread", "m=0.1,k=0.1", "--draws", "3",
+    assert run_app(app, _args(out, "--grid", "crossover=20,40,2000", "--spread", "m=0.1,k=0.1", "--draws", "3")) == 2
+    assert run_app(app, _args(out, "--grid", "crossover=20,40,2000", "--spread", "m=0.1,k=0.1", "--draws", "3",
                               "--resume")) == 0
 
 

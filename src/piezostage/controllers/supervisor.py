@@ -7,8 +7,11 @@ in the fused simulation loops and in the exported C (translated from this source
 
 * tracking error: |r - y| > ``error_bound`` for ``error_time`` in a row (a loop that does not follow);
 * position: y outside [``y_min``, ``y_max``] for ``range_time`` in a row (a loop that runs away);
-* voltage activity: the exponential mean (time constant ``activity_time``) of |u_k - u_{k-1}| above
-  ``activity_bound`` [V per sample] (a loop that rings, a limit cycle, chattering);
+* voltage activity: the exponential mean (time constant ``activity_time``) of the voltage's swings
+  between reversals (at each reversal of the direction of u, the smaller of the last two monotone
+  runs counts) above ``activity_bound`` [V per sample]: a loop that rings, a limit cycle, chattering,
+  also one that bangs between the voltage limits; a step of the reference (a feedforward jump to a
+  new target) is one swing, not activity;
 * a watched controller quantity (a monitor, e.g. AISMC's adaptive gain ``K_hat`` or sliding variable
   ``s``): |value| > ``watch_bound`` for ``watch_time`` in a row.
 
@@ -52,7 +55,7 @@ TRIP_CAUSES = {0: "", 1: "tracking error beyond its bound", 2: "position outside
 # packed parameters and state of the supervisor kernel (binds _ON, ... here; the C enums SVP_*, SVS_*)
 SUP_PARAMS = Layout("ON EMAX NE YLO YHI NY DUMAX ALPHA NACT WATCH WMAX NW ACTION UREST RATE", c_prefix="SVP_",
                     bind=globals())
-SUP_STATE = Layout("STATUS KTRIP N CE CY CW ACT UP UO", c_prefix="SVS_", bind=globals())
+SUP_STATE = Layout("STATUS KTRIP N CE CY CW ACT UP UO DIR SW SWP", c_prefix="SVS_", bind=globals())
 
 
 @nb.njit(cache=True)
@@ -78,9 +81,26 @@ def supervise(q, w, y, r, u, watched):
             else:
                 w[_CW] = 0.0
         if math.isfinite(u):
-            # voltage activity: exponential mean of |u_k - u_{k-1}|
+            # voltage activity: the exponential mean of the swings of the voltage between its reversals.
+            # At each reversal of the direction of u, the smaller of the last two complete swings (monotone
+            # runs) counts; 0 between reversals. A ringing or chattering loop (also one that bangs between
+            # the voltage limits) reverses again and again with large swings; a step of the reference (a
+            # feedforward jump, a MOV to a new target) is one large swing followed by a small settling one.
             if n > 0.0:
-                w[_ACT] += q[_ALPHA] * (abs(u - w[_UP]) - w[_ACT])
+                du = u - w[_UP]
+                rev = 0.0
+                if du * w[_DIR] < 0.0:
+                    rev = min(w[_SW], w[_SWP])
+                    w[_SWP] = w[_SW]
+                    w[_SW] = abs(du)
+                    w[_DIR] = -w[_DIR]
+                elif du != 0.0:
+                    w[_SW] += abs(du)
+                    if du > 0.0:
+                        w[_DIR] = 1.0
+                    else:
+                        w[_DIR] = -1.0
+                w[_ACT] += q[_ALPHA] * (rev - w[_ACT])
             w[_UP] = u
         cause = 0.0
         if q[_NE] > 0.0 and w[_CE] >= q[_NE]:

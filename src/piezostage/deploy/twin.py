@@ -194,7 +194,7 @@ class TwinInterface(InterfaceBase):
             j += m
         return rows
 
-    def run(self, values, *, controllers=None) -> TwinBlock:
+    def run(self, values, *, controllers=None, derivatives=None) -> TwinBlock:
         """Advance ``len(values)`` control periods in one call of the simulator's compiled loop.
 
         Open loop (``controllers=None``): ``values`` (n, n_axes) are the voltages u_k [V]; the result
@@ -202,7 +202,10 @@ class TwinInterface(InterfaceBase):
         :class:`~piezostage.controllers.base.KernelController` per axis (one kernel for all axes) and
         ``values`` (n, n_axes) the references r_k [m] (their derivatives derived by the kernels); the
         result equals n periods of ``y = read(); write([c.step(y_i, r_i) ...])``, and the controllers
-        are left in their final state. For one axis, ``values`` may be 1-D.
+        are left in their final state. For one axis, ``values`` may be 1-D. ``derivatives`` (n,
+        n_axes, 2): the references' first and second derivatives [m/s, m/s^2] where known (NaN: derived
+        by the kernel), e.g. zeros for a step command whose derivatives the kernel would otherwise
+        estimate as a spike.
         """
         if not self._open:
             raise DeployError("TwinInterface.run() before open()")
@@ -219,6 +222,11 @@ class TwinInterface(InterfaceBase):
             raise DeployError("values must be finite")
         R = np.full((n, self.n_axes, 3), np.nan)
         R[:, :, 0] = v
+        if derivatives is not None:
+            d = np.asarray(derivatives, dtype=float)
+            if d.shape != (n, self.n_axes, 2):
+                raise DeployError(f"derivatives must be (n, {self.n_axes}, 2) = {(n, self.n_axes, 2)}, got shape {d.shape}")
+            R[:, :, 1:] = d
         if controllers is None:
             step, loop, C, S, Q, W = _OPEN_LOOP, _sk.closed_loop, self._C, self._S, self._Q, self._W
         else:

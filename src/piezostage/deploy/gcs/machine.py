@@ -263,7 +263,7 @@ class VirtualController:
             elif not self.servo.any():
                 blk = self.twin.run(v)
             elif self.servo.all() and _builtin(self.servos):
-                blk = self.twin.run(v * 1e-6, controllers=self.servos)
+                blk = self.twin.run(v * 1e-6, controllers=self.servos, derivatives=self._derivatives(n))
             else:
                 blk = self._advance_mixed(v)
         except SimulationError as exc:
@@ -277,6 +277,16 @@ class VirtualController:
         self._y = self.twin.read() * 1e6
         self._end_generators()
 
+    def _derivatives(self, n: int) -> np.ndarray:
+        """(n, 3, 2) target derivatives for the servos: 0 for an axis holding a commanded target (a MOV is
+        a step: the kernels' estimate of its derivatives would be a spike), NaN (derived by the kernel)
+        for an axis following its wave generator"""
+        d = np.zeros((n, 3, 2))
+        for i, g in enumerate(self.generators):
+            if g.running:
+                d[:, i, :] = np.nan
+        return d
+
     def _advance_mixed(self, v):
         """cycle by cycle: servo axes through their controllers, the others open loop"""
         from ..twin import TwinBlock
@@ -289,7 +299,12 @@ class VirtualController:
             y = tw.read()
             xs[k] = tw.x
             for i in range(3):
-                u[i] = self.servos[i].step(y[i], v[k, i] * 1e-6) if self.servo[i] else v[k, i]
+                if not self.servo[i]:
+                    u[i] = v[k, i]
+                elif self.generators[i].running:
+                    u[i] = self.servos[i].step(y[i], v[k, i] * 1e-6)
+                else:  # a commanded target: a step, its derivatives are 0
+                    u[i] = self.servos[i].step(y[i], v[k, i] * 1e-6, 0.0, 0.0)
             tw.write(u)
             ys[k] = y
             us[k] = tw.u_applied
