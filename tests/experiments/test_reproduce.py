@@ -4,6 +4,7 @@ import contextlib
 import io
 import json
 import time
+from pathlib import Path
 
 import pytest
 
@@ -121,6 +122,20 @@ def test_parallel_equals_serial_and_reruns_are_identical(tmp_path):
     other = _tiny_config(seed=7)
     runner.run_study(other, tmp_path / "d", jobs=1, figures=False)
     assert a != (tmp_path / "d" / "metrics.json").read_bytes()
+
+
+def test_parallel_study_equals_serial_file_for_file(tmp_path):
+    """jobs = 2 schedules the plant's design records, the designs, the loops and the experiments as
+    their inputs are ready: every result file (figures and report included) is the serial one's"""
+    from piezostage.reports.provenance import study_fingerprint
+
+    cfg = _tiny_config(controllers=["aismc", "pid", "smc-pi"])
+    a = runner.run_study(cfg, tmp_path / "a", jobs=1)
+    b = runner.run_study(cfg, tmp_path / "b", jobs=2)
+    assert study_fingerprint(a.out) == study_fingerprint(b.out)
+    assert [Path(f).name for f in a.figures] == [Path(f).name for f in b.figures]
+    assert {d["controller"] for d in b.designs.values()} == {"aismc", "pid", "smc-pi"}
+    assert json.loads((b.out / "run.json").read_text())["jobs"] == 2
 
 
 def test_interrupted_run_leaves_complete_files(tmp_path, monkeypatch):

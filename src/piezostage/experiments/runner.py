@@ -229,12 +229,30 @@ def _design_label(key: tuple) -> str:
     return " ".join(parts)
 
 
-def _design_task(key: tuple, model, fs: float, plant=None, seed: int = 0):
+def _plant_inputs_task(key: tuple, fs: float, plant, seed: int = 0):
+    """(key, the design keywords that family ``key[0]`` records on the plant, seconds): the open-loop
+    design experiments (``ControllerFamily.plant_inputs``) need no identified model, so a parallel
+    study runs them beside the fit; ``{}`` for a family without them. A failure is the design's
+    (re-run inside it, where it is reported as a failed design)."""
+    from ..controllers import registry
+
+    t0 = time.perf_counter()
+    name, span, _ = key
+    fam = registry.family(name)
+    try:
+        kw = {} if fam.plant_inputs is None else fam.plant_inputs(plant, fs=fs, span=span, seed=seed)
+    except PiezostageError:
+        kw = None
+    return key, kw, time.perf_counter() - t0
+
+
+def _design_task(key: tuple, model, fs: float, plant=None, seed: int = 0, plant_inputs: dict | None = None):
     """design one controller; returns (key, gains, seconds, error message or None).
 
     ``model`` is the design model (identified); ``plant`` the Stage on which open-loop design
     experiments are recorded (the family's ``plant_inputs``, e.g. the 1 Hz record of the SMC +
-    inverse-PI design, METHOD §5 B3)."""
+    inverse-PI design, METHOD §5 B3), unless ``plant_inputs`` holds them already (recorded by
+    :func:`_plant_inputs_task`)."""
     from ..controllers import registry
 
     t0 = time.perf_counter()
@@ -250,7 +268,9 @@ def _design_task(key: tuple, model, fs: float, plant=None, seed: int = 0):
             kw["span"] = span
         if fam.accepts("seed"):
             kw["seed"] = seed
-        if plant is not None and fam.plant_inputs is not None:
+        if plant_inputs is not None:
+            kw.update(plant_inputs)
+        elif plant is not None and fam.plant_inputs is not None:
             kw.update(fam.plant_inputs(plant, fs=fs, span=span, seed=seed))
         gains = fam.design_gains(model, fs=fs, **kw)
     except PiezostageError as exc:
@@ -446,93 +466,13 @@ def _run_study(config: SuiteConfig, out, *, jobs: int, progress, figures: bool) 
                     keys.append(k)
     progress.start(n_ident + len(keys) + len(config.experiments) + 1)
 
-    # 1. identification (serial: everything else depends on it)
-    t0 = time.perf_counter()
-    ident = identify(config, progress)
-    fig_files = []
-    if figures and ident.records:
-        from ..reports import experiment_figures as ef
-
-        ic = config.identification
-        for name, r in ident.records.items():
-            role = "fitted" if name == ic.design_record else f"validation; model fitted to {ic.design_record}"
-            fig_files.append(ef.identification_figure(
-                r["t"], r["u"], r["y"], r["y_model"], ef.figure_path(folder, f"identification-{name}"),
-                title=f"{name} on the plant: measured vs identified {ic.family} model ({role})"))
-    timings["identification_s"] = time.perf_counter() - t0
-    timings["identification_fit_s"] = ident.fit_s
-
-    pool = _pool(jobs) if jobs > 1 else None
-    try:
-        # 2. designs
-        t0 = time.perf_counter()
-        gains, done = {}, {}
-        plant = config.stage()
-        dseed = derived_seed(config.seed, "design")
-        for key, g, secs, err in _map(pool, _design_task, [(k, ident.model, config.fs, plant, dseed) for k in keys]):
-            gains[key] = g
-            done[key] = (secs, err)
-            progress.advance(f"designed {key[0]}" + (f" (failed: {err})" if err else ""))
-        designs, design_results = {}, {}
-        for key in keys:
-            secs, err = done[key]
-            designs[_design_label(key)] = {"controller": key[0], "seconds": secs, "error": err}
-            design_results[_design_label(key)] = {"controller": key[0], "error": err,
-                                                  "gains": _gains_summary(gains[key])}
-        pio.write_json(folder / "designs.json", _jsonable(design_results))
-        timings["design_s"] = time.perf_counter() - t0
-
-        # 2b. each design's loop on the plant, linearised (and measured, unless quick)
-        t0 = time.perf_counter()
-        from .loops import loop_phase
-
-        loops, loop_figs = loop_phase({_design_label(k): (k[0], gains[k]) for k in keys}, plant, folder,
-                                      measure=not config.quick, figures=figures,
-                                      seed=derived_seed(config.seed, "loops"), progress=progress)
-        fig_files.extend(loop_figs)
-        timings["loops_s"] = time.perf_counter() - t0
-
-        # 2c. a learned feedforward on top of each controller kind (issue 12)
-        t0 = time.perf_counter()
-        from .learning_phase import learning_phase
-
-        multi_exp = _reference_experiment(config)
-        learning, learning_figs = learning_phase(
-            _phase_designs(config, keys, gains, multi_exp), ident.model, plant, folder,
-            multi=multi_exp.signals()["x"] if multi_exp is not None else None, fs=config.fs, quick=config.quick,
-            figures=figures, seed=derived_seed(config.seed, "learning"), substeps=config.substeps, progress=progress)
-        fig_files.extend(learning_figs)
-        timings["learning_s"] = time.perf_counter() - t0
-
-        # 3.-4. experiments
-        t0 = time.perf_counter()
-        if pool is not None:
-            # load (or compile) every closed loop here, then fork the workers: they inherit it
-            pool.shutdown(wait=True)
-            _warm_up(config, gains)
-            timings["warm_up_s"] = time.perf_counter() - t0
-            pool = _pool(jobs)
-        outcomes = {}
-        exp_times = {}
-        args = [(config, e, {k: gains[k] for k in keys}, folder, figures) for e in config.experiments]
-        for oc in _map(pool, run_experiment, args):
-            outcomes[oc.name] = oc
-            exp_times[oc.name] = oc.seconds
-            fig_files.extend(oc.figures)
-            pio.write_json(folder / "metrics.json", _metrics_doc(config, _sorted_records(config, outcomes),
-                                                                 ident.summary, "partial", loops, learning=learning))
-            best = [r for r in oc.records if r.get("e_rms_permille") is not None and r["controller"] == "aismc"]
-            note = f" (AISMC {best[0]['e_rms_permille']:.2f} per mille)" if best else ""
-            progress.advance(f"{oc.name}{note}")
-        timings["experiments_s"] = time.perf_counter() - t0
-        timings["experiment_s"] = exp_times
-    except BaseException:  # Ctrl-C or an error: the workers stop now (their files are complete or absent)
-        if pool is not None:
-            _stop_workers(pool)
-        raise
-    finally:
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+    if jobs > 1:
+        ident, fig_files, gains, done, loops, learning, outcomes = _parallel_phases(config, folder, keys, jobs,
+                                                                                    progress, figures, timings)
+        designs = _write_designs(folder, keys, gains, done)
+    else:
+        ident, fig_files, gains, done, designs, loops, learning, outcomes = _serial_phases(config, folder, keys,
+                                                                                           progress, figures, timings)
 
     # 5. report
     t0 = time.perf_counter()
@@ -591,6 +531,254 @@ def _phase_designs(config: SuiteConfig, keys: list, gains: dict, exp=None) -> di
     return out
 
 
+def _write_designs(folder: Path, keys: list, gains: dict, done: dict) -> dict:
+    """write designs.json (gains of every design key); return run.json's designs (seconds, error)"""
+    designs, design_results = {}, {}
+    for key in keys:
+        secs, err = done[key]
+        designs[_design_label(key)] = {"controller": key[0], "seconds": secs, "error": err}
+        design_results[_design_label(key)] = {"controller": key[0], "error": err, "gains": _gains_summary(gains[key])}
+    pio.write_json(folder / "designs.json", _jsonable(design_results))
+    return designs
+
+
+def _identification_figures(config: SuiteConfig, records: dict, folder: Path) -> list:
+    """the paper's Figs. 2-3: each record measured vs the identified model"""
+    from ..reports import experiment_figures as ef
+
+    ic = config.identification
+    files = []
+    for name, r in records.items():
+        role = "fitted" if name == ic.design_record else f"validation; model fitted to {ic.design_record}"
+        files.append(ef.identification_figure(
+            r["t"], r["u"], r["y"], r["y_model"], ef.figure_path(folder, f"identification-{name}"),
+            title=f"{name} on the plant: measured vs identified {ic.family} model ({role})"))
+    return files
+
+
+def _experiment_note(oc) -> str:
+    best = [r for r in oc.records if r.get("e_rms_permille") is not None and r["controller"] == "aismc"]
+    return f"{oc.name}" + (f" (AISMC {best[0]['e_rms_permille']:.2f} per mille)" if best else "")
+
+
+def _serial_phases(config, folder, keys, progress, figures, timings) -> tuple:
+    """identification, designs, loops and experiments one after the other (``jobs = 1``)"""
+    from .loops import loop_phase
+
+    t0 = time.perf_counter()
+    ident = identify(config, progress)  # everything else depends on it
+    fig_files = _identification_figures(config, ident.records, folder) if figures and ident.records else []
+    timings["identification_s"] = time.perf_counter() - t0
+    timings["identification_fit_s"] = ident.fit_s
+
+    t0 = time.perf_counter()
+    gains, done = {}, {}
+    plant = config.stage()
+    dseed = derived_seed(config.seed, "design")
+    for k in keys:
+        key, g, secs, err = _design_task(k, ident.model, config.fs, plant, dseed)
+        gains[key] = g
+        done[key] = (secs, err)
+        progress.advance(f"designed {key[0]}" + (f" (failed: {err})" if err else ""))
+    designs = _write_designs(folder, keys, gains, done)
+    timings["design_s"] = time.perf_counter() - t0
+
+    # each design's loop on the plant, linearised (and measured, unless quick)
+    t0 = time.perf_counter()
+    loops, loop_figs = loop_phase({_design_label(k): (k[0], gains[k]) for k in keys}, plant, folder,
+                                  measure=not config.quick, figures=figures, seed=derived_seed(config.seed, "loops"),
+                                  progress=progress)
+    fig_files.extend(loop_figs)
+    timings["loops_s"] = time.perf_counter() - t0
+
+    # a learned feedforward on top of each controller kind (issue 12)
+    t0 = time.perf_counter()
+    learning, learning_figs = _learning_task(config, keys, gains, ident.model, plant, folder, figures, progress)
+    fig_files.extend(learning_figs)
+    timings["learning_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    outcomes = {}
+    for e in config.experiments:
+        oc = run_experiment(config, e, {k: gains[k] for k in keys}, folder, figures)
+        outcomes[oc.name] = oc
+        fig_files.extend(oc.figures)
+        pio.write_json(folder / "metrics.json", _metrics_doc(config, _sorted_records(config, outcomes),
+                                                             ident.summary, "partial", loops, learning=learning))
+        progress.advance(_experiment_note(oc))
+    timings["experiments_s"] = time.perf_counter() - t0
+    timings["experiment_s"] = {name: oc.seconds for name, oc in outcomes.items()}
+    return ident, fig_files, gains, done, designs, loops, learning, outcomes
+
+
+def _learning_task(config, keys, gains, model, plant, folder, figures, progress=None) -> tuple:
+    """the learning phase: (metrics.json's "learning", figure files)"""
+    from .learning_phase import learning_phase
+
+    multi_exp = _reference_experiment(config)
+    return learning_phase(_phase_designs(config, keys, gains, multi_exp), model, plant, folder,
+                          multi=multi_exp.signals()["x"] if multi_exp is not None else None, fs=config.fs,
+                          quick=config.quick, figures=figures, seed=derived_seed(config.seed, "learning"),
+                          substeps=config.substeps, progress=progress)
+
+
+class _Recorder:
+    """progress sink of a worker task: the calls are replayed on the study's progress when it is done"""
+
+    def __init__(self):
+        self.calls = []
+
+    def start(self, total: int) -> None:
+        pass
+
+    def advance(self, description: str) -> None:
+        self.calls.append(("advance", description))
+
+    def note(self, description: str) -> None:
+        self.calls.append(("note", description))
+
+
+def _identify_task(config: SuiteConfig):
+    rec = _Recorder()
+    return identify(config, rec), rec.calls
+
+
+def _loop_task(label: str, kind: str, gains, plant, folder: Path, measure: bool, figures: bool, seed: int):
+    """the loop phase of one design (``loop_phase`` over that design alone, with its seed in the study)"""
+    from .loops import loop_phase
+
+    return loop_phase({label: (kind, gains)}, plant, folder, measure=measure, figures=figures, seed=seed)
+
+
+def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> tuple:
+    """identification, designs, loops and experiments on ``jobs`` worker processes, each task started
+    as soon as what it needs is done: the plant's design records beside the fit, the identification
+    figures beside the designs, an experiment as soon as its own designs are done, the loops beside
+    the experiments, the learning phase once every design is done. Every task is the function the serial study runs, with the same inputs and
+    seeds, so the numbers are those of ``jobs = 1``."""
+    plant = config.stage()
+    dseed = derived_seed(config.seed, "design")
+    lseed = derived_seed(config.seed, "loops")
+    t_start = time.perf_counter()
+    ident, model_ready = None, False
+    learning, learning_figs = None, []
+    inputs, gains, done = {}, {}, {}
+    ident_figs, loop_results, outcomes, looped = [], {}, {}, set()
+    needs = {e.name: list(dict.fromkeys(_design_key(n, e, a) for n in e.controllers for a in e.axes))
+             for e in config.experiments}
+    submitted, t_phase = set(), {}
+    futures = {}
+    pool = _pool(jobs)
+
+    def submit(tag, fn, *args):
+        futures[pool.submit(fn, *args)] = tag
+
+    def loops_so_far():
+        return [entry for i in sorted(loop_results) for entry in loop_results[i][0]]
+
+    def schedule():
+        """submit every task whose inputs are ready"""
+        if model_ready:
+            for k in keys:
+                if k in inputs and ("design", k) not in submitted:
+                    submitted.add(("design", k))
+                    submit(("design", k), _design_task, k, ident.model, config.fs, plant, dseed, inputs[k])
+        for kind in dict.fromkeys(k[0] for k in keys):  # the loop of a kind: its first design that worked
+            if kind in looped:
+                continue
+            for i, k in enumerate(keys):
+                if k[0] != kind:
+                    continue
+                if k not in done:
+                    break
+                if gains[k] is not None:
+                    looped.add(kind)
+                    t_phase.setdefault("loops", time.perf_counter())
+                    submit(("loop", i), _loop_task, _design_label(k), kind, gains[k], plant, folder,
+                           not config.quick, figures, lseed + i)
+                    break
+        if model_ready and len(done) == len(keys) and "learning" not in submitted:
+            submitted.add("learning")
+            t_phase["learning"] = time.perf_counter()
+            submit(("learning",), _learning_task, config, keys, gains, ident.model, plant, folder, figures)
+        for e in config.experiments:
+            if ("experiment", e.name) not in submitted and all(k in done for k in needs[e.name]):
+                submitted.add(("experiment", e.name))
+                t_phase.setdefault("experiments", time.perf_counter())
+                submit(("experiment", e.name), run_experiment, config, e, {k: gains[k] for k in needs[e.name]},
+                       folder, figures)
+
+    try:
+        submit(("identification",), _identify_task, config)
+        from ..controllers import registry
+
+        for k in keys:  # the open-loop design records on the plant need no model: beside the fit
+            if registry.family(k[0]).plant_inputs is None:
+                inputs[k] = {}
+            else:
+                submit(("inputs", k), _plant_inputs_task, k, config.fs, plant, dseed)
+        while futures:
+            finished, _ = wait(list(futures), return_when=FIRST_COMPLETED)
+            for f in finished:
+                tag = futures.pop(f)
+                result = f.result()
+                now = time.perf_counter()
+                if tag[0] == "identification":
+                    ident, calls = result
+                    for how, text in calls:
+                        getattr(progress, how)(text)
+                    model_ready = True
+                    timings["identification_s"] = now - t_start
+                    timings["identification_fit_s"] = ident.fit_s
+                    if figures and ident.records:
+                        submit(("figures",), _identification_figures, config, ident.records, folder)
+                elif tag[0] == "inputs":
+                    inputs[result[0]] = result[1]
+                elif tag[0] == "design":
+                    key, g, secs, err = result
+                    gains[key] = g
+                    done[key] = (secs, err)
+                    progress.advance(f"designed {key[0]}" + (f" (failed: {err})" if err else ""))
+                    if len(done) == len(keys):
+                        timings["design_s"] = now - t_start - timings["identification_s"]
+                elif tag[0] == "figures":
+                    ident_figs = result
+                elif tag[0] == "learning":
+                    learning, learning_figs = result
+                    timings["learning_s"] = now - t_phase["learning"]
+                elif tag[0] == "loop":
+                    loop_results[tag[1]] = result
+                    for entry in result[0]:
+                        progress.note(f"loop of {entry['design']}")
+                    timings["loops_s"] = now - t_phase["loops"]
+                else:
+                    outcomes[result.name] = result
+                    pio.write_json(folder / "metrics.json", _metrics_doc(config, _sorted_records(config, outcomes),
+                                                                         ident.summary, "partial", loops_so_far(),
+                                                                         learning=learning))
+                    progress.advance(_experiment_note(result))
+                    timings["experiments_s"] = now - t_phase["experiments"]
+            schedule()
+    except BaseException:  # Ctrl-C or an error: the workers stop now (their files are complete or absent)
+        _stop_workers(pool)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    timings.setdefault("design_s", 0.0)
+    timings.setdefault("loops_s", 0.0)
+    timings.setdefault("learning_s", 0.0)
+    timings.setdefault("experiments_s", 0.0)
+    timings["experiment_s"] = {e.name: outcomes[e.name].seconds for e in config.experiments if e.name in outcomes}
+    fig_files = list(ident_figs)
+    for i in sorted(loop_results):
+        fig_files.extend(loop_results[i][1])
+    fig_files.extend(learning_figs)
+    for e in config.experiments:
+        if e.name in outcomes:
+            fig_files.extend(outcomes[e.name].figures)
+    return ident, fig_files, gains, done, loops_so_far(), learning, outcomes
+
+
 def _pool(jobs: int) -> ProcessPoolExecutor:
     import multiprocessing as mp
 
@@ -623,38 +811,3 @@ def _worker_init(parent: int) -> None:
             pass
     if os.getppid() != parent:  # the parent died before the signal was armed
         os._exit(1)
-
-
-def _warm_up(config: SuiteConfig, gains: dict) -> None:
-    """run every controller type for a few samples so its compiled loop exists before forking"""
-    from ..simulation import simulate
-
-    stage = config.stage()
-    seen = set()
-    for key, g in gains.items():
-        if g is None or key[0] in seen:
-            continue
-        seen.add(key[0])
-        _, cls = _controller_api(key[0])
-        try:
-            simulate(stage, controller=cls(g), reference=config.experiments[0].reference.signal(), axis="x",
-                     duration=3.0 / config.fs, fs=config.fs, substeps=config.substeps, seed=0)
-        except SimulationError:
-            pass
-
-
-def _map(pool, fn, arglist):
-    """yield fn(*args) for each args, in completion order (serial when pool is None)"""
-    if pool is None:
-        for args in arglist:
-            yield fn(*args)
-        return
-    pending = {pool.submit(fn, *args) for args in arglist}
-    try:
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for f in done:
-                yield f.result()
-    finally:
-        for f in pending:
-            f.cancel()
