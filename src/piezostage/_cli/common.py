@@ -10,7 +10,6 @@ import sys
 from contextlib import contextmanager
 from enum import Enum
 
-import click
 import typer
 import typer.core
 import typer.main
@@ -20,10 +19,13 @@ from ..errors import PiezostageError, plain_text
 __all__ = ["run_app", "fail", "progress", "console", "Axis", "late_help"]
 
 
-# typer >= 0.29 vendors its own click; accept both families of exceptions
-_EXIT = tuple({click.exceptions.Exit, typer.Exit})
-_ABORT = tuple({click.exceptions.Abort, typer.Abort})
-_USAGE = tuple(c for c in {click.ClickException, getattr(typer, "TyperException", None)} if c is not None)
+# typer >= 0.29 vendors its own click; accept both families of exceptions (click's only when something
+# imported click: importing it for the tuples alone would cost every start about 20 ms)
+_CLICK = sys.modules.get("click")
+_EXIT = tuple({typer.Exit} | ({_CLICK.exceptions.Exit} if _CLICK else set()))
+_ABORT = tuple({typer.Abort} | ({_CLICK.exceptions.Abort} if _CLICK else set()))
+_USAGE = tuple(c for c in {getattr(typer, "TyperException", None), getattr(_CLICK, "ClickException", None)}
+               if c is not None)
 
 
 class Axis(str, Enum):
