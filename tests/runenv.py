@@ -24,3 +24,20 @@ def python_env(base: dict | None = None, **extra: str) -> dict:
     env["PYTHONPATH"] = os.pathsep.join([str(PACKAGE_ROOT)] + ([rest] if rest else []))
     env.update(extra)
     return env
+
+
+def hold_folder(folder):
+    """a subprocess that holds ``folder`` (:func:`piezostage.io.folder_lock`) until its stdin closes;
+    returned once it holds it (close ``proc.stdin`` and wait to let go)"""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom piezostage import io\n"
+            f"with io.folder_lock({str(folder)!r}):\n    print('held', flush=True)\n    sys.stdin.read()\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                            env=python_env())
+    line = proc.stdout.readline().strip()
+    if line != "held":
+        proc.kill()
+        raise AssertionError(f"the holder of {folder} did not start (printed {line!r})")
+    return proc

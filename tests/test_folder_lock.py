@@ -3,38 +3,18 @@ kill); the temporary files of an interrupted write are cleared by the next holde
 
 import os
 import signal
-import subprocess
-import sys
-import textwrap
 import time
-from pathlib import Path
 
 import pytest
 
 from piezostage import io as pio
 from piezostage.cli import main
-from runenv import python_env
-
-
-
-def _holder(folder: Path) -> subprocess.Popen:
-    """a subprocess that holds ``folder`` until its stdin closes; returns once it holds it"""
-    code = textwrap.dedent(f"""
-        import sys
-        from piezostage import io as pio
-        with pio.folder_lock({str(folder)!r}):
-            print("held", flush=True)
-            sys.stdin.read()
-    """)
-    env = python_env()
-    p = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
-    assert p.stdout.readline().strip() == "held"
-    return p
+from runenv import hold_folder
 
 
 def test_a_second_process_is_refused_naming_the_folder_and_the_holder(tmp_path):
     out = tmp_path / "study"
-    p = _holder(out)
+    p = hold_folder(out)
     try:
         with pytest.raises(pio.FolderBusyError) as e:
             with pio.folder_lock(out):
@@ -49,7 +29,7 @@ def test_a_second_process_is_refused_naming_the_folder_and_the_holder(tmp_path):
 
 def test_a_killed_holder_leaves_no_stale_lock_and_its_temporary_files_are_cleared(tmp_path):
     out = tmp_path / "study"
-    p = _holder(out)
+    p = hold_folder(out)
     (out / "chunks").mkdir()
     leftovers = [out / ".metrics.json.abc123.tmp", out / "chunks" / ".p0000_d0-1.npz.x.tmp", out / ".write-probe.q"]
     for f in leftovers:
@@ -90,7 +70,7 @@ def test_a_busy_folder_is_a_one_line_cli_error_and_stays_untouched(tmp_path, cap
 
     out = tmp_path / "study"
     ctrl = ps.save_controller(ps.PID(ps.design_pid(twin, fs=10_000.0)), tmp_path / "c.json")
-    p = _holder(out)
+    p = hold_folder(out)
     try:
         rc = main(["montecarlo", "--controller", str(ctrl), "--reference", "multi", "--draws", "2",
                    "--duration", "0.02", "--out", str(out), "--quiet", "--no-figure"])

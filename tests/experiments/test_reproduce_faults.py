@@ -16,7 +16,7 @@ import pytest
 from piezostage import io as pio
 from piezostage.cli import main
 from piezostage.reports.provenance import study_fingerprint
-from runenv import python_env
+from runenv import hold_folder, python_env
 
 
 #: a small suite: three experiments for two processes, so a kill lands while workers run
@@ -169,12 +169,8 @@ def test_a_second_run_on_a_held_folder_refuses_and_leaves_it_alone(suite, tmp_pa
     out = tmp_path / "results"
     out.mkdir()
     (out / "metrics.json").write_text('{"old": true}\n')
-    env = python_env()
-    holder = subprocess.Popen([sys.executable, "-c", "import sys\nfrom piezostage import io\n"
-                               f"with io.folder_lock({str(out)!r}):\n    print('held', flush=True)\n    sys.stdin.read()"],
-                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    holder = hold_folder(out)
     try:
-        assert holder.stdout.readline().strip() == "held"
         assert main(["reproduce", "--config", str(cfg), "--jobs", "2", "--out", str(out), "--quiet"]) == 2
         (line,) = capsys.readouterr().err.strip().splitlines()
         assert "in use by another piezostage run" in line and f"pid {holder.pid}" in line
