@@ -139,13 +139,16 @@ def test_identified_models():
         linearize(ps.StageParams(), true=True)
 
 
-def test_thin_methods_on_the_model_classes(twin):
+def test_one_home_for_linearisation(twin):
+    # linearisation lives in piezostage.analysis only (the layers: models, identification and controllers
+    # sit below it and import nothing from it); the model classes carry no linearize() method
     from piezostage.identification import IdentifiedModel
 
-    p = twin.x
-    np.testing.assert_array_equal(p.linearize(x0=1e-5).A, linearize(p, x0=1e-5).A)
-    np.testing.assert_array_equal(twin.linearize(true=True).A, linearize(twin, true=True).A)
-    m = IdentifiedModel(family="hfm", params=p, dynamics="full", dt=5e-5, dead_time=2e-5)
-    assert m.linearize().delay == pytest.approx(2e-5)
-    lc = ps.PID(ps.design_pid(twin)).linearize(twin.linearize(x0=20e-6))
+    for cls in (ps.StageParams, ps.Stage, IdentifiedModel, ps.KernelController):
+        assert not hasattr(cls, "linearize"), cls
+    m = IdentifiedModel(family="hfm", params=twin.x, dynamics="full", dt=5e-5, dead_time=2e-5)
+    assert linearize(m).delay == pytest.approx(2e-5)
+    from piezostage.analysis import linearize_controller
+
+    lc = linearize_controller(ps.PID(ps.design_pid(twin)), linearize(twin, x0=20e-6))
     assert lc.kind == "pid" and lc.exact

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from piezostage.errors import ParameterError
-from piezostage.experiments.metrics import tracking_metrics, transient_metrics
+from piezostage.simulation.metrics import tracking_metrics, transient_metrics
 
 DT = 1e-3
 

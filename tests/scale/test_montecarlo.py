@@ -7,7 +7,7 @@ import pytest
 
 import piezostage as ps
 from piezostage import ConfigError, ParameterError
-from piezostage.experiments.metrics import tracking_metrics
+from piezostage.simulation.metrics import tracking_metrics
 from piezostage.models._kernels import fastest_rate, pack_plant
 from piezostage.scale import Uncertainty, monte_carlo
 

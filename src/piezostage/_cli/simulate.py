@@ -81,7 +81,7 @@ def tracking_metrics(res, t_start: float) -> dict:
     constant reference) and in nm, on the true displacement x and on the measured y"""
     import numpy as np
 
-    from ..experiments.metrics import error_stats
+    from ..simulation.metrics import error_stats
 
     w = res.window(t_start)
     r = res.r[w, 0]

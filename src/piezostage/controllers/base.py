@@ -171,15 +171,6 @@ class KernelController:
         """current value of a monitored state quantity (see ``kernel.monitors``)"""
         return float(self._state[self._bundle.monitors[name]])
 
-    def linearize(self, plant=None, **options):
-        """this controller's kernel as a discrete linear system about an operating point, a
-        :class:`~piezostage.analysis.LinearController` (inputs r, y [m], output u [V]); ``plant`` a
-        :class:`~piezostage.analysis.LinearPlant` to reach the loop's equilibrium; options as
-        :func:`piezostage.analysis.linearize_controller` (``y0`` [m])"""
-        from ..analysis.controllers import linearize_controller
-
-        return linearize_controller(self, plant, **options)
-
     def __repr__(self):
         return f"{type(self).__name__}(dt={self.dt!r})"
 

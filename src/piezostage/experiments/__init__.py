@@ -2,7 +2,7 @@
 
 from .config import (CONTROLLERS, ExperimentConfig, SuiteConfig, check_reachable, default_config_path,
                      load_config, parse_config, reachable_band)
-from .metrics import tracking_metrics, transient_metrics
+from ..simulation.metrics import tracking_metrics, transient_metrics
 
 __all__ = ["CONTROLLERS", "ExperimentConfig", "SuiteConfig", "load_config", "parse_config", "default_config_path",
            "reachable_band", "check_reachable", "tracking_metrics", "transient_metrics", "run_study"]

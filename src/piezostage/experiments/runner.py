@@ -8,7 +8,7 @@
 2. **design** of the AISMC (per nominal mode) and of the three baselines (PID+FF, SMC, SMC+PI) from
    the *identified* model, not from the true parameters;
 3. **tracking experiments** on the plant, every controller on the same noise draw;
-4. **metrics** per experiment, controller and axis (:mod:`~piezostage.experiments.metrics`);
+4. **metrics** per experiment, controller and axis (:mod:`~piezostage.simulation.metrics`);
 5. the **report** (``report.html``, ``report.md``) over the results (``metrics.json``,
    ``designs.json``, SVG figures); the run's provenance (dates, wall times, machine) goes to
    ``run.json`` and the report's last section only (:mod:`piezostage.reports.provenance`).
@@ -35,7 +35,7 @@ from .. import io as pio
 from ..reports.experiment_figures import LABELS
 from ..errors import ConfigError, DataError, PiezostageError, SimulationError
 from .config import ExperimentConfig, SuiteConfig, check_reachable, controller_kinds, derived_seed, reference_bounds
-from .metrics import tracking_metrics, transient_metrics
+from ..simulation.metrics import tracking_metrics, transient_metrics
 
 __all__ = ["run_study", "preflight", "StudyResult", "CONTROLLER_LABELS", "comparison_rows"]
 

@@ -209,15 +209,6 @@ class IdentifiedModel:
             raise DataError(f"{source}: corrupt model file ({what})") from None
         return dataclasses.replace(proto, params=params)
 
-    def linearize(self, **options):
-        """the small-signal linear model of this (full-dynamics) model about a rest state, a
-        :class:`~piezostage.analysis.LinearPlant` (u [input unit] -> y [m], the identified dead
-        time included); options as :func:`piezostage.analysis.linearize` (``x0``, ``z0``,
-        ``direction``, ``fs``, ``delay_samples``)"""
-        from ..analysis.linearize import linearize
-
-        return linearize(self, **options)
-
     def save(self, path) -> Path:
         """write the model as JSON, atomically (complete or not at all)"""
         return write_json(path, self.to_dict())

@@ -11,7 +11,8 @@ top of any closed loop.
 """
 
 from .feedforward import Feedforward, load_feedforward
-from .ilc import ILC, METHODS, ILCOptions, LearningResult, closed_loop_response, learn, reference_period
+from .ilc import ILC, METHODS, ILCOptions, LearningResult, closed_loop_response, learn
+from .periodic import reference_period
 from .trials import TwinRecord, TwinTrials
 
 __all__ = ["learn", "ILC", "ILCOptions", "LearningResult", "METHODS", "closed_loop_response", "reference_period",

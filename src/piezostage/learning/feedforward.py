@@ -56,7 +56,7 @@ class Feedforward:
         if isinstance(reference, np.ndarray) or isinstance(reference, (list, tuple)):
             r = finite_array("reference", reference, ndim=1)
         else:
-            from .ilc import reference_period
+            from .periodic import reference_period
 
             r = reference_period(reference, self.fs, period)
         if r.shape[0] != self.n:

@@ -31,9 +31,10 @@ import numpy as np
 from .._validation import choice, integer, real
 from ..errors import ParameterError
 from .feedforward import Feedforward
+from .periodic import reference_period
 from .periodic import apply_response, first_order_lag, from_spectrum, harmonics, zero_phase_lowpass
 
-__all__ = ["ILCOptions", "ILC", "LearningResult", "learn", "closed_loop_response", "reference_period", "METHODS"]
+__all__ = ["ILCOptions", "ILC", "LearningResult", "learn", "closed_loop_response", "METHODS"]
 
 METHODS = ("inverse", "phase-lead")
 
@@ -102,28 +103,6 @@ def closed_loop_response(controller, model, *, axis: str = "x", y0: float | None
         return P * Kr / (1.0 + K * P)
 
     return T
-
-
-def reference_period(reference, fs: float, period: float | None = None) -> np.ndarray:
-    """one period of ``reference`` (a Signal with a ``period``, a sum of sines, or give ``period`` [s])
-    sampled at ``fs``: a whole number of samples per period is required"""
-    fs = real("fs", fs, positive=True)
-    if period is None:
-        period = getattr(reference, "period", None)
-    if period is None:
-        f = np.asarray(getattr(reference, "frequencies", []), dtype=float)
-        f = f[f > 0]
-        if f.size:
-            micro = np.round(f * 1e6).astype(np.int64)
-            if np.all(np.abs(micro - f * 1e6) < 1e-3):
-                period = 1e6 / float(np.gcd.reduce(micro))
-    if period is None:
-        raise ParameterError("the reference has no period: give period= [s] (learning needs a periodic reference)")
-    period = real("period", period, positive=True)
-    n = period * fs
-    if abs(n - round(n)) > 1e-6 * n or round(n) < 8:
-        raise ParameterError(f"a period of {period:g} s at {fs:g} Hz is {n:.6g} samples: learning needs a whole number (>= 8)")
-    return np.asarray(reference(np.arange(int(round(n))) / fs), dtype=float)
 
 
 class ILC:

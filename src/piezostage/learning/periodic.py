@@ -9,8 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import real
+from ..errors import ParameterError
 
-__all__ = ["harmonics", "zero_phase_lowpass", "spectral_derivatives", "apply_response", "from_spectrum", "first_order_lag"]
+__all__ = ["harmonics", "zero_phase_lowpass", "spectral_derivatives", "apply_response", "from_spectrum", "first_order_lag",
+           "reference_period"]
 
 
 def harmonics(n: int, fs: float) -> np.ndarray:
@@ -60,3 +62,25 @@ def first_order_lag(f, bandwidth: float) -> np.ndarray:
     bw = real("sensor_bandwidth", bandwidth, nonnegative=True)
     f = np.asarray(f, dtype=float)
     return np.ones(f.shape, dtype=complex) if bw == 0 else 1.0 / (1.0 + 1j * f / bw)
+
+
+def reference_period(reference, fs: float, period: float | None = None) -> np.ndarray:
+    """one period of ``reference`` (a Signal with a ``period``, a sum of sines, or give ``period`` [s])
+    sampled at ``fs``: a whole number of samples per period is required"""
+    fs = real("fs", fs, positive=True)
+    if period is None:
+        period = getattr(reference, "period", None)
+    if period is None:
+        f = np.asarray(getattr(reference, "frequencies", []), dtype=float)
+        f = f[f > 0]
+        if f.size:
+            micro = np.round(f * 1e6).astype(np.int64)
+            if np.all(np.abs(micro - f * 1e6) < 1e-3):
+                period = 1e6 / float(np.gcd.reduce(micro))
+    if period is None:
+        raise ParameterError("the reference has no period: give period= [s] (learning needs a periodic reference)")
+    period = real("period", period, positive=True)
+    n = period * fs
+    if abs(n - round(n)) > 1e-6 * n or round(n) < 8:
+        raise ParameterError(f"a period of {period:g} s at {fs:g} Hz is {n:.6g} samples: learning needs a whole number (>= 8)")
+    return np.asarray(reference(np.arange(int(round(n))) / fs), dtype=float)

@@ -140,15 +140,6 @@ class StageParams:
             "sigma1": self.sigma1,
         }
 
-    def linearize(self, **options):
-        """the small-signal linear model of Eq. (6) about a rest state, a
-        :class:`~piezostage.analysis.LinearPlant` (u [V] -> y [m]; ``.statespace()`` and
-        ``.to_discrete(fs)`` give python-control systems); options as
-        :func:`piezostage.analysis.linearize` (``x0`` [m], ``z0`` [m], ``direction``)"""
-        from ..analysis.linearize import linearize
-
-        return linearize(self, **options)
-
     def replace(self, **changes) -> "StageParams":
         """a copy with some fields changed (validated again)"""
         return dataclasses.replace(self, **changes)

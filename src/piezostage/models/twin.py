@@ -254,15 +254,6 @@ class Stage:
         """the same stage with every realism item off (the bare model of Eq. (1)-(6))"""
         return dataclasses.replace(self, realism=Realism.ideal())
 
-    def linearize(self, axis: str = "x", **options):
-        """the small-signal linear model of ``axis`` with the realism items (amplifier, second mode,
-        creep, sensor, computation delay), a :class:`~piezostage.analysis.LinearPlant`; options as
-        :func:`piezostage.analysis.linearize` (``x0``, ``true=True`` for the simulated plant,
-        ``fs`` for the delay in samples)"""
-        from ..analysis.linearize import linearize
-
-        return linearize(self, axis=axis, **options)
-
     def replace(self, **changes) -> "Stage":
         return dataclasses.replace(self, **changes)
 

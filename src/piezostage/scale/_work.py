@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError
-from ..experiments.metrics import error_stats
+from ..simulation.metrics import error_stats
 from ..models._kernels import pack_plant
 from ..models.params import StageParams
 from ..models.twin import Realism
@@ -36,7 +36,7 @@ STATUS_NAMES = {_kernels.OK: "ok", _kernels.NONFINITE_CONTROL: "nonfinite_contro
                 UNRESOLVED: "unresolved"}
 #: the StageParams values stored per draw (StageParams.to_dict order) [SI]
 PARAM_ORDER = tuple(StageParams().to_dict())
-#: a voltage within this of a limit counts as saturated [V] (as experiments.metrics)
+#: a voltage within this of a limit counts as saturated [V] (as simulation.metrics)
 SAT_TOL = 1e-4
 
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from .._validation import integer, real
 from ..errors import ParameterError
-from ..experiments.metrics import error_stats
+from ..simulation.metrics import error_stats
 from ..models.params import StageParams
 from ..models.twin import Stage
 from ..scale.uncertainty import Uncertainty
