@@ -214,7 +214,10 @@ def folder_lock(folder, *, what: str = "output folder", subfolders=()):
     instead of writing a mix of two runs into it. The lock (``flock`` on ``folder/.piezostage.lock``)
     goes with the process: a killed run leaves no stale lock. Once held, the temporary files an
     interrupted run left behind (in ``folder`` and its ``subfolders``) are removed: no other process
-    can be writing them."""
+    can be writing them.
+
+    ``what``: the kind of study, named in the error when the folder is held.
+    """
     p = ensure_dir(folder)
     if p.resolve() in {q.resolve() for q in _HELD.values()}:  # already held by this process (nested use)
         yield p

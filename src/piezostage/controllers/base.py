@@ -53,7 +53,10 @@ class Controller(Protocol):
         """return to the initial state (identical runs after every reset)"""
 
     def step(self, y: float, r: float, r_dot: float | None = None, r_ddot: float | None = None) -> float:
-        """one control period: measurement y [m], reference r [m] (and derivatives) -> voltage [V]"""
+        """one control period: measurement y [m], reference r [m] (and derivatives) -> voltage [V]
+
+        ``r_dot`` [m/s] and ``r_ddot`` [m/s^2]: the reference's derivatives (None: derived).
+        """
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,9 @@ class KernelController:
         self._w[:] = self._w0
 
     def step(self, y, r, r_dot=None, r_ddot=None) -> float:
+        """one control period: measurement ``y`` [m], reference ``r`` [m], ``r_dot`` [m/s], ``r_ddot`` [m/s^2]
+        (None: derived by the kernel) -> voltage [V]; the supervisor runs after the kernel
+        """
         rd = math.nan if r_dot is None else float(r_dot)
         rdd = math.nan if r_ddot is None else float(r_ddot)
         y, r = float(y), float(r)
@@ -168,7 +174,10 @@ class KernelController:
         self._w[:] = w
 
     def monitor(self, name: str) -> float:
-        """current value of a monitored state quantity (see ``kernel.monitors``)"""
+        """current value of a monitored state quantity (see ``kernel.monitors``)
+
+        ``name``: a key of ``kernel.monitors``.
+        """
         return float(self._state[self._bundle.monitors[name]])
 
     def __repr__(self):

@@ -69,6 +69,8 @@ class LoopResult:
     * ``r``, ``y``, ``u`` (n, n_axes): reference [m], measurement [m], voltage written [V]
     * ``compute`` (n,): read start -> write end [s]
     * ``lateness`` (n,): period start - deadline [s] (NaN in lockstep runs: there are no deadlines)
+
+    ``fs`` [Hz]; ``realtime``: paced by the wall clock (False: as fast as possible); ``meta``: what the loop ran.
     """
 
     t: np.ndarray
@@ -112,7 +114,10 @@ class LoopResult:
 
 
 def pacing_stats(result: LoopResult) -> dict:
-    """lateness and computation-time percentiles [us], overruns and their fraction, achieved rate [Hz]"""
+    """lateness and computation-time percentiles [us], overruns and their fraction, achieved rate [Hz]
+
+    ``result``: a :class:`LoopResult`.
+    """
     out = {"fs": result.fs, "n_steps": result.n_steps, "overruns": result.overruns,
            "overrun_fraction": result.overruns / max(1, result.n_steps)}
     for name, arr in (("lateness", result.lateness), ("compute", result.compute)):
@@ -477,7 +482,10 @@ def _read_npz(path: Path) -> tuple[dict, dict]:
 
 def load_recording(path) -> LoopResult:
     """Read a recording written by :class:`RealTimeLoop`; when only checkpoint segments exist (the
-    process was killed), join them (``stop_reason`` "killed", samples up to the last checkpoint)."""
+    process was killed), join them (``stop_reason`` "killed", samples up to the last checkpoint).
+
+    ``path``: the recording's folder or file.
+    """
     path = Path(path)
     if path.exists():
         arrays, meta = _read_npz(path)

@@ -118,6 +118,8 @@ def resolve_dynamics(requested: str, u, dt: float) -> tuple[str, str]:
     a tenth to a twentieth of fs an input at fs/1500 makes it a few 1e-5 of the span, above a
     capacitive sensor's noise floor. Otherwise the record is fitted quasi-statically (hysteresis
     only), which is what a 1 Hz record at 200 Hz (or at 5 kHz) supports.
+
+    ``requested``: "auto", "full" or "quasi-static"; ``u`` the input, ``dt`` [s] its sample period.
     """
     requested = choice("dynamics", requested, DYNAMICS)
     fu = band_limit(u, dt)
@@ -135,7 +137,10 @@ def resolve_dynamics(requested: str, u, dt: float) -> tuple[str, str]:
 
 def estimate_noise(y, period: int | None = None) -> float:
     """sensor-noise RMS [m]: from the period-to-period scatter of a periodic record (each period's
-    mean removed, so slow drift does not count), else from the median absolute third difference"""
+    mean removed, so slow drift does not count), else from the median absolute third difference
+
+    ``y``: the measured output [m]; ``period``: its period in samples when periodic.
+    """
     y = np.asarray(y, dtype=float)
     if period is not None and y.size >= 2 * period:
         n = y.size // period

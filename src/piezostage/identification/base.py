@@ -286,7 +286,10 @@ class Estimator:
 
     def predict(self, u, *, dt: float | None = None, x0=None) -> np.ndarray:
         """**free-run simulation** of the fitted model: the predicted output [m] for the input
-        ``u`` from rest (or ``x0``); not a one-step-ahead prediction"""
+        ``u`` from rest (or ``x0``); not a one-step-ahead prediction
+
+        ``dt``: the input's sample period [s] (default the model's).
+        """
         self._check_fitted()
         return self.model_.simulate(u, dt=dt, x0=x0)
 
@@ -294,7 +297,10 @@ class Estimator:
 
     def score(self, u, y, *, dt: float | None = None) -> float:
         """fit percentage 100 (1 - |y - y_sim| / |y - mean(y)|) of the free-run simulation (higher
-        is better; 100 is perfect)"""
+        is better; 100 is perfect)
+
+        ``u`` the input and ``y`` the measured output of the record; ``dt`` its sample period [s] (default the model's).
+        """
         y = finite_array("y", y, ndim=1)
         return fit_metrics(y, self.predict(u, dt=dt))["fit_percent"]
 
@@ -412,21 +418,29 @@ class Estimator:
         samples; full-dynamics families apply the remaining ``frac`` of a sample themselves
         (``u_before``: the value held before u[0]; ``prob``: the fitting problem, whose cached
         fine-grid inputs are used). Quasi-static models get ``frac`` = 0 (see
-        :func:`simulate_family`)."""
+        :func:`simulate_family`).
+
+        ``dt`` [s] the sample period; ``x0`` the initial state (default rest); ``periodic``: ``u`` holds whole
+        periods (steady-state start, band-limited interpolation).
+        """
         raise NotImplementedError
 
     @classmethod
     def params_to_json(cls, model: IdentifiedModel) -> dict:
+        """the family's parameters of ``model`` as a JSON-ready dict (the ``params`` of MODEL.json)"""
         raise NotImplementedError
 
     @classmethod
     def params_from_json(cls, d: dict, proto: IdentifiedModel):
+        """the family's parameter object of the JSON dict ``d``, completing ``proto`` (the model read so far)"""
         raise NotImplementedError
 
     @classmethod
     def invariants(cls, model: IdentifiedModel) -> dict:
+        """the identifiable combinations of the parameters of ``model`` (what the data determine), a dict"""
         return {}
 
     @classmethod
     def state_names(cls, model: IdentifiedModel) -> tuple[str, ...]:
+        """the names of the simulated states of ``model``, in order"""
         return ()

@@ -273,6 +273,8 @@ def read_table(path) -> Table:
     """Read every column of a record file (CSV, NPZ, MAT or PI data-recorder text).
 
     Raises :class:`~piezostage.errors.DataError` for a missing or unreadable file.
+
+    ``path``: the record file.
     """
     p = Path(path)
     if not p.exists():
@@ -302,7 +304,12 @@ def read_table(path) -> Table:
 @dataclass(frozen=True)
 class Record:
     """One identification record, SI units: input ``u`` [V or N], output ``y`` [m] (None when the
-    record was loaded for prediction only), uniform time step ``dt`` [s]."""
+    record was loaded for prediction only), uniform time step ``dt`` [s].
+
+    ``t0`` [s] the first sample's time; ``source`` the file; ``input_name``, ``output_name`` the columns used;
+    ``input_unit``, ``output_unit`` their units as read; ``time_source``: where ``dt`` came from (a time column,
+    the file's header or an option).
+    """
 
     u: np.ndarray
     y: np.ndarray | None

@@ -34,6 +34,8 @@ class LinearEstimator(Estimator):
 
     >>> LinearEstimator(dynamics="quasi-static").dynamics
     'quasi-static'
+
+    ``substeps``: RK4 steps per sample of the full-dynamics simulation.
     """
 
     family = "linear"

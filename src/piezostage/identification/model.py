@@ -40,6 +40,8 @@ class IdentifiedModel:
     :class:`~piezostage.models.hysteresis.BoucWenOscillatorParams` for ``bouc-wen`` (with
     ``input_gain`` [N per input unit]) and a :class:`~piezostage.models.hysteresis.PrandtlIshlinskii`
     operator (input unit -> m) for ``prandtl-ishlinskii``.
+
+    ``input_unit``: "V" or "N"; ``metrics``: fit metrics per record; ``provenance``: how it was identified.
     """
 
     family: str
@@ -184,6 +186,7 @@ class IdentifiedModel:
 
     @classmethod
     def from_dict(cls, d: dict, *, source: str = "model") -> "IdentifiedModel":
+        """the model of the dict ``d`` (what :meth:`to_dict` wrote); ``source`` names it in error messages"""
         if not isinstance(d, dict) or d.get("format") != MODEL_FORMAT:
             raise DataError(f"{source}: not a piezostage model file (missing \"format\": \"{MODEL_FORMAT}\")")
         if d.get("version") != MODEL_VERSION:
@@ -210,7 +213,10 @@ class IdentifiedModel:
         return dataclasses.replace(proto, params=params)
 
     def save(self, path) -> Path:
-        """write the model as JSON, atomically (complete or not at all)"""
+        """write the model as JSON, atomically (complete or not at all)
+
+        ``path``: the JSON file.
+        """
         return write_json(path, self.to_dict())
 
 
@@ -225,7 +231,10 @@ def _creep_fields(c) -> dict:
 def evaluate_model(model: IdentifiedModel, u, y, *, dt: float) -> tuple[dict, np.ndarray]:
     """fit metrics of ``model`` on a record, simulated as in fitting: from rest, or in periodic
     steady state (input periods simulated first) when the record's input repeats and does not
-    start at rest; a start-up transient of the output is excluded. Returns (metrics, y_pred)."""
+    start at rest; a start-up transient of the output is excluded. Returns (metrics, y_pred).
+
+    ``u``, ``y``: the record's input and output; ``dt`` [s] its sample period.
+    """
     u = np.ascontiguousarray(finite_array("u", u, ndim=1))
     y = np.ascontiguousarray(finite_array("y", y, ndim=1))
     dt = real("dt", dt, positive=True)
@@ -269,7 +278,10 @@ def simulate_problem(model: IdentifiedModel, prob: Problem, delay: float) -> np.
 
 
 def load_model(path) -> IdentifiedModel:
-    """read a model written by :meth:`IdentifiedModel.save`; a clear :class:`DataError` otherwise"""
+    """read a model written by :meth:`IdentifiedModel.save`; a clear :class:`DataError` otherwise
+
+    ``path``: the JSON file.
+    """
     p = Path(path)
     if not p.exists():
         raise DataError(f"model file {str(p)!r} does not exist")

@@ -68,7 +68,11 @@ def select_model(u, y, *, dt: float, candidates=None, validation=None, holdout: 
     its ``selection_`` attribute the table of every candidate (list of dicts: ``label``, ``family``,
     ``options``, ``validation_rmse`` [m], ``validation_nrmse``, ``fit_rmse`` [m], ``fit_s`` [s] or
     ``error``). ``candidates``: list of (family, options) (default :func:`default_candidates`);
-    ``options``: passed to every estimator (``input_unit``, ``dynamics``, ``seed``, ...)."""
+    ``options``: passed to every estimator (``input_unit``, ``dynamics``, ``seed``, ...).
+
+    ``u``, ``y``: the record; ``dt`` [s]; ``holdout``: the held-out share at the end of the record (no
+    second record); ``progress``: a callback.
+    """
     u = np.ascontiguousarray(finite_array("u", u, ndim=1))
     y = np.ascontiguousarray(finite_array("y", y, ndim=1))
     dt = real("dt", dt, positive=True)

@@ -125,11 +125,17 @@ class MonteCarloResult:
         return cols
 
     def to_csv(self, path):
-        """write one row per draw (see :meth:`columns`), atomically; a failed draw's metrics read ``nan``"""
+        """write one row per draw (see :meth:`columns`), atomically; a failed draw's metrics read ``nan``
+
+        ``path``: the file written.
+        """
         return pio.atomic_write_text(path, table_text(self.columns()))
 
     def to_json(self, path):
-        """write the spec and the summary as JSON, atomically"""
+        """write the spec and the summary as JSON, atomically
+
+        ``path``: the file written.
+        """
         return pio.write_json(path, {"spec": self.spec, "summary": self.summary()})
 
 

@@ -190,6 +190,8 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     ``progress``, if given, is called with the completed fraction (the run is then split in chunks).
     ``feedforward``: a learned :class:`~piezostage.learning.Feedforward` (or a per-axis dict of them)
     added to the reference, periodically from t = 0 (closed loop only).
+
+    ``duration``: simulated time [s].
     """
     stage = _as_stage(plant)
     fs, substeps, dt, n_steps = _timing(duration, fs, substeps)
@@ -319,6 +321,9 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     ``sat_tol`` [V] of a limit) and ``du_std`` [V] (std of the voltage increments). e_max and
     sat_frac equal the numpy values from the trajectories exactly, e_rms and du_std to a few ulp
     (streamed sums: compensated, Welford; relative difference < 1e-12, tests/simulation/test_batch_soa.py).
+
+    ``reference``: the reference Signal [m]; ``fs`` [Hz] and ``substeps`` (RK4 steps per period, default the
+    simulator's) of the loop; ``raise_on_failure``: raise on a diverged draw (False: its status says so).
     """
     plants = list(plants)
     if not plants or not all(isinstance(p, StageParams) for p in plants):

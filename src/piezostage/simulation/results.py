@@ -30,6 +30,8 @@ class SimulationResult:
     * ``monitors``: name -> (n, n_ax) controller quantities (e.g. the adaptive gain)
     * ``trip`` (n_ax, 2): the supervisor's (cause code, sample of the trip; -1 = none) per axis, as
       ``tripped`` / ``trip_time`` / ``trip_causes`` (``controllers.supervisor``)
+    * ``substeps``: RK4 steps per control period; ``closed_loop``: whether a controller ran;
+      ``meta``: what the run was asked (plant, controller, seeds)
     """
 
     t: np.ndarray
@@ -76,6 +78,7 @@ class SimulationResult:
         return self.t.shape[0]
 
     def axis_index(self, axis: str) -> int:
+        """the column of ``axis`` ("x", "y" or "z") in the arrays"""
         try:
             return self.axes.index(axis)
         except ValueError:
@@ -95,13 +98,19 @@ class SimulationResult:
         return cols
 
     def to_csv(self, path, axis: str | None = None):
-        """write :meth:`columns` as CSV (header line, one row per control sample), atomically"""
+        """write :meth:`columns` as CSV (header line, one row per control sample), atomically
+
+        ``path``: the file; ``axis``: one axis only (default all).
+        """
         from ..io import write_csv
 
         return write_csv(path, self.columns(axis))
 
     def to_npz(self, path, axis: str | None = None):
-        """write :meth:`columns` as NPZ (same names as keys), atomically"""
+        """write :meth:`columns` as NPZ (same names as keys), atomically
+
+        ``path``: the file; ``axis``: one axis only (default all).
+        """
         from ..io import write_npz
 
         return write_npz(path, self.columns(axis))
@@ -114,7 +123,11 @@ class SimulationResult:
 @dataclass(frozen=True)
 class BatchResult:
     """A batched run of one axis over n_b plants: ``x`` and ``u`` are (n, n_b) (0 rows when only
-    metrics were recorded)."""
+    metrics were recorded).
+
+    ``t`` (n,) [s], ``r`` (n,) reference [m], ``status`` (n_b,) per draw ("ok" or why it failed),
+    ``fs`` [Hz], ``substeps`` RK4 steps per period.
+    """
 
     t: np.ndarray
     r: np.ndarray
