@@ -45,7 +45,25 @@ def test_ideal_npz_no_figure_and_replace(tmp_path):
     assert not list(out.glob(".*tmp"))
 
 
+def test_payload_and_contact(tmp_path):
+    runs = {}
+    for name, extra in (("free", []), ("payload", ["--payload", "0.15"]), ("contact", ["--contact", "k=0.5,at=12"])):
+        out = tmp_path / name
+        assert run("simulate", "--excitation", "seed-sine", "--duration", "0.2", "--ideal", "--no-figure",
+                   "--out", str(out), *extra) == 0
+        runs[name] = np.loadtxt(out / "simulation.csv", delimiter=",", skiprows=1)[:, 2]
+    assert json.loads((tmp_path / "payload" / "params.json").read_text())["m"] == pytest.approx(0.3)
+    assert 0 < np.max(np.abs(runs["payload"] - runs["free"])) < 0.01 * np.ptp(runs["free"])  # quasi-static input
+    # above 12 um the object (k_c = k / 2) takes a third of the free stroke beyond it
+    free_top, top = runs["free"].max(), runs["contact"].max()
+    assert top == pytest.approx(12 + (free_top - 12) / 1.5, rel=0.05)
+
+
 @pytest.mark.parametrize("args,needle", [
+    (["--excitation", "seed-sine", "--contact", "k=0.3"], "needs both k and at"),
+    (["--excitation", "seed-sine", "--contact", "k=-1,at=3"], "k must be"),
+    (["--excitation", "seed-sine", "--contact", "stiff=1"], "key=value pairs"),
+    (["--excitation", "seed-sine", "--payload", "-1"], "--payload"),
     (["--excitation", "bogus"], "excitation"), (["--excitation", "seed-sine", "--axis", "w"], "axis"),
     (["--excitation", "seed-sine", "--fs", "-5"], "--fs"), (["--excitation", "seed-sine", "--fs", "nan"], "--fs"),
     (["--excitation", "seed-sine", "--fs", "500"], "--fs"), (["--excitation", "seed-sine", "--duration", "0"], "--duration"),

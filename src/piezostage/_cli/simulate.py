@@ -76,6 +76,31 @@ def parse_reference(text: str):
     raise fail(f"unknown --reference {text!r}; use one of: {REFERENCES_HELP}")
 
 
+CONTACT_HELP = ("an elastic object touched above a position: 'k=0.3,at=22[,c=50]' (k_c relative to the axis's "
+                "stiffness k, surface at AT um, optional damping c in N*s/m)")
+
+
+def parse_contact(text: str) -> dict:
+    """the Realism contact items from the CLI spelling (see ``CONTACT_HELP``)"""
+    names = {"k": "contact_stiffness", "at": "contact_position", "c": "contact_damping"}
+    out = {}
+    for part in text.split(","):
+        key, eq, val = part.strip().partition("=")
+        if not eq or key not in names:
+            raise fail(f"--contact {text!r}: expected key=value pairs of k, at and c ({CONTACT_HELP})")
+        try:
+            v = float(val)
+        except ValueError:
+            raise fail(f"--contact {text!r}: {key} must be a number, got {val!r}") from None
+        if not math.isfinite(v) or (key != "at" and v < 0) or (key == "k" and v == 0):
+            raise fail(f"--contact {text!r}: {key} must be a finite number" + (" > 0" if key == "k" else
+                                                                               "" if key == "at" else " >= 0"))
+        out[names[key]] = v * 1e-6 if key == "at" else v
+    if "contact_stiffness" not in out or "contact_position" not in out:
+        raise fail(f"--contact {text!r} needs both k and at ({CONTACT_HELP})")
+    return out
+
+
 def tracking_metrics(res, t_start: float) -> dict:
     """e_rms / e_max over t >= t_start, in per mille of the reference range (of the step height for a
     constant reference) and in nm, on the true displacement x and on the measured y"""
@@ -110,6 +135,8 @@ def simulate_cmd(
     fmt: Format = typer.Option(Format.csv, "--format", help="simulation.csv or simulation.npz"),
     no_figure: bool = typer.Option(False, "--no-figure", help="skip hysteresis.png"),
     seed: int = typer.Option(0, "--seed", help="sensor-noise seed"),
+    payload: float = typer.Option(0.0, "--payload", help="a payload mounted on the platform: added moving mass [kg]"),
+    contact: str = typer.Option(None, "--contact", help=CONTACT_HELP),
     feedforward: Path = typer.Option(None, "--feedforward", help="closed loop: FF.npz written by 'piezostage learn', "
                                      "added to the reference periodically from t = 0"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
@@ -163,7 +190,10 @@ def simulate_cmd(
     if n < 2:
         raise fail(f"--duration {duration:g} s at --fs {fs:g} Hz gives {n} sample(s); need at least 2")
     folder = pio.ensure_dir(out)
-    stage = digital_twin(ideal=ideal)
+    if not (math.isfinite(payload) and payload >= 0):
+        raise fail(f"--payload must be a mass >= 0 [kg], got {payload!r}")
+    items = {"payload_mass": float(payload), **(parse_contact(contact) if contact is not None else {})}
+    stage = digital_twin(ideal=ideal, **items)
     what = f"{ctrl.kind} tracking {reference}" if closed else excitation.value
     with progress(f"simulating {what} on axis {axis.value}", 1.0, enabled=not quiet and n >= 200_000) as adv:
         last = [0.0]
@@ -191,7 +221,8 @@ def simulate_cmd(
         pio.write_csv(folder / "simulation.csv", cols)
     else:
         pio.write_npz(folder / "simulation.npz", cols)
-    pio.write_json(folder / "params.json", stage.true_params(axis.value).to_dict())
+    true = stage.true_params(axis.value)
+    pio.write_json(folder / "params.json", true.replace(m=true.m + payload).to_dict())  # the simulated plant
     if not no_figure:
         from ..reports.figures import hysteresis_figure
 
