@@ -26,8 +26,10 @@ def test_shipped_suite_is_the_papers_study():
     c = load_config()
     names = [e.name for e in c.experiments]
     assert names == ["sine-1hz", "sine-5hz", "sine-10hz", "sine-20hz", "sine-50hz", "multi", "transient-lqr",
-                     "transient-fixed-time", "coupling-xyz"]
-    freqs = [e.reference.frequency for e in c.experiments if e.reference.kind == "sine" and e.axes == ("x",)]
+                     "transient-fixed-time", "coupling-xyz", "payload-x1", "payload-x1.25", "payload-x1.5",
+                     "payload-x1.75", "payload-x2", "grip-release"]
+    freqs = [e.reference.frequency for e in c.experiments if e.reference.kind == "sine" and e.axes == ("x",)
+             and not e.realism]
     assert freqs == [1.0, 5.0, 10.0, 20.0, 50.0]
     # METHOD §6.1 durations and windows
     assert [(e.duration, e.window) for e in c.experiments[:6]] == [(1.5, 1.0), (0.5, 0.2), (0.3, 0.1), (0.2, 0.1),
@@ -42,6 +44,13 @@ def test_shipped_suite_is_the_papers_study():
     assert cp.axes == ("x", "y", "z") and cp.phase == {"y": pytest.approx(math.pi / 2)}
     assert c.stage().realism.mismatch is not None and c.stage().realism.noise_rms == 2e-9
     check_reachable(c)
+    # the robustness experiments (issue 10): a payload of x1 to x2 the true moving mass, an object of 0.3 k
+    true_m = c.stage().true_params("x").m
+    factors = [(true_m + c.stage(e.realism).realism.payload_mass) / true_m for e in c.experiments
+               if e.name.startswith("payload-")]
+    assert factors == pytest.approx([1.0, 1.25, 1.5, 1.75, 2.0])
+    grip = c.stage(c.experiment("grip-release").realism).realism
+    assert grip.contact_stiffness == 0.3 and 10e-6 < grip.contact_position < 30e-6
 
 
 def test_quick_keeps_multi_and_shortens_the_rest():

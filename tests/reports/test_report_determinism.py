@@ -11,6 +11,7 @@ from piezostage.reports.provenance import study_fingerprint
 def _config():
     return parse_config({
         "study": {"name": "tiny", "controllers": ["aismc", "pid"], "design_model": "nominal"},
+        "robustness": {"enabled": True, "draws": 3},
         "experiment": [{"name": "multi", "reference": {"kind": "multi"}, "duration_s": 0.06, "window_s": 0.03},
                        {"name": "step", "reference": {"kind": "transient"}, "duration_s": 0.03, "window_s": 0.01}]})
 
@@ -20,7 +21,7 @@ def test_reruns_have_the_same_fingerprint(tmp_path):
     runner.run_study(_config(), tmp_path / "b", jobs=2)
     a, b = study_fingerprint(tmp_path / "a"), study_fingerprint(tmp_path / "b")
     assert {"metrics.json", "designs.json", "report.html", "report.md", "comparison.svg", "tracking-multi.svg",
-            "transient.svg"} <= set(a)
+            "transient.svg", "robustness-cdf.svg"} <= set(a)
     assert a == b
     # the provenance differs (wall times, job count), and lives in run.json and the report's last part only
     assert (tmp_path / "a" / "run.json").read_bytes() != (tmp_path / "b" / "run.json").read_bytes()

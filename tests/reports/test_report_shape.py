@@ -145,26 +145,26 @@ def test_a_registered_section_joins_toc_summary_appendix_and_markdown(docs, tmp_
         seen.append(len(ctx.records))
         return [doc.Para(f"worst draw of {len(ctx.records)} records", role="reading")]
 
-    sec = ReportSection("robustness", "Robustness", 50, body=body,
-                        findings=lambda ctx: ["**Robustness:** the worst draw doubles the error."],
+    sec = ReportSection("plugin", "Plug-in", 55, body=body,
+                        findings=lambda ctx: ["**Plug-in:** the worst draw doubles the error."],
                         appendix=lambda ctx: [doc.Fold("Every draw", (doc.Table(("draw",), (("1",),)),))])
     register_section(sec)
     try:
         with pytest.raises(ValueError, match="already registered"):
             register_section(sec)
         secs = report_sections()
-        assert [s.id for s in secs].index("robustness") == sum(s.order < 50 for s in secs)
+        assert [s.id for s in secs].index("plugin") == sum(s.order < 55 for s in secs)
         write_report(tmp_path, metrics=metrics, run=run, figures=[])
     finally:
-        unregister_section("robustness")
+        unregister_section("plugin")
     html = (tmp_path / "report.html").read_text(encoding="utf-8")
     md = (tmp_path / "report.md").read_text(encoding="utf-8")
     assert seen == [len(metrics["experiments"])]
-    assert "href='#robustness'" in html and "worst draw of 12 records" in html
+    assert "href='#plugin'" in html and "worst draw of 12 records" in html
     assert html.index("the worst draw doubles") < html.index("id='contents'")
-    assert html.index("id='identification'") < html.index("id='robustness'") < html.index("id='appendix'")
-    assert "<summary>Every draw</summary>" in md and "## Robustness" in md
-    assert "robustness" not in [s.id for s in report_sections()]
+    assert html.index("id='identification'") < html.index("id='plugin'") < html.index("id='appendix'")
+    assert "<summary>Every draw</summary>" in md and "## Plug-in" in md
+    assert "plugin" not in [s.id for s in report_sections()]
 
 
 def test_quick_report_first_screen_figures_and_size(quick_study):

@@ -35,6 +35,7 @@ from ..errors import ConfigError, PiezostageError
 from ..models.params import StageParams
 from ..models.statics import reachable_band
 from ..models.twin import AXES, Mismatch, Realism, Stage
+from .robustness import QUICK_DRAWS, ROBUST_DRAWS, ROBUST_UNCERTAINTY
 from ._schema import Deg, Rule, Table, Um, as_tuple, checked_by, message, names, overrides, set_values
 
 __all__ = [
@@ -343,6 +344,30 @@ class QuickTable(Table):
     identification_duration: float | None = Field(None, alias="identification_duration_s", ge=0.05, le=60.0)
 
 
+def _uncertainty_text(v: str) -> str:
+    from ..errors import ParameterError
+    from ..scale.uncertainty import Uncertainty
+
+    try:
+        Uncertainty.parse(v)
+    except ParameterError as exc:
+        raise Rule(f"{{where}}: {exc}") from None
+    return v
+
+
+class RobustnessTable(Table):
+    """[robustness]: every controller on the same uncertain plants (issue 10); off unless a suite
+    turns it on (the shipped one does); the defaults are the issue's set (uniform +-30 % in m, k,
+    beta0, sigma1, psi3, +-10 % in T), 256 draws (64 in --quick)"""
+
+    enabled: bool = False
+    uncertainty: Annotated[str, AfterValidator(_uncertainty_text)] = Field(
+        ROBUST_UNCERTAINTY, description="relative spreads, the text of `piezostage montecarlo --uncertainty`")
+    draws: int = Field(ROBUST_DRAWS, ge=1, le=100_000)
+    quick_draws: int = Field(QUICK_DRAWS, ge=1, le=100_000, description="draws under --quick")
+    seed: Seed | None = Field(None, description="None: derived from the study seed")
+
+
 class SuiteConfig(Table):
     """A validated experiment suite (see ``suite.toml``). Build it with :func:`parse_config` or
     :func:`load_config`; every experiment's seed, controllers and AISMC options are resolved."""
@@ -351,6 +376,7 @@ class SuiteConfig(Table):
     plant: PlantConfig = Field(default_factory=PlantConfig)
     identification: IdentificationConfig = Field(default_factory=IdentificationConfig)
     design: DesignTable = Field(default_factory=DesignTable)
+    robustness: RobustnessTable = Field(default_factory=RobustnessTable)
     quick_table: QuickTable = Field(default_factory=QuickTable, alias="quick")
     experiments: Annotated[tuple[ExperimentConfig, ...], BeforeValidator(as_tuple), Field(min_length=1)] = Field(
         alias="experiment")
@@ -455,6 +481,7 @@ class SuiteConfig(Table):
         return {"name": self.name, "source": self.source, "quick": self.quick, "fs_hz": self.fs,
                 "substeps": self.substeps, "seed": self.seed, "controllers": list(self.controllers),
                 "design_model": self.design_model, "plant": self.plant.to_dict(),
+                "robustness": self.robustness.to_dict(),
                 "identification": self.identification.to_dict(),
                 "experiments": [e.to_dict() for e in self.experiments]}
 

@@ -35,7 +35,7 @@ from .. import io as pio
 from ..reports.experiment_figures import LABELS
 from ..errors import ConfigError, DataError, PiezostageError, SimulationError
 from .config import ExperimentConfig, SuiteConfig, check_reachable, controller_kinds, derived_seed, reference_bounds
-from ..simulation.metrics import tracking_metrics, transient_metrics
+from ..simulation.metrics import contact_metrics, tracking_metrics, transient_metrics
 
 __all__ = ["run_study", "preflight", "StudyResult", "CONTROLLER_LABELS", "comparison_rows"]
 
@@ -360,6 +360,12 @@ def run_experiment(config: SuiteConfig, exp: ExperimentConfig, gains: dict, out:
             rec.update(m)
             if exp.reference.kind == "transient":
                 rec.update(transient_metrics(res.t, res.r[:, j], res.x[:, j], res.u[:, j]))
+            if stage.realism.contact_stiffness > 0:
+                rec.update(contact_metrics(res.t, res.r[:, j], res.x[:, j], t_start=exp.t_window,
+                                           x_contact=stage.realism.contact_position))
+            if stage.realism.payload_mass > 0:  # the moving mass relative to the stage's own (true) mass
+                rec["payload_kg"] = stage.realism.payload_mass
+                rec["mass_factor"] = (p.m + stage.realism.payload_mass) / p.m
             rec["duration_s"] = exp.duration
             rec["seed"] = exp.seed
             # the controller's supervisor (controllers.supervisor): a trip means the run ended in its safe action
@@ -474,11 +480,15 @@ def _run_study(config: SuiteConfig, out, *, jobs: int, progress, figures: bool) 
         ident, fig_files, gains, done, designs, loops, learning, outcomes = _serial_phases(config, folder, keys,
                                                                                            progress, figures, timings)
 
+    # every controller kind on the same uncertain plants (issue 10)
+    robustness = _robustness_task(config, keys, gains, ident.model, folder, figures, fig_files, timings, progress)
+
     # 5. report
     t0 = time.perf_counter()
     records = _sorted_records(config, outcomes)
     metrics_path = pio.write_json(folder / "metrics.json",
-                                  _metrics_doc(config, records, ident.summary, "complete", loops, learning=learning))
+                                  _metrics_doc(config, records, ident.summary, "complete", loops, learning=learning,
+                                               robustness=robustness))
     traces = {name: oc.trace for name, oc in outcomes.items() if oc.trace}
     if figures:
         from ..reports import experiment_figures as ef
@@ -486,6 +496,10 @@ def _run_study(config: SuiteConfig, out, *, jobs: int, progress, figures: bool) 
         fig_files.append(ef.comparison_figure(records, ef.figure_path(folder, "comparison")))
         if traces:
             fig_files.append(ef.transient_figure(traces, ef.figure_path(folder, "transient")))
+        from ..reports.robustness_figures import payload_points, payload_sweep_figure
+
+        if any(len(v) > 1 for v in payload_points(records).values()):
+            fig_files.append(payload_sweep_figure(records, ef.figure_path(folder, "payload-sweep")))
     timings["figures_report_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_all
     from ..reports.provenance import run_environment
@@ -502,7 +516,8 @@ def _run_study(config: SuiteConfig, out, *, jobs: int, progress, figures: bool) 
     from ..reports.report import write_report
 
     report_path = write_report(folder,
-                               metrics=_metrics_doc(config, records, ident.summary, "complete", loops, learning=learning),
+                               metrics=_metrics_doc(config, records, ident.summary, "complete", loops, learning=learning,
+                                                    robustness=robustness),
                                run=_jsonable(run_info), figures=[Path(f).name for f in fig_files])
     timings["total_s"] = time.perf_counter() - t_all
     progress.advance("report written")
@@ -528,6 +543,29 @@ def _phase_designs(config: SuiteConfig, keys: list, gains: dict, exp=None) -> di
             out[kind] = (_design_label(k), gains.get(k))
         else:
             out[kind] = (_design_label(key), gains[key])
+    return out
+
+
+def _robustness_task(config, keys, gains, model, folder, figures, fig_files, timings, progress=None):
+    """the robustness phase (``[robustness]``, off unless the suite turns it on): metrics.json's
+    "robustness" (None when off); its figure is appended to ``fig_files``"""
+    rc = config.robustness
+    if not rc.enabled:
+        return None
+    t0 = time.perf_counter()
+    from .robustness import robustness_phase
+
+    designs = {kind: g for kind, (_, g) in _phase_designs(config, keys, gains, _reference_experiment(config)).items()}
+    out = robustness_phase(designs, config.stage(), uncertainty=rc.uncertainty, design_model=model,
+                           draws=rc.quick_draws if config.quick else rc.draws,
+                           seed=rc.seed if rc.seed is not None else derived_seed(config.seed, "robustness"),
+                           progress=progress)
+    if figures:
+        from ..reports import experiment_figures as ef
+        from ..reports.robustness_figures import robustness_cdf_figure
+
+        fig_files.append(robustness_cdf_figure(out, ef.figure_path(folder, "robustness-cdf")))
+    timings["robustness_s"] = time.perf_counter() - t0
     return out
 
 

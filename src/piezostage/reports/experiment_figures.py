@@ -46,7 +46,7 @@ def _ordered(names):
 
 def _legend_order(ax):
     h, lab = ax.get_legend_handles_labels()
-    order = {v: i for i, v in enumerate(list(LABELS.values()) + ["reference"])}
+    order = {v: i for i, v in enumerate(list(LABELS.values()) + ["reference", "object surface"])}
     pairs = sorted(zip(h, lab), key=lambda p: order.get(p[1], 99))
     return [p[0] for p in pairs], [p[1] for p in pairs]
 
@@ -80,6 +80,9 @@ def tracking_figure(exp, runs: dict, path) -> Path:
             bot.plot(te * scale, e, color=col_, lw=0.8, label=LABELS.get(name, name),
                      zorder=6 if name == "aismc" else 3)
         top.axvspan(exp.t_window * scale, exp.duration * scale, color="#f2f2f2", zorder=0, label=None)
+        contact = _contact_surface(exp)
+        if contact is not None:
+            top.axhline(contact * 1e6, color="#8c564b", lw=1.0, ls="-.", label="object surface", zorder=4)
         top.set_ylabel("displacement x [µm]")
         top.set_xlabel(f"time [{unit}]")
         bot.set_xlabel(f"time [{unit}]")
@@ -92,6 +95,16 @@ def tracking_figure(exp, runs: dict, path) -> Path:
     h, lab = _legend_order(axs[0, 0])
     _top_legend(fig, h, lab, f"{exp.name}: tracking (shaded: evaluation window) and error over the window")
     return save_figure(fig, path)
+
+
+def _contact_surface(exp):
+    """the position [m] of the object an experiment's realism puts in contact, or None"""
+    real = getattr(exp, "realism", None) or {}
+    if not real.get("contact_stiffness"):
+        return None
+    from ..models.twin import Realism
+
+    return real.get("contact_position", Realism().contact_position)
 
 
 def _top_legend(fig, handles, labels, title: str) -> None:

@@ -134,6 +134,7 @@ def report_sections() -> list:
     import_module(f"{__package__}.study_sections")  # registers the built-in sections
     import_module(f"{__package__}.loop_sections")
     import_module(f"{__package__}.learning_sections")
+    import_module(f"{__package__}.robustness_sections")
 
     return sorted(_SECTIONS.values(), key=lambda s: (s.order, s.id))
 

@@ -20,7 +20,7 @@ import numpy as np
 from .._validation import finite_array, real
 from ..errors import ParameterError
 
-__all__ = ["tracking_metrics", "transient_metrics", "TRANSIENT_TIMES", "SETTLING_BAND"]
+__all__ = ["tracking_metrics", "transient_metrics", "contact_metrics", "TRANSIENT_TIMES", "SETTLING_BAND"]
 
 #: times after the start at which the transient test reports |e| [s]
 TRANSIENT_TIMES = (1e-3, 2e-3, 3e-3, 5e-3)
@@ -117,4 +117,27 @@ def transient_metrics(t, r, x, u, *, times=TRANSIENT_TIMES, band: float = SETTLI
     h = t <= horizon + 1e-12
     out["u_peak_V"] = float(np.max(u[h]))
     out["effort_tv_V"] = float(np.sum(np.abs(np.diff(u[h]))))
+    return out
+
+
+def contact_metrics(t, r, x, *, t_start: float, x_contact: float) -> dict:
+    """The contact phase of a run against an object whose surface is at ``x_contact`` [m]: over the
+    evaluation window (t >= ``t_start``) the samples where the true displacement ``x`` [m] is beyond
+    it; RMS and largest error there in per mille of the window's reference range (None when the
+    stage never touches), the fraction of the window in contact and the number of engagements."""
+    t = _vec("t", t)
+    n = t.shape[0]
+    r, x = _vec("r", r, n), _vec("x", x, n)
+    x_contact = real("x_contact", x_contact)
+    w = t >= real("t_start", t_start) - 1e-12
+    rw, xw = r[w], x[w]
+    span = float(rw.max() - rw.min()) if rw.size else 0.0
+    inside = xw > x_contact
+    out = {"contact_fraction": float(np.mean(inside)) if inside.size else 0.0,
+           "contact_engagements": int(np.count_nonzero(np.diff(inside.astype(np.int8)) == 1) + int(inside[:1].sum()))}
+    if inside.any() and span > 0:
+        st = error_stats(xw[inside] - rw[inside], span)
+        out["contact_rms_permille"], out["contact_max_permille"] = st["e_rms_permille"], st["e_max_permille"]
+    else:
+        out["contact_rms_permille"] = out["contact_max_permille"] = None
     return out
