@@ -298,3 +298,24 @@ def test_cli_export_plant_fmu(tmp_path, capsys, c_compiler):
         assert p.get("seed") == 7 and p.get("axis") == b"y" and p.get("fs") == 10_000.0
     assert main(["export-fmu", "twin", "--out", str(out), "--axis", "w"]) == 2
     assert "--axis must be" in capsys.readouterr().err
+
+
+def test_plant_fmu_with_payload_contact_and_input_play_is_simulate(tmp_path, c_compiler):
+    """the items of issue 10 in the plant FMU: a payload, a contact that engages and releases, input-side
+    play operators; open loop on the seed's multi-frequency voltage, noise off: simulate bit for bit"""
+    stage = ps.digital_twin(noise_rms=0.0, payload_mass=0.05, contact_stiffness=0.3, contact_position=40e-6,
+                            contact_damping=100.0, input_play=((0.2, 0.15), (0.7, 0.1)), delay_samples=2)
+    fs, n = 10_000.0, 800
+    ex = export_plant_fmu(stage, tmp_path / "items.fmu", fs=fs, cc=c_compiler)
+    assert validate_fmu(ex.path) == []
+    u = ps.seed_multi()(np.arange(n) / fs)
+    sim = ps.simulate(stage, excitation=u, duration=n / fs, fs=fs)
+    xs = []
+    with FMUSlave(ex.path) as p:
+        for uk in u:
+            xs.append(p.get("x"))
+            p.set("u", float(uk))
+            p.do_step()
+    xs = np.array(xs)
+    np.testing.assert_array_equal(xs, sim.x[:, 0])
+    assert np.count_nonzero(np.diff((xs > 40e-6).astype(int)) == 1) >= 1  # the contact engaged

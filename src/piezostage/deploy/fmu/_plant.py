@@ -1,7 +1,8 @@
 """The plant FMU: one axis of ``simulate``'s plant (the twin, a Stage, StageParams or an identified stage model).
 
 The C is generated from the simulator's own numba kernels by :func:`~piezostage.deploy._c_translate.translate_functions`:
-the input chain (saturation, DAC quantisation, delay line, slew limit: ``simulation._kernels._input_chain``),
+the input chain (saturation, DAC quantisation, delay line, slew limit: ``simulation._kernels._input_chain``;
+input-side play operators: ``models._kernels.input_hysteresis``),
 the RK4 integrator with its substeps over Eq. (6) and the realism items (``models._kernels.rk4_axis``
 and ``plant_deriv``), the sensor (lag, ``sensor_out``) and the ADC quantisation (``quantize``); the
 plant row and the state at rest are packed by the simulator's own Python (``pack_plant``,
@@ -118,7 +119,7 @@ _INIT = r"""    int j;
         return 1;
     }
     for (j = 0; j < N_PLANT_X; ++j) m->xs[j] = PLANT_X0[j];
-    for (j = 0; j < 8; ++j) m->buf[j] = PLANT_U_INIT;
+    for (j = 0; j < N_INPUT_S; ++j) m->buf[j] = PLANT_U_INIT;  /* delay line and play operators at rest */
     m->hold = PLANT_U_INIT;
     m->k = 0;
     m->r[VR_U_DAC] = PLANT_U_INIT;
@@ -138,7 +139,8 @@ _STEP = r"""    int j;
     /* simulate's loop body after the controller: input chain, RK4 substeps, then the next sample */
     m->hold = ${input_chain}(PLANT_P, u, m->k, m->buf, m->hold, MODEL_DT);
     m->r[VR_U_DAC] = m->hold;
-    ${rk4_axis}(PLANT_P, m->xs, m->hold, m->r[VR_F_EXT], PLANT_H, PLANT_SUBSTEPS);
+    ${rk4_axis}(PLANT_P, m->xs, ${input_hysteresis}(PLANT_P, m->hold, m->buf), m->r[VR_F_EXT], PLANT_H,
+                PLANT_SUBSTEPS);
     for (j = 0; j < N_PLANT_X; ++j)
         if (!isfinite(m->xs[j])) {
             snprintf(msg, n, "%s", "the plant state became non-finite");
@@ -209,9 +211,10 @@ def export_plant_fmu(plant, path, *, fs: float = 20e3, substeps: int | None = No
     x0 = initial_state(row[None, :], np.array([u_init]))[0]
     text, names = translate_functions([
         (_input_chain_kernel(), ("array", "float", "int", "array", "float", "float")),
+        (PK.input_hysteresis, ("array", "float", "array")),
         (PK.rk4_axis, ("array", "array", "float", "float", "float", "int")),
         (PK.sensor_out, ("array", "array")), (PK.quantize, ("float", "float")), (PK.x_true, ("array",))])
-    consts = "\n".join(f"#define {k} {getattr(PK, k)}" for k in ("N_PLANT_X", "P_ADC_LSB"))
+    consts = "\n".join(f"#define {k} {getattr(PK, k)}" for k in ("N_PLANT_X", "N_INPUT_S", "P_ADC_LSB"))
     arr = lambda a: ", ".join(c_literal(v) for v in a)  # noqa: E731
     top = "\n".join([
         consts,
@@ -251,9 +254,9 @@ def export_plant_fmu(plant, path, *, fs: float = 20e3, substeps: int | None = No
                      description=f"piezo stage, {label}, axis {axis}, at fs = {fs:g} Hz: u [V] -> y, x [m] "
                                  "(piezostage, the plant of simulate)",
                      variables=variables, dt=dt, what=f"plant ({label}, axis {axis})", kind="plant",
-                     fields=("    double xs[N_PLANT_X_];  /* the plant state */\n    double buf[8];\n    double hold;\n    long long k;\n"
+                     fields=("    double xs[N_PLANT_X_];  /* the plant state */\n    double buf[N_INPUT_S_];  /* delay line, play operators */\n    double hold;\n    long long k;\n"
                              "    unsigned long long rng[4];\n    int has_spare;\n    double spare;").replace(
-                                 "N_PLANT_X_", str(PK.N_PLANT_X)),
+                                 "N_PLANT_X_", str(PK.N_PLANT_X)).replace("N_INPUT_S_", str(PK.N_INPUT_S)),
                      top=top, init=_INIT, step=_template(_STEP, names), cc=cc)
 
 
