@@ -1,0 +1,135 @@
+"""An unseen stage whose hysteresis is not the paper's structure (issue 10, last must-show).
+
+The stage: a 0.5 kg / 4.93 N/um platform (first resonance 500 Hz, 3 % damping), no
+hysteresis-friction of Eq. (6) at all (beta0 = 0, no stiffness polynomial); its hysteresis is
+input-side Prandtl-Ishlinskii (four play operators on the DAC voltage, 28 % of the input's weight)
+with two-element creep, a 2.5 kHz second mode, amplifier and sensor lags, a two-sample delay,
+3 nm noise, 16-bit converters, 10 kHz. What a user does with it:
+
+1. record the seed's two excitations (seed-multi fitted, seed-sine validates, 1 s each);
+2. identify an ``hfm`` model (``dynamics="full"``) from the records alone;
+3. design AISMC and PID with defaults from that model;
+4. track the multi-frequency reference (0.75 s, RMS over the last 0.5 s) on the stage as
+   identified, and with a payload of +30 % of the moving mass mounted after identification.
+
+    python benchmarks/bench_unseen_stage.py
+
+prints the identified invariants against the stage's and the RMS / max errors [per mille].
+``tests/integration/test_unseen_stage.py`` runs the same pipeline (imports this file).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+import piezostage as ps
+from piezostage.identification import ESTIMATORS
+from piezostage.models import Realism, Stage, StageParams
+
+FS = 10e3
+
+#: the platform: 500 Hz first resonance, no Eq. (6) hysteresis-friction
+PLATFORM = StageParams(m=0.5, b=93.0, k=4.93e6, T=1.97, k_am=20.0, psi=(0.0, 0.0, 0.0), sigma0=1.0, sigma1=0.0,
+                       beta0=0.0, beta1=0.0, beta2=0.0)
+#: input-side play operators (radius [V], weight) and the rest of the realism
+REALISM = Realism(noise_rms=3e-9, adc_bits=16, adc_range=150e-6, dac_bits=16, delay_samples=2, amp_bandwidth=2.0e3,
+                  sensor_bandwidth=8e3, mode2_freq=2.5e3, mode2_zeta=0.015, mode2_kappa=0.01, coupling_xy=0.0,
+                  creep_amplitude=0.03, creep_tau=(0.05, 0.8),
+                  input_play=((0.25, 0.10), (0.6, 0.08), (1.2, 0.06), (2.0, 0.04)), mismatch=None)
+STAGE = Stage(x=PLATFORM, realism=REALISM, name="unseen-pi-stage")
+#: the payload mounted after identification: +30 % of the moving mass [kg]
+PAYLOAD = 0.3 * PLATFORM.m
+
+
+def record(excitation, seed: int, duration: float = 1.0):
+    """(u [V], y [m]) of an open-loop record on the stage"""
+    res = ps.simulate(STAGE, excitation=excitation, duration=duration, fs=FS, seed=seed)
+    return res.u[:, 0].copy(), res.y[:, 0].copy()
+
+
+def identify():
+    """the hfm model fitted to the seed-multi record, and its validation RMS on seed-sine [per mille]"""
+    u, y = record(ps.seed_multi(), seed=1)
+    est = ESTIMATORS["hfm"](dynamics="full").fit(u, y, dt=1.0 / FS)
+    uv, yv = record(ps.seed_sine(), seed=2)
+    err = np.asarray(est.predict(uv), dtype=float).reshape(-1) - yv
+    return est.model_, float(np.sqrt(np.mean(err**2)) / np.ptp(yv) * 1e3)
+
+
+def track(ctrl, *, payload: float = 0.0, duration: float = 0.75, window: float = 0.5, seed: int = 7):
+    """RMS and max error [per mille] of the multi-frequency reference over the last ``window`` s"""
+    stage = STAGE.replace(realism=REALISM.replace(payload_mass=payload))
+    res = ps.simulate(stage, controller=ctrl, reference=ps.multi_reference(), duration=duration, fs=FS, seed=seed)
+    w = res.window(duration - window)
+    e = res.error[w, 0]
+    rng = np.ptp(res.r[w, 0])
+    sat = float(np.mean((res.u[w, 0] <= PLATFORM.u_min + 1e-4) | (res.u[w, 0] >= PLATFORM.u_max - 1e-4)))
+    return {"rms": float(np.sqrt(np.mean(e**2)) / rng * 1e3), "max": float(np.max(np.abs(e)) / rng * 1e3),
+            "saturated": sat}
+
+
+def designed(model) -> dict:
+    """design AISMC and PID with defaults from ``model``, track with and without the payload;
+    a design that fails is reported as its error"""
+    out = {}
+    for name, design, cls in (("aismc", ps.design_aismc, ps.AISMC), ("pid", ps.design_pid, ps.PID)):
+        try:
+            ctrl = cls(design(model, fs=FS))
+        except ps.PiezostageError as exc:
+            out[name] = f"{type(exc).__name__}: {exc}"
+            continue
+        for label, payload in (("as identified", 0.0), ("+30 % payload", PAYLOAD)):
+            try:
+                out[(name, label)] = track(ctrl, payload=payload)
+            except ps.PiezostageError as exc:
+                out[(name, label)] = f"{type(exc).__name__}: {exc}"
+    return out
+
+
+def pipeline() -> dict:
+    """identify, design with defaults, track with and without the payload"""
+    t0 = time.perf_counter()
+    model, validation = identify()
+    return {"model": model, "validation_permille": validation, "identify_s": time.perf_counter() - t0,
+            **designed(model)}
+
+
+def _table(out: dict) -> None:
+    print(f"  {'controller':10s} {'plant':16s} {'RMS [permille]':>15s} {'max [permille]':>15s} {'saturated':>10s}")
+    for name in ("aismc", "pid"):
+        if isinstance(out.get(name), str):
+            print(f"  {name:10s} design failed: {out[name][:160]}")
+            continue
+        for label in ("as identified", "+30 % payload"):
+            r = out[(name, label)]
+            if isinstance(r, str):
+                print(f"  {name:10s} {label:16s} {r[:120]}")
+            else:
+                print(f"  {name:10s} {label:16s} {r['rms']:15.3f} {r['max']:15.3f} {r['saturated']:10.3f}")
+    for label in ("as identified", "+30 % payload"):
+        a, p = out.get(("aismc", label)), out.get(("pid", label))
+        if isinstance(a, dict) and isinstance(p, dict):
+            print(f"  PID / AISMC ({label}): {p['rms'] / a['rms']:.2f}x")
+
+
+def main() -> None:
+    print(f"unseen stage: first resonance {PLATFORM.resonances_hz()['saturated']:.0f} Hz, "
+          f"{REALISM.delay_samples}-sample delay, {FS / 1e3:g} kHz, input-side PI ({len(REALISM.input_play)} plays), "
+          f"creep {REALISM.creep_amplitude:g}")
+    out = pipeline()
+    inv, true = out["model"].params.invariants(), PLATFORM.invariants()
+    print(f"identified hfm in {out['identify_s']:.1f} s, validation (seed-sine) {out['validation_permille']:.2f} per mille")
+    for k in ("k/m", "c/m", "g_u/m", "beta0*sigma0/m", "sigma1"):
+        print(f"  {k:16s} identified {inv[k]:.4g}   stage {true[k]:.4g}")
+    print("designed from the identified model:")
+    _table(out)
+    # the same designs from the stage's own parameters (no hysteresis in the model: what a perfect
+    # identification of the linear part would give), to tell identification from design
+    print("designed from the stage's own (true, linear) parameters:")
+    _table(designed(STAGE))
+
+
+if __name__ == "__main__":
+    main()
