@@ -35,7 +35,7 @@ from ..errors import ConfigError, PiezostageError
 from ..models.params import StageParams
 from ..models.statics import reachable_band
 from ..models.twin import AXES, Mismatch, Realism, Stage
-from .robustness import QUICK_DRAWS, ROBUST_DRAWS, ROBUST_UNCERTAINTY
+from .robustness import QUICK_DRAWS, ROBUST_DRAWS
 from ._schema import Deg, Rule, Table, Um, as_tuple, checked_by, message, names, overrides, set_values
 
 __all__ = [
@@ -361,8 +361,9 @@ class RobustnessTable(Table):
     beta0, sigma1, psi3, +-10 % in T), 256 draws (64 in --quick)"""
 
     enabled: bool = False
-    uncertainty: Annotated[str, AfterValidator(_uncertainty_text)] = Field(
-        ROBUST_UNCERTAINTY, description="relative spreads, the text of `piezostage montecarlo --uncertainty`")
+    uncertainty: Annotated[str, AfterValidator(_uncertainty_text)] | None = Field(
+        None, description="relative spreads, the text of `piezostage montecarlo --uncertainty` (None: the "
+                          "default set of the robust design, tuning.DEFAULT_UNCERTAINTY)")
     draws: int = Field(ROBUST_DRAWS, ge=1, le=100_000)
     quick_draws: int = Field(QUICK_DRAWS, ge=1, le=100_000, description="draws under --quick")
     seed: Seed | None = Field(None, description="None: derived from the study seed")

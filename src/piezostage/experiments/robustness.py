@@ -2,11 +2,11 @@
 
 For each controller kind, the design the study made for the multi-frequency experiment (from the
 identified model) runs on the same ``draws`` true plants drawn around the plant's nominal model
-(:func:`~piezostage.scale.monte_carlo`: the plant and sensor noise of draw b depend on (seed, b)
-only, so every controller meets the same plants), with the plant's realism (its fixed mismatch
+(:func:`~piezostage.tuning.uncertainty_study`: the plant and sensor noise of draw b depend on
+(seed, b) only, so every controller meets the same plants), with the plant's realism (its fixed mismatch
 replaced by the uncertainty). Per controller, ``metrics.json["robustness"]`` holds every draw's RMS
 error (the distribution the report draws), its median, 95 % quantile and worst case, the failed
-draws and those above :data:`LIMIT_PERMILLE`. The AISMC design's guaranteed region is taken from
+draws, the supervisor's trips and the draws above :data:`LIMIT_PERMILLE`. The AISMC design's guaranteed region is taken from
 the design (``gains.guaranteed_region``) when the design states one.
 
 The payload and contact experiments are ordinary suite experiments (``payload-*``,
@@ -19,17 +19,14 @@ import math
 
 import numpy as np
 
-__all__ = ["robustness_phase", "ROBUST_UNCERTAINTY", "ROBUST_DRAWS", "QUICK_DRAWS", "LIMIT_PERMILLE",
+__all__ = ["robustness_phase", "ROBUST_DRAWS", "QUICK_DRAWS", "LIMIT_PERMILLE",
            "guaranteed_region"]
 
-#: the issue's uncertainty set: uniform +-30 % in m, k, beta0, sigma1, psi3 and +-10 % in T
-ROBUST_UNCERTAINTY = "m=0.3:uniform,k=0.3:uniform,beta0=0.3:uniform,sigma1=0.3:uniform,psi3=0.3:uniform,T=0.1:uniform"
 #: draws of the full study and of ``reproduce --quick``
 ROBUST_DRAWS = 256
 QUICK_DRAWS = 64
 #: the run per draw: the multi-frequency reference for 0.4 s, the error over the last half
 DURATION = 0.4
-WINDOW = 0.2
 #: the issue's accuracy limit for the worst draw [per mille]
 LIMIT_PERMILLE = 2.5
 
@@ -49,45 +46,44 @@ def guaranteed_region(gains) -> dict | None:
     return dict(region) if isinstance(region, dict) else {"value": str(region)}
 
 
-def robustness_phase(designs: dict, plant, *, uncertainty: str = ROBUST_UNCERTAINTY, draws: int = ROBUST_DRAWS,
+def robustness_phase(designs: dict, plant, *, uncertainty: str | None = None, draws: int = ROBUST_DRAWS,
                      seed: int = 0, progress=None) -> dict:
     """``designs`` maps a controller kind to its gains (None: design failed); ``plant`` is the
-    study's Stage; ``uncertainty`` the set in the text of :meth:`~piezostage.scale.Uncertainty.parse`.
-    Returns the JSON-ready ``metrics.json["robustness"]`` entry."""
+    study's Stage; ``uncertainty`` the set in the text of :meth:`~piezostage.scale.Uncertainty.parse`
+    (None: ``tuning.DEFAULT_UNCERTAINTY``, the issue's uniform +-30 % in m, k, beta0, sigma1, psi3
+    and +-10 % in T). Returns the JSON-ready ``metrics.json["robustness"]`` entry."""
     from ..controllers.serialization import controller_from_gains
-    from ..scale import monte_carlo
     from ..signals import multi_reference
+    from ..tuning.robustness import DEFAULT_UNCERTAINTY, uncertainty_study
+
+    uncertainty = DEFAULT_UNCERTAINTY if uncertainty is None else uncertainty
 
     out = {"uncertainty": uncertainty, "draws": int(draws), "seed": int(seed), "reference": "multi",
-           "duration_s": DURATION, "window_s": WINDOW, "limit_permille": LIMIT_PERMILLE, "controllers": {}}
+           "duration_s": DURATION, "window_s": DURATION / 2, "limit_permille": LIMIT_PERMILLE, "controllers": {}}
     for kind, gains in designs.items():
         entry = {}
+        out["controllers"][kind] = entry
         if gains is None:
             entry["error"] = "design failed"
-            out["controllers"][kind] = entry
             continue
         try:
-            mc = monte_carlo(controller_from_gains(gains), uncertainty, plant=plant, reference=multi_reference(),
-                             duration=DURATION, window=WINDOW, draws=draws, seed=seed)
+            st = uncertainty_study(controller_from_gains(gains), plant, uncertainty, reference=multi_reference(),
+                                   duration=DURATION, draws=draws, seed=seed)
         except Exception as exc:  # noqa: BLE001 - one controller's study must not stop the others
             entry["error"] = f"{type(exc).__name__}: {exc}"
-            out["controllers"][kind] = entry
             continue
-        rms = np.asarray(mc.metrics["e_rms_permille"], dtype=float)
-        ok = mc.ok & np.isfinite(rms)
+        rms = st.e_rms_permille
+        ok = np.isfinite(rms)
         vals = rms[ok]
-        entry.update(
-            e_rms_permille=[_finite(v) if o else None for v, o in zip(rms, ok)],
-            e_max_permille=[_finite(v) if o else None for v, o in zip(mc.metrics["e_max_permille"], ok)],
-            failed=int((~ok).sum()), above_limit=int((vals > LIMIT_PERMILLE).sum() + (~ok).sum()),
-            median=_finite(np.median(vals)) if vals.size else None,
-            q95=_finite(np.quantile(vals, 0.95)) if vals.size else None,
-            worst=_finite(vals.max()) if vals.size else None,
-            worst_draw=int(mc.worst("e_rms_permille")) if vals.size else None)
+        entry.update(e_rms_permille=[float(v) if o else None for v, o in zip(rms, ok)],
+                     failed=int((~ok).sum()), tripped=st.n_tripped, above_limit=st.above(LIMIT_PERMILLE),
+                     median=_finite(np.median(vals)) if vals.size else None,
+                     q95=_finite(np.quantile(vals, 0.95)) if vals.size else None,
+                     worst=_finite(vals.max()) if vals.size else None,
+                     worst_draw=int(np.argmax(np.where(ok, rms, -1.0))) if vals.size else None)
         region = guaranteed_region(gains)
         if region is not None:
             entry["guaranteed_region"] = region
-        out["controllers"][kind] = entry
         if progress is not None:
             progress.note(f"robustness of {kind}: median {entry['median']} per mille over {draws} draws")
     return out

@@ -46,7 +46,7 @@ def _findings(ctx: ReportContext) -> list:
         out.append(f"**Robustness** over {rb['draws']} uncertain plants: {ctx.short(PROPOSED)} median "
                    f"{fmt(ours['median'])} ‰, worst {fmt(ours['worst'])} ‰ ({ours['above_limit']} draw"
                    f"{'s' if ours['above_limit'] != 1 else ''} above {fmt(rb['limit_permille'])} ‰, "
-                   f"{ours['failed']} failed){tail}.")
+                   f"{ours['failed']} failed, {ours.get('tripped', 0)} supervisor trips){tail}.")
     pts = payload_points(ctx.records).get(PROPOSED)
     if pts:
         top = max(pts)
@@ -75,14 +75,14 @@ def _distribution(ctx: ReportContext) -> list:
         if e is None:
             continue
         if e.get("error"):
-            rows.append((ctx.label(c), "failed: " + e["error"], "", "", "", ""))
+            rows.append((ctx.label(c), "failed: " + e["error"], "", "", "", "", ""))
             continue
         if c == best:
             bold.add((len(rows), 3))
         rows.append((ctx.label(c), fmt(e["median"]), fmt(e["q95"]), fmt(e["worst"]), str(e["above_limit"]),
-                     str(e["failed"])))
+                     str(e["failed"]), str(e.get("tripped", "–"))))
     table = Table(("controller", "median [‰]", "95 % [‰]", "worst [‰]", f"> {fmt(rb['limit_permille'])} ‰",
-                   "failed"), tuple(rows), bold=frozenset(bold), left=1,
+                   "failed", "supervisor trips"), tuple(rows), bold=frozenset(bold), left=1,
                   caption=f"RMS error over the last {fmt(rb['window_s'] * 1e3)} ms of {fmt(rb['duration_s'] * 1e3)} ms "
                           "of the multi-frequency reference, per draw; the lowest worst case is bold.")
     blocks = [Para(f"Every controller, as designed for the study, runs on the same {_set_text(rb)}: the same "
