@@ -111,3 +111,12 @@ def test_payload_points_default_to_no_payload():
                           _rec("multi", "aismc", 0.5), dict(_rec("payload-x2", "aismc", 0.0, mass_factor=2.0),
                                                             status="failed")])
     assert pts == {"aismc": [(1.0, 0.6, 1.2), (1.5, 0.7, 1.4), (2.0, None, None)]}
+
+
+def test_guaranteed_region_of_an_aismc_design_is_measured():
+    twin = ps.digital_twin()
+    g = ps.design_aismc(twin, auto=False)
+    region = guaranteed_region(g, twin)
+    assert any(k.startswith("stiffness deviation survived") for k in region)
+    assert any(k.startswith("measured median / worst") for k in region)
+    assert guaranteed_region(ps.design_pid(twin), twin) is None  # only the AISMC design measures one

@@ -35,10 +35,17 @@ def _finite(v):
     return float(v) if v is not None and math.isfinite(float(v)) else None
 
 
-def guaranteed_region(gains) -> dict | None:
-    """the region a design states it guarantees (``gains.guaranteed_region``: a dict, or an object
-    with ``to_dict()``), or None when the design states none"""
+def guaranteed_region(gains, model=None) -> dict | None:
+    """the region a design guarantees, as measured: ``gains.guaranteed_region`` (a dict, or an object
+    with ``to_dict()``) when the gains carry one; else, for an AISMC design and its design ``model``,
+    :func:`piezostage.tuning.robustness_report` (what ``piezostage design`` prints: median / worst
+    over the default set on the design stage, the stiffness and mass deviations survived alone);
+    None otherwise"""
     region = getattr(gains, "guaranteed_region", None)
+    if region is None and model is not None and type(gains).__name__ == "AISMCGains":
+        from ..tuning.aismc import robustness_report
+
+        return {name: f"{value} {unit}".strip() for name, value, unit in robustness_report(gains, model).rows()}
     if region is None:
         return None
     if hasattr(region, "to_dict"):
@@ -47,11 +54,12 @@ def guaranteed_region(gains) -> dict | None:
 
 
 def robustness_phase(designs: dict, plant, *, uncertainty: str | None = None, draws: int = ROBUST_DRAWS,
-                     seed: int = 0, progress=None) -> dict:
+                     seed: int = 0, design_model=None, progress=None) -> dict:
     """``designs`` maps a controller kind to its gains (None: design failed); ``plant`` is the
     study's Stage; ``uncertainty`` the set in the text of :meth:`~piezostage.scale.Uncertainty.parse`
     (None: ``tuning.DEFAULT_UNCERTAINTY``, the issue's uniform +-30 % in m, k, beta0, sigma1, psi3
-    and +-10 % in T). Returns the JSON-ready ``metrics.json["robustness"]`` entry."""
+    and +-10 % in T); ``design_model`` the model the designs came from (for the AISMC's guaranteed
+    region). Returns the JSON-ready ``metrics.json["robustness"]`` entry."""
     from ..controllers.serialization import controller_from_gains
     from ..signals import multi_reference
     from ..tuning.robustness import DEFAULT_UNCERTAINTY, uncertainty_study
@@ -81,7 +89,10 @@ def robustness_phase(designs: dict, plant, *, uncertainty: str | None = None, dr
                      q95=_finite(np.quantile(vals, 0.95)) if vals.size else None,
                      worst=_finite(vals.max()) if vals.size else None,
                      worst_draw=int(np.argmax(np.where(ok, rms, -1.0))) if vals.size else None)
-        region = guaranteed_region(gains)
+        try:
+            region = guaranteed_region(gains, design_model)
+        except Exception as exc:  # noqa: BLE001 - the measurement of the region must not stop the study
+            region = {"error": f"{type(exc).__name__}: {exc}"}
         if region is not None:
             entry["guaranteed_region"] = region
         if progress is not None:

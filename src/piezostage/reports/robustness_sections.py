@@ -152,7 +152,8 @@ def _region(ctx: ReportContext) -> list:
     rows = tuple((str(k), fmt(v) if not isinstance(v, (list, tuple)) else ", ".join(fmt(x) for x in v))
                  for k, v in region.items())
     return [Section("robust-region", "Guaranteed region", (Table(("", "value"), rows, left=1, caption=(
-        f"What the {ctx.short(PROPOSED)} design states it guarantees, as measured by the design.")),), level=3)]
+        f"What the {ctx.short(PROPOSED)} design of this study guarantees, measured on its design model as "
+        "`piezostage design` reports it (not assumed).")),), level=3)]
 
 
 def _body(ctx: ReportContext) -> list:
