@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import piezostage as ps
-from piezostage.experiments.metrics import contact_metrics
+from piezostage.simulation.metrics import contact_metrics
 from piezostage.experiments.robustness import guaranteed_region, robustness_phase
 from piezostage.reports.document import Section, Table
 from piezostage.reports.report import build_document
