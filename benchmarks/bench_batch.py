@@ -169,7 +169,9 @@ def memory_child(draws: int, duration: float) -> None:
     stage = ps.digital_twin()
     ctrl = ps.AISMC(ps.design_aismc(stage, fs=FS))
     t = time.perf_counter()
-    res = ps.scale.monte_carlo(ctrl, SPREAD, reference=ps.multi_reference(), duration=duration, draws=draws,
+    from piezostage.scale import monte_carlo
+
+    res = monte_carlo(ctrl, SPREAD, reference=ps.multi_reference(), duration=duration, draws=draws,
                                plant=stage, chunk_draws=256)
     dt = time.perf_counter() - t
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError
-from ..simulation.metrics import error_stats
+from ..simulation.metrics import error_stats_of
 from ..models._kernels import pack_plant
 from ..models.params import StageParams
 from ..models.twin import Realism
@@ -104,11 +104,13 @@ def run_chunk(chunk: Chunk, R: np.ndarray) -> dict[str, np.ndarray]:
     with _numba_threads(chunk.threads):
         # each simulated draw keeps its own noise stream: batch them in runs of consecutive draws
         for run in _consecutive(ok):
+            # metrics only: streamed in the kernel, no trajectory is stored
             res = simulate_batch([plants[j] for j in run], chunk.controller, reference=R, duration=chunk.duration,
                                  fs=chunk.fs, substeps=chunk.substeps, realism=chunk.realism, seed=chunk.seed,
-                                 raise_on_failure=False, first_draw=int(draws[run[0]]))
+                                 raise_on_failure=False, first_draw=int(draws[run[0]]), record="metrics",
+                                 window=chunk.w0 / chunk.fs, sat_tol=SAT_TOL)
             for i, j in enumerate(run):
-                _metrics_into(out, j, res, i, chunk, plants[j])
+                _metrics_into(out, j, res, i, chunk)
     return out
 
 
@@ -124,7 +126,7 @@ def _consecutive(idx):
     return runs
 
 
-def _metrics_into(out, j, res, i, chunk: Chunk, plant: StageParams) -> None:
+def _metrics_into(out, j, res, i, chunk: Chunk) -> None:
     code = int(res.status[0, i])
     out["status"][j] = code
     if res.tripped[i]:
@@ -132,10 +134,8 @@ def _metrics_into(out, j, res, i, chunk: Chunk, plant: StageParams) -> None:
     if code != _kernels.OK:
         out["fail_step"][j] = int(res.status[1, i])
         return
-    # one contiguous column per draw: the same summation order whatever the batch it ran in
-    x = np.ascontiguousarray(res.x[chunk.w0:, i])
-    u = np.ascontiguousarray(res.u[chunk.w0:, i])
-    for name, value in error_stats(x - res.r[chunk.w0:], chunk.span).items():
+    m = {k: float(v[i]) for k, v in res.metrics.items()}
+    for name, value in error_stats_of(m["e_rms"], m["e_max"], chunk.span).items():
         out[name][j] = value
-    out["sat_frac"][j] = float(np.mean((u <= plant.u_min + SAT_TOL) | (u >= plant.u_max - SAT_TOL)))
-    out["du_std_mV"][j] = float(np.std(np.diff(u))) * 1e3 if u.size > 1 else 0.0
+    out["sat_frac"][j] = m["sat_frac"]
+    out["du_std_mV"][j] = m["du_std"] * 1e3

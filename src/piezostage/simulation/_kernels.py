@@ -168,12 +168,15 @@ def _closed_loop(step, C, S, Q, W, P, Kf, R, noise, dext, ua, buf, X, k0, dt, su
 
 
 #: lanes of one vector block of the batched loop (a compile-time constant: with it the block's rows
-#: sit at constant offsets of one array, so that LLVM vectorises the lane loop without runtime alias checks)
-LANES = 16
-#: rows of a vector block: the packed plant column, the plant state, the input voltage the plant sees
+#: sit at constant offsets of one array, so that LLVM vectorises the lane loops without runtime alias
+#: checks; 8 measured fastest on AVX2, benchmarks/bench_batch.py)
+LANES = 8
+#: rows of a vector block: the packed plant column, the plant state, the input voltage the plant
+#: sees, the four RK4 stage derivatives
 _RX = N_PLANT_P
-_RU = N_PLANT_P + N_PLANT_X
-N_BLOCK_ROWS = _RU + 1
+_RU = _RX + N_PLANT_X
+_RK = _RU + 1
+N_BLOCK_ROWS = _RK + 4 * N_PLANT_X
 
 # ``_column(L, i, b)``: the packed plant column of lane b of block i as a tuple (register values, no array
 # view: a view inside the lane loop costs reference counting calls that stop the vectoriser); generated
@@ -184,33 +187,48 @@ _column = nb.njit(inline="always")(_ns.pop("_column"))  # inlined into the cache
 
 
 @nb.njit(cache=True, inline="always")
+def _stage0(L, i, b, dst):
+    """the first RK4 stage of lane b: the derivative at the state into rows dst.."""
+    a = plant_deriv(_column(L, i, b), L[i, _RX, b], L[i, _RX + 1, b], L[i, _RX + 2, b], L[i, _RX + 3, b],
+                    L[i, _RX + 4, b], L[i, _RX + 5, b], L[i, _RX + 6, b], L[i, _RX + 7, b], L[i, _RX + 8, b],
+                    L[i, _RU, b], 0.0)
+    for j in range(N_PLANT_X):
+        L[i, dst + j, b] = a[j]
+
+
+@nb.njit(cache=True, inline="always")
+def _stage(L, i, b, co, src, dst):
+    """one RK4 stage of lane b: the derivative at state + co * (the derivative in rows src..) into rows dst.."""
+    a = plant_deriv(_column(L, i, b), L[i, _RX, b] + co * L[i, src, b], L[i, _RX + 1, b] + co * L[i, src + 1, b],
+                    L[i, _RX + 2, b] + co * L[i, src + 2, b], L[i, _RX + 3, b] + co * L[i, src + 3, b],
+                    L[i, _RX + 4, b] + co * L[i, src + 4, b], L[i, _RX + 5, b] + co * L[i, src + 5, b],
+                    L[i, _RX + 6, b] + co * L[i, src + 6, b], L[i, _RX + 7, b] + co * L[i, src + 7, b],
+                    L[i, _RX + 8, b] + co * L[i, src + 8, b], L[i, _RU, b], 0.0)
+    for j in range(N_PLANT_X):
+        L[i, dst + j, b] = a[j]
+
+
+@nb.njit(cache=True, inline="always")
 def _rk4_lanes(L, i, h, substeps):
-    """``substeps`` RK4 steps of length h [s] of the LANES plants of vector block i, lanes innermost:
-    the arithmetic of ``models._kernels.rk4_axis`` step by step (bitwise the same), branch-free"""
+    """``substeps`` RK4 steps of length h [s] of the LANES plants of vector block i: stage by stage, the
+    lanes innermost (short independent bodies, vectorised and overlapped), branch-free; the arithmetic
+    of ``models._kernels.rk4_axis`` (bitwise the same)"""
     hh = 0.5 * h
     h6 = h / 6.0
+    k1, k2, k3, k4 = _RK, _RK + N_PLANT_X, _RK + 2 * N_PLANT_X, _RK + 3 * N_PLANT_X
     for _ in range(substeps):
         for b in range(LANES):
-            p = _column(L, i, b)
-            x, v, z, q, qd = L[i, _RX, b], L[i, _RX + 1, b], L[i, _RX + 2, b], L[i, _RX + 3, b], L[i, _RX + 4, b]
-            ua, ys, c1, c2 = L[i, _RX + 5, b], L[i, _RX + 6, b], L[i, _RX + 7, b], L[i, _RX + 8, b]
-            u = L[i, _RU, b]
-            a = plant_deriv(p, x, v, z, q, qd, ua, ys, c1, c2, u, 0.0)
-            bb = plant_deriv(p, x + hh * a[0], v + hh * a[1], z + hh * a[2], q + hh * a[3], qd + hh * a[4],
-                             ua + hh * a[5], ys + hh * a[6], c1 + hh * a[7], c2 + hh * a[8], u, 0.0)
-            c = plant_deriv(p, x + hh * bb[0], v + hh * bb[1], z + hh * bb[2], q + hh * bb[3], qd + hh * bb[4],
-                            ua + hh * bb[5], ys + hh * bb[6], c1 + hh * bb[7], c2 + hh * bb[8], u, 0.0)
-            e = plant_deriv(p, x + h * c[0], v + h * c[1], z + h * c[2], q + h * c[3], qd + h * c[4],
-                            ua + h * c[5], ys + h * c[6], c1 + h * c[7], c2 + h * c[8], u, 0.0)
-            L[i, _RX, b] = x + h6 * (a[0] + 2.0 * bb[0] + 2.0 * c[0] + e[0])
-            L[i, _RX + 1, b] = v + h6 * (a[1] + 2.0 * bb[1] + 2.0 * c[1] + e[1])
-            L[i, _RX + 2, b] = z + h6 * (a[2] + 2.0 * bb[2] + 2.0 * c[2] + e[2])
-            L[i, _RX + 3, b] = q + h6 * (a[3] + 2.0 * bb[3] + 2.0 * c[3] + e[3])
-            L[i, _RX + 4, b] = qd + h6 * (a[4] + 2.0 * bb[4] + 2.0 * c[4] + e[4])
-            L[i, _RX + 5, b] = ua + h6 * (a[5] + 2.0 * bb[5] + 2.0 * c[5] + e[5])
-            L[i, _RX + 6, b] = ys + h6 * (a[6] + 2.0 * bb[6] + 2.0 * c[6] + e[6])
-            L[i, _RX + 7, b] = c1 + h6 * (a[7] + 2.0 * bb[7] + 2.0 * c[7] + e[7])
-            L[i, _RX + 8, b] = c2 + h6 * (a[8] + 2.0 * bb[8] + 2.0 * c[8] + e[8])
+            _stage0(L, i, b, k1)
+        for b in range(LANES):
+            _stage(L, i, b, hh, k1, k2)
+        for b in range(LANES):
+            _stage(L, i, b, hh, k2, k3)
+        for b in range(LANES):
+            _stage(L, i, b, h, k3, k4)
+        for b in range(LANES):
+            for j in range(N_PLANT_X):
+                L[i, _RX + j, b] = L[i, _RX + j, b] + h6 * (L[i, k1 + j, b] + 2.0 * L[i, k2 + j, b]
+                                                            + 2.0 * L[i, k3 + j, b] + L[i, k4 + j, b])
 
 
 #: per-draw metric accumulators of the batched loop (rows of ``acc``), over the samples k >= w0:

@@ -40,8 +40,11 @@ def _vec(name, v, n=None):
 def error_stats(e: np.ndarray, span: float) -> dict:
     """RMS and largest |e| of a tracking error ``e`` [m]: in per mille of the reference range ``span``
     [m] (NaN when ``span`` is not positive) and in nm"""
-    rms = math.sqrt(float(np.mean(e * e)))
-    mx = float(np.max(np.abs(e)))
+    return error_stats_of(math.sqrt(float(np.mean(e * e))), float(np.max(np.abs(e))), span)
+
+
+def error_stats_of(rms: float, mx: float, span: float) -> dict:
+    """:func:`error_stats` from the RMS and largest |e| [m] (e.g. streamed by ``simulate_batch(record="metrics")``)"""
     per_mille = (lambda v: v / span * 1e3) if span > 0 else (lambda v: float("nan"))
     return {"e_rms_permille": per_mille(rms), "e_max_permille": per_mille(mx), "e_rms_nm": rms * 1e9,
             "e_max_nm": mx * 1e9}
