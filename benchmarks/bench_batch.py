@@ -219,30 +219,35 @@ def main(argv=None):
     ps.simulate_batch(plants[:2], ctrl, reference=ref, duration=1e-3, fs=FS, realism=realism)
     ps.simulate_batch(plants[:2], ctrl, reference=ref, duration=2e-3, fs=FS, realism=realism, record="metrics")
 
-    # interleaved, best of --repeat each
-    t_loop = t_prev = t_new = t_met = math.inf
+    # interleaved, best of --repeat each; wall time and process CPU time (all threads)
+    paths = {"loop": loop, "previous": lambda: run_previous(plants, ctrl, R, realism, dur)[0],
+             "soa": batch, "metrics": lambda: batch("metrics")}
+    wall = dict.fromkeys(paths, math.inf)
+    cpu = dict.fromkeys(paths, math.inf)
+    out = {}
     for _ in range(args.repeat):
-        t, xs_loop = best_of(loop, 1)
-        t_loop = min(t_loop, t)
-        t, (xs_prev, _) = best_of(lambda: run_previous(plants, ctrl, R, realism, dur), 1)
-        t_prev = min(t_prev, t)
-        t, res = best_of(batch, 1)
-        t_new = min(t_new, t)
-        t, met = best_of(lambda: batch("metrics"), 1)
-        t_met = min(t_met, t)
+        for name, fn in paths.items():
+            t, c = time.perf_counter(), time.process_time()
+            out[name] = fn()
+            wall[name] = min(wall[name], time.perf_counter() - t)
+            cpu[name] = min(cpu[name], time.process_time() - c)
+    xs_loop, xs_prev, res, met = out["loop"], out["previous"], out["soa"], out["metrics"]
     ref_m = metrics(xs_loop, R[:, 0], w0)
     same_prev = np.array_equal(metrics(xs_prev, R[:, 0], w0), ref_m)
     same_new = np.array_equal(metrics(np.asarray(res.x), R[:, 0], w0), ref_m) and np.array_equal(res.x, xs_loop)
     streamed = np.column_stack([met.metrics["e_rms"], met.metrics["e_max"]])
     dev = float(np.max(np.abs(streamed - ref_m) / ref_m))
     plant_s = n * dur
-    print(f"{'path':<58}{'wall [s]':>9}{'plant-s/s':>11}{'vs loop':>9}{'vs previous':>13}  per-draw metrics")
-    rows = [("Python loop of simulate() (scalar path, anchor)", t_loop, "—"),
-            ("previous simulate_batch (per-draw loop, threads)", t_prev, "bitwise" if same_prev else "DIFFER"),
-            ("simulate_batch (SoA, vectorised plant, threads)", t_new, "bitwise" if same_new else "DIFFER"),
-            ("simulate_batch record='metrics' (streamed)", t_met, f"max rel. diff {dev:.1e}")]
-    for name, t, note in rows:
-        print(f"{name:<58}{t:>9.3f}{plant_s / t:>11.1f}{t_loop / t:>8.2f}x{t_prev / t:>12.2f}x  {note}")
+    print(f"{'path':<52}{'wall [s]':>9}{'plant-s/s':>11}{'vs loop':>9}{'vs previous':>13}{'CPU vs prev.':>14}"
+          "  per-draw metrics")
+    rows = [("loop", "Python loop of simulate() (scalar path, anchor)", "—"),
+            ("previous", "previous simulate_batch (per-draw loop, threads)", "bitwise" if same_prev else "DIFFER"),
+            ("soa", "simulate_batch (SoA, vectorised plant, threads)", "bitwise" if same_new else "DIFFER"),
+            ("metrics", "simulate_batch record='metrics' (streamed)", f"max rel. diff {dev:.1e}")]
+    for key, name, note in rows:
+        t = wall[key]
+        print(f"{name:<52}{t:>9.3f}{plant_s / t:>11.1f}{wall['loop'] / t:>8.2f}x{wall['previous'] / t:>12.2f}x"
+              f"{cpu['previous'] / cpu[key]:>13.2f}x  {note}")
     assert same_prev and same_new, "a batched path disagrees with the loop"
     assert dev < 1e-12, f"streamed metrics deviate by {dev:.3g}"
     if args.memory:

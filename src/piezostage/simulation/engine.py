@@ -371,10 +371,10 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
         out_x = np.empty((n_steps, n_b))
         out_u = np.empty((n_steps, n_b))
         block = n_steps
-    noise = np.empty((block, n_b))
+    noise = np.zeros((block, n_b))
     for lo in range(0, n_steps, block):
         hi = min(n_steps, lo + block)
-        for b, g in enumerate(rngs):
+        for b, g in enumerate(rngs if realism.noise_rms > 0 else ()):
             # drawn block by block: the same stream as one draw of n_steps samples
             noise[: hi - lo, b] = g.standard_normal(hi - lo) * realism.noise_rms
         ox, ou = (out_x, out_u) if metrics else (out_x[lo:hi], out_u[lo:hi])
