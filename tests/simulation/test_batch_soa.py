@@ -27,8 +27,8 @@ def scalar_reference(plant, ctrl, realism, R, seed, b, n_steps):
     k = ctrl.kernel
     Q, W = engine._supervisors([ctrl])
     C, S = k.params[None, :].copy(), k.state0[None, :].copy()
-    out_y, out_u = np.empty((n_steps, 1)), np.empty((n_steps, 1))
-    out_x = np.empty((n_steps, 1, N_PLANT_X))
+    out_y, out_u = np.zeros((n_steps, 1)), np.zeros((n_steps, 1))
+    out_x = np.zeros((n_steps, 1, N_PLANT_X))  # rows past a failure stay 0
     out_mon = np.empty((n_steps, 1, 0))
     status, step = _kernels.closed_loop(builtin_kind(k.step), C, S, Q, W, P, np.zeros((1, 1)),
                                         np.ascontiguousarray(R[:, None, :]), np.ascontiguousarray(noise),
