@@ -29,7 +29,10 @@ FIGURE_SUFFIX = ".svg"
 #: about 1000 CSS pixels wide, so this is at least one extreme pair per device pixel at 2x density
 MAX_LINE_POINTS = 4000
 
-_SAVE_RC = {"svg.hashsalt": "piezostage", "svg.fonttype": "none", "path.simplify": True}
+#: path simplification merges segments that deviate less than half a pixel (at the figures' 100 dpi) from
+#: the drawn line: invisible, and it keeps the full study's self-contained page under 5 MB (issue 17)
+_SAVE_RC = {"svg.hashsalt": "piezostage", "svg.fonttype": "none", "path.simplify": True,
+            "path.simplify_threshold": 0.5}
 _METADATA = {".svg": {"Date": None}, ".png": {"Software": None}}
 
 
