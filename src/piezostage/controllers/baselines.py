@@ -155,8 +155,9 @@ def pid_discrete(gains: PIDGains):
     integ = ct.tf([Ts, 0.0], [1.0, -1.0], Ts)                       # I_k = I_{k-1} + Ts e_k
     der = ct.tf([wf, -wf], [1.0 + wf * Ts, -1.0], Ts)               # D_k = (D_{k-1} + wf (e_k - e_{k-1}))/(1 + wf Ts)
     C = gains.kp + gains.ki * integ + gains.kd * der
-    if gains.notch_freq > 0:
-        b0, b1, b2, a1, a2 = notch_coefficients(gains.notch_freq, gains.notch_zeta, 0.5 / gains.notch_q, gains.fs)
+    nc = _notch_of(gains)
+    if nc is not None:
+        b0, b1, b2, a1, a2 = nc
         C = C * ct.tf([b0, b1, b2], [1.0, a1, a2], Ts)
     return C
 
