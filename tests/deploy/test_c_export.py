@@ -83,15 +83,25 @@ _CLOSED_LOOP_Y = {}
 
 
 def _stress_inputs(twin, gains, with_derivatives: bool, seed: int = 1):
-    """the conformance kit's stress inputs (kit.stress_inputs) on the y of a closed-loop run of the twin (one run
-    per controller family, the first design of the family asked for)"""
+    """the conformance kit's stress inputs (kit.stress_inputs) on the y of a closed-loop run of the twin: one run
+    per controller family, always of the family's first design in AISMC_NAMES + OTHER_NAMES order (so that the
+    inputs do not depend on which test runs first)"""
     kind = controller_from_gains(gains).kind
     if kind not in _CLOSED_LOOP_Y:
-        _CLOSED_LOOP_Y[kind] = stress_inputs(gains, twin, fs=FS, seed=seed)[0]
+        canonical = next(g for g in _canonical_designs(twin) if controller_from_gains(g).kind == kind)
+        _CLOSED_LOOP_Y[kind] = stress_inputs(canonical, twin, fs=FS, seed=seed)[0]
     y, R = _CLOSED_LOOP_Y[kind].copy(), ps.sine_reference(50.0).sample(_CLOSED_LOOP_Y[kind].shape[0], 1.0 / FS)
     if not with_derivatives:
         R[:, 1:] = np.nan
     return y, R
+
+
+def _canonical_designs(twin):
+    """the first design of each family, in list order: AISMC_NAMES[0] (the auto-tuned LQR design with the HGO and
+    Plestan's law) and the baselines' defaults"""
+    lqr = ps.design_aismc(twin, fs=FS)
+    return [lqr.replace(velocity_observer="hgo", adaptive_law="plestan", notch_freq=0.0),
+            ps.design_pid(twin, fs=FS), ps.design_smc(twin, fs=FS), ps.design_smc_pi(twin, fs=FS)]
 
 
 def _python_run(gains, y, R):
