@@ -6,7 +6,7 @@
 
 Sections
 --------
-speed  the hfm fit on the study's 0.5 s seed-multi record (the full twin, as ``piezostage reproduce``
+speed  the hfm fit on the study's 0.5 s paper-multi record (the full twin, as ``piezostage reproduce``
        records it) and the study's whole identification phase (``experiments.runner.identify``),
        timed side by side with the anchor (the code of commit ANCHOR, extracted by ``git archive``
        into a temporary folder); each side runs in its own subprocess, interleaved, best of 3 after
@@ -158,7 +158,7 @@ def twin():
     fs = 20_000.0
     broadband = multisine(f_min=5.0, f_max=2000.0, rms=0.6, period=0.1, offset=3.0, seed=5)
     broadband.name = "multisine 5-2000 Hz"
-    cases = [("seed-sine", ps.seed_sine(), 0.4), ("seed-multi", ps.seed_multi(), 0.5), (broadband.name, broadband, 0.3)]
+    cases = [("paper-sine", ps.paper_sine(), 0.4), ("paper-multi", ps.paper_multi(), 0.5), (broadband.name, broadband, 0.3)]
     st = ps.digital_twin(ideal=True)
     true = st.true_params("x").invariants()
     print("### Digital twin (ideal plant, fs = 20 kHz, 10 RK4 substeps): noise-free recovery\n")
@@ -183,7 +183,7 @@ def twin():
     for name, sig, dur in cases:
         res = ps.simulate(stn, excitation=sig, duration=dur, fs=fs, seed=1)
         est = HFMEstimator(dynamics="full").fit(res.u[:, 0], res.y[:, 0], dt=1 / fs)
-        for vname, vsig in (("seed-sine", ps.seed_sine()), ("seed-multi", ps.seed_multi()),
+        for vname, vsig in (("paper-sine", ps.paper_sine()), ("paper-multi", ps.paper_multi()),
                             ("sine 40 Hz 0-4 V", ps.Sines(2.0, [-2.0], [40.0], [math.pi / 2]))):
             if vname == name:
                 continue

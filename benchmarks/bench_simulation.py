@@ -226,7 +226,7 @@ def fused_openloop_twin(P, U, noise, dac_lsb, adc_lsb, n, dt, sub):
 
 def twin_openloop_anchor(P, realism, n, seed=0):
     """the anchor's whole run, from the excitation Signal and the noise seed (what the CLI starts from)"""
-    U = ps.seed_multi()(np.arange(n) / FS)
+    U = ps.paper_multi()(np.arange(n) / FS)
     noise = np.random.default_rng(seed).standard_normal(n) * realism.noise_rms
     return fused_openloop_twin(P, U, noise, realism.dac_range / 2.0 ** realism.dac_bits,
                                realism.adc_range / 2.0 ** realism.adc_bits, n, 1 / FS, SUB)
@@ -352,7 +352,7 @@ def main():
     def cli_vs_anchor(seconds, repeat):
         n_run = int(FS * seconds)
         with tempfile.TemporaryDirectory() as tmp:
-            argv = ["simulate", "--excitation", "seed-multi", "--duration", str(seconds), "--fs", str(FS),
+            argv = ["simulate", "--excitation", "paper-multi", "--duration", str(seconds), "--fs", str(FS),
                     "--substeps", str(SUB), "--format", "npz", "--no-figure", "--quiet", "--out", tmp]
             if cli(argv) != 0:
                 raise SystemExit("the CLI run failed")
@@ -399,9 +399,9 @@ def main():
     print(f"piezostage vs hand-fused: {t_ps / t_fu:.2f}x the hand-fused time (target <= 1.5)")
     print(f"python-control / piezostage: {t_ct / t_ps:.0f}x (target >= 200)")
     print()
-    print("CLI in-process, `simulate --excitation seed-multi --format npz --no-figure` (full twin, open loop, 10 kHz, "
+    print("CLI in-process, `simulate --excitation paper-multi --format npz --no-figure` (full twin, open loop, 10 kHz, "
           f"{SUB} substeps) vs the hand-fused loop of the same run (interleaved, best of {args.cli_repeat})")
-    t_api, _ = best_of(lambda: ps.simulate(twin, excitation=ps.seed_multi(), duration=1.0, fs=FS, substeps=SUB), 7)
+    t_api, _ = best_of(lambda: ps.simulate(twin, excitation=ps.paper_multi(), duration=1.0, fs=FS, substeps=SUB), 7)
     for seconds in (1, 10):
         t_c, t_a, dev, rows = cli_vs_anchor(seconds, args.cli_repeat if seconds == 1 else max(3, args.cli_repeat // 3))
         extra = f"; API simulate / hand-fused = {t_api / t_a:.2f}" if seconds == 1 else ""

@@ -6,7 +6,7 @@ input-side Prandtl-Ishlinskii (four play operators on the DAC voltage, 28 % of t
 with two-element creep, a 2.5 kHz second mode, amplifier and sensor lags, a two-sample delay,
 3 nm noise, 16-bit converters, 10 kHz. What a user does with it:
 
-1. record the seed's two excitations (seed-multi fitted, seed-sine validates, 1 s each);
+1. record the seed's two excitations (paper-multi fitted, paper-sine validates, 1 s each);
 2. identify an ``hfm`` model (``dynamics="full"``) from the records alone;
 3. design AISMC and PID with defaults from that model;
 4. track the multi-frequency reference (0.75 s, RMS over the last 0.5 s) on the stage as
@@ -50,10 +50,10 @@ def record(excitation, seed: int, duration: float = 1.0):
 
 
 def identify():
-    """the hfm model fitted to the seed-multi record, and its validation RMS on seed-sine [per mille]"""
-    u, y = record(ps.seed_multi(), seed=1)
+    """the hfm model fitted to the paper-multi record, and its validation RMS on paper-sine [per mille]"""
+    u, y = record(ps.paper_multi(), seed=1)
     est = ESTIMATORS["hfm"](dynamics="full").fit(u, y, dt=1.0 / FS)
-    uv, yv = record(ps.seed_sine(), seed=2)
+    uv, yv = record(ps.paper_sine(), seed=2)
     err = np.asarray(est.predict(uv), dtype=float).reshape(-1) - yv
     return est.model_, float(np.sqrt(np.mean(err**2)) / np.ptp(yv) * 1e3)
 
@@ -120,7 +120,7 @@ def main() -> None:
           f"creep {REALISM.creep_amplitude:g}")
     out = pipeline()
     inv, true = out["model"].params.invariants(), PLATFORM.invariants()
-    print(f"identified hfm in {out['identify_s']:.1f} s, validation (seed-sine) {out['validation_permille']:.2f} per mille")
+    print(f"identified hfm in {out['identify_s']:.1f} s, validation (paper-sine) {out['validation_permille']:.2f} per mille")
     for k in ("k/m", "c/m", "g_u/m", "beta0*sigma0/m", "sigma1"):
         print(f"  {k:16s} identified {inv[k]:.4g}   stage {true[k]:.4g}")
     print("designed from the identified model:")

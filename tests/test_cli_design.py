@@ -98,7 +98,7 @@ def test_simulate_closed_loop(tmp_path, kind, capsys):
     assert run("simulate", "--controller", ctrl, "--reference", "sine:20", "--duration", "0.2", "--window", "0.1",
                "--no-figure", "--out", out) == 0
     assert "last 0.1 s" in capsys.readouterr().out
-    assert run("simulate", "--excitation", "seed-sine", "--duration", "0.05", "--no-figure", "--out", out) == 0
+    assert run("simulate", "--excitation", "paper-sine", "--duration", "0.05", "--no-figure", "--out", out) == 0
     assert (out / "simulation.csv").read_text().splitlines()[0] == "t_s,u_V,x_um,y_um"
 
 
@@ -153,7 +153,7 @@ def test_bad_input_exits_2(tmp_path, model_file, capsys):
     assert "designed for 20000 Hz" in _err(capsys)
     assert run("simulate", "--controller", out, "--out", tmp_path / "o") == 2
     assert "--reference" in _err(capsys)
-    assert run("simulate", "--controller", out, "--excitation", "seed-sine", "--reference", "multi",
+    assert run("simulate", "--controller", out, "--excitation", "paper-sine", "--reference", "multi",
                "--out", tmp_path / "o") == 2
     assert "not both" in _err(capsys)
 

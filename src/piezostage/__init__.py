@@ -16,7 +16,7 @@ from ._lazy import attach as _attach  # noqa: E402
 __getattr__, __dir__, __all__ = _attach(__name__, {
     "._version": ("__version__",),
     ".models": ("StageParams", "Stage", "Realism", "Mismatch", "digital_twin"),
-    ".signals": ("Signal", "Sines", "Constant", "Chirp", "Step", "Triangle", "seed_sine", "seed_multi", "sine_reference",
+    ".signals": ("Signal", "Sines", "Constant", "Chirp", "Step", "Triangle", "paper_sine", "paper_multi", "sine_reference",
                  "multi_reference", "transient_reference", "multisine", "raster_reference"),
     ".simulation": ("simulate", "simulate_batch", "SimulationResult", "BatchResult"),
     ".controllers": ("Controller", "KernelController", "OpenLoop", "PID", "PIDGains", "AISMC", "AISMCGains",
@@ -29,3 +29,12 @@ __getattr__, __dir__, __all__ = _attach(__name__, {
                 "IdentificationError", "ConfigError"),
 }, submodules=("models", "signals", "simulation", "controllers", "identification", "observers", "analysis", "deploy",
                "scale", "experiments", "reports", "testing", "learning", "tuning"))
+_lazy_getattr = __getattr__
+
+
+def __getattr__(name: str):
+    if name in ("seed_sine", "seed_multi"):  # deprecated names of paper_sine / paper_multi (they warn when called)
+        from .signals import library
+
+        return getattr(library, name)
+    return _lazy_getattr(name)

@@ -50,6 +50,6 @@ def test_bad_input_exits_2(pid_file, tmp_path, capsys, args, needle):
 
 
 def test_feedforward_needs_closed_loop(tmp_path, capsys):
-    assert main(["simulate", "--excitation", "seed-sine", "--feedforward", str(tmp_path / "f.npz"),
+    assert main(["simulate", "--excitation", "paper-sine", "--feedforward", str(tmp_path / "f.npz"),
                  "--out", str(tmp_path / "o")]) == 2
     assert "--feedforward needs" in capsys.readouterr().err

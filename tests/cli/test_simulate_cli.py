@@ -17,7 +17,7 @@ def run(*args):
 
 def test_csv_columns_params_and_figure(tmp_path):
     out = tmp_path / "o"
-    assert run("simulate", "--excitation", "seed-sine", "--duration", "0.2", "--out", str(out)) == 0
+    assert run("simulate", "--excitation", "paper-sine", "--duration", "0.2", "--out", str(out)) == 0
     lines = (out / "simulation.csv").read_text().splitlines()
     assert lines[0] == "t_s,u_V,x_um,y_um"
     data = np.loadtxt(out / "simulation.csv", delimiter=",", skiprows=1)
@@ -35,7 +35,7 @@ def test_ideal_npz_no_figure_and_replace(tmp_path):
     out = tmp_path / "o"
     out.mkdir()
     (out / "simulation.npz").write_bytes(b"old")
-    assert run("simulate", "--excitation", "seed-multi", "--ideal", "--axis", "y", "--duration", "0.1",
+    assert run("simulate", "--excitation", "paper-multi", "--ideal", "--axis", "y", "--duration", "0.1",
                "--fs", "10000", "--substeps", "5", "--format", "npz", "--no-figure", "--out", str(out)) == 0
     z = np.load(out / "simulation.npz")
     assert sorted(z.files) == sorted(["t_s", "u_V", "x_um", "y_um"]) and z["t_s"].shape == (1000,)
@@ -49,7 +49,7 @@ def test_payload_and_contact(tmp_path):
     runs = {}
     for name, extra in (("free", []), ("payload", ["--payload", "0.15"]), ("contact", ["--contact", "k=0.5,at=12"])):
         out = tmp_path / name
-        assert run("simulate", "--excitation", "seed-sine", "--duration", "0.2", "--ideal", "--no-figure",
+        assert run("simulate", "--excitation", "paper-sine", "--duration", "0.2", "--ideal", "--no-figure",
                    "--out", str(out), *extra) == 0
         runs[name] = np.loadtxt(out / "simulation.csv", delimiter=",", skiprows=1)[:, 2]
     assert json.loads((tmp_path / "payload" / "params.json").read_text())["m"] == pytest.approx(0.3)
@@ -60,14 +60,14 @@ def test_payload_and_contact(tmp_path):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--excitation", "seed-sine", "--contact", "k=0.3"], "needs both k and at"),
-    (["--excitation", "seed-sine", "--contact", "k=-1,at=3"], "k must be"),
-    (["--excitation", "seed-sine", "--contact", "stiff=1"], "key=value pairs"),
-    (["--excitation", "seed-sine", "--payload", "-1"], "--payload"),
-    (["--excitation", "bogus"], "excitation"), (["--excitation", "seed-sine", "--axis", "w"], "axis"),
-    (["--excitation", "seed-sine", "--fs", "-5"], "--fs"), (["--excitation", "seed-sine", "--fs", "nan"], "--fs"),
-    (["--excitation", "seed-sine", "--fs", "500"], "--fs"), (["--excitation", "seed-sine", "--duration", "0"], "--duration"),
-    (["--excitation", "seed-sine", "--duration", "inf"], "--duration"), ([], "excitation"),
+    (["--excitation", "paper-sine", "--contact", "k=0.3"], "needs both k and at"),
+    (["--excitation", "paper-sine", "--contact", "k=-1,at=3"], "k must be"),
+    (["--excitation", "paper-sine", "--contact", "stiff=1"], "key=value pairs"),
+    (["--excitation", "paper-sine", "--payload", "-1"], "--payload"),
+    (["--excitation", "bogus"], "excitation"), (["--excitation", "paper-sine", "--axis", "w"], "axis"),
+    (["--excitation", "paper-sine", "--fs", "-5"], "--fs"), (["--excitation", "paper-sine", "--fs", "nan"], "--fs"),
+    (["--excitation", "paper-sine", "--fs", "500"], "--fs"), (["--excitation", "paper-sine", "--duration", "0"], "--duration"),
+    (["--excitation", "paper-sine", "--duration", "inf"], "--duration"), ([], "excitation"),
 ])
 def test_bad_input_exits_2_without_traceback(tmp_path, args, needle):
     p = subprocess.run([sys.executable, "-m", "piezostage.cli", "simulate", *args, "--out", str(tmp_path / "o")],
@@ -76,7 +76,18 @@ def test_bad_input_exits_2_without_traceback(tmp_path, args, needle):
     assert needle in p.stderr and "Traceback" not in p.stderr
 
 
+def test_old_excitation_spelling_is_a_deprecated_alias(tmp_path, capsys):
+    assert run("simulate", "--excitation", "seed-sine", "--duration", "0.01", "--ideal", "--no-figure", "--quiet",
+               "--out", str(tmp_path / "old")) == 0
+    err = capsys.readouterr().err
+    assert "deprecated: --excitation seed-sine is now --excitation paper-sine" in err and len(err.splitlines()) == 1
+    assert run("simulate", "--excitation", "paper-sine", "--duration", "0.01", "--ideal", "--no-figure", "--quiet",
+               "--out", str(tmp_path / "new")) == 0
+    assert capsys.readouterr().err == ""
+    assert (tmp_path / "old" / "simulation.csv").read_text() == (tmp_path / "new" / "simulation.csv").read_text()
+
+
 def test_unwritable_output(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "piezostage.cli", "simulate", "--excitation", "seed-sine",
+    p = subprocess.run([sys.executable, "-m", "piezostage.cli", "simulate", "--excitation", "paper-sine",
                         "--out", "/proc/nope/x"], capture_output=True, text=True)
     assert p.returncode == 2 and "output folder" in p.stderr and "Traceback" not in p.stderr

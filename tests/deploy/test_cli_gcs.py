@@ -79,7 +79,7 @@ def test_identify_device_gives_the_model_of_the_twin_record_file(server, fresh, 
     assert "recorded 5000 samples at 20000 Hz" in out and (tmp_path / "dev.record.txt").is_file()
     # the twin's record of the same excitation (the three coupled axes, from rest, seed 0; the wave
     # points as the controller received them: PIPython sends 12 significant digits)
-    np.testing.assert_allclose(fresh.tables[0], ps.seed_multi()(np.arange(5000) / FS), rtol=1e-11)
+    np.testing.assert_allclose(fresh.tables[0], ps.paper_multi()(np.arange(5000) / FS), rtol=1e-11)
     sim = ps.simulate(twin, duration=0.25, fs=FS, axis=("x", "y", "z"), seed=0,
                       excitation={"x": fresh.tables[0], "y": 0.0, "z": 0.0})
     pio.write_npz(tmp_path / "twin.npz", {"u_V": sim.u[:, 0], "y_um": sim.y[:, 0] * 1e6, "fs": np.float64(FS)})

@@ -308,7 +308,7 @@ def test_plant_fmu_with_payload_contact_and_input_play_is_simulate(tmp_path, c_c
     fs, n = 10_000.0, 800
     ex = export_plant_fmu(stage, tmp_path / "items.fmu", fs=fs, cc=c_compiler)
     assert validate_fmu(ex.path) == []
-    u = ps.seed_multi()(np.arange(n) / fs)
+    u = ps.paper_multi()(np.arange(n) / fs)
     sim = ps.simulate(stage, excitation=u, duration=n / fs, fs=fs)
     xs = []
     with FMUSlave(ex.path) as p:

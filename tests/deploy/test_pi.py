@@ -137,7 +137,7 @@ def test_trial_record_file_reads_back(server, fresh, tmp_path):
     from piezostage.identification import load_record
 
     with pi.PIStage(f"pi://127.0.0.1:{server.port}") as stage:
-        trial = stage.run_trial(ps.seed_sine(), duration=0.05)
+        trial = stage.run_trial(ps.paper_sine(), duration=0.05)
     path = trial.save(tmp_path / "trial.txt")
     rec = load_record(path, input="u_V", output="y_um", output_unit="um")
     direct = trial.to_record()
@@ -213,7 +213,7 @@ def test_the_wave_generator_is_stopped_whatever_happens(server, fresh, monkeypat
 
         monkeypatch.setattr(stage, "_wait_generator", interrupted)
         with pytest.raises(KeyboardInterrupt):
-            stage.run_trial(ps.seed_multi(), duration=0.1)
+            stage.run_trial(ps.paper_multi(), duration=0.1)
         assert not fresh.generators[0].running
 
 
@@ -320,7 +320,7 @@ def test_real_time_trial_is_the_twin_record_too(pid_gains, twin):
 
     vc = VirtualController(servo=pid_gains, lockstep=False, seed=3)
     with GCSServer(vc, port=0) as srv, pi.PIStage(f"pi://127.0.0.1:{srv.port}") as stage:
-        sig = ps.seed_sine()
+        sig = ps.paper_sine()
         trial = stage.run_trial(sig, duration=0.1)
     k_wgo = next(k for k, c in vc.log if c == "WGO 1 1")
     assert k_wgo > 0                                        # time passed before the start

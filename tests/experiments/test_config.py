@@ -37,7 +37,7 @@ def test_shipped_suite_is_the_papers_study():
     assert [n for n in names if n.startswith("multi")] == ["multi"]
     assert c.controllers == CONTROLLERS
     assert c.design_model == "identified" and c.plant.model == "twin" and c.plant.preset == "full"
-    assert c.identification.excitations == ("seed-sine", "seed-multi")
+    assert c.identification.excitations == ("paper-sine", "paper-multi")
     modes = {e.name: e.aismc.mode for e in c.experiments}
     assert modes["transient-lqr"] == "lqr" and modes["transient-fixed-time"] == "fixed_time"
     cp = c.experiment("coupling-xyz")
@@ -151,9 +151,9 @@ def test_bad_configs_name_the_key(raw, mutate, match):
     (lambda d: d["experiment"][7]["aismc"].__setitem__("tau_min_s", 0.003),
      "experiment 'transient-fixed-time'.aismc: tau_min_s (0.003) must be smaller than T_f_s (0.002)"),
     (lambda d: d["identification"].__setitem__("design_record", "chirp"),
-     "identification.design_record must be one of the recorded excitations ('seed-sine', 'seed-multi'); got 'chirp'"),
+     "identification.design_record must be one of the recorded excitations ('paper-sine', 'paper-multi'); got 'chirp'"),
     (lambda d: d["identification"].__setitem__("excitations", ["chirp"]),
-     "unknown excitation 'chirp' in identification.excitations; known excitations: seed-sine, seed-multi"),
+     "unknown excitation 'chirp' in identification.excitations; known excitations: paper-sine, paper-multi"),
     (lambda d: d["experiment"][2]["quick"].__setitem__("window_s", 0.5),
      "experiment 'sine-10hz'.quick: window_s (0.5 s) must not exceed duration_s (0.2 s)"),
     (lambda d: d["experiment"][5].__setitem__("phase_deg", {"x": 10}),

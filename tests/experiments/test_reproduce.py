@@ -32,7 +32,7 @@ def _rec(metrics, experiment, controller, axis="x"):
 def test_outputs_exist(quick):
     out = quick["out"]
     for name in ("report.html", "report.md", "metrics.json", "designs.json", "run.json", "comparison.svg",
-                 "transient.svg", "identification-seed-sine.svg", "identification-seed-multi.svg", "tracking-multi.svg",
+                 "transient.svg", "identification-paper-sine.svg", "identification-paper-multi.svg", "tracking-multi.svg",
                  "control-multi.svg", "tracking-coupling-xyz.svg"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert not list(out.glob(".*.tmp")), "temporary files left behind"

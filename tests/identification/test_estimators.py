@@ -24,7 +24,7 @@ def _twin(excitation, duration, noise=0.0, seed=0):
 
 @pytest.fixture(scope="module")
 def twin_fit():
-    st, u, y = _twin(ps.seed_multi(), 0.25)
+    st, u, y = _twin(ps.paper_multi(), 0.25)
     return st, HFMEstimator(dynamics="full", **FAST).fit(u, y, dt=1 / FS_TWIN)
 
 
@@ -45,9 +45,9 @@ def test_hfm_recovers_invariants_noise_free(twin_fit):
 
 def test_hfm_with_2nm_noise_predicts_fresh_input():
     noise = 2e-9
-    st, u, y = _twin(ps.seed_multi(), 0.25, noise=noise, seed=1)
+    st, u, y = _twin(ps.paper_multi(), 0.25, noise=noise, seed=1)
     est = HFMEstimator(dynamics="full", **FAST).fit(u, y, dt=1 / FS_TWIN)
-    _, uv, yv = _twin(ps.seed_sine(), 0.2, noise=noise, seed=7)  # fresh input, fresh noise
+    _, uv, yv = _twin(ps.paper_sine(), 0.2, noise=noise, seed=7)  # fresh input, fresh noise
     err = est.predict(uv, dt=1 / FS_TWIN) - yv
     rmse = float(np.sqrt(np.mean(err ** 2)))
     assert rmse <= 3 * noise, rmse
@@ -141,7 +141,7 @@ def test_model_save_load_and_simulate(tmp_path, twin_fit):
     path = est.model_.save(tmp_path / "m.json")
     m2 = load_model(path)
     assert isinstance(m2, IdentifiedModel) and m2.params == est.params_
-    u = ps.seed_sine().sample(500, 1 / FS_TWIN)[:, 0]
+    u = ps.paper_sine().sample(500, 1 / FS_TWIN)[:, 0]
     np.testing.assert_allclose(m2.simulate(u), est.predict(u), rtol=0, atol=1e-15)
     assert m2.state_names == ("x_m", "v_m_per_s", "z_m")
     x0 = m2.simulate(u, x0=[1e-6, 0.0, 0.0])
@@ -175,7 +175,7 @@ def _twin_fractional_lag(lag_fine: int, up: int = 5, noise: float = 2e-9, durati
     zero-order hold at FS_TWIN and the output sampled at FS_TWIN"""
     st = ps.digital_twin(ideal=True, noise_rms=noise, delay_samples=lag_fine)
     n = round(duration * FS_TWIN)
-    u = ps.seed_multi().sample(n, 1 / FS_TWIN)[:, 0]
+    u = ps.paper_multi().sample(n, 1 / FS_TWIN)[:, 0]
     res = ps.simulate(st, excitation=np.repeat(u, up), duration=duration, fs=FS_TWIN * up, seed=5)
     return st, u, res.y[::up, 0].copy()
 
@@ -199,7 +199,7 @@ def test_fractional_zoh_delay_is_exact_and_continuous():
     from piezostage.identification._simulate import simulate_full, stage_row as _stage_row
 
     row = _stage_row(ps.StageParams())
-    u = ps.seed_multi().sample(400, 1 / FS_TWIN)[:, 0] + 0.3 * np.sin(np.arange(400))  # broadband steps
+    u = ps.paper_multi().sample(400, 1 / FS_TWIN)[:, 0] + 0.3 * np.sin(np.arange(400))  # broadband steps
     dt = 1 / FS_TWIN
     # 0.3 samples with 10 substeps == the hold delayed by 3 steps on a 10x finer grid
     fine = np.concatenate((np.full(3, u[0]), np.repeat(u, 10)[:-3]))

@@ -43,8 +43,8 @@ def _track(ctrl):
 
 @pytest.mark.slow
 def test_identify_design_track_on_another_stage(tmp_path):
-    rec = _record(tmp_path, ps.seed_multi(), "multi.csv", seed=1)
-    val = _record(tmp_path, ps.seed_sine(), "sine.csv", seed=2)
+    rec = _record(tmp_path, ps.paper_multi(), "multi.csv", seed=1)
+    val = _record(tmp_path, ps.paper_sine(), "sine.csv", seed=2)
     model_path = tmp_path / "model.json"
     assert main(["identify", str(rec), "--model", "hfm", "--input", "u_V", "--output", "y_um", "--output-unit", "um",
                  "--validate", str(val), "--quiet", "--out", str(model_path)]) == 0

@@ -107,8 +107,8 @@ def test_full_range_cycle_span_and_loop_width():
     assert 0.10 <= width <= 0.13
 
 
-def test_seed_sine_range():
-    res = ps.simulate(StageParams(), excitation=ps.seed_sine(), duration=1.0, fs=20e3)
+def test_paper_sine_range():
+    res = ps.simulate(StageParams(), excitation=ps.paper_sine(), duration=1.0, fs=20e3)
     x = res.x[res.t >= 0.4, 0]
     assert 2.0e-6 <= x.min() <= 4.0e-6
     assert 20.0e-6 <= x.max() <= 23.0e-6

@@ -35,11 +35,11 @@ def docs():
             _rec("step", "pid", 30.0, settling_ms=None, e_1ms_nm=8000.0, e_2ms_nm=7000.0)]
     metrics = {"version": "0", "suite": "t", "quick": False, "status": "complete", "experiments": recs,
                "identification": {"design_model": "identified", "family": "hfm", "dynamics": "full",
-                                  "design_record": "seed-multi",
-                                  "records": {"seed-multi": {"role": "fit", "u_range_V": [0, 5], "y_range_um": [0, 60],
+                                  "design_record": "paper-multi",
+                                  "records": {"paper-multi": {"role": "fit", "u_range_V": [0, 5], "y_range_um": [0, 60],
                                                              "model_rms_nm": 2.0, "model_rms_permille": 0.03,
                                                              "model_max_nm": 8.0},
-                                              "seed-sine": {"role": "validation", "u_range_V": [0, 2],
+                                              "paper-sine": {"role": "validation", "u_range_V": [0, 2],
                                                             "y_range_um": [0, 22], "model_rms_nm": 2.5,
                                                             "model_rms_permille": 0.11, "model_max_nm": 9.0}}}}
     run = {"version": "0", "started": "2026-01-01T00:00:00+0000", "timings": {"total_s": 12.5, "experiment_s": {"multi": 3.0}},
@@ -62,7 +62,7 @@ def test_findings_are_computed_from_the_metrics(docs, tmp_path):
     assert "**4 of 5**" in f[1] and "beaten in sine-50hz by SMC + inv. PI (B3) (2 vs 3 ‰)" in f[1]
     assert "Its largest error is in sine-50hz: 3 ‰ RMS" in f[1]
     assert "x_d(0) = 20 µm" in f[2] and "4.2 ms (step)" in f[2] and "no baseline settles" in f[2]
-    assert "seed-sine with 2.5 nm RMS error" in f[3]
+    assert "paper-sine with 2.5 nm RMS error" in f[3]
     # change the numbers: the sentences follow (nothing is written by hand)
     worse = copy.deepcopy(metrics)
     for r in worse["experiments"]:

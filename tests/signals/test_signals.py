@@ -8,11 +8,11 @@ import piezostage as ps
 from piezostage.errors import ParameterError
 
 SIGNALS = [
-    ps.seed_sine(), ps.seed_multi(), ps.sine_reference(10.0), ps.multi_reference(), ps.transient_reference(),
+    ps.paper_sine(), ps.paper_multi(), ps.sine_reference(10.0), ps.multi_reference(), ps.transient_reference(),
     ps.multisine(f_min=5, f_max=50, rms=1.0, period=1.0, seed=1),
     ps.Chirp(amplitude=2.0, f0=1.0, f1=20.0, duration=2.0), ps.Chirp(amplitude=1.0, f0=2.0, f1=30.0, duration=2.0, method="exponential"),
     ps.Step(final=5e-6, t0=0.1, rise=0.05), ps.Triangle(low=1.0, high=3.0, frequency=2.0),
-    ps.sine_reference(5.0) + ps.Constant(1e-6), 2.0 * ps.seed_sine(),
+    ps.sine_reference(5.0) + ps.Constant(1e-6), 2.0 * ps.paper_sine(),
 ]
 
 
@@ -36,10 +36,20 @@ def test_derivatives_match_finite_differences(sig):
 
 def test_seed_excitations_are_verbatim():
     t = np.linspace(0, 1, 1001)
-    np.testing.assert_allclose(ps.seed_sine()(t), 1 - np.sin(10 * np.pi * t + np.pi / 2), atol=1e-15)
-    np.testing.assert_allclose(ps.seed_multi()(t), 3 - 1.8 * np.sin(40 * np.pi * t + np.pi / 2) - 1.2 * np.sin(32 * np.pi * t + np.pi / 2), atol=1e-14)
-    lo, hi = ps.seed_multi().bounds()
+    np.testing.assert_allclose(ps.paper_sine()(t), 1 - np.sin(10 * np.pi * t + np.pi / 2), atol=1e-15)
+    np.testing.assert_allclose(ps.paper_multi()(t), 3 - 1.8 * np.sin(40 * np.pi * t + np.pi / 2) - 1.2 * np.sin(32 * np.pi * t + np.pi / 2), atol=1e-14)
+    lo, hi = ps.paper_multi().bounds()
     assert lo == pytest.approx(0.0, abs=1e-6) and hi == pytest.approx(5.84, abs=0.01)
+
+
+def test_old_excitation_names_warn_and_give_the_same_signal():
+    t = np.linspace(0.0, 0.3, 101)
+    for old, new in ((ps.seed_sine, ps.paper_sine), (ps.seed_multi, ps.paper_multi)):
+        with pytest.warns(DeprecationWarning, match=new.__name__):
+            sig = old()
+        np.testing.assert_array_equal(sig(t), new()(t))
+        assert sig.name == new().name and sig.name.startswith("paper-")
+    assert "seed_sine" not in ps.__all__ and "paper_sine" in ps.__all__
 
 
 def test_references_method_6_1():
@@ -67,4 +77,4 @@ def test_bad_signal_arguments():
     with pytest.raises(ParameterError, match="high"):
         ps.Triangle(low=2, high=1, frequency=1)
     with pytest.raises(ValueError, match="order"):
-        ps.seed_sine().derivative(0.0, 3)
+        ps.paper_sine().derivative(0.0, 3)

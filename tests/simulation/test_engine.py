@@ -69,7 +69,7 @@ def test_open_loop_matches_solve_ivp(variant):
         # the amplifier lag on, the second mode and the sensor lag off
         stage = ps.digital_twin(noise_rms=0.0, adc_bits=0, dac_bits=0, mode2_kappa=0.0, sensor_bandwidth=0.0,
                                 creep_amplitude=0.2, creep_tau=(0.01, 0.05))
-    sig = ps.seed_multi()
+    sig = ps.paper_multi()
     res = ps.simulate(stage, excitation=sig, duration=n / fs, fs=fs, substeps=10)
     held, x_ref = reference_open_loop(stage.true_params("x"), stage.realism, sig(res.t), fs)
     np.testing.assert_allclose(res.u[:, 0], held, rtol=0, atol=1e-15)
@@ -113,9 +113,9 @@ def test_saturation_and_dac_quantisation():
 
 def test_noise_is_seeded_and_adc_quantised():
     stage = ps.digital_twin()
-    a = ps.simulate(stage, excitation=ps.seed_sine(), duration=0.01, seed=3)
-    b = ps.simulate(stage, excitation=ps.seed_sine(), duration=0.01, seed=3)
-    c = ps.simulate(stage, excitation=ps.seed_sine(), duration=0.01, seed=4)
+    a = ps.simulate(stage, excitation=ps.paper_sine(), duration=0.01, seed=3)
+    b = ps.simulate(stage, excitation=ps.paper_sine(), duration=0.01, seed=3)
+    c = ps.simulate(stage, excitation=ps.paper_sine(), duration=0.01, seed=4)
     np.testing.assert_array_equal(a.y, b.y)
     assert not np.array_equal(a.y, c.y)
     lsb = 100e-6 / 2**16
@@ -126,13 +126,13 @@ def test_noise_is_seeded_and_adc_quantised():
 
 def test_xy_coupling_moves_the_idle_axis():
     stage = ps.digital_twin(noise_rms=0.0)
-    res = ps.simulate(stage, excitation={"x": ps.seed_sine(), "y": 0.0}, axis=("x", "y"), duration=0.2)
+    res = ps.simulate(stage, excitation={"x": ps.paper_sine(), "y": 0.0}, axis=("x", "y"), duration=0.2)
     xx, xy = res.x[:, 0], res.x[:, 1]
     # the idle Y axis is pushed by kappa_xy * k * x_X: about 1 % of X's motion, times its own static gain
     ratio = np.max(np.abs(xy)) / np.max(np.abs(xx))
     assert 0.003 < ratio < 0.03
     alone = ps.simulate(stage.replace(realism=stage.realism.replace(coupling_xy=0.0)),
-                        excitation={"x": ps.seed_sine(), "y": 0.0}, axis=("x", "y"), duration=0.2)
+                        excitation={"x": ps.paper_sine(), "y": 0.0}, axis=("x", "y"), duration=0.2)
     assert np.max(np.abs(alone.x[:, 1])) == 0.0
 
 
@@ -179,7 +179,7 @@ def test_batched_equals_looped():
 ])
 def test_bad_arguments(kw, match):
     with pytest.raises(ParameterError, match=match):
-        ps.simulate(ps.digital_twin(), excitation=ps.seed_sine(), **kw)
+        ps.simulate(ps.digital_twin(), excitation=ps.paper_sine(), **kw)
 
 
 def test_excitation_checks():

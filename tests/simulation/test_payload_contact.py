@@ -67,7 +67,7 @@ def test_open_loop_matches_solve_ivp(items):
     fs = 20e3
     n = 1600
     stage = ps.digital_twin(**BASE, **items)
-    sig = ps.seed_multi()
+    sig = ps.paper_multi()
     res = ps.simulate(stage, excitation=sig, duration=n / fs, fs=fs, substeps=10)
     x_ref = reference_open_loop(stage.true_params("x"), stage.realism, sig(res.t), fs)
     span = np.ptp(x_ref)
@@ -82,7 +82,7 @@ def test_open_loop_matches_solve_ivp(items):
 
 def test_each_item_changes_the_response_and_off_is_the_bare_twin():
     fs, n = 20e3, 800
-    sig = ps.seed_multi()
+    sig = ps.paper_multi()
     x0 = ps.simulate(ps.digital_twin(**BASE), excitation=sig, duration=n / fs, fs=fs).x[:, 0]
     off = ps.digital_twin(**BASE, contact_position=1e-6, contact_damping=50.0)  # stiffness 0: no contact
     np.testing.assert_array_equal(ps.simulate(off, excitation=sig, duration=n / fs, fs=fs).x[:, 0], x0)

@@ -16,7 +16,7 @@ import typer.main
 
 from ..errors import PiezostageError, plain_text
 
-__all__ = ["run_app", "fail", "progress", "console", "Axis", "late_help"]
+__all__ = ["run_app", "fail", "progress", "console", "Axis", "late_help", "deprecated", "choice"]
 
 
 # typer >= 0.29 vendors its own click; accept both families of exceptions (click's only when something
@@ -72,6 +72,23 @@ def fail(message: str) -> "typer.Exit":
     """print a one-paragraph error and return an Exit(2) to raise"""
     _echo_error(message)
     return typer.Exit(2)
+
+
+def deprecated(old: str, new: str) -> None:
+    """one line on stderr for an old spelling that still works: ``deprecated: OLD is now NEW ...``"""
+    sys.stderr.write(f"deprecated: {old} is now {new} (the old spelling still works for now and will be removed)\n")
+    sys.stderr.flush()
+
+
+def choice(option: str, value: str, choices, aliases: dict | None = None) -> str:
+    """``value`` of the option ``option`` checked against ``choices``; an old spelling in ``aliases``
+    (old -> new) gives its new name with a deprecation note; anything else exits 2 naming the choices"""
+    if aliases and value in aliases:
+        deprecated(f"{option} {value}", f"{option} {aliases[value]}")
+        return aliases[value]
+    if value not in choices:
+        raise fail(f"{option} must be one of {', '.join(choices)}; got {value!r}")
+    return value
 
 
 def late_help(**helps):

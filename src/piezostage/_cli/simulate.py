@@ -1,4 +1,4 @@
-"""``piezostage simulate``: open-loop runs of the seed's excitations, or closed-loop runs of a designed
+"""``piezostage simulate``: open-loop runs of the paper's excitations, or closed-loop runs of a designed
 controller (``--controller CONTROLLER.json --reference ...``), on the digital twin."""
 
 from __future__ import annotations
@@ -9,14 +9,14 @@ from pathlib import Path
 
 import typer
 
-from .common import Axis, fail, progress
+from .common import Axis, choice, fail, progress
 
 __all__ = ["register"]
 
 
-class Excitation(str, Enum):
-    seed_sine = "seed-sine"
-    seed_multi = "seed-multi"
+#: the open-loop excitations (``signals.EXCITATIONS``), and their old spellings (deprecated aliases)
+EXCITATION_NAMES = ("paper-sine", "paper-multi")
+OLD_EXCITATIONS = {"seed-sine": "paper-sine", "seed-multi": "paper-multi"}
 
 
 class Format(str, Enum):
@@ -121,7 +121,9 @@ def tracking_metrics(res, t_start: float) -> dict:
 
 def simulate_cmd(
     out: Path = typer.Option(..., "--out", help="output folder (created if needed; files are replaced atomically)"),
-    excitation: Excitation = typer.Option(None, "--excitation", help="open-loop DAC excitation of the seed"),
+    excitation: str = typer.Option(None, "--excitation", metavar="[paper-sine|paper-multi]",
+                                   help="open loop: the paper's DAC excitation [V], paper-sine (5 Hz, 0-2 V) or "
+                                   "paper-multi (16 + 20 Hz, 0-5.8 V)"),
     controller: Path = typer.Option(None, "--controller", help="closed loop: CONTROLLER.json written by 'piezostage design'"),
     reference: str = typer.Option(None, "--reference", help="closed-loop reference: " + REFERENCES_HELP),
     window: float = typer.Option(None, "--window", help="closed loop: evaluate the error over the last WINDOW "
@@ -154,8 +156,10 @@ def simulate_cmd(
     from ..simulation import simulate
 
     closed = controller is not None
+    if excitation is not None:
+        excitation = choice("--excitation", excitation, EXCITATION_NAMES, OLD_EXCITATIONS)
     if excitation is None and not closed:
-        raise fail("give --excitation seed-sine or --excitation seed-multi (open loop), or --controller CONTROLLER.json "
+        raise fail("give --excitation paper-sine or --excitation paper-multi (open loop), or --controller CONTROLLER.json "
                    "with --reference (closed loop)")
     if excitation is not None and closed:
         raise fail("give either --excitation (open loop) or --controller (closed loop), not both")
@@ -194,7 +198,7 @@ def simulate_cmd(
         raise fail(f"--payload must be a mass >= 0 [kg], got {payload!r}")
     items = {"payload_mass": float(payload), **(parse_contact(contact) if contact is not None else {})}
     stage = digital_twin(ideal=ideal, **items)
-    what = f"{ctrl.kind} tracking {reference}" if closed else excitation.value
+    what = f"{ctrl.kind} tracking {reference}" if closed else excitation
     with progress(f"simulating {what} on axis {axis.value}", 1.0, enabled=not quiet and n >= 200_000) as adv:
         last = [0.0]
 
@@ -212,7 +216,7 @@ def simulate_cmd(
                 ff = load_feedforward(feedforward)
             res = simulate(stage, controller=ctrl, reference=ref, feedforward=ff, **run)
         else:
-            res = simulate(stage, excitation=EXCITATIONS[excitation.value](), **run)
+            res = simulate(stage, excitation=EXCITATIONS[excitation](), **run)
     cols = {"t_s": res.t}
     if closed:
         cols["r_um"] = res.r[:, 0] * 1e6

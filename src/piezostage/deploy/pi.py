@@ -579,8 +579,8 @@ def _period(signal) -> float | None:
 
 
 # -- identification through a controller ------------------------------------------------------------
-_EXCITATIONS = {"paper-multi": ("seed-multi", 0.5), "seed-multi": ("seed-multi", 0.5),
-                "paper-sine": ("seed-sine", 0.4), "seed-sine": ("seed-sine", 0.4)}
+_EXCITATIONS = {"paper-multi": ("paper-multi", 0.5), "paper-sine": ("paper-sine", 0.4),
+                "seed-multi": ("paper-multi", 0.5), "seed-sine": ("paper-sine", 0.4)}  # seed-*: deprecated spellings
 _MULTISINE = {"f_min": 1.0, "f_max": 1000.0, "rms": 0.6, "offset": 3.0, "period": 1.0, "seed": 0}
 
 

@@ -284,9 +284,9 @@ class IdentificationConfig(Table):
     family: Literal["hfm"] = "hfm"
     dynamics: Literal["full", "auto", "quasi-static"] = Field(
         "full", description="'full' (mass-spring-damper + hysteresis: what the baseline designs need)")
-    excitations: Excitations = ("seed-sine", "seed-multi")
+    excitations: Excitations = ("paper-sine", "paper-multi")
     design_record: str | None = Field(None, description="the excitation fitted (the others validate); None: "
-                                                        "seed-multi if recorded, else the first")
+                                                        "paper-multi if recorded, else the first")
     duration: float = Field(1.0, alias="duration_s", ge=0.05, le=60.0, description="length of each record [s]")
     seed: Seed | None = Field(None, description="None: derived from the study seed")
 
@@ -402,7 +402,7 @@ class SuiteConfig(Table):
                 "aismc": aismc, "seed": e.seed if e.seed is not None else derived_seed(self.study.seed, e.name)}))
         ic = self.identification
         ident = ic.model_copy(update={
-            "design_record": ic.design_record or ("seed-multi" if "seed-multi" in ic.excitations else ic.excitations[0]),
+            "design_record": ic.design_record or ("paper-multi" if "paper-multi" in ic.excitations else ic.excitations[0]),
             "seed": ic.seed if ic.seed is not None else derived_seed(self.study.seed, "identification")})
         qt = self.quick_table
         for n in qt.experiments or ():

@@ -190,13 +190,13 @@ def _input_play(ops) -> tuple:
 #: they are documentation only and are never used for design
 REPORTED_IDENTIFICATION_SETS: tuple[dict, ...] = (
     {
-        "excitation": "u_X = 1 - sin(10*pi*t + pi/2) V (seed-sine)",
+        "excitation": "u_X = 1 - sin(10*pi*t + pi/2) V (paper-sine)",
         "verbatim": {"sigma0X": "30, 500", "sigma1X": "20, 500", "beta0X": "1250", "beta1X": "15", "beta2X": "1005"},
         "values": {"sigma0": 30500.0, "sigma1": 20500.0, "beta0": 1250.0, "beta1": 15.0, "beta2": 1005.0},
         "unit_hypothesis": "SI: x in m, force in N; '30, 500' read as 30 500 (thousands separator)",
     },
     {
-        "excitation": "u_X = 3 - 1.8 sin(40*pi*t + pi/2) - 1.2 sin(32*pi*t + pi/2) V (seed-multi)",
+        "excitation": "u_X = 3 - 1.8 sin(40*pi*t + pi/2) - 1.2 sin(32*pi*t + pi/2) V (paper-multi)",
         "verbatim": {"sigma0X": "1 x 10^-3", "sigma1X": "2 x 10^-5", "beta0X": "1.06 x 10^4", "beta1X": "52.5", "beta2X": "1.15 x 10^-4"},
         "values": {"sigma0": 1e-3, "sigma1": 2e-5, "beta0": 1.06e4, "beta1": 52.5, "beta2": 1.15e-4},
         "unit_hypothesis": "x in nm (sigma1 = 2e-5 1/nm = 2e4 1/m matches set 1), force unit unknown (about x114 from set 1)",

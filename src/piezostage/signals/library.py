@@ -1,7 +1,7 @@
-"""The signals of the paper and of the field: the seed's two excitations, biased sinusoids, the
+"""The signals of the paper and of the field: the paper's two excitations, biased sinusoids, the
 multi-frequency reference, multisine, chirp, step and triangle, each with analytic derivatives.
 
-Excitations (``seed_sine``, ``seed_multi``) are DAC voltages in V; references are displacements in m.
+Excitations (``paper_sine``, ``paper_multi``) are DAC voltages in V; references are displacements in m.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ __all__ = [
     "Chirp",
     "Step",
     "Triangle",
-    "seed_sine",
-    "seed_multi",
+    "paper_sine",
+    "paper_multi",
     "sine_reference",
     "multi_reference",
     "transient_reference",
@@ -96,18 +96,36 @@ class Sines(Signal):
         return f"Sines(offset={self.offset!r}, amplitudes={self.amplitudes.tolist()!r}, frequencies={self.frequencies.tolist()!r}, phases={self.phases.tolist()!r})"
 
 
-def seed_sine() -> Sines:
-    """the seed's sinusoidal excitation u_X = 1 - sin(10 pi t + pi/2) V (5 Hz, 0 to 2 V)"""
+def paper_sine() -> Sines:
+    """the paper's sinusoidal excitation u_X = 1 - sin(10 pi t + pi/2) V (5 Hz, 0 to 2 V)"""
     s = Sines(1.0, [-1.0], [5.0], [math.pi / 2], unit="V")
-    s.name = "seed-sine"
+    s.name = "paper-sine"
     return s
+
+
+def paper_multi() -> Sines:
+    """the paper's multi-frequency excitation u_X = 3 - 1.8 sin(40 pi t + pi/2) - 1.2 sin(32 pi t + pi/2) V"""
+    s = Sines(3.0, [-1.8, -1.2], [20.0, 16.0], [math.pi / 2, math.pi / 2], unit="V")
+    s.name = "paper-multi"
+    return s
+
+
+def seed_sine() -> Sines:
+    """deprecated name of :func:`paper_sine` (warns)"""
+    _deprecated("seed_sine", "paper_sine")
+    return paper_sine()
 
 
 def seed_multi() -> Sines:
-    """the seed's multi-frequency excitation u_X = 3 - 1.8 sin(40 pi t + pi/2) - 1.2 sin(32 pi t + pi/2) V"""
-    s = Sines(3.0, [-1.8, -1.2], [20.0, 16.0], [math.pi / 2, math.pi / 2], unit="V")
-    s.name = "seed-multi"
-    return s
+    """deprecated name of :func:`paper_multi` (warns)"""
+    _deprecated("seed_multi", "paper_multi")
+    return paper_multi()
+
+
+def _deprecated(old: str, new: str) -> None:
+    import warnings
+
+    warnings.warn(f"{old}() is deprecated: use {new}() (the same excitation)", DeprecationWarning, stacklevel=3)
 
 
 def sine_reference(frequency: float, *, span: float = 20e-6, bias: float = 10e-6, phase: float = 0.0) -> Sines:

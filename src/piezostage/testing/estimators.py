@@ -36,7 +36,7 @@ def kit_record(duration: float = 0.1, *, fs: float = 10_000.0, excitation: str =
     ``duration`` [s] at ``fs`` [Hz], with white sensor noise of ``noise_rms`` [m] drawn from ``seed``"""
     import piezostage as ps
 
-    exc = {"multi": ps.seed_multi, "sine": ps.seed_sine}[excitation]()
+    exc = {"multi": ps.paper_multi, "sine": ps.paper_sine}[excitation]()
     st = ps.digital_twin(ideal=True, noise_rms=noise_rms)
     res = ps.simulate(st, excitation=exc, duration=duration, fs=fs, seed=seed)
     return res.u[:, 0].copy(), res.y[:, 0].copy(), 1.0 / fs
