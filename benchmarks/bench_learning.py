@@ -18,7 +18,9 @@ reference range, on the true displacement (and on the reading where said).
    learning for each controller family, and with 10 trials of learning; each trial lets the loop
    settle from rest for 10 lines (200 ms) and learns from the next 2 (a start-up transient that
    outlives the settle periods is not repetitive: with 1 settle line it left 16-25 nm of
-   line-to-line deviation under the baselines).
+   line-to-line deviation under the baselines). The inverse's response is refined from the trials
+   (``model_update="secant"``): the linearisation is off near the resonance, which the true plant has
+   at 1063 Hz (the model at 1130) and which the raster's 19th-23rd harmonics sit on.
 4. 50 trials of AISMC + learning on multi: the largest ratio of a trial's error to the best before it
    (from trial 5 on).
 5. Robust learning: the learning filter from the nominal model, trials on 32 plants with m, k, beta0
@@ -100,7 +102,7 @@ def main():
         for kind, ctrl in designs.items():
             T = L.closed_loop_response(ctrl, twin, y0=float(one.mean()))
             r = L.learn(L.TwinTrials(twin, ctrl), ras.fast, trials=10, response=T, metrics=image,
-                        options=options(q_cutoff=1500.0, gain_min=None, periods=12, settle=10))
+                        options=options(q_cutoff=1500.0, gain_min=None, periods=12, settle=10, model_update="secant"))
             row0, row = r.table[0], r.table[-1]
             print(f"   {kind:7s} without learning: {row0['image_e_rms_permille']:.4g} per mille ({row0['image_e_rms_nm']:.4g} nm), "
                   f"trace/retrace {row0['image_trace_retrace_rms_nm']:.4g} nm; with 10 trials: "

@@ -12,6 +12,14 @@ the correction in the frequency domain of the period (harmonics f_k = k / period
   closed loop's reference-to-reading response T (from the linearisation of the loop,
   :func:`closed_loop_response`, or any response a user measured); ``method="phase-lead"`` (model
   free): a lead of ``lead`` samples, L = exp(j 2 pi f lead / fs);
+* ``model_update="secant"``: the response T used by the inverse is refined at each harmonic from the
+  trials themselves: the measured change of the error over the change of the correction between two
+  trials, T_k = -(E_j - E_{j-1}) / (delta_j - delta_{j-1}) (a secant, as in Kim & Zou's model-less
+  inversion for piezo scanners), accepted only where that change stands ``snr`` times above the
+  trial's own noise at that harmonic (estimated from the spread of its learning periods; the change
+  the model predicts from the change of the correction must too), and within a trust region of the model (magnitude within a factor ``trust``, phase within 60 degrees); other
+  harmonics keep the model. This learns what a linearisation misses (a resonance that moved, the
+  large-signal hysteresis of a raster) without giving up the model where the data say nothing;
 * ``S``: the sensor's known first-order lag (``sensor_bandwidth`` [Hz], a datasheet number; 0 = not
   given), so that the *true* displacement and not only the reading follows r.
 
@@ -34,9 +42,12 @@ from .feedforward import Feedforward
 from .periodic import reference_period
 from .periodic import apply_response, first_order_lag, from_spectrum, harmonics, zero_phase_lowpass
 
-__all__ = ["ILCOptions", "ILC", "LearningResult", "learn", "closed_loop_response", "METHODS"]
+__all__ = ["ILCOptions", "ILC", "LearningResult", "learn", "closed_loop_response", "METHODS", "MODEL_UPDATES"]
 
 METHODS = ("inverse", "phase-lead")
+MODEL_UPDATES = ("fixed", "secant")
+#: the phase trust region of a secant estimate around the model [rad]
+_SECANT_PHASE = math.pi / 3
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -60,6 +71,13 @@ class ILCOptions:
     """inverse: |T|^2 floor of the regularised inverse [-]"""
     sensor_bandwidth: float = 0.0
     """known sensor corner [Hz] (0 = not given: the reading is taken for the displacement)"""
+    model_update: str = "fixed"
+    """inverse: "fixed" (the model's response throughout) or "secant" (refined from the trials; needs
+    >= 2 learning periods per trial, whose spread gives the noise)"""
+    snr: float = 4.0
+    """secant: the trial-to-trial change of the error at a harmonic must exceed ``snr`` x its noise [-]"""
+    trust: float = 4.0
+    """secant: a measured response is accepted within a factor ``trust`` of the model's magnitude [-]"""
     periods: int = 3
     """periods per trial"""
     settle: int = 1
@@ -77,6 +95,15 @@ class ILCOptions:
         object.__setattr__(self, "sensor_bandwidth", real("sensor_bandwidth", self.sensor_bandwidth, nonnegative=True))
         object.__setattr__(self, "periods", integer("periods", self.periods, low=1, high=1000))
         object.__setattr__(self, "settle", integer("settle", self.settle, low=0, high=self.periods - 1))
+        object.__setattr__(self, "model_update", choice("model_update", self.model_update, MODEL_UPDATES))
+        object.__setattr__(self, "snr", real("snr", self.snr, positive=True))
+        object.__setattr__(self, "trust", real("trust", self.trust, low=1.0))
+        if self.model_update == "secant":
+            if self.method != "inverse":
+                raise ParameterError(f"model_update='secant' refines the inverse's model: needs method='inverse', got {self.method!r}")
+            if self.periods - self.settle < 2:
+                raise ParameterError("model_update='secant' needs >= 2 learning periods per trial (periods - settle), "
+                                     f"got periods={self.periods}, settle={self.settle}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -127,15 +154,19 @@ class ILC:
             if T.shape != self.f.shape or not np.all(np.isfinite(T)):
                 raise ParameterError(f"response must be finite at the {self.f.size} harmonics of the period, got shape {T.shape}")
         self.T = T
+        #: the model's response, kept for the secant's trust region
+        self.T_model = T
         if options.method == "inverse":
             if T is None:
                 raise ParameterError("method 'inverse' needs the closed loop's response (closed_loop_response(controller, "
                                      "model)); without a model use method='phase-lead'")
-            self.L = np.conj(T) / (np.abs(T) ** 2 + options.regularization)
+            self.L = self._inverse(T)
         else:
-            self.L = np.exp(2j * np.pi * self.f * options.lead / self.fs)
-        self.L = options.gain * self.L
+            self.L = options.gain * np.exp(2j * np.pi * self.f * options.lead / self.fs)
         self.trial = 0
+        #: harmonics whose response the secant replaced so far
+        self.updated = np.zeros(self.f.shape, dtype=bool)
+        self._last = None
         #: target of the reading: the reference through the known sensor lag
         self.target = apply_response(self.r, self.S)
 
@@ -151,16 +182,51 @@ class ILC:
         o = self.options
         return o.gain if o.gain_min is None else max(o.gain_min, o.gain / (trial + 1))
 
-    def update(self, delta, e) -> np.ndarray:
+    def _inverse(self, T):
+        o = self.options
+        return o.gain * np.conj(T) / (np.abs(T) ** 2 + o.regularization)
+
+    def update(self, delta, e, noise=None) -> np.ndarray:
         """the next correction from the current one and the trial's error e = target - y (one period) [m];
         each call is one trial further in the gain schedule
 
-        ``delta``: the current correction (one period) [m].
+        ``delta``: the current correction (one period) [m]; ``noise``: the standard deviation of
+        rfft(e) at each harmonic [m] (the trial's non-repetitive part; required by the secant update).
         """
+        D0 = np.fft.rfft(np.asarray(delta, dtype=float))
+        E = np.fft.rfft(np.asarray(e, dtype=float))
+        if self.options.model_update == "secant":
+            if noise is None:
+                raise ParameterError("model_update='secant' needs the noise of the error at each harmonic (noise=)")
+            noise = np.asarray(noise, dtype=float)
+            if noise.shape != self.f.shape:
+                raise ParameterError(f"noise must hold one value per harmonic ({self.f.size}), got shape {noise.shape}")
+            self._secant(D0, E, noise)
         scale = self.gain_of(self.trial) / self.options.gain
         self.trial += 1
-        D = np.fft.rfft(np.asarray(delta, dtype=float)) + scale * self.L * np.fft.rfft(np.asarray(e, dtype=float))
+        D = D0 + scale * self.L * E
         return from_spectrum(self.Q * D, self.n)
+
+    def _secant(self, D, E, noise):
+        """replace T where the change since the last trial measures it (see the module docstring)"""
+        if self._last is not None:
+            Dp, Ep, noise_p = self._last
+            dD, dE = D - Dp, E - Ep
+            # both the measured change and the one the model predicts must stand above the noise (a change
+            # of the correction that is itself noise measures nothing)
+            sigma = np.maximum(np.hypot(noise, noise_p), 1e-300)
+            snr = np.minimum(np.abs(dE), np.abs(self.T_model * dD)) / sigma
+            ok = (snr > self.options.snr) & (np.abs(dD) > 0) & (self.Q > 1e-3)
+            Tn = np.where(ok, -dE / np.where(ok, dD, 1.0), self.T)
+            ratio = Tn / self.T_model
+            ok &= (np.abs(ratio) < self.options.trust) & (np.abs(ratio) > 1.0 / self.options.trust)
+            ok &= np.abs(np.angle(ratio)) < _SECANT_PHASE
+            ok[0] = False   # DC: the loop's integral action makes it 1 whatever was measured
+            if np.any(ok):
+                self.T = np.where(ok, Tn, self.T)
+                self.L = self._inverse(self.T)
+                self.updated |= ok
+        self._last = (D, E, noise)
 
 
 @dataclass(frozen=True)
@@ -229,6 +295,7 @@ def learn(target, reference, *, trials: int = 10, options: ILCOptions = ILCOptio
         row.update(_stats(ys.ravel() - rr, span, "e_measured_"))
         e = ilc.target - ys.mean(axis=0)
         row.update(_stats(e, span, "e_target_"))
+        noise = _harmonic_noise(ys) if ys.shape[0] >= 2 else None
         if metrics is not None:
             t = np.arange(n * (P - settle)) / fs
             sig = np.asarray(xs if xs is not None else y, dtype=float)[settle * n:]
@@ -240,8 +307,20 @@ def learn(target, reference, *, trials: int = 10, options: ILCOptions = ILCOptio
         if callback is not None:
             callback(row)
         if j < trials:
-            delta = ilc.update(delta, e)
+            delta = ilc.update(delta, e, noise)
     return LearningResult(feedforward=ff, best=best, table=table, rho=ilc.rho, options=options)
+
+
+def _harmonic_noise(ys, width: int = 8) -> np.ndarray:
+    """the standard deviation of the rfft of the mean of the periods ``ys`` (n_periods, n) at each
+    harmonic: their spread about the mean, pooled over +-``width`` neighbouring harmonics (the
+    non-repetitive part is broadband; a single harmonic's spread over a few periods is too noisy)"""
+    Y = np.fft.rfft(ys, axis=1)
+    p = ys.shape[0]
+    var = np.sum(np.abs(Y - Y.mean(axis=0)) ** 2, axis=0) / ((p - 1) * p)
+    w = np.ones(2 * width + 1)
+    pooled = np.convolve(var, w, mode="same") / np.convolve(np.ones_like(var), w, mode="same")
+    return np.sqrt(pooled)
 
 
 def _checked_initial(ff: Feedforward, n: int, fs: float) -> np.ndarray:
