@@ -50,7 +50,7 @@ def _kernel_loop(kind, p, s, y, r, rd, rdd, u):
 
 
 def _designs(twin, fs):
-    return {"aismc lqr": ps.design_aismc(twin, fs=fs), "aismc fixed-time": ps.design_aismc(twin, fs=fs, mode="fixed_time"),
+    return {"aismc lqr": ps.design_aismc(twin, fs=fs), "aismc fixed-time": ps.design_aismc(twin, fs=fs, mode="fixed-time"),
             "pid": ps.design_pid(twin, fs=fs), "smc": ps.design_smc(twin, fs=fs), "smc-pi": ps.design_smc_pi(twin, fs=fs)}
 
 

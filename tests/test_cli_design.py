@@ -66,7 +66,7 @@ def test_design_options(tmp_path):
     out = tmp_path / "c.json"
     assert run("design", "twin", "--controller", "aismc", "--mode", "fixed-time", "--bandwidth", "300", "--out", out) == 0
     g = load_controller(out).gains
-    assert g.mode == "fixed_time" and g.f_n == pytest.approx(300.0)
+    assert g.mode == "fixed-time" and g.f_n == pytest.approx(300.0)
     assert run("design", "twin", "--controller", "smc", "--sign", "--bandwidth", "300", "--out", out) == 0
     g = load_controller(out).gains
     assert g.sign and g.surface_bandwidth == pytest.approx(300.0)

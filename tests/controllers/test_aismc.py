@@ -44,7 +44,7 @@ def test_gains_validation_and_json_roundtrip(rule_gains):
     assert d["kind"] == "aismc" and d["model"]["m"] == NOMINAL.m
     back = AISMCGains.from_dict(d)
     assert back == rule_gains
-    g = rule_gains.replace(mode="fixed_time", velocity_observer="levant", adaptive_law="huang", gamma_sigma=5.0)
+    g = rule_gains.replace(mode="fixed-time", velocity_observer="levant", adaptive_law="huang", gamma_sigma=5.0)
     assert AISMCGains.from_dict(json.loads(json.dumps(g.to_dict()))) == g
     with pytest.raises(ParameterError, match="unknown"):
         AISMCGains.from_dict({**d, "bogus": 1})
@@ -86,7 +86,7 @@ def test_rule_design_follows_method_3_8(rule_gains):
 # ---- conformance kit -----------------------------------------------------------------------------
 @pytest.mark.parametrize("changes", [
     {},
-    {"mode": "fixed_time"},
+    {"mode": "fixed-time"},
     {"velocity_observer": "levant"},
     {"adaptive_law": "huang", "gamma_sigma": 10.0, "switching": "tanh"},
     {"hgo_method": "alpha-beta", "notch_freq": 4200.0, "preview_samples": 1.0, "anti_windup": False},
@@ -281,7 +281,7 @@ def _transient(gains, stage, duration=0.04):
     return res, e, (bad[-1] + 1) / gains.fs
 
 
-@pytest.mark.parametrize("mode", ["lqr", "fixed_time"])
+@pytest.mark.parametrize("mode", ["lqr", "fixed-time"])
 def test_finite_time_transient(auto_gains, mode, capsys):
     """METHOD §6.1: stage at rest at 0, x_d = 20 um + 10 um sin(2 pi 10 t); |e| at 1, 2, 3, 5 ms and the
     settling time to 100 nm, on the full twin (T_f = 2 ms, tau_min = 0.5 ms in the fixed-time mode).
@@ -310,7 +310,7 @@ def test_finite_time_transient(auto_gains, mode, capsys):
     assert settle_old > 2 * settle  # the cause: the same design without the two lag terms rings
     assert np.all(res.monitors["saturated"] == 0)
     assert res.monitors["K_hat"][:, 0].max() < 0.1 * g.K_max
-    if mode == "fixed_time":
+    if mode == "fixed-time":
         # the terminal constraint: at T_f the ideal-plant error is a small fraction of the start
         assert ei[int(round(g.T_f * FS))] < 0.01 * ei[0]
         assert settle_i <= g.T_f + 0.5e-3
@@ -339,3 +339,20 @@ def test_stiffness_margin_in_the_design_summary_matches_the_simulated_breakdown(
     assert broken > 10.0
     # the default design's online stiffness estimate keeps the loop where the fixed cancellation breaks
     assert g.k_adapt > 0 and multi(1 - 1.5 * margin, g) < 0.25 * broken
+
+
+def test_mode_has_one_spelling_and_reads_the_old_one(rule_gains, tmp_path):
+    """fixed-time is the one spelling that is stored and printed; fixed_time (files written before the
+    rename, old scripts) is read as it; anything else is refused naming the modes"""
+    assert ps.controllers.aismc.MODES == ("lqr", "fixed-time")
+    old = rule_gains.replace(mode="fixed_time")
+    assert old.mode == "fixed-time" and old == rule_gains.replace(mode="fixed-time")
+    assert design_aismc(NOMINAL, fs=FS, mode="fixed_time", auto=False).mode == "fixed-time"
+    path = ps.save_controller(old, tmp_path / "c.json")
+    d = json.loads(path.read_text())
+    assert d["gains"]["mode"] == "fixed-time"
+    d["gains"]["mode"] = "fixed_time"  # a file written before the rename
+    (tmp_path / "old.json").write_text(json.dumps(d))
+    assert ps.load_controller(tmp_path / "old.json").gains.mode == "fixed-time"
+    with pytest.raises(ParameterError, match="mode must be one of lqr, fixed-time; got 'fixed time'"):
+        rule_gains.replace(mode="fixed time")

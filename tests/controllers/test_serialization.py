@@ -21,7 +21,7 @@ def _gain_sets():
                     pi_offset=-0.04, span=(10e-6, 40e-6))
     return {
         "aismc": AISMCGains(model=P, fs=20e3),
-        "aismc-fixed-time": AISMCGains(model=P, fs=10e3, mode="fixed_time", a=2500.0, p_o=6000.0),
+        "aismc-fixed-time": AISMCGains(model=P, fs=10e3, mode="fixed-time", a=2500.0, p_o=6000.0),
         "pid": design_pid(P, fs=20e3),
         "pid-no-ff": ps.PIDGains(fs=50e3, kp=1.0, ki=2e7, kd=0.01, feedforward=None),
         "smc": smc,

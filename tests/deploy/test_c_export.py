@@ -38,20 +38,20 @@ FS = 10_000.0
 TOL_V = 1e-12
 
 #: the AISMC options in full factorial (nominal law x velocity observer x adaptive law x notch) ...
-AISMC_AXES = (("lqr", "fixed_time"), ("hgo", "levant"), ("plestan", "huang"), (False, True))
+AISMC_AXES = (("lqr", "fixed-time"), ("hgo", "levant"), ("plestan", "huang"), (False, True))
 AISMC_NAMES = [f"aismc-{m}-{v}-{law}" + ("-notch" if n else "") for m, v, law, n in itertools.product(*AISMC_AXES)]
 #: ... and the other options, each on variants where it takes effect (so that every branch of the kernel runs)
 AISMC_EXTRAS = {
     ("lqr", "hgo", "huang", True): {"switching": "tanh"},
-    ("fixed_time", "hgo", "plestan", False): {"hgo_method": "alpha-beta"},
+    ("fixed-time", "hgo", "plestan", False): {"hgo_method": "alpha-beta"},
     ("lqr", "hgo", "plestan", True): {"hgo_method": "alpha-beta", "layer_lag": 0.0},
     ("lqr", "levant", "plestan", False): {"anti_windup": False},
-    ("fixed_time", "levant", "huang", True): {"preview_samples": 1.0},
+    ("fixed-time", "levant", "huang", True): {"preview_samples": 1.0},
     ("lqr", "levant", "huang", False): {"huang_dead_zone": False, "gamma_sigma": 5.0},
-    ("fixed_time", "hgo", "huang", False): {"huang_dead_zone": False},
-    ("fixed_time", "hgo", "huang", True): {"lag_compensation": 0.0, "switching": "tanh"},
+    ("fixed-time", "hgo", "huang", False): {"huang_dead_zone": False},
+    ("fixed-time", "hgo", "huang", True): {"lag_compensation": 0.0, "switching": "tanh"},
     ("lqr", "hgo", "plestan", False): {"k_adapt": 30.0, "k_leak": 1.0},
-    ("fixed_time", "levant", "plestan", True): {"k_adapt": 0.0},
+    ("fixed-time", "levant", "plestan", True): {"k_adapt": 0.0},
     ("lqr", "levant", "huang", True): {"k_adapt": 50.0, "k_bounds": (-0.2, 0.2)},
 }
 OTHER_NAMES = ["pid", "pid-no-feedforward", "pid-notch", "smc", "smc-sign", "smc-pi"]
@@ -60,7 +60,7 @@ OTHER_NAMES = ["pid", "pid-no-feedforward", "pid-notch", "smc", "smc-sign", "smc
 @pytest.fixture(scope="module")
 def designs(twin):
     lqr = ps.design_aismc(twin, fs=FS)                       # the design a user gets (auto-tuned)
-    fixed = ps.design_aismc(twin, fs=FS, mode="fixed_time", auto=False)
+    fixed = ps.design_aismc(twin, fs=FS, mode="fixed-time", auto=False)
     out = {}
     for i, (mode, vel, law, notch) in enumerate(itertools.product(*AISMC_AXES)):
         extra = AISMC_EXTRAS.get((mode, vel, law, notch), {})
@@ -154,7 +154,7 @@ def test_c_matches_python_kernel(designs, twin, design, tmp_path, c_compiler):
         np.testing.assert_array_equal(u_step, u_c[:300])
 
 
-@pytest.mark.parametrize("design", ["aismc-lqr-hgo-plestan", "aismc-fixed_time-levant-huang-notch"] + OTHER_NAMES)
+@pytest.mark.parametrize("design", ["aismc-lqr-hgo-plestan", "aismc-fixed-time-levant-huang-notch"] + OTHER_NAMES)
 def test_c_supervisor_trips_like_python(designs, twin, design, tmp_path, c_compiler):
     """with the default supervisor (on), the stress inputs' offset bursts trip it: the C trips at the same
     sample for the same cause, and outputs (the safe ramp after the trip), controller and supervisor
@@ -192,7 +192,7 @@ def test_c_supervisor_trips_like_python(designs, twin, design, tmp_path, c_compi
 def test_the_matrix_covers_every_option(designs):
     """the variants above run every AISMC option value, every family and both PID and SMC variants"""
     g = [designs[n] for n in AISMC_NAMES]
-    for field, values in (("mode", {"lqr", "fixed_time"}), ("velocity_observer", {"hgo", "levant"}),
+    for field, values in (("mode", {"lqr", "fixed-time"}), ("velocity_observer", {"hgo", "levant"}),
                           ("adaptive_law", {"plestan", "huang"}), ("switching", {"sat", "tanh"}),
                           ("hgo_method", {"euler", "alpha-beta"}), ("anti_windup", {True, False}),
                           ("huang_dead_zone", {True, False})):
@@ -202,7 +202,7 @@ def test_the_matrix_covers_every_option(designs):
     assert any(x.lag_compensation == 0 for x in g) and any(x.lag_compensation > 0 for x in g)
     assert any(x.layer_lag == 0 for x in g) and any(x.layer_lag > 0 for x in g)
     assert any(x.k_adapt == 0 for x in g) and any(x.k_adapt > 0 and x.k_leak > 0 for x in g)
-    assert any(x.mode == "fixed_time" and x.velocity_observer == "levant" and x.notch_freq > 0 for x in g)
+    assert any(x.mode == "fixed-time" and x.velocity_observer == "levant" and x.notch_freq > 0 for x in g)
     assert any(x.velocity_observer == "hgo" and x.hgo_method == "alpha-beta" for x in g)
     assert any(x.adaptive_law == "huang" and not x.huang_dead_zone for x in g)
     assert any(x.adaptive_law == "huang" and x.gamma_sigma > 0 for x in g)

@@ -39,7 +39,7 @@ def test_shipped_suite_is_the_papers_study():
     assert c.design_model == "identified" and c.plant.model == "twin" and c.plant.preset == "full"
     assert c.identification.excitations == ("paper-sine", "paper-multi")
     modes = {e.name: e.aismc.mode for e in c.experiments}
-    assert modes["transient-lqr"] == "lqr" and modes["transient-fixed-time"] == "fixed_time"
+    assert modes["transient-lqr"] == "lqr" and modes["transient-fixed-time"] == "fixed-time"
     cp = c.experiment("coupling-xyz")
     assert cp.axes == ("x", "y", "z") and cp.phase == {"y": pytest.approx(math.pi / 2)}
     assert c.stage().realism.mismatch is not None and c.stage().realism.noise_rms == 2e-9
@@ -109,7 +109,7 @@ def test_seeds_are_derived_stably():
     (lambda d: d["experiment"][0].__setitem__("axes", ["x", "w"]), r"unknown axis 'w'"),
     (lambda d: d["experiment"][1].__setitem__("name", "sine-1hz"), r"experiment name 'sine-1hz' is used twice"),
     (lambda d: d["quick"].__setitem__("experiments", ["multi", "sine-2hz"]), r"quick.experiments names 'sine-2hz'"),
-    (lambda d: d["experiment"][6]["aismc"].__setitem__("mode", "h2"), r"aismc.mode must be one of 'lqr', 'fixed_time'"),
+    (lambda d: d["experiment"][6]["aismc"].__setitem__("mode", "h2"), r"aismc.mode must be one of 'lqr', 'fixed-time'"),
     (lambda d: d["study"].__setitem__("fs_hz", 500.0), r"study.fs_hz must be >= 1000, got 500"),
     (lambda d: d["plant"].__setitem__("preset", "realistic"), r"plant.preset must be one of 'full', 'ideal'"),
     (lambda d: d["plant"].__setitem__("model", "no/such/MODEL.json"), r"model file 'no/such/MODEL.json' does not exist"),
@@ -251,5 +251,12 @@ def test_round_trip_to_dict(raw):
     c = load_config()
     d = c.to_dict()
     assert d["experiments"][5]["reference"] == {"kind": "multi", "amplitude_um": 5.0, "bias_um": 10.0}
-    assert d["experiments"][7]["aismc"] == {"mode": "fixed_time", "T_f_s": 0.002, "tau_min_s": 0.0005,
+    assert d["experiments"][7]["aismc"] == {"mode": "fixed-time", "T_f_s": 0.002, "tau_min_s": 0.0005,
                                             "fixed_time_bandwidth_hz": 150.0}
+
+
+def test_aismc_mode_reads_the_old_spelling():
+    from piezostage.experiments.config import AISMCOptions
+
+    assert AISMCOptions.model_validate({"mode": "fixed_time"}).mode == "fixed-time"
+    assert AISMCOptions.model_validate({"mode": "fixed-time"}).mode == "fixed-time"

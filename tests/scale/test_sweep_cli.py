@@ -41,8 +41,8 @@ def test_sweep_writes_one_row_per_point_and_names_the_best(app, tmp_path, capsys
 
 
 def test_parse_grid():
-    assert sweep_cli.parse_grid(["bandwidth=300, 400", "mode=lqr,fixed_time"]) == {
-        "bandwidth": [300.0, 400.0], "mode": ["lqr", "fixed_time"]}
+    assert sweep_cli.parse_grid(["bandwidth=300, 400", "mode=lqr,fixed-time"]) == {
+        "bandwidth": [300.0, 400.0], "mode": ["lqr", "fixed-time"]}
 
 
 @pytest.mark.parametrize("extra, needle", [

@@ -86,7 +86,7 @@ def _parse_span(text: str | None):
 
 #: design options of the command: option name -> (generic design keyword, conversion of the given value)
 _OPTIONS = {
-    "--mode": ("mode", lambda v: "fixed_time" if v is Mode.fixed_time else "lqr"),
+    "--mode": ("mode", lambda v: v.value),
     "--bandwidth": ("bandwidth", float),
     "--observer-pole": ("p_o", lambda v: 2 * math.pi * v),
     "--layer-gain": ("a", float),

@@ -19,7 +19,7 @@ __all__ = ["register", "parse_grid"]
 
 GRID_HELP = ("NAME=V1,V2,... a keyword of the design function and its values; repeat --grid for more names (the "
              "grid is their Cartesian product). aismc (design_aismc): bandwidth [Hz], a [1/s], p_o [rad/s], rho_l, "
-             "zeta, mode (lqr|fixed_time), ...; pid (design_pid): crossover [Hz], ...; smc, smc-pi: bandwidth [Hz], ...")
+             "zeta, mode (lqr|fixed-time), ...; pid (design_pid): crossover [Hz], ...; smc, smc-pi: bandwidth [Hz], ...")
 STATISTICS = ("mean", "q50", "q95", "q99", "max")
 
 

@@ -59,7 +59,14 @@ from .lqr import fixed_time_gain_table, lqr_gains, lqr_weights
 
 __all__ = ["AISMCGains", "AISMC", "aismc_step", "MODES", "VELOCITY_OBSERVERS", "ADAPTIVE_LAWS"]
 
-MODES = ("lqr", "fixed_time")
+MODES = ("lqr", "fixed-time")
+#: old spellings of a mode, accepted as input (a controller file written before the rename) and stored as the new one
+_OLD_MODES = {"fixed_time": "fixed-time"}
+
+
+def check_mode(mode) -> str:
+    """the nominal-law name ``mode`` checked against :data:`MODES` (the old spelling fixed_time reads as fixed-time)"""
+    return choice("mode", _OLD_MODES.get(mode, mode) if isinstance(mode, str) else mode, MODES)
 VELOCITY_OBSERVERS = ("hgo", "levant")
 HGO_METHODS = ("euler", "alpha-beta")
 ADAPTIVE_LAWS = ("plestan", "huang")
@@ -259,7 +266,7 @@ class AISMCGains:
     fs: float = 20000.0
     """sampling rate [Hz]"""
     mode: str = "lqr"
-    """nominal law: "lqr" (infinite horizon) or "fixed_time" (terminal-constrained LQ, then LQR)"""
+    """nominal law: "lqr" (infinite horizon) or "fixed-time" (terminal-constrained LQ, then LQR)"""
     f_n: float = 400.0
     """LQR closed-loop natural frequency [Hz]"""
     zeta: float = 1.0 / math.sqrt(2.0)
@@ -356,7 +363,7 @@ class AISMCGains:
         fs = real("fs", self.fs, low=100.0, high=1e6)
         st("fs", fs)
         dt = 1.0 / fs
-        st("mode", choice("mode", self.mode, MODES))
+        st("mode", check_mode(self.mode))
         st("velocity_observer", choice("velocity_observer", self.velocity_observer, VELOCITY_OBSERVERS))
         st("hgo_method", choice("hgo_method", self.hgo_method, HGO_METHODS))
         st("adaptive_law", choice("adaptive_law", self.adaptive_law, ADAPTIVE_LAWS))
@@ -430,7 +437,7 @@ class AISMCGains:
 
     def gain_table(self) -> np.ndarray:
         """fixed-time gain table (n, 2) for t_k = k T_s (empty in "lqr" mode)"""
-        if self.mode != "fixed_time":
+        if self.mode != "fixed-time":
             return np.zeros((0, 2))
         Q = None if self.fixed_time_f_n == 0 else lqr_weights(self.fixed_time_f_n, self.zeta)[0]
         return fixed_time_gain_table(fs=self.fs, T_f=self.T_f, tau_min=self.tau_min, Q=Q)
@@ -449,7 +456,7 @@ class AISMCGains:
         p = np.zeros(_TAB + 2 * tab.shape[0])
         mdl = self.model
         p[_DT] = self.dt
-        p[_MODE] = 1.0 if self.mode == "fixed_time" else 0.0
+        p[_MODE] = 1.0 if self.mode == "fixed-time" else 0.0
         p[_K1], p[_K2] = self.lqr_gains
         p[_VEL] = 0.0 if self.velocity_observer == "hgo" else 1.0
         p[_HGOM] = 0.0 if self.hgo_method == "euler" else 1.0

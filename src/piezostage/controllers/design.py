@@ -88,7 +88,7 @@ from ..errors import DesignError, ParameterError, SimulationError
 from ..models.params import StageParams
 from ..models.twin import AXES, Realism, Stage
 from ..observers.hgo import hgo_noise_rms
-from .aismc import ADAPTIVE_LAWS, AISMC, HGO_METHODS, MODES, SWITCHING, VELOCITY_OBSERVERS, AISMCGains
+from .aismc import ADAPTIVE_LAWS, AISMC, HGO_METHODS, SWITCHING, VELOCITY_OBSERVERS, AISMCGains, check_mode
 
 __all__ = ["design_aismc", "DesignModel", "design_model", "loop_check", "error_gain", "rejection_objective",
            "FS_DESIGN_RANGE"]
@@ -294,7 +294,7 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
     k_window = 2 * math.pi * (ROBUST_K_WINDOW_HZ if robust else 1.0)  # as-written: the field default (1 Hz), unused
     margin = ROBUST_MARGIN if robust else MARGIN
     fs = real("fs", fs, low=FS_DESIGN_RANGE[0], high=FS_DESIGN_RANGE[1])
-    mode = choice("mode", mode, MODES)
+    mode = check_mode(mode)
     adaptive_law = choice("adaptive_law", adaptive_law, ADAPTIVE_LAWS)
     velocity_observer = choice("velocity_observer", velocity_observer, VELOCITY_OBSERVERS)
     hgo_method = choice("hgo_method", hgo_method, HGO_METHODS)
@@ -474,7 +474,7 @@ def _describe_forced(forced: dict) -> str:
 
 def _check_fixed_time(g: AISMCGains, stage: Stage, seed: int, forced: dict) -> None:
     """the fixed-time mode must not destabilise the start of the run (checked on the design model)"""
-    if g.mode != "fixed_time":
+    if g.mode != "fixed-time":
         return
     r = loop_check(g, stage, seed=seed)
     if not r["ok"]:

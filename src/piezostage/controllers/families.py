@@ -51,7 +51,7 @@ def _aismc_summary(g: aismc.AISMCGains, model=None) -> list:
             # the nominal k, 1.5 at -20 %, 11 at -25 %, 46 at -27 %)
             ("stiffness overestimate that nulls the position gain, (f_n/f_1)^2",
              fmt(100 * (g.f_n / (math.sqrt(g.model.k / g.model.m) / (2 * math.pi))) ** 2), "%")]
-    if g.mode == "fixed_time":
+    if g.mode == "fixed-time":
         rows += [("T_f, tau_min", f"{g.T_f * 1e3:.4g}, {g.tau_min * 1e3:.4g}", "ms"),
                  ("fixed-time Q from", fmt(g.fixed_time_f_n), "Hz")]
     return rows
@@ -60,7 +60,7 @@ def _aismc_summary(g: aismc.AISMCGains, model=None) -> list:
 def _aismc_c_notes(g: aismc.AISMCGains) -> list:
     k1, k2 = g.lqr_gains
     lines = [f"(derived) LQR gains k1 = {k1!r} [1/s^2], k2 = {k2!r} [1/s]"]
-    if g.mode == "fixed_time":
+    if g.mode == "fixed-time":
         lines.append(f"(derived) fixed-time gain table: {g.gain_table().shape[0]} samples, then LQR")
     return lines
 

@@ -195,7 +195,8 @@ def _aismc_rule(o: "AISMCOptions") -> str | None:
 class AISMCOptions(Table):
     """Design options of the AISMC for one experiment (passed to ``design_aismc``; None: its default)."""
 
-    mode: Literal["lqr", "fixed_time"] = Field("lqr", description="nominal law (METHOD §3.3)")
+    mode: Annotated[Literal["lqr", "fixed-time"], BeforeValidator(lambda v: "fixed-time" if v == "fixed_time" else v)] = Field(
+        "lqr", description="nominal law (METHOD §3.3); the old spelling fixed_time is read as fixed-time")
     bandwidth: float | None = Field(None, alias="bandwidth_hz", gt=0, le=1e4, description="nominal bandwidth f_n [Hz]")
     T_f: float | None = Field(None, alias="T_f_s", gt=0, le=1.0, description="fixed final time [s]")
     tau_min: float | None = Field(None, alias="tau_min_s", gt=0, le=1.0, description="switch-over time-to-go [s]")
