@@ -9,7 +9,10 @@ closed loop's regularised inverse, zero-phase Q-filter at 600 Hz, gain 1 decreas
 (constant 1 for PID and on the raster, Q at 1500 Hz there), the twin's 10 kHz sensor lag shaping the
 reading's target unless said otherwise), 3 periods per trial,
 learning from the last 2. Errors: RMS over the last 2 periods of each trial, per mille of the
-reference range, on the true displacement (and on the reading where said).
+reference range, on the true displacement (and on the reading where said). On multi the AISMC's
+trials let the loop settle from rest for the periods ``settling_periods`` finds (its slow stiffness
+estimate and integral drift over about 1.5 s; a drift left in the learning periods is not repetitive),
+then learn from (and measure the RMS over) 4.
 
 1. AISMC (nominal design) + learning on multi: trials 0, 4, 10; and without the sensor bandwidth:
    the reading's error after 10 trials.
@@ -75,14 +78,31 @@ def main():
     aismc, pid = designs["aismc"], designs["pid"]
     T_a = L.closed_loop_response(aismc, twin, y0=20e-6)
     T_p = L.closed_loop_response(pid, twin, y0=20e-6)
+    # how long the AISMC loop takes to settle from rest on multi (its stiffness estimate and integral are slow)
+    settle_a = L.settling_periods(L.TwinTrials(twin, aismc), multi) if (want(1) or want(4) or want(5)) else 1
+    ms = dict(periods=settle_a + 4, settle=settle_a)
 
     if want(1):
         print("1. AISMC + learning, multi (true displacement, per mille RMS)")
-        res = run(twin, aismc, multi, 10, response=T_a)
+        res = run(twin, aismc, multi, 10, response=T_a, **ms)
         e = res.column("e_rms_permille")
-        print(f"   rho = {res.rho:.3g}; trial 0: {e[0]:.4f}; after 4 trials: {e[4]:.4f} (target <= 0.05); "
-              f"after 10: {e[10]:.4f} (target <= 0.04); trials 1-10: {' '.join(f'{v:.4f}' for v in e[1:])}")
-        res_ns = run(twin, aismc, multi, 10, response=T_a, sensor_bandwidth=0.0)
+        print(f"   settle {settle_a} periods (settling_periods); rho = {res.rho:.3g}; trial 0: {e[0]:.4f}; after 4 trials: "
+              f"{e[4]:.4f} (target <= 0.05); after 10: {e[10]:.4f} (target <= 0.04); trials 1-10: "
+              f"{' '.join(f'{v:.4f}' for v in e[1:])}")
+        # what no feedforward removes: the error the sensor noise puts on the true displacement through the
+        # feedback, sqrt(e^2 with the noise - e^2 without), the learned feedforward played in a trial as learned
+        one, P = L.reference_period(multi, FS), ms["periods"]
+        quiet = dataclasses.replace(twin, realism=dataclasses.replace(twin.realism, noise_rms=0.0))
+
+        def e2(plant, seed):
+            rec = L.TwinTrials(plant, aismc, seed=seed).run_trial(one + res.feedforward.values, cycles=P)
+            return float(np.mean((rec.x[settle_a * one.size:] - np.tile(one, P - settle_a)) ** 2))
+        on, off = np.mean([e2(twin, 900 + s) for s in range(4)]), e2(quiet, 0)
+        pm = 1e3 / np.ptp(one)
+        print(f"   the learned feedforward without sensor noise: {np.sqrt(off) * pm:.4f}; with it (4 trials): "
+              f"{np.sqrt(on) * pm:.4f}; the noise's part (the floor no feedforward removes): "
+              f"{np.sqrt(max(on - off, 0.0)) * pm:.4f} per mille")
+        res_ns = run(twin, aismc, multi, 10, response=T_a, sensor_bandwidth=0.0, **ms)
         m = res_ns.column("e_measured_rms_permille")
         print(f"   sensor bandwidth not given: reading {m[0]:.4f} -> {m[10]:.4f} after 10 (target <= 0.10; noise floor "
               f"{2e-9 / np.ptp(L.reference_period(multi, FS)) * 1e3:.3f}); true {res_ns.column('e_rms_permille')[10]:.4f}")
@@ -112,7 +132,7 @@ def main():
     if want(4):
         n_long = 20 if args.quick else 50
         print(f"4. {n_long} trials, AISMC + learning, multi")
-        res = run(twin, aismc, multi, n_long, response=T_a)
+        res = run(twin, aismc, multi, n_long, response=T_a, **ms)
         e = res.column("e_rms_permille")
         growth = max(e[j] / e[: j + 1].min() for j in range(5, n_long + 1))
         print(f"   best {e.min():.4f}, last {e[-1]:.4f}, largest error over the best so far (trials 5-{n_long}): "
@@ -128,7 +148,7 @@ def main():
             p = twin.x
             q = dataclasses.replace(p, m=p.m * f[0], k=p.k * f[1], beta0=p.beta0 * f[2])
             plant = dataclasses.replace(twin, x=q)
-            r = run(plant, aismc, multi, 10, response=T_a, seed=100 * b)
+            r = run(plant, aismc, multi, 10, response=T_a, seed=100 * b, **ms)
             e = r.column("e_rms_permille")
             ratios.append(e[-1] / e.min())
             finals.append(e[-1])

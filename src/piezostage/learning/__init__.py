@@ -7,13 +7,15 @@ top of any closed loop.
   period, added to the reference from t = 0; ``simulate(..., feedforward=FF)``) and the per-trial table;
 * :class:`ILC` / :class:`ILCOptions`: the learning law (model inverse or phase lead, zero-phase
   Q-filter, learning gain, known sensor lag), with the model's convergence figure ``rho``;
-* :func:`closed_loop_response`: the loop's reference-to-reading response from its linearisation.
+* :func:`closed_loop_response`: the loop's reference-to-reading response from its linearisation;
+* :func:`settling_periods`: how many periods a trial lets the loop settle from rest before it learns.
 """
 
 from .feedforward import Feedforward, load_feedforward
-from .ilc import ILC, METHODS, ILCOptions, LearningResult, closed_loop_response, learn
+from .ilc import ILC, METHODS, MODEL_UPDATES, ILCOptions, LearningResult, closed_loop_response, learn, settling_periods
 from .periodic import reference_period
 from .trials import TwinRecord, TwinTrials
 
-__all__ = ["learn", "ILC", "ILCOptions", "LearningResult", "METHODS", "closed_loop_response", "reference_period",
+__all__ = ["learn", "ILC", "ILCOptions", "LearningResult", "METHODS", "MODEL_UPDATES", "closed_loop_response",
+           "settling_periods", "reference_period",
            "Feedforward", "load_feedforward", "TwinTrials", "TwinRecord"]

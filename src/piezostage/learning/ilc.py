@@ -42,7 +42,8 @@ from .feedforward import Feedforward
 from .periodic import reference_period
 from .periodic import apply_response, first_order_lag, from_spectrum, harmonics, zero_phase_lowpass
 
-__all__ = ["ILCOptions", "ILC", "LearningResult", "learn", "closed_loop_response", "METHODS", "MODEL_UPDATES"]
+__all__ = ["ILCOptions", "ILC", "LearningResult", "learn", "closed_loop_response", "settling_periods", "METHODS",
+           "MODEL_UPDATES"]
 
 METHODS = ("inverse", "phase-lead")
 MODEL_UPDATES = ("fixed", "secant")
@@ -309,6 +310,42 @@ def learn(target, reference, *, trials: int = 10, options: ILCOptions = ILCOptio
         if j < trials:
             delta = ilc.update(delta, e, noise)
     return LearningResult(feedforward=ff, best=best, table=table, rho=ilc.rho, options=options)
+
+
+def settling_periods(target, reference, *, max_periods: int = 40, tolerance: float = 0.5, fs: float | None = None,
+                     period: float | None = None) -> int:
+    """The periods a trial should let the loop settle from rest before it learns (``ILCOptions.settle``):
+    one trial of ``max_periods`` periods of ``reference`` on ``target`` (as in :func:`learn`), and the
+    first period from which on every period's reading differs from the periodic steady state (the mean
+    of the last quarter of the periods, at least 2) by no more than the noise and ``tolerance`` x the
+    noise (RMS over the period; the noise is the spread of the last quarter's periods about their mean).
+
+    A loop with slow states (an integrator, an adaptive estimate) settles over many periods; a transient
+    left in the learning periods is not repetitive from period to period and limits what is learned.
+    Raises :class:`ParameterError` if the loop has not settled before the last quarter.
+    ``fs`` [Hz], ``period`` [s]: as in :func:`learn`.
+    """
+    max_periods = integer("max_periods", max_periods, low=8, high=10_000)
+    tolerance = real("tolerance", tolerance, positive=True)
+    fs = real("fs", getattr(target, "fs", None) if fs is None else fs, positive=True)
+    r = reference_period(reference, fs, period)
+    n = r.shape[0]
+    y = np.asarray(target.run_trial(r, cycles=max_periods, unit="m").y, dtype=float)
+    if y.shape[0] != n * max_periods or not np.all(np.isfinite(y)):
+        raise ParameterError(f"the record holds {y.shape[0]} readings, expected {n * max_periods} finite ones")
+    ys = y.reshape(max_periods, n)
+    q = max(2, max_periods // 4)
+    tail = ys[-q:]
+    mean = tail.mean(axis=0)
+    noise2 = float(np.mean((tail - mean) ** 2)) * q / (q - 1)   # one period's non-repetitive part
+    d2 = np.mean((ys - mean) ** 2, axis=1)
+    bound = noise2 * (1.0 + 1.0 / q + tolerance ** 2)
+    above = np.nonzero(d2[: max_periods - q] > bound)[0]
+    first = 0 if above.size == 0 else int(above[-1]) + 1
+    if first >= max_periods - q:
+        raise ParameterError(f"the loop has not settled within {max_periods - q} periods of {n / fs:g} s: "
+                             "give a larger max_periods")
+    return first
 
 
 def _harmonic_noise(ys, width: int = 8) -> np.ndarray:
