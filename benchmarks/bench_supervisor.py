@@ -8,11 +8,16 @@ on the multi-frequency reference (0.75 s), the 20 um transient (0.1 s) and the 5
 the default supervisor: whether it tripped, and the peaks of what it watches against its bounds (the
 voltage activity, the 1 ms exponential mean of |u_k - u_{k-1}| of the applied voltage, and |r - y|).
 
+Part 1 also prints the longest stretch of the applied voltage at one of its limits (the pinned-output
+check needs 2 ms there together with an error that grows or asks for the other direction).
+
 Part 2, detection: deliberately unstable loops on the same twin: the AISMC forced far too aggressive
-(LQR bandwidth 3x and 5x the design's) and a gain sign error (the PID's K_P, K_I, K_D negated), from
-rest on the transient reference. Printed: the trip time and cause (issue 10 target: within 5 ms), the
-final voltage, and where the stage rests over the last 10 ms of a 50 ms run (inside its travel
-[0, x(u_max)]); beside it the same loop with the supervisor off.
+(LQR bandwidth 3x and 5x the design's) and sign errors (the PID's K_P, K_I, K_D negated; the AISMC's
+input gain g_u negated in its packed parameters, as with a reversed amplifier), from rest on the
+transient reference. Printed: the trip time and cause (issue 10 target: within 5 ms), the final
+voltage, and where the stage rests over the last 10 ms of a 50 ms run (inside its travel
+[0, x(u_max)]); beside it the same loop with the supervisor off, and with the "integral" safe action
+(where the stage is over the last 10 ms of 0.3 s, against its safe position).
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ import numpy as np
 
 import piezostage as ps
 from piezostage.controllers import registry
-from piezostage.controllers.supervisor import Supervisor
+from piezostage.controllers.supervisor import TRIP_CAUSES, Supervisor
 from piezostage.models.statics import reachable_band
 
 
@@ -35,6 +40,29 @@ def activity_peak(u, fs, tau=1e-3):
         a += al * (d - a)
         peak = max(peak, a)
     return peak
+
+
+def longest_pinned(u, lo, hi, fs):
+    """longest run of samples at a voltage limit [ms]"""
+    at = (u <= lo + 1e-6) | (u >= hi - 1e-6)
+    best = run = 0
+    for a in at:
+        run = run + 1 if a else 0
+        best = max(best, run)
+    return best / fs * 1e3
+
+
+def with_input_sign_error(ctrl):
+    """the same controller with the AISMC's packed input gain g_u negated (a reversed amplifier)"""
+    from piezostage.controllers.aismc import PARAMS
+    from piezostage.controllers.base import KernelBundle, KernelController
+
+    b = ctrl.kernel
+    p = np.array(b.params)
+    p[PARAMS["GU"]] = -p[PARAMS["GU"]]
+    bad = KernelController(KernelBundle(step=b.step, params=p, state0=b.state0, monitors=b.monitors), ctrl.dt)
+    bad.supervisor = ctrl.supervisor
+    return bad
 
 
 def main(argv=None) -> int:
@@ -47,7 +75,7 @@ def main(argv=None) -> int:
             "sine-50hz": (ps.sine_reference(50.0), 0.2)}
     print(f"part 1: default designs on the full-realism twin at {fs:g} Hz, default supervisor")
     print(f"{'controller':<10}{'reference':<12}{'tripped':>8}{'activity peak':>15}{'bound':>8}{'max|r-y| um':>13}"
-          f"{'bound':>8}")
+          f"{'bound':>8}{'pinned ms':>11}")
     designs = {}
     for fam in registry.families():
         if fam.design is None or fam.name not in registry.builtin_names():
@@ -62,29 +90,37 @@ def main(argv=None) -> int:
             sup = ctrl.supervisor
             e = np.abs(res.r[:, 0] - res.y[:, 0]).max()
             print(f"{fam.name:<10}{name:<12}{'YES' if res.tripped[0] else 'no':>8}{activity_peak(res.u[:, 0], fs):>15.4f}"
-                  f"{sup.activity_bound:>8.3f}{e * 1e6:>13.2f}{sup.error_bound * 1e6:>8.1f}")
+                  f"{sup.activity_bound:>8.3f}{e * 1e6:>13.2f}{sup.error_bound * 1e6:>8.1f}"
+                  f"{longest_pinned(res.u[:, 0], sup.u_min, sup.u_max, fs):>11.2f}")
     lo, hi = reachable_band(twin.x)
     print(f"\npart 2: unstable loops from rest, transient reference, 50 ms (travel of the twin's x: 0 .. {hi * 1e6:.1f} um)")
     nominal = designs["aismc"]
     pid = designs["pid"]
     cases = {"AISMC, bandwidth x3": ps.AISMC(ps.design_aismc(twin, fs=fs, bandwidth=3 * nominal.f_n, auto=False)),
              "AISMC, bandwidth x5": ps.AISMC(ps.design_aismc(twin, fs=fs, bandwidth=5 * nominal.f_n, auto=False)),
-             "PID, gain sign error": ps.PID(dataclasses.replace(pid, kp=-pid.kp, ki=-pid.ki, kd=-pid.kd))}
-    print(f"{'case':<22}{'trip [ms]':>10}  {'cause':<58}{'u end V':>8}{'x last 10 ms um':>18}"
-          f"{'   off: max|x| last 10 ms um':>30}")
+             "PID, gain sign error": ps.PID(dataclasses.replace(pid, kp=-pid.kp, ki=-pid.ki, kd=-pid.kd)),
+             "AISMC, g_u sign error": with_input_sign_error(ps.AISMC(nominal))}
+    print(f"{'case':<22}{'trip [ms]':>10}  {'cause':<34}{'u end V':>8}{'x last 10 ms um':>18}"
+          f"{'off: max|x| um':>16}{'integral: x um (safe)':>26}")
     for name, ctrl in cases.items():
         res = ps.simulate(twin, controller=ctrl, reference=ps.transient_reference(), duration=0.05, fs=fs)
         tail = res.x[-int(0.01 * fs):, 0] * 1e6
-        off = type(ctrl)(ctrl.gains)
-        off.supervisor = Supervisor.off()
+        sup = ctrl.supervisor
+        ctrl.supervisor = Supervisor.off()
         try:
-            r_off = ps.simulate(twin, controller=off, reference=ps.transient_reference(), duration=0.05, fs=fs)
+            r_off = ps.simulate(twin, controller=ctrl, reference=ps.transient_reference(), duration=0.05, fs=fs)
             off_txt = f"{np.abs(r_off.x[-int(0.01 * fs):, 0]).max() * 1e6:.1f}"
         except ps.errors.SimulationError as exc:
-            off_txt = f"failed: {str(exc)[:40]}"
+            off_txt = f"failed: {str(exc)[:20]}"
+        ctrl.supervisor = dataclasses.replace(sup, action="integral")
+        r_int = ps.simulate(twin, controller=ctrl, reference=ps.transient_reference(), duration=0.3, fs=fs)
+        ti = r_int.x[-int(0.01 * fs):, 0] * 1e6
+        int_txt = f"{ti.min():.2f} .. {ti.max():.2f} ({ctrl.supervisor.safe_position * 1e6:.1f})"
+        ctrl.supervisor = sup
         t = res.trip_time[0] * 1e3
-        print(f"{name:<22}{t:>10.2f}  {res.trip_causes[0]:<58}{res.u[-1, 0]:>8.3f}"
-              f"{f'{tail.min():.2f} .. {tail.max():.2f}':>18}{off_txt:>30}")
+        cause = {c: f"{k} {c.split(' (')[0][:31]}" for k, c in TRIP_CAUSES.items()}[res.trip_causes[0]]
+        print(f"{name:<22}{t:>10.2f}  {cause:<34}{res.u[-1, 0]:>8.3f}"
+              f"{f'{tail.min():.2f} .. {tail.max():.2f}':>18}{off_txt:>16}{int_txt:>26}")
     return 0
 
 

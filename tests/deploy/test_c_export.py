@@ -189,6 +189,36 @@ def test_c_supervisor_trips_like_python(designs, twin, design, tmp_path, c_compi
     assert not c.tripped and np.isnan(c.trip_time)
 
 
+@pytest.mark.parametrize("action", ["integral", "hold"])
+def test_c_pinned_trip_and_safe_actions_like_python(designs, action, tmp_path, c_compiler):
+    """a PID with its gains' sign flipped pins its output at u_min while the reference is 20 um above: the C trips
+    at the same sample for the pinned-output cause, and the safe action after it (the integral loop to the safe
+    position, its steps rate-limited; or hold) is bit-identical to the Python step()"""
+    pid = designs["pid"]
+    ctrl = controller_from_gains(dataclasses.replace(pid, kp=-pid.kp, ki=-pid.ki, kd=-pid.kd))
+    ctrl.supervisor = dataclasses.replace(ctrl.supervisor, action=action)
+    n = 3000
+    t = np.arange(n) / FS
+    y = np.where(t < 0.05, 0.0, 30e-6 + 5e-6 * np.sin(2 * np.pi * 40 * t))  # later: a moving measurement
+    y[2000] = np.nan  # the integral action holds on a non-finite measurement
+    R = np.zeros((n, 3))
+    R[:, 0] = 20e-6
+    u_py, _, state_py = _python_run(ctrl, y, R)
+    assert ctrl.trip_cause == TRIP_CAUSES[5]
+    k = int(round(ctrl.trip_time * FS))
+    assert 0 < k <= 0.005 * FS
+    if action == "integral":
+        assert np.ptp(u_py[k:]) > 0.5 and np.abs(np.diff(u_py[k:])).max() <= ctrl.supervisor.ramp_rate / FS * (1 + 1e-12)
+    else:
+        assert np.all(u_py[k:] == u_py[k - 1])
+    c = load_c(ctrl, "ctl", build_dir=tmp_path, cc=c_compiler)
+    u_c, _ = c.run(y, R[:, 0], R[:, 1], R[:, 2])
+    assert c.tripped and c.trip_time == ctrl.trip_time
+    np.testing.assert_array_equal(u_c, u_py)
+    np.testing.assert_array_equal(c.state, state_py)
+    np.testing.assert_array_equal(c.supervisor_state, ctrl._w)
+
+
 def test_the_matrix_covers_every_option(designs):
     """the variants above run every AISMC option value, every family and both PID and SMC variants"""
     g = [designs[n] for n in AISMC_NAMES]

@@ -82,7 +82,7 @@ int ${name}_n_state(void);
 int ${name}_state_doubles(void);
 
 /* why the supervisor tripped: 0 = it has not, 1 tracking error, 2 position range, 3 voltage activity,
-   4 watched quantity (piezostage.controllers.supervisor.TRIP_CAUSES) */
+   4 watched quantity, 5 output pinned at a voltage limit (piezostage.controllers.supervisor.TRIP_CAUSES) */
 int ${name}_trip_cause(const ${name}_state *st);
 
 /* the sample (periods since reset, from 0) of the trip, -1 when it has not tripped */
