@@ -26,11 +26,12 @@ def scalar_reference(plant, ctrl, realism, R, seed, b, n_steps):
     ctrl.reset()
     k = ctrl.kernel
     Q, W = engine._supervisors([ctrl])
+    G, M = engine._repetitive_rows([ctrl])
     C, S = k.params[None, :].copy(), k.state0[None, :].copy()
     out_y, out_u = np.zeros((n_steps, 1)), np.zeros((n_steps, 1))
     out_x = np.zeros((n_steps, 1, N_PLANT_X))  # rows past a failure stay 0
     out_mon = np.empty((n_steps, 1, 0))
-    status, step = _kernels.closed_loop(builtin_kind(k.step), C, S, Q, W, P, np.zeros((1, 1)),
+    status, step = _kernels.closed_loop(builtin_kind(k.step), C, S, Q, W, G, M, P, np.zeros((1, 1)),
                                         np.ascontiguousarray(R[:, None, :]), np.ascontiguousarray(noise),
                                         np.zeros((n_steps, 1)), u_init.copy(), input_state(P, u_init), X, 0,
                                         1 / FS, 10, engine.X_LIMIT, out_y, out_u, out_x, np.zeros(0, dtype=np.int64),

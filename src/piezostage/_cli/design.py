@@ -130,6 +130,17 @@ def design_cmd(
                                "candidates on this uncertainty set (montecarlo's text, e.g. 'm=0.3,k=0.3:uniform', or "
                                "'default') and report it; without it the design is measured on the default set "
                                "m,k,beta0,sigma1,psi3 +-30 %, T +-10 % (uniform)"),
+    repetitive_period: float = typer.Option(None, "--repetitive-period", metavar="S",
+                                            help="add the repetitive stage for references of this period [s] "
+                                            "(a whole number of samples; see piezostage.controllers.repetitive)"),
+    repetitive_gain: float = typer.Option(None, "--repetitive-gain", help="repetitive learning gain in (0, 1] "
+                                          "(default 0.5)"),
+    repetitive_lead: int = typer.Option(None, "--repetitive-lead", help="repetitive phase lead [samples] (default 12)"),
+    repetitive_cutoff: float = typer.Option(None, "--repetitive-cutoff", help="repetitive Q-filter cutoff [Hz] "
+                                            "(default 500)"),
+    repetitive_sensor: float = typer.Option(None, "--repetitive-sensor-bandwidth", metavar="HZ",
+                                            help="known sensor bandwidth [Hz]: the repetitive stage makes the true "
+                                            "displacement follow the reference (the twin's sensor: 10000)"),
 ):
     """Design a controller and write CONTROLLER.json (load it with piezostage.load_controller)."""
     from rich.console import Console
@@ -160,6 +171,8 @@ def design_cmd(
             raise fail(f"{name} must be a positive number, got {v!r}")
     if seed < 0:
         raise fail(f"--seed must be >= 0, got {seed}")
+    rc = _repetitive_option(repetitive_period, fs, gain=repetitive_gain, lead=repetitive_lead,
+                            cutoff=repetitive_cutoff, sensor_bandwidth=repetitive_sensor)
     m = load_design_model(model)
     ax = axis.value
     for key, value in (("axis", ax), ("seed", seed)):
@@ -188,9 +201,15 @@ def design_cmd(
     meta = {"model": source, "axis": ax, "command": {"controller": kind, "fs": fs, "mode": None if mode is None else mode.value,
                                                      "bandwidth": bandwidth, "observer_pole_hz": observer_pole,
                                                      "layer_gain": layer_gain, "sign": sign, "span_um": span, "seed": seed,
-                                                     "robust": robust},
+                                                     "robust": robust,
+                                                     "repetitive": None if rc is None else rc.to_dict()},
             "summary": [{"name": n, "value": v, "unit": u} for n, v, u in rows]}
-    path = save_controller(gains, out, meta=meta)
+    if rc is not None:
+        ctrl = fam.make(gains)
+        ctrl.repetitive = rc
+        rows.append(("repetitive stage", f"period {rc.period:g} s, gain {rc.gain:g}, lead {rc.lead}, Q {rc.cutoff:g} Hz"
+                     + ("" if rc.sensor_bandwidth is None else f", sensor {rc.sensor_bandwidth:g} Hz"), ""))
+    path = save_controller(gains if rc is None else ctrl, out, meta=meta)
     table = Table(title=f"{kind} design for {source}, axis {ax}")
     table.add_column("parameter")
     table.add_column("value", justify="right")
@@ -199,6 +218,24 @@ def design_cmd(
         table.add_row(n, v, u)
     Console(width=110).print(table)
     typer.echo(f"wrote {path}")
+
+
+def _repetitive_option(period, fs, **given):
+    """the RepetitiveParams of the --repetitive-* options (None without --repetitive-period); exit 2 on a bad one"""
+    from ..controllers.repetitive import RepetitiveParams
+    from ..errors import ParameterError
+
+    extra = {k: v for k, v in given.items() if v is not None}
+    if period is None:
+        if extra:
+            raise fail(f"--repetitive-{next(iter(extra)).replace('_', '-')} needs --repetitive-period")
+        return None
+    try:
+        rc = RepetitiveParams(period=period, **extra)
+        rc.pack(fs)  # a period, cutoff or lead the stage cannot realise at fs
+    except ParameterError as exc:
+        raise fail(f"--repetitive-period: {exc}") from None
+    return rc
 
 
 def register(app: typer.Typer) -> None:

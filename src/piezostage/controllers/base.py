@@ -17,6 +17,11 @@ After the family's kernel, every step runs the compiled supervisor
 (:mod:`piezostage.controllers.supervisor`): on by default with bounds derived from the design,
 ``controller.supervisor = Supervisor.off()`` disables it; ``tripped`` / ``trip_time`` / ``trip_cause``
 report its status.
+
+Before the family's kernel, every step runs the compiled repetitive stage
+(:mod:`piezostage.controllers.repetitive`), off by default: ``controller.repetitive =
+RepetitiveParams(period=T)`` makes it learn the periodic error online and modify the reference the
+kernel gets (the supervisor still checks the unmodified reference).
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ import numpy as np
 
 from .._validation import real
 from ..errors import ParameterError
+from . import repetitive as _repetitive
 from . import supervisor as _supervisor
 
 __all__ = ["Controller", "KernelBundle", "KernelController", "check_gain_fields"]
@@ -100,21 +106,25 @@ class KernelController:
         fam = None if gains is None else _family_of(type(gains))
         self.supervisor = (_supervisor.Supervisor.off() if fam is None
                            else _supervisor.default_supervisor(gains, bundle.params, fam.params))
+        self.repetitive = None
 
     # -- protocol -------------------------------------------------------------------------------
     def reset(self) -> None:
         self._state[:] = self._bundle.state0
         self._w[:] = self._w0
+        self._m[:] = self._m0
 
     def step(self, y, r, r_dot=None, r_ddot=None) -> float:
         """one control period: measurement ``y`` [m], reference ``r`` [m], ``r_dot`` [m/s], ``r_ddot`` [m/s^2]
-        (None: derived by the kernel) -> voltage [V]; the supervisor runs after the kernel
+        (None: derived by the kernel) -> voltage [V]; the repetitive stage runs before the kernel, the
+        supervisor after it
         """
         rd = math.nan if r_dot is None else float(r_dot)
         rdd = math.nan if r_ddot is None else float(r_ddot)
         y, r = float(y), float(r)
         s = self._state
-        u = self._bundle.step(self._p, s, y, r, rd, rdd)
+        rc = _repetitive.repeat(self._g, self._m, y, r, rd, rdd)
+        u = self._bundle.step(self._p, s, y, rc, rd, rdd)
         return float(_supervisor.supervise(self._q, self._w, y, r, u, s[self._watch] if self._watch >= 0 else 0.0))
 
     # -- the supervisor ---------------------------------------------------------------------------
@@ -135,6 +145,30 @@ class KernelController:
         self._w0.setflags(write=False)
         self._w = np.array(self._w0)
         self._watch = int(q[_supervisor.SUP_PARAMS["WATCH"]])
+
+    # -- the repetitive stage --------------------------------------------------------------------
+    @property
+    def repetitive(self):
+        """the :class:`~piezostage.controllers.repetitive.RepetitiveParams` of the stage run before every
+        step (None: off); setting it (RepetitiveParams, a dict, a period [s] or None) empties its memory"""
+        return self._rc
+
+    @repetitive.setter
+    def repetitive(self, rc) -> None:
+        rc = _repetitive.as_repetitive(rc)
+        if rc is None:
+            g, m0 = _repetitive.off_kernel()
+        else:
+            g, m0 = rc.pack(1.0 / self.dt), rc.state0(1.0 / self.dt)
+        g.setflags(write=False)
+        m0.setflags(write=False)
+        self._rc, self._g, self._m0 = rc, g, m0
+        self._m = np.array(m0)
+
+    @property
+    def repetitive_kernel(self) -> tuple:
+        """(packed parameters, initial state) of the repetitive stage (read-only arrays)"""
+        return self._g, self._m0
 
     @property
     def supervisor_kernel(self) -> tuple:
@@ -168,10 +202,13 @@ class KernelController:
         """a copy of the current state vector"""
         return self._state.copy()
 
-    def _load_state(self, s, w) -> None:
-        """leave the controller in the final state of a compiled run (controller and supervisor rows)"""
+    def _load_state(self, s, w, m=None) -> None:
+        """leave the controller in the final state of a compiled run (controller, supervisor and
+        repetitive-stage rows, possibly zero-padded)"""
         self._state[:] = s[: self._state.shape[0]]
-        self._w[:] = w
+        self._w[:] = w[: self._w.shape[0]]
+        if m is not None:
+            self._m[:] = m[: self._m.shape[0]]
 
     def monitor(self, name: str) -> float:
         """current value of a monitored state quantity (see ``kernel.monitors``)

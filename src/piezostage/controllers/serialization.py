@@ -12,12 +12,14 @@ bit for bit::
       "model": {... the nominal StageParams.to_dict() ...},    (null for a PID without feedforward)
       "model_units": {parameter: unit, ...},
       "meta": {... free design notes (optional) ...},
-      "supervisor": {... Supervisor.to_dict(): bounds [m, V, s], safe action ...}
+      "supervisor": {... Supervisor.to_dict(): bounds [m, V, s], safe action ...},
+      "repetitive": {... RepetitiveParams.to_dict(): period [s], gain, cutoff [Hz], lead ...} | null
     }
 
 The ``supervisor`` entry (:mod:`piezostage.controllers.supervisor`) is the controller's supervisor (the
 default one derived from the design when a gain set is saved; ``{"enabled": false, ...}`` when it is
-switched off); a file without it (older files) loads with the default supervisor.
+switched off); a file without it (older files) loads with the default supervisor. The ``repetitive``
+entry (:mod:`piezostage.controllers.repetitive`) is the controller's repetitive stage (null or absent: off).
 
 Supported kinds: every registered controller family (:mod:`piezostage.controllers.registry`): the
 built-in AISMC, PID (B1), SMC (B2) and SMC-PI (B3), and any family registered at run time.
@@ -40,6 +42,7 @@ from collections.abc import Mapping
 from ..errors import DataError, ParameterError
 from ..models.params import PARAM_UNITS, StageParams
 from . import registry
+from .repetitive import RepetitiveParams
 from .supervisor import Supervisor
 
 __all__ = ["save_controller", "load_controller", "load_gains", "controller_from_gains", "gains_to_dict",
@@ -173,6 +176,8 @@ def save_controller(controller_or_gains, path, *, meta: dict | None = None) -> P
         "meta": {} if meta is None else meta,
         "supervisor": (obj.supervisor if obj is not gains and hasattr(obj, "supervisor")
                        else Supervisor.default_for(gains)).to_dict(),
+        "repetitive": (None if obj is gains or getattr(obj, "repetitive", None) is None
+                       else obj.repetitive.to_dict()),
     }
     return write_json(path, doc)
 
@@ -248,10 +253,13 @@ def load_controller(path):
     ``path``: the controller JSON file.
     """
     ctrl = controller_from_gains(load_gains(path))
-    sup = _read(path).get("supervisor")
-    if sup is not None:
-        try:
-            ctrl.supervisor = Supervisor.from_dict(sup)
-        except (ParameterError, TypeError) as exc:
-            raise DataError(f"controller file {str(path)!r}: invalid supervisor: {exc}") from exc
+    doc = _read(path)
+    # the stages around the family's kernel (absent: the default supervisor, no repetitive stage)
+    for key, cls, what in (("supervisor", Supervisor, "supervisor"), ("repetitive", RepetitiveParams, "repetitive stage")):
+        entry = doc.get(key)
+        if entry is not None:
+            try:
+                setattr(ctrl, key, cls.from_dict(entry))
+            except (ParameterError, TypeError) as exc:
+                raise DataError(f"controller file {str(path)!r}: invalid {what}: {exc}") from exc
     return ctrl

@@ -36,6 +36,11 @@ ${design}
  * trips, latched until ${name}_reset, and the output becomes its safe action;
  * ${name}_trip_cause / ${name}_trip_sample report it.
 ${supervisor}
+ *
+ * Repetitive stage (before the controller in every ${name}_step; packed into ${NAME}_RC_PARAMS;
+ * piezostage.controllers.repetitive): learns the error of a reference of known period online and
+ * modifies the reference the controller gets (its memory is emptied by ${name}_reset).
+${repetitive}
  */
 #ifndef ${NAME}_H
 #define ${NAME}_H
@@ -51,11 +56,15 @@ extern "C" {
 #define ${NAME}_N_MONITORS ${n_mon}
 #define ${NAME}_SV_N_PARAMS ${n_sv_params}
 #define ${NAME}_SV_N_STATE ${n_sv_state}
+#define ${NAME}_RC_N_PARAMS ${n_rc_params}
+#define ${NAME}_RC_N_STATE ${n_rc_state}
 
-/* the controller's whole state (layouts of the Python kernel's and of the supervisor's state vectors) */
+/* the controller's whole state (layouts of the Python kernel's, the supervisor's and the repetitive
+   stage's state vectors) */
 typedef struct {
     double s[${NAME}_N_STATE];
     double sv[${NAME}_SV_N_STATE];
+    double rc[${NAME}_RC_N_STATE];
 } ${name}_state;
 
 /* monitored quantities (read with ${name}_monitor) */
@@ -123,6 +132,10 @@ static const double ${NAME}_SV_STATE0[${NAME}_SV_N_STATE] = {
 ${sv_state0}
 };
 
+static const double ${NAME}_RC_PARAMS[${NAME}_RC_N_PARAMS] = {
+${rc_params}
+};
+
 static const int ${NAME}_MON_INDEX[${NAME}_N_MONITORS > 0 ? ${NAME}_N_MONITORS : 1] = {${mon_index}};
 static const char *const ${NAME}_MON_NAME[${NAME}_N_MONITORS > 0 ? ${NAME}_N_MONITORS : 1] = {${mon_names}};
 
@@ -133,13 +146,15 @@ void ${name}_reset(${name}_state *st)
     int i;
     for (i = 0; i < ${NAME}_N_STATE; ++i) st->s[i] = ${NAME}_STATE0[i];
     for (i = 0; i < ${NAME}_SV_N_STATE; ++i) st->sv[i] = ${NAME}_SV_STATE0[i];
+    for (i = 0; i < ${NAME}_RC_N_STATE; ++i) st->rc[i] = 0.0;  /* empty memory */
 }
 
 ${step}
 
 double ${name}_step(${name}_state *st, double y_m, double r_m, double r_dot, double r_ddot)
 {
-    double u = ${name}_control(st, y_m, r_m, r_dot, r_ddot);
+    double r_c = ${name}_repeat(st, y_m, r_m, r_dot, r_ddot);  /* the reference the controller gets */
+    double u = ${name}_control(st, y_m, r_c, r_dot, r_ddot);
     long long iw = (long long)${NAME}_SV_PARAMS[SVP_WATCH];  /* the watched controller state, if any */
     return ${name}_supervise(st, y_m, r_m, u, iw >= 0 ? st->s[iw] : 0.0);
 }

@@ -112,7 +112,16 @@ class CController:
     @property
     def supervisor_state(self) -> np.ndarray:
         """a copy of the C supervisor state (layout ``controllers.supervisor.SUP_STATE``)"""
-        return np.array(self._st[self.n_state:], dtype=float)
+        from ..controllers.supervisor import SUP_STATE
+
+        return np.array(self._st[self.n_state:self.n_state + SUP_STATE.size], dtype=float)
+
+    @property
+    def repetitive_state(self) -> np.ndarray:
+        """a copy of the C repetitive-stage state (layout ``controllers.repetitive.RC_STATE`` and its memory)"""
+        from ..controllers.supervisor import SUP_STATE
+
+        return np.array(self._st[self.n_state + SUP_STATE.size:], dtype=float)
 
     @property
     def tripped(self) -> bool:

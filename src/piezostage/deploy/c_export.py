@@ -35,6 +35,7 @@ from string import Template
 import numpy as np
 
 from ..controllers import registry
+from ..controllers.repetitive import RC_PARAMS, RC_STATE, repeat
 from ..controllers.supervisor import SUP_PARAMS, SUP_STATE, supervise
 from ..errors import ParameterError
 from . import _c_templates as src
@@ -161,6 +162,11 @@ def c_source(controller, name: str = "piezo_ctrl") -> tuple[str, str]:
     sv = translate_kernel(supervise, layouts=(SUP_PARAMS, SUP_STATE), name=name, function=f"{name}_supervise",
                           static=True, params_array=f"{NAME}_SV_PARAMS", state="sv")
     q, w0 = ctrl.supervisor_kernel
+    rc = translate_kernel(repeat, layouts=(RC_PARAMS, RC_STATE), name=name, function=f"{name}_repeat",
+                          static=True, params_array=f"{NAME}_RC_PARAMS", state="rc")
+    g, m0 = ctrl.repetitive_kernel
+    if np.any(m0 != 0.0):  # the C reset empties the memory: zeros
+        raise ParameterError("export_c: the repetitive stage's initial state must be zeros")
     from .. import __version__
 
     mons = tuple(bundle.monitors)
@@ -170,10 +176,12 @@ def c_source(controller, name: str = "piezo_ctrl") -> tuple[str, str]:
     enums = []
     whats = ["packed parameters", "state vector"] + ["indices"] * (len(ck.layouts) - 2)
     whats += ["supervisor parameters", "supervisor state"] + ["indices"] * (len(sv.layouts) - 2)
-    for lay, what in zip(ck.layouts + sv.layouts, whats):
+    whats += ["repetitive-stage parameters", "repetitive-stage state"] + ["indices"] * (len(rc.layouts) - 2)
+    for lay, what in zip(ck.layouts + sv.layouts + rc.layouts, whats):
         enums.append(f"/* {what}: layout {lay.module}.{_layout_name(lay)} */\nenum {{\n{lay.c_enum()}\n}};")
     helpers = []
-    for text in (ck.helpers + "\n\n" + sv.helpers).split("\n\n"):  # a helper both use is written once
+    # a helper two of them use is written once
+    for text in (ck.helpers + "\n\n" + sv.helpers + "\n\n" + rc.helpers).split("\n\n"):
         if text.strip() and text not in helpers:
             helpers.append(text)
     subs = dict(
@@ -187,9 +195,11 @@ def c_source(controller, name: str = "piezo_ctrl") -> tuple[str, str]:
         params=_array_lines(bundle.params), state0=_array_lines(bundle.state0),
         mon_index=", ".join(str(int(bundle.monitors[m])) for m in mons) or "0",
         mon_names=", ".join(f'"{m}"' for m in mons) or '""',
-        helpers="\n\n".join(helpers), step=ck.step + "\n\n" + sv.step,
+        helpers="\n\n".join(helpers), step=ck.step + "\n\n" + sv.step + "\n\n" + rc.step,
         n_sv_params=q.shape[0], n_sv_state=w0.shape[0], sv_params=_array_lines(q), sv_state0=_array_lines(w0),
         supervisor=_supervisor_block(ctrl.supervisor),
+        n_rc_params=g.shape[0], n_rc_state=m0.shape[0], rc_params=_array_lines(g),
+        repetitive=_repetitive_block(ctrl.repetitive),
     )
     return Template(src.HEADER).substitute(subs), Template(src.SOURCE).substitute(subs)
 
@@ -199,6 +209,13 @@ def _supervisor_block(sup) -> str:
     if not sup.enabled:
         return " *   off (the controller's voltage passes unchanged)"
     return "\n".join(f" *   {_comment_safe(k)} = {v!r}" for k, v in sup.to_dict().items())
+
+
+def _repetitive_block(rc) -> str:
+    """' *   name = value' lines of the repetitive stage's settings"""
+    if rc is None:
+        return " *   off (the reference passes unchanged)"
+    return "\n".join(f" *   {_comment_safe(k)} = {v!r}" for k, v in rc.to_dict().items())
 
 
 def _layout_name(lay) -> str:

@@ -22,6 +22,7 @@ import numpy as np
 from .._validation import integer, real
 from ..controllers.registry import builtin_kind
 from ..controllers.openloop import openloop_step
+from ..controllers.repetitive import off_kernel
 from ..controllers.supervisor import Supervisor
 from ..errors import SimulationError
 from ..models._kernels import (
@@ -131,6 +132,9 @@ class TwinInterface(InterfaceBase):
         off = Supervisor.off()  # the twin itself is not supervised: the loop's controller is
         self._Q = np.stack([off.pack(self.fs)] * n)
         self._W = np.stack([off.state0()] * n)
+        g_off, m_off = off_kernel()  # the voltages pass unmodified
+        self._G = np.stack([g_off] * n)
+        self._M = np.stack([m_off] * n)
         self._R = np.full((1, n, 3), np.nan)
         self._dext = np.zeros((1, n))
         self._out_y = np.empty((1, n))
@@ -170,7 +174,8 @@ class TwinInterface(InterfaceBase):
         else:
             self._R[0, :, 0] = np.asarray(u, dtype=float).reshape(self.n_axes)
         noise = self._noise_row(self._k)
-        status, _ = _sk.closed_loop(_OPEN_LOOP, self._C, self._S, self._Q, self._W, self._P, self._Kf, self._R,
+        status, _ = _sk.closed_loop(_OPEN_LOOP, self._C, self._S, self._Q, self._W, self._G, self._M, self._P,
+                                    self._Kf, self._R,
                                     noise[None, :],
                                     self._dext, self._ua, self._buf, self._X, self._k, self.dt, self.substeps,
                                     X_LIMIT, self._out_y, self._out_u, self._out_x, self._mon_idx, self._out_mon)
@@ -228,7 +233,8 @@ class TwinInterface(InterfaceBase):
                 raise DeployError(f"derivatives must be (n, {self.n_axes}, 2) = {(n, self.n_axes, 2)}, got shape {d.shape}")
             R[:, :, 1:] = d
         if controllers is None:
-            step, loop, C, S, Q, W = _OPEN_LOOP, _sk.closed_loop, self._C, self._S, self._Q, self._W
+            step, loop, C, S, Q, W, G, M = (_OPEN_LOOP, _sk.closed_loop, self._C, self._S, self._Q, self._W,
+                                            self._G, self._M)
         else:
             ctrls = list(controllers)
             if len(ctrls) != self.n_axes or len({c.kernel.step for c in ctrls}) != 1:
@@ -240,15 +246,17 @@ class TwinInterface(InterfaceBase):
             S = _stack_padded([c._state for c in ctrls])  # the controllers' live state, copied back below
             Q = np.ascontiguousarray(np.stack([c.supervisor_kernel[0] for c in ctrls]))
             W = np.ascontiguousarray(np.stack([c._w for c in ctrls]))  # the supervisors' live state
+            G = _stack_padded([c.repetitive_kernel[0] for c in ctrls])
+            M = _stack_padded([c._m for c in ctrls])  # the repetitive stages' live state
         noise = self._noise_rows(self._k, n)
         out_y, out_u = np.empty((n, self.n_axes)), np.empty((n, self.n_axes))
         out_x = np.empty((n, self.n_axes, N_PLANT_X))
-        status, k_fail = loop(step, C, S, Q, W, self._P, self._Kf, R, noise, np.zeros((n, self.n_axes)), self._ua,
-                              self._buf, self._X, self._k, self.dt, self.substeps, X_LIMIT, out_y, out_u, out_x,
-                              self._mon_idx, np.empty((n, self.n_axes, 0)))
+        status, k_fail = loop(step, C, S, Q, W, G, M, self._P, self._Kf, R, noise, np.zeros((n, self.n_axes)),
+                              self._ua, self._buf, self._X, self._k, self.dt, self.substeps, X_LIMIT, out_y, out_u,
+                              out_x, self._mon_idx, np.empty((n, self.n_axes, 0)))
         if controllers is not None:
-            for c, row, wrow in zip(ctrls, S, W):
-                c._load_state(row, wrow)
+            for c, row, wrow, mrow in zip(ctrls, S, W, M):
+                c._load_state(row, wrow, mrow)
         done = (k_fail - self._k) if status != _sk.OK else n
         if done > 0:
             self._out_u[0] = out_u[done - 1]

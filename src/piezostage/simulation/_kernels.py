@@ -18,6 +18,7 @@ from numba import types
 from numba.extending import overload
 
 from ..controllers._dispatch import step_builtin
+from ..controllers.repetitive import repeat
 from ..controllers.supervisor import supervise, watched_value
 from ..models._kernels import (N_INPUT_S, N_PLANT_P, N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_SLEW, SC1, SC2, SQ, SX,
                                input_hysteresis, plant_deriv, plant_rhs, quantize, rk4_axis, sensor_out, x_true)
@@ -74,12 +75,14 @@ def _invoke_overload(step, p, s, y, r, r_dot, r_ddot):
     return lambda step, p, s, y, r, r_dot, r_ddot: step(p, s, y, r, r_dot, r_ddot)
 
 
-def _closed_loop(step, C, S, Q, W, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps, x_limit,
+def _closed_loop(step, C, S, Q, W, G, M, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps, x_limit,
                 out_y, out_u, out_x, mon_idx, out_mon):
     """Run n_steps = R.shape[0] control periods for n_ax = P.shape[0] coupled axes.
 
     C, S: controller params/state per axis (rows); Q, W: supervisor params/state per axis (rows, W in
-    place: the supervisor runs after the controller, ``controllers.supervisor``). P: packed plant rows. Kf: coupling force gains
+    place: the supervisor runs after the controller, ``controllers.supervisor``); G, M: repetitive-stage
+    params/state per axis (rows, M in place: it modifies the reference before the controller,
+    ``controllers.repetitive``). P: packed plant rows. Kf: coupling force gains
     [N/m] (force on i = sum_j Kf[i, j] x_j). R: (n_steps, n_ax, 3) reference and derivatives.
     noise, dext: (n_steps, n_ax) sensor noise [m] and external force [N]. ua (n_ax,): held DAC
     voltage and buf (n_ax, N_INPUT_S): input chain state (delay line, input play operators; see
@@ -112,7 +115,8 @@ def _closed_loop(step, C, S, Q, W, P, Kf, R, noise, dext, ua, buf, X, k0, dt, su
             out_y[k, i] = y
             for j in range(nx):
                 out_x[k, i, j] = X[i, j]
-            u = _invoke(step, C[i], S[i], y, R[k, i, 0], R[k, i, 1], R[k, i, 2])
+            rc = repeat(G[i], M[i], y, R[k, i, 0], R[k, i, 1], R[k, i, 2])
+            u = _invoke(step, C[i], S[i], y, rc, R[k, i, 1], R[k, i, 2])
             u = supervise(Q[i], W[i], y, R[k, i, 0], u, watched_value(Q[i], S[i]))
             if not math.isfinite(u):
                 return NONFINITE_CONTROL, k0 + k
@@ -238,7 +242,7 @@ A_N, A_SE2, A_CE2, A_EMAX, A_NSAT, A_UPREV, A_DMEAN, A_DM2 = range(8)
 N_ACC = 8
 
 
-def _closed_loop_batch(step, C, S, Q, W, P, R, noise, ua, buf, X, k0, dt, substeps, x_limit, chunk,
+def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, substeps, x_limit, chunk,
                        out_x, out_u, status, w0, sat_tol, acc):
     """Batched single-axis loop over n_b plants (no cross-coupling), shared reference: time-major,
     structure of arrays, the draws innermost.
@@ -246,7 +250,8 @@ def _closed_loop_batch(step, C, S, Q, W, P, R, noise, ua, buf, X, k0, dt, subste
     P (n_p, n_b) packed plant columns; X (N_PLANT_X, n_b) plant state, ua (n_b,) held DAC voltage
     and buf (n_b, N_INPUT_S) input chain state, all carried in place across calls (a run may be
     split in time blocks; k0 is the global index of the block's first step); controllers C, S and
-    supervisors Q, W (in place) are (n_b, .) rows. R (n_steps, 3) reference, noise (n_steps, n_b).
+    supervisors Q, W and repetitive stages G, M (in place) are (n_b, .) rows. R (n_steps, 3) reference,
+    noise (n_steps, n_b).
     ``status`` (2, n_b), in place: (code, step) per plant; a plant whose code is not OK is not
     simulated any more (its state is then meaningless). Outputs: out_x / out_u (n_steps, n_b) true
     displacement and held voltage (NaN once failed), or 0 rows to record nothing; ``acc``
@@ -301,7 +306,8 @@ def _closed_loop_batch(step, C, S, Q, W, P, R, noise, ua, buf, X, k0, dt, subste
                 if record:
                     out_x[k, g] = xt
                 y = quantize(sensor_out(p, xs) + noise[k, g], p[P_ADC_LSB])
-                u = _invoke(step, C[g], S[g], y, R[k, 0], R[k, 1], R[k, 2])
+                rc = repeat(G[g], M[g], y, R[k, 0], R[k, 1], R[k, 2])
+                u = _invoke(step, C[g], S[g], y, rc, R[k, 1], R[k, 2])
                 u = supervise(Q[g], W[g], y, R[k, 0], u, watched_value(Q[g], S[g]))
                 if not math.isfinite(u):
                     status[0, g] = NONFINITE_CONTROL

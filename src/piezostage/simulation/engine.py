@@ -130,6 +130,12 @@ def _supervisors(ctrls) -> tuple[np.ndarray, np.ndarray]:
     return (np.ascontiguousarray(np.stack([q for q, _ in rows])), np.ascontiguousarray(np.stack([w for _, w in rows])))
 
 
+def _repetitive_rows(ctrls) -> tuple[np.ndarray, np.ndarray]:
+    """(G, M): the repetitive stages' packed parameters and initial states, one zero-padded row per controller"""
+    rows = [c.repetitive_kernel for c in ctrls]
+    return _stack_padded([g for g, _ in rows]), _stack_padded([m for _, m in rows])
+
+
 def _loop_for(step, builtin_loop, custom_loop):
     """(step argument, compiled loop): built-in kernels by kind through the cached loop"""
     kind = builtin_kind(step)
@@ -250,6 +256,7 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     C = _stack_padded([b.params for b in bundles])
     S = _stack_padded([b.state0 for b in bundles])
     Q, W = _supervisors(ctrls)
+    G, M = _repetitive_rows(ctrls)
     mon_names = tuple(bundles[0].monitors)
     mon_idx = np.array([bundles[0].monitors[n] for n in mon_names], dtype=np.int64)
 
@@ -263,7 +270,7 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     bounds = np.linspace(0, n_steps, n_chunks + 1).astype(np.int64)
     status = _kernels.OK
     for lo, hi in zip(bounds[:-1], bounds[1:]):
-        status, k_fail = loop(step, C, S, Q, W, P, Kf, R[lo:hi], noise[lo:hi], dext[lo:hi], ua, buf, X, lo,
+        status, k_fail = loop(step, C, S, Q, W, G, M, P, Kf, R[lo:hi], noise[lo:hi], dext[lo:hi], ua, buf, X, lo,
                                               dt, substeps, X_LIMIT, out_y[lo:hi], out_u[lo:hi], out_x[lo:hi],
                                               mon_idx, out_mon[lo:hi])
         if status != _kernels.OK:
@@ -272,8 +279,8 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
             progress(hi / n_steps)
     if status != _kernels.OK:
         raise SimulationError(f"simulation failed at step {k_fail} (t = {k_fail * dt:.6g} s): {_kernels.STATUS_TEXT[status]}")
-    for c, srow, wrow in zip(ctrls, S, W):
-        c._load_state(srow, wrow)  # leave the Python-side controller in its final state
+    for c, srow, wrow, mrow in zip(ctrls, S, W, M):
+        c._load_state(srow, wrow, mrow)  # leave the Python-side controller in its final state
     t = np.arange(n_steps) * dt
     xt = out_x[:, :, 0] + out_x[:, :, 3] + out_x[:, :, 7] + out_x[:, :, 8]
     return SimulationResult(
@@ -360,6 +367,7 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     C = _stack_padded([c.kernel.params for c in ctrls])
     S = _stack_padded([c.kernel.state0 for c in ctrls])
     Q, W = _supervisors(ctrls)
+    G, M = _repetitive_rows(ctrls)
     status = np.zeros((2, n_b), dtype=np.int64)
     status[1] = n_steps
     acc = np.zeros((_kernels.N_ACC, n_b))
@@ -378,7 +386,7 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
             # drawn block by block: the same stream as one draw of n_steps samples
             noise[: hi - lo, b] = g.standard_normal(hi - lo) * realism.noise_rms
         ox, ou = (out_x, out_u) if metrics else (out_x[lo:hi], out_u[lo:hi])
-        loop(step, C, S, Q, W, P, R[lo:hi], noise[: hi - lo], ua, buf, X, lo, dt, substeps, X_LIMIT, chunk,
+        loop(step, C, S, Q, W, G, M, P, R[lo:hi], noise[: hi - lo], ua, buf, X, lo, dt, substeps, X_LIMIT, chunk,
              ox, ou, status, w0 if metrics else -1, sat_tol, acc)
         if np.all(status[0] != _kernels.OK):
             break
