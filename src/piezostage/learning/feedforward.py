@@ -13,15 +13,16 @@ from .periodic import spectral_derivatives
 
 __all__ = ["Feedforward", "load_feedforward", "ADDS_TO"]
 
-#: what a feedforward is added to: the reference the controller sees [m]
-ADDS_TO = ("reference",)
+#: what a feedforward is added to: the reference the controller sees [m], or the controller's output [V]
+ADDS_TO = ("reference", "u")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Feedforward:
-    """One period ``values`` [m] added to the ``adds_to`` signal (today: the reference the controller,
-    or a closed servo, is given), sampled at ``fs`` [Hz], aligned with the reference from t = 0
-    (sample k of a run adds ``values[k mod N]``). ``reference``: the name of the reference it was
+    """One period ``values`` added to the ``adds_to`` signal: ``"reference"`` [m], the reference the
+    controller (or a closed servo) is given, or ``"u"`` [V], the controller's output (the voltage
+    to the amplifier, before the supervisor); sampled at ``fs`` [Hz], aligned with the reference
+    from t = 0 (sample k of a run adds ``values[k mod N]``). ``reference``: the name of the reference it was
     learned for; ``info``: how it was learned (JSON-able)."""
 
     values: np.ndarray
@@ -52,7 +53,10 @@ class Feedforward:
 
     def applied(self, reference, period: float | None = None) -> np.ndarray:
         """one period of ``reference`` (a periodic Signal, or one period of samples at ``fs`` [m])
-        with the correction added: what a wave generator plays from then on (the learned reference)"""
+        with the correction added: what a wave generator plays from then on (the learned reference;
+        a feedforward on the controller's output has none)"""
+        if self.adds_to != "reference":
+            raise ParameterError(f"this feedforward adds to {self.adds_to!r}, not to the reference: it has no learned reference")
         if isinstance(reference, np.ndarray) or isinstance(reference, (list, tuple)):
             r = finite_array("reference", reference, ndim=1)
         else:

@@ -1,4 +1,5 @@
-"""Trial-based iterative learning control (ILC) that modifies the reference of any closed loop.
+"""Trial-based iterative learning control (ILC) that modifies the reference of any closed loop (or
+adds a voltage to its controller's output, ``ILCOptions.adds_to="u"``).
 
 A trial plays the modified reference r + delta_j for ``periods`` periods; the error of the reading
 against its target, e_j = S r - y over the periods after ``settle`` (averaged, one period), updates
@@ -38,7 +39,7 @@ import numpy as np
 
 from .._validation import choice, integer, real
 from ..errors import ParameterError
-from .feedforward import Feedforward
+from .feedforward import ADDS_TO, Feedforward
 from .periodic import reference_period
 from .periodic import apply_response, first_order_lag, from_spectrum, harmonics, zero_phase_lowpass
 
@@ -69,7 +70,17 @@ class ILCOptions:
     lead: float = 2.0
     """phase-lead: lead [samples]"""
     regularization: float = 1e-3
-    """inverse: |T|^2 floor of the regularised inverse [-]"""
+    """inverse: |T|^2 floor of the regularised inverse [-] (when the feedforward adds to the controller's
+    output, whose T is in m/V: relative to the smallest |T|^2 of the model at the harmonics the Q-filter
+    passes, DC excepted, so that every passed harmonic is inverted; a loop with integral action
+    rejects a voltage at low frequency, and the feedforward must be large there)"""
+    adds_to: str = "reference"
+    """what the learned feedforward is added to: "reference" [m] (works on a closed servo too) or "u",
+    the controller's output [V] (needs a target whose ``run_trial`` takes ``voltage=``, as TwinTrials;
+    ``response`` then is the voltage-to-reading one, ``closed_loop_response(..., adds_to="u")``; a loop
+    with integral action cancels a constant voltage, so the DC is left out of ``rho``). Suited to a
+    linear loop (PID); a loop that estimates and cancels input disturbances (the AISMC's observer)
+    fights an added voltage, and its linearisation does not tell how: learn on the reference there"""
     sensor_bandwidth: float = 0.0
     """known sensor corner [Hz] (0 = not given: the reading is taken for the displacement)"""
     model_update: str = "fixed"
@@ -97,6 +108,7 @@ class ILCOptions:
         object.__setattr__(self, "periods", integer("periods", self.periods, low=1, high=1000))
         object.__setattr__(self, "settle", integer("settle", self.settle, low=0, high=self.periods - 1))
         object.__setattr__(self, "model_update", choice("model_update", self.model_update, MODEL_UPDATES))
+        object.__setattr__(self, "adds_to", choice("adds_to", self.adds_to, ADDS_TO))
         object.__setattr__(self, "snr", real("snr", self.snr, positive=True))
         object.__setattr__(self, "trust", real("trust", self.trust, low=1.0))
         if self.model_update == "secant":
@@ -110,13 +122,18 @@ class ILCOptions:
         return asdict(self)
 
 
-def closed_loop_response(controller, model, *, axis: str = "x", y0: float | None = None, true: bool = False):
+def closed_loop_response(controller, model, *, axis: str = "x", y0: float | None = None, true: bool = False,
+                         adds_to: str = "reference"):
     """the reference-to-reading response T(f) = P K_r / (1 + K P) of ``controller`` on ``model``
     (a Stage, StageParams or identified model), linearised about ``y0`` [m] (default 20 um), as a
-    function of f [Hz] (the loop's sampled response, exact at any frequency)
+    function of f [Hz] (the loop's sampled response, exact at any frequency); with ``adds_to="u"``
+    the response from a voltage added to the controller's output to the reading, P / (1 + K P) [m/V]
 
     ``axis`` of a Stage; ``true``: linearise the twin's true plant instead of its nominal model.
     """
+    from .feedforward import ADDS_TO
+
+    adds_to = choice("adds_to", adds_to, ADDS_TO)
     from ..analysis import loop_analysis
 
     la = loop_analysis(controller, model, axis=axis, **({} if y0 is None else {"y0": y0}), true=true, n_points=200)
@@ -127,7 +144,7 @@ def closed_loop_response(controller, model, *, axis: str = "x", y0: float | None
         f = np.maximum(np.asarray(f, dtype=float), 1e-3)
         P = la.plant.discrete_response(f, fs)
         K = la.controller.frequency_response(f)
-        Kr = la.controller.reference_response(f)
+        Kr = la.controller.reference_response(f) if adds_to == "reference" else 1.0
         return P * Kr / (1.0 + K * P)
 
     return T
@@ -176,7 +193,8 @@ class ILC:
         """max_k |Q_k (1 - gain L_k T_k)| from the model (None without one); < 1: monotonic convergence"""
         if self.T is None:
             return None
-        return float(np.max(np.abs(self.Q * (1.0 - self.L * self.T))))
+        k = slice(None) if self.options.adds_to == "reference" else slice(1, None)   # see ILCOptions.adds_to
+        return float(np.max(np.abs(self.Q * (1.0 - self.L * self.T))[k]))
 
     def gain_of(self, trial: int) -> float:
         """the learning gain of the update after trial ``trial`` (0 = the first)"""
@@ -185,7 +203,12 @@ class ILC:
 
     def _inverse(self, T):
         o = self.options
-        return o.gain * np.conj(T) / (np.abs(T) ** 2 + o.regularization)
+        if o.adds_to == "reference":   # |T| is about 1 where the loop tracks
+            floor = o.regularization
+        else:                          # T in m/V: relative to its smallest size where Q learns (DC excepted)
+            band = (self.Q >= 0.5) & (self.f > 0)
+            floor = o.regularization * float(np.min(np.abs(self.T_model[band if band.any() else self.f > 0]) ** 2))
+        return o.gain * np.conj(T) / (np.abs(T) ** 2 + floor)
 
     def update(self, delta, e, noise=None) -> np.ndarray:
         """the next correction from the current one and the trial's error e = target - y (one period) [m];
@@ -279,11 +302,11 @@ def learn(target, reference, *, trials: int = 10, options: ILCOptions = ILCOptio
     span = float(r.max() - r.min())
     if not span > 0:
         raise ParameterError("the reference is constant over its period: nothing to learn")
-    delta = np.zeros(n) if initial is None else _checked_initial(initial, n, fs)
+    delta = np.zeros(n) if initial is None else _checked_initial(initial, n, fs, options.adds_to)
     info = {"options": options.to_dict(), "rho": ilc.rho, "period_s": n / fs}
     table, best, best_err = [], None, math.inf
     for j in range(trials + 1):
-        rec = target.run_trial(r + delta, cycles=P, unit="m")
+        rec = _run(target, r, delta, P, options.adds_to)
         y = np.asarray(rec.y, dtype=float)
         if y.shape[0] != n * P or not np.all(np.isfinite(y)):
             raise ParameterError(f"trial {j}: the record holds {y.shape[0]} readings, expected {n * P} finite ones")
@@ -302,7 +325,7 @@ def learn(target, reference, *, trials: int = 10, options: ILCOptions = ILCOptio
             sig = np.asarray(xs if xs is not None else y, dtype=float)[settle * n:]
             row.update({f"image_{k}": v for k, v in metrics(t, rr, sig).items()})
         table.append(row)
-        ff = Feedforward(values=delta, fs=fs, reference=name, info=dict(info, trials=j))
+        ff = Feedforward(values=delta, fs=fs, adds_to=options.adds_to, reference=name, info=dict(info, trials=j))
         if row["e_target_rms_nm"] < best_err:
             best, best_err = ff, row["e_target_rms_nm"]
         if callback is not None:
@@ -360,7 +383,22 @@ def _harmonic_noise(ys, width: int = 8) -> np.ndarray:
     return np.sqrt(pooled)
 
 
-def _checked_initial(ff: Feedforward, n: int, fs: float) -> np.ndarray:
+def _run(target, r, delta, cycles, adds_to):
+    """one trial: the reference plus the correction, or the reference and the correction as a voltage"""
+    if adds_to == "reference":
+        return target.run_trial(r + delta, cycles=cycles, unit="m")
+    try:
+        return target.run_trial(r, cycles=cycles, unit="m", voltage=delta)
+    except TypeError as exc:
+        if "voltage" not in str(exc):
+            raise
+        raise ParameterError(f"a feedforward on the controller's output (adds_to='u') needs a target whose run_trial takes "
+                             f"voltage= (TwinTrials); {type(target).__name__} does not: learn on the reference") from None
+
+
+def _checked_initial(ff: Feedforward, n: int, fs: float, adds_to: str) -> np.ndarray:
+    if ff.adds_to != adds_to:
+        raise ParameterError(f"the initial feedforward adds to {ff.adds_to!r}, the learning to {adds_to!r}")
     if ff.n != n or abs(ff.fs - fs) > 1e-9 * fs:
         raise ParameterError(f"the initial feedforward has {ff.n} samples at {ff.fs:g} Hz; this reference needs {n} at {fs:g} Hz")
     return np.array(ff.values)

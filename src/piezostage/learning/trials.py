@@ -47,9 +47,13 @@ class TwinTrials:
         self.fs = 1.0 / controller.dt
         self.trials = 0
 
-    def run_trial(self, signal, *, cycles: int = 3, unit: str = "m", duration: float | None = None) -> TwinRecord:
+    def run_trial(self, signal, *, cycles: int = 3, unit: str = "m", duration: float | None = None,
+                  voltage=None) -> TwinRecord:
         """Play ``signal`` (one period of samples at the controller's rate, in ``unit`` "m") for ``cycles``
         periods (or ``duration`` [s]) from rest; returns the record (reading y, true x, fs).
+
+        ``voltage``: one period [V] (as many samples as the signal's period) added to the controller's
+        output, periodically from t = 0 (a feedforward on the controller's output).
         """
         from ..signals.base import Signal
         from ..simulation import simulate
@@ -66,7 +70,15 @@ class TwinTrials:
         else:
             one = spectral_derivatives(finite_array("signal", signal, ndim=1), self.fs)
         ref = np.tile(one, (cycles, 1))
+        ff = None
+        if voltage is not None:
+            from .feedforward import Feedforward
+
+            v = finite_array("voltage", voltage, ndim=1)
+            if v.shape[0] != one.shape[0]:
+                raise ParameterError(f"voltage must hold one period of {one.shape[0]} samples, got {v.shape[0]}")
+            ff = Feedforward(values=v, fs=self.fs, adds_to="u")
         res = simulate(self.plant, controller=self.controller, reference=ref, duration=ref.shape[0] / self.fs,
-                       fs=self.fs, substeps=self.substeps, axis=self.axis, seed=self.seed + self.trials)
+                       fs=self.fs, substeps=self.substeps, axis=self.axis, seed=self.seed + self.trials, feedforward=ff)
         self.trials += 1
         return TwinRecord(t=res.t, r=res.r[:, 0], y=res.y[:, 0], x=res.x[:, 0], u=res.u[:, 0], fs=res.fs, cycles=cycles)

@@ -83,7 +83,8 @@ def _closed_loop(step, C, S, Q, W, G, M, P, Kf, R, noise, dext, ua, buf, X, k0, 
     place: the supervisor runs after the controller, ``controllers.supervisor``); G, M: repetitive-stage
     params/state per axis (rows, M in place: it modifies the reference before the controller,
     ``controllers.repetitive``). P: packed plant rows. Kf: coupling force gains
-    [N/m] (force on i = sum_j Kf[i, j] x_j). R: (n_steps, n_ax, 3) reference and derivatives.
+    [N/m] (force on i = sum_j Kf[i, j] x_j). R: (n_steps, n_ax, 3) reference and derivatives, or
+    (n_steps, n_ax, 4) with a voltage [V] added to the controller's output (before the supervisor).
     noise, dext: (n_steps, n_ax) sensor noise [m] and external force [N]. ua (n_ax,): held DAC
     voltage and buf (n_ax, N_INPUT_S): input chain state (delay line, input play operators; see
     ``models._kernels.input_state``), both carried in place across calls; k0: global index of
@@ -117,6 +118,8 @@ def _closed_loop(step, C, S, Q, W, G, M, P, Kf, R, noise, dext, ua, buf, X, k0, 
                 out_x[k, i, j] = X[i, j]
             rc = repeat(G[i], M[i], y, R[k, i, 0], R[k, i, 1], R[k, i, 2])
             u = _invoke(step, C[i], S[i], y, rc, R[k, i, 1], R[k, i, 2])
+            if R.shape[2] > 3:
+                u += R[k, i, 3]  # a voltage feedforward added to the controller's output
             u = supervise(Q[i], W[i], y, R[k, i, 0], u, watched_value(Q[i], S[i]))
             if not math.isfinite(u):
                 return NONFINITE_CONTROL, k0 + k

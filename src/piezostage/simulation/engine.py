@@ -195,7 +195,8 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     held where ``x0`` puts them; a switched-off mode starts with zero velocity); ``seed`` fixes the sensor noise.
     ``progress``, if given, is called with the completed fraction (the run is then split in chunks).
     ``feedforward``: a learned :class:`~piezostage.learning.Feedforward` (or a per-axis dict of them)
-    added to the reference, periodically from t = 0 (closed loop only).
+    added, periodically from t = 0, to the reference (``adds_to="reference"``, m) or to the
+    controller's output (``adds_to="u"``, V, before the supervisor) (closed loop only).
 
     ``duration``: simulated time [s].
     """
@@ -227,11 +228,18 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     if feedforward is not None:
         if not closed:
             raise ParameterError("feedforward= applies to a closed loop (controller= and reference=)")
-        for i, ff in enumerate(_per_axis("feedforward", feedforward, axes)):
+        ffs = _per_axis("feedforward", feedforward, axes)
+        for ff in ffs:
+            if ff is not None and not hasattr(ff, "samples"):
+                raise ParameterError(f"feedforward must be a piezostage.learning.Feedforward, got {type(ff).__name__}")
+        if any(ff is not None and ff.adds_to == "u" for ff in ffs):
+            R = np.ascontiguousarray(np.concatenate([R, np.zeros(R.shape[:2] + (1,))], axis=2))
+        for i, ff in enumerate(ffs):
             if ff is not None:
-                if not hasattr(ff, "samples"):
-                    raise ParameterError(f"feedforward must be a piezostage.learning.Feedforward, got {type(ff).__name__}")
-                R[:, i, :] += ff.samples(n_steps, dt)
+                if ff.adds_to == "u":
+                    R[:, i, 3] += ff.samples(n_steps, dt)[:, 0]
+                else:
+                    R[:, i, :3] += ff.samples(n_steps, dt)
     Kf = coupling_gains(stage, axes, true)
     if stage.realism.noise_rms > 0:
         noise = np.random.default_rng(seed).standard_normal((n_steps, n_ax)) * stage.realism.noise_rms
