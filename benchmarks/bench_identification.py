@@ -21,7 +21,7 @@ sweep  a Bouc-Wen sine sweep made by the benchmark's recipe (input known at 750 
        20x RK4, 2-2-5 FIR decimation, from rest) predicted from its 750 Hz input by the model fitted
        on each training record; the input interpolation of this tree and of the one before
 p885   measured PI P-885.91 identification record: RMSE / NRMSE of hfm, bouc-wen,
-       prandtl-ishlinskii and the linear gain, hfm with creep, and ``--model auto`` (select_model),
+       prandtl-ishlinskii and the linear gain, hfm with creep, and ``--family auto`` (select_model),
        on the whole record and on held-out halves (fit on one half, predict the other); the
        candidates' validation errors of each auto fit
 v150   the measured 150 V, 1 Hz record, likewise
@@ -342,7 +342,7 @@ def _recipe_sweep(p, u, fs, up=20):
 
 
 # ------------------------------------------------------------------------------------------------
-#: the rows of the measured-record tables besides the plain families: creep variants and --model auto
+#: the rows of the measured-record tables besides the plain families: creep variants and --family auto
 CREEP_ROWS = (("hfm", {"creep": 3, "creep_drive": "displacement"}), ("hfm", {"creep": "log", "creep_drive": "input"}))
 
 
@@ -383,7 +383,7 @@ def _families(u, y, fs, splits, label, *, auto=True, creep=True):
         head += [f"val. RMSE [um] ({label(a, b)} -> {label(c, d)})", "val. NRMSE"]
     table(head, rows)
     for lab, sel in selections:
-        print(f"--model auto fitted on {lab}: every candidate's validation error (fit on the first 70 %, the "
+        print(f"--family auto fitted on {lab}: every candidate's validation error (fit on the first 70 %, the "
               "rest held out)\n")
         table(["candidate", "val. RMSE [um]", "val. NRMSE", "fit [s]", "selected"],
               [[r["label"], f"{r['validation_rmse'] * 1e6:.4f}" if "validation_rmse" in r else r["error"],

@@ -6,7 +6,7 @@
 Each record is the ideal digital twin driven at 20 kHz by a 1 Hz sine of 0-5 V in periodic steady
 state: 3 s simulated, the last period tiled to 50 s (1e6 samples) or 500 s (1e7 samples, about 8
 minutes) and 2 nm of fresh sensor noise added, written as NPZ. ``piezostage identify
-REC --model hfm`` (dynamics auto: quasi-static for this slow input) then runs in a fresh process;
+REC --family hfm`` (dynamics auto: quasi-static for this slow input) then runs in a fresh process;
 its wall time and peak resident memory (``getrusage`` of the child, which includes reading the
 record, the fit, the full-rate free-run simulation and the figure) are printed, with what the
 command reported (decimation, RMSE). Goal: <= 2 GiB for 1e7 samples. A full-dynamics request on
@@ -67,10 +67,10 @@ def main(sizes):
             record(n, rec)
             t_rec = time.perf_counter() - t0
             size = rec.stat().st_size / 2**20
-            cases = [("hfm, dynamics auto", ["--model", "hfm"]),
-                     ("prandtl-ishlinskii", ["--model", "prandtl-ishlinskii"])]
+            cases = [("hfm, dynamics auto", ["--family", "hfm"]),
+                     ("prandtl-ishlinskii", ["--family", "prandtl-ishlinskii"])]
             if n >= 10**7:
-                cases.append(("hfm, dynamics full (refused)", ["--model", "hfm", "--dynamics", "full"]))
+                cases.append(("hfm, dynamics full (refused)", ["--family", "hfm", "--dynamics", "full"]))
             for label, extra in cases:
                 out = tmp / f"model_{n}.json"
                 wall, peak, rc, text = run(["identify", str(rec), *extra, "--input", "u_V", "--output", "y_m",

@@ -41,7 +41,7 @@ def rows(tmp: Path) -> list[tuple[str, list[str]]]:
         ("error: identify MISSING.csv", py + ["-c", CLI, "identify", missing, "--out", str(tmp / "o")]),
         ("error: simulate --excitation bogus", py + ["-c", CLI, "simulate", "--out", str(tmp / "o"),
                                                      "--excitation", "bogus"]),
-        ("error: design MISSING.json", py + ["-c", CLI, "design", str(tmp / "missing.json"), "--controller",
+        ("error: design MISSING.json", py + ["-c", CLI, "design", str(tmp / "missing.json"), "--family",
                                              "aismc", "--out", str(tmp / "c.json")]),
     ]
 

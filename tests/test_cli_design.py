@@ -33,7 +33,7 @@ def model_file(tmp_path_factory):
 @pytest.mark.parametrize("kind", list(KINDS))
 def test_design_twin_each_controller(tmp_path, kind, capsys):
     out = tmp_path / "c.json"
-    assert run("design", "twin", "--controller", kind, "--out", out) == 0
+    assert run("design", "twin", "--family", kind, "--out", out) == 0
     printed = capsys.readouterr().out
     assert "sampling rate fs" in printed and "20000" in printed and f"wrote {out}" in printed
     c = load_controller(out)
@@ -52,7 +52,7 @@ def test_design_twin_each_controller(tmp_path, kind, capsys):
 @pytest.mark.parametrize("kind", list(KINDS))
 def test_defaults_only_from_a_model_file(tmp_path, model_file, kind, fs):
     out = tmp_path / "c.json"
-    assert run("design", model_file, "--controller", kind, "--fs", fs, "--out", out) == 0
+    assert run("design", model_file, "--family", kind, "--fs", fs, "--out", out) == 0
     c = load_controller(out)
     assert c.dt == pytest.approx(1.0 / fs)
     g = c.gains.smc if kind == "smc-pi" else c.gains
@@ -64,22 +64,22 @@ def test_defaults_only_from_a_model_file(tmp_path, model_file, kind, fs):
 
 def test_design_options(tmp_path):
     out = tmp_path / "c.json"
-    assert run("design", "twin", "--controller", "aismc", "--mode", "fixed-time", "--bandwidth", "300", "--out", out) == 0
+    assert run("design", "twin", "--family", "aismc", "--mode", "fixed-time", "--bandwidth", "300", "--out", out) == 0
     g = load_controller(out).gains
     assert g.mode == "fixed-time" and g.f_n == pytest.approx(300.0)
-    assert run("design", "twin", "--controller", "smc", "--sign", "--bandwidth", "300", "--out", out) == 0
+    assert run("design", "twin", "--family", "smc", "--sign", "--bandwidth", "300", "--out", out) == 0
     g = load_controller(out).gains
     assert g.sign and g.surface_bandwidth == pytest.approx(300.0)
-    assert run("design", "twin", "--controller", "pid", "--bandwidth", "20", "--out", out) == 0
+    assert run("design", "twin", "--family", "pid", "--bandwidth", "20", "--out", out) == 0
     assert load_controller(out).gains.ki < ps.PIDGains(fs=2e4, ki=1.7e7).ki
-    assert run("design", "twin", "--controller", "smc-pi", "--span", "10:30", "--out", out) == 0
+    assert run("design", "twin", "--family", "smc-pi", "--span", "10:30", "--out", out) == 0
     assert load_controller(out).gains.span == pytest.approx((10e-6, 30e-6))
 
 
 @pytest.mark.parametrize("kind", ["aismc", "smc-pi"])
 def test_simulate_closed_loop(tmp_path, kind, capsys):
     ctrl = tmp_path / "c.json"
-    assert run("design", "twin", "--controller", kind, "--out", ctrl) == 0
+    assert run("design", "twin", "--family", kind, "--out", ctrl) == 0
     capsys.readouterr()
     out = tmp_path / "o"
     assert run("simulate", "--controller", ctrl, "--reference", "multi", "--duration", "0.4", "--no-figure",
@@ -110,40 +110,40 @@ def _err(capsys):
 
 def test_bad_input_exits_2(tmp_path, model_file, capsys):
     out = tmp_path / "c.json"
-    assert run("design", "twin", "--controller", "lqg", "--out", out) == 2
-    assert "--controller" in _err(capsys)
+    assert run("design", "twin", "--family", "lqg", "--out", out) == 2
+    assert "--family must be one of" in _err(capsys)
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "piezostage-model", "vers')
-    assert run("design", bad, "--controller", "aismc", "--out", out) == 2
+    assert run("design", bad, "--family", "aismc", "--out", out) == 2
     assert "corrupt model file" in _err(capsys)
-    assert run("design", tmp_path / "nope.json", "--controller", "pid", "--out", out) == 2
+    assert run("design", tmp_path / "nope.json", "--family", "pid", "--out", out) == 2
     assert "does not exist" in _err(capsys)
     qs = tmp_path / "qs.json"
     IdentifiedModel(family="hfm", params=ps.StageParams(), dynamics="quasi-static", dt=1e-3).save(qs)
-    assert run("design", qs, "--controller", "aismc", "--out", out) == 2
+    assert run("design", qs, "--family", "aismc", "--out", out) == 2
     assert "quasi-static" in _err(capsys)
     # forced designs that break the sampling rules: refused, with the rule and by how much
-    assert run("design", model_file, "--controller", "aismc", "--observer-pole", "5000", "--out", out) == 2
+    assert run("design", model_file, "--family", "aismc", "--observer-pole-hz", "5000", "--out", out) == 2
     err = _err(capsys)
     assert "p_o*T_s" in err and "<= 1" in err and "%" in err
-    assert run("design", "twin", "--controller", "aismc", "--layer-gain", "8000", "--out", out) == 2
+    assert run("design", "twin", "--family", "aismc", "--layer-gain", "8000", "--out", out) == 2
     err = _err(capsys)
     assert "a*T_s" in err and "<= 0.3" in err and "%" in err
-    assert run("design", "twin", "--controller", "smc", "--fs", "10000", "--bandwidth", "1000", "--out", out) == 2
+    assert run("design", "twin", "--family", "smc", "--fs", "10000", "--bandwidth", "1000", "--out", out) == 2
     assert "p_o*T_s <= 1" in _err(capsys)
-    assert run("design", "twin", "--controller", "pid", "--mode", "fixed-time", "--out", out) == 2
+    assert run("design", "twin", "--family", "pid", "--mode", "fixed-time", "--out", out) == 2
     assert "--mode applies" in _err(capsys)
-    assert run("design", "twin", "--controller", "pid", "--fs", "500", "--out", out) == 2
+    assert run("design", "twin", "--family", "pid", "--fs", "500", "--out", out) == 2
     assert "--fs" in _err(capsys)
-    assert run("design", "twin", "--controller", "pid", "--robust", "k=0.3", "--out", out) == 2
-    assert "--robust applies to --controller aismc" in _err(capsys)
-    assert run("design", "twin", "--controller", "aismc", "--robust", "mass=0.3", "--out", out) == 2
+    assert run("design", "twin", "--family", "pid", "--robust", "k=0.3", "--out", out) == 2
+    assert "--robust applies to --family aismc" in _err(capsys)
+    assert run("design", "twin", "--family", "aismc", "--robust", "mass=0.3", "--out", out) == 2
     assert "unknown uncertain parameter" in _err(capsys)
     assert not out.exists()
     # simulate: bad controller file, bad reference, rate mismatch
     assert run("simulate", "--controller", bad, "--reference", "multi", "--out", tmp_path / "o") == 2
     assert "not valid JSON" in _err(capsys)
-    assert run("design", "twin", "--controller", "smc", "--out", out) == 0
+    assert run("design", "twin", "--family", "smc", "--out", out) == 0
     capsys.readouterr()
     assert run("simulate", "--controller", out, "--reference", "bogus:3", "--out", tmp_path / "o") == 2
     assert "unknown --reference" in _err(capsys)
@@ -159,6 +159,6 @@ def test_bad_input_exits_2(tmp_path, model_file, capsys):
 
 
 def test_design_error_from_a_fresh_process(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "piezostage.cli", "design", "twin", "--controller", "aismc",
-                        "--observer-pole", "4000", "--out", str(tmp_path / "c.json")], capture_output=True, text=True)
+    p = subprocess.run([sys.executable, "-m", "piezostage.cli", "design", "twin", "--family", "aismc",
+                        "--observer-pole-hz", "4000", "--out", str(tmp_path / "c.json")], capture_output=True, text=True)
     assert p.returncode == 2 and "p_o*T_s" in p.stderr and "Traceback" not in p.stderr

@@ -72,7 +72,7 @@ def test_a_busy_folder_is_a_one_line_cli_error_and_stays_untouched(tmp_path, cap
     ctrl = ps.save_controller(ps.PID(ps.design_pid(twin, fs=10_000.0)), tmp_path / "c.json")
     p = hold_folder(out)
     try:
-        rc = main(["montecarlo", "--controller", str(ctrl), "--reference", "multi", "--draws", "2",
+        rc = main(["monte-carlo", "--controller", str(ctrl), "--reference", "multi", "--draws", "2",
                    "--duration", "0.02", "--out", str(out), "--quiet", "--no-figure"])
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and len(err) == 1 and "in use by another piezostage run" in err[0] and str(out) in err[0]

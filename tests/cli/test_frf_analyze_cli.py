@@ -76,7 +76,7 @@ def test_frf_bad_input_exits_2(twin_csv, tmp_path, capsys, args, phrase):
 
 def test_analyze_pid_on_the_twin(tmp_path, capsys):
     c = tmp_path / "pid.json"
-    assert main(["design", "twin", "--controller", "pid", "--out", str(c)]) == 0
+    assert main(["design", "twin", "--family", "pid", "--out", str(c)]) == 0
     out = tmp_path / "an"
     assert main(["analyze", str(c), "twin", "--out", str(out), "--period", "0.2", "--periods", "4", "--quiet"]) == 0
     text = capsys.readouterr().out
@@ -99,7 +99,7 @@ def test_analyze_identified_model_without_measurement(tmp_path, capsys):
     mp = tmp_path / "model.json"
     m.save(mp)
     c = tmp_path / "smc.json"
-    assert main(["design", str(mp), "--controller", "smc", "--out", str(c)]) == 0
+    assert main(["design", str(mp), "--family", "smc", "--out", str(c)]) == 0
     assert main(["analyze", str(c), str(mp), "--no-measure"]) == 0
     text = capsys.readouterr().out
     assert "smc at 20000 Hz on" in text and "measured" not in text.split("gain margin")[0].split("\n")[-1]

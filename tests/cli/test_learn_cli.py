@@ -12,7 +12,7 @@ from piezostage.cli import main
 @pytest.fixture(scope="module")
 def pid_file(tmp_path_factory):
     out = tmp_path_factory.mktemp("design") / "pid.json"
-    assert main(["design", "twin", "--controller", "pid", "--out", str(out)]) == 0
+    assert main(["design", "twin", "--family", "pid", "--out", str(out)]) == 0
     return out
 
 

@@ -31,7 +31,7 @@ def test_help_imports_no_heavy_library():
     assert heavy == []
 
 
-@pytest.mark.parametrize("command", ["reproduce", "simulate", "identify", "montecarlo"])
+@pytest.mark.parametrize("command", ["reproduce", "simulate", "identify", "monte-carlo"])
 def test_command_help_imports_no_heavy_library(command):
     rc, heavy, out = _cli(command, "--help")
     assert rc == 0 and f"piezostage {command}" in out

@@ -28,7 +28,7 @@ def test_usage_errors_are_one_line_naming_the_option_and_the_help(columns, capsy
     assert main(["no-such-command"]) == 2
     (line,) = _errors(capsys)
     assert line.startswith("error: No such command 'no-such-command'") and "piezostage --help" in line
-    assert main(["montecarlo", "--reference", "multi", "--out", "x"]) == 2   # a required option missing
+    assert main(["monte-carlo", "--reference", "multi", "--out", "x"]) == 2   # a required option missing
     (line,) = _errors(capsys)
     assert "--controller" in line and line.startswith("error: Missing option")
 
@@ -37,7 +37,7 @@ def test_usage_errors_are_one_line_naming_the_option_and_the_help(columns, capsy
 def test_a_long_path_is_not_split_across_lines(tmp_path, columns, capsys, monkeypatch):
     monkeypatch.setenv("COLUMNS", columns)
     deep = tmp_path.joinpath(*["a-rather-long-folder-name"] * 8) / "controller-that-does-not-exist.json"
-    assert main(["montecarlo", "--controller", str(deep), "--reference", "multi", "--out", str(tmp_path / "o")]) == 2
+    assert main(["monte-carlo", "--controller", str(deep), "--reference", "multi", "--out", str(tmp_path / "o")]) == 2
     (line,) = _errors(capsys)
     assert str(deep) in line and line.startswith("error: ")
 
@@ -46,7 +46,7 @@ def test_in_a_subprocess_with_a_narrow_terminal_the_error_is_still_one_line(tmp_
     """the real script: stderr a pipe, COLUMNS=20, a long path"""
     deep = tmp_path.joinpath(*["another-long-folder-name"] * 6) / "records.csv"
     env = python_env({"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "TERM": "xterm"}, COLUMNS="20")
-    res = subprocess.run([sys.executable, "-m", "piezostage.cli", "identify", str(deep), "--model", "hfm", "--input", "u", "--output", "y", "--out", str(tmp_path / "m.json")],
+    res = subprocess.run([sys.executable, "-m", "piezostage.cli", "identify", str(deep), "--family", "hfm", "--input", "u", "--output", "y", "--out", str(tmp_path / "m.json")],
                          capture_output=True, text=True, env=env, timeout=300)
     assert res.returncode == 2 and "Traceback" not in res.stderr
     (line,) = res.stderr.strip().splitlines()

@@ -127,11 +127,11 @@ def test_extra_family_is_found_by_every_consumer(extra, twin, tmp_path, capsys, 
 
     # design: the CLI (no if/elif over kinds), the family's options and the sweep designer
     f = tmp_path / "iff.json"
-    assert main(["design", "twin", "--controller", "iff-test", "--fs", str(FS), "--bandwidth", "80", "--out", str(f)]) == 0
+    assert main(["design", "twin", "--family", "iff-test", "--fs", str(FS), "--bandwidth", "80", "--out", str(f)]) == 0
     out = capsys.readouterr().out
     assert "iff-test design" in out and "ki" in out
-    assert main(["design", "twin", "--controller", "iff-test", "--mode", "lqr", "--out", str(f)]) == 2
-    assert "--mode applies to --controller aismc only (got --controller iff-test)" in capsys.readouterr().err
+    assert main(["design", "twin", "--family", "iff-test", "--mode", "lqr", "--out", str(f)]) == 2
+    assert "--mode applies to --family aismc only (got --family iff-test)" in capsys.readouterr().err
     doc = json.loads(f.read_text())
     assert doc["kind"] == "iff-test" and doc["units"]["ki"] == "V/(m s)" and doc["model"]["k"] > 0
     swept = Designer(kind="iff-test", model=twin, fs=FS)(bandwidth=50.0)

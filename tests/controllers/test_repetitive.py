@@ -218,7 +218,7 @@ def test_cli_design_writes_the_stage(tmp_path, capsys):
     from piezostage.cli import main
 
     out = tmp_path / "c.json"
-    assert main(["design", "twin", "--controller", "pid", "--out", str(out), "--repetitive-period", "0.25",
+    assert main(["design", "twin", "--family", "pid", "--out", str(out), "--repetitive-period", "0.25",
                  "--repetitive-lead", "10", "--repetitive-sensor-bandwidth", "10000"]) == 0
     assert "repetitive stage" in capsys.readouterr().out
     rc = load_controller(out).repetitive
@@ -226,7 +226,7 @@ def test_cli_design_writes_the_stage(tmp_path, capsys):
     for args, match in ((["--repetitive-period", "0.2500123"], "--repetitive-period: .*whole number of samples"),
                         (["--repetitive-gain", "0.3"], "--repetitive-gain needs --repetitive-period"),
                         (["--repetitive-period", "0.25", "--repetitive-gain", "2"], "gain must be <= 1")):
-        code = main(["design", "twin", "--controller", "pid", "--out", str(tmp_path / "x.json"), *args])
+        code = main(["design", "twin", "--family", "pid", "--out", str(tmp_path / "x.json"), *args])
         err = capsys.readouterr().err
         assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
         assert __import__("re").search(match, err), err

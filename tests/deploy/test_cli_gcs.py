@@ -72,7 +72,7 @@ def test_serve_gcs_subprocess_serves_pipython():
 def test_identify_device_gives_the_model_of_the_twin_record_file(server, fresh, twin, tmp_path, capsys):
     """the same model from the virtual controller as from the equivalent twin record on file"""
     url = f"pi://127.0.0.1:{server.port}"
-    fit = ["--model", "hfm", "--dynamics", "quasi-static", "--output-unit", "um", "--quiet"]
+    fit = ["--family", "hfm", "--dynamics", "quasi-static", "--output-unit", "um", "--quiet"]
     assert main(["identify", "--device", url, "--axis", "1", "--excitation", "paper-multi", "--duration", "0.25",
                  *fit, "--out", str(tmp_path / "dev.json")]) == 0
     out = capsys.readouterr().out
@@ -95,7 +95,7 @@ def test_identify_device_gives_the_model_of_the_twin_record_file(server, fresh, 
 
 def test_identify_device_mistakes(server, tmp_path, capsys):
     url = f"pi://127.0.0.1:{server.port}"
-    base = ["identify", "--model", "linear", "--out", str(tmp_path / "m.json")]
+    base = ["identify", "--family", "linear", "--out", str(tmp_path / "m.json")]
     assert main([*base, "--device", url, "rec.csv"]) == 2
     assert "--device records its own input and output" in capsys.readouterr().err
     assert main(base) == 2

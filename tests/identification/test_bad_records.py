@@ -151,7 +151,7 @@ def model_file(tmp_path_factory):
     rec = folder / "clean.csv"
     np.savetxt(rec, np.column_stack([t, u, y]), delimiter=",", header="t,u,y", comments="")
     out = folder / "model.json"
-    rc, _, err = _run(["identify", str(rec), "--model", "prandtl-ishlinskii", "--input", "u", "--output", "y",
+    rc, _, err = _run(["identify", str(rec), "--family", "prandtl-ishlinskii", "--input", "u", "--output", "y",
                        "--out", str(out), "--quiet"])
     assert rc == 0, err
     return out
@@ -165,7 +165,7 @@ def test_identify_on_any_record_writes_a_valid_model_or_says_why(rec, suffix, tm
     path.write_bytes(rec["data"])
     out = folder / "model.json"
     out.write_text(SENTINEL)
-    args = ["identify", str(path), "--model", "prandtl-ishlinskii", "--input", "u", "--output", "y",
+    args = ["identify", str(path), "--family", "prandtl-ishlinskii", "--input", "u", "--output", "y",
             "--input-unit", rec["in_unit"], "--output-unit", rec["out_unit"], "--out", str(out), "--quiet"]
     if rec["fs"] is not None:
         args += ["--fs", repr(rec["fs"])]

@@ -32,7 +32,7 @@ def _run(capsys, *args):
 def test_identify_and_predict(record, capsys):
     folder, rec, val = record
     mj = folder / "MODEL.json"
-    rc, out, err = _run(capsys, "identify", rec, "--model", "hfm", "--input", "u_V", "--output", "y_um",
+    rc, out, err = _run(capsys, "identify", rec, "--family", "hfm", "--input", "u_V", "--output", "y_um",
                         "--output-unit", "um", "--validate", val, "--out", mj, "--quiet")
     assert rc == 0, err
     assert "quasi-static" in out and "validation" in out and "RMSE [um]" in out and "g_u/k" in out
@@ -61,7 +61,7 @@ def test_identify_and_predict(record, capsys):
 def test_prandtl_ishlinskii_and_linear_cli(record, capsys):
     folder, rec, _ = record
     for fam in ("prandtl-ishlinskii", "linear", "bouc-wen"):
-        rc, out, err = _run(capsys, "identify", rec, "--model", fam, "--input", "u_V", "--output", "y_um",
+        rc, out, err = _run(capsys, "identify", rec, "--family", fam, "--input", "u_V", "--output", "y_um",
                             "--output-unit", "um", "--out", folder / f"{fam}.json", "--quiet")
         assert rc == 0, err
         assert json.loads((folder / f"{fam}.json").read_text())["family"] == fam
@@ -109,7 +109,7 @@ def test_bad_records_exit_2_and_overwrite_nothing(tmp_path, capsys, name, mutate
     mj = tmp_path / "MODEL.json"
     mj.write_text("sentinel")
     (tmp_path / "MODEL.png").write_text("sentinel")
-    rc, out, err = _run(capsys, "identify", rec, "--model", "linear", "--input", "u_V", "--output", "y_um",
+    rc, out, err = _run(capsys, "identify", rec, "--family", "linear", "--input", "u_V", "--output", "y_um",
                         "--out", mj, "--quiet")
     assert rc == 2
     assert "Traceback" not in err and err.startswith("error:")
@@ -123,9 +123,9 @@ def test_unknown_model_and_corrupt_model_file(record, tmp_path, capsys):
     _, rec, _ = record
     mj = tmp_path / "M.json"
     mj.write_text("sentinel")
-    rc, _, err = _run(capsys, "identify", rec, "--model", "neural-net", "--input", "u_V", "--output", "y_um",
+    rc, _, err = _run(capsys, "identify", rec, "--family", "neural-net", "--input", "u_V", "--output", "y_um",
                       "--out", mj)
-    assert rc == 2 and "unknown model 'neural-net'" in err and "hfm, bouc-wen" in err
+    assert rc == 2 and "--family must be one of" in err and "'neural-net'" in err and "hfm, bouc-wen" in err
     assert mj.read_text() == "sentinel"
     pc = tmp_path / "P.csv"
     pc.write_text("sentinel")
@@ -143,7 +143,7 @@ def test_unknown_model_and_corrupt_model_file(record, tmp_path, capsys):
 def test_identify_auto_reports_every_candidate(record, capsys):
     folder, rec, _ = record
     mj = folder / "AUTO.json"
-    rc, out, err = _run(capsys, "identify", rec, "--model", "auto", "--input", "u_V", "--output", "y_um",
+    rc, out, err = _run(capsys, "identify", rec, "--family", "auto", "--input", "u_V", "--output", "y_um",
                         "--output-unit", "um", "--out", mj, "--quiet")
     assert rc == 0, err
     d = json.loads(mj.read_text())
@@ -156,11 +156,11 @@ def test_identify_auto_reports_every_candidate(record, capsys):
 
 
 @pytest.mark.parametrize("args,msg", [(["--creep", "x"], "--creep must be"), (["--creep-drive", "y"], "--creep-drive"),
-                                      (["--model", "auto", "--creep", "log"], "chosen by --model auto")])
+                                      (["--family", "auto", "--creep", "log"], "chosen by --family auto")])
 def test_identify_bad_creep_options(record, capsys, args, msg):
     folder, rec, _ = record
     base = ["identify", rec, "--input", "u_V", "--output", "y_um", "--out", folder / "BAD.json", "--quiet"]
-    if "--model" not in args:
-        base += ["--model", "hfm"]
+    if "--family" not in args:
+        base += ["--family", "hfm"]
     rc, _, err = _run(capsys, *base, *args)
     assert rc == 2 and msg in err and not (folder / "BAD.json").exists()

@@ -46,7 +46,7 @@ def test_identify_design_track_on_another_stage(tmp_path):
     rec = _record(tmp_path, ps.paper_multi(), "multi.csv", seed=1)
     val = _record(tmp_path, ps.paper_sine(), "sine.csv", seed=2)
     model_path = tmp_path / "model.json"
-    assert main(["identify", str(rec), "--model", "hfm", "--input", "u_V", "--output", "y_um", "--output-unit", "um",
+    assert main(["identify", str(rec), "--family", "hfm", "--input", "u_V", "--output", "y_um", "--output-unit", "um",
                  "--validate", str(val), "--quiet", "--out", str(model_path)]) == 0
     model = ps.load_model(model_path)
     assert model.dynamics == "full"
@@ -56,7 +56,7 @@ def test_identify_design_track_on_another_stage(tmp_path):
         assert inv[key] == pytest.approx(true[key], rel=0.1), key
 
     for kind in ("aismc", "pid"):
-        assert main(["design", str(model_path), "--controller", kind, "--fs", str(int(FS)),
+        assert main(["design", str(model_path), "--family", kind, "--fs", str(int(FS)),
                      "--out", str(tmp_path / f"{kind}.json")]) == 0
     aismc = ps.load_controller(tmp_path / "aismc.json")
     pid = ps.load_controller(tmp_path / "pid.json")

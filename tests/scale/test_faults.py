@@ -1,5 +1,5 @@
 """Faults of a distributed study: a Dask worker process killed mid-study (the study completes, every
-draw bitwise equal to the local run), and the client itself killed (``montecarlo --resume`` gives the
+draw bitwise equal to the local run), and the client itself killed (``monte-carlo --resume`` gives the
 same files as an uninterrupted run)."""
 
 import os
@@ -69,7 +69,7 @@ def test_a_worker_killed_mid_study_changes_no_draw(cluster, local, aismc, refere
 def test_a_killed_client_resumes_to_the_same_files(cluster, local, aismc, tmp_path, capsys):
     c, _ = cluster
     ctrl = ps.save_controller(aismc, tmp_path / "ctrl.json")
-    args = ["montecarlo", "--controller", str(ctrl), "--reference", "multi", "--draws", str(DRAWS), "--seed", "5",
+    args = ["monte-carlo", "--controller", str(ctrl), "--reference", "multi", "--draws", str(DRAWS), "--seed", "5",
             "--duration", str(DURATION), "--spread", "m=0.1,k=0.1,beta0=0.2", "--chunk-draws", "1", "--quiet",
             "--no-figure"]
     from piezostage.cli import main

@@ -19,7 +19,7 @@ def ctrl_file(tmp_path_factory, aismc):
 
 
 def _args(ctrl, out, *extra):
-    return ["montecarlo", "--controller", ctrl, "--reference", "multi", "--draws", "5", "--duration", "0.05",
+    return ["monte-carlo", "--controller", ctrl, "--reference", "multi", "--draws", "5", "--duration", "0.05",
             "--spread", "m=0.1,k=0.1,beta0=0.2:uniform", "--chunk-draws", "2", "--quiet", "--out", str(out), *extra]
 
 
@@ -33,7 +33,7 @@ def test_cli_writes_the_study(app, ctrl_file, tmp_path, capsys):
         rows = list(csv.DictReader(fh))
     assert len(rows) == 5 and {"m_kg", "k_N_per_m", "beta0_N_per_m", "e_rms_permille"} <= set(rows[0])
     assert json.loads((out / "summary.json").read_text())["summary"]["n_draws"] == 5
-    assert (out / "montecarlo.png").stat().st_size > 1000
+    assert (out / "monte-carlo.png").stat().st_size > 1000
     # the same study again needs --resume (then nothing is recomputed) or --overwrite
     assert run_app(app, _args(ctrl_file, out)) == 2
     assert "--resume" in capsys.readouterr().err

@@ -14,7 +14,7 @@ def app(make_cli_app):
 
 
 def _args(out, *extra):
-    return ["sweep", "twin", "--controller", "pid", "--fs", "10000", "--reference", "sine:10", "--duration", "0.1",
+    return ["sweep", "twin", "--family", "pid", "--fs", "10000", "--reference", "sine:10", "--duration", "0.1",
             "--quiet", "--out", str(out), *extra]
 
 

@@ -16,7 +16,8 @@ import typer.main
 
 from ..errors import PiezostageError, plain_text
 
-__all__ = ["run_app", "fail", "progress", "console", "Axis", "late_help", "deprecated", "choice"]
+__all__ = ["run_app", "fail", "progress", "console", "Axis", "late_help", "deprecated", "choice", "renamed",
+           "old_command"]
 
 
 # typer >= 0.29 vendors its own click; accept both families of exceptions (click's only when something
@@ -89,6 +90,30 @@ def choice(option: str, value: str, choices, aliases: dict | None = None) -> str
     if value not in choices:
         raise fail(f"{option} must be one of {', '.join(choices)}; got {value!r}")
     return value
+
+
+def renamed(old: str, new: str, old_value, value):
+    """the value of the option ``new`` given under its old name ``old`` (a hidden option): that value
+    with a deprecation note, or ``value`` when ``old`` was not given; both given exits 2"""
+    if old_value is None or old_value is False:
+        return value
+    if value is not None and value is not False:
+        raise fail(f"{old} is the old name of {new}: give {new} only")
+    deprecated(old, new)
+    return old_value
+
+
+def old_command(app, old: str, new: str, fn) -> None:
+    """register ``fn`` (the command ``new``) under its old name ``old`` too: hidden from --help, and it
+    prints a deprecation note before running"""
+    import functools
+
+    @functools.wraps(fn)
+    def run(*args, **kwargs):
+        deprecated(f"'piezostage {old}'", f"'piezostage {new}'")
+        return fn(*args, **kwargs)
+
+    app.command(old, hidden=True)(run)
 
 
 def late_help(**helps):

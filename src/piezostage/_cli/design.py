@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from .common import Axis, fail, late_help
+from .common import Axis, fail, late_help, renamed
 
 __all__ = ["register", "load_design_model", "summary_rows", "controller_family", "controller_help"]
 
@@ -88,7 +88,7 @@ def _parse_span(text: str | None):
 _OPTIONS = {
     "--mode": ("mode", lambda v: v.value),
     "--bandwidth": ("bandwidth", float),
-    "--observer-pole": ("p_o", lambda v: 2 * math.pi * v),
+    "--observer-pole-hz": ("p_o", lambda v: 2 * math.pi * v),
     "--layer-gain": ("a", float),
     "--sign": ("sign", bool),
     "--span": ("span", _parse_span),
@@ -96,38 +96,47 @@ _OPTIONS = {
 
 
 def controller_help(what: str = "controller family to design") -> str:
-    """help text of a --controller option naming a family (the registered names)"""
+    """help text of a --family option naming a controller family (the registered names)"""
     from ..controllers import registry
 
     return f"{what}: {', '.join(registry.names())}"
 
 
-def controller_family(name: str):
-    """the registered family named by --controller; exit 2 naming the known ones otherwise"""
+def controller_family(name: str | None, old_name: str | None = None):
+    """the registered family named by --family (or by its deprecated old name --controller, ``old_name``);
+    exit 2 naming the known ones otherwise"""
     from ..controllers import registry
 
+    name = renamed("--controller", "--family", old_name, name)
+    if name is None:
+        raise fail(f"missing option --family: the controller family, one of {', '.join(registry.names())}")
     if name not in registry.names():
-        raise fail(f"--controller must be one of {', '.join(registry.names())}; got {name!r}")
+        raise fail(f"--family must be one of {', '.join(registry.names())}; got {name!r}")
     return registry.family(name)
+
+
+#: the hidden old name of --family (a kind, not a file: --controller names a CONTROLLER.json everywhere else)
+OLD_CONTROLLER_OPTION = typer.Option(None, "--controller", hidden=True)
 
 
 def design_cmd(
     model: str = typer.Argument(..., metavar="MODEL.json|twin",
                                 help="identified model written by 'piezostage identify', or 'twin' for the digital twin"),
-    controller: str = typer.Option(..., "--controller", help="controller family to design"),
+    family: str = typer.Option(None, "--family", help="controller family to design"),
     out: Path = typer.Option(..., "--out", help="controller file to write (JSON, replaced atomically)"),
     fs: float = typer.Option(20000.0, "--fs", help="sampling rate [Hz], 1e3 to 1e5"),
     mode: Mode = typer.Option(None, "--mode", help="AISMC nominal law (default lqr)"),
     bandwidth: float = typer.Option(None, "--bandwidth", help="nominal closed-loop natural frequency f_n [Hz] "
                                     "(aismc, smc, smc-pi: surface bandwidth) or target crossover (pid)"),
-    observer_pole: float = typer.Option(None, "--observer-pole", help="force the HGO pole p_o/(2 pi) [Hz] (aismc)"),
+    observer_pole: float = typer.Option(None, "--observer-pole-hz", help="force the HGO pole p_o/(2 pi) [Hz] (aismc; "
+                                        "the controller file stores p_o in rad/s)"),
     layer_gain: float = typer.Option(None, "--layer-gain", help="force the boundary-layer gain a [1/s] (aismc)"),
     sign: bool = typer.Option(False, "--sign", help="smc: pure sign law (variant B2-sign)"),
     span: str = typer.Option(None, "--span", help="smc-pi: operating displacement interval LO:HI in um (default 10:40)"),
     axis: Axis = typer.Option(Axis.x, "--axis", help="axis of the twin to design for"),
     seed: int = typer.Option(0, "--seed", help="design-time noise seed"),
     robust: str = typer.Option(None, "--robust", help="aismc: choose the stiffness-estimate settings by simulating "
-                               "candidates on this uncertainty set (montecarlo's text, e.g. 'm=0.3,k=0.3:uniform', or "
+                               "candidates on this uncertainty set (monte-carlo's --spread text, e.g. 'm=0.3,k=0.3:uniform', or "
                                "'default') and report it; without it the design is measured on the default set "
                                "m,k,beta0,sigma1,psi3 +-30 %, T +-10 % (uniform)"),
     repetitive_period: float = typer.Option(None, "--repetitive-period", metavar="S",
@@ -141,6 +150,8 @@ def design_cmd(
     repetitive_sensor: float = typer.Option(None, "--repetitive-sensor-bandwidth", metavar="HZ",
                                             help="known sensor bandwidth [Hz]: the repetitive stage makes the true "
                                             "displacement follow the reference (the twin's sensor: 10000)"),
+    old_controller: str = OLD_CONTROLLER_OPTION,
+    old_observer_pole: float = typer.Option(None, "--observer-pole", hidden=True),
 ):
     """Design a controller and write CONTROLLER.json (load it with piezostage.load_controller)."""
     from rich.console import Console
@@ -149,13 +160,14 @@ def design_cmd(
     from ..controllers import registry
     from ..controllers.serialization import save_controller
 
-    fam = controller_family(controller)
+    fam = controller_family(family, old_controller)
+    observer_pole = renamed("--observer-pole", "--observer-pole-hz", old_observer_pole, observer_pole)
     if not (math.isfinite(fs) and 1e3 <= fs <= 1e5):
         raise fail(f"--fs must be a sampling rate within [1000, 100000] Hz, got {fs!r}")
     if bandwidth is not None and not (math.isfinite(bandwidth) and bandwidth > 0):
         raise fail(f"--bandwidth must be a positive frequency in Hz, got {bandwidth!r}")
     kind = fam.name
-    given = {"--mode": mode, "--bandwidth": bandwidth, "--observer-pole": observer_pole, "--layer-gain": layer_gain,
+    given = {"--mode": mode, "--bandwidth": bandwidth, "--observer-pole-hz": observer_pole, "--layer-gain": layer_gain,
              "--sign": sign or None, "--span": span}
     options = {}
     for opt, value in given.items():
@@ -164,9 +176,9 @@ def design_cmd(
         key, convert = _OPTIONS[opt]
         if not fam.accepts(key):
             takers = [f.name for f in registry.families() if f.design is not None and f.accepts(key)]
-            raise fail(f"{opt} applies to --controller {', '.join(takers) or '(none)'} only (got --controller {kind})")
+            raise fail(f"{opt} applies to --family {', '.join(takers) or '(none)'} only (got --family {kind})")
         options[key] = convert(value)
-    for name, v in (("--observer-pole", observer_pole), ("--layer-gain", layer_gain)):
+    for name, v in (("--observer-pole-hz", observer_pole), ("--layer-gain", layer_gain)):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise fail(f"{name} must be a positive number, got {v!r}")
     if seed < 0:
@@ -179,7 +191,7 @@ def design_cmd(
         if fam.accepts(key):
             options[key] = value
     if robust is not None and kind != "aismc":
-        raise fail(f"--robust applies to --controller aismc only (got --controller {kind})")
+        raise fail(f"--robust applies to --family aismc only (got --family {kind})")
     report = None
     if kind == "aismc":
         from ..errors import ParameterError
@@ -198,7 +210,7 @@ def design_cmd(
         gains = fam.design_gains(m, fs=fs, **options)
     source = "digital twin (nominal model + realism)" if model == "twin" else str(model)
     rows = summary_rows(gains, m) + ([] if report is None else report.rows())
-    meta = {"model": source, "axis": ax, "command": {"controller": kind, "fs": fs, "mode": None if mode is None else mode.value,
+    meta = {"model": source, "axis": ax, "command": {"family": kind, "fs": fs, "mode": None if mode is None else mode.value,
                                                      "bandwidth": bandwidth, "observer_pole_hz": observer_pole,
                                                      "layer_gain": layer_gain, "sign": sign, "span_um": span, "seed": seed,
                                                      "robust": robust,
@@ -239,4 +251,4 @@ def _repetitive_option(period, fs, **given):
 
 
 def register(app: typer.Typer) -> None:
-    app.command("design", cls=late_help(controller=controller_help))(design_cmd)
+    app.command("design", cls=late_help(family=controller_help))(design_cmd)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from .common import fail
+from .common import Axis, fail
 
 __all__ = ["register"]
 
@@ -52,7 +52,7 @@ def run_twin_cmd(
     duration: float = typer.Option(1.0, "--duration", help="run length [s]"),
     out: Path = typer.Option(None, "--out", help="recording to write (.npz, atomic; checkpoint segments for long runs)"),
     lockstep: bool = typer.Option(False, "--lockstep", help="no wall-clock pacing: reproduces 'piezostage simulate'"),
-    axis: str = typer.Option("x", "--axis", help="axis of the twin (x, y or z)"),
+    axis: Axis = typer.Option(Axis.x, "--axis", help="axis of the twin"),
     seed: int = typer.Option(0, "--seed", help="sensor-noise seed"),
     y_max: float = typer.Option(None, "--y-max", help="safety stop when y exceeds this [um]"),
     max_lateness: float = typer.Option(None, "--max-lateness", help="safety stop when a period starts this late [ms]"),
@@ -64,8 +64,6 @@ def run_twin_cmd(
 
     if not (math.isfinite(duration) and 0 < duration <= 3600):
         raise fail(f"--duration must be within (0, 3600] s, got {duration!r}")
-    if axis not in ("x", "y", "z"):
-        raise fail(f"--axis must be x, y or z, got {axis!r}")
     if seed < 0:
         raise fail(f"--seed must be >= 0, got {seed}")
     for opt, v in (("--y-max", y_max), ("--max-lateness", max_lateness)):
@@ -76,7 +74,7 @@ def run_twin_cmd(
     gains = _load_gains(controller)
     ref = parse_reference(reference)
     ctrl = controller_from_gains(gains)
-    twin = TwinInterface(fs=gains.fs, axis=axis, seed=seed)
+    twin = TwinInterface(fs=gains.fs, axis=axis.value, seed=seed)
     limits = SafetyLimits(y_max=None if y_max is None else y_max * 1e-6,
                           max_lateness=None if max_lateness is None else max_lateness * 1e-3)
     loop = RealTimeLoop(ctrl, twin, ref, gains.fs, duration, limits=limits, realtime=not lockstep, recording=out)

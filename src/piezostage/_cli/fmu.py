@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from .common import fail
+from .common import Axis, fail
 
 __all__ = ["register"]
 
@@ -40,7 +40,7 @@ def export_fmu_cmd(
     name: str = typer.Option(None, "--name", help="model identifier (a C identifier; default piezo_KIND / piezo_stage)"),
     fs: float = typer.Option(20_000.0, "--fs", help="plant: sampling rate = 1 / communication step [Hz]"),
     substeps: int = typer.Option(None, "--substeps", help="plant: RK4 steps per period (default: simulate's)"),
-    axis: str = typer.Option("x", "--axis", help="plant: stage axis (x, y or z)"),
+    axis: Axis = typer.Option(Axis.x, "--axis", help="plant: stage axis"),
     seed: int = typer.Option(0, "--seed", help="plant: default of the noise-seed parameter"),
     ideal: bool = typer.Option(False, "--ideal", help="plant: no realism items (no noise, delay, quantisation, lags, "
                                                       "second mode)"),
@@ -55,9 +55,7 @@ def export_fmu_cmd(
 
         ex = export_controller_fmu(load_gains(Path(source)), out, identifier=name)
     else:
-        if axis not in ("x", "y", "z"):
-            raise fail(f"--axis must be x, y or z, got {axis!r}")
-        ex = export_plant_fmu(source, out, fs=fs, substeps=substeps, axis=axis, seed=seed, ideal=ideal,
+        ex = export_plant_fmu(source, out, fs=fs, substeps=substeps, axis=axis.value, seed=seed, ideal=ideal,
                               identifier=name or "piezo_stage")
     ins = [v.name for v in ex.variables if v.causality == "input"]
     outs = [v.name for v in ex.variables if v.causality == "output"]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from .common import fail, progress
+from .common import fail, progress, renamed
 
 __all__ = ["register"]
 
@@ -64,7 +64,7 @@ def _figure(model, rec, y_fit, path: Path, scale: float, unit: str) -> None:
 
 def identify_cmd(
     record: Path = typer.Argument(None, help="record file: CSV (header line), NPZ, MAT or PI data-recorder text"),
-    model: str = typer.Option(..., "--model", help="model family: hfm, bouc-wen, prandtl-ishlinskii, linear, or "
+    family: str = typer.Option(None, "--family", help="model family: hfm, bouc-wen, prandtl-ishlinskii, linear, or "
                               "auto (every family, with and without creep, chosen by its error on held-out data or "
                               "on the --validate record)"),
     input: str = typer.Option(None, "--input", help="input column (voltage or force)"),
@@ -78,7 +78,7 @@ def identify_cmd(
     validate: Path = typer.Option(None, "--validate", help="second record (same columns) to validate on"),
     seed: int = typer.Option(0, "--seed", help="seed of the global optimisation stage"),
     creep: str = typer.Option("0", "--creep", help="creep: 0 (none), N first-order lags (1-8) or log (a "
-                              "logarithmic creep, one gain); not with --model auto, which tries them"),
+                              "logarithmic creep, one gain); not with --family auto, which tries them"),
     creep_drive: str = typer.Option("displacement", "--creep-drive", help="what drives the creep: displacement "
                                     "(the hysteresis output) or input"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
@@ -91,19 +91,23 @@ def identify_cmd(
                                    "an optional scale=K [V/V]"),
     duration: float = typer.Option(None, "--duration", help="--device: excitation length [s] (default: 0.5 "
                                    "paper-multi, 0.4 paper-sine, one period multisine)"),
+    old_model: str = typer.Option(None, "--model", hidden=True),  # the old name of --family (--model is a file elsewhere)
 ):
     """Identify a model from a voltage (or force) / displacement record and save MODEL.json + MODEL.png."""
     from ..identification import estimator, load_record
     from ..identification import evaluate_model
     from ..identification.data import OUTPUT_UNITS
 
+    model = renamed("--model", "--family", old_model, family)
+    if model is None:
+        raise fail(f"missing option --family: the model family, one of {', '.join(_FAMILIES)} or auto")
     if model not in _FAMILIES + ("auto",):
-        raise fail(f"unknown model {model!r}; choose one of {', '.join(_FAMILIES)} or auto")
+        raise fail(f"--family must be one of {', '.join(_FAMILIES)} or auto; got {model!r}")
     if creep != "log" and not (creep.isdigit() and 0 <= int(creep) <= 8):
         raise fail(f"--creep must be 0 to 8 or log, got {creep!r}")
     creep_opt = creep if creep == "log" else int(creep)
     if model == "auto" and creep_opt:
-        raise fail("--creep is chosen by --model auto itself; give it with a model family")
+        raise fail("--creep is chosen by --family auto itself; give it with a model family")
     if creep_drive not in ("displacement", "input"):
         raise fail(f"--creep-drive must be displacement or input, got {creep_drive!r}")
     if dynamics not in _DYN:

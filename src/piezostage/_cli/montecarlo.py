@@ -1,4 +1,4 @@
-"""``piezostage montecarlo``: the robustness of a designed controller on N true plants drawn around
+"""``piezostage monte-carlo``: the robustness of a designed controller on N true plants drawn around
 the twin's nominal model, locally or on a Dask cluster (``--scheduler``)."""
 
 from __future__ import annotations
@@ -7,13 +7,13 @@ from pathlib import Path
 
 import typer
 
-from .common import Axis, fail, progress
+from .common import Axis, fail, old_command, progress
 from .simulate import REFERENCES_HELP, _positive, parse_reference
 
 __all__ = ["register"]
 
 
-# the options and checks every study command shares (montecarlo, sweep)
+# the options and checks every study command shares (monte-carlo, sweep)
 SEED_OPTION = typer.Option(0, "--seed", help="seed of the parameter draws and the sensor noise")
 DURATION_OPTION = typer.Option(0.5, "--duration", help="simulated time per draw [s]")
 WINDOW_OPTION = typer.Option(None, "--window", help="evaluation window at the end of the run [s] (default: last half)")
@@ -51,7 +51,7 @@ SPREAD_HELP = ("relative spreads NAME=VALUE[:normal|:uniform], comma separated (
 def montecarlo_cmd(
     controller: Path = typer.Option(..., "--controller", help="CONTROLLER.json written by 'piezostage design'"),
     reference: str = typer.Option(..., "--reference", help="reference: " + REFERENCES_HELP),
-    out: Path = typer.Option(..., "--out", help="study folder: spec.json, chunks/, draws.csv, summary.json, montecarlo.png"),
+    out: Path = typer.Option(..., "--out", help="study folder: spec.json, chunks/, draws.csv, summary.json, monte-carlo.png"),
     spread: str = typer.Option("m=0.1,k=0.1,T=0.05,beta0=0.2,sigma1=0.2,psi3=0.2", "--spread", help=SPREAD_HELP),
     draws: int = typer.Option(100, "--draws", help="number of true plants"),
     seed: int = SEED_OPTION,
@@ -68,10 +68,10 @@ def montecarlo_cmd(
     tolerance: float = typer.Option(10.0, "--tolerance", help="accuracy a plant must reach: e_max within this many "
                                     "per mille of the reference range (the summary gives the probability of missing "
                                     "it, next to that of a failed run)"),
-    no_figure: bool = typer.Option(False, "--no-figure", help="skip montecarlo.png"),
+    no_figure: bool = typer.Option(False, "--no-figure", help="skip monte-carlo.png"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ):
-    """Monte Carlo robustness of a controller on N true plants; writes draws.csv, summary.json, montecarlo.png.
+    """Monte Carlo robustness of a controller on N true plants; writes draws.csv, summary.json, monte-carlo.png.
 
     draws.csv: one row per plant (parameters in SI, e_rms/e_max in per mille and nm, status).
     """
@@ -104,7 +104,7 @@ def montecarlo_cmd(
                               backend=scheduler, workers=workers, out=out, resume=resume, overwrite=overwrite,
                               progress=done_callback(adv), tolerance=tolerance)
         if not no_figure:
-            montecarlo_figure(res, folder / "montecarlo.png", kind=ctrl.kind,
+            montecarlo_figure(res, folder / "monte-carlo.png", kind=ctrl.kind,
                               title=f"{ctrl.kind} on {draws} plants around the twin's {axis.value} axis ({spread})")
     s = res.summary()
     typer.echo(f"{s['n_ok']} of {s['n_draws']} draws ran to the end: failed-run probability "
@@ -126,7 +126,7 @@ def montecarlo_cmd(
     f, rho = most_influential(res)
     if f is not None:
         typer.echo(f"most influential parameter on e_max: {f} (Spearman rho = {rho:.2f})")
-    typer.echo(f"wrote {folder / 'draws.csv'}, {folder / 'summary.json'}" + ("" if no_figure else f", {folder / 'montecarlo.png'}"))
+    typer.echo(f"wrote {folder / 'draws.csv'}, {folder / 'summary.json'}" + ("" if no_figure else f", {folder / 'monte-carlo.png'}"))
 
 
 def _probability(p: dict) -> str:
@@ -134,4 +134,5 @@ def _probability(p: dict) -> str:
 
 
 def register(app: typer.Typer) -> None:
-    app.command("montecarlo")(montecarlo_cmd)
+    app.command("monte-carlo")(montecarlo_cmd)
+    old_command(app, "montecarlo", "monte-carlo", montecarlo_cmd)

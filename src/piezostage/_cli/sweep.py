@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 
 from .common import Axis, fail, late_help, progress
-from .design import controller_family, controller_help, load_design_model
+from .design import OLD_CONTROLLER_OPTION, controller_family, controller_help, load_design_model
 from .montecarlo import (CHUNK_DRAWS_OPTION, DURATION_OPTION, OVERWRITE_OPTION, RESUME_OPTION, SCHEDULER_OPTION,
                          SEED_OPTION, SPREAD_HELP, SUBSTEPS_OPTION, WINDOW_OPTION, WORKERS_OPTION, check_backend,
                          done_callback)
@@ -54,7 +54,7 @@ def parse_grid(items: list[str]) -> dict:
 def sweep_cmd(
     model: str = typer.Argument(..., metavar="MODEL.json|twin",
                                 help="design model: identified model written by 'piezostage identify', or 'twin'"),
-    controller: str = typer.Option(..., "--controller", help="controller family to design at every point"),
+    family: str = typer.Option(None, "--family", help="controller family to design at every point"),
     grid: list[str] = typer.Option(..., "--grid", help=GRID_HELP),
     out: Path = typer.Option(..., "--out", help="study folder: spec.json, chunks/, sweep.csv, draws.csv, summary.json"),
     reference: str = typer.Option("multi", "--reference", help="reference: " + REFERENCES_HELP),
@@ -77,6 +77,7 @@ def sweep_cmd(
     resume: bool = RESUME_OPTION,
     overwrite: bool = OVERWRITE_OPTION,
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+    old_controller: str = OLD_CONTROLLER_OPTION,
 ):
     """Tuning sweep: design at every grid point, evaluate on the same true plants, print the best point.
 
@@ -100,7 +101,7 @@ def sweep_cmd(
     if draws > 1 and not spread:
         raise fail(f"--draws {draws} without --spread would run the same nominal plant {draws} times; give --spread "
                    "(e.g. m=0.1,k=0.1) or drop --draws")
-    fam = controller_family(controller)
+    fam = controller_family(family, old_controller)
     check_backend(scheduler, workers)
     points = grid_points(parse_grid(grid))
     ref = parse_reference(reference)
@@ -142,5 +143,5 @@ def sweep_cmd(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("sweep", cls=late_help(controller=lambda: controller_help("controller family to design at every point")))(
+    app.command("sweep", cls=late_help(family=lambda: controller_help("controller family to design at every point")))(
         sweep_cmd)

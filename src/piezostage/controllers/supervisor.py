@@ -32,7 +32,7 @@ the sign of the stage's static gain, and it brings a loop whose controller faile
 design far too aggressive) to a known position. The status (cause and
 sample of the trip) is in the supervisor's state: :func:`piezostage.simulate` reports it as
 ``SimulationResult.tripped`` / ``trip_time``, ``simulate_batch`` as ``BatchResult.tripped``,
-``RealTimeLoop`` in ``LoopResult.tripped`` and ``montecarlo`` counts the tripped draws.
+``RealTimeLoop`` in ``LoopResult.tripped`` and ``monte_carlo`` (CLI ``monte-carlo``) counts the tripped draws.
 
 Defaults (:meth:`Supervisor.default_for`) derive from the design: the travel of the nominal model
 (:func:`~piezostage.models.statics.reachable_band`, lo..hi), the voltage range and the sampling rate:

@@ -363,7 +363,7 @@ class RobustnessTable(Table):
 
     enabled: bool = False
     uncertainty: Annotated[str, AfterValidator(_uncertainty_text)] | None = Field(
-        None, description="relative spreads, the text of `piezostage montecarlo --uncertainty` (None: the "
+        None, description="relative spreads, the text of `piezostage monte-carlo --spread` (None: the "
                           "default set of the robust design, tuning.DEFAULT_UNCERTAINTY)")
     draws: int = Field(ROBUST_DRAWS, ge=1, le=100_000)
     quick_draws: int = Field(QUICK_DRAWS, ge=1, le=100_000, description="draws under --quick")
