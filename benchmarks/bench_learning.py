@@ -28,7 +28,8 @@ then learn from (and measure the RMS over) 4.
    (from trial 5 on).
 5. Robust learning: the learning filter from the nominal model, trials on 32 plants with m, k, beta0
    drawn uniformly within +-20 %: each plant's error after 10 trials over its own best.
-6. Repetitive control: not implemented (reported as such).
+6. Repetitive control (online, no trials): benchmarks/bench_repetitive.py (multi, AISMC and PID with and
+   without the repetitive stage, 20 periods; its C export bit-identical).
 7. Through the PI GCS bridge (issue 15): learn() driving ps.deploy.pi.PIStage on the virtual GCS
    controller (serve-gcs in this process, lockstep; the twin under its plain PID servo), multi, 10
    trials, learning from the last of 2 periods; the reading's error (the bridge has no true
@@ -160,7 +161,10 @@ def main():
               f"{', '.join(f'{a:.3g} -> {b:.3g}' for a, b, g in zip(firsts, finals, gains) if g < 10) or 'none'})")
 
     if want(6):
-        print("6. Repetitive control: not implemented")
+        print("6. Repetitive control (benchmarks/bench_repetitive.py)")
+        import bench_repetitive
+
+        bench_repetitive.main(["--periods", "10" if args.quick else "20"])
     if want(7):
         print("7. Through the PI GCS bridge: learn() driving PIStage on the virtual controller (plain PID servo), multi")
         from piezostage.deploy import pi

@@ -37,10 +37,10 @@ def per_period(res, n):
     return 1e3 * np.sqrt(np.mean(e ** 2, axis=1)) / span, 1e3 * np.sqrt(np.mean(m ** 2, axis=1)) / span
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--periods", type=int, default=20, help="periods of the multi reference per run (default 20)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     t_all = time.perf_counter()
     twin = ps.digital_twin()
     multi = ps.multi_reference()
@@ -86,12 +86,17 @@ def main():
             t0 = time.perf_counter()
             uc, _ = c.run(res.y[:, 0], R[:, 0], R[:, 1], R[:, 2], monitors=False)
             t_c = time.perf_counter() - t0
+            plain = load_c(ps.with_repetitive(ctrl, PERIOD).gains, "plain", build_dir=tmp)  # the anchor: no stage
+            t0 = time.perf_counter()
+            plain.run(res.y[:, 0], R[:, 0], R[:, 1], R[:, 2], monitors=False)
+            t_plain = time.perf_counter() - t0
             same = bool(np.array_equal(uc, u) and np.array_equal(c.repetitive_state, ctrl._m)
                         and np.array_equal(c.state, ctrl.state))
             print(f"C export of AISMC + RC on the run's {res.n_steps} readings: bit-identical outputs and state: "
                   f"{same} "
                   f"(max |du| {np.max(np.abs(uc - u)):.3g} V; C state {c.repetitive_state.shape[0] + c.state.shape[0]} "
-                  f"doubles); C {t_c / res.n_steps * 1e9:.0f} ns per step vs Python step() {t_py / t_c:.0f}x slower")
+                  f"doubles); C step {t_c / res.n_steps * 1e9:.0f} ns, {t_c / t_plain:.1f}x the C step without the stage; "
+                  f"Python step() {t_py / t_c:.0f}x slower than the C")
     print(f"total {time.perf_counter() - t_all:.0f} s")
 
 

@@ -72,11 +72,18 @@ def repeat(g, m, y, r, r_dot, r_ddot):
         else:
             m[_RC_SRS] = g[_RC_A] * m[_RC_SRS] + (1.0 - g[_RC_A]) * r
     # the correction of this sample: the zero-phase Q over the memory one period ago
+    # (taps of samples before the first one see an empty memory; the ring index wraps without a modulo)
     c = 0.0
-    for i in range(2 * mq + 1):
-        j = k - n - mq + i
-        if j >= 0:
-            c += g[_RC_TAPS + i] * m[_RC_SBUF + j % nb_]
+    j0 = k - n - mq
+    i0 = 0
+    if j0 < 0:
+        i0 = -j0
+    at = (j0 + i0) % nb_
+    for i in range(i0, 2 * mq + 1):
+        c += g[_RC_TAPS + i] * m[_RC_SBUF + at]
+        at += 1
+        if at == nb_:
+            at = 0
     m[_RC_SBUF + nb_ + k % nc] = c
     # learn: the correction of the sample L ago, with this sample's error
     if k >= lead:
