@@ -291,9 +291,11 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
         c._load_state(srow, wrow, mrow)  # leave the Python-side controller in its final state
     t = np.arange(n_steps) * dt
     xt = out_x[:, :, 0] + out_x[:, :, 3] + out_x[:, :, 7] + out_x[:, :, 8]
+    value = R[:, :, 0].copy()  # the reference [m] in closed loop, the excitation [V] in open loop: two fields
+    nan = np.full_like(value, np.nan)
     return SimulationResult(
-        t=t, r=R[:, :, 0].copy(), y=out_y, u=out_u, x=xt, state=out_x, state_names=STATE_NAMES, axes=axes,
-        fs=fs, substeps=substeps, closed_loop=closed,
+        t=t, r=value if closed else nan, excitation=nan if closed else value, y=out_y, u=out_u, x=xt, state=out_x,
+        state_names=STATE_NAMES, axes=axes,        fs=fs, substeps=substeps, closed_loop=closed,
         monitors={n: out_mon[:, :, j].copy() for j, n in enumerate(mon_names)},
         trip=np.array([status_of(w) for w in W], dtype=np.int64).reshape(n_ax, 2),
         meta={"seed": seed, "stage": stage.name, "ideal": stage.realism.is_ideal,

@@ -22,7 +22,9 @@ class SimulationResult:
     Axes never depend on the input: time first, then axis (``axes``), then state.
 
     * ``t`` (n,) [s]
-    * ``r`` (n, n_ax): reference [m] in closed loop, excitation voltage [V] in open loop
+    * ``r`` (n, n_ax): reference [m] (closed loop; NaN in open loop, which has none)
+    * ``excitation`` (n, n_ax): the commanded open-loop voltage [V] before saturation, DAC and delay
+      (open loop; NaN in closed loop, where ``u`` is the controller's output)
     * ``y`` (n, n_ax): measured displacement at t_k [m] (noise, lags, ADC)
     * ``u`` (n, n_ax): DAC voltage held on [t_k, t_{k+1}) [V] (after saturation, DAC, delay)
     * ``x`` (n, n_ax): true displacement at the sensor point at t_k [m] (platform + 2nd mode + creep)
@@ -48,9 +50,12 @@ class SimulationResult:
     monitors: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
     trip: np.ndarray | None = None
+    excitation: np.ndarray | None = None
 
     def __post_init__(self):
-        for name in ("t", "r", "y", "u", "x", "state"):
+        if self.excitation is None:  # no open-loop excitation given: all NaN, with r's shape
+            object.__setattr__(self, "excitation", np.full(np.shape(self.r), np.nan))
+        for name in ("t", "r", "excitation", "y", "u", "x", "state"):
             object.__setattr__(self, name, _ro(getattr(self, name)))
         object.__setattr__(self, "monitors", {k: _ro(v) for k, v in self.monitors.items()})
         trip = np.tile([0, -1], (self.y.shape[1], 1)) if self.trip is None else np.asarray(self.trip, dtype=np.int64)
@@ -86,7 +91,12 @@ class SimulationResult:
 
     @property
     def error(self) -> np.ndarray:
-        """tracking error e = x - x_d on the true displacement (closed loop only) [m]"""
+        """tracking error e = x - x_d on the true displacement [m] (closed loop only: an open-loop run has
+        no reference and raises SimulationError)"""
+        if not self.closed_loop:
+            from ..errors import SimulationError
+
+            raise SimulationError("an open-loop run has no reference, so no tracking error; its input is .excitation [V]")
         return self.x - self.r
 
     def columns(self, axis: str | None = None) -> dict[str, np.ndarray]:
