@@ -92,6 +92,7 @@ _OPTIONS = {
     "--layer-gain": ("a", float),
     "--sign": ("sign", bool),
     "--span": ("span", _parse_span),
+    "--as-written": ("variant", lambda v: "as-written"),
 }
 
 
@@ -135,6 +136,8 @@ def design_cmd(
     span: str = typer.Option(None, "--span", help="smc-pi: operating displacement interval LO:HI in um (default 10:40)"),
     axis: Axis = typer.Option(Axis.x, "--axis", help="axis of the twin to design for"),
     seed: int = typer.Option(0, "--seed", help="design-time noise seed"),
+    as_written: bool = typer.Option(False, "--as-written", help="aismc: METHOD §3.8 as written (rule bandwidth, "
+                                    "no lag terms tau_p = tau_v = 0, no stiffness estimate) instead of the robust design"),
     robust: str = typer.Option(None, "--robust", help="aismc: choose the stiffness-estimate settings by simulating "
                                "candidates on this uncertainty set (monte-carlo's --spread text, e.g. 'm=0.3,k=0.3:uniform', or "
                                "'default') and report it; without it the design is measured on the default set "
@@ -168,7 +171,7 @@ def design_cmd(
         raise fail(f"--bandwidth must be a positive frequency in Hz, got {bandwidth!r}")
     kind = fam.name
     given = {"--mode": mode, "--bandwidth": bandwidth, "--observer-pole-hz": observer_pole, "--layer-gain": layer_gain,
-             "--sign": sign or None, "--span": span}
+             "--sign": sign or None, "--span": span, "--as-written": as_written or None}
     options = {}
     for opt, value in given.items():
         if value is None:
@@ -213,7 +216,7 @@ def design_cmd(
     meta = {"model": source, "axis": ax, "command": {"family": kind, "fs": fs, "mode": None if mode is None else mode.value,
                                                      "bandwidth": bandwidth, "observer_pole_hz": observer_pole,
                                                      "layer_gain": layer_gain, "sign": sign, "span_um": span, "seed": seed,
-                                                     "robust": robust,
+                                                     "robust": robust, "as_written": as_written,
                                                      "repetitive": None if rc is None else rc.to_dict()},
             "summary": [{"name": n, "value": v, "unit": u} for n, v, u in rows]}
     if rc is not None:

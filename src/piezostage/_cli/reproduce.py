@@ -47,13 +47,14 @@ class _RichProgress:
             self._prog.update(self._task, description=description)
 
 
-def _print_table(records, out: Path, timings: dict, quick: bool) -> None:
+def _print_table(records, out: Path, timings: dict, quick: bool, compare: dict | None = None) -> None:
     from rich.console import Console
     from rich.table import Table
 
     from ..reports.report import comparison_table, headline
 
-    header, rows = comparison_table(records, short=True)
+    header, rows = comparison_table(records, short=True,
+                                    ablation=((compare or {}).get("aismc_variant") or {}).get("records"))
     table = Table(title="tracking error RMS / max, per mille of the reference range (true displacement)",
                   title_justify="left")
     for i, h in enumerate(header):
@@ -96,7 +97,7 @@ def reproduce_cmd(
     with _RichProgress(enabled=not quiet) as prog:
         result = run_study(cfg, folder, jobs=jobs, progress=prog)
     if not quiet:
-        _print_table(result.records, folder, result.timings, quick)
+        _print_table(result.records, folder, result.timings, quick, result.compare)
 
 
 def register(app: typer.Typer) -> None:

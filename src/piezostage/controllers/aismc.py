@@ -71,6 +71,8 @@ VELOCITY_OBSERVERS = ("hgo", "levant")
 HGO_METHODS = ("euler", "alpha-beta")
 ADAPTIVE_LAWS = ("plestan", "huang")
 SWITCHING = ("sat", "tanh")
+#: what AISMCGains.variant may say: the two design_aismc variants, or a gain set built by hand
+GAIN_VARIANTS = ("robust", "as-written", "custom")
 
 # ---- packed parameters and state: one declaration each (binds _DT, ... here; the C enums P_*, S_*) --
 PARAMS = Layout("""DT MODE K1 K2 VEL HGOM PO LL LAM1 LAM0 A RHO K0 MU KMAX GAM MUBAR LAW DZ GSIG KSIG L0 L1 ZB SW NP
@@ -355,6 +357,9 @@ class AISMCGains:
     information about the stiffness)"""
     u_safe: float | None = None
     """output before the first valid measurement [V] (None: model.u_min)"""
+    variant: str = "custom"
+    """the design rule that produced these gains (provenance only; the law is set by the fields above):
+    "robust" and "as-written" (``design_aismc(variant=...)``), "custom" for a gain set built by hand"""
 
     def __post_init__(self):
         st = lambda name, v: object.__setattr__(self, name, v)  # noqa: E731
@@ -423,6 +428,7 @@ class AISMCGains:
         st("k_hold", real("k_hold", self.k_hold, nonnegative=True))
         us = mdl.u_min if self.u_safe is None else self.u_safe
         st("u_safe", real("u_safe", us, low=mdl.u_min, high=mdl.u_max))
+        st("variant", choice("variant", self.variant, GAIN_VARIANTS))
 
     # -- derived ----------------------------------------------------------------------------------
     @property

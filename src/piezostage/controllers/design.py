@@ -111,7 +111,9 @@ LAG_FRACTION = 0.7
 #: bandwidth margin of the auto-design: the chosen f_n must also be stable at this multiple
 MARGIN = 1.3
 #: design variants: "robust" (default) adds the online stiffness estimate and a wider bandwidth
-#: margin; "as-written" is the METHOD design (no stiffness estimate, margin MARGIN)
+#: margin to the auto-design; "as-written" is METHOD §3.8 as written: the rule design (bandwidth
+#: w_n tau_loop = 0.35, a T_s = 0.25, rho_l = 0.5, ...), no stiffness estimate, no lag terms
+#: (tau_p = tau_v = 0: Eq. (7) and §3.5 literally), no simulation search
 VARIANTS = ("robust", "as-written")
 #: robust variant: bandwidth margin (f_n = f_crit / ROBUST_MARGIN) and stiffness-estimate rate [1/s]
 ROBUST_MARGIN = 1.65
@@ -283,11 +285,15 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
     ``variant``: "robust" (default) switches on the online stiffness estimate (``k_adapt`` =
     5 1/s unless given, running-mean window 0.15 Hz) and keeps the bandwidth at f_crit / 1.65 instead of f_crit / 1.3 (a
     doubled mass halves the loop gains; measured on the twin: mass x2 unstable at 506 Hz, 0.59 per
-    mille at 400 Hz); "as-written" is the METHOD design without the estimate (``k_adapt`` = 0; with
-    ``lag_compensation=0, layer_lag=0`` also Eq. (7) and §3.5 literally).
+    mille at 400 Hz); "as-written" is METHOD §3.8 as written: the rule design (``auto`` does not
+    search), ``k_adapt`` = 0 and ``lag_compensation`` = ``layer_lag`` = 0 (Eq. (7) and §3.5
+    literally) unless given. The gains record the variant (``AISMCGains.variant``).
     """
     variant = choice("variant", variant, VARIANTS)
     robust = variant == "robust"
+    if not robust:
+        lag_compensation = 0.0 if lag_compensation is None else lag_compensation
+        layer_lag = 0.0 if layer_lag is None else layer_lag
     if k_adapt is None:
         k_adapt = ROBUST_K_ADAPT if robust else 0.0
     k_adapt = real("k_adapt", k_adapt, nonnegative=True)
@@ -377,12 +383,12 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
                           adaptive_law=adaptive_law, huang_dead_zone=huang_dead_zone, gamma_sigma=gamma_sigma,
                           l0=l0_v, l1=l1_v, z_bound=z_bound, switching=switching, preview_samples=preview_samples,
                           notch_freq=0.0 if notch_freq is None else notch_freq, lag_compensation=tp_v,
-                          layer_lag=tv_v, k_adapt=k_adapt, k_window=k_window)
+                          layer_lag=tv_v, k_adapt=k_adapt, k_window=k_window, variant=variant)
 
     a_v = a_rule if a_forced is None else a_forced
     f0 = f_rule if f_forced is None else f_forced
     rule_design = gains_for(f0, po_for(f0), a_v, rho_l_v)
-    if not auto:
+    if not auto or not robust:
         return rule_design
 
     stage = dm.stage

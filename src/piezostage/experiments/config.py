@@ -72,6 +72,9 @@ def excitation_names() -> tuple[str, ...]:
     return tuple(EXCITATIONS)
 
 
+#: the AISMC design variants a suite may name (design_aismc's ``variant``)
+AISMC_VARIANTS = ("robust", "as-written")
+
 #: the built-in controller families: the paper's AISMC and the three baselines of METHOD §5
 CONTROLLERS = _registry.builtin_names()
 
@@ -202,6 +205,9 @@ class AISMCOptions(Table):
     tau_min: float | None = Field(None, alias="tau_min_s", gt=0, le=1.0, description="switch-over time-to-go [s]")
     fixed_time_bandwidth: float | None = Field(None, alias="fixed_time_bandwidth_hz", ge=0, le=1e4,
                                                description="bandwidth [Hz] of the LQR whose Q weights the cost")
+    variant: Literal[AISMC_VARIANTS] | None = Field(
+        None, description="design variant (design_aismc's variant; None: 'robust'): 'as-written' is METHOD §3.8 "
+                          "as written (rule bandwidth, tau_p = tau_v = 0, no stiffness estimate)")
 
     @model_validator(mode="after")
     def _rules(self):
@@ -209,6 +215,22 @@ class AISMCOptions(Table):
         if msg:
             raise ValueError(msg)
         return self
+
+
+class CompareTable(Table):
+    """[compare]: METHOD as written, side by side (issue 11 item 8), reported beside the study: the
+    AISMC of another design variant as an extra column through every experiment the AISMC runs, and
+    a second study variant that designs every controller from the other design model, on the
+    experiments named (the headline ones: a second full study would double the run time). Off unless
+    a suite turns it on (the shipped one does)."""
+
+    aismc_variant: Literal[AISMC_VARIANTS] | None = Field(
+        None, description="the AISMC design variant of the extra column (None: no column); must differ from "
+                          "[design.aismc] variant")
+    design_model: Literal["identified", "nominal"] | None = Field(
+        None, description="design model of the second study variant (None: none); must differ from study.design_model")
+    experiments: Annotated[tuple[str, ...], BeforeValidator(as_tuple), Field(min_length=1)] | None = Field(
+        None, description="experiments of the second study variant (None: all); under --quick those of the quick suite")
 
 
 class QuickOverrides(Table):
@@ -306,6 +328,8 @@ class PlantConfig(Table):
                                            "plant's nominal parameters); relative to the config file")
     preset: Literal["full", "ideal"] = "full"
     realism: RealismOverrides = Field({}, description="Realism field -> value on top of the preset")
+    coupling_proxy: bool = Field(True, description="an experiment that does not simulate a coupled axis gets its "
+                                 "coupling force from that axis's reference (METHOD §6.5 item 8)")
 
     @field_validator("model")
     @classmethod
@@ -379,6 +403,7 @@ class SuiteConfig(Table):
     identification: IdentificationConfig = Field(default_factory=IdentificationConfig)
     design: DesignTable = Field(default_factory=DesignTable)
     robustness: RobustnessTable = Field(default_factory=RobustnessTable)
+    compare: CompareTable = Field(default_factory=CompareTable)
     quick_table: QuickTable = Field(default_factory=QuickTable, alias="quick")
     experiments: Annotated[tuple[ExperimentConfig, ...], BeforeValidator(as_tuple), Field(min_length=1)] = Field(
         alias="experiment")
@@ -405,6 +430,19 @@ class SuiteConfig(Table):
         ident = ic.model_copy(update={
             "design_record": ic.design_record or ("paper-multi" if "paper-multi" in ic.excitations else ic.excitations[0]),
             "seed": ic.seed if ic.seed is not None else derived_seed(self.study.seed, "identification")})
+        cmp = self.compare
+        main_variant = self.design.aismc.variant or "robust"
+        if cmp.aismc_variant is not None and cmp.aismc_variant == main_variant:
+            raise ConfigError(f"compare.aismc_variant is {cmp.aismc_variant!r}, the variant of the study's own AISMC "
+                              f"([design.aismc] variant = {main_variant!r}); name the other one ("
+                              f"{', '.join(repr(v) for v in AISMC_VARIANTS if v != main_variant)}) or leave it out")
+        if cmp.design_model is not None and cmp.design_model == self.study.design_model:
+            raise ConfigError(f"compare.design_model is {cmp.design_model!r}, the study's own design model "
+                              f"(study.design_model); name the other one or leave it out")
+        for n in cmp.experiments or ():
+            if n not in names:
+                raise ConfigError(f"compare.experiments names {n!r}, which is not an experiment of this config; "
+                                  f"experiments: {', '.join(names)}")
         qt = self.quick_table
         for n in qt.experiments or ():
             if n not in names:
@@ -483,7 +521,7 @@ class SuiteConfig(Table):
         return {"name": self.name, "source": self.source, "quick": self.quick, "fs_hz": self.fs,
                 "substeps": self.substeps, "seed": self.seed, "controllers": list(self.controllers),
                 "design_model": self.design_model, "plant": self.plant.to_dict(),
-                "robustness": self.robustness.to_dict(),
+                "robustness": self.robustness.to_dict(), "compare": self.compare.to_dict(),
                 "identification": self.identification.to_dict(),
                 "experiments": [e.to_dict() for e in self.experiments]}
 

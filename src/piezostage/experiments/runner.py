@@ -37,7 +37,8 @@ from ..errors import ConfigError, DataError, PiezostageError, SimulationError
 from .config import ExperimentConfig, SuiteConfig, check_reachable, controller_kinds, derived_seed, reference_bounds
 from ..simulation.metrics import contact_metrics, tracking_metrics, transient_metrics
 
-__all__ = ["run_study", "preflight", "StudyResult", "CONTROLLER_LABELS", "comparison_rows"]
+__all__ = ["run_study", "preflight", "StudyResult", "CONTROLLER_LABELS", "comparison_rows", "compare_phase",
+           "VARIANT_COLUMNS"]
 
 #: display names of the controllers (report, tables, legends)
 CONTROLLER_LABELS = LABELS
@@ -199,7 +200,7 @@ def _model_summary(model, stage) -> dict:
 # ------------------------------------------------------------------------------------------------
 #: suite config keys of the AISMC design options -> design_aismc keywords
 _AISMC_OPTIONS = (("bandwidth_hz", "bandwidth"), ("T_f_s", "T_f"), ("tau_min_s", "tau_min"),
-                  ("fixed_time_bandwidth_hz", "fixed_time_bandwidth"))
+                  ("fixed_time_bandwidth_hz", "fixed_time_bandwidth"), ("variant", "variant"))
 
 
 def _config_options(name: str, exp: ExperimentConfig) -> tuple:
@@ -323,6 +324,7 @@ def run_experiment(config: SuiteConfig, exp: ExperimentConfig, gains: dict, out:
     t0 = time.perf_counter()
     stage = config.stage(exp.realism)
     sigs = exp.signals()
+    force, proxied = coupling_proxy(config, exp, stage)
     runs = {}
     records = []
     for name in exp.controllers:
@@ -338,7 +340,7 @@ def run_experiment(config: SuiteConfig, exp: ExperimentConfig, gains: dict, out:
         if failed is None:
             try:
                 res = simulate(stage, controller=ctrl, reference=sigs, axis=exp.axes, duration=exp.duration,
-                               fs=config.fs, substeps=config.substeps, seed=exp.seed)
+                               fs=config.fs, substeps=config.substeps, seed=exp.seed, external_force=force)
             except SimulationError as exc:
                 failed = f"simulation failed: {exc}"
         for a in exp.axes:
@@ -368,6 +370,8 @@ def run_experiment(config: SuiteConfig, exp: ExperimentConfig, gains: dict, out:
                 rec["mass_factor"] = (p.m + stage.realism.payload_mass) / p.m
             rec["duration_s"] = exp.duration
             rec["seed"] = exp.seed
+            if proxied.get(a):  # METHOD §6.5 item 8: the coupled axes that were not simulated, by their reference
+                rec["coupling_proxy"] = proxied[a]
             # the controller's supervisor (controllers.supervisor): a trip means the run ended in its safe action
             rec["tripped"] = bool(res.tripped[j])
             rec["trip_time_s"] = float(res.trip_time[j]) if res.tripped[j] else None
@@ -389,6 +393,34 @@ def run_experiment(config: SuiteConfig, exp: ExperimentConfig, gains: dict, out:
     return ExperimentOutcome(exp.name, records, files, time.perf_counter() - t0, trace)
 
 
+def coupling_proxy(config: SuiteConfig, exp: ExperimentConfig, stage) -> tuple:
+    """(external force (n_steps, n_axes) [N] or None, axis -> [proxied axes]): the cross-coupling of
+    METHOD §6.5 item 8 for the axes ``exp`` does not simulate, with each such axis's reference as the
+    proxy of its displacement: force on axis i = kappa_ij k_i r_j(t) (the stage's coupling matrix,
+    the true stiffness). r_j is the experiment's reference a quarter period later for a sine (METHOD
+    §6.1: Y phase-shifted by 90 degrees), the same reference otherwise. None when
+    ``plant.coupling_proxy`` is off or nothing couples in."""
+    from ..models.twin import AXES
+
+    if not config.plant.coupling_proxy:
+        return None, {}
+    kap = stage.coupling_matrix()
+    n = int(round(exp.duration * config.fs))
+    t = np.arange(n) / config.fs
+    force = np.zeros((n, len(exp.axes)))
+    proxied = {}
+    for i, a in enumerate(exp.axes):
+        ia = AXES.index(a)
+        k_true = stage.true_params(a).k
+        for b in AXES:
+            if b in exp.axes or kap[ia, AXES.index(b)] == 0.0:
+                continue
+            phase = exp.phase.get(a, 0.0) + (np.pi / 2 if exp.reference.kind == "sine" else 0.0)
+            force[:, i] += kap[ia, AXES.index(b)] * k_true * np.asarray(exp.reference.signal(phase)(t), dtype=float)
+            proxied.setdefault(a, []).append(b)
+    return (force, proxied) if proxied else (None, {})
+
+
 # ------------------------------------------------------------------------------------------------
 # the study
 # ------------------------------------------------------------------------------------------------
@@ -402,6 +434,8 @@ class StudyResult:
     out: Path
     metrics_path: Path
     report_path: Path
+    compare: dict | None = None
+    """metrics.json's "compare" (the ``[compare]`` phase), None when the suite asks for none"""
 
 
 def comparison_rows(records: list, metric: str = "e_rms_permille") -> list:
@@ -482,13 +516,18 @@ def _run_study(config: SuiteConfig, out, *, jobs: int, progress, figures: bool) 
 
     # every controller kind on the same uncertain plants (issue 10)
     robustness = _robustness_task(config, keys, gains, ident.model, folder, figures, fig_files, timings, progress)
+    # METHOD as written, side by side (issue 11 item 8)
+    t0 = time.perf_counter()
+    compare = compare_phase(config, ident, progress)
+    if compare is not None:
+        timings["compare_s"] = time.perf_counter() - t0
 
     # 5. report
     t0 = time.perf_counter()
     records = _sorted_records(config, outcomes)
     metrics_path = pio.write_json(folder / "metrics.json",
                                   _metrics_doc(config, records, ident.summary, "complete", loops, learning=learning,
-                                               robustness=robustness))
+                                               robustness=robustness, compare=compare))
     traces = {name: oc.trace for name, oc in outcomes.items() if oc.trace}
     if figures:
         from ..reports import experiment_figures as ef
@@ -517,12 +556,85 @@ def _run_study(config: SuiteConfig, out, *, jobs: int, progress, figures: bool) 
 
     report_path = write_report(folder,
                                metrics=_metrics_doc(config, records, ident.summary, "complete", loops, learning=learning,
-                                                    robustness=robustness),
+                                                    robustness=robustness, compare=compare),
                                run=_jsonable(run_info), figures=[Path(f).name for f in fig_files])
     timings["total_s"] = time.perf_counter() - t_all
     progress.advance("report written")
     return StudyResult(records=records, identification=ident.summary, designs=designs, timings=timings,
-                       figures=fig_files, out=folder, metrics_path=metrics_path, report_path=report_path)
+                       figures=fig_files, out=folder, metrics_path=metrics_path, report_path=report_path,
+                       compare=compare)
+
+
+#: the column id and label of the extra AISMC column of each design variant ([compare] aismc_variant)
+VARIANT_COLUMNS = {"as-written": ("aismc-as-written", "AISMC as written (METHOD §3.8)"),
+                   "robust": ("aismc-robust", "AISMC, robust variant")}
+
+
+def _designed(config: SuiteConfig, model, progress, what: str) -> tuple[dict, dict]:
+    """design every key of ``config``'s experiments from ``model`` (as the study does): (gains, key label ->
+    error or None)"""
+    keys = list(dict.fromkeys(_design_key(n, e, a) for e in config.experiments for n in e.controllers for a in e.axes))
+    plant = config.stage()
+    dseed = derived_seed(config.seed, "design")
+    gains, errors = {}, {}
+    for k in keys:
+        key, g, _, err = _design_task(k, model, config.fs, plant, dseed)
+        gains[key] = g
+        errors[_design_label(key)] = err
+        progress.note(f"{what}: designed {key[0]}" + (f" (failed: {err})" if err else ""))
+    return gains, errors
+
+
+def _run_all(config: SuiteConfig, gains: dict, progress, what: str) -> list:
+    records = []
+    for e in config.experiments:
+        records.extend(run_experiment(config, e, gains, None, figures=False).records)
+        progress.note(f"{what}: {e.name}")
+    return records
+
+
+def compare_phase(config: SuiteConfig, ident, progress=None) -> dict | None:
+    """the ``[compare]`` phase: metrics.json's "compare" (None when the suite asks for nothing).
+
+    ``aismc_variant``: the AISMC designed with that variant (from the study's design model, with each
+    experiment's own AISMC options) and run through every experiment the AISMC runs, on the same plant
+    and noise draw; its records carry the column id (:data:`VARIANT_COLUMNS`) as ``controller`` and
+    ``"family": "aismc"``. ``design_model``: every controller designed from the other design model (the
+    plant's nominal parameters, or a model identified as the study does) and run through
+    ``[compare] experiments`` (under --quick: those of the quick suite)."""
+    cmp = config.compare
+    if cmp.aismc_variant is None and cmp.design_model is None:
+        return None
+    progress = progress or NullProgress()
+    out = {}
+    if cmp.aismc_variant is not None:
+        column, label = VARIANT_COLUMNS[cmp.aismc_variant]
+        exps = tuple(e.model_copy(update={"controllers": ("aismc",),
+                                          "aismc": e.aismc.model_copy(update={"variant": cmp.aismc_variant})})
+                     for e in config.experiments if "aismc" in e.controllers)
+        sub = config.model_copy(update={"experiments": exps})
+        gains, errors = _designed(sub, ident.model, progress, label)
+        records = _run_all(sub, gains, progress, label)
+        for r in records:
+            r.update(controller=column, family="aismc", variant=cmp.aismc_variant)
+        out["aismc_variant"] = {"variant": cmp.aismc_variant, "column": column, "label": label,
+                                "design_model": config.design_model, "records": records,
+                                "designs": {k: {"error": err, "gains": _gains_summary(g)}
+                                            for (k, err), g in zip(errors.items(), gains.values())}}
+    if cmp.design_model is not None:
+        names = set(cmp.experiments or [e.name for e in config.experiments])
+        exps = tuple(e for e in config.experiments if e.name in names)
+        entry = {"design_model": cmp.design_model, "experiments": [e.name for e in exps],
+                 "of": config.design_model, "records": []}
+        if exps:
+            sub = config.model_copy(update={"experiments": exps,
+                                            "study": config.study.model_copy(update={"design_model": cmp.design_model})})
+            other = identify(sub, _Recorder())
+            gains, errors = _designed(sub, other.model, progress, f"designed from the {cmp.design_model} model")
+            entry["records"] = _run_all(sub, gains, progress, f"designed from the {cmp.design_model} model")
+            entry["designs"] = errors
+        out["design_model"] = entry
+    return out
 
 
 def _reference_experiment(config: SuiteConfig):

@@ -38,12 +38,16 @@ def _fixed(v) -> str:
 
 
 def comparison_table(records, metrics=("e_rms_permille", "e_max_permille"), sep=" / ", *,
-                     short: bool = False) -> tuple[list, list]:
+                     short: bool = False, ablation=None) -> tuple[list, list]:
     """(header, rows) of the comparison for a terminal: one row per experiment and axis, one column
     per controller (``short``: the controller ids as header), cells 'rms / max'; a failed run
-    shows 'failed'"""
+    shows 'failed'. ``ablation``: the records of the extra AISMC column of ``[compare]``
+    (metrics.json's compare.aismc_variant.records), a last column"""
     present = {r["controller"] for r in records}
     ctrls = [c for c in LABELS if c in present] + sorted(present - set(LABELS))
+    records = list(records) + [r for r in ablation or () if (r["experiment"], r["axis"]) in
+                               {(x["experiment"], x["axis"]) for x in records}]
+    ctrls += list(dict.fromkeys(r["controller"] for r in ablation or ()))
     idx = {(r["experiment"], r["axis"], r["controller"]): r for r in records}
     header = ["experiment", "axis"] + [c if short else LABELS.get(c, c) for c in ctrls]
     rows = []

@@ -135,6 +135,7 @@ def report_sections() -> list:
     import_module(f"{__package__}.loop_sections")
     import_module(f"{__package__}.learning_sections")
     import_module(f"{__package__}.robustness_sections")
+    import_module(f"{__package__}.compare_sections")
 
     return sorted(_SECTIONS.values(), key=lambda s: (s.order, s.id))
 

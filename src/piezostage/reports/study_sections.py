@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import re
 
+from .compare_sections import ablation_column, run_cell
 from .document import Figure, Fold, Para, Section, Side, Table
 from .sections import PROPOSED, ReportContext, ReportSection, fmt, ratio_phrase, register_section
 
@@ -245,7 +246,8 @@ def _experiments_findings(ctx: ReportContext) -> list:
     return out
 
 
-def _comparison_table(ctx: ReportContext, metrics: tuple, caption: str, bold: bool = True) -> Table:
+def _comparison_table(ctx: ReportContext, metrics: tuple, caption: str, bold: bool = True,
+                      ablation: bool = True) -> Table:
     """one row per experiment and axis, one column per controller, cells 'a / b'"""
     ctrls = ctx.controllers
     rows, cells = [], set()
@@ -264,8 +266,13 @@ def _comparison_table(ctx: ReportContext, metrics: tuple, caption: str, bold: bo
                         cells.add((len(rows), len(row)))
                     row.append(" / ".join(fmt(r.get(m)) for m in metrics))
             rows.append(tuple(row))
-    return Table(tuple(["experiment", "axis"] + [ctx.label(c) for c in ctrls]), tuple(rows), caption=caption,
-                 bold=frozenset(cells), left=2)
+    header = ["experiment", "axis"] + [ctx.label(c) for c in ctrls]
+    extra = ablation_column(ctx.metrics) if ablation else None
+    if extra is not None:  # the extra AISMC column of [compare] (not a baseline: never bold)
+        header.append(f"{extra[1]} (ablation)")
+        rows = [row + (run_cell(extra[2].get((row[0], row[1])), metrics),) for row in rows]
+    return Table(tuple(header), tuple(rows), caption=caption, bold=frozenset(cells), left=2)
+
 
 
 def comparison_block(ctx: ReportContext) -> Table:
