@@ -148,7 +148,13 @@ def test_report_shows_the_column_and_the_variant(quick):
     for text in (md, html):
         assert "METHOD as written, side by side" in text and "designed from nominal RMS / max" in text
     assert f"**{label}**" in md  # the finding in the summary
-    assert "aismc-as-written" in quick["stdout"]  # the terminal table's column
+    # the terminal table (reproduce prints it): the column, a value in every row
+    from piezostage.reports.report import comparison_table
+
+    m = quick["metrics"]
+    header, rows = comparison_table(m["experiments"], short=True, ablation=m["compare"]["aismc_variant"]["records"])
+    assert header[-1] == "aismc-as-written" and len(header) == 2 + 4 + 1
+    assert all(row[-1] not in ("", "failed") for row in rows)
 
 
 def test_single_axis_runs_carry_the_coupling_proxy(quick):

@@ -252,7 +252,7 @@ def test_round_trip_to_dict(raw):
     d = c.to_dict()
     assert d["experiments"][5]["reference"] == {"kind": "multi", "amplitude_um": 5.0, "bias_um": 10.0}
     assert d["experiments"][7]["aismc"] == {"mode": "fixed-time", "T_f_s": 0.002, "tau_min_s": 0.0005,
-                                            "fixed_time_bandwidth_hz": 150.0}
+                                            "fixed_time_bandwidth_hz": 150.0, "variant": "robust"}
 
 
 def test_aismc_mode_reads_the_old_spelling():
