@@ -167,7 +167,7 @@ def test_design_error_from_a_fresh_process(tmp_path):
 def test_design_as_written_writes_the_variant(tmp_path, capsys):
     """`design --as-written`: METHOD §3.8 as written (rule bandwidth, no lag terms, no stiffness estimate)"""
     out = tmp_path / "c.json"
-    assert run("design", "twin", "--controller", "aismc", "--as-written", "--out", out) == 0
+    assert run("design", "twin", "--family", "aismc", "--as-written", "--out", out) == 0
     d = json.loads(out.read_text())
     g = d["gains"]
     assert g["variant"] == "as-written" and d["meta"]["command"]["as_written"] is True
@@ -175,8 +175,8 @@ def test_design_as_written_writes_the_variant(tmp_path, capsys):
     assert g["f_n"] == pytest.approx(ps.design_aismc(ps.digital_twin(), variant="as-written").f_n)
     assert load_controller(out).gains.variant == "as-written"
     robust = tmp_path / "r.json"
-    assert run("design", "twin", "--controller", "aismc", "--out", robust) == 0
+    assert run("design", "twin", "--family", "aismc", "--out", robust) == 0
     assert json.loads(robust.read_text())["gains"]["variant"] == "robust"
     capsys.readouterr()
-    assert run("design", "twin", "--controller", "pid", "--as-written", "--out", tmp_path / "p.json") == 2
-    assert "--as-written applies to --controller aismc only" in capsys.readouterr().err
+    assert run("design", "twin", "--family", "pid", "--as-written", "--out", tmp_path / "p.json") == 2
+    assert "--as-written applies to --family aismc only" in capsys.readouterr().err
