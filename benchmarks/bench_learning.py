@@ -11,12 +11,14 @@ reading's target unless said otherwise), 3 periods per trial,
 learning from the last 2. Errors: RMS over the last 2 periods of each trial, per mille of the
 reference range, on the true displacement (and on the reading where said). On multi the AISMC's
 trials let the loop settle from rest for the periods ``settling_periods`` finds (its slow stiffness
-estimate and integral drift over about 1.5 s; a drift left in the learning periods is not repetitive),
+estimate and integral drift over seconds; a drift left in the learning periods is not repetitive),
 then learn from (and measure the RMS over) 4.
 
 1. AISMC (nominal design) + learning on multi: trials 0, 4, 10; and without the sensor bandwidth:
    the reading's error after 10 trials.
-2. PID + learning on multi: the ratio of the error without learning to that after 10 trials.
+2. PID + learning on multi: the ratio of the error without learning to that after 10 trials; the same
+   with the feedforward added to the controller's output (``adds_to="u"``, a voltage) instead of
+   the reference.
 3. Raster, 50 Hz lines, 30 um (fast axis): image-region RMS (central 80 % of each line) without
    learning for each controller family, and with 10 trials of learning; each trial lets the loop
    settle from rest for 10 lines (200 ms) and learns from the next 2 (a start-up transient that
@@ -27,7 +29,9 @@ then learn from (and measure the RMS over) 4.
 4. 50 trials of AISMC + learning on multi: the largest ratio of a trial's error to the best before it
    (from trial 5 on).
 5. Robust learning: the learning filter from the nominal model, trials on 32 plants with m, k, beta0
-   drawn uniformly within +-20 %: each plant's error after 10 trials over its own best.
+   drawn uniformly within +-20 %: each plant's error after 10 trials over its own best. Each plant's
+   trials settle for the periods ``settling_periods`` measures on that plant (a user measures it on
+   the stage; the perturbed loops settle in 1-60 periods, where the nominal one takes 6).
 6. Repetitive control (online, no trials): benchmarks/bench_repetitive.py (multi, AISMC and PID with and
    without the repetitive stage, 20 periods; its C export bit-identical).
 7. Through the PI GCS bridge (issue 15): learn() driving ps.deploy.pi.PIStage on the virtual GCS
@@ -80,7 +84,7 @@ def main():
     T_a = L.closed_loop_response(aismc, twin, y0=20e-6)
     T_p = L.closed_loop_response(pid, twin, y0=20e-6)
     # how long the AISMC loop takes to settle from rest on multi (its stiffness estimate and integral are slow)
-    settle_a = L.settling_periods(L.TwinTrials(twin, aismc), multi) if (want(1) or want(4) or want(5)) else 1
+    settle_a = L.settling_periods(L.TwinTrials(twin, aismc), multi, max_periods=80) if (want(1) or want(4)) else 1
     ms = dict(periods=settle_a + 4, settle=settle_a)
 
     if want(1):
@@ -113,6 +117,11 @@ def main():
         res = run(twin, pid, multi, 10, response=T_p, gain_min=None)
         e = res.column("e_rms_permille")
         print(f"   rho = {res.rho:.3g}; trial 0: {e[0]:.4g}; after 10: {e[10]:.4g}: {e[0] / e[10]:.0f}x lower (target >= 300x)")
+        T_pu = L.closed_loop_response(pid, twin, y0=20e-6, adds_to="u")
+        res = run(twin, pid, multi, 10, response=T_pu, gain_min=None, adds_to="u")
+        e = res.column("e_rms_permille")
+        print(f"   feedforward on the controller's output (adds_to='u'): rho = {res.rho:.3g}; trial 0: {e[0]:.4g}; after 10: "
+              f"{e[10]:.4g}: {e[0] / e[10]:.0f}x lower; voltage learned {np.ptp(res.feedforward.values):.3g} V peak to peak")
 
     if want(3):
         print("3. Raster 50 Hz, 30 um, image region (central 80 %), true displacement")
@@ -143,19 +152,22 @@ def main():
         n_mc = 8 if args.quick else 32
         print(f"5. Robust learning: nominal learning filter, {n_mc} plants (m, k, beta0 within +-20 %), AISMC, 10 trials")
         rng = np.random.default_rng(12)
-        ratios, finals, firsts = [], [], []
+        ratios, finals, firsts, settles = [], [], [], []
         for b in range(n_mc):
             f = rng.uniform(0.8, 1.2, 3)
             p = twin.x
             q = dataclasses.replace(p, m=p.m * f[0], k=p.k * f[1], beta0=p.beta0 * f[2])
             plant = dataclasses.replace(twin, x=q)
-            r = run(plant, aismc, multi, 10, response=T_a, seed=100 * b, **ms)
+            sp = L.settling_periods(L.TwinTrials(plant, aismc, seed=100 * b), multi, max_periods=80)   # on this plant
+            settles.append(sp)
+            r = run(plant, aismc, multi, 10, response=T_a, seed=100 * b, periods=sp + 4, settle=sp)
             e = r.column("e_rms_permille")
             ratios.append(e[-1] / e.min())
             finals.append(e[-1])
             firsts.append(e[0])
         ratios, gains = np.array(ratios), np.array(firsts) / np.array(finals)
-        print(f"   without learning {min(firsts):.3f}-{max(firsts):.3f}; after 10 trials {min(finals):.4f}-{max(finals):.4f} "
+        print(f"   settle {min(settles)}-{max(settles)} periods (settling_periods on each plant); "
+              f"without learning {min(firsts):.3f}-{max(firsts):.3f}; after 10 trials {min(finals):.4f}-{max(finals):.4f} "
               f"per mille; final / own best: worst {ratios.max():.3f} (target < 2), all below 2: {bool(np.all(ratios < 2))}; "
               f"plants whose error fell >= 10x: {int(np.sum(gains >= 10))} of {n_mc} (the others: "
               f"{', '.join(f'{a:.3g} -> {b:.3g}' for a, b, g in zip(firsts, finals, gains) if g < 10) or 'none'})")
