@@ -107,3 +107,11 @@ def test_axis_is_a_choice(capsys, cmd):
     rc, _, err = _run(capsys, *cmd, "--axis", "w")
     assert rc == 2 and "--axis" in err and "'w'" in err and "x" in err and "z" in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_device_excitation_old_name(tmp_path, capsys):
+    # nothing listens on port 1: the note, then the connection's one-line error
+    rc, _, err = _run(capsys, "identify", "--device", "pi://127.0.0.1:1", "--family", "hfm",
+                      "--excitation", "seed-multi:scale=2", "--out", tmp_path / "m.json")
+    assert rc == 2 and "Traceback" not in err
+    _note(err, "--excitation seed-multi", "--excitation paper-multi")

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import typer
 
-from .common import fail, progress, renamed
+from .common import deprecated, fail, progress, renamed
+from .simulate import OLD_EXCITATIONS
 
 __all__ = ["register"]
 
@@ -103,6 +104,10 @@ def identify_cmd(
         raise fail(f"missing option --family: the model family, one of {', '.join(_FAMILIES)} or auto")
     if model not in _FAMILIES + ("auto",):
         raise fail(f"--family must be one of {', '.join(_FAMILIES)} or auto; got {model!r}")
+    name, sep, rest = excitation.partition(":")
+    if name in OLD_EXCITATIONS:  # --device's excitation under its old name (seed-multi, seed-sine)
+        deprecated(f"--excitation {name}", f"--excitation {OLD_EXCITATIONS[name]}")
+        excitation = OLD_EXCITATIONS[name] + sep + rest
     if creep != "log" and not (creep.isdigit() and 0 <= int(creep) <= 8):
         raise fail(f"--creep must be 0 to 8 or log, got {creep!r}")
     creep_opt = creep if creep == "log" else int(creep)

@@ -79,7 +79,7 @@ def montecarlo_cmd(
     from ..errors import ParameterError
     from ..models.twin import digital_twin
     from ..scale import Uncertainty, monte_carlo
-    from ..scale._figure import montecarlo_figure, most_influential
+    from ..scale._figure import monte_carlo_figure, most_influential
     from ..scale._study import study_lock
 
     ctrl = load_controller(controller)
@@ -104,7 +104,7 @@ def montecarlo_cmd(
                               backend=scheduler, workers=workers, out=out, resume=resume, overwrite=overwrite,
                               progress=done_callback(adv), tolerance=tolerance)
         if not no_figure:
-            montecarlo_figure(res, folder / "monte-carlo.png", kind=ctrl.kind,
+            monte_carlo_figure(res, folder / "monte-carlo.png", kind=ctrl.kind,
                               title=f"{ctrl.kind} on {draws} plants around the twin's {axis.value} axis ({spread})")
     s = res.summary()
     typer.echo(f"{s['n_ok']} of {s['n_draws']} draws ran to the end: failed-run probability "

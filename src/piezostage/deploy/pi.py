@@ -580,7 +580,7 @@ def _period(signal) -> float | None:
 
 # -- identification through a controller ------------------------------------------------------------
 _EXCITATIONS = {"paper-multi": ("paper-multi", 0.5), "paper-sine": ("paper-sine", 0.4),
-                "seed-multi": ("paper-multi", 0.5), "seed-sine": ("paper-sine", 0.4)}  # seed-*: deprecated spellings
+                "seed-multi": ("paper-multi", 0.5), "seed-sine": ("paper-sine", 0.4)}  # seed-*: old names, still read
 _MULTISINE = {"f_min": 1.0, "f_max": 1000.0, "rms": 0.6, "offset": 3.0, "period": 1.0, "seed": 0}
 
 

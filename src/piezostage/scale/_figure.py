@@ -7,7 +7,7 @@ import numpy as np
 from ..models.params import PARAM_UNITS
 from ..reports.figures import CONTROLLER_COLORS, _plt, save_figure
 
-__all__ = ["montecarlo_figure", "most_influential"]
+__all__ = ["monte_carlo_figure", "most_influential"]
 
 
 def most_influential(result, metric: str = "e_max_permille"):
@@ -30,7 +30,7 @@ def most_influential(result, metric: str = "e_max_permille"):
     return best, rho_best
 
 
-def montecarlo_figure(result, path, *, title: str = "", kind: str = "aismc"):
+def monte_carlo_figure(result, path, *, title: str = "", kind: str = "aismc"):
     """left: histograms of e_rms and e_max [per mille] over the draws that ran to the end; right:
     e_max against the most influential uncertain parameter (failed draws marked at the top)"""
     plt = _plt()
