@@ -187,7 +187,8 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
     Closed loop: give ``controller`` (a :class:`KernelController`) and ``reference`` (m). For several
     axes pass ``axis=("x", "y")`` and per-axis dicts for controller/reference/excitation; the axes are
     co-simulated with the stage's cross-coupling. ``external_force`` is an optional (n, n_ax) force
-    [N] added to each axis (e.g. a proxy of an axis that is not simulated).
+    [N] added to each axis (e.g. a proxy of an axis that is not simulated). The result keeps the two
+    inputs apart: ``excitation`` [V] in open loop, ``r`` [m] in closed loop (the other one is NaN).
 
     The controller runs at ``fs`` [Hz] (1-100 kHz) with zero-order hold; the plant is integrated by
     RK4 with ``substeps`` steps per period (default 10). The run starts at rest (x = v = z = 0,
