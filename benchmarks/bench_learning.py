@@ -94,19 +94,18 @@ def main():
         print(f"   settle {settle_a} periods (settling_periods); rho = {res.rho:.3g}; trial 0: {e[0]:.4f}; after 4 trials: "
               f"{e[4]:.4f} (target <= 0.05); after 10: {e[10]:.4f} (target <= 0.04); trials 1-10: "
               f"{' '.join(f'{v:.4f}' for v in e[1:])}")
-        # what no feedforward removes: the error the sensor noise puts on the true displacement through the
-        # feedback, sqrt(e^2 with the noise - e^2 without), the learned feedforward played in a trial as learned
-        one, P = L.reference_period(multi, FS), ms["periods"]
-        quiet = dataclasses.replace(twin, realism=dataclasses.replace(twin.realism, noise_rms=0.0))
-
-        def e2(plant, seed):
-            rec = L.TwinTrials(plant, aismc, seed=seed).run_trial(one + res.feedforward.values, cycles=P)
-            return float(np.mean((rec.x[settle_a * one.size:] - np.tile(one, P - settle_a)) ** 2))
-        on, off = np.mean([e2(twin, 900 + s) for s in range(4)]), e2(quiet, 0)
+        # what no feedforward removes: the part of the true error that changes with the sensor noise's
+        # draw, from the spread of 8 trials with the learned feedforward (same trial, 8 noise seeds)
+        one, P, S = L.reference_period(multi, FS), ms["periods"], ms["settle"]
+        ex = np.array([L.TwinTrials(twin, aismc, seed=700 + s).run_trial(one + res.feedforward.values, cycles=P).x[S * one.size:]
+                       - np.tile(one, P - S) for s in range(8)])
+        mean = ex.mean(axis=0)
+        non2 = float(np.mean((ex - mean) ** 2)) * 8 / 7
         pm = 1e3 / np.ptp(one)
-        print(f"   the learned feedforward without sensor noise: {np.sqrt(off) * pm:.4f}; with it (4 trials): "
-              f"{np.sqrt(on) * pm:.4f}; the noise's part (the floor no feedforward removes): "
-              f"{np.sqrt(max(on - off, 0.0)) * pm:.4f} per mille")
+        print(f"   the learned feedforward in 8 trials of other noise draws: total {np.sqrt(np.mean(ex ** 2)) * pm:.4f}, "
+              f"repetitive {np.sqrt(max(np.mean(mean ** 2) - non2 / 8, 0.0)) * pm:.4f}, non-repetitive (the sensor noise "
+              f"through the feedback, with the ADC step it dithers: the floor no feedforward removes) "
+              f"{np.sqrt(non2) * pm:.4f} per mille")
         res_ns = run(twin, aismc, multi, 10, response=T_a, sensor_bandwidth=0.0, **ms)
         m = res_ns.column("e_measured_rms_permille")
         print(f"   sensor bandwidth not given: reading {m[0]:.4f} -> {m[10]:.4f} after 10 (target <= 0.10; noise floor "
