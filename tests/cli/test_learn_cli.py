@@ -37,8 +37,23 @@ def test_learn_writes_and_replays(pid_file, tmp_path, capsys):
     assert "e_rms" in capsys.readouterr().out
 
 
+def test_learn_voltage_with_secant(pid_file, tmp_path, capsys):
+    """--adds-to u learns a voltage on the controller's output, --model-update secant refines the model"""
+    out = tmp_path / "learn_u"
+    assert main(["learn", "twin", "--controller", str(pid_file), "--reference", "sine:20", "--trials", "3",
+                 "--adds-to", "u", "--model-update", "secant", "--quiet", "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["options"]["adds_to"] == "u" and m["options"]["model_update"] == "secant"
+    assert m["feedforward"]["adds_to"] == "u" and m["improvement_true"] > 10
+    sim = tmp_path / "sim_u"
+    assert main(["simulate", "--controller", str(pid_file), "--reference", "sine:20", "--duration", "0.2",
+                 "--feedforward", str(out / "feedforward.npz"), "--no-figure", "--out", str(sim)]) == 0
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--reference", "step:10"], "period"),
+    (["--reference", "multi", "--adds-to", "force"], "adds_to"),
+    (["--reference", "multi", "--model-update", "secant", "--periods", "2"], "learning periods"),
     (["--reference", "multi", "--gain", "3"], "gain"),
     (["--reference", "multi", "--method", "magic"], "method"),
     (["--reference", "raster:50,lines=x"], "lines"),

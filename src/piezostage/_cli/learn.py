@@ -53,6 +53,10 @@ def learn_cmd(
                                    "gain/(j+1)); 0 = constant gain"),
     q_cutoff: float = typer.Option(600.0, "--q-cutoff", help="zero-phase Q-filter corner [Hz]"),
     lead: float = typer.Option(2.0, "--lead", help="phase-lead: lead [samples]"),
+    adds_to: str = typer.Option("reference", "--adds-to", help="what the feedforward is added to: reference [m] "
+                                "or u, the controller's output [V] (suits a linear loop such as the PID)"),
+    model_update: str = typer.Option("fixed", "--model-update", help="inverse: fixed (the linearised loop) or "
+                                     "secant (refined at each harmonic from the trials; needs --periods >= 3)"),
     sensor_bandwidth: float = typer.Option(None, "--sensor-bandwidth", help="known sensor corner [Hz] that the "
                                            "learning compensates (default: the twin's; 0 = not given)"),
     periods: int = typer.Option(3, "--periods", help="periods per trial (the first is not learned from)"),
@@ -62,7 +66,8 @@ def learn_cmd(
     quiet: bool = typer.Option(False, "--quiet", help="no per-trial lines"),
 ):
     """Learn a feedforward for a periodic reference: writes feedforward.npz (one period added to the
-    reference, for 'simulate --feedforward'), trials.csv, metrics.json and learning.png."""
+    reference, or to the controller's output with --adds-to u, for 'simulate --feedforward'),
+    trials.csv, metrics.json and learning.png."""
     from .. import io as pio
     from ..controllers.serialization import load_controller
     from ..errors import ParameterError
@@ -79,12 +84,12 @@ def learn_cmd(
     try:
         opts = ILCOptions(method=method, gain=gain, gain_min=(gain_min or None) if gain_min < gain else None,
                           q_cutoff=q_cutoff, lead=lead, sensor_bandwidth=sensor_bandwidth, periods=periods,
-                          settle=1 if periods > 1 else 0)
+                          settle=1 if periods > 1 else 0, adds_to=adds_to, model_update=model_update)
         fs = 1.0 / ctrl.dt
         one = reference_period(ref, fs)
         response = None
         if opts.method == "inverse":   # linearised about the reference's mean position
-            response = closed_loop_response(ctrl, plant, axis=axis.value, y0=float(one.mean()))
+            response = closed_loop_response(ctrl, plant, axis=axis.value, y0=float(one.mean()), adds_to=opts.adds_to)
         rho = ILC(one, fs, opts, response).rho
     except ParameterError as exc:
         raise fail(f"--reference {reference!r}: {exc}" if "period" in str(exc) else str(exc)) from None
