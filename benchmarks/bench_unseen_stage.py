@@ -12,9 +12,11 @@ with two-element creep, a 2.5 kHz second mode, amplifier and sensor lags, a two-
 4. track the multi-frequency reference (0.75 s, RMS over the last 0.5 s) on the stage as
    identified, and with a payload of +30 % of the moving mass mounted after identification.
 
-    python benchmarks/bench_unseen_stage.py
+    python benchmarks/bench_unseen_stage.py [--input-plays N] [--creep N]
 
-prints the identified invariants against the stage's and the RMS / max errors [per mille].
+prints the identified invariants against the stage's, whether the record determines the fitted
+resonance, and the RMS / max errors [per mille]. ``--input-plays N``: hfm with N input-side play
+operators (``input_hysteresis="play"``); ``--creep N``: N creep lags (displacement-driven).
 ``tests/integration/test_unseen_stage.py`` runs the same pipeline (imports this file).
 """
 
@@ -49,10 +51,11 @@ def record(excitation, seed: int, duration: float = 1.0):
     return res.u[:, 0].copy(), res.y[:, 0].copy()
 
 
-def identify():
-    """the hfm model fitted to the paper-multi record, and its validation RMS on paper-sine [per mille]"""
+def identify(**options):
+    """the hfm model fitted to the paper-multi record (estimator ``options``), and its validation RMS
+    on paper-sine [per mille]"""
     u, y = record(ps.paper_multi(), seed=1)
-    est = ESTIMATORS["hfm"](dynamics="full").fit(u, y, dt=1.0 / FS)
+    est = ESTIMATORS["hfm"](dynamics="full", **options).fit(u, y, dt=1.0 / FS)
     uv, yv = record(ps.paper_sine(), seed=2)
     err = np.asarray(est.predict(uv), dtype=float).reshape(-1) - yv
     return est.model_, float(np.sqrt(np.mean(err**2)) / np.ptp(yv) * 1e3)
@@ -88,10 +91,10 @@ def designed(model) -> dict:
     return out
 
 
-def pipeline() -> dict:
-    """identify, design with defaults, track with and without the payload"""
+def pipeline(**options) -> dict:
+    """identify (hfm estimator ``options``), design with defaults, track with and without the payload"""
     t0 = time.perf_counter()
-    model, validation = identify()
+    model, validation = identify(**options)
     return {"model": model, "validation_permille": validation, "identify_s": time.perf_counter() - t0,
             **designed(model)}
 
@@ -118,11 +121,32 @@ def main() -> None:
     print(f"unseen stage: first resonance {PLATFORM.resonances_hz()['saturated']:.0f} Hz, "
           f"{REALISM.delay_samples}-sample delay, {FS / 1e3:g} kHz, input-side PI ({len(REALISM.input_play)} plays), "
           f"creep {REALISM.creep_amplitude:g}")
-    out = pipeline()
-    inv, true = out["model"].params.invariants(), PLATFORM.invariants()
-    print(f"identified hfm in {out['identify_s']:.1f} s, validation (paper-sine) {out['validation_permille']:.2f} per mille")
+    import argparse
+
+    ap = argparse.ArgumentParser(description="the unseen-stage pipeline of issue 10")
+    ap.add_argument("--input-plays", type=int, default=0, help="input-side play operators of the hfm fit (0: none)")
+    ap.add_argument("--creep", type=int, default=0, help="creep lags of the hfm fit (0: none)")
+    a = ap.parse_args()
+    options = {}
+    if a.input_plays:
+        options.update(input_hysteresis="play", n_play=a.input_plays)
+    if a.creep:
+        options.update(creep=a.creep)
+    out = pipeline(**options)
+    model = out["model"]
+    inv, true = model.params.invariants(), PLATFORM.invariants()
+    print(f"identified hfm {options or ''} in {out['identify_s']:.1f} s, validation (paper-sine) "
+          f"{out['validation_permille']:.2f} per mille")
     for k in ("k/m", "c/m", "g_u/m", "beta0*sigma0/m", "sigma1"):
         print(f"  {k:16s} identified {inv[k]:.4g}   stage {true[k]:.4g}")
+    p = model.params
+    print(f"  {'g_u/k [um/V]':16s} identified {p.g_u / p.k * 1e6:.4g}   stage {PLATFORM.g_u / PLATFORM.k * 1e6:.4g}")
+    if model.input_play:
+        print("  input plays (radius V, weight):", ", ".join(f"({r:.3g}, {w:.3g})" for r, w in model.input_play),
+              f"  stage: {REALISM.input_play}")
+    res = model.provenance.get("resonance")
+    if res:
+        print(f"  resonance: {res['statement']}")
     print("designed from the identified model:")
     _table(out)
     # the same designs from the stage's own parameters (no hysteresis in the model: what a perfect

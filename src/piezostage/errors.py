@@ -16,6 +16,7 @@ __all__ = [
     "DesignError",
     "IdentificationError",
     "ConfigError",
+    "IdentificationWarning",
 ]
 
 
@@ -60,3 +61,8 @@ class IdentificationError(PiezostageError, RuntimeError):
 
 class ConfigError(PiezostageError, ValueError):
     """An experiment configuration is invalid (unknown key, bad value)."""
+
+
+class IdentificationWarning(UserWarning):
+    """An identified model is usable for prediction but part of it is not determined by the record
+    (e.g. a resonance far above the excitation's band); the model's provenance says which part."""

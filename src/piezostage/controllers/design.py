@@ -71,7 +71,9 @@ What the design knows about the I/O chain:
 * an identified model (``.params``, ``.dead_time`` [s], ``.noise_rms`` [m]): ``dead_time`` is the
   lag between the held DAC voltage and the sampled measurement (the analogue chain); the
   controller's one-sample computation delay is added to it (if an identifier includes that delay
-  in ``dead_time`` the design is one sample conservative);
+  in ``dead_time`` the design is one sample conservative); its input-side play operators
+  (``.input_play``) go into the design stage; a model whose provenance says its resonance is not
+  determined by the record (``provenance["resonance"]["determined"]`` False) is refused;
 * a bare :class:`~piezostage.models.params.StageParams`: nothing; the METHOD §6.3/§6.5 default
   chain is assumed (one-sample delay, 3 kHz amplifier, 10 kHz sensor, 2 nm RMS noise, 16-bit I/O).
 """
@@ -192,7 +194,14 @@ def design_model(model, fs: float, axis: str = "x") -> DesignModel:
         if lag > 7.0 / fs:
             raise DesignError(f"the model's dead time {lag * 1e6:.4g} us exceeds 7 samples at fs = {fs:g} Hz; "
                               "sample faster or identify the lag again")
+        res = (getattr(model, "provenance", None) or {}).get("resonance") or {}
+        if res.get("determined") is False:
+            raise DesignError(f"the identified model's dynamics are not determined by its record: "
+                              f"{res.get('statement', 'see the model provenance')}")
         rd = _realism_from_lag(lag, fs, noise, Realism())
+        plays = tuple(getattr(model, "input_play", ()) or ())
+        if plays:  # input-side hysteresis: the design stage has it (the controllers do not invert it yet)
+            rd = rd.replace(input_play=plays)
         tau = lag + 1.5 / fs
         src = "identified"
     else:

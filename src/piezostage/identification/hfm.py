@@ -27,19 +27,22 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 
-from .._validation import integer, real
-from ..errors import ParameterError
+from .._validation import choice, integer, real
+from ..errors import IdentificationWarning, ParameterError
 from ..models._kernels import N_PLANT_P
 from ..models.hysteresis._kernels import hfm_simulate
 from ..models.params import IDX, PARAM_UNITS, StageParams
+from ..models.twin import MAX_PLAY
 from ._registry import register
 from ._simulate import NOMINAL, simulate_full, simulate_qs, stage_params_from_json, stage_row
 from .analysis import band_limit
 from .base import Estimator
 from .delay import split_delay
+from .input_play import INPUT_HYSTERESIS, MAX_WEIGHT_SUM, play_columns, play_radii
 from .model import IdentifiedModel
 from .optimise import ParamSpec, optimise
 from .problem import Problem, eq_signals, path_repeat
@@ -138,12 +141,31 @@ def qs_guess(prob: Problem, ds) -> list[tuple[np.ndarray, float]]:
     return out
 
 
-def full_guess(prob: Problem, ds, m: float, zoh: bool, qs: list[np.ndarray]) -> list[tuple[float, np.ndarray]]:
+def _eq_play_columns(prob: Problem, d: int, radii, zoh: bool) -> np.ndarray:
+    """-D_i = u - F_{r_i}[u] on the equation-error signals of dead time ``d`` (see :func:`eq_signals`)"""
+    if prob.periodic:
+        u = np.roll(prob.u[: prob.period], d)
+        D, _ = play_columns(u, float(u[-1]), radii, periodic=True)
+        if zoh:
+            D = 0.5 * (D + np.roll(D, 1, axis=0))
+        return -D
+    D, _ = play_columns(prob.sim_input(d), prob.held_before(d), radii)
+    D = D[prob.n_pre:]
+    if zoh:
+        D = 0.5 * (D + np.concatenate((D[:1], D[:-1])))
+    return -D
+
+
+def full_guess(prob: Problem, ds, m: float, zoh: bool, qs: list[np.ndarray], radii=()) -> list[tuple[float, np.ndarray]]:
     """equation-error guess of the FIT_NAMES vector for each dead time in ``ds`` (with ``qs`` its
     quasi-static guess): least squares of u on [1, x'', x', x, x^3, z, |x'| z] over a grid of sigma1
     that includes the quasi-static guesses'. Returns (residual mean square [V^2], vector) per dead
-    time."""
+    time. With input-side play ``radii`` the columns u - F_{r_i}[u] join the regression (the input
+    the dynamics see is u - sum_i w_i (u - F_i), linear in the weights w_i), and the vector is
+    followed by the weights (clipped to [0, MAX_WEIGHT_SUM / n])."""
     U, ys, yd, ydd, per = _eq_inputs(prob, ds, zoh=zoh)
+    n_play = len(radii)
+    P = [_eq_play_columns(prob, d, radii, zoh) for d in ds] if n_play else None
     x = ys - _origin(prob, ys)
     span = float(np.ptp(x)) or 1e-9
     best: list = [None] * len(ds)
@@ -157,16 +179,33 @@ def full_guess(prob: Problem, ds, m: float, zoh: bool, qs: list[np.ndarray]) -> 
     for s1, cols in grid:
         z = _z_path(x, s1, per)
         A = np.column_stack((np.ones_like(x), ydd, yd, x, x ** 3, z, np.abs(yd) * z))
-        sc = np.max(np.abs(A), axis=0)
-        sc[sc == 0] = 1.0
-        C, *_ = np.linalg.lstsq(A / sc, U[:, cols], rcond=None)
-        C = C / sc[:, None]
-        r = np.mean((A @ C - U[:, cols]) ** 2, axis=0)
-        for j, i in enumerate(cols):
-            c = C[:, j]
-            if c[1] > 0 and c[3] > 0 and c[5] >= 0 and (best[i] is None or r[j] < best[i][0]):
-                best[i] = (float(r[j]), c, s1)
-    return [_full_vector(prob, b, q) for b, q in zip(best, qs)]
+        if n_play:  # the play columns depend on the dead time: one regression per dead time
+            sols = []
+            for i in cols:
+                Ai = np.column_stack((A, P[i]))
+                sc = np.max(np.abs(Ai), axis=0)
+                sc[sc == 0] = 1.0
+                c, *_ = np.linalg.lstsq(Ai / sc, U[:, i], rcond=None)
+                c = c / sc
+                sols.append((c, float(np.mean((Ai @ c - U[:, i]) ** 2))))
+        else:
+            sc = np.max(np.abs(A), axis=0)
+            sc[sc == 0] = 1.0
+            C, *_ = np.linalg.lstsq(A / sc, U[:, cols], rcond=None)
+            C = C / sc[:, None]
+            r = np.mean((A @ C - U[:, cols]) ** 2, axis=0)
+            sols = [(C[:, j], float(r[j])) for j in range(len(cols))]
+        for (c, r), i in zip(sols, cols):
+            if c[1] > 0 and c[3] > 0 and c[5] >= 0 and (best[i] is None or r < best[i][0]):
+                best[i] = (r, c, s1)
+    out = []
+    for b, q in zip(best, qs):
+        res, v = _full_vector(prob, None if b is None else (b[0], b[1][:7], b[2]), q)
+        if n_play:
+            w = np.zeros(n_play) if b is None else np.clip(b[1][7:], 0.0, MAX_WEIGHT_SUM / n_play)
+            v = np.concatenate((v, w))
+        out.append((res, v))
+    return out
 
 
 def _full_vector(prob: Problem, best, qs: np.ndarray) -> tuple[float, np.ndarray]:
@@ -190,6 +229,40 @@ def _full_vector(prob: Problem, best, qs: np.ndarray) -> tuple[float, np.ndarray
     return res, np.array([km, 2 * 0.05 / wn, qs[0], qs[1], qs[2], 0.0, s1])
 
 
+#: the resonance counts as determined when its signature on the record, (f_band/f1)^2 x the output's
+#: spread, is at least this many times the fit's residual RMS (below, the model's structural error
+#: can move it anywhere: on the unseen-PI stage of benchmarks/bench_unseen_stage.py a 70x error in k/m
+#: at a ratio of 0.03; the study's twin fit on seed-multi has about 11)
+RESONANCE_SIGNATURE = 3.0
+
+
+def cost_of(prob: Problem, x_sim: np.ndarray) -> float:
+    """mean square of the weighted residual of ``x_sim`` [m^2]"""
+    r, _ = prob.residual(x_sim)
+    return float(r @ r) / max(r.size, 1)
+
+
+def resonance_trust(prob: Problem, p: StageParams, rms: float) -> dict:
+    """whether the record determines the fitted first resonance f1: a record whose input lies below
+    f_band [Hz] sees the resonance only through the quasi-static term (f_band/f1)^2 of the response
+    (the mass term m x'' against k x), i.e. about (f_band/f1)^2 ptp(y); when that is not at least
+    RESONANCE_SIGNATURE x the residual RMS ``rms`` [m], the fitted k/m (and with it m/g_u and c/m)
+    is not identified by the record, only the static map is"""
+    f1 = math.sqrt(p.k / p.m) / (2 * math.pi)
+    fb = max(band_limit(prob.u, prob.dt), 1e-12)
+    sig = (fb / f1) ** 2 * float(np.ptp(prob.target))
+    ok = bool(sig >= RESONANCE_SIGNATURE * rms)
+    statement = (f"the fitted first resonance {f1:.4g} Hz is determined by the record (its signature "
+                 f"{sig * 1e9:.3g} nm >= {RESONANCE_SIGNATURE:g} x the residual {rms * 1e9:.3g} nm RMS)") if ok else (
+                 f"the fitted first resonance {f1:.4g} Hz is NOT determined by the record: the input lies below "
+                 f"{fb:.4g} Hz, where the resonance shows only as (f_band/f1)^2 of the response ({sig * 1e9:.3g} nm), "
+                 f"less than {RESONANCE_SIGNATURE:g} x the fit's residual ({rms * 1e9:.3g} nm RMS); k/m, c/m and g_u/m "
+                 "are not identified (the static map is). Identify the dynamics from a broadband record (multisine, "
+                 "chirp) reaching the resonance before designing a controller from this model")
+    return {"f1_hz": f1, "f_band_hz": fb, "signature_m": sig, "residual_rms_m": rms, "determined": ok,
+            "statement": statement}
+
+
 def search_substeps(v0, dt: float, substeps: int) -> int:
     """RK4 steps per sample for the search from the guess ``v0`` (FIT_NAMES order): the fewest that
     keep w h <= 0.1 at the guessed resonance w = sqrt(k/m (1 + 2 beta0/k)) (RK4's relative error
@@ -205,7 +278,11 @@ class HFMEstimator(Estimator):
     Options beyond :class:`~piezostage.identification.base.Estimator`'s: ``m`` the stated moving
     mass [kg] (default 0.15 kg; the data identify only mass-normalised values), ``substeps`` RK4
     steps per sample (full dynamics; raised automatically when the fitted resonance needs it),
-    ``hold`` "zoh" (DAC, default for voltage inputs) or "smooth" (band-limited interpolation).
+    ``hold`` "zoh" (DAC, default for voltage inputs) or "smooth" (band-limited interpolation),
+    ``input_hysteresis`` None (Eq. (6) alone, the paper's structure) or "play": ``n_play`` play
+    operators on the input before the dynamics (radii on a fixed grid over the input range, weights
+    fitted with the dynamics; full dynamics only), see :mod:`.input_play`. Eq. (6)'s own
+    hysteresis-friction stays in the model (beta0 may fit to ~0).
 
     >>> est = HFMEstimator(m=0.15, dynamics="full")
     >>> est.m
@@ -218,7 +295,7 @@ class HFMEstimator(Estimator):
                  input_unit: str = "V", output_unit: str = "m", max_dead_time: float | None = None,
                  u_limits=None, seed: int = 0, n_global: int = 24, n_starts: int = 3, max_nfev: int = 200,
                  max_samples: int = 100_000, creep: int = 0, creep_drive: str = "displacement",
-                 progress=None):
+                 input_hysteresis: str | None = None, n_play: int = 6, progress=None):
         super().__init__(dynamics=dynamics, input_unit=input_unit, output_unit=output_unit,
                          max_dead_time=max_dead_time, u_limits=u_limits, seed=seed, n_global=n_global,
                          n_starts=n_starts, max_nfev=max_nfev, max_samples=max_samples, creep=creep,
@@ -226,8 +303,15 @@ class HFMEstimator(Estimator):
         self.m = m
         self.substeps = substeps
         self.hold = hold
+        self.input_hysteresis = input_hysteresis
+        self.n_play = n_play
 
     # -- fitting ---------------------------------------------------------------------------------
+    def _check_options(self):
+        super()._check_options()
+        choice("input_hysteresis", self.input_hysteresis, INPUT_HYSTERESIS)
+        integer("n_play", self.n_play, low=1, high=MAX_PLAY)
+
     def _hold(self) -> str:
         h = self.hold_default[self.input_unit] if self.hold is None else self.hold
         if h not in ("zoh", "smooth"):
@@ -238,6 +322,15 @@ class HFMEstimator(Estimator):
         m = real("m", self.m, positive=True)
         substeps = integer("substeps", self.substeps, low=1, high=1000)
         hold = self._hold()
+        plays = choice("input_hysteresis", self.input_hysteresis, INPUT_HYSTERESIS)
+        radii: tuple = ()
+        if plays == "play":
+            n_play = integer("n_play", self.n_play, low=1, high=MAX_PLAY)
+            if dyn != "full":
+                raise ParameterError("input_hysteresis='play' needs full dynamics (dynamics='full'); the record was "
+                                     "classified quasi-static")
+            radii = play_radii(prob.u, n_play)
+        self._play_specs = None
         # dead time and the static part by equation error
         self._report(0.02, "initial guess (equation error)")
         ds = list(range(0, max_d + 1))
@@ -254,8 +347,9 @@ class HFMEstimator(Estimator):
                 return simulate_qs(np.array(vals), prob.sim_input(d))
         else:
             # dead time by the equation-error residual of the full model
-            fg = full_guess(prob, ds, m, hold == "zoh", [g[0] for g, _ in guesses])
+            fg = full_guess(prob, ds, m, hold == "zoh", [g[0] for g, _ in guesses], radii)
             _, d0, v0 = min(((r, d, v) for (r, v), d in zip(fg, ds)), key=lambda c: c[0])
+            self._play_d0 = d0
             h = prob.dt / substeps
             wmax2 = (2.0 / h) ** 2
             km0 = v0[0]
@@ -268,17 +362,39 @@ class HFMEstimator(Estimator):
                      ParamSpec("beta0/k", "-", min(v0[4], 9.0), 0.0, BETA0_K_MAX, scale=max(v0[4], 0.01)),
                      ParamSpec("beta1/k", "s", v0[5], 0.0, 100.0 * tau, scale=max(v0[5], 0.05 * v0[1] + 1e-3 * tau)),
                      ParamSpec("sigma1", "1/m", v0[6], 1e-3 / span, 1e4 / span, log=True)]
+            # the play weights: held at their equation-error guess while the dynamics are searched
+            # (the usual hfm fit on the input after the plays), then polished jointly (_finish)
+            w_hi = MAX_WEIGHT_SUM / max(len(radii), 1)
+            play_specs = [ParamSpec(f"play_w{i}", "-", float(v0[7 + i]), 0.0, w_hi, scale=0.05)
+                          for i in range(len(radii))]
+            w_fixed = np.array([sp.value for sp in play_specs])
+            self._play_specs = play_specs or None
+            self._play_guess = [sp.value for sp in specs] + [sp.value for sp in play_specs]
+            play_cache: dict = {}
+
+            def sim_input(vals, dd):
+                """the input the dynamics see (after the input-side plays) and the value before it"""
+                ui, ub = prob.sim_input(dd), prob.held_before(dd)
+                if not radii:
+                    return ui, ub
+                if dd not in play_cache:
+                    play_cache[dd] = play_columns(ui, ub, radii)
+                D, Db = play_cache[dd]
+                w = np.asarray(vals[7:7 + len(radii)], dtype=float) if len(vals) > 7 else w_fixed
+                return ui + D @ w, float(ub + Db @ w)
 
             def run(vals, delay, ns=substeps):
                 # ``delay`` in samples, fractions allowed: the ZOH switching instant is integrated
                 # exactly (the RK4 step it falls in is split), so the output is smooth in it
                 dd, f = split_delay(delay)
                 row = _row(vals[:7], m)
+                ui, ub = sim_input(vals, dd)
                 if hold == "zoh":
-                    return simulate_full(row, prob.sim_input(dd), prob.dt, ns, hold="zoh", frac=f,
-                                         u_before=prob.held_before(dd))
+                    return simulate_full(row, ui, prob.dt, ns, hold="zoh", frac=f, u_before=ub)
+                if radii:
+                    raise ParameterError("input_hysteresis='play' needs hold='zoh' (the plays act on the held input)")
                 uh = prob.upsampled(delay, 2 * ns, "fft" if prob.periodic else "sinc")
-                return simulate_full(row, prob.sim_input(dd), prob.dt, ns, hold="smooth", uh=uh)
+                return simulate_full(row, ui, prob.dt, ns, hold="smooth", uh=uh)
 
         profile = None
         if dyn == "full":
@@ -337,7 +453,7 @@ class HFMEstimator(Estimator):
             # full dynamics: the dead time is continuous, polished with the other parameters from the
             # whole-sample optimum (the search over whole samples above keeps it robust)
             vals, delay_best, cost, n_ref = self._refine_dead_time(
-                specs, vals, cost, lambda v: prob.residual(run(v[:7], v[7]))[0], d_best, max_d)
+                specs, vals, cost, lambda v: prob.residual(run(v[:-1], v[-1]))[0], d_best, max_d)
             info["dead_time_refine_evaluations"] = n_ref
             info["dead_time_fit"] = (f"continuous (fractions of a sample): whole samples 0 to {max_d} searched, "
                                      f"then polished jointly from {d_best} samples")
@@ -355,13 +471,45 @@ class HFMEstimator(Estimator):
                             max_d, info)
 
     def _finish(self, prob, dyn, m, hold, substeps, specs, vals, delay_best, run, max_d, info):
-        """the model of the fitted vector ``vals`` and dead time ``delay_best`` [samples]"""
-        _, offset = prob.residual(run(vals, delay_best))
-        params, fixed_note = self._stage_params(vals, dyn, m, prob)
+        """the model of the fitted vector ``vals`` and dead time ``delay_best`` [samples]; with
+        input-side plays (``self._play_specs``) the dynamics, the weights and the dead time are
+        first polished together from the fit with the weights held"""
+        play_specs = getattr(self, "_play_specs", None)
+        if dyn == "full" and play_specs:
+            all_specs = list(specs) + play_specs
+            guess = self._play_guess
+            polished = []
+            # two starts: the search's optimum, and the equation-error guess (the search, with the
+            # weights held, can slide along the weakly determined resonance)
+            for start_vals, start_d in ((list(vals), delay_best), (guess, float(self._play_d0))):
+                for sp, v in zip(all_specs, start_vals):
+                    sp.value = float(v)
+                polished.append(self._local_fit_with_delay(
+                    all_specs, lambda v, dl: prob.residual(run(v, dl))[0], prob, int(round(start_d)), max_d,
+                    start=start_d))
+            vals, delay_best, _, _ = min(polished, key=lambda c: c[2])
+            info = {**info, "n_evaluations": info.get("n_evaluations", 0) + sum(c[3]["n_evaluations"] for c in polished),
+                    "input_play_fit": "weights held at the equation-error guess during the search, then polished "
+                                      "jointly with the dynamics and the dead time (from the search's optimum and "
+                                      "from the equation-error guess, the better kept)"}
+            specs = all_specs
+            self._play_specs = None
+        x_fit = run(vals, delay_best)
+        _, offset = prob.residual(x_fit)
+        params, fixed_note = self._stage_params(vals[:len(FIT_NAMES)] if dyn == "full" else vals, dyn, m, prob)
         model = self._base_model(prob, dyn, hold=hold, substeps=substeps)
+        radii = play_radii(prob.u, len(vals) - len(FIT_NAMES)) if dyn == "full" and len(vals) > len(FIT_NAMES) else ()
+        plays = tuple((r, float(w)) for r, w in zip(radii, vals[len(FIT_NAMES):]))
         model = dataclasses.replace(model, params=params.replace(u_min=model.u_min if model.u_min is not None else -1e9,
                                                                  u_max=model.u_max if model.u_max is not None else 1e9),
-                                    dead_time=delay_best * prob.dt, offset=offset)
+                                    dead_time=delay_best * prob.dt, offset=offset, input_play=plays)
+        if plays:
+            fixed_note = {**fixed_note, "input_play": f"{len(plays)} play operators on the input before the dynamics, "
+                          f"radii fixed on a grid over the input range [{self.input_unit}], weights fitted"}
+        if dyn == "full":
+            info = {**info, "resonance": resonance_trust(prob, params, float(np.sqrt(cost_of(prob, x_fit))))}
+            if not info["resonance"]["determined"]:
+                warnings.warn(f"hfm: {info['resonance']['statement']}", IdentificationWarning, stacklevel=4)
         info = {**info, "fixed": fixed_note,
                 "fitted_parameters": {**dict(zip([s.name for s in specs], map(float, vals))),
                                       "dead_time [samples]": delay_best},

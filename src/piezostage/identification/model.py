@@ -77,6 +77,9 @@ class IdentifiedModel:
     """gains of the creep lags ([-] for ``creep_drive`` "displacement", [m per input unit] for "input")"""
     creep_drive: str = "displacement"
     """what drives the creep lags: the family's output ("displacement") or the input ("input")"""
+    input_play: tuple = ()
+    """input-side hysteresis: ((radius [input unit], weight [-]), ...) of the play operators the input
+    passes before the family's dynamics (empty: none), see :mod:`.input_play`"""
     metrics: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
 
@@ -94,6 +97,9 @@ class IdentifiedModel:
                                  f"{len(self.creep_taus)} and {len(self.creep_gains)}")
         object.__setattr__(self, "creep_taus", tuple(float(t) for t in self.creep_taus))
         object.__setattr__(self, "creep_gains", tuple(float(g) for g in self.creep_gains))
+        from .input_play import check_input_play
+
+        object.__setattr__(self, "input_play", check_input_play(self.input_play))
 
     @property
     def dead_time_samples(self) -> float:
@@ -169,6 +175,7 @@ class IdentifiedModel:
             "hold": self.hold,
             "substeps": self.substeps,
             "creep": self._creep_json(),
+            "input_play": self._play_json(),
             "dt_s": self.dt,
             "state_names": list(self.state_names),
             "metrics": self.metrics,
@@ -183,6 +190,13 @@ class IdentifiedModel:
 
         return {"drive": self.creep_drive, "time_constants_s": list(self.creep_taus), "gains": list(self.creep_gains),
                 "gain_unit": GAIN_UNITS[self.creep_drive].format(unit=self.input_unit)}
+
+    def _play_json(self) -> dict | None:
+        if not self.input_play:
+            return None
+        return {"radii": [r for r, _ in self.input_play], "radius_unit": self.input_unit,
+                "weights": [w for _, w in self.input_play], "weight_unit": "-",
+                "structure": "w = (1 - sum w_i) u + sum w_i play_{r_i}[u] before the dynamics"}
 
     @classmethod
     def from_dict(cls, d: dict, *, source: str = "model") -> "IdentifiedModel":
@@ -202,7 +216,8 @@ class IdentifiedModel:
                         input_unit=d["input_unit"], output_unit=d["output_unit"], u_min=lim.get("u_min"),
                         u_max=lim.get("u_max"), noise_rms=float(d["noise_rms_m"]),
                         input_gain=float(d.get("input_gain", 1.0)), hold=d.get("hold", "zoh"),
-                        substeps=int(d.get("substeps", 10)), **_creep_fields(d.get("creep")), metrics=dict(d.get("metrics", {})),
+                        substeps=int(d.get("substeps", 10)), **_creep_fields(d.get("creep")),
+                        input_play=_play_fields(d.get("input_play")), metrics=dict(d.get("metrics", {})),
                         provenance=dict(d.get("provenance", {})))
             params = fam.params_from_json(d["parameters"], proto)
         except DataError:
@@ -226,6 +241,13 @@ def _creep_fields(c) -> dict:
         return {}
     return {"creep_drive": c["drive"], "creep_taus": tuple(float(t) for t in c["time_constants_s"]),
             "creep_gains": tuple(float(g) for g in c["gains"])}
+
+
+def _play_fields(c) -> tuple:
+    """``IdentifiedModel.input_play`` of a MODEL.json ``input_play`` block (None: none)"""
+    if c is None:
+        return ()
+    return tuple((float(r), float(w)) for r, w in zip(c["radii"], c["weights"], strict=True))
 
 
 def evaluate_model(model: IdentifiedModel, u, y, *, dt: float) -> tuple[dict, np.ndarray]:
@@ -262,6 +284,10 @@ def simulate_family(model: IdentifiedModel, ui: np.ndarray, dt: float, *, d: int
     plus ``frac`` of a sample: full dynamics delay the held (or smooth) input in continuous time;
     quasi-static models, which see the input only at the samples, interpolate it linearly"""
     fam = family_class(model.family)
+    if model.input_play:  # input-side hysteresis: rate-independent, exact on the held samples
+        from .input_play import play_input
+
+        ui, u_before = play_input(ui, u_before, model.input_play, periodic=periodic)
     if model.dynamics == "quasi-static":
         return fam.simulate_params(model, frac_delay_samples(ui, frac, u_before), dt, x0=x0, periodic=periodic,
                                    prob=prob, d=d)

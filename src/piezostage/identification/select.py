@@ -45,12 +45,15 @@ def default_candidates() -> list[tuple[str, dict]]:
 
 
 def candidate_label(family: str, options: dict) -> str:
-    """a short name: the family and its non-default options"""
+    """a short name: the family and its non-default options (creep, input-side plays)"""
     c = options.get("creep", 0)
+    name = family
+    if options.get("input_hysteresis") == "play":
+        name = f"input plays ({options.get('n_play', 6)}) + {family}"
     if not c:
-        return family
+        return name
     what = "log creep" if c == "log" else f"{c} creep lags"
-    return f"{family} + {what} ({options.get('creep_drive', 'displacement')})"
+    return f"{name} + {what} ({options.get('creep_drive', 'displacement')})"
 
 
 def _holdout_cut(u, holdout: float) -> int:

@@ -1,0 +1,127 @@
+"""Input-side hysteresis of hfm (identification.input_play): play weights and the Eq. (6) invariants
+recovered from a noise-free record of a stage whose hysteresis sits on the input, prediction of a
+fresh input, the JSON round trip, the inverse, and the refusals."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import piezostage as ps
+from piezostage.errors import IdentificationWarning, ParameterError
+from piezostage.identification import HFMEstimator, IdentifiedModel, load_model
+from piezostage.identification.input_play import check_input_play, inverse_play, play_input, play_radii
+from piezostage.models import Realism
+
+FS = 10_000.0
+FAST = dict(n_global=8, n_starts=2, max_nfev=120, max_dead_time=2e-4)
+N_PLAY = 4
+WEIGHTS = (0.10, 0.08, 0.06, 0.04)
+
+
+def _stage(u_span_source):
+    radii = play_radii(u_span_source, N_PLAY)
+    st = ps.digital_twin(ideal=True)
+    return st.replace(realism=st.realism.replace(input_play=tuple(zip(radii, WEIGHTS)))), radii
+
+
+def _record(stage, excitation, duration):
+    res = ps.simulate(stage, excitation=excitation, duration=duration, fs=FS, seed=0)
+    return res.u[:, 0].copy(), res.y[:, 0].copy()
+
+
+@pytest.fixture(scope="module")
+def play_fit():
+    u0 = ps.simulate(ps.digital_twin(ideal=True), excitation=ps.paper_multi(), duration=0.25, fs=FS).u[:, 0]
+    stage, radii = _stage(u0)
+    u, y = _record(stage, ps.paper_multi(), 0.25)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", IdentificationWarning)
+        est = HFMEstimator(dynamics="full", input_hysteresis="play", n_play=N_PLAY, **FAST).fit(u, y, dt=1 / FS)
+    est.caught_ = [w for w in caught if issubclass(w.category, IdentificationWarning)]
+    plain = HFMEstimator(dynamics="full", **FAST).fit(u, y, dt=1 / FS)
+    return stage, radii, u, y, est, plain
+
+
+def test_play_weights_and_invariants_recovered(play_fit):
+    stage, radii, u, y, est, plain = play_fit
+    m = est.model_
+    assert [r for r, _ in m.input_play] == pytest.approx(radii)
+    assert [w for _, w in m.input_play] == pytest.approx(WEIGHTS, abs=0.01)
+    # the static map and the hysteresis-friction's shape (what 16/20 Hz determine)
+    p, q = m.params, stage.true_params("x")
+    assert p.g_u / p.k == pytest.approx(q.g_u / q.k, rel=0.005)
+    assert p.beta0 / p.k == pytest.approx(q.beta0 / q.k, rel=0.01)
+    assert p.sigma1 == pytest.approx(q.sigma1, rel=0.01)
+    # the paper's structure alone cannot absorb the input-side hysteresis
+    assert est.metrics_["estimation"]["rmse"] < 0.1 * plain.metrics_["estimation"]["rmse"]
+    assert "input_play" in m.provenance["fixed"]
+    # the model states whether the record determines its resonance, and warns when it does not
+    res = m.provenance["resonance"]
+    assert res["determined"] == (res["signature_m"] >= 3.0 * res["residual_rms_m"])
+    assert bool(est.caught_) == (not res["determined"])
+
+
+def test_play_model_predicts_a_fresh_input_and_round_trips(play_fit, tmp_path):
+    stage, _, _, _, est, plain = play_fit
+    uv, yv = _record(stage, ps.paper_sine(), 0.2)
+    e_play = np.sqrt(np.mean((est.predict(uv) - yv) ** 2))
+    e_plain = np.sqrt(np.mean((plain.predict(uv) - yv) ** 2))
+    assert e_play < 0.2 * e_plain
+    back = load_model(est.model_.save(tmp_path / "play.json"))
+    assert back.input_play == est.model_.input_play
+    np.testing.assert_allclose(back.simulate(uv), est.predict(uv), rtol=0, atol=1e-15)
+
+
+def test_play_input_matches_the_twin_operator_and_its_inverse():
+    rng = np.random.default_rng(3)
+    u = np.cumsum(rng.normal(0, 0.2, 400)).clip(0, 7.5)
+    plays = ((0.25, 0.1), (0.6, 0.08), (1.2, 0.06))
+    w, _ = play_input(u, 0.0, plays)
+    # the same operator as the twin's input chain: w0 u + sum w_i play_i
+    F = np.zeros(3)
+    ref = []
+    for uk in u:
+        F = np.clip(F, uk - np.array([0.25, 0.6, 1.2]), uk + np.array([0.25, 0.6, 1.2]))
+        ref.append((1 - 0.24) * uk + F @ np.array([0.1, 0.08, 0.06]))
+    np.testing.assert_allclose(w, ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(inverse_play(plays).simulate(w), u, rtol=0, atol=1e-12)
+
+
+def test_refusals():
+    with pytest.raises(ParameterError, match="input_hysteresis"):
+        HFMEstimator(input_hysteresis="bouc").fit(np.linspace(0, 1, 3000), np.linspace(0, 1e-6, 3000), dt=1e-4)
+    with pytest.raises(ParameterError, match="sum to less than 1"):
+        check_input_play(((0.1, 0.6), (0.2, 0.5)))
+    with pytest.raises(ParameterError, match="radius > 0"):
+        IdentifiedModel(family="hfm", params=ps.StageParams(), dynamics="full", dt=1e-4, input_play=((0.0, 0.1),))
+    with pytest.raises(ParameterError, match="constant"):
+        play_radii(np.ones(10), 3)
+
+
+def test_resonance_trust_criterion():
+    from piezostage.identification.hfm import RESONANCE_SIGNATURE, resonance_trust
+    from piezostage.identification.problem import Problem
+
+    t = np.arange(5000) / FS
+    u = 3 - 1.8 * np.cos(2 * np.pi * 20 * t)          # band limit 20 Hz
+    y = 1e-5 * u                                       # spread 36 um
+    prob = Problem(u, y, 1 / FS)
+    p = ps.StageParams()                               # f1 = 964 Hz: signature (20/964)^2 x 36 um = 15.5 nm
+    sig = (20.0 / (np.sqrt(p.k / p.m) / (2 * np.pi))) ** 2 * np.ptp(y)
+    ok = resonance_trust(prob, p, sig / RESONANCE_SIGNATURE / 1.01)
+    bad = resonance_trust(prob, p, sig / RESONANCE_SIGNATURE * 1.01)
+    assert ok["determined"] and not bad["determined"]
+    assert ok["signature_m"] == pytest.approx(sig, rel=1e-9)
+    assert "NOT determined" in bad["statement"] and "broadband" in bad["statement"]
+
+
+def test_design_refuses_a_model_whose_resonance_is_not_determined():
+    from piezostage.errors import DesignError
+
+    model = IdentifiedModel(family="hfm", params=ps.StageParams(), dynamics="full", dt=1 / FS,
+                            provenance={"resonance": {"determined": False, "statement": "the fitted first resonance "
+                                                      "3745 Hz is NOT determined by the record"}})
+    for design in (ps.design_aismc, ps.design_pid):
+        with pytest.raises(DesignError, match="not determined"):
+            design(model, fs=FS)
