@@ -38,8 +38,8 @@ def play_fit():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", IdentificationWarning)
         est = HFMEstimator(dynamics="full", input_hysteresis="play", n_play=N_PLAY, **FAST).fit(u, y, dt=1 / FS)
-    est.caught_ = [w for w in caught if issubclass(w.category, IdentificationWarning)]
-    plain = HFMEstimator(dynamics="full", **FAST).fit(u, y, dt=1 / FS)
+        est.caught_ = [w for w in caught if issubclass(w.category, IdentificationWarning)]
+        plain = HFMEstimator(dynamics="full", **FAST).fit(u, y, dt=1 / FS)  # warns too (expected)
     return stage, radii, u, y, est, plain
 
 
