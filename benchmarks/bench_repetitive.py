@@ -9,8 +9,10 @@ no notch) without and with the repetitive stage (``with_repetitive(..., period=0
 sensor_bandwidth=10e3)``: gain 0.5, Q 500 Hz, lead 12 samples, the twin's known 10 kHz sensor lag;
 one setting for both), RMS of the true displacement's error (and of the reading's) per period, per
 mille of the reference's range. Then the longest run's growth (the largest error of a period over
-the best before it, from period 10 on), and the exported C of the AISMC + stage run on that closed
-loop's readings: bit-identical outputs and state (needs a C compiler).
+the best before it, from period 10 on), the model's convergence figure rho of the linearised loop
+(``ps.learning.repetitive_rho``; the lead that minimises it, ``design_repetitive``), and the exported
+C of the AISMC + stage run on that closed loop's readings: bit-identical outputs and state (needs a
+C compiler).
 """
 
 from __future__ import annotations
@@ -63,6 +65,12 @@ def main(argv=None):
         print(f"  {kind:5s} with RC: " + " ".join(f"{e[p - 1]:.3f} ({m[p - 1]:.3f})" for p in show)
               + f"   [{e0[-1] / e[-1]:.0f}x lower in the last period; <= 0.3 from period {_first_below(e, 0.3)}; "
               f"largest error over the best before it (periods 10-{len(e)}): {growth:.3f}; run {dt:.2f} s]")
+        T = ps.learning.repetitive_response(fam.make(gains), twin)
+        best, rho_best = ps.learning.design_repetitive(fam.make(gains), twin, PERIOD, sensor_bandwidth=10e3)
+        rho = {lead: ps.learning.repetitive_rho(ps.RepetitiveParams(period=PERIOD, lead=lead), T, FS)
+               for lead in (12, 30)}
+        print(f"  {kind:5s} model (linearised loop): rho = {rho[12]:.3f} at lead 12, {rho[30]:.3f} at lead 30; "
+              f"smallest {rho_best:.3f} at lead {best.lead} (< 1: converges)")
         kept[kind] = (ctrl, res)
     print(f"  target: AISMC with RC <= 0.3 per mille true RMS without trials (AISMC alone about 0.56-0.6)")
 
@@ -95,7 +103,8 @@ def main(argv=None):
             print(f"C export of AISMC + RC on the run's {res.n_steps} readings: bit-identical outputs and state: "
                   f"{same} "
                   f"(max |du| {np.max(np.abs(uc - u)):.3g} V; C state {c.repetitive_state.shape[0] + c.state.shape[0]} "
-                  f"doubles); C step {t_c / res.n_steps * 1e9:.0f} ns, {t_c / t_plain:.1f}x the C step without the stage; "
+                  f"doubles); C step {t_c / res.n_steps * 1e9:.0f} ns, {t_c / t_plain:.1f}x the C step without the "
+                  f"stage; "
                   f"Python step() {t_py / t_c:.0f}x slower than the C")
     print(f"total {time.perf_counter() - t_all:.0f} s")
 
