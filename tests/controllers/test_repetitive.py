@@ -231,3 +231,15 @@ def test_cli_design_writes_the_stage(tmp_path, capsys):
         assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
         assert __import__("re").search(match, err), err
     assert not (tmp_path / "x.json").exists()
+
+
+def test_monte_carlo_runs_the_stage_on_every_draw(twin, aismc):
+    from piezostage.scale._study import controller_record
+
+    plain, rc = ps.AISMC(aismc), with_repetitive(aismc, PERIOD, sensor_bandwidth=10e3)
+    kw = dict(reference=REF, duration=12 * PERIOD, draws=2, plant=twin, fs=FS, window=10 * PERIOD)
+    e0 = ps.scale.monte_carlo(plain, "k=0.05:uniform", **kw).metrics["e_rms_permille"]
+    e = ps.scale.monte_carlo(rc, "k=0.05:uniform", **kw).metrics["e_rms_permille"]
+    assert np.all(e < 0.8 * e0), (e, e0)  # the stage learns on every draw (of the nominal model +-5 % k)
+    assert "repetitive" not in controller_record(plain)
+    assert controller_record(rc)["repetitive"] == rc.repetitive.to_dict()

@@ -140,6 +140,9 @@ def controller_record(ctrl: KernelController) -> dict:
     digest = hashlib.sha256(b.params.tobytes() + b"|" + b.state0.tobytes()).hexdigest()
     rec = {"kind": getattr(ctrl, "kind", type(ctrl).__name__), "kernel_sha256": digest,
            "supervisor": ctrl.supervisor.to_dict()}
+    rc = getattr(ctrl, "repetitive", None)
+    if rc is not None:  # only when on: the records of studies without it stay as they were
+        rec["repetitive"] = rc.to_dict()
     gains = getattr(ctrl, "gains", None)
     if gains is not None:
         try:
