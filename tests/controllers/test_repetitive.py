@@ -243,3 +243,21 @@ def test_monte_carlo_runs_the_stage_on_every_draw(twin, aismc):
     assert np.all(e < 0.8 * e0), (e, e0)  # the stage learns on every draw (of the nominal model +-5 % k)
     assert "repetitive" not in controller_record(plain)
     assert controller_record(rc)["repetitive"] == rc.repetitive.to_dict()
+
+
+def test_cli_design_chooses_the_lead(tmp_path, capsys):
+    from piezostage.cli import main
+
+    out = tmp_path / "c.json"
+    assert main(["design", "twin", "--family", "pid", "--out", str(out), "--repetitive-period", "0.25",
+                 "--repetitive-lead", "auto"]) == 0
+    import re
+
+    printed = capsys.readouterr().out
+    rho = float(re.search(r"repetitive convergence rho \(lead auto\)\W+([0-9.]+)", printed).group(1))
+    assert rho < 1.0, printed
+    rc = load_controller(out).repetitive
+    assert 0 <= rc.lead <= 40 and rc.period == 0.25 and rc.gain == 0.5
+    assert main(["design", "twin", "--family", "pid", "--out", str(out), "--repetitive-period", "0.25",
+                 "--repetitive-lead", "soon"]) == 2
+    assert "--repetitive-lead must be a whole number of samples or 'auto'" in capsys.readouterr().err

@@ -147,7 +147,9 @@ def design_cmd(
                                             "(a whole number of samples; see piezostage.controllers.repetitive)"),
     repetitive_gain: float = typer.Option(None, "--repetitive-gain", help="repetitive learning gain in (0, 1] "
                                           "(default 0.5)"),
-    repetitive_lead: int = typer.Option(None, "--repetitive-lead", help="repetitive phase lead [samples] (default 12)"),
+    repetitive_lead: str = typer.Option(None, "--repetitive-lead", metavar="N|auto",
+                                        help="repetitive phase lead [samples] (default 12); 'auto': the lead of "
+                                        "smallest convergence figure rho on the linearised loop"),
     repetitive_cutoff: float = typer.Option(None, "--repetitive-cutoff", help="repetitive Q-filter cutoff [Hz] "
                                             "(default 500)"),
     repetitive_sensor: float = typer.Option(None, "--repetitive-sensor-bandwidth", metavar="HZ",
@@ -213,6 +215,13 @@ def design_cmd(
         gains = fam.design_gains(m, fs=fs, **options)
     source = "digital twin (nominal model + realism)" if model == "twin" else str(model)
     rows = summary_rows(gains, m) + ([] if report is None else report.rows())
+    if rc is not None and repetitive_lead is not None and repetitive_lead.strip().lower() == "auto":
+        from ..learning.repetitive import design_repetitive
+
+        rc, rho = design_repetitive(fam.make(gains), m, rc.period, axis=ax, gain=rc.gain, cutoff=rc.cutoff,
+                                    sensor_bandwidth=rc.sensor_bandwidth)
+        rows.append(("repetitive convergence rho (lead auto)", f"{rho:.3g}" + ("" if rho < 1 else " (>= 1: diverges)"),
+                     "-"))
     meta = {"model": source, "axis": ax, "command": {"family": kind, "fs": fs, "mode": None if mode is None else mode.value,
                                                      "bandwidth": bandwidth, "observer_pole_hz": observer_pole,
                                                      "layer_gain": layer_gain, "sign": sign, "span_um": span, "seed": seed,
@@ -241,6 +250,15 @@ def _repetitive_option(period, fs, **given):
     from ..errors import ParameterError
 
     extra = {k: v for k, v in given.items() if v is not None}
+    lead = extra.get("lead")
+    if isinstance(lead, str):
+        if lead.strip().lower() == "auto":
+            del extra["lead"]  # chosen after the design; the default stands for the checks here
+        else:
+            try:
+                extra["lead"] = int(lead)
+            except ValueError:
+                raise fail(f"--repetitive-lead must be a whole number of samples or 'auto', got {lead!r}") from None
     if period is None:
         if extra:
             raise fail(f"--repetitive-{next(iter(extra)).replace('_', '-')} needs --repetitive-period")
