@@ -38,7 +38,8 @@ Defaults (:meth:`Supervisor.default_for`) derive from the design: the travel of 
 (:func:`~piezostage.models.statics.reachable_band`, lo..hi), the voltage range and the sampling rate:
 y in [min(0, lo) - span/4, hi + span/4], |e| <= span/2 for 10 ms, activity <= 5 % of the voltage range
 per sample over 1 ms, ramp to u_min over 10 ms per full range, pinned output for 2 ms with a margin of
-span/40, integral action to the middle of the travel with a 5 Hz crossover (``SAFE_CROSSOVER``) on the
+span/8 (a loop that brakes at a limit, the error a few um the other way, is not a fault: span/40 tripped
+the B2 SMC on a plant with -30 % stiffness, which it still tracks at 50 per mille), integral action to the middle of the travel with a 5 Hz crossover (``SAFE_CROSSOVER``) on the
 static gain span / voltage range. A controller without a nominal model (a PID without feedforward) keeps
 the activity check only. Measured on the twin at 20 kHz (``benchmarks/
 bench_supervisor.py``): the nominal designs peak at an activity of 0.06 V per sample (limit 0.375) and
@@ -364,7 +365,7 @@ def default_supervisor(gains, params, layout, **changes) -> Supervisor:
         lo, hi = reachable_band(model)
         span = hi - lo
         d.update(y_min=min(0.0, lo) - 0.25 * span, y_max=hi + 0.25 * span, error_bound=0.5 * span,
-                 pin_error=span / 40.0, safe_position=0.5 * (lo + hi),
+                 pin_error=span / 8.0, safe_position=0.5 * (lo + hi),
                  safe_gain=2.0 * math.pi * SAFE_CROSSOVER * (u_hi - u_lo) / span)
     else:
         d.update(error_time=0.0, range_time=0.0, pin_time=0.0)
