@@ -150,3 +150,28 @@ def test_realtime_loop_and_montecarlo_report_the_trip(twin, unstable):
                         draws=3, plant=twin, fs=FS)
     s = mc.summary()
     assert s["n_tripped"] == 3 and mc.tripped.all() and np.all((mc.trip_step > 0) & (mc.trip_step <= 100))
+
+
+@pytest.mark.parametrize("fs", [10_000.0, 20_000.0])
+def test_activity_is_fast_reversal_not_the_turn_of_a_smooth_reference(fs):
+    """a noise-free voltage that follows a 20 Hz sine (2.5 V amplitude: each turn joins two runs of 5 V) is not
+    activity; the same amplitude ringing at 1 kHz, or banging between the limits at 2 kHz, trips within 5 ms"""
+    from piezostage.controllers.supervisor import status_of, supervise
+
+    sup = Supervisor(error_time=0.0, range_time=0.0, u_min=0.0, u_max=7.5)
+    t = np.arange(int(0.2 * fs)) / fs
+
+    def trip_time(u):
+        q, w = sup.pack(fs), sup.state0()
+        for k, uk in enumerate(u):
+            supervise(q, w, 0.0, 0.0, uk, 0.0)
+            if status_of(w)[0]:
+                return k / fs
+        return None
+
+    assert trip_time(3.75 + 2.5 * np.sin(2 * np.pi * 20.0 * t)) is None
+    assert trip_time(3.75 + 2.5 * np.sin(2 * np.pi * 5.0 * t)) is None
+    ring = 3.75 + np.where(t > 0.1, 2.5 * np.sin(2 * np.pi * 1000.0 * t), 0.0)
+    assert 0.1 < trip_time(ring) <= 0.105
+    bang = np.where((t > 0.1) & (np.floor(t * 4000.0) % 2 == 1), 7.5, 0.0)
+    assert 0.1 < trip_time(bang) <= 0.105

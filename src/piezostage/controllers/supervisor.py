@@ -9,9 +9,11 @@ in the fused simulation loops and in the exported C (translated from this source
 * position: y outside [``y_min``, ``y_max``] for ``range_time`` in a row (a loop that runs away);
 * voltage activity: the exponential mean (time constant ``activity_time``) of the voltage's swings
   between reversals (at each reversal of the direction of u, the smaller of the last two monotone
-  runs counts) above ``activity_bound`` [V per sample]: a loop that rings, a limit cycle, chattering,
-  also one that bangs between the voltage limits; a step of the reference (a feedforward jump to a
-  new target) is one swing, not activity;
+  runs counts, in full when both runs are shorter than ``activity_time`` and in proportion
+  ``activity_time`` / the longer run otherwise) above ``activity_bound`` [V per sample]: a loop that
+  rings, a limit cycle, chattering, also one that bangs between the voltage limits; a step of the
+  reference (a feedforward jump to a new target) is one swing, not activity, and neither is the smooth
+  turn of a tracked reference (without noise in u, a 20 Hz sine's turn is two runs of volts each);
 * a watched controller quantity (a monitor, e.g. AISMC's adaptive gain ``K_hat`` or sliding variable
   ``s``): |value| > ``watch_bound`` for ``watch_time`` in a row;
 * pinned output: the controller's voltage at ``u_min`` or ``u_max`` for ``pin_time`` in a row while the
@@ -73,7 +75,7 @@ TRIP_CAUSES = {0: "", 1: "tracking error beyond its bound", 2: "position outside
 # packed parameters and state of the supervisor kernel (binds _ON, ... here; the C enums SVP_*, SVS_*)
 SUP_PARAMS = Layout("ON EMAX NE YLO YHI NY DUMAX ALPHA NACT WATCH WMAX NW ACTION UREST RATE "
                     "UMINS UMAXS ULO UHI NP EPIN KIS RSAFE", c_prefix="SVP_", bind=globals())
-SUP_STATE = Layout("STATUS KTRIP N CE CY CW ACT UP UO DIR SW SWP CP PS EP", c_prefix="SVS_", bind=globals())
+SUP_STATE = Layout("STATUS KTRIP N CE CY CW ACT UP UO DIR SW SWP LN LNP CP PS EP", c_prefix="SVS_", bind=globals())
 
 
 @nb.njit(cache=True)
@@ -128,20 +130,30 @@ def supervise(q, w, y, r, u, watched):
             # runs) counts; 0 between reversals. A ringing or chattering loop (also one that bangs between
             # the voltage limits) reverses again and again with large swings; a step of the reference (a
             # feedforward jump, a MOV to a new target) is one large swing followed by a small settling one.
+            # The run lengths LN, LNP [samples] (plateaus included) weigh the slow reversals down.
             if n > 0.0:
                 du = u - w[_UP]
                 rev = 0.0
                 if du * w[_DIR] < 0.0:
                     rev = min(w[_SW], w[_SWP])
+                    # a reversal of runs longer than activity_time (the smooth turn of a tracked reference,
+                    # a slow drift) counts in proportion activity_time / run: activity is fast reversal
+                    slow = max(w[_LN], w[_LNP])
+                    if slow > q[_NACT]:
+                        rev = rev * (q[_NACT] / slow)
                     w[_SWP] = w[_SW]
                     w[_SW] = abs(du)
+                    w[_LNP] = w[_LN]
+                    w[_LN] = 1.0
                     w[_DIR] = -w[_DIR]
-                elif du != 0.0:
-                    w[_SW] += abs(du)
-                    if du > 0.0:
-                        w[_DIR] = 1.0
-                    else:
-                        w[_DIR] = -1.0
+                else:
+                    w[_LN] += 1.0
+                    if du != 0.0:
+                        w[_SW] += abs(du)
+                        if du > 0.0:
+                            w[_DIR] = 1.0
+                        else:
+                            w[_DIR] = -1.0
                 w[_ACT] += q[_ALPHA] * (rev - w[_ACT])
             w[_UP] = u
         cause = 0.0
