@@ -297,7 +297,8 @@ def test_cli_export_plant_fmu(tmp_path, capsys, c_compiler):
     with FMUSlave(out) as p:
         assert p.get("seed") == 7 and p.get("axis") == b"y" and p.get("fs") == 10_000.0
     assert main(["export-fmu", "twin", "--out", str(out), "--axis", "w"]) == 2
-    assert "--axis must be" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "'--axis'" in err and "'w'" in err and "'x', 'y', 'z'" in err
 
 
 def test_plant_fmu_with_payload_contact_and_input_play_is_simulate(tmp_path, c_compiler):
