@@ -232,7 +232,7 @@ def _full_vector(prob: Problem, best, qs: np.ndarray) -> tuple[float, np.ndarray
 #: the resonance counts as determined when its signature on the record, (f_band/f1)^2 x the output's
 #: spread, is at least this many times the fit's residual RMS (below, the model's structural error
 #: can move it anywhere: on the unseen-PI stage of benchmarks/bench_unseen_stage.py a 70x error in k/m
-#: at a ratio of 0.03; the study's twin fit on seed-multi has about 11)
+#: at a ratio of 0.03; the study's twin fit on paper-multi has about 11)
 RESONANCE_SIGNATURE = 3.0
 
 
