@@ -298,7 +298,7 @@ def test_cli_export_plant_fmu(tmp_path, capsys, c_compiler):
         assert p.get("seed") == 7 and p.get("axis") == b"y" and p.get("fs") == 10_000.0
     assert main(["export-fmu", "twin", "--out", str(out), "--axis", "w"]) == 2
     err = capsys.readouterr().err
-    assert "'--axis'" in err and "'w'" in err and "'x', 'y', 'z'" in err
+    assert "Invalid value for '--axis': 'w' is not one of" in err and "'x', 'y', 'z'" in err
 
 
 def test_plant_fmu_with_payload_contact_and_input_play_is_simulate(tmp_path, c_compiler):

@@ -62,7 +62,8 @@ def _echo_error(message: str) -> None:
 
 def _usage_message(exc) -> str:
     """a click usage error as one line: the problem, then where the help is"""
-    msg = exc.format_message()
+    # (typer's enum choices say "Value error, 'w' is not one of ..."; the prefix tells a user nothing)
+    msg = exc.format_message().replace("Value error, ", "")
     ctx = getattr(exc, "ctx", None)
     if ctx is not None and getattr(ctx, "command_path", None):
         msg += f" (see '{ctx.command_path} --help')"
