@@ -10,7 +10,7 @@ import pytest
 
 import piezostage as ps
 from piezostage.controllers.aismc import AISMC, AISMCGains
-from piezostage.controllers.design import design_aismc, error_gain
+from piezostage.controllers.design import ROBUST_PO_FACTOR, design_aismc, error_gain
 from piezostage.errors import DesignError, ParameterError
 from piezostage.observers import hgo_noise_rms
 
@@ -64,7 +64,10 @@ def test_rule_design_follows_method_3_8(rule_gains):
     g = rule_gains
     Ts = 1 / FS
     assert g.a * Ts == pytest.approx(0.25)
-    assert g.p_o == pytest.approx(2 * math.pi * 2000) and g.p_o * Ts <= 1
+    # the robust default places the HGO pole ROBUST_PO_FACTOR x the METHOD rule's (as written: 2 kHz)
+    assert g.p_o == pytest.approx(ROBUST_PO_FACTOR * 2 * math.pi * 2000) and g.p_o * Ts <= 0.95
+    as_written = design_aismc(NOMINAL, fs=FS, auto=False, variant="as-written")
+    assert as_written.p_o == pytest.approx(2 * math.pi * 2000)
     assert g.p_o >= 4 * 2 * math.pi * g.f_n
     lag = ps.Realism().io_lag_s(FS)
     assert 2 * math.pi * g.f_n * lag == pytest.approx(0.35)  # 384 Hz for the 145 us loop lag
@@ -107,7 +110,8 @@ def test_s_starts_at_zero_and_the_integral_is_causal(rule_gains):
     assert integral[0] == 0.0
     unsat = res.monitors["saturated"][:-1, 0] == 0
     assert unsat.all()
-    assert np.diff(integral) == pytest.approx(v0[:-1] / FS, rel=1e-12, abs=1e-18)
+    # to the rounding of the running sum (a few ulp of |I|)
+    assert np.diff(integral) == pytest.approx(v0[:-1] / FS, rel=1e-12, abs=4 * np.finfo(float).eps * np.abs(integral).max())
     # s = e2 - e2(0) - I with e2 = v_hat - r_dot
     R = ps.transient_reference().sample(res.t.size, 1 / FS)
     e2 = res.monitors["v_hat"][:, 0] - R[:, 1]
@@ -166,9 +170,11 @@ def test_lag_compensation_evaluates_the_cancellation_at_the_predicted_state(rule
         assert u1 - u0 == pytest.approx(expected, rel=1e-9, abs=1e-12)
 
 
-def test_transient_layer_keeps_the_robust_part_linear_at_the_start(rule_gains):
+def test_transient_layer_keeps_the_robust_part_linear_at_the_start():
     """from rest with a 20 um error the lag of the nominal acceleration drives s far outside the
-    METHOD layer K_hat/a; the transient layer raises the saturation level to K_hat + a tau_v |v0|"""
+    METHOD layer K_hat/a; the transient layer raises the saturation level to K_hat + a tau_v |v0|
+    (with the METHOD observer pole, 2 kHz: the robust default's faster HGO lags less)"""
+    rule_gains = design_aismc(NOMINAL, fs=FS, auto=False, p_o=2 * math.pi * 2000)
     ref = ps.transient_reference()
     runs = {}
     for tv in (0.0, rule_gains.layer_lag):
@@ -294,8 +300,9 @@ def test_finite_time_transient(auto_gains, mode, capsys):
     g = auto_gains.replace(mode=mode, T_f=2e-3, tau_min=5e-4)
     res, e, settle = _transient(g, TWIN)
     at = {ms: e[int(round(ms * 1e-3 * FS))] for ms in (1, 2, 3, 5)}
-    # the ideal plant (no I/O chain), with the design for it: the finite-time property is visible
-    gi = design_aismc(TWIN.ideal(), fs=FS).replace(mode=mode, T_f=2e-3, tau_min=5e-4)
+    # the ideal plant (no I/O chain), with the design for it (in that mode: the fixed-time mode keeps the
+    # METHOD observer pole): the finite-time property is visible
+    gi = design_aismc(TWIN.ideal(), fs=FS, mode=mode, T_f=2e-3, tau_min=5e-4)
     _, ei, settle_i = _transient(gi, TWIN.ideal())
     _, _, settle_old = _transient(g.replace(lag_compensation=0.0, layer_lag=0.0), TWIN)
     with capsys.disabled():

@@ -45,7 +45,7 @@ AISMC_EXTRAS = {
     ("lqr", "hgo", "huang", True): {"switching": "tanh"},
     ("fixed-time", "hgo", "plestan", False): {"hgo_method": "alpha-beta"},
     ("lqr", "hgo", "plestan", True): {"hgo_method": "alpha-beta", "layer_lag": 0.0},
-    ("lqr", "levant", "plestan", False): {"anti_windup": False},
+    ("lqr", "levant", "plestan", True): {"anti_windup": False},  # (the stress inputs reach both limits on it)
     ("fixed-time", "levant", "huang", True): {"preview_samples": 1.0},
     ("lqr", "levant", "huang", False): {"huang_dead_zone": False, "gamma_sigma": 5.0},
     ("fixed-time", "hgo", "huang", False): {"huang_dead_zone": False},

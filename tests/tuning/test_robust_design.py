@@ -9,7 +9,7 @@ import pytest
 import piezostage as ps
 from piezostage.controllers import registry
 from piezostage.tuning import RobustDesignReport, robust_aismc, robustness_report
-from piezostage.tuning.aismc import K_ADAPTS, K_WINDOWS_HZ
+from piezostage.tuning.aismc import F_FACTORS, K_ADAPTS, K_WINDOWS_HZ
 
 
 @pytest.fixture(scope="module")
@@ -23,6 +23,9 @@ def test_search_picks_a_candidate_and_reports_it(searched, twin):
     assert gains.k_adapt in K_ADAPTS
     assert any(math.isclose(gains.k_window, 2 * math.pi * w) for w in K_WINDOWS_HZ)
     assert rep.chosen["k_adapt"] == gains.k_adapt
+    base = ps.controllers.design_aismc(twin, auto=False)
+    assert len(F_FACTORS) > 1 and any(math.isclose(gains.f_n, f * base.f_n) for f in F_FACTORS)
+    assert rep.chosen["f_n"] == gains.f_n
     assert rep.draws == 4 and rep.uncertainty == "k=0.3:uniform,T=0.1:uniform"
     assert 0 < rep.nominal <= rep.worst and rep.median <= rep.worst
     lo, hi = rep.stiffness_range

@@ -8,7 +8,8 @@ choice of the bandwidth.
   keeps the 20 kHz default's phase margin when analogue lags dominate the loop lag); rho = 0.5;
 * f_n: w_n tau_loop <= 0.35 with tau_loop the loop lag (computation delay + ZOH + the model's I/O
   lag), and f_n <= 0.5 f_1 (f_1 = sqrt(k/m)/2 pi); zeta = 1/sqrt(2);
-* p_o = max(4 w_n, min(2 pi 2 kHz, 0.63/T_s)), capped at p_o T_s <= 1;
+* p_o = max(4 w_n, min(2 pi 2 kHz, 0.63/T_s)), capped at p_o T_s <= 1 (the robust variant in LQR mode:
+  1.45 x that, capped at p_o T_s <= 0.95);
 * l0 = rho_l m a^2 / (4 beta0) with rho_l = 0.5 (dual-observer rule 1); l1 = 2e3 s/m (a/5000)^2;
 * mu >= 3 sigma_s a / rho (drift rule; sigma_s = RMS of the velocity-estimate noise of the HGO for
   the model's sensor noise and ADC step), K0 = max(50, mu), K_max = 2000 m/s^2 scaled with the
@@ -53,8 +54,11 @@ whose loop is stable (no divergence, no saturation, K_hat below K_max, no jump o
 candidate is f_n = f_crit / 1.3, i.e. the loop stays stable at 1.3 x its bandwidth. Among the
 candidates the one with the best rejection of a matched disturbance at 20 Hz by the analytic
 estimate (E1)/(E2) of METHOD §3.7 (|e1/Delta| ~ w^2 / (c_z k1)) is kept. The observer pole follows
-p_o >= 4 w_n; it is not pushed higher, because the lightly damped modes above the first resonance
-that limit it are not in the model. If no candidate passes, the rules fall back to a smaller a, a
+p_o >= 4 w_n; the as-written variant does not push it higher, because the lightly damped modes above
+the first resonance that limit it are not in the model. The robust variant does (ROBUST_PO_FACTOR):
+measured on the twin with its second mode, the faster velocity estimate lowers the worst draw of the
+default uncertainty set (benchmarks/RESULTS.md); on a stage with strong unmodelled modes near 3 kHz
+the as-written pole is the safer choice. If no candidate passes, the rules fall back to a smaller a, a
 softer observer correction and lower bandwidths. :class:`~piezostage.errors.DesignError` is raised,
 naming the rule and by how much, when forced options break p_o T_s <= 1 or a T_s <= 0.3 or give an
 unstable sampled loop, and when no bandwidth at all gives a stable loop on the design model (the
@@ -124,6 +128,14 @@ ROBUST_K_ADAPT = 5.0
 #: ripple with the reference and ring with the loop near f_n on plants whose stiffness and force per
 #: volt are both off; chosen by the scenario search of piezostage.tuning on the default set)
 ROBUST_K_WINDOW_HZ = 0.15
+#: robust variant: the HGO double pole p_o is this multiple of the as-written rule's (at 20 kHz 2 kHz ->
+#: 2.9 kHz, p_o T_s 0.63 -> 0.91): the faster velocity estimate keeps the s-loop's phase on plants
+#: whose effective mass is low (low m, high T, low k: the worst draws of the default set). Chosen on the
+#: design stage's scenario set (32 draws of seed 1): x1.0 / 1.3 / 1.45 gave a worst RMS of 3.9 / 1.7 / 1.4
+#: per mille there (benchmarks/RESULTS.md, the bench's 256 draws of seed 0 checked afterwards). LQR mode
+#: only: from rest the faster HGO peaks more, which delays the fixed-time mode's finite-time transient
+#: (ideal plant: settled 2.55 ms instead of within T_f + 0.5 ms; twin 3.15 instead of 3.05 ms)
+ROBUST_PO_FACTOR = 1.45
 _AUTO_FACTORS = (0.5, 0.7, 1.0, 1.3, 1.7, 2.2)
 _BISECT = 3
 _JUMP = 2.0
@@ -292,11 +304,12 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
     written. ``seed`` fixes the design-time noise.
 
     ``variant``: "robust" (default) switches on the online stiffness estimate (``k_adapt`` =
-    5 1/s unless given, running-mean window 0.15 Hz) and keeps the bandwidth at f_crit / 1.65 instead of f_crit / 1.3 (a
+    5 1/s unless given, running-mean window 0.15 Hz), keeps the bandwidth at f_crit / 1.65 instead of f_crit / 1.3 (a
     doubled mass halves the loop gains; measured on the twin: mass x2 unstable at 506 Hz, 0.59 per
-    mille at 400 Hz); "as-written" is METHOD §3.8 as written: the rule design (``auto`` does not
-    search), ``k_adapt`` = 0 and ``lag_compensation`` = ``layer_lag`` = 0 (Eq. (7) and §3.5
-    literally) unless given. The gains record the variant (``AISMCGains.variant``).
+    mille at 400 Hz) and, in LQR mode, places the HGO pole 1.45 x higher (unless ``p_o`` is given);
+    "as-written" is METHOD §3.8 as written: the rule design (``auto`` does not search), ``k_adapt`` = 0
+    and ``lag_compensation`` = ``layer_lag`` = 0 (Eq. (7) and §3.5 literally) unless given. The gains
+    record the variant (``AISMCGains.variant``).
     """
     variant = choice("variant", variant, VARIANTS)
     robust = variant == "robust"
@@ -356,7 +369,7 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
     auth = (P.u_max - P.u_min) * P.g_u / P.m
     twin_auth = 7.5 * 68.5 / 0.15
 
-    def po_for(f_n, factor=1.0):
+    def po_for(f_n, factor=ROBUST_PO_FACTOR if robust and mode == "lqr" else 1.0):
         if po_forced is not None:
             return po_forced
         base = max(4 * 2 * math.pi * f_n, min(PO_DEFAULT, PO_TS_DEFAULT_CAP / Ts))

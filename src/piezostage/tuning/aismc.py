@@ -35,7 +35,9 @@ __all__ = ["design_aismc", "robust_aismc", "robustness_report", "RobustDesignRep
 
 K_WINDOWS_HZ = (0.05, 0.1, 0.15)
 K_ADAPTS = (3.0, 5.0, 10.0)
-F_FACTORS = (1.0,)
+#: bandwidth candidates, relative to the simulation design's f_n (which is f_crit / ROBUST_MARGIN): a lower
+#: f_n trades tracking for a margin against plants with a higher loop gain (low mass, high T, low k)
+F_FACTORS = (0.9, 1.0, 1.1)
 NOMINAL_SLACK = 1.1
 SURVIVE_PERMILLE = 2.5
 _DURATION = 0.4
