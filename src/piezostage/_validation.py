@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 
@@ -85,3 +86,15 @@ def finite_array(name: str, value, *, ndim: int | None = None) -> np.ndarray:
         bad = int(np.flatnonzero(~np.isfinite(arr.ravel()))[0])
         raise ParameterError(f"{name} must be finite; entry {bad} is {plain(arr.ravel()[bad])}")
     return arr
+
+
+def dataclass_kwargs(cls, d, what: str) -> dict:
+    """the keyword arguments of the dataclass ``cls`` in the dict ``d`` (a file's object named ``what``): a
+    ParameterError names a value that is not an object and every unknown key"""
+    if not isinstance(d, dict):
+        raise ParameterError(f"{what} must be an object, got {type(d).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise ParameterError(f"unknown {what} field(s) {unknown}; expected some of {sorted(names)}")
+    return dict(d)

@@ -4,26 +4,14 @@ keys, and the X-Y coupling proxy of the single-axis experiments (METHOD §6.5 it
 
 import copy
 import math
-import tomllib
 
 import numpy as np
 import pytest
 
 from piezostage.controllers.design import VARIANTS
 from piezostage.errors import ConfigError
-from piezostage.experiments.config import AISMC_VARIANTS, default_config_path, load_config, parse_config
+from piezostage.experiments.config import AISMC_VARIANTS, load_config, parse_config
 from piezostage.experiments.runner import VARIANT_COLUMNS, coupling_proxy
-
-
-@pytest.fixture(scope="module")
-def raw():
-    return tomllib.loads(default_config_path().read_text(encoding="utf-8"))
-
-
-def _parse(raw, mutate):
-    d = copy.deepcopy(raw)
-    mutate(d)
-    return parse_config(d)
 
 
 def _finite(r, keys=("e_rms_permille", "e_max_permille", "e_rms_nm", "e_max_nm")):
@@ -60,15 +48,15 @@ def test_the_suite_names_the_variants_of_the_design_function():
      "payload-x1, payload-x1.25, payload-x1.5, payload-x1.75, payload-x2, grip-release"),
     (lambda d: d["plant"].__setitem__("coupling_proxy", "yes"), "plant.coupling_proxy must be true or false, got 'yes' (str)"),
 ])
-def test_bad_compare_keys_name_key_rule_and_value(raw, mutate, message):
+def test_bad_compare_keys_name_key_rule_and_value(raw, mutate, message, parse_changed):
     with pytest.raises(ConfigError) as info:
-        _parse(raw, mutate)
+        parse_changed(raw, mutate)
     assert str(info.value) == message
 
 
-def test_the_main_variant_can_be_as_written(raw):
+def test_the_main_variant_can_be_as_written(raw, parse_changed):
     """[design.aismc] variant = "as-written" makes the study's AISMC the paper's; the column is then the robust one"""
-    cfg = _parse(raw, lambda d: (d["design"]["aismc"].__setitem__("variant", "as-written"),
+    cfg = parse_changed(raw, lambda d: (d["design"]["aismc"].__setitem__("variant", "as-written"),
                                  d["compare"].__setitem__("aismc_variant", "robust")))
     assert cfg.experiment("multi").aismc.variant == "as-written" and cfg.compare.aismc_variant == "robust"
 
@@ -76,7 +64,7 @@ def test_the_main_variant_can_be_as_written(raw):
 # ------------------------------------------------------------------------------------------------
 # the coupling proxy (METHOD §6.5 item 8)
 # ------------------------------------------------------------------------------------------------
-def test_coupling_proxy_is_kappa_k_times_the_y_reference(raw):
+def test_coupling_proxy_is_kappa_k_times_the_y_reference(raw, parse_changed):
     cfg = parse_config(copy.deepcopy(raw))
     exp = cfg.experiment("sine-10hz")
     stage = cfg.stage()
@@ -91,9 +79,9 @@ def test_coupling_proxy_is_kappa_k_times_the_y_reference(raw):
     assert not np.allclose(r_y, exp.reference.signal()(t))
     # X and Y co-simulated: no proxy; switched off, or no coupling in the plant: none
     assert coupling_proxy(cfg, cfg.experiment("coupling-xyz"), stage) == (None, {})
-    off = _parse(raw, lambda d: d["plant"].__setitem__("coupling_proxy", False))
+    off = parse_changed(raw, lambda d: d["plant"].__setitem__("coupling_proxy", False))
     assert coupling_proxy(off, off.experiment("sine-10hz"), off.stage()) == (None, {})
-    ideal = _parse(raw, lambda d: d["plant"].__setitem__("preset", "ideal"))
+    ideal = parse_changed(raw, lambda d: d["plant"].__setitem__("preset", "ideal"))
     assert coupling_proxy(ideal, ideal.experiment("sine-10hz"), ideal.stage()) == (None, {})
 
 

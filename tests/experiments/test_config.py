@@ -2,24 +2,12 @@
 
 import copy
 import math
-import tomllib
 
 import pytest
 
 from piezostage.errors import ConfigError
-from piezostage.experiments.config import (CONTROLLERS, check_reachable, default_config_path, derived_seed,
+from piezostage.experiments.config import (CONTROLLERS, check_reachable, derived_seed,
                                            load_config, parse_config)
-
-
-@pytest.fixture(scope="module")
-def raw():
-    return tomllib.loads(default_config_path().read_text(encoding="utf-8"))
-
-
-def _parse(raw, mutate):
-    d = copy.deepcopy(raw)
-    mutate(d)
-    return parse_config(d)
 
 
 def test_shipped_suite_is_the_papers_study():
@@ -115,9 +103,9 @@ def test_seeds_are_derived_stably():
     (lambda d: d["plant"].__setitem__("model", "no/such/MODEL.json"), r"model file 'no/such/MODEL.json' does not exist"),
     (lambda d: d.__delitem__("experiment"), r"missing the required key 'experiment'"),
 ])
-def test_bad_configs_name_the_key(raw, mutate, match):
+def test_bad_configs_name_the_key(raw, mutate, match, parse_changed):
     with pytest.raises(ConfigError, match=match):
-        _parse(raw, mutate)
+        parse_changed(raw, mutate)
 
 
 @pytest.mark.parametrize("mutate, message", [
@@ -162,9 +150,9 @@ def test_bad_configs_name_the_key(raw, mutate, match):
      "experiment 'multi'.realism.noise_rms must be >= 0, got -1"),
     (lambda d: d["experiment"][0].__setitem__("seed", -3), "experiment 'sine-1hz'.seed must be >= 0, got -3"),
 ])
-def test_messages_name_key_rule_and_value(raw, mutate, message):
+def test_messages_name_key_rule_and_value(raw, mutate, message, parse_changed):
     with pytest.raises(ConfigError) as info:
-        _parse(raw, mutate)
+        parse_changed(raw, mutate)
     assert str(info.value) == message
 
 
@@ -186,7 +174,7 @@ def test_each_default_is_declared_once_per_reference_kind():
         suite({"kind": "multi", "span_um": 20.0})
 
 
-def test_controller_kinds_come_from_one_list(raw):
+def test_controller_kinds_come_from_one_list(raw, parse_changed):
     """a controller family added to the registry is accepted (and run by default) with no change here"""
     import dataclasses
 
@@ -200,38 +188,38 @@ def test_controller_kinds_come_from_one_list(raw):
         pass
 
     with pytest.raises(ConfigError, match="unknown controller 'extra'"):
-        _parse(raw, lambda d: d["study"].__setitem__("controllers", ["aismc", "extra"]))
+        parse_changed(raw, lambda d: d["study"].__setitem__("controllers", ["aismc", "extra"]))
     with registry.registered(dataclasses.replace(registry.family("pid"), name="extra", gains=ExtraGains,
                                                  controller=Extra)):
-        c = _parse(raw, lambda d: d["study"].__setitem__("controllers", ["aismc", "extra"]))
+        c = parse_changed(raw, lambda d: d["study"].__setitem__("controllers", ["aismc", "extra"]))
         assert c.experiment("multi").controllers == ("aismc", "extra")
         assert parse_config({"experiment": raw["experiment"][:1]}).controllers == CONTROLLERS + ("extra",)
 
 
-def test_realism_switches(raw):
+def test_realism_switches(raw, parse_changed):
     def ideal_plus_noise(d):
         d["plant"]["preset"] = "ideal"
         d["plant"]["realism"] = {"noise_rms": 1e-9, "mismatch": True}
 
-    c = _parse(raw, ideal_plus_noise)
+    c = parse_changed(raw, ideal_plus_noise)
     r = c.stage().realism
     assert r.noise_rms == 1e-9 and r.mismatch is not None and r.amp_bandwidth == 0.0
-    c = _parse(raw, lambda d: d["plant"]["realism"].update({"mismatch": False, "delay_samples": 2}))
+    c = parse_changed(raw, lambda d: d["plant"]["realism"].update({"mismatch": False, "delay_samples": 2}))
     assert c.stage().realism.mismatch is None and c.stage().realism.delay_samples == 2
-    c = _parse(raw, lambda d: d["plant"]["realism"].update({"mismatch": {"k": -0.1}}))
+    c = parse_changed(raw, lambda d: d["plant"]["realism"].update({"mismatch": {"k": -0.1}}))
     assert c.stage().true_params("x").k == pytest.approx(5.5e6 * 0.9)
     with pytest.raises(ConfigError, match=r"unknown key 'kk' in \[plant.realism.mismatch\]; allowed keys: m, k, b"):
-        _parse(raw, lambda d: d["plant"]["realism"].update({"mismatch": {"kk": -0.1}}))
-    c = _parse(raw, lambda d: d["experiment"][0].update({"realism": {"noise_rms": 0.0}}))
+        parse_changed(raw, lambda d: d["plant"]["realism"].update({"mismatch": {"kk": -0.1}}))
+    c = parse_changed(raw, lambda d: d["experiment"][0].update({"realism": {"noise_rms": 0.0}}))
     assert c.stage(c.experiments[0].realism).realism.noise_rms == 0.0
 
 
-def test_references_outside_the_band_are_refused(raw):
-    low = _parse(raw, lambda d: d["experiment"][2]["reference"].update({"bias_um": 2.0}))
+def test_references_outside_the_band_are_refused(raw, parse_changed):
+    low = parse_changed(raw, lambda d: d["experiment"][2]["reference"].update({"bias_um": 2.0}))
     with pytest.raises(ConfigError, match=r"experiment 'sine-10hz': the reference on axis x spans 2.00 to 22.00 um, "
                                           r"outside the stage's reachable band 7.27 to 8\d.\d\d um"):
         check_reachable(low)
-    high = _parse(raw, lambda d: d["experiment"][5]["reference"].update({"amplitude_um": 13.0}))
+    high = parse_changed(raw, lambda d: d["experiment"][5]["reference"].update({"amplitude_um": 13.0}))
     with pytest.raises(ConfigError, match=r"experiment 'multi'.*P4"):
         check_reachable(high)
 

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .._validation import integer, real
+from .._validation import dataclass_kwargs, integer, real
 from ..errors import ParameterError
 from .layout import Layout
 
@@ -191,12 +191,7 @@ class RepetitiveParams:
     @classmethod
     def from_dict(cls, d: dict) -> "RepetitiveParams":
         """the settings of the dict ``d`` that :meth:`to_dict` wrote; unknown keys are an error"""
-        if not isinstance(d, dict):
-            raise ParameterError(f"repetitive must be an object, got {type(d).__name__}")
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ParameterError(f"unknown repetitive field(s) {unknown}; expected some of {sorted(names)}")
+        d = dataclass_kwargs(cls, d, "repetitive")
         if "period" not in d:
             raise ParameterError("repetitive needs its 'period' [s]")
         return cls(**d)

@@ -57,7 +57,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .._validation import choice, real
+from .._validation import dataclass_kwargs, choice, real
 from ..errors import ParameterError
 from .layout import Layout
 
@@ -352,12 +352,7 @@ class Supervisor:
     @classmethod
     def from_dict(cls, d: dict) -> "Supervisor":
         """inverse of :meth:`to_dict`; unknown keys are an error"""
-        if not isinstance(d, dict):
-            raise ParameterError(f"supervisor must be an object, got {type(d).__name__}")
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ParameterError(f"unknown supervisor field(s) {unknown}; expected some of {sorted(names)}")
+        d = dataclass_kwargs(cls, d, "supervisor")
         return cls(**d)
 
 
