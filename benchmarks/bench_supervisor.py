@@ -32,6 +32,7 @@ import piezostage as ps
 from piezostage.controllers import registry
 from piezostage.controllers.supervisor import TRIP_CAUSES, Supervisor
 from piezostage.models.statics import reachable_band
+from piezostage.testing import with_input_sign_error
 
 
 def activity_peak(u, fs, tau=1e-3):
@@ -50,19 +51,6 @@ def longest_pinned(u, lo, hi, fs):
         run = run + 1 if a else 0
         best = max(best, run)
     return best / fs * 1e3
-
-
-def with_input_sign_error(ctrl):
-    """the same controller with the AISMC's packed input gain g_u negated (a reversed amplifier)"""
-    from piezostage.controllers.aismc import PARAMS
-    from piezostage.controllers.base import KernelBundle, KernelController
-
-    b = ctrl.kernel
-    p = np.array(b.params)
-    p[PARAMS["GU"]] = -p[PARAMS["GU"]]
-    bad = KernelController(KernelBundle(step=b.step, params=p, state0=b.state0, monitors=b.monitors), ctrl.dt)
-    bad.supervisor = ctrl.supervisor
-    return bad
 
 
 def main(argv=None) -> int:

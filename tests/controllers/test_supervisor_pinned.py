@@ -9,12 +9,11 @@ import numpy as np
 import pytest
 
 import piezostage as ps
-from piezostage.controllers.aismc import PARAMS as AISMC_PARAMS
-from piezostage.controllers.base import KernelBundle, KernelController
 from piezostage.controllers.registry import family
 from piezostage.controllers.supervisor import TRIP_CAUSES, Supervisor, status_of, supervise
 from piezostage.errors import ParameterError
 from piezostage.models.statics import reachable_band
+from piezostage.testing import with_input_sign_error
 
 FS = 20_000.0
 PINNED = TRIP_CAUSES[5]
@@ -87,22 +86,12 @@ def test_pinned_check_off_and_bad_settings():
         Supervisor(action="pid")
 
 
-def _with_input_sign_error(ctrl):
-    """the AISMC with its packed input gain g_u negated (a reversed amplifier), same supervisor"""
-    b = ctrl.kernel
-    p = np.array(b.params)
-    p[AISMC_PARAMS["GU"]] = -p[AISMC_PARAMS["GU"]]
-    bad = KernelController(KernelBundle(step=b.step, params=p, state0=b.state0, monitors=b.monitors), ctrl.dt)
-    bad.supervisor = ctrl.supervisor
-    return bad
-
-
 @pytest.fixture(scope="module")
 def sign_errors(twin):
     pid = family("pid").design_gains(twin, fs=FS)
     aismc = ps.AISMC(ps.design_aismc(twin, fs=FS, auto=False))
     return {"pid": ps.PID(dataclasses.replace(pid, kp=-pid.kp, ki=-pid.ki, kd=-pid.kd)),
-            "aismc": _with_input_sign_error(aismc)}
+            "aismc": with_input_sign_error(aismc)}
 
 
 @pytest.mark.parametrize("name", ["pid", "aismc"])

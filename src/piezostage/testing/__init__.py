@@ -8,8 +8,8 @@ that fails; on success it returns a dict of measured values. The package's own t
 them on every built-in family.
 """
 
-from .controllers import check_controller, kit_stage, stress_inputs
+from .controllers import check_controller, kit_stage, stress_inputs, with_input_sign_error
 from .estimators import check_estimator, kit_record
 from .observers import check_observer
 
-__all__ = ["check_controller", "kit_stage", "stress_inputs", "check_estimator", "kit_record", "check_observer"]
+__all__ = ["check_controller", "kit_stage", "stress_inputs", "with_input_sign_error", "check_estimator", "kit_record", "check_observer"]

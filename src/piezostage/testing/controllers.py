@@ -31,9 +31,9 @@ import math
 import numpy as np
 
 import piezostage as ps
-from piezostage.controllers.base import KernelController
+from piezostage.controllers.base import KernelBundle, KernelController
 
-__all__ = ["check_controller", "kit_stage", "stress_inputs"]
+__all__ = ["check_controller", "kit_stage", "stress_inputs", "with_input_sign_error"]
 
 
 def kit_stage(stage=None) -> ps.Stage:
@@ -69,6 +69,19 @@ def stress_inputs(gains, stage, *, fs: float, duration: float = 0.25, seed: int 
     y[at(1500):at(1620)] -= 100e-6             # (which limit depends on the law)
     y[at(1050)] = y[at(1560)] = np.nan         # lost samples while saturated: the held output is the clipped one
     return y, ref.sample(y.shape[0], 1.0 / fs)
+
+
+def with_input_sign_error(ctrl: KernelController) -> KernelController:
+    """a fault to test a supervisor with: the AISMC ``ctrl`` with its packed input gain g_u negated (a
+    reversed amplifier), the same kernel, sampling period and supervisor"""
+    from piezostage.controllers.aismc import PARAMS
+
+    b = ctrl.kernel
+    p = np.array(b.params)
+    p[PARAMS["GU"]] = -p[PARAMS["GU"]]
+    bad = KernelController(KernelBundle(step=b.step, params=p, state0=b.state0, monitors=b.monitors), ctrl.dt)
+    bad.supervisor = ctrl.supervisor
+    return bad
 
 
 def _run(ctrl, y, r, rd=None, rdd=None):
