@@ -115,3 +115,46 @@ def test_device_excitation_old_name(tmp_path, capsys):
                       "--excitation", "seed-multi:scale=2", "--out", tmp_path / "m.json")
     assert rc == 2 and "Traceback" not in err
     _note(err, "--excitation seed-multi", "--excitation paper-multi")
+
+
+def test_serve_gcs_family_controller_and_old_servo(tmp_path, capsys, monkeypatch, twin):
+    """serve-gcs: --family pid (the servo designed for the twin) or --controller C.json; the old
+    --servo pid|C.json still runs with one note naming the option it now is"""
+    import piezostage as ps
+    from piezostage.controllers.serialization import save_controller
+    from piezostage.deploy.gcs import GCSServer
+
+    def stop_at_once(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(GCSServer, "serve_forever", stop_at_once)   # start, describe, stop
+    c = save_controller(ps.design_pid(twin, fs=10_000.0, kd=0.0, notch=False), tmp_path / "c.json")
+    base = ["serve-gcs", "--port", "0", "--lockstep"]
+    described = {}
+    for args in (["--family", "pid"], ["--controller", c], ["--servo", "pid"], ["--servo", c], []):
+        rc, out, err = _run(capsys, *base, *args)
+        assert rc == 0 and out.startswith("port ") and "stopped at t =" in err, err
+        described[" ".join(map(str, args[:1]))] = next(ln for ln in err.splitlines() if "servo" in ln)
+        if args[:1] == ["--servo"]:
+            _note(err, "--servo", "--family" if args[1] == "pid" else "--controller")
+        else:
+            assert "deprecated" not in err, err
+    assert "servo PID + feedforward at 20000 Hz" in described["--family"] and described[""] == described["--family"]
+    assert "(c.json) at 10000 Hz" in described["--controller"]
+    assert "--servo" not in _run(capsys, "serve-gcs", "--help")[1]
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--family", "aismc"], "--family must be one of pid; got 'aismc'"),
+    (["--controller", "nope.json"], "--controller: no such CONTROLLER.json file 'nope.json'"),
+    (["--servo", "nope.json"], "--controller: no such CONTROLLER.json file 'nope.json'"),
+    (["--family", "pid", "--controller", "c.json"], "--family and --controller both choose the servo: give one"),
+    (["--servo", "pid", "--family", "pid"], "--servo is the old name of --family: give --family only"),
+    (["--servo", "c.json", "--controller", "c.json"], "--servo is the old name of --controller: give --controller only"),
+    (["--controller", "c.json", "--fs", "20000"], "--fs applies to --family; a designed --controller runs at its own rate"),
+])
+def test_serve_gcs_servo_refusals(tmp_path, capsys, monkeypatch, args, needle):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "c.json").write_text("{}")
+    rc, _, err = _run(capsys, "serve-gcs", "--port", "0", *args)
+    assert rc == 2 and needle in err and "Traceback" not in err, err

@@ -111,5 +111,5 @@ def test_identify_device_mistakes(server, tmp_path, capsys):
 def test_serve_gcs_mistakes(capsys, tmp_path):
     assert main(["serve-gcs", "--port", "70000"]) == 2
     assert "--port must be within 0..65535" in capsys.readouterr().err
-    assert main(["serve-gcs", "--servo", str(tmp_path / "nope.json")]) == 2
-    assert "--servo must be pid or a CONTROLLER.json" in capsys.readouterr().err
+    assert main(["serve-gcs", "--controller", str(tmp_path / "nope.json")]) == 2
+    assert "--controller: no such CONTROLLER.json file" in capsys.readouterr().err   # more in tests/cli/test_renamed_options.py

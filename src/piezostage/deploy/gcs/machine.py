@@ -43,7 +43,7 @@ from .errors import GCSFault
 
 log = logging.getLogger("piezostage.gcs")
 
-__all__ = ["VirtualController", "AXES", "RECORD_OPTIONS", "TRIGGER_SOURCES", "WAIT_HORIZON"]
+__all__ = ["VirtualController", "SERVO_FAMILIES", "AXES", "RECORD_OPTIONS", "TRIGGER_SOURCES", "WAIT_HORIZON"]
 
 AXES = ("1", "2", "3")
 """GCS axis (and output channel) names; axis n is the twin's n-th axis"""
@@ -590,6 +590,10 @@ def _builtin(ctrls) -> bool:
     return builtin_kind(ctrls[0].kernel.step) >= 0 and len({c.kernel.step for c in ctrls}) == 1
 
 
+SERVO_FAMILIES = ("pid",)
+"""the servo families the virtual controller designs for its twin itself (``servo="pid"``)"""
+
+
 def _servos(servo, stage, fs):
     """three controllers (one per axis) and a name for the servo choice"""
     from pathlib import Path
@@ -597,7 +601,7 @@ def _servos(servo, stage, fs):
     from ...controllers.baselines import design_pid
     from ...controllers.serialization import controller_from_gains, load_gains
 
-    if isinstance(servo, str) and servo == "pid":
+    if isinstance(servo, str) and servo in SERVO_FAMILIES:
         f = 20e3 if fs is None else real("fs", fs, low=1e3, high=1e5)
         designs = {}  # one design per distinct nominal axis (the twin's three are alike)
         for a in TWIN_AXES:
