@@ -217,6 +217,64 @@ def test_the_wave_generator_is_stopped_whatever_happens(server, fresh, monkeypat
         assert not fresh.generators[0].running
 
 
+def test_err_is_queried_after_every_command(server, fresh):
+    """on the wire: every command of a trial is followed by ERR?, also on a caller's device that had
+    PIPython's error check switched off (the stage switches it on, and back when it closes)"""
+    dev = GCSDevice(gateway=PISocket("127.0.0.1", server.port))
+    try:
+        dev.errcheck = False
+        with pi.PIStage(dev) as stage:
+            fresh.log.clear()
+            stage.run_trial(ps.paper_sine(), duration=0.01)
+            log = [c for _, c in fresh.log]
+            assert len(log) > 20 and log[1::2] == ["ERR?"] * (len(log) // 2) and "ERR?" not in log[0::2]
+            assert {"WAV", "DRC", "WGO", "DRR?", "#9"} <= {c.split()[0] for c in log}
+            with pytest.raises(pi.PIError, match="GCS error 5"):
+                stage.move(10e-6)                              # servo off: refused, and heard
+        assert dev.errcheck is False
+    finally:
+        pi.close_device(dev)
+
+
+def test_a_trial_that_times_out_stops_the_wave_generator(server, fresh, monkeypatch):
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", timeout=0.5) as stage:
+        monkeypatch.setattr(stage, "running", lambda: True)     # the generator seems never to end
+        with pytest.raises(pi.PITimeoutError, match="still runs .*; the wave generator was stopped$"):
+            stage.run_trial(ps.paper_multi(), duration=0.05)
+        assert not fresh.generators[0].running                  # lockstep: it would still play
+
+
+def test_a_lost_connection_in_a_trial_stops_the_wave_generator_over_a_new_one(server, fresh, monkeypatch):
+    """a cut connection in the middle of a trial: the stage (opened from a URL) reconnects, stops the
+    generator and says so; a caller's own device cannot be reopened: the error says to stop it"""
+    def cut(stage):
+        wait = stage._wait_generator
+
+        def cut_then_wait(length):
+            assert fresh.generators[0].running
+            server.drop_clients()
+            return wait(length)
+        monkeypatch.setattr(stage, "_wait_generator", cut_then_wait)
+
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", timeout=2.0) as stage:
+        cut(stage)
+        with pytest.raises(pi.PIConnectionError, match="; the wave generator was stopped over a new connection$"):
+            stage.run_trial(ps.paper_multi(), duration=0.05)
+        assert not fresh.generators[0].running
+        monkeypatch.undo()
+        assert stage.run_trial(ps.paper_multi(), duration=0.05).n == 1000    # the new connection serves
+    dev = GCSDevice(gateway=PISocket("127.0.0.1", server.port))
+    try:
+        stage = pi.PIStage(dev, timeout=2.0)
+        cut(stage)
+        with pytest.raises(pi.PIConnectionError, match=r"could not be stopped: reconnect and stop it \(WGO 1 0\)"):
+            stage.run_trial(ps.paper_multi(), duration=0.05)
+        assert fresh.generators[0].running                      # and it was not: the message is true
+        stage.close()
+    finally:
+        pi.close_device(dev)
+
+
 def test_identification_record_equals_the_twin_record(server, fresh, twin):
     rec = pi.identification_record(f"pi://127.0.0.1:{server.port}", axis="1", excitation="paper-multi")
     sim = ps.simulate(twin, duration=0.5, fs=FS, axis=AXES3, seed=0,      # the excitation as received
@@ -292,7 +350,8 @@ def test_learning_through_the_gcs_bridge(server, fresh, twin):
         e = res.column("e_measured_rms_permille")
         assert res.rho < 1 and np.all(np.isnan(res.column("e_rms_permille")))   # the bridge has no true x
         assert e[0] > 10.0                                   # the PID alone lags the reference (~30 per mille)
-        assert e[0] / e[10] >= 10.0 and e[0] / e.min() >= 100.0
+        assert e.size == 11 and e[0] / e[10] >= 10.0 and e[0] / e.min() >= 100.0   # trial 0: no learning yet
+        assert e[0] / e[9] >= 10.0                        # also when trial 0 counts as one of the 10
         assert all(b < a for a, b in zip(e[:4], e[1:4]))    # monotonic while far above the noise
         ff = res.feedforward
         with pytest.raises(ParameterError, match="samples per period"):

@@ -11,7 +11,8 @@ A *trial* plays a signal on one axis and records it, all inside the controller's
    options 1, 2, 7) every servo cycle (``RTR 1``), triggered by the generator's start (``DRT 0 0``);
 4. ``WGO`` starts both in the same servo cycle; the trial waits until the generator stops (``#9``),
    reads the record (``DRR?``) with its sample time, and stops the generator (``WGO 0``) whatever
-   happened, so the stage is never left playing a wave.
+   happened, so the stage is never left playing a wave: after a lost connection over a new one (when
+   the stage opened it from a URL); an error that stops a trial says whether the generator stopped.
 
 PIPython (``pip install "piezostage[pi]"``; PI's library, under PI's licence) checks ``ERR?``
 after every command; a controller error becomes :class:`PIError` (with PI's number and text and
@@ -244,6 +245,8 @@ class PIStage:
             self.url = f"PIPython device on {getattr(getattr(device, 'gcsdevice', device), 'dll', '?')}"
             self.device = device
             self._owned = False
+        self._errcheck = getattr(self.device, "errcheck", True)
+        self.device.errcheck = True   # ERR? after every command, whatever the caller's device had set
         from pipython.pidevice.pierror_base import PIErrorBase  # GCSError and GCS30Error derive from it
 
         self._GCSError = PIErrorBase
@@ -313,6 +316,8 @@ class PIStage:
             pass
         if self._owned:
             close_device(dev)
+        else:
+            dev.errcheck = self._errcheck
         self.device = None
 
     def __enter__(self):
@@ -475,11 +480,12 @@ class PIStage:
             self.start(cyc)
             self._wait_generator(n_total / self.fs)
             header, data = self.read_record(n_total)
-        finally:
-            try:
-                self.stop()
-            except DeployError:
-                pass
+        except (PITimeoutError, PIConnectionError) as exc:
+            raise type(exc)(f"{exc}; {self._ensure_stopped()}", code=exc.code, command=exc.command) from None
+        except BaseException:
+            self._ensure_stopped()
+            raise
+        self._ensure_stopped()
         dt = _sample_time(header, self.fs, self.url)
         data = data[n_lead:]
         n = data.shape[0]
@@ -514,6 +520,26 @@ class PIStage:
         else:
             self.select(c)
         return values
+
+    def _ensure_stopped(self) -> str:
+        """stop the wave generator after a trial, over a new connection if this stage opened the lost
+        one (which then replaces it); what happened, for an error message"""
+        try:
+            self.stop()
+            return "the wave generator was stopped"
+        except PIConnectionError:
+            pass
+        except DeployError as exc:
+            return f"stopping the wave generator failed too ({exc}): stop it (WGO {self.generator} 0)"
+        if not self._owned:
+            return (f"the wave generator could not be stopped: reconnect and stop it (WGO {self.generator} 0)")
+        close_device(self.device)
+        try:
+            self.device = connect(self.url, timeout=self.timeout)
+            self.stop()
+        except DeployError as exc:
+            return f"the wave generator could not be stopped ({exc}): stop it (WGO {self.generator} 0)"
+        return "the wave generator was stopped over a new connection"
 
     def _wait_generator(self, length: float) -> None:
         end = time.monotonic() + length + self.timeout

@@ -110,6 +110,8 @@ class Session:
             self.fail("PI_CNTR_UNKNOWN_ERROR")
         if name == "ERR?":
             err, self.error = self.error, 0
+            with m.lock:
+                m.log.append((m.k, "ERR?"))
             return f"{err}\n"
         cmd = COMMANDS.get(name)
         query = name.endswith("?")
@@ -179,6 +181,15 @@ class GCSServer:
         self._stop.set()
         if self._sock is not None:
             self._sock.close()
+        self.drop_clients()
+        if getattr(self, "_accept_thread", None) is not None:
+            self._accept_thread.join(timeout=5)
+        for t in list(self._threads):
+            t.join(timeout=5)
+        self.machine.stop_clock()
+
+    def drop_clients(self) -> None:
+        """close every client connection (as a cut cable would); the server goes on accepting"""
         with self._lock:
             conns = list(self._conns)
         for c in conns:
@@ -186,11 +197,6 @@ class GCSServer:
                 c.shutdown(socket.SHUT_RDWR)
             except OSError:
                 pass
-        if getattr(self, "_accept_thread", None) is not None:
-            self._accept_thread.join(timeout=5)
-        for t in list(self._threads):
-            t.join(timeout=5)
-        self.machine.stop_clock()
 
     def serve_forever(self) -> None:
         if self._sock is None:
