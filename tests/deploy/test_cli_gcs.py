@@ -42,12 +42,21 @@ def _read_port(proc, timeout=300.0) -> int:
     raise AssertionError("serve-gcs printed no port")
 
 
-def test_serve_gcs_subprocess_serves_pipython():
+def test_serve_gcs_subprocess_serves_pipython(twin):
+    """the command itself: a trial through it is the twin's record; PIPython's servo, move, on target"""
     env = python_env()
     proc = subprocess.Popen([sys.executable, "-m", "piezostage.cli", "serve-gcs", "--port", "0", "--lockstep"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
     try:
         port = _read_port(proc)
+        with pi.PIStage(f"pi://127.0.0.1:{port}", axis="1") as stage:   # from rest: lockstep, no time yet
+            trial = stage.run_trial(ps.paper_multi(), duration=0.1)
+        # the wave table as the controller received it: PIPython writes floats with format '.12g'
+        table = np.array([float(format(v, ".12g")) for v in ps.paper_multi()(np.arange(2000) / FS)])
+        sim = ps.simulate(twin, duration=0.1, fs=FS, axis=("x", "y", "z"), seed=0,
+                          excitation={"x": table, "y": 0.0, "z": 0.0})
+        np.testing.assert_array_equal(trial.u, sim.u[:, 0])
+        np.testing.assert_array_equal(trial.y, sim.y[:, 0] * 1e6 * 1e-6)
         dev = GCSDevice(gateway=PISocket("127.0.0.1", port))
         try:
             assert dev.qIDN().startswith("piezostage")
@@ -66,7 +75,7 @@ def test_serve_gcs_subprocess_serves_pipython():
             proc.kill()
             raise
     assert proc.returncode == 0, err[-2000:]
-    assert "stopped at t =" in err and "1 client(s)" in err
+    assert "stopped at t =" in err and "3 client(s)" in err   # PIStage: its probe, its connection; PIPython
 
 
 def test_identify_device_gives_the_model_of_the_twin_record_file(server, fresh, twin, tmp_path, capsys):

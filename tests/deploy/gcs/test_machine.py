@@ -121,6 +121,33 @@ def test_generator_cycles_rate_and_hold(fresh):
     assert float(values(gcs(s, "MOV? 1"))["1"][0]) == tbl[-1]
 
 
+@pytest.mark.parametrize("stop", ["STP", "#24"])
+def test_stop_halts_generators_and_moves(fresh, stop):
+    """STP / #24: every wave generator stops, a servo axis holds its reading (a move in progress
+    ends where the stage is), error 10; the servo stays on; TNR? the record tables DRC accepts"""
+    s = Session(fresh)
+    _upload(s, 1, np.linspace(10.0, 20.0, 50))
+    for line in ("SVO 1 1 2 1", "MOV 1 10", "ONT? 1", "WSL 1 1", "WGC 1 0", "WGO 1 1"):
+        gcs(s, line)
+        assert err(s) == 0, line
+    assert gcs(s, "#9") == "1\n" and fresh.generators[0].running          # WGC 0: plays until stopped
+    gcs(s, "MOV 2 30")
+    with fresh.lock:
+        fresh.advance(20)                               # 1 ms: on its way to 30 um
+    y2 = float(values(gcs(s, "POS? 2"))["2"][0])
+    assert 0.5 < y2 < 25.0
+    gcs(s, stop)
+    assert err(s) == 10 and err(s) == 0
+    assert gcs(s, "#9") == "0\n" and not fresh.generators[0].running
+    assert values(gcs(s, "SVO? 1 2")) == {"1": ["1"], "2": ["1"]}
+    assert float(values(gcs(s, "MOV? 2"))["2"][0]) == pytest.approx(y2, abs=0.05)   # not 30: the move ended
+    assert gcs(s, "TNR?") == "8\n"
+    gcs(s, "DRC 8 1 2")
+    assert err(s) == 0
+    gcs(s, "DRC 9 1 2")
+    assert err(s) == 57
+
+
 def test_recorder_rate_and_triggers(fresh):
     s = Session(fresh)
     seq = ["SVO 1 1", "DRC 1 1 1 2 1 2", "DRT 0 1 0"]
