@@ -1,7 +1,9 @@
 """FMI 2.0 co-simulation FMUs of the controllers and of the plant, checked by FMPy, an independent FMI importer:
 its validation passes; driven through FMPy's FMI binding the controller FMU's output equals ``Controller.step()``
-bit for bit over the conformance kit's stress inputs at 10 and 20 kHz; the controller FMU in closed loop with
-the twin FMU gives ``ps.simulate``'s trajectory bit for bit with the noise off, and its statistics with it on.
+bit for bit over the conformance kit's stress inputs at 10 and 20 kHz (the family's kernel alone; with the
+supervisor, which trips on them; with the repetitive stage); the controller FMU in closed loop with the twin
+FMU gives ``ps.simulate``'s trajectory bit for bit with the noise off, and its statistics with it on; on the
+study's multi-frequency experiment it gives the study's RMS error.
 
 Without a C compiler these tests skip, except in CI (CI=true), where they fail (tests/conftest.py).
 """
@@ -19,10 +21,12 @@ import piezostage as ps
 from piezostage.testing import stress_inputs
 from piezostage.controllers import registry
 from piezostage.controllers.serialization import controller_from_gains
-from piezostage.controllers.supervisor import Supervisor
+from piezostage.controllers.repetitive import with_repetitive
+from piezostage.controllers.supervisor import TRIP_CAUSES, Supervisor
 from piezostage.deploy import DeployError
 from piezostage.deploy.fmu import (FMUSlave, cosimulate, export_controller_fmu, export_plant_fmu, plant_stage,
                                    run_controller_fmu, validate_fmu)
+from piezostage.deploy.fmu._package import is_unit
 
 FAMILIES = registry.builtin_names()
 
@@ -84,6 +88,111 @@ def test_controller_fmu_is_valid_and_bit_identical(exports, twin, name, fs):
             np.testing.assert_array_equal(mon_fmu[m], mon_py[m], err_msg=m)
 
 
+_CODE = {cause: code for code, cause in TRIP_CAUSES.items()}
+
+
+def _run_with_trip_outputs(path, y, R):
+    """(u, trip_cause, trip_time) after each step of the controller FMU through FMPy"""
+    with FMUSlave(path) as s:
+        vin, vout, vcause = s.vr(["y", "r", "r_dot", "r_ddot"]), s.vr(["u", "supervisor.trip_time"]), \
+            s.vr(["supervisor.trip_cause"])
+        assert s.get("supervisor.trip_cause") == 0 and math.isnan(s.get("supervisor.trip_time"))
+        out, cause = np.empty((y.shape[0], 2)), np.empty(y.shape[0], dtype=int)
+        for k in range(y.shape[0]):
+            s.fmu.setReal(vin, [float(y[k]), float(R[k, 0]), float(R[k, 1]), float(R[k, 2])])
+            s.do_step()
+            out[k] = s.fmu.getReal(vout)
+            cause[k] = s.fmu.getInteger(vcause)[0]
+        # fmi2Reset + initialisation = Controller.reset(): the trip is cleared, the run starts over
+        s.reset()
+        assert s.get("supervisor.trip_cause") == 0 and math.isnan(s.get("supervisor.trip_time"))
+        again = []
+        for k in range(y.shape[0]):
+            s.fmu.setReal(vin, [float(y[k]), float(R[k, 0]), float(R[k, 1]), float(R[k, 2])])
+            s.do_step()
+            again.append(s.fmu.getReal(vout)[0])
+    np.testing.assert_array_equal(np.array(again), out[:, 0])
+    return out[:, 0], cause, out[:, 1]
+
+
+@pytest.fixture(scope="module")
+def supervised(twin, tmp_path_factory, c_compiler):
+    """one controller FMU per family and rate with the family's default supervisor (what 'piezostage design'
+    writes and 'export-fmu' exports)"""
+    folder = tmp_path_factory.mktemp("fmu-supervised")
+    out = {}
+    for fs in (10_000.0, 20_000.0):
+        for name in FAMILIES:
+            ctrl = controller_from_gains(_design(name, twin, fs))
+            assert ctrl.supervisor.enabled and ctrl.supervisor.range_time > 0
+            out[name, fs] = ctrl, export_controller_fmu(ctrl, folder / f"{name}-{fs:g}.fmu", cc=c_compiler)
+    return out
+
+
+@pytest.mark.parametrize("fs", [10_000.0, 20_000.0])
+@pytest.mark.parametrize("name", FAMILIES)
+def test_supervised_fmu_trips_like_controller_step(supervised, twin, name, fs):
+    """the FMU carries the supervisor: on the stress inputs' +100 um burst it trips at the sample and for the
+    cause of Controller.step(); u (the safe ramp after the trip) and the trip outputs equal it bit for bit at
+    every step; fmi2Reset clears the trip as Controller.reset() does"""
+    ctrl, ex = supervised[name, fs]
+    assert validate_fmu(ex.path) == []
+    y, R = stress_inputs(ctrl.gains, twin, fs=fs)
+    ctrl.reset()
+    u_py, cause_py, time_py = np.empty(y.shape[0]), np.empty(y.shape[0], dtype=int), np.empty(y.shape[0])
+    for k in range(y.shape[0]):
+        u_py[k] = ctrl.step(y[k], R[k, 0], R[k, 1], R[k, 2])
+        cause_py[k], time_py[k] = _CODE[ctrl.trip_cause], ctrl.trip_time
+    assert ctrl.tripped and ctrl.trip_cause in (TRIP_CAUSES[2], TRIP_CAUSES[3])
+    k_trip = int(round(ctrl.trip_time * fs))
+    assert 0.4 * y.shape[0] <= k_trip < 0.45 * y.shape[0], k_trip  # at the +100 um burst
+    assert u_py[-1] == ctrl.supervisor.u_rest  # the safe ramp ended at rest
+    u_fmu, cause_fmu, time_fmu = _run_with_trip_outputs(ex.path, y, R)
+    np.testing.assert_array_equal(u_fmu, u_py)
+    np.testing.assert_array_equal(cause_fmu, cause_py)
+    np.testing.assert_array_equal(time_fmu, time_py)  # NaN before the trip, k_trip / fs after it
+    ctrl.reset()
+    assert not ctrl.tripped and math.isnan(ctrl.trip_time)
+    with FMUSlave(ex.path) as s:  # its settings are read-only parameters
+        assert s.get("supervisor.enabled") and s.get("supervisor.error_bound") == ctrl.supervisor.error_bound
+        assert s.get("supervisor.range_time") == ctrl.supervisor.range_time and s.get("repetitive.enabled") == 0
+        assert s.get("supervisor.action") == ctrl.supervisor.action.encode()
+
+
+@pytest.mark.parametrize("fs", [10_000.0, 20_000.0])
+@pytest.mark.parametrize("name", FAMILIES)
+def test_repetitive_stage_fmu_is_bit_identical(exports, twin, name, fs, tmp_path, c_compiler):
+    """the FMU carries the repetitive stage: over the stress inputs (ten periods of the 50 Hz sine) its u and
+    monitors equal Controller.step() bit for bit, with the reference derivatives given and not; the stage learned
+    (u differs from the FMU without it); its settings are read-only parameters"""
+    gains, plain = exports[name, fs]
+    ctrl = with_repetitive(gains, 0.02, cutoff=1000.0, lead=5, sensor_bandwidth=10e3)
+    ctrl.supervisor = Supervisor.off()  # the stress inputs' offset bursts would trip it (tested above)
+    ex = export_controller_fmu(ctrl, tmp_path / "rc.fmu", cc=c_compiler)
+    assert validate_fmu(ex.path) == []
+    y, R = stress_inputs(gains, twin, fs=fs, duration=0.2)
+    for with_derivatives in (True, False):
+        Rk = R.copy()
+        if not with_derivatives:
+            Rk[:, 1:] = np.nan
+        ctrl.reset()
+        mons = tuple(ctrl.kernel.monitors)
+        u_py, m_py = np.empty(y.shape[0]), np.empty((y.shape[0], len(mons)))
+        for k in range(y.shape[0]):
+            u_py[k] = ctrl.step(y[k], Rk[k, 0], Rk[k, 1], Rk[k, 2])
+            m_py[k] = [ctrl.monitor(n) for n in mons]
+        assert np.any(ctrl._m != 0.0), "the stage learned"
+        u_fmu, mon_fmu = run_controller_fmu(ex.path, y, Rk[:, 0], Rk[:, 1], Rk[:, 2])
+        np.testing.assert_array_equal(u_fmu, u_py)
+        for j, m in enumerate(mons):
+            np.testing.assert_array_equal(mon_fmu[m], m_py[:, j], err_msg=m)
+        u_plain, _ = run_controller_fmu(plain.path, y, Rk[:, 0], Rk[:, 1], Rk[:, 2], monitors=False)
+        assert not np.array_equal(u_plain, u_fmu)
+    with FMUSlave(ex.path) as s:
+        assert s.get("repetitive.enabled") and s.get("repetitive.period") == 0.02 and s.get("repetitive.lead") == 5
+        assert s.get("repetitive.sensor_bandwidth") == 10e3 and not s.get("supervisor.enabled")
+
+
 def test_model_description(exports):
     """fixed step 1/fs, co-simulation only, inputs / output / monitors / read-only design parameters with units and
     descriptions, sources in the archive"""
@@ -109,8 +218,14 @@ def test_model_description(exports):
     assert f_n.get("causality") == "calculatedParameter" and f_n[0].get("unit") == "Hz"
     assert "natural frequency" in f_n.get("description")
     assert var["design.model.k"][0].get("unit") == "N/m" and var["design.mode"][0].tag == "String"
+    assert var["supervisor.trip_cause"].get("causality") == "output" and var["supervisor.trip_cause"][0].tag == "Integer"
+    assert var["supervisor.trip_time"].get("causality") == "output" and var["supervisor.trip_time"][0].get("unit") == "s"
+    for n in ("supervisor.error_bound", "supervisor.range_time", "repetitive.enabled"):
+        assert var[n].get("causality") == "calculatedParameter" and var[n].get("description"), n
+    assert var["supervisor.range_time"][0].get("unit") == "s"  # its doc's first bracket is "[y_min, y_max]"
     units = {u.get("name"): u for u in root.find("UnitDefinitions")}
     assert units["V"].find("BaseUnit").attrib == {"kg": "1", "m": "2", "s": "-3", "A": "-1"}
+    assert all(is_unit(u) for u in units), sorted(units)  # units, not bracketed remarks of a docstring
     # the design values are readable and equal the gain set's
     with FMUSlave(ex.path) as s:
         assert s.get("design.f_n") == gains.f_n and s.get("design.model.m") == gains.model.m
@@ -154,11 +269,28 @@ def test_reset_and_read_only(exports, twin):
     np.testing.assert_array_equal(first, u_py)
 
 
-def test_no_compiler_is_a_clear_error(exports, tmp_path):
+def test_no_compiler_is_a_clear_error(exports, tmp_path, monkeypatch, capsys):
+    """a compiler given that does not exist, and none at all ($CC pointing at nothing, nothing on PATH): a
+    DeployError naming what was tried, nothing written; the CLI exits 2 with that line, no traceback"""
+    from piezostage.cli import main
+
     gains, _ = exports["pid", 10_000.0]
     with pytest.raises(DeployError, match="no C compiler found"):
         export_controller_fmu(gains, tmp_path / "pid.fmu", cc="no-such-compiler-xyz")
-    assert not (tmp_path / "pid.fmu").exists()
+    empty = tmp_path / "empty-path"
+    empty.mkdir()
+    monkeypatch.setenv("CC", str(tmp_path / "nothing" / "cc"))
+    monkeypatch.setenv("PATH", str(empty))
+    for export in (lambda out: export_controller_fmu(gains, out), lambda out: export_plant_fmu("twin", out)):
+        with pytest.raises(DeployError, match=r"no C compiler found \(tried None and \$CC, cc, gcc, clang on PATH\)"):
+            export(tmp_path / "x.fmu")
+    ctrl = tmp_path / "pid.json"
+    ps.save_controller(gains, ctrl)
+    for source in (str(ctrl), "twin"):
+        assert main(["export-fmu", source, "--out", str(tmp_path / "x.fmu")]) == 2
+        err = capsys.readouterr().err
+        assert "no C compiler found" in err and "Traceback" not in err
+    assert not list(tmp_path.glob("*.fmu")) and not list(tmp_path.glob(".*.part"))
 
 
 def test_bad_arguments(exports, tmp_path):
@@ -181,6 +313,21 @@ def test_cli_export_fmu(tmp_path, capsys, c_compiler):
     text = capsys.readouterr().out
     assert "wrote" in text and "stage_smc" in text and "inputs:  y, r, r_dot, r_ddot" in text
     assert validate_fmu(out) == []
+    # the FMU of a controller file is the controller of the file: its supervisor and its repetitive stage
+    smc = ps.load_controller(ctrl)
+    smc.supervisor = Supervisor(error_bound=25e-6, action="hold")
+    smc.repetitive = ps.RepetitiveParams(period=0.02, lead=4)
+    ps.save_controller(smc, ctrl)
+    assert main(["export-fmu", str(ctrl), "--out", str(out)]) == 0
+    capsys.readouterr()
+    with FMUSlave(out) as s:
+        assert s.get("supervisor.error_bound") == 25e-6 and s.get("supervisor.action") == b"hold"
+        assert s.get("repetitive.enabled") and s.get("repetitive.period") == 0.02 and s.get("repetitive.lead") == 4
+    y, R = stress_inputs(smc.gains, ps.digital_twin(), fs=10_000.0, duration=0.1)
+    smc.reset()
+    u_py = np.array([smc.step(y[k], R[k, 0], R[k, 1], R[k, 2]) for k in range(y.shape[0])])
+    assert smc.tripped  # the hold action after the trip, as in the file
+    np.testing.assert_array_equal(run_controller_fmu(out, y, R[:, 0], R[:, 1], R[:, 2], monitors=False)[0], u_py)
     for args, message in ((["missing.json", "--out", "a.fmu"], "does not exist"),
                           ([str(ctrl), "--out", "a.zip"], "--out must name a .fmu"),
                           ([str(ctrl), "--out", "a.fmu", "--name", "9x"], "C identifier")):
@@ -244,6 +391,60 @@ def test_noise_has_the_statistics_of_simulate(exports, plants, twin):
     e_fmu, e_sim, e_quiet = rms(a.y - a.r), rms(sim.y[:, 0] - sim.r[:, 0]), rms(quiet.y - quiet.r)
     assert e_fmu != e_quiet
     assert abs(e_fmu / e_sim - 1) < 0.05, (e_fmu, e_sim)
+
+
+@pytest.fixture(scope="module")
+def study_multi():
+    """the study's multi-frequency experiment (the suite's headline: axis x, its duration, window, seed, realism and
+    coupling proxy, at the suite's rate and substeps), every controller of it designed for the twin"""
+    from piezostage.experiments import runner
+    from piezostage.experiments.config import load_config
+
+    config = load_config()
+    exp = runner._reference_experiment(config)
+    assert exp is not None and exp.reference.kind == "multi" and exp.axes == ("x",)
+    twin = ps.digital_twin()
+    gains = {runner._design_key(n, exp, "x"): _design(n, twin, config.fs) for n in exp.controllers}
+    return config, exp, gains
+
+
+@pytest.mark.parametrize("noise", [False, True])
+def test_study_multi_experiment_through_fmus_gives_the_study_rms_error(study_multi, tmp_path, c_compiler, noise):
+    """the study's multi-frequency experiment run by FMPy on the controller FMU (its supervisor on) + the plant FMU
+    (the coupling proxy's force into f_ext) gives the RMS error the study records (run_experiment): every metric
+    equal with the noise off, the RMS errors within 1 % with it on (the FMU's own noise draws)"""
+    from piezostage.experiments import runner
+    from piezostage.simulation.metrics import tracking_metrics
+
+    config, exp, gains = study_multi
+    if not noise:
+        exp = exp.model_copy(update={"realism": {**exp.realism, "noise_rms": 0.0}})
+    records = {r["controller"]: r for r in runner.run_experiment(config, exp, gains, None, figures=False).records}
+    stage = config.stage(exp.realism)
+    assert (stage.realism.noise_rms > 0) == noise
+    force, proxied = runner.coupling_proxy(config, exp, stage)
+    assert proxied == {"x": ["y"]}
+    plant = export_plant_fmu(stage, tmp_path / "plant.fmu", fs=config.fs, substeps=config.substeps, seed=exp.seed,
+                             cc=c_compiler)
+    p = stage.true_params("x")
+    n = int(round(exp.duration * config.fs))
+    with pytest.raises(DeployError, match=rf"external_force must be \({n},\) finite values"):
+        cosimulate(export_controller_fmu(gains[next(iter(gains))], tmp_path / "c.fmu", cc=c_compiler).path,
+                   plant.path, exp.signals()["x"], duration=exp.duration, external_force=force[:10, 0])
+    for name in exp.controllers:
+        rec = records[name]
+        ctrl = controller_from_gains(gains[runner._design_key(name, exp, "x")])
+        fmu = export_controller_fmu(ctrl, tmp_path / f"{name}.fmu", cc=c_compiler)
+        res = cosimulate(fmu.path, plant.path, exp.signals()["x"], duration=exp.duration, external_force=force[:, 0])
+        m = tracking_metrics(res.t, res.r, res.x, res.y, res.u_dac, t_start=exp.t_window, u_min=p.u_min,
+                             u_max=p.u_max, t_control=stage.realism.delay_samples / config.fs)
+        assert rec["status"] == "ok" and not rec["tripped"], name
+        if noise:
+            for key in ("e_rms_permille", "e_rms_permille_measured"):
+                assert abs(m[key] / rec[key] - 1) < 0.01, (name, key, m[key], rec[key])
+        else:
+            m = {k: v for k, v in m.items() if not k.startswith("k_hat")}  # (cosimulate records no monitors)
+            assert m == {k: rec[k] for k in m} and len(m) >= 15, name
 
 
 def test_plant_parameters_and_errors(plants, twin, tmp_path, c_compiler):

@@ -51,9 +51,10 @@ def export_fmu_cmd(
     if out.suffix != ".fmu":
         raise fail(f"--out must name a .fmu file, got {str(out)!r}")
     if _kind_of(source) == "controller":
-        from ..controllers.serialization import load_gains
+        from ..controllers.serialization import load_controller
 
-        ex = export_controller_fmu(load_gains(Path(source)), out, identifier=name)
+        # the controller of the file: its gains, supervisor and repetitive stage (what Controller.step() runs)
+        ex = export_controller_fmu(load_controller(Path(source)), out, identifier=name)
     else:
         ex = export_plant_fmu(source, out, fs=fs, substeps=substeps, axis=axis.value, seed=seed, ideal=ideal,
                               identifier=name or "piezo_stage")

@@ -178,11 +178,13 @@ class CosimResult:
     fs: float
 
 
-def cosimulate(controller_fmu, plant_fmu, reference, *, duration: float, plant_parameters: dict | None = None
-               ) -> CosimResult:
+def cosimulate(controller_fmu, plant_fmu, reference, *, duration: float, plant_parameters: dict | None = None,
+               external_force=None) -> CosimResult:
     """Run the controller FMU against the plant FMU for ``duration`` [s] on ``reference`` (a Signal in
     m, or an (n, 3) array of value and derivatives), driven by FMPy alone; see the module docstring.
-    ``plant_parameters``: e.g. {"seed": 3, "noise_rms": 0.0}. Both FMUs must have the same step."""
+    ``plant_parameters``: e.g. {"seed": 3, "noise_rms": 0.0}; ``external_force``: None or (n,) [N], the
+    plant's ``f_ext`` over [t_k, t_k+1) (as ``simulate``'s ``external_force``). Both FMUs must have the
+    same step."""
     from ...signals.base import Signal
 
     with FMUSlave(controller_fmu, instance="controller") as c, \
@@ -197,15 +199,25 @@ def cosimulate(controller_fmu, plant_fmu, reference, *, duration: float, plant_p
         R = reference.sample(n, dt) if isinstance(reference, Signal) else np.asarray(reference, dtype=float)[:n]
         if R.shape != (n, 3):
             raise DeployError(f"reference must be a Signal or an ({n}, 3) array, got shape {R.shape}")
+        F = None
+        if external_force is not None:
+            F = np.asarray(external_force, dtype=float).reshape(-1)
+            if F.shape != (n,) or not np.all(np.isfinite(F)):
+                raise DeployError(f"external_force must be ({n},) finite values [N], got shape "
+                                  f"{np.shape(external_force)}")
         c_in, c_u = c.vr(["y", "r", "r_dot", "r_ddot"]), c.vr(["u"])
         p_u, p_out, p_dac = p.vr(["u"]), p.vr(["y", "x"]), p.vr(["u_dac"])
+        p_uf = p.vr(["u", "f_ext"])
         y, u, x, ua = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
         for k in range(n):
             yk, xk = p.fmu.getReal(p_out)
             c.fmu.setReal(c_in, [yk, R[k, 0], R[k, 1], R[k, 2]])
             c.do_step()
             uk = c.fmu.getReal(c_u)[0]
-            p.fmu.setReal(p_u, [uk])
+            if F is None:
+                p.fmu.setReal(p_u, [uk])
+            else:
+                p.fmu.setReal(p_uf, [uk, F[k]])
             p.do_step()
             y[k], u[k], x[k], ua[k] = yk, uk, xk, p.fmu.getReal(p_dac)[0]
     return CosimResult(t=np.arange(n) * dt, r=R[:, 0].copy(), y=y, u=u, u_dac=ua, x=x, fs=1.0 / dt)

@@ -5,9 +5,16 @@ Variables (SI units, as the C export):
 * inputs ``y`` [m] (measured displacement), ``r`` [m], ``r_dot`` [m/s], ``r_ddot`` [m/s^2] (start NaN =
   "not given": derived from the ``r`` samples, as ``Controller.step(y, r)``);
 * output ``u`` [V]: the DAC voltage of the last ``fmi2DoStep``; ``monitor.NAME``: the family's monitors
-  (adaptive gain, sliding variable, observer states, ...);
-* read-only parameters (``calculatedParameter``): ``fs`` [Hz] and every design field (``design.f_n``,
-  ``design.model.m``, ...) with its unit and description from the gain set's documentation.
+  (adaptive gain, sliding variable, observer states, ...); ``supervisor.trip_cause`` (0 = not tripped, else
+  the code of ``piezostage.controllers.supervisor.TRIP_CAUSES``) and ``supervisor.trip_time`` [s] (NaN when
+  not tripped), as ``Controller.trip_cause`` / ``trip_time``;
+* read-only parameters (``calculatedParameter``): ``fs`` [Hz], every design field (``design.f_n``,
+  ``design.model.m``, ...), the supervisor's settings (``supervisor.*``) and the repetitive stage's
+  (``repetitive.enabled``, and ``repetitive.*`` when it is on), each with its unit and description
+  from the documentation of its field.
+
+The FMU runs what ``Controller.step()`` runs: the repetitive stage (when on), the family's kernel and
+the supervisor (the C export's ``NAME_step``).
 
 Semantics: ``fmi2ExitInitializationMode`` and ``fmi2Reset`` (then initialisation) put the controller
 in the state of ``Controller.reset()``; each ``fmi2DoStep(t_k, 1/fs)`` is one ``Controller.step`` on
@@ -19,6 +26,7 @@ from __future__ import annotations
 
 import math
 
+from ...controllers.supervisor import TRIP_CAUSES
 from ..c_export import _check_name, _resolve, c_source
 from ._package import Var, build_fmu, c_ident, dataclass_vars
 
@@ -47,9 +55,20 @@ def controller_variables(fam, ctrl) -> list:
     for m in bundle.monitors:
         out.append(Var(f"monitor.{m}", "Real", "output", "discrete", float(bundle.state0[bundle.monitors[m]]),
                        f"monitor {m} of the {fam.name} controller (state slot {bundle.monitors[m]}) after the step"))
+    causes = "; ".join(f"{k} {v}" for k, v in TRIP_CAUSES.items() if k)
+    out.append(Var("supervisor.trip_cause", "Integer", "output", "discrete", 0,
+                   f"why the supervisor tripped (then its safe action drives u until reset): 0 = it has not; {causes}"))
+    out.append(Var("supervisor.trip_time", "Real", "output", "discrete", math.nan,
+                   "time of the supervisor's trip since initialisation or reset [s] (NaN when it has not tripped)", "s"))
     out.append(Var("fs", "Real", "calculatedParameter", "fixed", float(ctrl.gains.fs),
                    "sampling rate the controller was designed for (communication step 1/fs)", "Hz"))
     out += dataclass_vars(ctrl.gains, "design.")
+    out += dataclass_vars(ctrl.supervisor, "supervisor.")
+    rc = ctrl.repetitive
+    out.append(Var("repetitive.enabled", "Boolean", "calculatedParameter", "fixed", rc is not None,
+                   "the repetitive stage is on (it adds the learned correction to the reference)"))
+    if rc is not None:
+        out += dataclass_vars(rc, "repetitive.")
     return out
 
 
@@ -69,9 +88,13 @@ def export_controller_fmu(controller, path, *, identifier: str | None = None, cc
     mons = list(ctrl.kernel.monitors)
     mon_lines = "\n".join(f"    m->r[VR_{c_ident('monitor.' + mn)}] = {cname}_monitor(&m->st, {j});"
                           for j, mn in enumerate(mons))
-    init = (f"    {cname}_reset(&m->st);\n    m->r[VR_U] = {_c(_u_start(fam, ctrl.kernel.params))};\n{mon_lines}")
+    # the trip outputs as Controller.trip_cause / trip_time: k_trip * dt when tripped, else NaN
+    trip = (f"    m->i[VR_SUPERVISOR_TRIP_CAUSE] = {cname}_trip_cause(&m->st);\n"
+            f"    m->r[VR_SUPERVISOR_TRIP_TIME] = m->i[VR_SUPERVISOR_TRIP_CAUSE] != 0 ? "
+            f"(double){cname}_trip_sample(&m->st) * MODEL_DT : NAN;")
+    init = (f"    {cname}_reset(&m->st);\n    m->r[VR_U] = {_c(_u_start(fam, ctrl.kernel.params))};\n{mon_lines}\n{trip}")
     step = (f"    m->r[VR_U] = {cname}_step(&m->st, m->r[VR_Y], m->r[VR_R], m->r[VR_R_DOT], m->r[VR_R_DDOT]);\n"
-            f"{mon_lines}")
+            f"{mon_lines}\n{trip}")
     return build_fmu(path, identifier=name, model_name=f"piezostage {fam.name} controller",
                      description=f"{fam.label} at fs = {ctrl.gains.fs:g} Hz: y, r [m] -> u [V] (piezostage)",
                      variables=variables, dt=ctrl.dt, what=f"{fam.name} controller", kind="controller",

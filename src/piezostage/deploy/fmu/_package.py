@@ -37,7 +37,7 @@ from .._c_translate import c_literal
 from ..base import DeployError
 from ..c_build import CFLAGS, _compile, find_compiler
 
-__all__ = ["Var", "FMUExport", "build_fmu", "platform_folder", "unit_definition", "c_ident", "dataclass_vars"]
+__all__ = ["Var", "FMUExport", "build_fmu", "platform_folder", "unit_definition", "is_unit", "c_ident", "dataclass_vars"]
 
 _C_DIR = Path(__file__).with_name("c")
 #: the FMI headers (Modelica Association, 2-clause BSD, vendored unchanged) and the wrapper
@@ -138,6 +138,8 @@ def dataclass_vars(obj, prefix: str) -> list:
             continue
         doc = docs.get(f.name, "")
         unit = units.get(f.name, "-")
+        if unit not in ("-", "samples") and not is_unit(unit):  # e.g. "[y_min, y_max]" before the unit
+            unit = next((u for u in re.findall(r"\[([^\[\]]+)\]", doc) if is_unit(u)), "-")
         if isinstance(v, bool):
             out.append(Var(name, "Boolean", "calculatedParameter", "fixed", v, doc))
         elif isinstance(v, int):
@@ -163,6 +165,12 @@ _BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 _DERIVED = {"kg": {"kg": 1}, "m": {"m": 1}, "s": {"s": 1}, "A": {"A": 1}, "K": {"K": 1}, "rad": {"rad": 1},
             "N": {"kg": 1, "m": 1, "s": -2}, "V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "Hz": {"s": -1},
             "W": {"kg": 1, "m": 2, "s": -3}, "J": {"kg": 1, "m": 2, "s": -2}, "Pa": {"kg": 1, "m": -1, "s": -2}}
+
+
+def is_unit(text: str) -> bool:
+    """``text`` is a unit made of SI symbols (e.g. "V/(m s)", "m/s^2", "N*s/m"), not a bracketed remark"""
+    return bool(re.fullmatch(r"[A-Za-z0-9^*/() .-]+", text)) and all(
+        tok in _DERIVED for tok in re.findall(r"[A-Za-z]+", text)) and bool(re.search(r"[A-Za-z]", text))
 
 
 def unit_definition(unit: str) -> dict | None:
