@@ -168,6 +168,14 @@ def test_extra_family_is_found_by_every_consumer(extra, twin, tmp_path, capsys, 
     assert np.any(u_py == 7.5) and np.any(u_py == 0.0)
     np.testing.assert_array_equal(u_c, u_py)
     np.testing.assert_array_equal(c.state, py.state)
+    # FMU export (FMI 2.0 co-simulation, checked by FMPy): the same C behind the FMI wrapper, its design read-only
+    from piezostage.deploy.fmu import FMUSlave, export_controller_fmu, run_controller_fmu, validate_fmu
+
+    fmu = export_controller_fmu(ctrl, tmp_path / "iff.fmu", cc=c_compiler)
+    assert validate_fmu(fmu.path) == [] and fmu.model_identifier == "piezo_iff_test"
+    np.testing.assert_array_equal(run_controller_fmu(fmu.path, y, R[:, 0])[0], u_py)
+    with FMUSlave(fmu.path) as s:
+        assert s.get("design.ki") == ctrl.gains.ki and s.vars["design.ki"].unit == "V/(m s)"
 
     # the study: config validation, design, experiments, report (labels from the registry)
     cfg = parse_config({"study": {"name": "extra", "controllers": ["iff-test", "pid"], "design_model": "nominal",
