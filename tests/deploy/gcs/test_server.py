@@ -133,6 +133,45 @@ def test_fuzz_random_bytes_truncated_commands_huge_lines_disconnects(server):
     _alive(port)
 
 
+def test_fuzz_two_clients_at_once(server):
+    """two clients send junk at the same time (random bytes, printable junk, 1 MB lines): each is
+    answered or dropped, neither thread hangs, and the server serves a third client afterwards"""
+    port = server.port
+    problems = []
+
+    def fuzz(seed):
+        rng = np.random.default_rng(seed)
+        c = RawClient(port)
+        try:
+            for i in range(24):
+                case = i % 3
+                if case == 0:
+                    c.send(rng.integers(0, 256, int(rng.integers(1, 4096)), dtype=np.uint8).tobytes())
+                elif case == 1:
+                    junk = rng.choice(list(b"ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789 ?*#.-+&"), int(rng.integers(1, 300)))
+                    c.send(bytes(junk) + b"\n")
+                else:
+                    c.send(b"DRC 1 1 " + b"2 " * 524_288 + b"\n")
+                err = _settle(c)
+                if case == 2 and err not in (3, None):
+                    problems.append((seed, i, err))
+                if err is None:
+                    c = RawClient(port)
+        except Exception as exc:  # noqa: BLE001 - reported below
+            problems.append((seed, repr(exc)))
+        finally:
+            c.close()
+
+    ts = [threading.Thread(target=fuzz, args=(seed,), daemon=True) for seed in (7, 8)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join(240)
+    assert not any(t.is_alive() for t in ts), "a fuzzing client hangs"
+    assert not problems, problems
+    _alive(port)
+
+
 def test_a_client_that_does_not_read_is_dropped(fresh):
     with GCSServer(fresh, port=0, send_timeout=1.0) as srv:
         c = socket.socket()
