@@ -142,6 +142,8 @@ def test_serve_gcs_family_controller_and_old_servo(tmp_path, capsys, monkeypatch
     assert "servo PID + feedforward at 20000 Hz" in described["--family"] and described[""] == described["--family"]
     assert "(c.json) at 10000 Hz" in described["--controller"]
     assert "--servo" not in _run(capsys, "serve-gcs", "--help")[1]
+    import logging
+    assert not logging.getLogger("piezostage.gcs").handlers   # the log went with the server (no stale stderr)
 
 
 @pytest.mark.parametrize("args,needle", [

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
@@ -65,7 +66,7 @@ def serve_gcs_cmd(
         server.start()
     except OSError as exc:
         raise fail(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
-    configure_logging(verbose)
+    handler = configure_logging(verbose)
     typer.echo(f"{vc.describe()}", err=True)
     typer.echo(f"listening on {host}:{server.port} (Ctrl-C stops)", err=True)
     typer.echo(f"port {server.port}")  # stdout: the port, for scripts that asked for a free one
@@ -73,6 +74,8 @@ def serve_gcs_cmd(
         server.serve_forever()
     except KeyboardInterrupt:
         server.stop()
+    finally:
+        logging.getLogger("piezostage.gcs").removeHandler(handler)   # the log ends with the server
     typer.echo(f"stopped at t = {vc.t:.6g} s after {server.clients_served} client(s)"
                + (f"; {vc.failures} twin failure(s), last: {vc.last_failure}" if vc.failures else ""), err=True)
 

@@ -294,9 +294,11 @@ class GCSServer:
             return False
 
 
-def configure_logging(verbose: bool = False) -> None:
-    """log the server's events (connections, failures) to stderr"""
+def configure_logging(verbose: bool = False) -> logging.Handler:
+    """log the server's events (connections, failures) to stderr; returns the handler (remove it
+    from the ``piezostage.gcs`` logger when the server stops)"""
     h = logging.StreamHandler(sys.stderr)
     h.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
     log.addHandler(h)
     log.setLevel(logging.DEBUG if verbose else logging.INFO)
+    return h
