@@ -42,6 +42,20 @@ def c_compiler() -> str:
 
 
 @pytest.fixture(scope="session")
+def cmake() -> str:
+    """path of cmake (FMPy's build of an FMU from its sources uses it; the test extra installs it): skips
+    without it, except in CI (CI=true), where it fails"""
+    import shutil
+
+    path = shutil.which("cmake")
+    if path is None:
+        if in_ci():
+            pytest.fail("CI=true but no cmake on PATH: pip install '.[test]' installs it")
+        pytest.skip("no cmake on PATH: cannot rebuild an FMU from its sources with FMPy")
+    return path
+
+
+@pytest.fixture(scope="session")
 def twin():
     """the built-in digital twin (frozen: safe to share across tests)"""
     import piezostage as ps

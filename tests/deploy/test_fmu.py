@@ -293,6 +293,55 @@ def test_no_compiler_is_a_clear_error(exports, tmp_path, monkeypatch, capsys):
     assert not list(tmp_path.glob("*.fmu")) and not list(tmp_path.glob(".*.part"))
 
 
+def _rebuilt_by_fmpy(path, folder):
+    """the FMU ``path`` with its binary deleted and rebuilt from its ``sources/`` alone by FMPy's own build
+    (fmpy.build: CMake and the system compiler), as an importer on another platform would"""
+    import shutil
+
+    from fmpy.build import build_platform_binary
+
+    unz = folder / (path.stem + "-unzipped")
+    with zipfile.ZipFile(path) as z:
+        z.extractall(unz)
+    for lib in (unz / "binaries").rglob("*.*"):
+        lib.unlink()
+    build = folder / (path.stem + "-build")
+    build.mkdir()
+    build_platform_binary(unz.resolve(), build_dir=build.resolve())
+    assert list((unz / "binaries").rglob("*.*")), "FMPy built no binary"
+    out = folder / (path.stem + "-rebuilt.fmu")
+    shutil.make_archive(str(out.with_suffix("")), "zip", unz)
+    out.with_suffix(".zip").rename(out)
+    return out
+
+
+def test_sources_rebuild_the_fmus(supervised, plants, twin, tmp_path, cmake):
+    """the sources in the archive are complete: FMPy's build (CMake, its own build script, not ours) rebuilds the
+    controller and the plant FMU from them; the rebuilt pair computes what the shipped binaries compute (bit for
+    bit on x86-64, whose baseline has no fused multiply-add for the compiler to contract into)"""
+    import platform
+
+    ctrl, ex = supervised["aismc", 10_000.0]
+    c2, p2 = _rebuilt_by_fmpy(ex.path, tmp_path), _rebuilt_by_fmpy(plants[10_000.0].path, tmp_path)
+    assert validate_fmu(c2) == [] and validate_fmu(p2) == []
+    y, R = stress_inputs(ctrl.gains, twin, fs=10_000.0)
+    u0, mon0 = run_controller_fmu(ex.path, y, R[:, 0], R[:, 1], R[:, 2])
+    u1, mon1 = run_controller_fmu(c2, y, R[:, 0], R[:, 1], R[:, 2])
+    ref = ps.multi_reference()
+    a = cosimulate(ex.path, plants[10_000.0].path, ref, duration=0.05, plant_parameters={"noise_rms": 0.0})
+    b = cosimulate(c2, p2, ref, duration=0.05, plant_parameters={"noise_rms": 0.0})
+    if platform.machine().lower() in ("x86_64", "amd64"):
+        np.testing.assert_array_equal(u1, u0)
+        for m in mon0:
+            np.testing.assert_array_equal(mon1[m], mon0[m], err_msg=m)
+        np.testing.assert_array_equal(b.x, a.x)
+        np.testing.assert_array_equal(b.y, a.y)
+    else:  # a compiler may contract a*b+c there: the last bits may differ
+        np.testing.assert_allclose(u1, u0, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-12)
+    assert np.ptp(a.x) > 1e-6
+
+
 def test_bad_arguments(exports, tmp_path):
     gains, _ = exports["pid", 10_000.0]
     with pytest.raises(ps.ParameterError, match=r"must end in \.fmu"):
