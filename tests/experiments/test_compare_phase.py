@@ -132,10 +132,13 @@ def test_report_shows_the_column_and_the_variant(quick):
     html = (quick["out"] / "report.html").read_text(encoding="utf-8")
     label = VARIANT_COLUMNS["as-written"][1]
     head = next(line for line in md.splitlines() if line.startswith("| experiment | axis | AISMC (proposed) | PID"))
-    assert head.rstrip(" |").endswith(f"{label} (ablation)")
+    assert head.rstrip(" |").endswith(f"{label.split(' (')[0]} (ablation)")  # short; the caption has the full name
+    assert f"the ablation column is {label}" in md
     for text in (md, html):
         assert "METHOD as written, side by side" in text and "designed from nominal RMS / max" in text
     assert f"**{label}**" in md  # the finding in the summary
+    section = md[md.index("## METHOD as written, side by side"):]
+    assert f"*{label} (rule bandwidth" in section and "*Designed from the nominal model" in section  # the readings
     # the terminal table (reproduce prints it): the column, a value in every row
     from piezostage.reports.report import comparison_table
 

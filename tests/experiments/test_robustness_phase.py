@@ -102,6 +102,12 @@ def test_report_section_from_the_metrics(phase, tmp_path):
     assert {"robustness", "robust-distribution", "robust-payload", "robust-grip-release", "robust-region"} <= set(secs)
     tables = [b for b in _walk(secs["robust-payload"].blocks) if isinstance(b, Table)]
     assert tables[0].header == ("controller", "×1", "×2") and tables[0].rows[0][1:] == ("0.6", "0.9")
+    # each part has its one-line reading, the summary's sentence (the payload's names the baseline it hurts most)
+    readings = {k: [b.text for b in _walk(secs[k].blocks) if getattr(b, "role", "") == "reading"]
+                for k in ("robust-distribution", "robust-payload", "robust-grip-release")}
+    assert readings["robust-distribution"][0].startswith("Robustness over 6 uncertain plants")
+    assert readings["robust-payload"][0].endswith("hurts most, PID + FF (B1), goes from 20 to 25 ‰ (1.25×) at ×2.")
+    assert "1.1 ‰ RMS error over the contact phase" in readings["robust-grip-release"][0]
     region = [b for b in _walk(secs["robust-region"].blocks) if isinstance(b, Table)]
     assert region and region[0].rows == (("stiffness", "0.7 to 1.3 k"),)
 

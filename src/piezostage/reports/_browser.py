@@ -32,7 +32,9 @@ _FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no
 #: what the page reports about itself once loaded
 _PROBE = """(() => {
   const box = (sel) => { const e = document.querySelector(sel); if (!e) return null;
-    const r = e.getBoundingClientRect(); return {top: r.top + scrollY, bottom: r.bottom + scrollY}; };
+    const r = e.getBoundingClientRect();
+    return {top: r.top + scrollY, bottom: r.bottom + scrollY, left: r.left + scrollX, right: r.right + scrollX,
+            width: r.width, overflow: e.scrollWidth > e.clientWidth + 1}; };
   const imgs = Array.from(document.images);
   return {
     images: imgs.length,
@@ -64,7 +66,8 @@ class PageCheck:
     requests: list = field(default_factory=list)
     """URLs the page asked for beyond itself and its data: URIs (a self-contained page has none)"""
     boxes: dict = field(default_factory=dict)
-    """CSS selector -> {top, bottom} in page pixels (None: not on the page)"""
+    """CSS selector -> {top, bottom, left, right, width} in page pixels and ``overflow`` (its content is wider than
+    it: scrolls sideways); None: not on the page"""
     height: int = 0
     screenshot: bytes = b""
     """PNG of the first screen (the viewport)"""

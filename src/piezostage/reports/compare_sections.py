@@ -82,8 +82,7 @@ def _design_rows(ctx: ReportContext) -> tuple[list, dict]:
     return rows, dm
 
 
-def _findings(ctx: ReportContext) -> list:
-    out = []
+def _variant_sentence(ctx: ReportContext) -> str | None:
     col = ablation_column(ctx.metrics)
     _, pairs = _variant_rows(ctx)
     if col is not None and pairs:
@@ -95,9 +94,13 @@ def _findings(ctx: ReportContext) -> list:
         tail = ""
         if tr is not None:
             tail = (f"; in {tr[0]} it settles to 100 nm in {_settle(tr[3])} ms against {_settle(tr[2])} ms")
-        out.append(f"**{label}** (rule bandwidth, no lag terms, no stiffness estimate), run beside "
-                   f"{ctx.short(PROPOSED)} through the same experiments: {fmt(other['e_rms_permille'])} ‰ RMS against "
-                   f"{fmt(ours['e_rms_permille'])} ‰ in {e}; larger error in {worse} of {len(pairs)} runs{tail}.")
+        return (f"**{label}** (rule bandwidth, no lag terms, no stiffness estimate), run beside "
+                f"{ctx.short(PROPOSED)} through the same experiments: {fmt(other['e_rms_permille'])} ‰ RMS against "
+                f"{fmt(ours['e_rms_permille'])} ‰ in {e}; larger error in {worse} of {len(pairs)} runs{tail}.")
+    return None
+
+
+def _design_sentence(ctx: ReportContext) -> str | None:
     rows, dm = _design_rows(ctx)
     if dm and dm.get("records"):
         recs = {(r["experiment"], r["axis"], r["controller"]): r for r in dm["records"]}
@@ -105,10 +108,19 @@ def _findings(ctx: ReportContext) -> list:
         first = next((r for r in ctx.ok(e, "x", PROPOSED)), None)
         second = recs.get((e, "x", PROPOSED))
         if _ok(first) and _ok(second):
-            out.append(f"**Designed from the {dm['design_model']} model** instead of the {dm.get('of')} one "
-                       f"({', '.join(dm['experiments'])}): {ctx.short(PROPOSED)} {fmt(second['e_rms_permille'])} ‰ RMS "
-                       f"in {e} against {fmt(first['e_rms_permille'])} ‰.")
-    return out
+            return (f"**Designed from the {dm['design_model']} model** instead of the {dm.get('of')} one "
+                    f"({', '.join(dm['experiments'])}): {ctx.short(PROPOSED)} {fmt(second['e_rms_permille'])} ‰ RMS "
+                    f"in {e} against {fmt(first['e_rms_permille'])} ‰.")
+    return None
+
+
+def _findings(ctx: ReportContext) -> list:
+    return [s for s in (_variant_sentence(ctx), _design_sentence(ctx)) if s]
+
+
+def _reading(sentence: str | None) -> list:
+    """the summary's sentence as the one-line reading above its table"""
+    return [Para(sentence.replace("**", ""), role="reading")] if sentence else []
 
 
 def _body(ctx: ReportContext) -> list:
@@ -120,7 +132,8 @@ def _body(ctx: ReportContext) -> list:
                         "a T_s = 0.25, ρ_l = 0.5, …), Eq. (7) and §3.5 literally (τ_p = τ_v = 0) and no online "
                         "stiffness estimate, designed from the same design model and run through every experiment "
                         f"of {ctx.short(PROPOSED)} on the same plant and noise draw. The numbers are computed by "
-                        "this run, not copied."))
+                        "this run, not copied.", role="note"))
+        out += _reading(_variant_sentence(ctx))
         out.append(Table(("experiment", "axis", f"{ctx.label(PROPOSED)} RMS / max [‰]", f"{col[1]} RMS / max [‰]",
                           "ratio of RMS", "settling [ms]", "settling, as written [ms]"), tuple(rows), left=2,
                          caption="RMS / max tracking error [‰ of the range] on the true displacement over each "
@@ -130,7 +143,9 @@ def _body(ctx: ReportContext) -> list:
     if drows:
         out.append(Para(f"A second study variant: every controller designed from the {dm['design_model']} model "
                         f"instead of the {dm.get('of')} one, on the headline experiments only "
-                        f"({', '.join(dm['experiments'])}; a full second study would double the run time)."))
+                        f"({', '.join(dm['experiments'])}; a full second study would double the run time).",
+                        role="note"))
+        out += _reading(_design_sentence(ctx))
         out.append(Table(("experiment", "axis", "controller", f"designed from {dm.get('of')} RMS / max [‰]",
                           f"designed from {dm['design_model']} RMS / max [‰]"), tuple(drows), left=3,
                          caption="Same plant, same noise draw; only the design model differs."))

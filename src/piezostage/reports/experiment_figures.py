@@ -203,8 +203,12 @@ def identification_figure(t, u, y, y_model, path, *, title: str = "") -> Path:
 
 
 def comparison_figure(records: list, path, *, metric: str = "e_rms_permille", peak: str = "e_max_permille") -> Path:
-    """RMS error (bars) and maximum error (a tick above each bar) of every controller per
-    experiment and axis, log scale; a failed run is marked with a cross at the bottom"""
+    """RMS error (bars) and maximum error (a tick at the end of each bar) of every controller per
+    experiment and axis, log scale; a failed run is marked with a cross at the left.
+
+    Horizontal bars, one row per experiment and axis from top to bottom in record order (the order
+    of the report's headline table, which it stands beside): the figure grows in height with the
+    number of runs, so it stays legible beside the table however many experiments the study has."""
     plt = _style()
     groups, ctrls = [], []
     for r in records:
@@ -217,33 +221,34 @@ def comparison_figure(records: list, path, *, metric: str = "e_rms_permille", pe
     multi_axis = len({g[1] for g in groups}) > 1
     labels = [f"{e} ({a})" if multi_axis and sum(1 for g in groups if g[0] == e) > 1 else e for e, a in groups]
     rec = {(r["experiment"], r["axis"], r["controller"]): r for r in records}
-    fig, ax = plt.subplots(figsize=(max(5.0, 0.42 * len(groups) + 1.6), 3.6))
+    fig, ax = plt.subplots(figsize=(4.6, 1.5 + (0.06 + 0.06 * len(ctrls)) * len(groups)))
     width = 0.8 / max(1, len(ctrls))
-    x = np.arange(len(groups))
+    y = np.arange(len(groups))
     for k, c in enumerate(ctrls):
-        xs = x + (k - (len(ctrls) - 1) / 2) * width
+        ys = y + (k - (len(ctrls) - 1) / 2) * width
         vals = [rec.get((e, a, c)) for e, a in groups]
         ok = [r is not None and r.get("status") == "ok" and r.get(metric) is not None for r in vals]
         rms = np.array([r[metric] if o else np.nan for r, o in zip(vals, ok)], dtype=float)
         mx = np.array([r.get(peak) if o and r.get(peak) is not None else np.nan for r, o in zip(vals, ok)], dtype=float)
         color = CONTROLLER_COLORS.get(c)
-        ax.bar(xs[np.isfinite(rms)], rms[np.isfinite(rms)], width * 0.92, color=color, label=LABELS.get(c, c))
-        ax.plot(xs[np.isfinite(mx)], mx[np.isfinite(mx)], ls="none", marker="_", ms=max(3.0, 40 * width), mew=1.6,
+        ax.barh(ys[np.isfinite(rms)], rms[np.isfinite(rms)], width * 0.92, color=color, label=LABELS.get(c, c))
+        ax.plot(mx[np.isfinite(mx)], ys[np.isfinite(mx)], ls="none", marker="|", ms=max(3.0, 40 * width), mew=1.6,
                 color=color)
-        failed = [i for i, r in enumerate(vals) if r is not None and not ok[i]]
-        for i in failed:
-            ax.annotate("×", (xs[i], 0.0), xycoords=("data", "axes fraction"), ha="center", va="bottom",
+        for i in (i for i, r in enumerate(vals) if r is not None and not ok[i]):
+            ax.annotate("×", (0.0, ys[i]), xycoords=("axes fraction", "data"), ha="left", va="center",
                         color=color, fontsize=10)
-    ax.plot([], [], ls="none", marker="_", ms=8, mew=1.6, color="#444444", label="max (tick)")
-    ax.set_yscale("log")
-    ax.set_ylabel("tracking error [‰ of the reference range]")
-    ax.set_xticks(x)
-    rotate = len(groups) > 5
-    ax.set_xticklabels(labels, rotation=30 if rotate else 0, ha="right" if rotate else "center")
-    ax.grid(True, axis="y", which="major", alpha=0.35)
-    ax.grid(True, axis="y", which="minor", alpha=0.12)
-    ax.set_xlim(-0.6, len(groups) - 0.4)
-    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=3, frameon=False, handlelength=1.4, columnspacing=1.0)
+    ax.plot([], [], ls="none", marker="|", ms=8, mew=1.6, color="#444444", label="max (tick)")
+    ax.set_xscale("log")
+    ax.set_xlabel("tracking error [‰ of the reference range]")
+    ax.set_yticks(y)
+    ax.set_yticklabels(labels)
+    ax.set_ylim(len(groups) - 0.4, -0.6)  # the first run on top, as in the table
+    ax.grid(True, axis="x", which="major", alpha=0.35)
+    ax.grid(True, axis="x", which="minor", alpha=0.12)
+    h, lab = ax.get_legend_handles_labels()  # the controllers, then the tick's key
+    order = sorted(range(len(lab)), key=lambda i: lab[i] == "max (tick)")
+    ax.legend([h[i] for i in order], [lab[i] for i in order], loc="lower left", bbox_to_anchor=(-0.02, 1.0), ncol=2,
+              frameon=False, handlelength=1.4, columnspacing=1.0)
     fig.tight_layout()
     return save_figure(fig, path)
 

@@ -108,9 +108,15 @@ def _body(ctx: ReportContext) -> list:
         if ok:
             best = min(ok, key=lambda r: r["after"])
             worst = min(ok, key=lambda r: r["ratio"] or 0.0)
-            reading = (f"With learning {ctx.label(best['controller'])} tracks best ({fmt(best['after'])} ‰ RMS); "
-                       f"learning cuts the error by {fmt(min(r['ratio'] for r in ok))}–{fmt(max(r['ratio'] for r in ok))}× "
-                       f"(least for {ctx.short(worst['controller'])}).")
+            lo, hi = min(r["ratio"] for r in ok), max(r["ratio"] for r in ok)
+            if lo >= 1:
+                cut = f"learning cuts the error by {fmt(lo)}–{fmt(hi)}× (least for {ctx.short(worst['controller'])})"
+            else:
+                raised = [r for r in ok if r["ratio"] < 1]
+                cut = (f"learning cuts the error by up to {fmt(hi)}×, but raises it for "
+                       + ", ".join(f"{ctx.short(r['controller'])} ({fmt(r['before'])} → {fmt(r['after'])} ‰)"
+                                   for r in raised))
+            reading = f"With learning {ctx.label(best['controller'])} tracks best ({fmt(best['after'])} ‰ RMS); {cut}."
         else:
             reading = "No controller completed its learning trials."
         if failed:

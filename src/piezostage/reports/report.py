@@ -78,7 +78,7 @@ h3{font-size:1.05em;margin:1.4em 0 .4em}
 #summary h2{margin:.2em 0 .3em;border:0;font-size:1.1em}
 #summary ul{margin:.2em 0 .1em;padding-left:1.2em}#summary li{margin:.2em 0}
 .side{display:grid;grid-template-columns:minmax(0,1.2fr) minmax(0,1fr);gap:20px;align-items:start;margin:.4em 0}
-.side.lead{grid-template-columns:auto minmax(0,1fr)}.side.wide{grid-template-columns:minmax(0,1.9fr) minmax(0,1fr)}
+.side.lead{grid-template-columns:minmax(0,1.5fr) minmax(0,1fr)}#comparison th,#comparison td{padding:3px 6px}.side.wide{grid-template-columns:minmax(0,1.9fr) minmax(0,1fr)}
 .side.stack{grid-template-columns:minmax(0,1fr)}
 @media (max-width:1000px){.side,.side.lead,.side.wide{grid-template-columns:minmax(0,1fr)}}
 figure{margin:0}figure img{display:block;width:100%;height:auto;border:1px solid #ececf0;border-radius:3px}
@@ -120,11 +120,12 @@ def _lead(ctx: ReportContext, sections) -> tuple:
         n = len({(r["experiment"], r["axis"]) for r in ctx.records})
         wins = sum(1 for e in ctx.experiments for a in ctx.axes(e)
                    if (rs := ctx.ok(e, a)) and min(rs, key=lambda r: r["e_rms_permille"])["controller"] == PROPOSED)
-        fig = Figure(f, "Grouped bar chart on a log scale: the RMS tracking error of every controller in every "
-                        "experiment, with a tick above each bar at the maximum error; colours as in every figure: "
+        fig = Figure(f, "Horizontal grouped bar chart on a log scale, one group per row of the table beside it, in "
+                        "the same order: the RMS tracking error of every controller in every experiment, with a tick "
+                        "at the maximum error; colours as in every figure: "
                         + ", ".join(ctx.label(c) for c in ctx.controllers) + ".",
-                     f"Lower is better. The {ctx.label(PROPOSED)} bar is the lowest in {wins} of {n} runs; the ticks "
-                     "show the maximum error over the same window.")
+                     f"Shorter is better. The {ctx.label(PROPOSED)} bar is the shortest in {wins} of {n} runs; the "
+                     "ticks show the maximum error over the same window.")
     if table is not None or fig is not None:
         lead.append(Section("comparison", "All experiments at a glance",
                             (Side(tuple(b for b in (table,) if b), tuple(b for b in (fig,) if b), role="lead"),),

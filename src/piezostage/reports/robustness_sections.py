@@ -33,33 +33,68 @@ def _contact_experiments(ctx: ReportContext) -> list:
     return [n for n in ctx.experiments if any(r.get("contact_fraction") is not None for r in ctx.ok(n))]
 
 
-def _findings(ctx: ReportContext) -> list:
-    out = []
+def _robust_sentence(ctx: ReportContext) -> str | None:
     rb = _robustness(ctx)
     ours = (rb.get("controllers") or {}).get(PROPOSED) or {}
-    if ours.get("median") is not None:
-        others = [(c, e) for c, e in (rb.get("controllers") or {}).items() if c != PROPOSED and e.get("worst") is not None]
-        tail = ""
-        if others:
-            c, e = min(others, key=lambda ce: ce[1]["worst"])
-            tail = f"; the best baseline's worst case, {ctx.label(c)}, is {fmt(e['worst'])} ‰"
-        out.append(f"**Robustness** over {rb['draws']} uncertain plants: {ctx.short(PROPOSED)} median "
-                   f"{fmt(ours['median'])} ‰, worst {fmt(ours['worst'])} ‰ ({ours['above_limit']} draw"
-                   f"{'s' if ours['above_limit'] != 1 else ''} above {fmt(rb['limit_permille'])} ‰, "
-                   f"{ours['failed']} failed, {ours.get('tripped', 0)} supervisor trips){tail}.")
+    if ours.get("median") is None:
+        return None
+    others = [(c, e) for c, e in (rb.get("controllers") or {}).items() if c != PROPOSED and e.get("worst") is not None]
+    tail = ""
+    if others:
+        c, e = min(others, key=lambda ce: ce[1]["worst"])
+        tail = f"; the best baseline's worst case, {ctx.label(c)}, is {fmt(e['worst'])} ‰"
+    return (f"**Robustness** over {rb['draws']} uncertain plants: {ctx.short(PROPOSED)} median "
+            f"{fmt(ours['median'])} ‰, worst {fmt(ours['worst'])} ‰ ({ours['above_limit']} draw"
+            f"{'s' if ours['above_limit'] != 1 else ''} above {fmt(rb['limit_permille'])} ‰, "
+            f"{ours['failed']} failed, {ours.get('tripped', 0)} supervisor trips){tail}.")
+
+
+def _payload_sentence(ctx: ReportContext) -> str | None:
     pts = payload_points(ctx.records).get(PROPOSED)
-    if pts:
-        top = max(pts)
-        out.append(f"**Payload** mounted after the design, up to ×{fmt(top[0])} the moving mass: "
-                   f"{ctx.short(PROPOSED)}'s RMS error on the multi-frequency reference goes from {fmt(min(pts)[1])} ‰ "
-                   f"(×{fmt(min(pts)[0])}) to {fmt(top[1])} ‰." if top[1] is not None and min(pts)[1] is not None else
-                   f"**Payload** of ×{fmt(top[0])} the moving mass: the {ctx.short(PROPOSED)} run failed.")
-    for n in _contact_experiments(ctx):
-        r = next((r for r in ctx.ok(n, "x") if r["controller"] == PROPOSED), None)
-        if r is not None and r.get("contact_rms_permille") is not None:
-            out.append(f"**Contact** with an object ({n}): {ctx.short(PROPOSED)} has {fmt(r['contact_rms_permille'])} ‰ "
-                       f"RMS error over the contact phase ({fmt(100 * r['contact_fraction'])} % of the window).")
-    return out
+    if not pts:
+        return None
+    top = max(pts)
+    if top[1] is None or min(pts)[1] is None:
+        return f"**Payload** of ×{fmt(top[0])} the moving mass: the {ctx.short(PROPOSED)} run failed."
+    return (f"**Payload** mounted after the design, up to ×{fmt(top[0])} the moving mass: "
+            f"{ctx.short(PROPOSED)}'s RMS error on the multi-frequency reference goes from {fmt(min(pts)[1])} ‰ "
+            f"(×{fmt(min(pts)[0])}) to {fmt(top[1])} ‰.")
+
+
+def _payload_reading(ctx: ReportContext) -> str | None:
+    """the proposed controller's sentence and the controller the payload hurts most"""
+    first = _payload_sentence(ctx)
+    if first is None:
+        return None
+    growth = []
+    for c, pts in payload_points(ctx.records).items():
+        if c != PROPOSED and pts[0][1] and pts[-1][1] is not None:
+            growth.append((pts[-1][1] / pts[0][1], c, pts))
+        elif c != PROPOSED and pts[0][1] and pts[-1][1] is None:
+            growth.append((float("inf"), c, pts))
+    if not growth:
+        return first
+    g, c, pts = max(growth, key=lambda x: x[0])
+    end = "fails" if pts[-1][1] is None else f"goes from {fmt(pts[0][1])} to {fmt(pts[-1][1])} ‰ ({fmt(g)}×)"
+    return first.rstrip(".") + f"; the baseline the payload hurts most, {ctx.label(c)}, {end} at ×{fmt(pts[-1][0])}."
+
+
+def _contact_sentence(ctx: ReportContext, n: str) -> str | None:
+    r = next((r for r in ctx.ok(n, "x") if r["controller"] == PROPOSED), None)
+    if r is None or r.get("contact_rms_permille") is None:
+        return None
+    return (f"**Contact** with an object ({n}): {ctx.short(PROPOSED)} has {fmt(r['contact_rms_permille'])} ‰ "
+            f"RMS error over the contact phase ({fmt(100 * r['contact_fraction'])} % of the window).")
+
+
+def _reading(sentence: str | None) -> tuple:
+    """the summary's sentence as the one-line reading of its section"""
+    return (Para(sentence.replace("**", ""), role="reading"),) if sentence else ()
+
+
+def _findings(ctx: ReportContext) -> list:
+    out = [_robust_sentence(ctx), _payload_sentence(ctx)] + [_contact_sentence(ctx, n) for n in _contact_experiments(ctx)]
+    return [s for s in out if s]
 
 
 def _distribution(ctx: ReportContext) -> list:
@@ -92,7 +127,7 @@ def _distribution(ctx: ReportContext) -> list:
                      "log error axis, the accuracy limit as a dotted vertical line.",
                   "Share of the uncertain plants tracked within a given RMS error. A curve to the left is more "
                   "accurate; one that stays below 1 on the right has failed draws.") if f else None)
-    blocks.append(Side((fig,) if fig else (), (table,)))
+    blocks.append(Side((fig,) if fig else (), _reading(_robust_sentence(ctx)) + (table,)))
     return [Section("robust-distribution", "Uncertain plants", tuple(blocks), level=3)]
 
 
@@ -113,7 +148,8 @@ def _payload(ctx: ReportContext) -> list:
     fig = (Figure(f, "RMS tracking error against the moving mass relative to the stage's own, one line per controller, "
                      "log error axis; dotted: the maximum error.",
                   "The payload sweep: a flat line keeps its accuracy under the added mass.") if f else None)
-    return [Section("robust-payload", "Payload sweep", (Side((fig,) if fig else (), (table,)),), level=3)]
+    side = _reading(_payload_reading(ctx)) + (table,)
+    return [Section("robust-payload", "Payload sweep", (Side((fig,) if fig else (), side),), level=3)]
 
 
 def _contact(ctx: ReportContext) -> list:
@@ -136,7 +172,8 @@ def _contact(ctx: ReportContext) -> list:
         where = (f" The trajectory, with the object's surface drawn, is the figure of the experiment {n} in Experiments."
                  if ctx.figure(f"tracking-{n}") else "")
         note = Para(note.text + where, role="note")
-        out.append(Section(f"robust-{n}", f"Contact: {n}", (note, table), level=3))
+        out.append(Section(f"robust-{n}", f"Contact: {n}", (note,) + _reading(_contact_sentence(ctx, n)) + (table,),
+                           level=3))
     return out
 
 

@@ -269,7 +269,7 @@ def _comparison_table(ctx: ReportContext, metrics: tuple, caption: str, bold: bo
     header = ["experiment", "axis"] + [ctx.label(c) for c in ctrls]
     extra = ablation_column(ctx.metrics) if ablation else None
     if extra is not None:  # the extra AISMC column of [compare] (not a baseline: never bold)
-        header.append(f"{extra[1]} (ablation)")
+        header.append(f"{extra[1].split(' (')[0]} (ablation)")  # its full name is in the caption
         rows = [row + (run_cell(extra[2].get((row[0], row[1])), metrics),) for row in rows]
     return Table(tuple(header), tuple(rows), caption=caption, bold=frozenset(cells), left=2)
 
@@ -277,10 +277,12 @@ def _comparison_table(ctx: ReportContext, metrics: tuple, caption: str, bold: bo
 
 def comparison_block(ctx: ReportContext) -> Table:
     """the headline comparison table (RMS / max per mille of every run)"""
+    col = ablation_column(ctx.metrics)
+    ablation = f"; the ablation column is {col[1]} (section “METHOD as written, side by side”)" if col else ""
     return _comparison_table(ctx, ("e_rms_permille", "e_max_permille"),
                              "Tracking error RMS / max [‰ of the reference range] on the true displacement over "
-                             "each evaluation window; the lowest RMS of a row is bold. For scale: the paper reports "
-                             "about 4.6 ‰ on the multi-frequency trajectory on its hardware.")
+                             f"each evaluation window; the lowest RMS of a row is bold{ablation}. For scale: the paper "
+                             "reports about 4.6 ‰ on the multi-frequency trajectory on its hardware.")
 
 
 def _experiments_appendix(ctx: ReportContext) -> list:
