@@ -275,6 +275,21 @@ def test_a_lost_connection_in_a_trial_stops_the_wave_generator_over_a_new_one(se
         pi.close_device(dev)
 
 
+def test_upload_line_segments(server, fresh):
+    """PIStage.upload_line: WAV LIN segments (controller units), a new table then an appended one"""
+    from piezostage.deploy.gcs.commands import line_segment
+
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", axis="2") as stage:
+        stage.upload_line(10.0, 20.0, 300, segment=500, speed_up_down=40)
+        np.testing.assert_array_equal(fresh.tables[1], line_segment(500, 10.0, 10.0, 300, 0, 40))
+        stage.upload_line(20.0, 15.0, 100, append=True)
+        assert fresh.tables[1].size == 600
+        np.testing.assert_array_equal(fresh.tables[1][500:], line_segment(100, -5.0, 20.0, 100, 0, 0))
+        with pytest.raises(pi.PIError) as exc:
+            stage.upload_line(0.0, 1.0, 100, speed_up_down=60)         # 2 x 60 > 100 points
+        assert exc.value.code == 17
+
+
 def test_identification_record_equals_the_twin_record(server, fresh, twin):
     rec = pi.identification_record(f"pi://127.0.0.1:{server.port}", axis="1", excitation="paper-multi")
     sim = ps.simulate(twin, duration=0.5, fs=FS, axis=AXES3, seed=0,      # the excitation as received
