@@ -37,6 +37,8 @@ from piezostage.errors import ParameterError
 FS = 10_000.0
 TOL_V = 1e-12
 
+#: input-side play operators (radius V, weight) an identified model may carry: the controllers invert them
+INPUT_PLAY = ((0.25, 0.10), (0.6, 0.08), (1.2, 0.06), (2.0, 0.04))
 #: the AISMC options in full factorial (nominal law x velocity observer x adaptive law x notch) ...
 AISMC_AXES = (("lqr", "fixed-time"), ("hgo", "levant"), ("plestan", "huang"), (False, True))
 AISMC_NAMES = [f"aismc-{m}-{v}-{law}" + ("-notch" if n else "") for m, v, law, n in itertools.product(*AISMC_AXES)]
@@ -53,8 +55,9 @@ AISMC_EXTRAS = {
     ("lqr", "hgo", "plestan", False): {"k_adapt": 30.0, "k_leak": 1.0},
     ("fixed-time", "levant", "plestan", True): {"k_adapt": 0.0},
     ("lqr", "levant", "huang", True): {"k_adapt": 50.0, "k_bounds": (-0.2, 0.2)},
+    ("lqr", "levant", "plestan", False): {"input_play": INPUT_PLAY},
 }
-OTHER_NAMES = ["pid", "pid-no-feedforward", "pid-notch", "smc", "smc-sign", "smc-pi"]
+OTHER_NAMES = ["pid", "pid-no-feedforward", "pid-notch", "pid-input-play", "smc", "smc-sign", "smc-pi"]
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +76,7 @@ def designs(twin):
                                                                  "feedforward": None}),
                 "pid-notch": ps.PIDGains(**{**{f: getattr(pid, f) for f in pid.__dataclass_fields__},
                                             "notch_freq": 1063.0, "notch_q": 1.5, "notch_zeta": 0.03}),
-                "smc": smc, "smc-sign": ps.design_smc(twin, fs=FS, sign=True), "smc-pi": ps.design_smc_pi(twin, fs=FS)})
+                "pid-input-play": dataclasses.replace(pid, input_play=INPUT_PLAY), "smc": smc, "smc-sign": ps.design_smc(twin, fs=FS, sign=True), "smc-pi": ps.design_smc_pi(twin, fs=FS)})
     # aliases of the designs the other tests of this module use
     out["aismc-lqr"], out["aismc-fixed-time"] = lqr, fixed
     return out
@@ -236,6 +239,7 @@ def test_the_matrix_covers_every_option(designs):
     assert any(x.velocity_observer == "hgo" and x.hgo_method == "alpha-beta" for x in g)
     assert any(x.adaptive_law == "huang" and not x.huang_dead_zone for x in g)
     assert any(x.adaptive_law == "huang" and x.gamma_sigma > 0 for x in g)
+    assert any(x.input_play for x in g) and designs["pid-input-play"].input_play
     assert designs["smc-sign"].sign and designs["pid-no-feedforward"].feedforward is None
     from piezostage.controllers import registry
 

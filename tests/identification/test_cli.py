@@ -164,3 +164,17 @@ def test_identify_bad_creep_options(record, capsys, args, msg):
         base += ["--family", "hfm"]
     rc, _, err = _run(capsys, *base, *args)
     assert rc == 2 and msg in err and not (folder / "BAD.json").exists()
+
+
+@pytest.mark.parametrize("args,msg", [(["--input-hysteresis", "pi"], "--input-hysteresis must be none or play"),
+                                      (["--input-hysteresis", "play", "--n-play", "9"], "--n-play must be 1 to 8"),
+                                      (["--input-hysteresis", "play", "--family", "linear"], "needs --family hfm"),
+                                      (["--input-hysteresis", "play", "--dynamics", "quasi-static"],
+                                       "needs full dynamics")])
+def test_identify_bad_input_hysteresis_options(record, capsys, args, msg):
+    folder, rec, _ = record
+    base = ["identify", rec, "--input", "u_V", "--output", "y_um", "--out", folder / "BAD.json", "--quiet"]
+    if "--family" not in args:
+        base += ["--family", "hfm"]
+    rc, _, err = _run(capsys, *base, *args)
+    assert rc == 2 and msg in err and len(err.strip().splitlines()) == 1 and not (folder / "BAD.json").exists()

@@ -114,9 +114,15 @@ def test_resonance_trust_criterion():
     assert ok["determined"] and not bad["determined"]
     assert ok["signature_m"] == pytest.approx(sig, rel=1e-9)
     assert "NOT determined" in bad["statement"] and "broadband" in bad["statement"]
+    # the bound: the resonance whose signature equals the threshold (a fitted resonance there is borderline)
+    at_bound = p.replace(m=p.k / (2 * np.pi * bad["f1_bound_hz"]) ** 2)
+    edge = resonance_trust(prob, at_bound, sig / RESONANCE_SIGNATURE * 1.01)
+    assert edge["signature_m"] == pytest.approx(RESONANCE_SIGNATURE * sig / RESONANCE_SIGNATURE * 1.01, rel=1e-9)
+    assert bad["f1_bound_hz"] < bad["f1_hz"] < ok["f1_bound_hz"]
 
 
 def test_design_refuses_a_model_whose_resonance_is_not_determined():
+    """without the record's lower bound of the resonance (a model saved before it was recorded) the design refuses"""
     from piezostage.errors import DesignError
 
     model = IdentifiedModel(family="hfm", params=ps.StageParams(), dynamics="full", dt=1 / FS,
@@ -125,3 +131,23 @@ def test_design_refuses_a_model_whose_resonance_is_not_determined():
     for design in (ps.design_aismc, ps.design_pid):
         with pytest.raises(DesignError, match="not determined"):
             design(model, fs=FS)
+
+
+def test_design_takes_the_lowest_resonance_the_record_allows():
+    """an undetermined resonance with its bound: the design model's mass is k / w_bound^2 (static map kept),
+    with a warning, for AISMC and PID; the model's input plays reach both gain sets"""
+    from piezostage.controllers.design import design_model
+
+    p = ps.StageParams()
+    plays = ((0.5, 0.1), (1.5, 0.05))
+    model = IdentifiedModel(family="hfm", params=p.replace(m=p.m / 25), dynamics="full", dt=1 / FS,
+                            input_play=plays,
+                            provenance={"resonance": {"determined": False, "f1_bound_hz": 700.0, "statement": "x"}})
+    with pytest.warns(IdentificationWarning, match="lowest resonance the record allows, 700 Hz"):
+        dm = design_model(model, FS)
+    assert np.sqrt(dm.params.k / dm.params.m) / (2 * np.pi) == pytest.approx(700.0)
+    assert dm.params.g_u / dm.params.k == p.g_u / p.k and dm.params.c == p.c
+    with pytest.warns(IdentificationWarning):
+        g = ps.design_aismc(model, fs=FS, auto=False)
+        pid = ps.design_pid(model, fs=FS)
+    assert g.model.m == pytest.approx(dm.params.m) and g.input_play == plays and pid.input_play == plays

@@ -82,6 +82,10 @@ def identify_cmd(
                               "logarithmic creep, one gain); not with --family auto, which tries them"),
     creep_drive: str = typer.Option("displacement", "--creep-drive", help="what drives the creep: displacement "
                                     "(the hysteresis output) or input"),
+    input_hysteresis: str = typer.Option("none", "--input-hysteresis", help="hfm: hysteresis on the input side "
+                                         "before the dynamics: none (Eq. (6) alone) or play (--n-play play operators "
+                                         "on the voltage, which the designed controllers invert)"),
+    n_play: int = typer.Option(6, "--n-play", help="--input-hysteresis play: number of play operators (1-8)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
     device: str = typer.Option(None, "--device", help="record on a PI controller instead of a file: pi://HOST[:PORT] "
                                "(wave generator + data recorder, open loop; needs PIPython); the record is saved "
@@ -115,6 +119,17 @@ def identify_cmd(
         raise fail("--creep is chosen by --family auto itself; give it with a model family")
     if creep_drive not in ("displacement", "input"):
         raise fail(f"--creep-drive must be displacement or input, got {creep_drive!r}")
+    if input_hysteresis not in ("none", "play"):
+        raise fail(f"--input-hysteresis must be none or play, got {input_hysteresis!r}")
+    if not 1 <= n_play <= 8:
+        raise fail(f"--n-play must be 1 to 8, got {n_play}")
+    plays = {}
+    if input_hysteresis == "play":
+        if model != "hfm":
+            raise fail(f"--input-hysteresis play needs --family hfm, got --family {model}")
+        if dynamics == "quasi-static":
+            raise fail("--input-hysteresis play needs full dynamics: use --dynamics full or auto")
+        plays = {"input_hysteresis": "play", "n_play": n_play}
     if dynamics not in _DYN:
         raise fail(f"--dynamics must be one of {', '.join(_DYN)}, got {dynamics!r}")
     if input_unit not in ("V", "N"):
@@ -162,7 +177,9 @@ def identify_cmd(
             est = select_model(rec.u, rec.y, dt=rec.dt, validation=None if val is None else (val.u, val.y),
                                progress=cb, **common)
         else:
-            est = estimator(model, creep=creep_opt, creep_drive=creep_drive, progress=cb, **common)
+            if plays and dynamics == "auto":
+                common["dynamics"] = "full"
+            est = estimator(model, creep=creep_opt, creep_drive=creep_drive, progress=cb, **plays, **common)
             est.fit(rec.u, rec.y, dt=rec.dt)
         adv(1.0 - last[0])
     mdl = est.model_
@@ -195,6 +212,11 @@ def identify_cmd(
     if mdl.creep_taus:
         typer.echo(f"creep: {len(mdl.creep_taus)} lags driven by the {mdl.creep_drive}, time constants "
                    f"{', '.join(f'{t:.3g}' for t in mdl.creep_taus)} s, gains {', '.join(f'{g:.4g}' for g in mdl.creep_gains)}")
+    if mdl.input_play:
+        typer.echo(f"input plays: {len(mdl.input_play)} operators (radius {mdl.input_unit}, weight) "
+                   + ", ".join(f"({r:.3g}, {w:.3g})" for r, w in mdl.input_play))
+    if "resonance" in prov:
+        typer.echo(f"resonance: {prov['resonance']['statement']}")
     typer.echo(f"fixed: {prov['fixed']['statement']}")
     if "decimation" in prov:
         typer.echo(prov["decimation"]["statement"])

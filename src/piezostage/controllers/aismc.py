@@ -49,10 +49,11 @@ import numpy as np
 
 from .._validation import choice, real
 from ..errors import ParameterError
+from ..models.hysteresis import check_input_play
 from ..models.params import StageParams
 from ..observers._kernels import (dual_observer_update, hgo_start, hgo_update, hysteresis_force, levant_start,
                                   levant_update)
-from ._common import ref_derivatives
+from ._common import IP_SIZE, MAX_INPUT_PLAY, pack_input_play, play_forward, play_inverse, ref_derivatives
 from .base import KernelBundle, KernelController
 from .layout import Layout
 from .lqr import fixed_time_gain_table, lqr_gains, lqr_weights
@@ -75,12 +76,12 @@ SWITCHING = ("sat", "tanh")
 GAIN_VARIANTS = ("robust", "as-written", "custom")
 
 # ---- packed parameters and state: one declaration each (binds _DT, ... here; the C enums P_*, S_*) --
-PARAMS = Layout("""DT MODE K1 K2 VEL HGOM PO LL LAM1 LAM0 A RHO K0 MU KMAX GAM MUBAR LAW DZ GSIG KSIG L0 L1 ZB SW NP
+PARAMS = Layout(f"""DT MODE K1 K2 VEL HGOM PO LL LAM1 LAM0 A RHO K0 MU KMAX GAM MUBAR LAW DZ GSIG KSIG L0 L1 ZB SW NP
                    NOTCH NB0 NB1 NB2 NA1 NA2 M C K P1 P3 P5 GU S0 S1 B0 B1 UMIN UMAX USAFE AW NTAB TAUP TAUV
-                   KAD KLO KHI KLK LPY LPJ KEPS KN0""",
+                   KAD KLO KHI KLK LPY LPJ KEPS KN0 PLAY:{IP_SIZE}""",
                 c_prefix="P_", tail="TAB", bind=globals())
 # fixed-time gain table after the fixed fields: p[_TAB + 2k], p[_TAB + 2k + 1] = k1, k2 at sample k < p[_NTAB]
-STATE = Layout("X1 X2 Z0 Z1 I E20 KH V0P UP USP SAT N R0:3 W1 W2 SV V1 E1 DK YM PV J DM", c_prefix="S_",
+STATE = Layout(f"X1 X2 Z0 Z1 I E20 KH V0P UP USP SAT N R0:3 W1 W2 SV V1 E1 DK YM PV J DM PF:{MAX_INPUT_PLAY} WSP", c_prefix="S_",
                bind=globals())
 _N_STATE = STATE.size
 
@@ -129,7 +130,7 @@ def aismc_step(p, s, y, r, r_dot, r_ddot):
         s[_E20] = e2
         s[_I] = 0.0
     else:
-        deficit = (s[_USP] - s[_UP]) if p[_AW] > 0.0 else 0.0
+        deficit = (s[_WSP] - s[_UP]) if p[_AW] > 0.0 else 0.0
         s[_I] += dt * (s[_V0P] + gu / m * deficit)
     sv = e2 - s[_E20] - s[_I]
     # 6. dual observer
@@ -218,23 +219,27 @@ def aismc_step(p, s, y, r, r_dot, r_ddot):
         z0c += tp * (p[_S0] * vh - p[_S1] * abs(vh) * z0c)
     fz = hysteresis_force(z0c, s[_Z1], vh, p[_B0], p[_B1], p[_S1])
     u = (m * (rdd + v0 + v1) + p[_C] * vh + p[_K] * yc + s[_DK] * (yc - s[_YM]) + psi + fz) / gu
+    # 10b. input-side play hysteresis of the model (if any): the voltage whose play output is u
+    uc = play_inverse(p, _PLAY, s, _PF, u)
     # 11. saturation
-    if u > p[_UMAX]:
+    if uc > p[_UMAX]:
         us = p[_UMAX]
         s[_SAT] = 1.0
-    elif u < p[_UMIN]:
+    elif uc < p[_UMIN]:
         us = p[_UMIN]
         s[_SAT] = -1.0
-    elif u == u:
-        us = u
+    elif uc == uc:
+        us = uc
         s[_SAT] = 0.0
     else:  # non-finite intermediate (only for absurd inputs): safe action
         us = s[_USP]
-        u = us
+        u = s[_WSP]
         s[_SAT] = 0.0
     s[_V0P] = v0
     s[_UP] = u
     s[_USP] = us
+    # the play output of the applied voltage (the ISM deficit is taken after the plays)
+    s[_WSP] = play_forward(p, _PLAY, s, _PF, us)
     s[_SV] = sv
     s[_V1] = v1
     s[_E1] = e1
@@ -357,6 +362,10 @@ class AISMCGains:
     information about the stiffness)"""
     u_safe: float | None = None
     """output before the first valid measurement [V] (None: model.u_min)"""
+    input_play: tuple = ()
+    """the model's input-side play operators ((radius [V], weight [-]), ...), at most 8 (an identified
+    ``input_hysteresis="play"`` model): the output is the voltage whose play output w0 u + sum_i w_i
+    F_{r_i}[u] is the Eq. (7) voltage (the analytic inverse Prandtl-Ishlinskii operator); () = none"""
     variant: str = "custom"
     """the design rule that produced these gains (provenance only; the law is set by the fields above):
     "robust" and "as-written" (``design_aismc(variant=...)``), "custom" for a gain set built by hand"""
@@ -429,6 +438,8 @@ class AISMCGains:
         us = mdl.u_min if self.u_safe is None else self.u_safe
         st("u_safe", real("u_safe", us, low=mdl.u_min, high=mdl.u_max))
         st("variant", choice("variant", self.variant, GAIN_VARIANTS))
+        st("input_play", check_input_play(self.input_play))
+        pack_input_play(self.input_play)  # the count and distinct radii the kernel needs
 
     # -- derived ----------------------------------------------------------------------------------
     @property
@@ -492,6 +503,7 @@ class AISMCGains:
         p[_LPY] = p[_LPJ] = self.k_window
         p[_KEPS] = self.k_excitation ** 2
         p[_KN0] = round(self.k_hold * self.fs)
+        p[_PLAY:_PLAY + IP_SIZE] = pack_input_play(self.input_play)
         p[_NTAB] = tab.shape[0]
         p[_TAB:] = tab.ravel()
         return p
@@ -499,7 +511,8 @@ class AISMCGains:
     def state0(self) -> np.ndarray:
         s = np.zeros(_N_STATE)
         s[_KH] = self.K0
-        s[_UP] = s[_USP] = self.u_safe
+        s[_UP] = s[_USP] = s[_WSP] = self.u_safe
+        s[_PF:_PF + MAX_INPUT_PLAY] = self.u_safe  # the plays at rest on the held output
         return s
 
     # -- JSON -------------------------------------------------------------------------------------

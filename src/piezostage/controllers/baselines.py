@@ -30,6 +30,7 @@ import numpy as np
 from .._validation import integer, real
 from ..errors import DesignError, ParameterError
 from ..models.params import StageParams
+from ..models.twin import Stage
 from ._common import notch_coefficients
 from .pid import PIDGains
 from .smc import SMCGains, SMCPIGains
@@ -305,7 +306,9 @@ def design_pid(model, *, fs: float = 20000.0, crossover: float | None = None, kp
     gain_margin, phase_margin, max_sensitivity : float
         constraints [dB], [deg], [-].
     feedforward : bool
-        add u_ff = [m r'' + c r' + k r + Psi(r)]/g_u (nominal model, no hysteresis).
+        add u_ff = [m r'' + c r' + k r + Psi(r)]/g_u (nominal model, no hysteresis). An identified model's
+        input-side play operators (``input_play``) are compensated on the whole output (feedback +
+        feedforward) by their analytic inverse.
     notch : bool or float
         an ideal notch on the measurement (zeros on the unit circle, part of the searched loop):
         True at the design model's small-signal resonance sqrt((k + beta0 sigma0)/m)/(2 pi), a
@@ -329,6 +332,9 @@ def design_pid(model, *, fs: float = 20000.0, crossover: float | None = None, kp
     wf = 2 * math.pi * fc
     grid = _LoopGrid(dp, fs)
     p = dp.params
+    # an identified model's input-side plays: the PID output passes through their inverse (the loop designed
+    # here is then the linear one it sees)
+    plays = () if isinstance(model, (Stage, StageParams)) else tuple(getattr(model, "input_play", ()) or ())
     g0 = p.g_u / (p.k + p.beta0 * p.sigma0)   # small-signal static gain [m/V]
     notch_kw = {}
     if notch is not False and notch is not None:
@@ -388,7 +394,7 @@ def design_pid(model, *, fs: float = 20000.0, crossover: float | None = None, kp
                 hi = mid
         ki = 0.5 * (lo + hi)
         gains = PIDGains(fs=fs, kp=kp_, ki=ki, kd=kd_, derivative_cutoff=fc,
-                         feedforward=p if feedforward else None, u_min=p.u_min, u_max=p.u_max, **notch_kw)
+                         feedforward=p if feedforward else None, u_min=p.u_min, u_max=p.u_max, **notch_kw, input_play=plays)
         if not _closed_loop_stable(dp, gains):
             gm = grid.metrics(kp_, ki, kd_, wf)[0]
             raise DesignError(f"PID with crossover {f_c:g} Hz (K_I = {ki:.3g} V/(m s)) gives an unstable sampled loop "
@@ -406,12 +412,12 @@ def design_pid(model, *, fs: float = 20000.0, crossover: float | None = None, kp
         raise DesignError(f"no K_I > 0 meets gain margin >= {gm_min:g} dB, phase margin >= {pm_min:g} deg and "
                           f"M_s <= {ms_max:g} on this plant at fs = {fs:g} Hz")
     gains = PIDGains(fs=fs, kp=kp_, ki=ki, kd=kd_, derivative_cutoff=fc, feedforward=p if feedforward else None,
-                     u_min=p.u_min, u_max=p.u_max, **notch_kw)
+                     u_min=p.u_min, u_max=p.u_max, **notch_kw, input_play=plays)
     for _ in range(20):   # the grid check missed a pole outside the unit circle: back off
         if _closed_loop_stable(dp, gains):
             return gains
         gains = PIDGains(fs=fs, kp=kp_, ki=gains.ki * 0.9, kd=kd_, derivative_cutoff=fc,
-                         feedforward=p if feedforward else None, u_min=p.u_min, u_max=p.u_max, **notch_kw)
+                         feedforward=p if feedforward else None, u_min=p.u_min, u_max=p.u_max, **notch_kw, input_play=plays)
     raise DesignError(f"the PID loop is unstable at fs = {fs:g} Hz for every K_I tried")
 
 

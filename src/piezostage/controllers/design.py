@@ -76,8 +76,11 @@ What the design knows about the I/O chain:
   lag between the held DAC voltage and the sampled measurement (the analogue chain); the
   controller's one-sample computation delay is added to it (if an identifier includes that delay
   in ``dead_time`` the design is one sample conservative); its input-side play operators
-  (``.input_play``) go into the design stage; a model whose provenance says its resonance is not
-  determined by the record (``provenance["resonance"]["determined"]`` False) is refused;
+  (``.input_play``) go into the design stage and into the gains (the controller inverts them); a model
+  whose provenance says its resonance is not determined by the record
+  (``provenance["resonance"]["determined"]`` False) is designed at the lowest resonance the record
+  allows (``provenance["resonance"]["f1_bound_hz"]``: the moving mass raised to k / w_bound^2, with a
+  warning), and refused when that bound is not recorded;
 * a bare :class:`~piezostage.models.params.StageParams`: nothing; the METHOD §6.3/§6.5 default
   chain is assumed (one-sample delay, 3 kHz amplifier, 10 kHz sensor, 2 nm RMS noise, 16-bit I/O).
 """
@@ -85,12 +88,13 @@ What the design knows about the I/O chain:
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from .._validation import choice, integer, real
-from ..errors import DesignError, ParameterError, SimulationError
+from ..errors import DesignError, IdentificationWarning, ParameterError, SimulationError
 from ..models.params import StageParams
 from ..models.twin import AXES, Realism, Stage
 from ..observers.hgo import hgo_noise_rms
@@ -179,6 +183,26 @@ def _realism_from_lag(lag: float, fs: float, noise: float, base: Realism) -> Rea
                                    amp_bandwidth=amp)
 
 
+def _resonance_at_bound(p: StageParams, res: dict) -> StageParams:
+    """the design model of an identified model whose first resonance its record does not determine
+    (``res`` = its provenance["resonance"]): the static map as identified, the resonance at the lowest
+    value the record allows, ``res["f1_bound_hz"]`` (m = k / w_bound^2, the largest moving mass; the
+    damping coefficient c and g_u kept), stated as an :class:`IdentificationWarning`. Without a bound
+    (a model saved before it was recorded) the model is refused."""
+    bound = res.get("f1_bound_hz")
+    f1 = math.sqrt(p.k / p.m) / (2 * math.pi)
+    if bound is None or not math.isfinite(bound) or not bound > 0:
+        raise DesignError(f"the identified model's dynamics are not determined by its record: "
+                          f"{res.get('statement', 'see the model provenance')}")
+    if bound >= f1:
+        return p
+    warnings.warn(f"the identified model's first resonance {f1:.4g} Hz is not determined by its record; the design "
+                  f"assumes the lowest resonance the record allows, {bound:.4g} Hz (moving mass "
+                  f"{p.k / (2 * math.pi * bound) ** 2:.4g} kg instead of {p.m:.4g} kg)", IdentificationWarning,
+                  stacklevel=4)
+    return p.replace(m=p.k / (2 * math.pi * bound) ** 2)
+
+
 def design_model(model, fs: float, axis: str = "x") -> DesignModel:
     """interpret ``model`` (StageParams, Stage or identified model) for a design at ``fs`` [Hz]"""
     if isinstance(model, Stage):
@@ -208,11 +232,10 @@ def design_model(model, fs: float, axis: str = "x") -> DesignModel:
                               "sample faster or identify the lag again")
         res = (getattr(model, "provenance", None) or {}).get("resonance") or {}
         if res.get("determined") is False:
-            raise DesignError(f"the identified model's dynamics are not determined by its record: "
-                              f"{res.get('statement', 'see the model provenance')}")
+            p = _resonance_at_bound(p, res)
         rd = _realism_from_lag(lag, fs, noise, Realism())
         plays = tuple(getattr(model, "input_play", ()) or ())
-        if plays:  # input-side hysteresis: the design stage has it (the controllers do not invert it yet)
+        if plays:  # input-side hysteresis: the design stage has it, the designed controller inverts it
             rd = rd.replace(input_play=plays)
         tau = lag + 1.5 / fs
         src = "identified"
@@ -332,6 +355,8 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
         raise ParameterError(f"auto must be True or False, got {auto!r}")
     dm = design_model(model, fs, axis)
     P = dm.params
+    # an identified model's input-side plays: the controller inverts them (the design stage has them)
+    plays = dm.stage.realism.input_play if dm.source == "identified" else ()
     Ts = 1.0 / fs
     forced = {}
 
@@ -405,7 +430,7 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
                           adaptive_law=adaptive_law, huang_dead_zone=huang_dead_zone, gamma_sigma=gamma_sigma,
                           l0=l0_v, l1=l1_v, z_bound=z_bound, switching=switching, preview_samples=preview_samples,
                           notch_freq=0.0 if notch_freq is None else notch_freq, lag_compensation=tp_v,
-                          layer_lag=tv_v, k_adapt=k_adapt, k_window=k_window, variant=variant)
+                          layer_lag=tv_v, k_adapt=k_adapt, k_window=k_window, variant=variant, input_play=plays)
 
     a_v = a_rule if a_forced is None else a_forced
     f0 = f_rule if f_forced is None else f_forced

@@ -6,7 +6,7 @@ measurement and anti-windup (baseline B1).
     I_k = I_{k-1} + T_s e_k                     (conditional integration while saturated)
     D_k = (D_{k-1} + w_f (e_k - e_{k-1})) / (1 + w_f T_s)      (first-order filtered derivative)
     u_k = u_ff + K_P e_k + K_I I_k + K_D D_k,   u_ff = [m r'' + c r' + k r + Psi(r)] / g_u
-    u_k <- clip(u_k, u_min, u_max)
+    u_k <- clip(Gamma^-1[u_k], u_min, u_max)  (Gamma: the model's input-side plays, if any; identity otherwise)
 
 Units: K_P [V/m], K_I [V/(m s)], K_D [V s/m], cut-off [Hz].
 """
@@ -22,16 +22,19 @@ import numpy as np
 
 from .._validation import real
 from ..errors import ParameterError
+from ..models.hysteresis import check_input_play
 from ..models.params import StageParams
-from ._common import biquad, clip, notch_coefficients, ref_derivatives
+from ._common import (IP_SIZE, MAX_INPUT_PLAY, biquad, clip, notch_coefficients, pack_input_play, play_forward,
+                      play_inverse, ref_derivatives)
 from .base import KernelBundle, KernelController, check_gain_fields
 from .layout import Layout
 
 __all__ = ["PIDGains", "PID"]
 
 # packed parameters and state (binds _DT, ... here; the C enums P_*, S_*)
-PARAMS = Layout("DT KP KI KD WF UMIN UMAX FF M C K P1 P3 P5 GU USAFE AW NOTCH NB:5", c_prefix="P_", bind=globals())
-STATE = Layout("I D EP UP SAT N R0:3 W:2", c_prefix="S_", bind=globals())
+PARAMS = Layout(f"DT KP KI KD WF UMIN UMAX FF M C K P1 P3 P5 GU USAFE AW NOTCH NB:5 PLAY:{IP_SIZE}", c_prefix="P_",
+                bind=globals())
+STATE = Layout(f"I D EP UP SAT N R0:3 W:2 PF:{MAX_INPUT_PLAY}", c_prefix="S_", bind=globals())
 _N_STATE = STATE.size
 MONITORS = {"integral": _I}
 
@@ -59,9 +62,11 @@ def pid_step(p, s, y, r, r_dot, r_ddot):
         r2 = r * r
         psi = r * (p[_P1] + r2 * (p[_P3] + r2 * p[_P5]))
         u += (p[_M] * rdd + p[_C] * rd + p[_K] * r + psi) / p[_GU]
+    u = play_inverse(p, _PLAY, s, _PF, u)  # the model's input-side plays (if any) compensated
     us = clip(u, p[_UMIN], p[_UMAX])
     s[_SAT] = 1.0 if u > p[_UMAX] else (-1.0 if u < p[_UMIN] else 0.0)
     s[_UP] = us
+    play_forward(p, _PLAY, s, _PF, us)
     s[_N] += 1.0
     return us
 
@@ -97,6 +102,10 @@ class PIDGains:
     notch_zeta: float = 0.0
     """damping ratio of the notch's zeros [-]: 0 the ideal notch, a mode's damping the model-inverting one
     (above the poles' damping: an inverse notch)"""
+    input_play: tuple = ()
+    """the model's input-side play operators ((radius [V], weight [-]), ...), at most 8: the output
+    (feedback + feedforward) passes through their analytic inverse, so the loop sees a linear
+    actuator; () = none"""
 
     def __post_init__(self):
         object.__setattr__(self, "fs", real("fs", self.fs, low=1.0, high=1e6))
@@ -114,6 +123,8 @@ class PIDGains:
         if hi <= lo:
             raise ParameterError(f"u_max must be > u_min, got u_min={lo}, u_max={hi}")
         object.__setattr__(self, "u_safe", real("u_safe", self.u_safe, low=lo, high=hi))
+        object.__setattr__(self, "input_play", check_input_play(self.input_play))
+        pack_input_play(self.input_play)  # the count and distinct radii the kernel needs
 
     def pack(self) -> np.ndarray:
         p = np.zeros(PARAMS.size)
@@ -134,6 +145,7 @@ class PIDGains:
         if self.notch_freq > 0:
             p[_NOTCH] = 1.0
             p[_NB:_NB + 5] = notch_coefficients(self.notch_freq, self.notch_zeta, 0.5 / self.notch_q, self.fs)
+        p[_PLAY:_PLAY + IP_SIZE] = pack_input_play(self.input_play)
         return p
 
     def to_dict(self) -> dict:
@@ -165,4 +177,5 @@ class PID(KernelController):
         self.gains = gains
         s0 = np.zeros(_N_STATE)
         s0[_UP] = gains.u_safe
+        s0[_PF:_PF + MAX_INPUT_PLAY] = gains.u_safe  # the plays at rest on the held output
         super().__init__(KernelBundle(pid_step, gains.pack(), s0, dict(MONITORS)), 1.0 / gains.fs)

@@ -247,20 +247,27 @@ def resonance_trust(prob: Problem, p: StageParams, rms: float) -> dict:
     f_band [Hz] sees the resonance only through the quasi-static term (f_band/f1)^2 of the response
     (the mass term m x'' against k x), i.e. about (f_band/f1)^2 ptp(y); when that is not at least
     RESONANCE_SIGNATURE x the residual RMS ``rms`` [m], the fitted k/m (and with it m/g_u and c/m)
-    is not identified by the record, only the static map is"""
+    is not identified by the record, only the static map is. ``f1_bound_hz``: the resonance whose
+    signature equals the threshold, f_band sqrt(ptp(y) / (RESONANCE_SIGNATURE rms)); the record
+    excludes a lower one (the bound a design assumes for a model whose resonance is not determined)"""
     f1 = math.sqrt(p.k / p.m) / (2 * math.pi)
     fb = max(band_limit(prob.u, prob.dt), 1e-12)
-    sig = (fb / f1) ** 2 * float(np.ptp(prob.target))
+    spread = float(np.ptp(prob.target))
+    sig = (fb / f1) ** 2 * spread
     ok = bool(sig >= RESONANCE_SIGNATURE * rms)
+    # the lowest resonance the record would not show: below it the signature exceeds the threshold
+    bound = fb * math.sqrt(spread / (RESONANCE_SIGNATURE * rms)) if rms > 0 else math.inf
     statement = (f"the fitted first resonance {f1:.4g} Hz is determined by the record (its signature "
                  f"{sig * 1e9:.3g} nm >= {RESONANCE_SIGNATURE:g} x the residual {rms * 1e9:.3g} nm RMS)") if ok else (
                  f"the fitted first resonance {f1:.4g} Hz is NOT determined by the record: the input lies below "
                  f"{fb:.4g} Hz, where the resonance shows only as (f_band/f1)^2 of the response ({sig * 1e9:.3g} nm), "
                  f"less than {RESONANCE_SIGNATURE:g} x the fit's residual ({rms * 1e9:.3g} nm RMS); k/m, c/m and g_u/m "
-                 "are not identified (the static map is). Identify the dynamics from a broadband record (multisine, "
-                 "chirp) reaching the resonance before designing a controller from this model")
+                 f"are not identified (the static map is); the record only bounds the resonance from below, "
+                 f"f1 >= {bound:.4g} Hz (a lower one would show above the threshold), and a design takes that bound "
+                 "(the largest moving mass it allows). Identify the dynamics from a broadband record (multisine, "
+                 "chirp) reaching the resonance for a better model")
     return {"f1_hz": f1, "f_band_hz": fb, "signature_m": sig, "residual_rms_m": rms, "determined": ok,
-            "statement": statement}
+            "f1_bound_hz": bound, "statement": statement}
 
 
 def search_substeps(v0, dt: float, substeps: int) -> int:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ParameterError
-from ..models.hysteresis import PrandtlIshlinskii, play_outputs
+from ..models.hysteresis import PrandtlIshlinskii, check_input_play, play_outputs
 
 __all__ = ["INPUT_HYSTERESIS", "play_radii", "play_columns", "play_input", "check_input_play", "inverse_play",
            "MAX_WEIGHT_SUM"]
@@ -39,22 +39,6 @@ def play_radii(u, n: int) -> tuple[float, ...]:
     if not span > 0:
         raise ParameterError("input-side play operators need an input that moves (the record's input is constant)")
     return tuple(float((i - 0.5) / n * 0.5 * span) for i in range(1, n + 1))
-
-
-def check_input_play(pairs) -> tuple[tuple[float, float], ...]:
-    """``pairs`` of (radius > 0 [input unit], weight >= 0 [-]) with summed weights < 1, as tuples"""
-    out = []
-    for i, p in enumerate(pairs):
-        try:
-            r, w = (float(v) for v in p)
-        except (TypeError, ValueError):
-            raise ParameterError(f"input_play[{i}] must be a (radius, weight) pair, got {p!r}") from None
-        if not (r > 0 and np.isfinite(r)) or not (w >= 0 and np.isfinite(w)):
-            raise ParameterError(f"input_play[{i}] needs radius > 0 and weight >= 0, got ({r!r}, {w!r})")
-        out.append((r, w))
-    if sum(w for _, w in out) >= 1.0:
-        raise ParameterError(f"input_play weights must sum to less than 1, got {sum(w for _, w in out):.6g}")
-    return tuple(out)
 
 
 def play_columns(ui: np.ndarray, u_before: float, radii, *, periodic: bool = False) -> tuple[np.ndarray, np.ndarray]:

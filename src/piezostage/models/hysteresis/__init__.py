@@ -13,8 +13,8 @@ from .base import HysteresisModel
 from .bouc_wen import (BoucWen, BoucWenOscillatorParams, BoucWenParams, simulate_oscillator,
                        simulate_oscillator_states)
 from .hfm import HFMParams, HysteresisFriction, z_closed_form
-from .prandtl_ishlinskii import (PIParams, PrandtlIshlinskii, default_thresholds, fit_direct_inverse,
-                                 fit_prandtl_ishlinskii, pi_step, play_outputs)
+from .prandtl_ishlinskii import (PIParams, PrandtlIshlinskii, check_input_play, default_thresholds,
+                                 fit_direct_inverse, fit_prandtl_ishlinskii, pi_step, play_outputs)
 
 __all__ = [
     "HysteresisModel",
@@ -28,6 +28,7 @@ __all__ = [
     "simulate_oscillator_states",
     "PIParams",
     "PrandtlIshlinskii",
+    "check_input_play",
     "pi_step",
     "default_thresholds",
     "play_outputs",

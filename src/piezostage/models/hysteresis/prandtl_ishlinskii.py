@@ -35,7 +35,29 @@ from ._kernels import pi_step
 from .base import HysteresisModel
 
 __all__ = ["PIParams", "PrandtlIshlinskii", "pi_step", "default_thresholds", "play_outputs",
-           "fit_prandtl_ishlinskii", "fit_direct_inverse"]
+           "fit_prandtl_ishlinskii", "fit_direct_inverse", "check_input_play"]
+
+
+def check_input_play(pairs) -> tuple[tuple[float, float], ...]:
+    """input-side play operators ``pairs`` = ((radius > 0 [input unit], weight >= 0 [-]), ...) with
+    summed weights < 1 (the operator (1 - sum w_i) u + sum w_i F_{r_i}[u] and its inverse exist), as a
+    tuple of float pairs; None is no operator"""
+    if pairs is None:
+        return ()
+    if isinstance(pairs, (str, bytes)) or not hasattr(pairs, "__iter__"):
+        raise ParameterError(f"input_play must be a sequence of (radius, weight) pairs, got {pairs!r}")
+    out = []
+    for i, p in enumerate(pairs):
+        try:
+            r, w = (float(v) for v in p)
+        except (TypeError, ValueError):
+            raise ParameterError(f"input_play[{i}] must be a (radius, weight) pair, got {p!r}") from None
+        if not (r > 0 and np.isfinite(r)) or not (w >= 0 and np.isfinite(w)):
+            raise ParameterError(f"input_play[{i}] needs radius > 0 and weight >= 0, got ({r!r}, {w!r})")
+        out.append((r, w))
+    if sum(w for _, w in out) >= 1.0:
+        raise ParameterError(f"input_play weights must sum to less than 1, got {sum(w for _, w in out):.6g}")
+    return tuple(out)
 
 
 def _float_tuple(name: str, values) -> tuple[float, ...]:
