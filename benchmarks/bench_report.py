@@ -22,6 +22,19 @@ from piezostage.reports._browser import check_page, find_chromium
 WIDTH, HEIGHT = 1280, 1200
 
 
+def _small_png(png: bytes) -> bytes:
+    """the screenshot in 128 colours (a page of text and flat plots: no visible change, about a third of the
+    bytes), for the README; Pillow comes with matplotlib"""
+    import io
+
+    from PIL import Image
+
+    out = io.BytesIO()
+    Image.open(io.BytesIO(png)).convert("RGB").quantize(colors=128, method=Image.Quantize.MEDIANCUT,
+                                                        dither=Image.Dither.NONE).save(out, "PNG", optimize=True)
+    return out.getvalue()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the --quick study instead of the full one")
@@ -62,8 +75,8 @@ def main() -> None:
               f"{page.boxes['#fig-comparison img']['top']:.0f} px")
         if args.screenshot:
             args.screenshot.parent.mkdir(parents=True, exist_ok=True)
-            args.screenshot.write_bytes(page.screenshot)
-            print(f"screenshot: {args.screenshot}")
+            args.screenshot.write_bytes(_small_png(page.screenshot))
+            print(f"screenshot: {args.screenshot} ({args.screenshot.stat().st_size / 1e3:.0f} kB)")
     if tmp is not None:
         tmp.cleanup()
 
