@@ -553,20 +553,28 @@ def test_cli_export_plant_fmu(tmp_path, capsys, c_compiler):
 
 def test_plant_fmu_with_payload_contact_and_input_play_is_simulate(tmp_path, c_compiler):
     """the items of issue 10 in the plant FMU: a payload, a contact that engages and releases, input-side
-    play operators; open loop on the seed's multi-frequency voltage, noise off: simulate bit for bit"""
+    play operators; with them the slew limit (engaged) and creep; open loop on the seed's multi-frequency
+    voltage, noise off: simulate bit for bit"""
     stage = ps.digital_twin(noise_rms=0.0, payload_mass=0.05, contact_stiffness=0.3, contact_position=40e-6,
-                            contact_damping=100.0, input_play=((0.2, 0.15), (0.7, 0.1)), delay_samples=2)
+                            contact_damping=100.0, input_play=((0.2, 0.15), (0.7, 0.1)), delay_samples=2,
+                            slew_rate=200.0, creep_amplitude=0.05, creep_tau=(0.005, 0.05))
     fs, n = 10_000.0, 800
     ex = export_plant_fmu(stage, tmp_path / "items.fmu", fs=fs, cc=c_compiler)
     assert validate_fmu(ex.path) == []
     u = ps.paper_multi()(np.arange(n) / fs)
     sim = ps.simulate(stage, excitation=u, duration=n / fs, fs=fs)
-    xs = []
+    xs, us, creep = [], [], []
     with FMUSlave(ex.path) as p:
         for uk in u:
             xs.append(p.get("x"))
+            creep.append(p.get("state.c1"))
             p.set("u", float(uk))
             p.do_step()
+            us.append(p.get("u_dac"))
     xs = np.array(xs)
     np.testing.assert_array_equal(xs, sim.x[:, 0])
+    np.testing.assert_array_equal(np.array(us), sim.u[:, 0])
+    du = np.abs(np.diff(sim.u[:, 0]))
+    assert np.count_nonzero(np.abs(du - 200.0 / fs) < 1e-12) >= 10  # the slew limit engaged
+    assert np.ptp(creep) > 0  # the creep element moved
     assert np.count_nonzero(np.diff((xs > 40e-6).astype(int)) == 1) >= 1  # the contact engaged
