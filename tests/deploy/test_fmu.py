@@ -193,6 +193,29 @@ def test_repetitive_stage_fmu_is_bit_identical(exports, twin, name, fs, tmp_path
         assert s.get("repetitive.sensor_bandwidth") == 10e3 and not s.get("supervisor.enabled")
 
 
+@pytest.mark.parametrize("name", ["aismc", "pid"])
+def test_input_play_inverse_fmu_is_bit_identical(exports, twin, name, tmp_path, c_compiler):
+    """a design for a model with input-side plays (the law inverts them): the FMU's u and monitors equal
+    Controller.step() bit for bit over the stress inputs; the plays are read-only parameters design.input_play[i,j]"""
+    import dataclasses
+
+    gains, plain = exports[name, 10_000.0]
+    play = ((0.2, 0.15), (0.7, 0.1))
+    g = dataclasses.replace(gains, input_play=play)
+    ex = export_controller_fmu(_unsupervised(g), tmp_path / "play.fmu", cc=c_compiler)
+    assert validate_fmu(ex.path) == []
+    y, R = stress_inputs(gains, twin, fs=10_000.0)
+    u_py, mon_py = _python_run(g, y, R)
+    u_fmu, mon_fmu = run_controller_fmu(ex.path, y, R[:, 0], R[:, 1], R[:, 2])
+    np.testing.assert_array_equal(u_fmu, u_py)
+    for m in mon_py:
+        np.testing.assert_array_equal(mon_fmu[m], mon_py[m], err_msg=m)
+    assert not np.array_equal(u_fmu, run_controller_fmu(plain.path, y, R[:, 0], R[:, 1], R[:, 2], monitors=False)[0])
+    with FMUSlave(ex.path) as s:
+        got = [[s.get(f"design.input_play[{i},{j}]") for j in (1, 2)] for i in (1, 2)]
+        assert got == [list(r) for r in play] and "radius [V]" in s.vars["design.input_play[1,1]"].description
+
+
 def test_model_description(exports):
     """fixed step 1/fs, co-simulation only, inputs / output / monitors / read-only design parameters with units and
     descriptions, sources in the archive"""
@@ -577,4 +600,7 @@ def test_plant_fmu_with_payload_contact_and_input_play_is_simulate(tmp_path, c_c
     du = np.abs(np.diff(sim.u[:, 0]))
     assert np.count_nonzero(np.abs(du - 200.0 / fs) < 1e-12) >= 10  # the slew limit engaged
     assert np.ptp(creep) > 0  # the creep element moved
+    with FMUSlave(ex.path) as p:  # the realism items read-only, the plays as rows (radius [V], weight [-])
+        assert [p.get(f"realism.input_play[{i},{j}]") for i in (1, 2) for j in (1, 2)] == [0.2, 0.15, 0.7, 0.1]
+        assert p.get("realism.slew_rate") == 200.0 and p.get("realism.creep_tau[1]") == 0.005
     assert np.count_nonzero(np.diff((xs > 40e-6).astype(int)) == 1) >= 1  # the contact engaged

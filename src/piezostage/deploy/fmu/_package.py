@@ -151,11 +151,21 @@ def dataclass_vars(obj, prefix: str) -> list:
                            unit if unit not in ("-", "samples") else ""))
         elif isinstance(v, str):
             out.append(Var(name, "String", "calculatedParameter", "fixed", v, doc))
-        elif isinstance(v, tuple | list) and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
+        elif isinstance(v, tuple | list) and all(_number(x) for x in v):
             for i, x in enumerate(v):
                 out.append(Var(f"{name}[{i + 1}]", "Real", "calculatedParameter", "fixed", float(x), doc,
                                unit if unit not in ("-", "samples") else ""))
+        elif isinstance(v, tuple | list) and all(isinstance(r, tuple | list) and all(map(_number, r)) for r in v):
+            # rows of numbers (e.g. input_play: (radius [V], weight [-]) pairs): name[row,column], the units
+            # in the description (they differ between the columns)
+            for i, row in enumerate(v):
+                for j, x in enumerate(row):
+                    out.append(Var(f"{name}[{i + 1},{j + 1}]", "Real", "calculatedParameter", "fixed", float(x), doc))
     return out
+
+
+def _number(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
 
 
 # ------------------------------------------------------------------------------------------------
