@@ -91,11 +91,15 @@ def test_run_json_and_report(quick):
     assert run["version"] and run["quick"] is True
     assert set(run["seeds"]) >= {"study", "identification", "experiments"}
     assert run["seeds"]["experiments"]["multi"] == load_config().experiment("multi").seed
+    # the phases' seeds are those the phases ran with (the robustness draws' seed is in its document too)
+    assert set(run["seeds"]["phases"]) == {"design", "loops", "learning", "robustness"}
+    assert run["seeds"]["phases"]["robustness"] == quick["metrics"]["robustness"]["seed"]
     assert run["timings"]["total_s"] > 0
     html = (quick["out"] / "report.html").read_text()
     assert html.count("data:image/svg+xml;base64,") == len(list(quick["out"].glob("*.svg")))
     assert "src='http" not in html and 'src="http' not in html and "<link" not in html
     assert "Finite-time transient test" in html and "multi" in html
+    assert f"<td class='l'>robustness phase</td><td class='r'>{run['seeds']['phases']['robustness']}</td>" in html
     md = (quick["out"] / "report.md").read_text()
     assert "](comparison.svg)" in md and "| experiment | axis |" in md
     # the comparison table is printed at the end

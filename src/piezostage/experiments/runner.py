@@ -548,7 +548,7 @@ def _run_study(config: SuiteConfig, out, *, jobs: int, progress, figures: bool) 
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(time.time() - timings["total_s"])),
         "config": config.to_dict(),
         "seeds": {"study": config.seed, "identification": config.identification.seed,
-                  "experiments": {e.name: e.seed for e in config.experiments}},
+                  "phases": _phase_seeds(config), "experiments": {e.name: e.seed for e in config.experiments}},
         "timings": timings, "designs": designs,
     }
     pio.write_json(folder / "run.json", _jsonable(run_info))
@@ -791,6 +791,14 @@ class _Recorder:
 def _identify_task(config: SuiteConfig):
     rec = _Recorder()
     return identify(config, rec), rec.calls
+
+
+def _phase_seeds(config: SuiteConfig) -> dict:
+    """the seeds the phases after the identification derive from the study's (as the phases use them)"""
+    rc = config.robustness
+    return {"design": derived_seed(config.seed, "design"), "loops": derived_seed(config.seed, "loops"),
+            "learning": derived_seed(config.seed, "learning"),
+            "robustness": rc.seed if rc.seed is not None else derived_seed(config.seed, "robustness")}
 
 
 def _loop_task(label: str, kind: str, gains, plant, folder: Path, measure: bool, figures: bool, seed: int):

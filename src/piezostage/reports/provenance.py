@@ -108,6 +108,7 @@ def provenance_section(run: dict, metrics: dict) -> Section:
     times = Table(("phase", "wall time [s]"), tuple(trows), left=1, caption="Wall time per phase of this run.")
     seeds = run.get("seeds") or {}
     srows = [("study", str(seeds.get("study", ""))), ("identification", str(seeds.get("identification", "")))]
+    srows += [(f"{k} phase", str(v)) for k, v in (seeds.get("phases") or {}).items()]
     srows += [(f"experiment {k}", str(v)) for k, v in (seeds.get("experiments") or {}).items()]
     blocks = (Side((about,), (times,)),
               Fold("Seeds", (Table(("seed of", "value"), tuple(srows), left=1,
