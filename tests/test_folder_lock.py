@@ -80,3 +80,58 @@ def test_a_busy_folder_is_a_one_line_cli_error_and_stays_untouched(tmp_path, cap
     finally:
         p.stdin.close()
         p.wait(timeout=120)
+
+
+@pytest.fixture(scope="module")
+def busy_inputs(tmp_path_factory):
+    """a controller file and a short twin record (the inputs of the commands below)"""
+    import piezostage as ps
+
+    folder = tmp_path_factory.mktemp("inputs")
+    twin = ps.digital_twin()
+    ctrl = ps.save_controller(ps.PID(ps.design_pid(twin, fs=10_000.0)), folder / "c.json")
+    res = ps.simulate(twin, excitation=ps.Sines(2.5, [-2.0], [50.0], [0.0]), duration=0.1, fs=10_000.0, seed=1)
+    rec = folder / "rec.csv"
+    res.to_csv(rec)
+    return {"ctrl": str(ctrl), "rec": str(rec)}
+
+
+#: every command that writes several files into its --out folder
+FOLDER_COMMANDS = {
+    "simulate": lambda i: ["simulate", "--excitation", "paper-sine", "--duration", "0.01", "--no-figure", "--quiet"],
+    "frf": lambda i: ["frf", i["rec"], "--input", "u_V", "--output", "y_um"],
+    "analyze": lambda i: ["analyze", i["ctrl"], "twin", "--no-measure", "--quiet"],
+    "learn": lambda i: ["learn", "twin", "--controller", i["ctrl"], "--reference", "sine:20", "--trials", "1",
+                        "--quiet"],
+    "export-c": lambda i: ["export-c", i["ctrl"]],
+}
+
+
+@pytest.mark.parametrize("command", sorted(FOLDER_COMMANDS))
+def test_every_folder_writer_refuses_a_held_folder_and_leaves_it_alone(command, busy_inputs, tmp_path, capsys):
+    """two runs on one --out at once: the second refuses with one line, the folder is never a mix"""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("the other run's\n")
+    p = hold_folder(out)
+    try:
+        rc = main([*FOLDER_COMMANDS[command](busy_inputs), "--out", str(out)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1, err
+        assert "in use by another piezostage run" in err[0] and f"pid {p.pid}" in err[0] and str(out) in err[0]
+        assert sorted(f.name for f in out.iterdir()) == [pio.LOCK_NAME, "keep.txt"]
+        assert (out / "keep.txt").read_text() == "the other run's\n"
+    finally:
+        p.stdin.close()
+        p.wait(timeout=120)
+
+
+def test_a_command_lets_its_folder_go_when_it_ends(busy_inputs, tmp_path):
+    out = tmp_path / "out"
+    assert main([*FOLDER_COMMANDS["simulate"](busy_inputs), "--out", str(out)]) == 0
+    assert (out / "simulation.csv").is_file()
+    p = hold_folder(out)   # another process takes the folder at once: this one no longer holds it
+    p.stdin.close()
+    p.wait(timeout=120)
+    assert main(["simulate", "--excitation", "paper-sine", "--duration", "-1", "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()   # a refused argument leaves no folder behind

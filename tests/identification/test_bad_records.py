@@ -68,13 +68,18 @@ def records(draw, *, with_output: bool):
         order = [c for c in order if c != "t"]
     rows = [[repr(float(cols[c][i])) for c in order] for i in range(n)]
     bad_row = draw(st.integers(0, n - 1))
+    bad_column = None                                           # the column a bad cell is in
     if fault == "nan":
+        bad_column = "u"
         rows[bad_row][order.index("u")] = "nan"
     elif fault == "inf":
-        rows[bad_row][order.index(draw(st.sampled_from([c for c in order if c in ("u", "y", "t")])))] = "-inf"
+        bad_column = draw(st.sampled_from([c for c in order if c in ("u", "y", "t")]))
+        rows[bad_row][order.index(bad_column)] = "-inf"
     elif fault == "text_cell":
+        bad_column = order[0]
         rows[bad_row][0] = "abc"
     elif fault == "empty_cell":
+        bad_column = order[-1]
         rows[bad_row][-1] = ""
     elif fault == "short_row":
         rows[bad_row] = rows[bad_row][:-1]
@@ -105,7 +110,37 @@ def records(draw, *, with_output: bool):
     fs = None if not drop_time else draw(st.sampled_from([FS, FS * 1.5]))
     if not drop_time and draw(st.integers(0, 4)) == 0:
         fs = draw(st.sampled_from([FS, 3 * FS]))      # a second time base: must agree
-    return {"data": data, "fs": fs, "out_unit": out_unit, "in_unit": in_unit}
+    return {"data": data, "fs": fs, "out_unit": out_unit, "in_unit": in_unit, "fault": fault, "columns": list(order),
+            "bad_column": bad_column, "comment": comments}
+
+
+#: faults that no record survives, whichever columns it has: (fault, what the one-line error says)
+ALWAYS_REFUSED = {"nan": "", "inf": "", "huge": "", "empty": "", "header_only": "", "binary": "", "no_header": "",
+                  "few_rows": "", "short_row": "", "long_row": "", "duplicate_column": "duplicate column"}
+#: faults of the time stamps: refused when the record's time column is the one made bad
+TIME_FAULTS = ("duplicate_time", "decreasing_time", "irregular_time")
+
+
+def must_refuse(rec, *, identify: bool) -> str | None:
+    """the words the one-line error must hold when ``rec`` (with its options) has to be refused; None
+    when the record is usable or the test leaves the outcome open (e.g. a bad cell in a column no
+    option selects, a tiny but valid signal)"""
+    if identify and rec["in_unit"] not in ("V", "N"):
+        return "--input-unit"                       # the options are checked before the file is read
+    if identify and rec["out_unit"] not in ("m", "mm", "um", "nm"):
+        return "--output-unit"
+    fault = rec["fault"]
+    if fault in ALWAYS_REFUSED:
+        return ALWAYS_REFUSED[fault]
+    used = {"u", "t"} | ({"y"} if identify else set())
+    if fault in ("text_cell", "empty_cell") and rec["bad_column"] in used:
+        return ""
+    if fault in TIME_FAULTS and "t" in rec["columns"]:
+        # not increasing / not uniform: never a silent resample (a '#' line amid the rows may be refused first)
+        return "time column 't' is not" if rec["comment"] != "middle" else ""
+    if fault == "constant_input" and identify:
+        return ""                                   # a constant input excites nothing to identify
+    return None
 
 
 def _run(args):
@@ -170,6 +205,9 @@ def test_identify_on_any_record_writes_a_valid_model_or_says_why(rec, suffix, tm
     if rec["fs"] is not None:
         args += ["--fs", repr(rec["fs"])]
     rc, _, err = _run(args)
+    words = must_refuse(rec, identify=True)
+    if words is not None:
+        assert rc == 2 and words in err, (rec["fault"], words, err)
     if rc == 0:
         doc = json.loads(out.read_text())
         assert _finite_json(doc), "a model with a non-finite number was written"
@@ -196,6 +234,9 @@ def test_predict_on_any_record_writes_a_finite_prediction_or_says_why(rec, x0, m
     if x0 is not None:
         args += ["--x0", x0]
     rc, _, err = _run(args)
+    words = must_refuse(rec, identify=False)
+    if words is not None:
+        assert rc == 2 and words in err, (rec["fault"], words, err)
     if rc == 0:
         lines = out.read_text().splitlines()
         assert lines[0].startswith("t_s,y_pred_")

@@ -67,6 +67,23 @@ def test_pi_data_recorder(tmp_path, sine):
         load_record(p, input="col0", output="col1", fs=100.0)
 
 
+def test_csv_with_comment_lines_above_its_header(tmp_path, sine):
+    """'#' lines above a CSV header are comments (a recorder file's first row holds numbers); a bad row
+    is still named by its line in the file"""
+    t, u, y = sine
+    p = tmp_path / "r.csv"
+    rows = "\n".join(f"{float(a)!r};{float(b)!r};{float(c)!r}" for a, b, c in zip(t, u, y))
+    p.write_text("# recorded on the bench\n#   by someone\n\nt;u;y\n" + rows + "\n")
+    tab = read_table(p)
+    assert tab.kind == "csv" and tab.names() == ["t", "u", "y"] and tab.first_line == 5
+    rec = load_record(p, input="u", output="y")
+    np.testing.assert_array_equal(rec.u, u)
+    assert rec.fs == pytest.approx(200.0)
+    p.write_text("# recorded on the bench\nt,u,y\n0,1,2\n0.005,abc,2\n")
+    with pytest.raises(DataError, match=r"row 2 \(line 4\)"):
+        load_record(p, input="u", output="y")
+
+
 def test_missing_column_lists_found(tmp_path, sine):
     t, u, y = sine
     p = _write_csv(tmp_path / "r.csv", ["t", "volt", "disp"], zip(t, u, y))

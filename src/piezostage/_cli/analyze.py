@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from .common import Axis, fail, progress
+from .common import Axis, fail, hold_out, progress
 
 __all__ = ["register", "margin_rows"]
 
@@ -105,7 +105,7 @@ def analyze_cmd(
     for line in margin_rows(cols):
         typer.echo(line)
     if out is not None:
-        folder = pio.ensure_dir(out)
+        folder = hold_out(out)
 
         def db(x):
             return 20 * np.log10(np.abs(x))

@@ -7,7 +7,7 @@ stderr soft-wraps (a long line stays one line for a script that reads it)."""
 from __future__ import annotations
 
 import sys
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from enum import Enum
 
 import typer
@@ -17,7 +17,7 @@ import typer.main
 from ..errors import PiezostageError, plain_text
 
 __all__ = ["run_app", "fail", "progress", "console", "Axis", "late_help", "deprecated", "choice", "renamed",
-           "old_command"]
+           "old_command", "hold_out"]
 
 
 # typer >= 0.29 vendors its own click; accept both families of exceptions (click's only when something
@@ -133,6 +133,20 @@ def late_help(**helps):
 
 
 _COMMANDS: dict = {}
+#: the resources of the commands running in this process (innermost last), released when each ends
+_RUNS: list[ExitStack] = []
+
+
+def hold_out(out, *, what: str = "output folder"):
+    """the output folder ``out`` (created if needed), held by this run until the command ends
+    (:func:`piezostage.io.folder_lock`): a second run on the same folder meanwhile refuses with one
+    line (exit 2) instead of mixing its files with this one's. Call it once the arguments are checked
+    (a refused argument leaves no folder behind)."""
+    from .. import io as pio
+
+    if not _RUNS:
+        raise RuntimeError("hold_out is for a command run by run_app")
+    return _RUNS[-1].enter_context(pio.folder_lock(out, what=what))
 
 
 def _command(app):
@@ -166,7 +180,12 @@ def run_app(app, argv=None) -> int:
     """run the typer app; user mistakes -> exit 2 with one message, no traceback"""
     args = sys.argv[1:] if argv is None else list(argv)
     try:
-        rc = _command(app)(args=args, prog_name="piezostage", standalone_mode=False)
+        with ExitStack() as held:   # what the command holds (hold_out) goes when it ends, however it ends
+            _RUNS.append(held)
+            try:
+                rc = _command(app)(args=args, prog_name="piezostage", standalone_mode=False)
+            finally:
+                _RUNS.pop()
     except _EXIT as exc:
         return int(exc.exit_code or 0)
     except _ABORT:

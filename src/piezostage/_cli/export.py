@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from .common import Axis, fail
+from .common import Axis, fail, hold_out
 
 __all__ = ["register"]
 
@@ -30,7 +30,7 @@ def export_c_cmd(
     from ..deploy.c_export import export_c
 
     gains = _load_gains(controller)
-    ex = export_c(gains, out, name)
+    ex = export_c(gains, hold_out(out), name)
     N = name.upper()
     typer.echo(f"wrote {ex.header}\nwrote {ex.source}")
     typer.echo(

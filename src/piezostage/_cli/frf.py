@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from .common import fail
+from .common import fail, hold_out
 
 __all__ = ["register"]
 
@@ -108,7 +108,7 @@ def frf_cmd(
         mdl_resp = (fm, lp.discrete_response(fm, rec.fs) * scale)
         mdl_modes = lp.modes()
 
-    folder = pio.ensure_dir(out)
+    folder = hold_out(out)
     frf_u.to_csv(folder / "frf.csv")
     summary = {
         "record": str(record), "input": rec.input_name, "output": rec.output_name,

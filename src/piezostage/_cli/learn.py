@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from .common import Axis, fail
+from .common import Axis, fail, hold_out
 
 __all__ = ["register"]
 
@@ -93,7 +93,7 @@ def learn_cmd(
         rho = ILC(one, fs, opts, response).rho
     except ParameterError as exc:
         raise fail(f"--reference {reference!r}: {exc}" if "period" in str(exc) else str(exc)) from None
-    folder = pio.ensure_dir(out)
+    folder = hold_out(out)
 
     def show(row):
         if not quiet:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import typer
 
-from .common import Axis, choice, fail, progress
+from .common import Axis, choice, fail, hold_out, progress
 
 __all__ = ["register"]
 
@@ -193,10 +193,10 @@ def simulate_cmd(
     n = int(round(duration * fs))
     if n < 2:
         raise fail(f"--duration {duration:g} s at --fs {fs:g} Hz gives {n} sample(s); need at least 2")
-    folder = pio.ensure_dir(out)
     if not (math.isfinite(payload) and payload >= 0):
         raise fail(f"--payload must be a mass >= 0 [kg], got {payload!r}")
     items = {"payload_mass": float(payload), **(parse_contact(contact) if contact is not None else {})}
+    folder = hold_out(out)
     stage = digital_twin(ideal=ideal, **items)
     what = f"{ctrl.kind} tracking {reference}" if closed else excitation
     with progress(f"simulating {what} on axis {axis.value}", 1.0, enabled=not quiet and n >= 200_000) as adv:

@@ -7,11 +7,12 @@ everything a fit relies on. Every complaint names the file, the column and the r
 
 Formats
 -------
-* CSV (``.csv``, ``.txt``, ``.dat`` without ``#`` header): column names on the first line, one
-  sample per line; comma, semicolon, tab or whitespace separated.
+* CSV (``.csv``, ``.txt``, ``.dat``): column names on the first line (after any ``#`` comment
+  lines), one sample per line; comma, semicolon, tab or whitespace separated.
 * NPZ: one 1-D array per key; a scalar key ``fs`` [Hz] (or ``dt`` [s]) gives the sampling rate.
 * MAT (``scipy.io.loadmat``): one vector per variable (row or column); scalar ``fs``/``dt`` as NPZ.
-* PI data recorder (text whose first line starts with ``#``): header lines ``# KEY = VALUE`` with
+* PI data recorder (text whose first line starts with ``#`` and whose first row after them holds
+  numbers): header lines ``# KEY = VALUE`` with
   ``# SAMPLE_TIME = <s>`` and channel names ``# NAME0 = ...``, ``# NAME1 = ...``, then whitespace
   separated rows. A channel can be selected by its name, ``NAME0``, ``col0`` or ``0``.
 
@@ -131,23 +132,30 @@ def _split(line: str, delim: str | None) -> list[str]:
     return [c.strip() for c in next(csv.reader([line], delimiter=delim))]
 
 
-def _read_csv(path: Path, text: str) -> Table:
+def _isnum(v: str) -> bool:
+    try:
+        float(v)
+        return True
+    except ValueError:
+        return False
+
+
+def _csv_delimiter(header: str) -> str | None:
+    """the delimiter of a CSV line: comma, semicolon or tab (None: white space)"""
+    return next((d for d in (",", ";", "\t") if d in header), None)
+
+
+def _read_csv(path: Path, text: str, start: int = 0) -> Table:
+    """``start``: the index of the line the table starts at (after comment lines)"""
     lines = text.splitlines()
-    first = next((i for i, ln in enumerate(lines) if ln.strip()), None)
+    first = next((i for i, ln in enumerate(lines) if i >= start and ln.strip()), None)
     if first is None:
         raise DataError(f"{path}: the file is empty")
     header = lines[first]
-    delim = next((d for d in (",", ";", "\t") if d in header), None)
+    delim = _csv_delimiter(header)
     names = _split(header, delim)
     if not names or any(n == "" for n in names):
         raise DataError(f"{path}: the first line must name every column (header line), got {header!r}")
-    def _isnum(v: str) -> bool:
-        try:
-            float(v)
-            return True
-        except ValueError:
-            return False
-
     if all(_isnum(n) for n in names):
         raise DataError(f"{path}: the first line must hold column names, but it holds numbers: {header!r}")
     if len(set(names)) != len(names):
@@ -182,6 +190,8 @@ def _read_pi(path: Path, text: str) -> Table:
     rows = [ln for ln in lines[i:] if ln.strip() and not ln.lstrip().startswith("#")]
     if not rows:
         raise DataError(f"{path}: PI data-recorder file has no data rows after its '#' header")
+    if not any(k.startswith("NAME") for k in meta) and not all(map(_isnum, _split(rows[0], _csv_delimiter(rows[0])))):
+        return _read_csv(path, text, start=i)  # not a recorder file: a CSV with '#' comment lines above its header
     sep = meta.get("SEPARATOR", "").strip()
     delim = None
     if sep.isdigit() and int(sep) not in (32, 9):
