@@ -56,11 +56,12 @@ def test_a_worker_killed_mid_study_changes_no_draw(cluster, local, aismc, refere
         busy = [w for w, keys in client.processing().items() if keys and w in pids]
         victim = (busy or sorted(pids))[0]
         os.kill(pids[victim], signal.SIGKILL)
-        killed.append((victim, pids[victim]))
+        killed.append((victim, pids[victim], bool(busy)))
 
     res = monte_carlo(aismc, UNC, reference=reference, duration=DURATION, draws=DRAWS, seed=5, chunk_draws=1,
                       backend=client, progress=kill_a_busy_worker)
     assert killed, "no worker was killed"
+    assert killed[0][2], "the killed worker had no draws in hand"
     _same(local, res)
     assert killed[0][1] not in client.run(os.getpid).values()   # the study finished without that process
 
@@ -91,7 +92,8 @@ def test_a_killed_client_resumes_to_the_same_files(cluster, local, aismc, tmp_pa
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    n_done = len(list((out / "chunks").glob("*.npz")))
+    kept = {f.name: (f.stat().st_mtime_ns, f.read_bytes()) for f in (out / "chunks").glob("*.npz")}
+    n_done = len(kept)
     assert 2 <= n_done < DRAWS and not (out / "draws.csv").exists()   # killed mid-study
     capsys.readouterr()
     assert main([*args, "--out", str(out)]) == 2                       # a study is there: resume or overwrite
@@ -99,4 +101,8 @@ def test_a_killed_client_resumes_to_the_same_files(cluster, local, aismc, tmp_pa
     assert main([*args, "--out", str(out), "--resume"]) == 0
     for name in ("draws.csv", "summary.json"):
         assert (out / name).read_bytes() == (ref / name).read_bytes(), name
+    # the resume ran only the missing draws: the killed run's chunks are the ones read, untouched
+    assert {n: (out / "chunks" / n).stat().st_mtime_ns for n in kept} == {n: m for n, (m, _) in kept.items()}
+    assert all((out / "chunks" / n).read_bytes() == b for n, (_, b) in kept.items())
+    assert len(list((out / "chunks").glob("*.npz"))) == DRAWS
     assert not list(out.rglob(".*.tmp"))
