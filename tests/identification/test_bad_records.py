@@ -130,6 +130,8 @@ def must_refuse(rec, *, identify: bool) -> str | None:
     if identify and rec["out_unit"] not in ("m", "mm", "um", "nm"):
         return "--output-unit"
     fault = rec["fault"]
+    if len(rec["columns"]) == 1 and fault in ("duplicate_column", "short_row", "empty_cell"):
+        return None                                 # one column: no second name to repeat; a cell dropped is a blank line
     if fault in ALWAYS_REFUSED:
         return ALWAYS_REFUSED[fault]
     used = {"u", "t"} | ({"y"} if identify else set())
