@@ -14,21 +14,28 @@ trials let the loop settle from rest for the periods ``settling_periods`` finds 
 estimate and integral drift over seconds; a drift left in the learning periods is not repetitive),
 then learn from (and measure the RMS over) 4.
 
-1. AISMC (nominal design) + learning on multi: trials 0, 4, 10; and without the sensor bandwidth:
-   the reading's error after 10 trials.
+The AISMC under learning is the learning design, ``design_aismc(twin, purpose="learning")``: the
+tracking design's bandwidth and boundary-layer gain with the loop shaped to pass less sensor noise
+(zeta = 1, rho_l = 0.5, lag prediction 0.85 tau_loop; piezostage.controllers.design), since the
+learned feedforward does the tracking; section 1 also runs the default (tracking) design beside it.
+
+1. AISMC (learning design) + learning on multi: trials 0, 4, 10; the same with the default (tracking)
+   design; the repetitive / non-repetitive parts of the learned feedforward's error over 8 noise
+   draws, for both; and without the sensor bandwidth: the reading's error after 10 trials.
 2. PID + learning on multi: the ratio of the error without learning to that after 10 trials; the same
    with the feedforward added to the controller's output (``adds_to="u"``, a voltage) instead of
    the reference.
 3. Raster, 50 Hz lines, 30 um (fast axis): image-region RMS (central 80 % of each line) without
-   learning for each controller family, and with 10 trials of learning; each trial lets the loop
+   learning for each controller family (the AISMC's tracking and learning designs), and with 10
+   trials of learning; each trial lets the loop
    settle from rest for 10 lines (200 ms) and learns from the next 2 (a start-up transient that
    outlives the settle periods is not repetitive: with 1 settle line it left 16-25 nm of
    line-to-line deviation under the baselines). The inverse's response is refined from the trials
    (``model_update="secant"``): the linearisation is off near the resonance, which the true plant has
    at 1063 Hz (the model at 1130) and which the raster's 19th-23rd harmonics sit on.
-4. 50 trials of AISMC + learning on multi: the largest ratio of a trial's error to the best before it
+4. 50 trials of AISMC (learning design) + learning on multi: the largest ratio of a trial's error to the best before it
    (from trial 5 on).
-5. Robust learning: the learning filter from the nominal model, trials on 32 plants with m, k, beta0
+5. Robust learning: the learning filter from the nominal model (AISMC learning design), trials on 32 plants with m, k, beta0
    drawn uniformly within +-20 %: each plant's error after 10 trials over its own best. Each plant's
    trials settle for the periods ``settling_periods`` measures on that plant (a user measures it on
    the stage; the perturbed loops settle in 1-60 periods, where the nominal one takes 6).
@@ -78,34 +85,51 @@ def main():
     twin = ps.digital_twin()
     multi = ps.multi_reference()
     ras = ps.raster_reference(50.0, range=30e-6)
-    designs = {"aismc": ps.AISMC(ps.design_aismc(twin, fs=FS)), "pid": ps.PID(ps.design_pid(twin, fs=FS, kd=0.0, notch=False)),  # METHOD B1
+    tracking = ps.AISMC(ps.design_aismc(twin, fs=FS))
+    aismc = ps.AISMC(ps.design_aismc(twin, fs=FS, purpose="learning"))   # the learned feedforward tracks
+    designs = {"aismc": tracking, "aismc-learning": aismc,
+               "pid": ps.PID(ps.design_pid(twin, fs=FS, kd=0.0, notch=False)),  # METHOD B1
                "smc": ps.SMC(ps.design_smc(twin, fs=FS)), "smc-pi": ps.SMCPI(ps.design_smc_pi(twin, fs=FS))}
-    aismc, pid = designs["aismc"], designs["pid"]
+    pid = designs["pid"]
     T_a = L.closed_loop_response(aismc, twin, y0=20e-6)
     T_p = L.closed_loop_response(pid, twin, y0=20e-6)
     # how long the AISMC loop takes to settle from rest on multi (its stiffness estimate and integral are slow)
     settle_a = L.settling_periods(L.TwinTrials(twin, aismc), multi, max_periods=80) if (want(1) or want(4)) else 1
     ms = dict(periods=settle_a + 4, settle=settle_a)
 
+    def floor(ctrl, ff, P, S):
+        """the learned feedforward ``ff`` in 8 trials of other noise draws: (total, repetitive, non-repetitive)
+        RMS of the true error [per mille]; the non-repetitive part (the spread over the draws) is the sensor
+        noise through the feedback, with the ADC step it dithers: the floor no feedforward removes"""
+        one = L.reference_period(multi, FS)
+        ex = np.array([L.TwinTrials(twin, ctrl, seed=700 + s).run_trial(one + ff.values, cycles=P).x[S * one.size:]
+                       - np.tile(one, P - S) for s in range(8)])
+        mean = ex.mean(axis=0)
+        non2 = float(np.mean((ex - mean) ** 2)) * 8 / 7
+        pm = 1e3 / np.ptp(one)
+        return (np.sqrt(np.mean(ex ** 2)) * pm, np.sqrt(max(np.mean(mean ** 2) - non2 / 8, 0.0)) * pm, np.sqrt(non2) * pm)
+
     if want(1):
         print("1. AISMC + learning, multi (true displacement, per mille RMS)")
+        g = aismc.gains
+        print(f"   learning design (purpose='learning'): f_n {g.f_n:.4g} Hz, zeta {g.zeta:g}, p_o {g.p_o / (2 * np.pi):.4g} Hz, "
+              f"a {g.a:.4g} 1/s, l0 {g.l0:.4g}, lag prediction {g.lag_compensation * 1e6:.4g} us")
         res = run(twin, aismc, multi, 10, response=T_a, **ms)
         e = res.column("e_rms_permille")
         print(f"   settle {settle_a} periods (settling_periods); rho = {res.rho:.3g}; trial 0: {e[0]:.4f}; after 4 trials: "
               f"{e[4]:.4f} (target <= 0.05); after 10: {e[10]:.4f} (target <= 0.04); trials 1-10: "
               f"{' '.join(f'{v:.4f}' for v in e[1:])}")
-        # what no feedforward removes: the part of the true error that changes with the sensor noise's
-        # draw, from the spread of 8 trials with the learned feedforward (same trial, 8 noise seeds)
-        one, P, S = L.reference_period(multi, FS), ms["periods"], ms["settle"]
-        ex = np.array([L.TwinTrials(twin, aismc, seed=700 + s).run_trial(one + res.feedforward.values, cycles=P).x[S * one.size:]
-                       - np.tile(one, P - S) for s in range(8)])
-        mean = ex.mean(axis=0)
-        non2 = float(np.mean((ex - mean) ** 2)) * 8 / 7
-        pm = 1e3 / np.ptp(one)
-        print(f"   the learned feedforward in 8 trials of other noise draws: total {np.sqrt(np.mean(ex ** 2)) * pm:.4f}, "
-              f"repetitive {np.sqrt(max(np.mean(mean ** 2) - non2 / 8, 0.0)) * pm:.4f}, non-repetitive (the sensor noise "
-              f"through the feedback, with the ADC step it dithers: the floor no feedforward removes) "
-              f"{np.sqrt(non2) * pm:.4f} per mille")
+        tot, rep, non = floor(aismc, res.feedforward, ms["periods"], ms["settle"])
+        print(f"   the learned feedforward in 8 trials of other noise draws: total {tot:.4f}, repetitive {rep:.4f}, "
+              f"non-repetitive (the sensor noise through the feedback: the floor no feedforward removes) {non:.4f} per mille")
+        settle_t = L.settling_periods(L.TwinTrials(twin, tracking), multi, max_periods=80)
+        mt = dict(periods=settle_t + 4, settle=settle_t)
+        res_t = run(twin, tracking, multi, 10, response=L.closed_loop_response(tracking, twin, y0=20e-6), **mt)
+        et = res_t.column("e_rms_permille")
+        tot, rep, non = floor(tracking, res_t.feedforward, mt["periods"], mt["settle"])
+        print(f"   the default (tracking) design instead, settle {settle_t}: trial 0: {et[0]:.4f}; after 4: {et[4]:.4f}; "
+              f"after 10: {et[10]:.4f}; trials 1-10: {' '.join(f'{v:.4f}' for v in et[1:])}; in 8 other draws: total "
+              f"{tot:.4f}, repetitive {rep:.4f}, non-repetitive {non:.4f}")
         res_ns = run(twin, aismc, multi, 10, response=T_a, sensor_bandwidth=0.0, **ms)
         m = res_ns.column("e_measured_rms_permille")
         print(f"   sensor bandwidth not given: reading {m[0]:.4f} -> {m[10]:.4f} after 10 (target <= 0.10; noise floor "
@@ -133,7 +157,7 @@ def main():
             r = L.learn(L.TwinTrials(twin, ctrl), ras.fast, trials=10, response=T, metrics=image,
                         options=options(q_cutoff=1500.0, gain_min=None, periods=12, settle=10, model_update="secant"))
             row0, row = r.table[0], r.table[-1]
-            print(f"   {kind:7s} without learning: {row0['image_e_rms_permille']:.4g} per mille ({row0['image_e_rms_nm']:.4g} nm), "
+            print(f"   {kind:14s} without learning: {row0['image_e_rms_permille']:.4g} per mille ({row0['image_e_rms_nm']:.4g} nm), "
                   f"trace/retrace {row0['image_trace_retrace_rms_nm']:.4g} nm; with 10 trials: "
                   f"{row['image_e_rms_permille']:.4f} per mille ({row['image_e_rms_nm']:.3g} nm; target <= 0.1 per mille), "
                   f"trace/retrace {row['image_trace_retrace_rms_nm']:.3g} nm, line-to-line {row['image_line_dev_rms_nm']:.3g} nm")

@@ -68,3 +68,28 @@ def test_feedforward_needs_closed_loop(tmp_path, capsys):
     assert main(["simulate", "--excitation", "paper-sine", "--feedforward", str(tmp_path / "f.npz"),
                  "--out", str(tmp_path / "o")]) == 2
     assert "--feedforward needs" in capsys.readouterr().err
+
+
+def test_design_purpose_learning_for_learn(tmp_path, capsys):
+    """`design --purpose learning` writes the AISMC shaped for a learned feedforward; `learn` names the
+    option when given a tracking AISMC; --purpose is an AISMC option only"""
+    learning = tmp_path / "aismc_learning.json"
+    assert main(["design", "twin", "--family", "aismc", "--purpose", "learning", "--bandwidth", "400",
+                 "--out", str(learning)]) == 0
+    d = json.loads(learning.read_text())
+    assert d["gains"]["purpose"] == "learning" and d["gains"]["zeta"] == 1.0 and d["gains"]["f_n"] == 400.0
+    assert d["meta"]["command"]["purpose"] == "learning"
+    assert "robust, learning" in capsys.readouterr().out
+    out = tmp_path / "learn"
+    assert main(["learn", "twin", "--controller", str(learning), "--reference", "sine:20", "--trials", "1",
+                 "--out", str(out)]) == 0
+    assert "--purpose learning" not in capsys.readouterr().out
+    tracking = tmp_path / "aismc.json"
+    assert main(["design", "twin", "--family", "aismc", "--bandwidth", "400", "--out", str(tracking)]) == 0
+    assert json.loads(tracking.read_text())["gains"]["purpose"] == "tracking"
+    capsys.readouterr()
+    assert main(["learn", "twin", "--controller", str(tracking), "--reference", "sine:20", "--trials", "1",
+                 "--out", str(out)]) == 0
+    assert "--purpose learning" in capsys.readouterr().out
+    assert main(["design", "twin", "--family", "pid", "--purpose", "learning", "--out", str(tmp_path / "p.json")]) == 2
+    assert "--purpose applies to --family aismc only" in capsys.readouterr().err

@@ -18,6 +18,11 @@ class Mode(str, Enum):
     fixed_time = "fixed-time"
 
 
+class Purpose(str, Enum):
+    tracking = "tracking"
+    learning = "learning"
+
+
 def load_design_model(source: str):
     """``twin`` -> the digital twin (a Stage); otherwise the identified model in the JSON file
     ``source`` (refused when quasi-static or not a hysteresis-friction model)."""
@@ -93,6 +98,7 @@ _OPTIONS = {
     "--sign": ("sign", bool),
     "--span": ("span", _parse_span),
     "--as-written": ("variant", lambda v: "as-written"),
+    "--purpose": ("purpose", lambda v: v.value),
 }
 
 
@@ -138,6 +144,9 @@ def design_cmd(
     seed: int = typer.Option(0, "--seed", help="design-time noise seed"),
     as_written: bool = typer.Option(False, "--as-written", help="aismc: METHOD §3.8 as written (rule bandwidth, "
                                     "no lag terms tau_p = tau_v = 0, no stiffness estimate) instead of the robust design"),
+    purpose: Purpose = typer.Option(None, "--purpose", help="aismc: tracking (default: the feedback tracks the "
+                                    "reference) or learning (for 'piezostage learn': a learned feedforward tracks, the "
+                                    "loop is shaped to pass less sensor noise to the true displacement)"),
     robust: str = typer.Option(None, "--robust", help="aismc: choose the stiffness-estimate settings by simulating "
                                "candidates on this uncertainty set (monte-carlo's --spread text, e.g. 'm=0.3,k=0.3:uniform', or "
                                "'default') and report it; without it the design is measured on the default set "
@@ -173,7 +182,7 @@ def design_cmd(
         raise fail(f"--bandwidth must be a positive frequency in Hz, got {bandwidth!r}")
     kind = fam.name
     given = {"--mode": mode, "--bandwidth": bandwidth, "--observer-pole-hz": observer_pole, "--layer-gain": layer_gain,
-             "--sign": sign or None, "--span": span, "--as-written": as_written or None}
+             "--sign": sign or None, "--span": span, "--as-written": as_written or None, "--purpose": purpose}
     options = {}
     for opt, value in given.items():
         if value is None:
@@ -226,6 +235,7 @@ def design_cmd(
                                                      "bandwidth": bandwidth, "observer_pole_hz": observer_pole,
                                                      "layer_gain": layer_gain, "sign": sign, "span_um": span, "seed": seed,
                                                      "robust": robust, "as_written": as_written,
+                                                     "purpose": None if purpose is None else purpose.value,
                                                      "repetitive": None if rc is None else rc.to_dict()},
             "summary": [{"name": n, "value": v, "unit": u} for n, v, u in rows]}
     if rc is not None:

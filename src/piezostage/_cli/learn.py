@@ -41,7 +41,8 @@ def learning_figure(table, path: Path, *, title: str) -> Path:
 
 def learn_cmd(
     target: str = typer.Argument("twin", help="'twin' (the digital twin) or MODEL.json (its bare identified model)"),
-    controller: Path = typer.Option(..., "--controller", help="CONTROLLER.json written by 'piezostage design'"),
+    controller: Path = typer.Option(..., "--controller", help="CONTROLLER.json written by 'piezostage design' (an "
+                                    "AISMC: design it with --purpose learning)"),
     reference: str = typer.Option(..., "--reference", help="periodic reference: multi, sine:F, triangle:F or "
                                   "raster:RATE[,range=UM,lines=N,...] (its fast axis)"),
     trials: int = typer.Option(10, "--trials", help="learning trials (trial 0 is the loop without learning)"),
@@ -76,6 +77,9 @@ def learn_cmd(
     from .simulate import parse_reference
 
     ctrl = load_controller(controller)
+    if getattr(getattr(ctrl, "gains", None), "purpose", None) == "tracking" and not quiet:
+        typer.echo("note: this AISMC was designed for tracking; under a learned feedforward 'piezostage design ... "
+                   "--purpose learning' passes less sensor noise to the true displacement")
     ref = parse_reference(reference)
     raster = raster_from_spec(reference) if reference.strip().lower().startswith("raster") else None
     plant = _plant(target, ideal)

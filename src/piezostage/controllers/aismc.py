@@ -74,6 +74,8 @@ ADAPTIVE_LAWS = ("plestan", "huang")
 SWITCHING = ("sat", "tanh")
 #: what AISMCGains.variant may say: the two design_aismc variants, or a gain set built by hand
 GAIN_VARIANTS = ("robust", "as-written", "custom")
+#: what AISMCGains.purpose may say: what ``design_aismc(purpose=...)`` shaped the loop for
+PURPOSES = ("tracking", "learning")
 
 # ---- packed parameters and state: one declaration each (binds _DT, ... here; the C enums P_*, S_*) --
 PARAMS = Layout(f"""DT MODE K1 K2 VEL HGOM PO LL LAM1 LAM0 A RHO K0 MU KMAX GAM MUBAR LAW DZ GSIG KSIG L0 L1 ZB SW NP
@@ -369,6 +371,10 @@ class AISMCGains:
     variant: str = "custom"
     """the design rule that produced these gains (provenance only; the law is set by the fields above):
     "robust" and "as-written" (``design_aismc(variant=...)``), "custom" for a gain set built by hand"""
+    purpose: str = "tracking"
+    """what the design shaped the loop for (provenance only): "tracking" (the feedback tracks the
+    reference) or "learning" (a learned feedforward tracks; the feedback is shaped to pass less sensor
+    noise, ``design_aismc(purpose="learning")``)"""
 
     def __post_init__(self):
         st = lambda name, v: object.__setattr__(self, name, v)  # noqa: E731
@@ -440,6 +446,7 @@ class AISMCGains:
         st("variant", choice("variant", self.variant, GAIN_VARIANTS))
         st("input_play", check_input_play(self.input_play))
         pack_input_play(self.input_play)  # the count and distinct radii the kernel needs
+        st("purpose", choice("purpose", self.purpose, PURPOSES))
 
     # -- derived ----------------------------------------------------------------------------------
     @property

@@ -68,6 +68,24 @@ aliases, the true plant differs): measured on the twin's multi-frequency referen
 3.7 / 2.7 / 1.4 per mille at 6 / 7 / 7.5 / 8 / 10 kHz. Check a low-rate design with
 :func:`~piezostage.simulation.simulate` or :func:`~piezostage.scale.monte_carlo` first.
 
+Why ``purpose="learning"``. With a learned feedforward (:mod:`piezostage.learning`) doing the
+tracking, what is left on the true displacement is the sensor noise n the feedback feeds back,
+x = -T(z) n (T the complementary sensitivity): the feedback should pass little noise, not track
+tightly, and the learning removes the repeated error a softer loop leaves. The tracking design's
+linearised T peaks at about 2 near 300-400 Hz on the twin (the LQR pair at zeta = 1/sqrt(2) inside
+the s-loop of gain a, with the dual observer's correction and the lag prediction); the learning
+design keeps the tracking design's bandwidth f_n and boundary-layer gain a (the robust search) and
+damps that peak: zeta = 1 (k2 = 2 w_n), rho_l = 0.5 (a softer dual-observer correction: the search
+picks the largest rho_l for the 20 Hz disturbance rejection) and the lag prediction tau_p =
+0.85 tau_loop (the upper end of the best-decay range above); it is then checked on the design
+stage as a forced design. Measured on the full twin at 20 kHz (benchmarks/RESULTS.md, "Learning
+feedforward"): the part of the true error that changes with the noise draw falls from about 0.038 to
+0.029 per mille, and multi with learning ends at 0.030 instead of 0.039 per mille after 10 trials;
+without learning the loop tracks less tightly (multi 0.52 against 0.51 per mille, stiffness x0.7
+1.1 against 0.77). A lower bandwidth or HGO pole passes *more* noise on this loop (measured: f_n =
+200-350 Hz or p_o = 2-2.4 kHz raise the noise or lose the stiffness x0.7 case): the peak, not the
+bandwidth, carries the noise.
+
 What the design knows about the I/O chain:
 * a :class:`~piezostage.models.twin.Stage`: ``stage.nominal_params(axis)``, and from
   ``stage.realism`` the delay, amplifier and sensor lags, noise and quantisation (not the
@@ -98,10 +116,10 @@ from ..errors import DesignError, IdentificationWarning, ParameterError, Simulat
 from ..models.params import StageParams
 from ..models.twin import AXES, Realism, Stage
 from ..observers.hgo import hgo_noise_rms
-from .aismc import ADAPTIVE_LAWS, AISMC, HGO_METHODS, SWITCHING, VELOCITY_OBSERVERS, AISMCGains, check_mode
+from .aismc import ADAPTIVE_LAWS, AISMC, HGO_METHODS, PURPOSES, SWITCHING, VELOCITY_OBSERVERS, AISMCGains, check_mode
 
 __all__ = ["design_aismc", "DesignModel", "design_model", "loop_check", "error_gain", "rejection_objective",
-           "FS_DESIGN_RANGE"]
+           "FS_DESIGN_RANGE", "PURPOSES"]
 
 FS_DESIGN_RANGE = (1e3, 1e5)
 #: boundary-layer gain a T_s of the rules, and the limits a user may force
@@ -140,6 +158,11 @@ ROBUST_K_WINDOW_HZ = 0.15
 #: only: from rest the faster HGO peaks more, which delays the fixed-time mode's finite-time transient
 #: (ideal plant: settled 2.55 ms instead of within T_f + 0.5 ms; twin 3.15 instead of 3.05 ms)
 ROBUST_PO_FACTOR = 1.45
+#: purpose="learning": the LQR damping, the dual-observer parameter rho_l and the lag prediction (a
+#: fraction of the loop lag) that shape the tracking design's loop for noise (module docstring)
+LEARNING_ZETA = 1.0
+LEARNING_RHO_L = 0.5
+LEARNING_LAG_FRACTION = 0.85
 _AUTO_FACTORS = (0.5, 0.7, 1.0, 1.3, 1.7, 2.2)
 _BISECT = 3
 _JUMP = 2.0
@@ -312,7 +335,8 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
                  switching: str = "sat", preview_samples: float = 0.0, notch_freq: float | None = None,
                  z_bound: float | None = None, lag_compensation: float | None = None,
                  layer_lag: float | None = None, axis: str = "x", auto: bool = True,
-                 seed: int = 0, variant: str = "robust", k_adapt: float | None = None) -> AISMCGains:
+                 seed: int = 0, variant: str = "robust", k_adapt: float | None = None,
+                 purpose: str = "tracking") -> AISMCGains:
     """Design the AISMC for ``model`` at the sampling rate ``fs`` [Hz] (see the module docstring).
 
     ``model``: a :class:`StageParams` (nominal model), a :class:`Stage` (its nominal parameters of
@@ -333,7 +357,16 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
     "as-written" is METHOD §3.8 as written: the rule design (``auto`` does not search), ``k_adapt`` = 0
     and ``lag_compensation`` = ``layer_lag`` = 0 (Eq. (7) and §3.5 literally) unless given. The gains
     record the variant (``AISMCGains.variant``).
+
+    ``purpose``: "tracking" (default: the feedback tracks the reference) or "learning" (a learned
+    feedforward tracks, :func:`piezostage.learning.learn`): the tracking design's bandwidth and
+    boundary-layer gain with the loop shaped to pass less sensor noise, zeta = 1, rho_l = 0.5,
+    tau_p = 0.85 tau_loop unless given (see the module docstring; robust variant only). The gains
+    record it (``AISMCGains.purpose``).
     """
+    purpose = choice("purpose", purpose, PURPOSES)
+    if purpose == "learning":
+        return _learning_design(model, {k: v for k, v in locals().items() if k not in ("model", "purpose")})
     variant = choice("variant", variant, VARIANTS)
     robust = variant == "robust"
     if not robust:
@@ -519,6 +552,32 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
     _, f_n, g_best = best
     _check_fixed_time(g_best, stage, seed, forced)
     return g_best
+
+
+def _learning_design(model, kw: dict) -> AISMCGains:
+    """``design_aismc(model, **kw, purpose="learning")`` (see the module docstring)"""
+    if kw["variant"] != "robust":
+        raise ParameterError(f"purpose='learning' shapes the robust design's loop; got variant={kw['variant']!r} "
+                             "(as-written is METHOD §3.8 literally)")
+    shaped = dict(kw)
+    if kw["zeta"] is None:
+        shaped["zeta"] = LEARNING_ZETA
+    if kw["rho_l"] is None and kw["l0"] is None:
+        shaped["rho_l"] = LEARNING_RHO_L
+    if kw["lag_compensation"] is None:
+        fs = real("fs", kw["fs"], low=FS_DESIGN_RANGE[0], high=FS_DESIGN_RANGE[1])
+        shaped["lag_compensation"] = LEARNING_LAG_FRACTION * design_model(model, fs, kw["axis"]).tau_loop
+    if kw["bandwidth"] is None and kw["auto"] is True:
+        track = design_aismc(model, **kw)   # the tracking design: its bandwidth and boundary-layer gain
+        shaped["bandwidth"] = track.f_n
+        if kw["a"] is None:
+            shaped["a"] = track.a
+    try:
+        g = design_aismc(model, **shaped)
+    except DesignError as exc:
+        raise DesignError(f"purpose='learning' (zeta {shaped['zeta']}, rho_l {shaped['rho_l']}, lag prediction "
+                          f"{shaped['lag_compensation'] * 1e6:.4g} us): {exc}") from None
+    return g.replace(purpose="learning")
 
 
 def _describe_forced(forced: dict) -> str:

@@ -50,7 +50,8 @@ def _aismc_summary(g: aismc.AISMCGains, model=None) -> list:
             # the nominal loop's position gain (measured on the twin at 20 kHz: multi 0.55 per mille at
             # the nominal k, 1.5 at -20 %, 11 at -25 %, 46 at -27 %)
             ("stiffness overestimate that nulls the position gain, (f_n/f_1)^2",
-             fmt(100 * (g.f_n / (math.sqrt(g.model.k / g.model.m) / (2 * math.pi))) ** 2), "%")]
+             fmt(100 * (g.f_n / (math.sqrt(g.model.k / g.model.m) / (2 * math.pi))) ** 2), "%"),
+            ("design variant, purpose", f"{g.variant}, {g.purpose}", "")]
     if g.mode == "fixed-time":
         rows += [("T_f, tau_min", f"{g.T_f * 1e3:.4g}, {g.tau_min * 1e3:.4g}", "ms"),
                  ("fixed-time Q from", fmt(g.fixed_time_f_n), "Hz")]
