@@ -16,7 +16,7 @@ then learn from (and measure the RMS over) 4.
 
 The AISMC under learning is the learning design, ``design_aismc(twin, purpose="learning")``: the
 tracking design's bandwidth and boundary-layer gain with the loop shaped to pass less sensor noise
-(zeta = 1, rho_l = 0.5, lag prediction 0.85 tau_loop; piezostage.controllers.design), since the
+(zeta = 0.85, rho_l = 0.35, lag prediction 0.85 tau_loop; piezostage.controllers.design), since the
 learned feedforward does the tracking; section 1 also runs the default (tracking) design beside it.
 
 1. AISMC (learning design) + learning on multi: trials 0, 4, 10; the same with the default (tracking)

@@ -77,7 +77,7 @@ def test_design_purpose_learning_for_learn(tmp_path, capsys):
     assert main(["design", "twin", "--family", "aismc", "--purpose", "learning", "--bandwidth", "400",
                  "--out", str(learning)]) == 0
     d = json.loads(learning.read_text())
-    assert d["gains"]["purpose"] == "learning" and d["gains"]["zeta"] == 1.0 and d["gains"]["f_n"] == 400.0
+    assert d["gains"]["purpose"] == "learning" and d["gains"]["zeta"] == 0.85 and d["gains"]["f_n"] == 400.0
     assert d["meta"]["command"]["purpose"] == "learning"
     assert "robust, learning" in capsys.readouterr().out
     out = tmp_path / "learn"

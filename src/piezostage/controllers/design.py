@@ -72,19 +72,22 @@ Why ``purpose="learning"``. With a learned feedforward (:mod:`piezostage.learnin
 tracking, what is left on the true displacement is the sensor noise n the feedback feeds back,
 x = -T(z) n (T the complementary sensitivity): the feedback should pass little noise, not track
 tightly, and the learning removes the repeated error a softer loop leaves. The tracking design's
-linearised T peaks at about 2 near 300-400 Hz on the twin (the LQR pair at zeta = 1/sqrt(2) inside
+linearised T peaks at about 2.6 near 300-400 Hz on the twin (the LQR pair at zeta = 1/sqrt(2) inside
 the s-loop of gain a, with the dual observer's correction and the lag prediction); the learning
-design keeps the tracking design's bandwidth f_n and boundary-layer gain a (the robust search) and
-damps that peak: zeta = 1 (k2 = 2 w_n), rho_l = 0.5 (a softer dual-observer correction: the search
-picks the largest rho_l for the 20 Hz disturbance rejection) and the lag prediction tau_p =
-0.85 tau_loop (the upper end of the best-decay range above); it is then checked on the design
-stage as a forced design. Measured on the full twin at 20 kHz (benchmarks/RESULTS.md, "Learning
-feedforward"): the part of the true error that changes with the noise draw falls from about 0.038 to
-0.029 per mille, and multi with learning ends at 0.030 instead of 0.039 per mille after 10 trials;
-without learning the loop tracks less tightly (multi 0.52 against 0.51 per mille, stiffness x0.7
-1.1 against 0.77). A lower bandwidth or HGO pole passes *more* noise on this loop (measured: f_n =
-200-350 Hz or p_o = 2-2.4 kHz raise the noise or lose the stiffness x0.7 case): the peak, not the
-bandwidth, carries the noise.
+design keeps the tracking design's bandwidth f_n, boundary-layer gain a and HGO pole and damps that
+peak: zeta = 0.85 (k2 = 1.7 w_n), rho_l = 0.35 (a softer dual-observer correction: the search picks
+the largest rho_l, 1, for the 20 Hz disturbance rejection) and the lag prediction tau_p = 0.85 tau_loop
+(the upper end of the best-decay range above); it is then checked on the design stage as a forced
+design. Measured on the full twin at 20 kHz, multi (benchmarks/RESULTS.md, "Learning feedforward"):
+the part of the true error that changes with the noise draw falls from 0.038 to 0.031 per mille,
+and with learning the error after 10 trials from 0.039 to 0.032. Without learning the loop tracks a
+little less tightly and is still robust (bench_robustness: stiffness x0.7 / x1.3 1.4 / 1.5 against
+0.77 / 1.04 per mille, no trip; the default set's 256 draws: worst 1.98 against 1.63, median 0.98
+against 0.65, no trip). Chosen on those measurements: zeta = 1 passes less noise still (0.029) but trips on plants whose mass and stiffness
+are both low (m x0.72, k x0.77: the stiffness over-cancellation and the larger k2 together); a
+lower bandwidth passes *more* noise on this loop (zeta = 1, rho_l = 1: f_n = 200 / 276 / 350 /
+425 Hz gave 0.045 / 0.037 / 0.033 / 0.034), and an HGO pole of 2-2.4 kHz instead of 2.9 lost the
+stiffness x0.7 case (2.8-5.3 per mille or a trip): the peak, not the bandwidth, carries the noise.
 
 What the design knows about the I/O chain:
 * a :class:`~piezostage.models.twin.Stage`: ``stage.nominal_params(axis)``, and from
@@ -160,8 +163,8 @@ ROBUST_K_WINDOW_HZ = 0.15
 ROBUST_PO_FACTOR = 1.45
 #: purpose="learning": the LQR damping, the dual-observer parameter rho_l and the lag prediction (a
 #: fraction of the loop lag) that shape the tracking design's loop for noise (module docstring)
-LEARNING_ZETA = 1.0
-LEARNING_RHO_L = 0.5
+LEARNING_ZETA = 0.85
+LEARNING_RHO_L = 0.35
 LEARNING_LAG_FRACTION = 0.85
 _AUTO_FACTORS = (0.5, 0.7, 1.0, 1.3, 1.7, 2.2)
 _BISECT = 3
@@ -360,7 +363,7 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
 
     ``purpose``: "tracking" (default: the feedback tracks the reference) or "learning" (a learned
     feedforward tracks, :func:`piezostage.learning.learn`): the tracking design's bandwidth and
-    boundary-layer gain with the loop shaped to pass less sensor noise, zeta = 1, rho_l = 0.5,
+    boundary-layer gain with the loop shaped to pass less sensor noise, zeta = 0.85, rho_l = 0.35,
     tau_p = 0.85 tau_loop unless given (see the module docstring; robust variant only). The gains
     record it (``AISMCGains.purpose``).
     """
