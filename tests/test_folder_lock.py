@@ -96,7 +96,7 @@ def busy_inputs(tmp_path_factory):
     return {"ctrl": str(ctrl), "rec": str(rec)}
 
 
-#: every command that writes several files into its --out folder
+#: every command that writes several files into its --out folder (monte-carlo: the test above)
 FOLDER_COMMANDS = {
     "simulate": lambda i: ["simulate", "--excitation", "paper-sine", "--duration", "0.01", "--no-figure", "--quiet"],
     "frf": lambda i: ["frf", i["rec"], "--input", "u_V", "--output", "y_um"],
@@ -104,6 +104,9 @@ FOLDER_COMMANDS = {
     "learn": lambda i: ["learn", "twin", "--controller", i["ctrl"], "--reference", "sine:20", "--trials", "1",
                         "--quiet"],
     "export-c": lambda i: ["export-c", i["ctrl"]],
+    "sweep": lambda i: ["sweep", "twin", "--family", "pid", "--fs", "10000", "--reference", "sine:10", "--duration",
+                        "0.02", "--grid", "crossover=40", "--quiet"],
+    "reproduce": lambda i: ["reproduce", "--quick", "--quiet"],
 }
 
 
