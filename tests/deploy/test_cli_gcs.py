@@ -49,7 +49,7 @@ def test_serve_gcs_subprocess_serves_pipython(twin):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
     try:
         port = _read_port(proc)
-        with pi.PIStage(f"pi://127.0.0.1:{port}", axis="1") as stage:   # from rest: lockstep, no time yet
+        with pi.PIStage(f"pi://127.0.0.1:{port}", axis="1", timeout=600.0) as stage:   # from rest: lockstep, no time yet
             trial = stage.run_trial(ps.paper_multi(), duration=0.1)
         # the wave table as the controller received it: PIPython writes floats with format '.12g'
         table = np.array([float(format(v, ".12g")) for v in ps.paper_multi()(np.arange(2000) / FS)])
@@ -83,7 +83,7 @@ def test_identify_device_gives_the_model_of_the_twin_record_file(server, fresh, 
     url = f"pi://127.0.0.1:{server.port}"
     fit = ["--family", "hfm", "--dynamics", "quasi-static", "--output-unit", "um", "--quiet"]
     assert main(["identify", "--device", url, "--axis", "1", "--excitation", "paper-multi", "--duration", "0.25",
-                 *fit, "--out", str(tmp_path / "dev.json")]) == 0
+                 "--timeout", "600", *fit, "--out", str(tmp_path / "dev.json")]) == 0
     out = capsys.readouterr().out
     assert "recorded 5000 samples at 20000 Hz" in out and (tmp_path / "dev.record.txt").is_file()
     # the twin's record of the same excitation (the three coupled axes, from rest, seed 0; the wave

@@ -30,6 +30,8 @@ from pipython.pidevice.interfaces.pisocket import PISocket  # noqa: E402
 from pipython.pitools import pitools  # noqa: E402
 
 FS = 20_000.0
+SLOW = 600.0    # [s] the bridge's time-out as a safety net only: the lockstep twin runs slower than real
+                # time on a loaded machine, and the tests assert on behaviour, never on wall time
 AXES3 = ("x", "y", "z")
 
 
@@ -93,7 +95,7 @@ def test_pipython_identity_servo_move_wave_record(server, fresh, pid_gains, twin
 
 def test_open_loop_trial_is_the_twin_record(server, fresh, twin):
     """PIStage.run_trial of the paper's excitation == simulate() of that excitation from rest"""
-    with pi.PIStage(f"pi://127.0.0.1:{server.port}", axis="1") as stage:
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", axis="1", timeout=SLOW) as stage:
         assert stage.fs == FS and "piezostage" in stage.identity
         sig, dur = pi.excitation_signal("paper-multi")
         trial = stage.run_trial(sig, duration=dur)
@@ -112,7 +114,7 @@ def test_open_loop_trial_is_the_twin_record(server, fresh, twin):
 def test_closed_loop_trials_for_learning(server, fresh):
     """run_trial(signal) -> record, as the learning feedforward will call it: a reference in m
     (Signal or one period of samples), played for several cycles under the controller's servo"""
-    with pi.PIStage(f"pi://127.0.0.1:{server.port}", axis="2", cycles=3) as stage:
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", axis="2", cycles=3, timeout=SLOW) as stage:
         ref = ps.multi_reference(amplitude=2e-6, bias=12e-6)
         trial = stage.run_trial(ref)                         # period 0.25 s from the signal, 3 cycles
         assert trial.closed_loop and trial.cycles == 3 and trial.n == 3 * 5000 and trial.axis == "2"
@@ -136,7 +138,7 @@ def test_closed_loop_trials_for_learning(server, fresh):
 def test_trial_record_file_reads_back(server, fresh, tmp_path):
     from piezostage.identification import load_record
 
-    with pi.PIStage(f"pi://127.0.0.1:{server.port}") as stage:
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", timeout=SLOW) as stage:
         trial = stage.run_trial(ps.paper_sine(), duration=0.05)
     path = trial.save(tmp_path / "trial.txt")
     rec = load_record(path, input="u_V", output="y_um", output_unit="um")
@@ -148,7 +150,7 @@ def test_trial_record_file_reads_back(server, fresh, tmp_path):
 
 def test_controller_errors_become_piezostage_errors(server, fresh):
     url = f"pi://127.0.0.1:{server.port}"
-    with pi.PIStage(url) as stage:
+    with pi.PIStage(url, timeout=SLOW) as stage:
         with pytest.raises(pi.PIError, match="GCS error 5") as exc:
             stage.move(10e-6)                                  # servo off
         assert exc.value.code == 5 and exc.value.command.startswith("MOV")
@@ -206,7 +208,7 @@ def test_no_answer_is_a_timeout_and_a_closed_connection_is_lost(server):
 
 
 def test_the_wave_generator_is_stopped_whatever_happens(server, fresh, monkeypatch):
-    with pi.PIStage(f"pi://127.0.0.1:{server.port}") as stage:
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", timeout=SLOW) as stage:
         def interrupted(length):
             assert fresh.generators[0].running
             raise KeyboardInterrupt
@@ -279,7 +281,7 @@ def test_upload_line_segments(server, fresh):
     """PIStage.upload_line: WAV LIN segments (controller units), a new table then an appended one"""
     from piezostage.deploy.gcs.commands import line_segment
 
-    with pi.PIStage(f"pi://127.0.0.1:{server.port}", axis="2") as stage:
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", axis="2", timeout=SLOW) as stage:
         stage.upload_line(10.0, 20.0, 300, segment=500, speed_up_down=40)
         np.testing.assert_array_equal(fresh.tables[1], line_segment(500, 10.0, 10.0, 300, 0, 40))
         stage.upload_line(20.0, 15.0, 100, append=True)
@@ -337,7 +339,7 @@ def test_run_trial_fits_a_learning_loop(server, fresh):
         return np.fft.irfft(X, n)
 
     rms = []
-    with pi.PIStage(f"pi://127.0.0.1:{server.port}", cycles=2) as stage:
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", cycles=2, timeout=SLOW) as stage:
         r = ref.copy()
         for _ in range(4):
             trial = stage.run_trial(r, unit="m")
@@ -360,7 +362,7 @@ def test_learning_through_the_gcs_bridge(server, fresh, twin):
     n = one.size
     T = L.closed_loop_response(fresh.servos[0], twin, y0=float(one.mean()))
     opts = L.ILCOptions(gain=1.0, q_cutoff=600.0, periods=2, settle=1)
-    with pi.PIStage(f"pi://127.0.0.1:{server.port}", axis="1") as stage:
+    with pi.PIStage(f"pi://127.0.0.1:{server.port}", axis="1", timeout=SLOW) as stage:
         res = L.learn(stage, ref, trials=10, options=opts, response=T)
         e = res.column("e_measured_rms_permille")
         assert res.rho < 1 and np.all(np.isnan(res.column("e_rms_permille")))   # the bridge has no true x
@@ -393,7 +395,7 @@ def test_real_time_trial_is_the_twin_record_too(pid_gains, twin):
     from piezostage.deploy.gcs import VirtualController
 
     vc = VirtualController(servo=pid_gains, lockstep=False, seed=3)
-    with GCSServer(vc, port=0) as srv, pi.PIStage(f"pi://127.0.0.1:{srv.port}") as stage:
+    with GCSServer(vc, port=0) as srv, pi.PIStage(f"pi://127.0.0.1:{srv.port}", timeout=SLOW) as stage:
         sig = ps.paper_sine()
         trial = stage.run_trial(sig, duration=0.1)
     k_wgo = next(k for k, c in vc.log if c == "WGO 1 1")

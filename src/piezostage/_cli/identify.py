@@ -96,6 +96,8 @@ def identify_cmd(
                                    "an optional scale=K [V/V]"),
     duration: float = typer.Option(None, "--duration", help="--device: excitation length [s] (default: 0.5 "
                                    "paper-multi, 0.4 paper-sine, one period multisine)"),
+    timeout: float = typer.Option(10.0, "--timeout", help="--device: the longest wait for an answer of the "
+                                  "controller [s] (beyond the excitation's own length)"),
     old_model: str = typer.Option(None, "--model", hidden=True),  # the old name of --family (--model is a file elsewhere)
 ):
     """Identify a model from a voltage (or force) / displacement record and save MODEL.json + MODEL.png."""
@@ -149,7 +151,7 @@ def identify_cmd(
         from ..deploy.pi import identification_record
 
         rec = identification_record(device, axis=axis, excitation=excitation, duration=duration,
-                                    save=out.with_suffix(".record.txt"))
+                                    save=out.with_suffix(".record.txt"), timeout=timeout)
         typer.echo(f"recorded {rec.n} samples at {rec.fs:g} Hz on {device} axis {axis} ({excitation}); "
                    f"saved {out.with_suffix('.record.txt')}")
     elif record is None or input is None or output is None:
