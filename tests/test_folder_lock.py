@@ -44,6 +44,42 @@ def test_a_killed_holder_leaves_no_stale_lock_and_its_temporary_files_are_cleare
             pass
 
 
+def test_a_live_write_keeps_its_temporary_file_when_another_run_takes_the_folder(tmp_path):
+    """the lock-time clean-up removes only abandoned temporary files: a single-file write in progress
+    (another process, its temporary file marked in use as atomic_write_bytes marks it) keeps its file"""
+    import subprocess
+    import sys
+
+    from runenv import python_env
+
+    out = tmp_path / "study"
+    out.mkdir()
+    live = out / ".MODEL.json.live.tmp"
+    code = ("import os, sys\nfrom piezostage import io\n"
+            f"fd = os.open({str(live)!r}, os.O_RDWR | os.O_CREAT)\nio._mark_in_use(fd)\n"
+            "os.write(fd, b'half')\nprint('writing', flush=True)\nsys.stdin.read()\n")
+    writer = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              text=True, env=python_env())
+    try:
+        assert writer.stdout.readline().strip() == "writing"
+        (out / ".old.json.dead.tmp").write_bytes(b"half")       # an interrupted write's leftover
+        with pio.folder_lock(out):
+            assert live.read_bytes() == b"half" and not (out / ".old.json.dead.tmp").exists()
+    finally:
+        writer.stdin.close()
+        writer.wait(timeout=120)
+    with pio.folder_lock(out):                                   # the writer died without renaming it
+        assert not live.exists()
+
+
+def test_atomic_writes_still_replace_and_leave_nothing(tmp_path):
+    target = tmp_path / "a.json"
+    for text in ("{}", '{"a": 1}'):                              # new file, then over an existing one
+        pio.atomic_write_bytes(target, text.encode())
+        assert target.read_text() == text
+    assert [p.name for p in tmp_path.iterdir()] == ["a.json"]
+
+
 def test_a_forked_child_does_not_keep_the_lock(tmp_path):
     out = tmp_path / "study"
     with pio.folder_lock(out):

@@ -86,7 +86,10 @@ def _swap_into_place(tmp: str, path: Path) -> None:
             st = None
         if st is not None and stat.S_ISREG(st.st_mode):
             if _RENAMEAT2(_AT_FDCWD, os.fsencode(tmp), _AT_FDCWD, os.fsencode(path), _RENAME_EXCHANGE) == 0:
-                os.unlink(tmp)  # the old contents; if interrupted here, only a hidden .tmp file is left
+                try:
+                    os.unlink(tmp)  # the old contents; if interrupted here, only a hidden .tmp file is left
+                except FileNotFoundError:  # a folder_lock's clean-up took it first (it is not marked in use)
+                    pass
                 return
             err = ctypes.get_errno()
             if err not in _NO_EXCHANGE:
@@ -108,9 +111,11 @@ def atomic_write_bytes(path, data: bytes) -> Path:
         raise DataError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from exc
     try:
         with os.fdopen(fd, "wb") as fh:
+            _mark_in_use(fh.fileno())  # a folder_lock taken meanwhile leaves this live temporary file alone
             fh.write(data)
             os.fchmod(fh.fileno(), _FILE_MODE)  # mkstemp creates 0600; results are ordinary files
-        _swap_into_place(tmp, path)
+            fh.flush()
+            _swap_into_place(tmp, path)  # still open, still marked: renaming an open file is fine on POSIX
     except BaseException:
         try:
             os.unlink(tmp)
@@ -201,10 +206,45 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_close_held_in_child)
 
 
+def _mark_in_use(fd: int) -> None:
+    """mark a temporary file as being written (a shared ``flock`` for as long as ``fd`` is open)"""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows: no marker (nor a lock-time clean-up that needs one)
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError:  # a file system without flock: the write goes on unmarked
+        pass
+
+
+def _abandoned(path: Path) -> bool:
+    """True if no live process is writing ``path`` (nobody holds its in-use mark)"""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover
+        return True
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False  # gone already, or not ours to judge
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return True
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+
+
 def _temp_leftovers(folder: Path):
-    """the hidden temporary files of interrupted atomic writes (``.NAME.XXXX.tmp``, write probes)"""
+    """the hidden temporary files of interrupted atomic writes (``.NAME.XXXX.tmp``, write probes) that
+    no live process is writing: a single-file write (``identify``'s MODEL.json, say) into a folder that
+    another run locks meanwhile keeps its temporary file"""
     for pattern in (".*.tmp", ".write-probe.*"):
-        yield from folder.glob(pattern)
+        for f in folder.glob(pattern):
+            if _abandoned(f):
+                yield f
 
 
 @contextmanager
@@ -213,8 +253,8 @@ def folder_lock(folder, *, what: str = "output folder", subfolders=()):
     folder meanwhile gets :class:`FolderBusyError` at once, naming the folder and the holder's pid,
     instead of writing a mix of two runs into it. The lock (``flock`` on ``folder/.piezostage.lock``)
     goes with the process: a killed run leaves no stale lock. Once held, the temporary files an
-    interrupted run left behind (in ``folder`` and its ``subfolders``) are removed: no other process
-    can be writing them.
+    interrupted run left behind (in ``folder`` and its ``subfolders``) are removed; a temporary file
+    that a live process is still writing (marked in use by :func:`atomic_write_bytes`) is kept.
 
     ``what``: the kind of study, named in the error when the folder is held.
     """

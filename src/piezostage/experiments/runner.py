@@ -85,7 +85,10 @@ def preflight(config: SuiteConfig, out) -> Path:
     try:  # a real write probe: os.access() says yes to root on read-only mounts
         fd, probe = tempfile.mkstemp(prefix=".write-probe.", dir=folder)
         os.close(fd)
-        os.unlink(probe)
+        try:
+            os.unlink(probe)
+        except FileNotFoundError:  # a folder_lock's clean-up of leftovers took it: it was written all the same
+            pass
     except OSError as exc:
         raise DataError(f"output folder {str(folder)!r} is not writable: {exc.strerror or exc}") from None
     return folder
