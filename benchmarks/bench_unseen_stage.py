@@ -12,12 +12,16 @@ with two-element creep, a 2.5 kHz second mode, amplifier and sensor lags, a two-
 4. track the multi-frequency reference (0.75 s, RMS over the last 0.5 s) on the stage as
    identified, and with a payload of +30 % of the moving mass mounted after identification.
 
-    python benchmarks/bench_unseen_stage.py [--input-plays N] [--creep N]
+    python benchmarks/bench_unseen_stage.py [--input-plays N] [--creep N] [--save M.json | --model M.json]
 
 prints the identified invariants against the stage's, whether the record determines the fitted
 resonance, and the RMS / max errors [per mille]. ``--input-plays N``: hfm with N input-side play
-operators (``input_hysteresis="play"``); ``--creep N``: N creep lags (displacement-driven).
-``tests/integration/test_unseen_stage.py`` runs the same pipeline (imports this file).
+operators (``input_hysteresis="play"``; the designed controllers invert them); ``--creep N``: N creep
+lags (displacement-driven); ``--save``: write the identified model; ``--model``: skip the
+identification and design from a saved model (the fit takes minutes). Then, to tell identification
+from design, the same designs from the stage's own linear parameters, without and with its true
+plays (what a perfect identification would give).
+``tests/integration/test_unseen_stage.py`` runs the same pipeline (imports this file, TEST_OPTIONS).
 """
 
 from __future__ import annotations
@@ -43,6 +47,8 @@ REALISM = Realism(noise_rms=3e-9, adc_bits=16, adc_range=150e-6, dac_bits=16, de
 STAGE = Stage(x=PLATFORM, realism=REALISM, name="unseen-pi-stage")
 #: the payload mounted after identification: +30 % of the moving mass [kg]
 PAYLOAD = 0.3 * PLATFORM.m
+#: the estimator options of tests/integration/test_unseen_stage.py
+TEST_OPTIONS = {"input_hysteresis": "play", "n_play": 6}
 
 
 def record(excitation, seed: int, duration: float = 1.0):
@@ -70,7 +76,7 @@ def track(ctrl, *, payload: float = 0.0, duration: float = 0.75, window: float =
     rng = np.ptp(res.r[w, 0])
     sat = float(np.mean((res.u[w, 0] <= PLATFORM.u_min + 1e-4) | (res.u[w, 0] >= PLATFORM.u_max - 1e-4)))
     return {"rms": float(np.sqrt(np.mean(e**2)) / rng * 1e3), "max": float(np.max(np.abs(e)) / rng * 1e3),
-            "saturated": sat}
+            "saturated": sat, "trip": res.trip_causes[0] and f"{res.trip_causes[0]} at {res.trip_time[0]:.4g} s"}
 
 
 def designed(model) -> dict:
@@ -91,12 +97,28 @@ def designed(model) -> dict:
     return out
 
 
-def pipeline(**options) -> dict:
-    """identify (hfm estimator ``options``), design with defaults, track with and without the payload"""
+def pipeline(model=None, **options) -> dict:
+    """identify (hfm estimator ``options``; or take ``model``), design with defaults, track with and
+    without the payload"""
     t0 = time.perf_counter()
-    model, validation = identify(**options)
+    if model is None:
+        model, validation = identify(**options)
+    else:
+        uv, yv = record(ps.paper_sine(), seed=2)
+        err = np.asarray(model.predict(uv), dtype=float).reshape(-1) - yv
+        validation = float(np.sqrt(np.mean(err**2)) / np.ptp(yv) * 1e3)
     return {"model": model, "validation_permille": validation, "identify_s": time.perf_counter() - t0,
             **designed(model)}
+
+
+def perfect_model(plays: bool):
+    """the model a perfect identification would give: the stage's own linear parameters, its analogue lag
+    as dead time, its noise, and (``plays``) its true input plays"""
+    from piezostage.identification import IdentifiedModel
+
+    return IdentifiedModel(family="hfm", params=PLATFORM, dynamics="full", dt=1.0 / FS,
+                           dead_time=REALISM.io_lag_s(FS) - 1.5 / FS, noise_rms=REALISM.noise_rms,
+                           input_play=REALISM.input_play if plays else ())
 
 
 def _table(out: dict) -> None:
@@ -110,7 +132,8 @@ def _table(out: dict) -> None:
             if isinstance(r, str):
                 print(f"  {name:10s} {label:16s} {r[:120]}")
             else:
-                print(f"  {name:10s} {label:16s} {r['rms']:15.3f} {r['max']:15.3f} {r['saturated']:10.3f}")
+                print(f"  {name:10s} {label:16s} {r['rms']:15.3f} {r['max']:15.3f} {r['saturated']:10.3f}"
+                      + (f"  supervisor trip: {r['trip']}" if r["trip"] else ""))
     for label in ("as identified", "+30 % payload"):
         a, p = out.get(("aismc", label)), out.get(("pid", label))
         if isinstance(a, dict) and isinstance(p, dict):
@@ -126,14 +149,23 @@ def main() -> None:
     ap = argparse.ArgumentParser(description="the unseen-stage pipeline of issue 10")
     ap.add_argument("--input-plays", type=int, default=0, help="input-side play operators of the hfm fit (0: none)")
     ap.add_argument("--creep", type=int, default=0, help="creep lags of the hfm fit (0: none)")
+    ap.add_argument("--save", default=None, help="write the identified model to this MODEL.json")
+    ap.add_argument("--model", default=None, help="design from this saved MODEL.json instead of identifying")
     a = ap.parse_args()
     options = {}
     if a.input_plays:
         options.update(input_hysteresis="play", n_play=a.input_plays)
     if a.creep:
         options.update(creep=a.creep)
-    out = pipeline(**options)
+    if a.model:
+        from piezostage.identification import load_model
+
+        out = pipeline(model=load_model(a.model))
+    else:
+        out = pipeline(**options)
     model = out["model"]
+    if a.save:
+        model.save(a.save)
     inv, true = model.params.invariants(), PLATFORM.invariants()
     print(f"identified hfm {options or ''} in {out['identify_s']:.1f} s, validation (paper-sine) "
           f"{out['validation_permille']:.2f} per mille")
@@ -151,8 +183,10 @@ def main() -> None:
     _table(out)
     # the same designs from the stage's own parameters (no hysteresis in the model: what a perfect
     # identification of the linear part would give), to tell identification from design
-    print("designed from the stage's own (true, linear) parameters:")
-    _table(designed(STAGE))
+    for plays in (False, True):
+        print(f"designed from the stage's own linear parameters and lag, {'with' if plays else 'without'} its "
+              "true input plays:")
+        _table(designed(perfect_model(plays)))
 
 
 if __name__ == "__main__":

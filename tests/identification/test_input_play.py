@@ -133,19 +133,22 @@ def test_design_refuses_a_model_whose_resonance_is_not_determined():
             design(model, fs=FS)
 
 
-def test_design_takes_the_lowest_resonance_the_record_allows():
-    """an undetermined resonance with its bound: the design model's mass is k / w_bound^2 (static map kept),
-    with a warning, for AISMC and PID; the model's input plays reach both gain sets"""
-    from piezostage.controllers.design import design_model
+def test_design_assumes_the_resonance_above_the_records_bound():
+    """an undetermined resonance with its bound f_b: the design model's resonance is sqrt(2) f_b (static map
+    kept), the auto-design's check stages are at f_b and 2 f_b, with a warning, for AISMC and PID; the model's
+    input plays reach both gain sets"""
+    from piezostage.controllers.design import RESONANCE_SPREAD, design_model
 
     p = ps.StageParams()
     plays = ((0.5, 0.1), (1.5, 0.05))
     model = IdentifiedModel(family="hfm", params=p.replace(m=p.m / 25), dynamics="full", dt=1 / FS,
                             input_play=plays,
                             provenance={"resonance": {"determined": False, "f1_bound_hz": 700.0, "statement": "x"}})
-    with pytest.warns(IdentificationWarning, match="lowest resonance the record allows, 700 Hz"):
+    with pytest.warns(IdentificationWarning, match="assumes it between 700 and 1400 Hz"):
         dm = design_model(model, FS)
-    assert np.sqrt(dm.params.k / dm.params.m) / (2 * np.pi) == pytest.approx(700.0)
+    f1 = lambda q: np.sqrt(q.k / q.m) / (2 * np.pi)  # noqa: E731
+    assert f1(dm.params) == pytest.approx(700.0 * np.sqrt(RESONANCE_SPREAD))
+    assert [f1(st.x) for st in dm.check_stages] == pytest.approx([700.0, 700.0 * RESONANCE_SPREAD])
     assert dm.params.g_u / dm.params.k == p.g_u / p.k and dm.params.c == p.c
     with pytest.warns(IdentificationWarning):
         g = ps.design_aismc(model, fs=FS, auto=False)

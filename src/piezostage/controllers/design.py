@@ -166,6 +166,10 @@ ROBUST_PO_FACTOR = 1.45
 LEARNING_ZETA = 0.85
 LEARNING_RHO_L = 0.35
 LEARNING_LAG_FRACTION = 0.85
+#: a model whose resonance its record does not determine (only a lower bound f_b) is designed with the
+#: resonance assumed in [f_b, RESONANCE_SPREAD f_b]: the model at the geometric middle, the auto-design's loop
+#: stable at both ends (Eq. (7)'s loop gains m (v0 + v1) change with the mass, so by the square of the factor)
+RESONANCE_SPREAD = 2.0
 _AUTO_FACTORS = (0.5, 0.7, 1.0, 1.3, 1.7, 2.2)
 _BISECT = 3
 _JUMP = 2.0
@@ -195,6 +199,10 @@ class DesignModel:
     """the design stage simulated by the auto-design"""
     source: str
     """"stage", "identified" or "params\""""
+    check_stages: tuple = ()
+    """the stages the auto-design checks instead of ``stage`` (a model whose resonance its record does not
+    determine: the resonance at the two ends of its assumed range, f_b and RESONANCE_SPREAD x f_b, where
+    the loop must be stable; empty otherwise)"""
 
 
 def _realism_from_lag(lag: float, fs: float, noise: float, base: Realism) -> Realism:
@@ -211,22 +219,22 @@ def _realism_from_lag(lag: float, fs: float, noise: float, base: Realism) -> Rea
 
 def _resonance_at_bound(p: StageParams, res: dict) -> StageParams:
     """the design model of an identified model whose first resonance its record does not determine
-    (``res`` = its provenance["resonance"]): the static map as identified, the resonance at the lowest
-    value the record allows, ``res["f1_bound_hz"]`` (m = k / w_bound^2, the largest moving mass; the
-    damping coefficient c and g_u kept), stated as an :class:`IdentificationWarning`. Without a bound
-    (a model saved before it was recorded) the model is refused."""
+    (``res`` = its provenance["resonance"]): the static map as identified (k, g_u, c kept), the
+    resonance assumed between the lowest value the record allows, f_b = ``res["f1_bound_hz"]``, and
+    RESONANCE_SPREAD x f_b, the model at their geometric middle (the mass m = k / w^2; the auto-design
+    checks both ends, see :class:`DesignModel`), stated as an :class:`IdentificationWarning`. Without a
+    bound (a model saved before it was recorded) the model is refused."""
     bound = res.get("f1_bound_hz")
     f1 = math.sqrt(p.k / p.m) / (2 * math.pi)
     if bound is None or not math.isfinite(bound) or not bound > 0:
         raise DesignError(f"the identified model's dynamics are not determined by its record: "
                           f"{res.get('statement', 'see the model provenance')}")
-    if bound >= f1:
-        return p
-    warnings.warn(f"the identified model's first resonance {f1:.4g} Hz is not determined by its record; the design "
-                  f"assumes the lowest resonance the record allows, {bound:.4g} Hz (moving mass "
-                  f"{p.k / (2 * math.pi * bound) ** 2:.4g} kg instead of {p.m:.4g} kg)", IdentificationWarning,
-                  stacklevel=4)
-    return p.replace(m=p.k / (2 * math.pi * bound) ** 2)
+    f_d = min(f1, bound * math.sqrt(RESONANCE_SPREAD))
+    warnings.warn(f"the identified model's first resonance {f1:.4g} Hz is not determined by its record (it is at "
+                  f"least {bound:.4g} Hz); the design assumes it between {bound:.4g} and {RESONANCE_SPREAD * bound:.4g} Hz: "
+                  f"the model at {f_d:.4g} Hz (moving mass {p.k / (2 * math.pi * f_d) ** 2:.4g} kg instead of "
+                  f"{p.m:.4g} kg), the loop checked at both ends", IdentificationWarning, stacklevel=4)
+    return p.replace(m=p.k / (2 * math.pi * f_d) ** 2)
 
 
 def design_model(model, fs: float, axis: str = "x") -> DesignModel:
@@ -269,8 +277,14 @@ def design_model(model, fs: float, axis: str = "x") -> DesignModel:
         raise ParameterError("model must be a StageParams, a Stage or an identified model with .params (StageParams), "
                              f".dead_time [s] and .noise_rms [m]; got {type(model).__name__}")
     stage = Stage(x=p, y=p, z=p, realism=rd, name="aismc-design")
+    ends = ()
+    if src == "identified" and res.get("determined") is False:  # the resonance at the ends of its assumed range
+        f_b = res["f1_bound_hz"]
+        ends = tuple(Stage(x=q, y=q, z=q, realism=rd, name=f"aismc-design-{f:.0f}Hz") for f in
+                     (f_b, RESONANCE_SPREAD * f_b) for q in (p.replace(m=p.k / (2 * math.pi * f) ** 2),))
     lsb = rd.adc_range / 2.0 ** rd.adc_bits if rd.adc_bits > 0 else 0.0
-    return DesignModel(params=p, tau_loop=tau, noise_rms=rd.noise_rms, adc_lsb=lsb, stage=stage, source=src)
+    return DesignModel(params=p, tau_loop=tau, noise_rms=rd.noise_rms, adc_lsb=lsb, stage=stage, source=src,
+                       check_stages=ends)
 
 
 def error_gain(gains: AISMCGains, f: float) -> float:
@@ -475,9 +489,17 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
         return rule_design
 
     stage = dm.stage
-    # the auto-design and the stability checks run the fixed-time mode's steady law (LQR):
-    # the gain table only shapes the first T_f and is checked separately below
-    check = lambda g: loop_check(g.replace(mode="lqr"), stage, seed=seed)  # noqa: E731
+
+    def check(g):
+        # the auto-design and the stability checks run the fixed-time mode's steady law (LQR):
+        # the gain table only shapes the first T_f and is checked separately below
+        worst = None
+        for st in dm.check_stages or (stage,):  # an undetermined resonance: both ends of its assumed range
+            r = loop_check(g.replace(mode="lqr"), st, seed=seed)
+            if not r["ok"]:
+                return r if st is stage else dict(r, reason=f"on {st.name}: {r['reason']}")
+            worst = r if worst is None or r["e_rms"] > worst["e_rms"] else worst
+        return worst
 
     if f_forced is not None:
         res = check(rule_design)
