@@ -263,8 +263,8 @@ def resonance_trust(prob: Problem, p: StageParams, rms: float) -> dict:
                  f"{fb:.4g} Hz, where the resonance shows only as (f_band/f1)^2 of the response ({sig * 1e9:.3g} nm), "
                  f"less than {RESONANCE_SIGNATURE:g} x the fit's residual ({rms * 1e9:.3g} nm RMS); k/m, c/m and g_u/m "
                  f"are not identified (the static map is); the record only bounds the resonance from below, "
-                 f"f1 >= {bound:.4g} Hz (a lower one would show above the threshold), and a design takes that bound "
-                 "(the largest moving mass it allows). Identify the dynamics from a broadband record (multisine, "
+                 f"f1 >= {bound:.4g} Hz (a lower one would show above the threshold); a design assumes it between that "
+                 "bound and twice it. Identify the dynamics from a broadband record (multisine, "
                  "chirp) reaching the resonance for a better model")
     return {"f1_hz": f1, "f_band_hz": fb, "signature_m": sig, "residual_rms_m": rms, "determined": ok,
             "f1_bound_hz": bound, "statement": statement}
