@@ -52,7 +52,7 @@ def test_designed_aismc_beats_pid(pipeline, label):
     run on the stage without saturating or tripping, AISMC at 2.98 / 3.21 per mille (as identified / +30 %
     payload), PID at 9.25 / 9.49: AISMC below 3.5 per mille and at least 2.5x better than PID"""
     for name in ("aismc", "pid"):
-        assert not isinstance(pipeline[name], str), pipeline[name]
+        assert not isinstance(pipeline.get(name), str), pipeline[name]
     a, p = pipeline[("aismc", label)], pipeline[("pid", label)]
     assert isinstance(a, dict) and isinstance(p, dict), (a, p)
     assert a["saturated"] == 0.0 and not a["trip"] and not p["trip"], (a, p)
