@@ -1,7 +1,7 @@
 """Identification benchmark (issue #3): prints the tables recorded in benchmarks/RESULTS.md.
 
     python benchmarks/bench_identification.py            # everything (about 5 minutes on 2 cores)
-    python benchmarks/bench_identification.py twin bw    # only some sections: speed, twin, bwsys, bw, sweep, p885, v150
+    python benchmarks/bench_identification.py twin bw    # only some sections: speed, twin, bwsys, bw, sweep, p885, v150, rate
     python benchmarks/bench_identification.py speed --anchor REF   # anchor commit (default: ANCHOR below)
 
 Sections
@@ -25,6 +25,11 @@ p885   measured PI P-885.91 identification record: RMSE / NRMSE of hfm, bouc-wen
        on the whole record and on held-out halves (fit on one half, predict the other); the
        candidates' validation errors of each auto fit
 v150   the measured 150 V, 1 Hz record, likewise
+rate   rate-dependent prandtl-ishlinskii on a simulated actuator whose loop widens with the rate
+       (``testing.rate_kit_record``; the measured records are all at 1 Hz): fitted on one record at 1
+       and 20 Hz, predicted at 1, 20, 50 and 100 Hz, beside the rate-independent operator; and on the
+       same actuator without rate dependence (fixed radii, no lag): the fitted rate coefficient and
+       select_model's choice
 
 The held-out test sets (Bouc-Wen official tests, P-885 tracking record) are not used anywhere.
 """
@@ -408,7 +413,40 @@ def v150():
     _families(u, y, fs, [(0, 35000, 35000, 50001)], lambda a, b: f"{a / fs:g}-{b / fs:g} s", auto=False, creep=False)
 
 
-SECTIONS = {"speed": speed, "twin": twin, "bwsys": bwsys, "bw": bw, "sweep": sweep, "p885": p885, "v150": v150}
+def rate():
+    from piezostage.identification import PrandtlIshlinskiiEstimator
+    from piezostage.testing import rate_kit_record
+
+    train = ((1, 2), (20, 20))
+    opts = dict(n_operators=8, max_dead_time=5 / 5000.0)
+    print("### Rate-dependent Prandtl-Ishlinskii (simulated actuator, 5 kHz; fitted on 1 Hz x 2 + 20 Hz x 20 "
+          "periods, one record from rest)\n")
+    for label, kw in (("rate-dependent actuator (radii x (1 + |du/dt| / 2000 V/s), 0.1 ms lag)", {}),
+                      ("rate-dependent actuator without the lag", {"lag_s": 0.0}),
+                      ("rate-independent actuator (fixed radii, no lag)", {"rate_dependent": False, "lag_s": 0.0})):
+        u, y, dt = rate_kit_record(train, **kw)
+        rows = []
+        for rd in (False, True):
+            t0 = time.process_time()
+            est = PrandtlIshlinskiiEstimator(rate_dependent=rd, **opts).fit(u, y, dt=dt)
+            cpu = time.process_time() - t0
+            grow = est.model_.provenance.get("rate_dependence", {}).get("radius_growth_at_largest_rate", 0.0)
+            errs = [evaluate_model(est.model_, *rate_kit_record(((f, 10),), seed=f, **kw)[:2], dt=dt)[0]["rmse"]
+                    for f in (1, 20, 50, 100)]
+            rows.append(["rate-dependent" if rd else "rate-independent", f"{100 * grow:.2f} %", f"{cpu:.1f}",
+                         f"{est.metrics_['estimation']['rmse'] * 1e9:.2f}"] + [f"{e * 1e9:.2f}" for e in errs])
+        print(f"{label}:\n")
+        table(["model", "radius growth at 20 Hz", "fit CPU [s]", "fit RMSE [nm]", "1 Hz [nm]", "20 Hz [nm]",
+               "50 Hz (unseen) [nm]", "100 Hz (unseen) [nm]"], rows)
+        if kw.get("rate_dependent") is False:
+            sel = select_model(u, y, dt=dt, candidates=[("linear", {}), ("prandtl-ishlinskii", opts),
+                                                        ("prandtl-ishlinskii", {**opts, "rate_dependent": True})])
+            print("select_model (held-out last 30 %): " + ", ".join(
+                f"{'*' if r['selected'] else ''}{r['label']} {r['validation_rmse'] * 1e9:.3f} nm"
+                for r in sel.selection_) + "\n")
+
+
+SECTIONS = {"speed": speed, "twin": twin, "bwsys": bwsys, "bw": bw, "sweep": sweep, "p885": p885, "v150": v150, "rate": rate}
 
 if __name__ == "__main__":
     args = sys.argv[1:]

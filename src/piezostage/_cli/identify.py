@@ -86,6 +86,9 @@ def identify_cmd(
                                          "before the dynamics: none (Eq. (6) alone) or play (--n-play play operators "
                                          "on the voltage, which the designed controllers invert)"),
     n_play: int = typer.Option(6, "--n-play", help="--input-hysteresis play: number of play operators (1-8)"),
+    rate_dependent: bool = typer.Option(False, "--rate-dependent", help="prandtl-ishlinskii: play radii that grow "
+                                        "with the input's rate, r_i (1 + c |du/dt|) (needs a record at more than one "
+                                        "rate; --family auto tries it on such a record)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
     device: str = typer.Option(None, "--device", help="record on a PI controller instead of a file: pi://HOST[:PORT] "
                                "(wave generator + data recorder, open loop; needs PIPython); the record is saved "
@@ -132,6 +135,10 @@ def identify_cmd(
         if dynamics == "quasi-static":
             raise fail("--input-hysteresis play needs full dynamics: use --dynamics full or auto")
         plays = {"input_hysteresis": "play", "n_play": n_play}
+    if rate_dependent:
+        if model != "prandtl-ishlinskii":
+            raise fail(f"--rate-dependent needs --family prandtl-ishlinskii, got --family {model}")
+    extra = {"rate_dependent": True} if rate_dependent else {}
     if dynamics not in _DYN:
         raise fail(f"--dynamics must be one of {', '.join(_DYN)}, got {dynamics!r}")
     if input_unit not in ("V", "N"):
@@ -181,7 +188,7 @@ def identify_cmd(
         else:
             if plays and dynamics == "auto":
                 common["dynamics"] = "full"
-            est = estimator(model, creep=creep_opt, creep_drive=creep_drive, progress=cb, **plays, **common)
+            est = estimator(model, creep=creep_opt, creep_drive=creep_drive, progress=cb, **plays, **extra, **common)
             est.fit(rec.u, rec.y, dt=rec.dt)
         adv(1.0 - last[0])
     mdl = est.model_

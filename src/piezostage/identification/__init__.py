@@ -34,7 +34,7 @@ from .select import select_model
 from .bouc_wen import BoucWenEstimator
 from .hfm import HFMEstimator
 from .linear import LinearEstimator
-from .prandtl_ishlinskii import PrandtlIshlinskiiEstimator
+from .prandtl_ishlinskii import PrandtlIshlinskiiEstimator, RateDependentPI, spans_rates
 
 #: family name -> estimator class
 ESTIMATORS = {f: family_class(f) for f in FAMILIES}
@@ -50,4 +50,4 @@ def estimator(family: str, **options) -> Estimator:
 __all__ = ["Estimator", "IdentifiedModel", "HFMEstimator", "BoucWenEstimator", "PrandtlIshlinskiiEstimator",
            "LinearEstimator", "ESTIMATORS", "estimator", "load_model", "load_record", "read_table", "Record",
            "fit_metrics", "evaluate_model", "detect_period", "estimate_noise", "resolve_dynamics", "upsample", "FAMILIES", "DYNAMICS", "select_model",
-           "INPUT_UNITS", "OUTPUT_UNITS"]
+           "INPUT_UNITS", "OUTPUT_UNITS", "RateDependentPI", "spans_rates"]

@@ -218,3 +218,31 @@ def qs_simulate(kind, q, u, x0, z0, out):
         xp = x
         zp = z
     return OK
+
+
+# ------------------------------------------------------------------------------------------------
+# rate-dependent play operators: F_i(t) = max(u - R_i, min(u + R_i, F_i(t-))) with the radius
+# R_i(t) = r_i (1 + c |du/dt|), du/dt the backward difference of the samples
+# ------------------------------------------------------------------------------------------------
+@nb.njit(cache=True)
+def rate_play_matrix(thresholds, c, states, u, u_before, dt, out):
+    """rate-dependent play outputs along the samples ``u`` [input unit] into ``out`` (len(u), n).
+
+    ``thresholds`` (n,) r_i >= 0 [input unit]; ``beta`` [s] the radius per unit input rate;
+    ``states`` (n,) the play outputs before u[0] [input unit], updated in place; ``u_before`` the
+    sample before u[0] (the rate at u[0] is |u[0] - u_before| / dt); ``dt`` [s] the sample period."""
+    n = thresholds.shape[0]
+    up = u_before
+    for k in range(u.shape[0]):
+        uk = u[k]
+        grow = 1.0 + c * abs(uk - up) / dt
+        up = uk
+        for i in range(n):
+            r = thresholds[i] * grow
+            s = states[i]
+            if s < uk - r:
+                s = uk - r
+            elif s > uk + r:
+                s = uk + r
+            states[i] = s
+            out[k, i] = s

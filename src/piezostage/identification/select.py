@@ -30,14 +30,19 @@ from .model import evaluate_model
 __all__ = ["select_model", "default_candidates", "candidate_label"]
 
 
-def default_candidates() -> list[tuple[str, dict]]:
+def default_candidates(u=None) -> list[tuple[str, dict]]:
     """every family without creep, and each family whose fit optimises its residual with the creep
     gains projected out (all but prandtl-ishlinskii, whose operator weights are a bounded linear
     fit of their own) also with a logarithmic creep driven by the input and with three creep lags
-    driven by its displacement"""
+    driven by its displacement; and, when the input ``u`` spans more than one rate
+    (:func:`~.prandtl_ishlinskii.spans_rates`), the rate-dependent prandtl-ishlinskii"""
+    from .prandtl_ishlinskii import spans_rates
+
     out = []
     for fam in FAMILIES:
         out.append((fam, {}))
+        if fam == "prandtl-ishlinskii" and u is not None and spans_rates(u):
+            out.append((fam, {"rate_dependent": True}))
         if fam != "prandtl-ishlinskii":
             out.append((fam, {"creep": "log", "creep_drive": "input"}))
             out.append((fam, {"creep": 3, "creep_drive": "displacement"}))
@@ -47,7 +52,7 @@ def default_candidates() -> list[tuple[str, dict]]:
 def candidate_label(family: str, options: dict) -> str:
     """a short name: the family and its non-default options (creep, input-side plays)"""
     c = options.get("creep", 0)
-    name = family
+    name = f"rate-dependent {family}" if options.get("rate_dependent") else family
     if options.get("input_hysteresis") == "play":
         name = f"input plays ({options.get('n_play', 6)}) + {family}"
     if not c:
@@ -82,7 +87,7 @@ def select_model(u, y, *, dt: float, candidates=None, validation=None, holdout: 
     if u.shape != y.shape:
         raise ParameterError(f"u and y must have the same length, got {u.size} and {y.size}")
     holdout = real("holdout", holdout, low=0.05, high=0.5)
-    cands = default_candidates() if candidates is None else list(candidates)
+    cands = default_candidates(u) if candidates is None else list(candidates)
     if not cands:
         raise ParameterError("candidates is empty")
     for fam, _ in cands:

@@ -9,7 +9,7 @@ them on every built-in family.
 """
 
 from .controllers import check_controller, kit_stage, stress_inputs, with_input_sign_error
-from .estimators import check_estimator, kit_record
+from .estimators import check_estimator, kit_record, rate_kit_record
 from .observers import check_observer
 
-__all__ = ["check_controller", "kit_stage", "stress_inputs", "with_input_sign_error", "check_estimator", "kit_record", "check_observer"]
+__all__ = ["check_controller", "kit_stage", "stress_inputs", "with_input_sign_error", "check_estimator", "kit_record", "rate_kit_record", "check_observer"]

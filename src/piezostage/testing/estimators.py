@@ -42,6 +42,41 @@ def kit_record(duration: float = 0.1, *, fs: float = 10_000.0, excitation: str =
     return res.u[:, 0].copy(), res.y[:, 0].copy(), 1.0 / fs
 
 
+def rate_kit_record(segments, *, fs: float = 5_000.0, rate_dependent: bool = True, lag_s: float = 1e-4,
+                    noise_rms: float = 2e-9, seed: int = 0):
+    """(u [V], y [m], dt [s]) of a simulated actuator whose hysteresis depends on the input's rate,
+    from rest: ``segments`` = ((f_hz, periods), ...), one after the other, each a sine 0.5 to 6.5 V
+    at f_hz for a whole number of periods (starting and ending at its minimum), through four play operators whose radii grow in proportion to
+    the rate, r_i (1 + |du/dt| / 2000 V/s) (Ang et al.'s rate-proportional loop width, not the
+    additive form the rate-dependent estimator fits), then a first-order lag of ``lag_s``
+    [s] (the ceramic's relaxation; 0: none), plus white sensor noise ``noise_rms`` [m].
+    ``rate_dependent=False``: fixed radii. A plain-Python loop (the kit's reference)."""
+    dt = 1.0 / fs
+    u = np.concatenate([3.5 - 3.0 * np.cos(2.0 * np.pi * f * np.arange(int(round(p * fs / f))) * dt)
+                        for f, p in segments])
+    r = (0.3, 0.8, 1.5, 2.5)
+    w = (0.5e-6, 0.3e-6, 0.2e-6, 0.1e-6)
+    s = [0.0] * 4
+    x = np.empty(u.size)
+    up = u[0]
+    for k, uk in enumerate(u):
+        g = 1.0 + (abs(uk - up) / dt / 2000.0 if rate_dependent else 0.0)
+        up = uk
+        acc = 0.4e-6 * uk
+        for i in range(4):
+            s[i] = min(max(s[i], uk - r[i] * g), uk + r[i] * g)
+            acc += w[i] * s[i]
+        x[k] = acc
+    a = math.exp(-dt / lag_s) if lag_s > 0 else 0.0
+    y = np.empty(u.size)
+    yk = x[0]
+    for k in range(u.size):
+        yk = a * yk + (1.0 - a) * x[k]
+        y[k] = yk
+    y = y + np.random.default_rng(seed).normal(0.0, noise_rms, u.size)
+    return u, y, dt
+
+
 def _clone(est):
     return type(est)(**est.get_params())
 
