@@ -33,7 +33,7 @@ import numpy as np
 import piezostage as ps
 from piezostage.controllers.aismc import AISMC
 from piezostage.controllers.baselines import design_pid, design_smc, design_smc_pi
-from piezostage.controllers.design import design_aismc
+from piezostage.tuning import design_aismc
 from piezostage.controllers.openloop import OpenLoop
 from piezostage.controllers.smc import SMC, SMCPI
 from piezostage.signals import Sines

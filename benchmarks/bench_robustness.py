@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 import piezostage as ps
+from piezostage import tuning
 from piezostage.controllers import registry
 from piezostage.tuning import DEFAULT_UNCERTAINTY, STANDARD_CASES, deviation_cases, uncertainty_study
 
@@ -53,7 +54,7 @@ def main(argv=None) -> int:
     twin = ps.digital_twin()
     ref = ps.multi_reference()
     designs = {}
-    for fam in registry.families():
+    for fam in tuning.families():
         if fam.design is None or fam.name not in registry.builtin_names():
             continue
         if args.only and fam.name not in args.only:

@@ -29,6 +29,7 @@ import math
 import numpy as np
 
 import piezostage as ps
+from piezostage import tuning
 from piezostage.controllers import registry
 from piezostage.controllers.supervisor import TRIP_CAUSES, Supervisor
 from piezostage.models.statics import reachable_band
@@ -65,7 +66,7 @@ def main(argv=None) -> int:
     print(f"{'controller':<10}{'reference':<12}{'tripped':>8}{'activity peak':>15}{'bound':>8}{'max|r-y| um':>13}"
           f"{'bound':>8}{'pinned ms':>11}")
     designs = {}
-    for fam in registry.families():
+    for fam in tuning.families():
         if fam.design is None or fam.name not in registry.builtin_names():
             continue
         opts = {}

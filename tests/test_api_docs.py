@@ -14,7 +14,7 @@ import pytest
 PUBLIC = ["piezostage", "piezostage.controllers", "piezostage.identification", "piezostage.models",
           "piezostage.models.hysteresis", "piezostage.observers", "piezostage.signals", "piezostage.simulation",
           "piezostage.scale", "piezostage.deploy", "piezostage.analysis", "piezostage.experiments",
-          "piezostage.reports", "piezostage.io", "piezostage.testing", "piezostage.learning"]
+          "piezostage.reports", "piezostage.io", "piezostage.testing", "piezostage.learning", "piezostage.tuning"]
 
 
 def _field_docs(cls) -> set:

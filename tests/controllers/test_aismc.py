@@ -10,11 +10,12 @@ import pytest
 
 import piezostage as ps
 from piezostage.controllers.aismc import AISMC, AISMCGains
-from piezostage.controllers.design import ROBUST_PO_FACTOR, design_aismc, error_gain
+from piezostage.controllers.design import ROBUST_PO_FACTOR, error_gain
 from piezostage.errors import DesignError, ParameterError
 from piezostage.observers import hgo_noise_rms
 
 from piezostage.testing import check_controller
+from piezostage.tuning import design_aismc
 
 FS = 20000.0
 TWIN = ps.digital_twin()

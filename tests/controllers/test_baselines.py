@@ -11,7 +11,9 @@ import pytest
 from piezostage.testing import check_controller
 
 import piezostage as ps
-from piezostage.controllers.baselines import design_pid, design_plant, design_smc, design_smc_pi, pi_record, pid_margins
+from piezostage.controllers import baselines
+from piezostage.controllers.baselines import design_pid, design_plant, design_smc, pid_margins
+from piezostage.tuning import design_smc_pi, pi_record
 from piezostage.controllers.smc import SMC, SMCPI, SMCGains, SMCPIGains
 from piezostage.errors import DesignError, ParameterError
 
@@ -143,6 +145,10 @@ def test_direct_inverse_identification(twin, smc_pi_gains):
     # a given record gives the same design as the generated one
     g2 = design_smc_pi(twin, fs=FS, record=(u, y, dt))
     assert g2.pi_weights == pytest.approx(g.pi_weights) and g2.pi_p0 == pytest.approx(g.pi_p0)
+    # the rule design below the simulator fits the record it is given, and only that
+    assert baselines.design_smc_pi(twin, fs=FS, record=(u, y, dt)).to_dict() == g2.to_dict()
+    with pytest.raises(ParameterError, match="record must be the open-loop record"):
+        baselines.design_smc_pi(twin, fs=FS)
 
 
 def test_model_kinds_and_refusals(twin):

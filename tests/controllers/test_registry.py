@@ -120,7 +120,7 @@ def test_extra_family_is_found_by_every_consumer(extra, twin, tmp_path, capsys, 
     from piezostage.deploy import c_source, load_c
     from piezostage.experiments import parse_config
     from piezostage.experiments.runner import run_study
-    from piezostage.scale import Designer
+    from piezostage.tuning import Designer
 
     assert registry.family("iff-test") is extra and IFF.kind == "iff-test" and KINDS["iff-test"] == (IFFGains, IFF)
     assert not extra.builtin  # runs through the uncached twin of the fused loop

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import piezostage as ps
+from piezostage import tuning
 from piezostage.testing import stress_inputs
 from piezostage.controllers import registry
 from piezostage.controllers.serialization import controller_from_gains
@@ -32,7 +33,7 @@ FAMILIES = registry.builtin_names()
 
 
 def _design(name, twin, fs):
-    fam = registry.family(name)
+    fam = tuning.family(name)
     return fam.design_gains(twin, fs=fs, **({"auto": False} if fam.accepts("auto") else {}))
 
 

@@ -5,7 +5,8 @@ import pytest
 
 import piezostage as ps
 from piezostage import DesignError, ParameterError
-from piezostage.scale import Designer, Uncertainty, grid_points, monte_carlo, sweep
+from piezostage.scale import Uncertainty, grid_points, monte_carlo, sweep
+from piezostage.tuning import Designer
 
 FS = 10_000.0   # as conftest.py
 DURATION = 0.06

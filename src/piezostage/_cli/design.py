@@ -110,16 +110,18 @@ def controller_help(what: str = "controller family to design") -> str:
 
 
 def controller_family(name: str | None, old_name: str | None = None):
-    """the registered family named by --family (or by its deprecated old name --controller, ``old_name``);
-    exit 2 naming the known ones otherwise"""
+    """the registered family named by --family (or by its deprecated old name --controller, ``old_name``),
+    with its design by simulation where tuning provides one (``tuning.family``); exit 2 naming the known
+    ones otherwise"""
     from ..controllers import registry
+    from ..tuning import family
 
     name = renamed("--controller", "--family", old_name, name)
     if name is None:
         raise fail(f"missing option --family: the controller family, one of {', '.join(registry.names())}")
     if name not in registry.names():
         raise fail(f"--family must be one of {', '.join(registry.names())}; got {name!r}")
-    return registry.family(name)
+    return family(name)
 
 
 #: the hidden old name of --family (a kind, not a file: --controller names a CONTROLLER.json everywhere else)
@@ -171,8 +173,8 @@ def design_cmd(
     from rich.console import Console
     from rich.table import Table
 
-    from ..controllers import registry
     from ..controllers.serialization import save_controller
+    from ..tuning import families
 
     fam = controller_family(family, old_controller)
     observer_pole = renamed("--observer-pole", "--observer-pole-hz", old_observer_pole, observer_pole)
@@ -189,7 +191,7 @@ def design_cmd(
             continue
         key, convert = _OPTIONS[opt]
         if not fam.accepts(key):
-            takers = [f.name for f in registry.families() if f.design is not None and f.accepts(key)]
+            takers = [f.name for f in families() if f.design is not None and f.accepts(key)]
             raise fail(f"{opt} applies to --family {', '.join(takers) or '(none)'} only (got --family {kind})")
         options[key] = convert(value)
     for name, v in (("--observer-pole-hz", observer_pole), ("--layer-gain", layer_gain)):

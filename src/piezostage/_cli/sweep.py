@@ -85,7 +85,8 @@ def sweep_cmd(
     """
     from ..errors import ParameterError
     from ..models.twin import digital_twin
-    from ..scale import Designer, Uncertainty, grid_points, sweep
+    from ..scale import Uncertainty, grid_points, sweep
+    from ..tuning import Designer
 
     if not (math.isfinite(fs) and 1e3 <= fs <= 1e5):
         raise fail(f"--fs must be a sampling rate within [1000, 100000] Hz, got {fs!r}")

@@ -32,11 +32,12 @@ from ..errors import DesignError, ParameterError
 from ..models.params import StageParams
 from ..models.twin import Stage
 from ._common import notch_coefficients
+from .design import design_model
 from .pid import PIDGains
 from .smc import SMCGains, SMCPIGains
 
 __all__ = ["design_pid", "design_smc", "design_smc_pi", "pid_margins", "DesignPlant", "design_plant",
-           "smc_defaults", "pi_record"]
+           "smc_defaults", "span_of"]
 
 #: METHOD §3.8: the loop lag of the paper's setup at 20 kHz, for which f_s = 400 Hz is specified [s]
 TAU_LOOP_REF = 145e-6
@@ -88,9 +89,6 @@ def design_plant(model, *, fs: float, axis: str = "x") -> DesignPlant:
     one-sample computation delay, or the METHOD default chain for a bare StageParams. Refuses a
     quasi-static identified model (``.dynamics == "quasi-static"``).
     """
-    from ..models.twin import Stage
-    from .design import design_model
-
     if isinstance(model, DesignPlant):
         return model
     if not isinstance(model, (StageParams, Stage)) and getattr(model, "dynamics", "full") == "quasi-static":
@@ -477,63 +475,8 @@ def design_smc(model, *, fs: float = 20000.0, bandwidth: float | None = None, si
                     observer_pole=d["observer_pole"], u_min=p.u_min, u_max=p.u_max)
 
 
-def pi_record(model, *, fs: float, span=(10e-6, 40e-6), axis: str = "x", frequency: float = 1.0,
-              periods: float = 2.0, seed: int = 0):
-    """A 1 Hz open-loop record (u [V], y [m], dt [s]) whose displacement spans ``span`` [m].
-
-    The voltage is a raised cosine u_c - (du/2) cos(2 pi f t) after a half-period ramp from 0 V, run
-    on the Stage itself (when the design model is a Stage: the open-loop experiment) or on the
-    nominal model (otherwise); u_c and du are corrected twice from the measured range.
-    """
-    from ..models.twin import Stage
-    from ..signals.base import Signal
-    from ..simulation import simulate
-
-    fs = _fs(fs)
-    dp = design_plant(model, fs=fs, axis=axis)
-    x_lo, x_hi = _span(span)
-    p = dp.params
-    plant = dp.stage if isinstance(dp.stage, Stage) else p
-    f = real("frequency", frequency, positive=True)
-    T_ramp = 0.5 / f
-    duration = T_ramp + real("periods", periods, positive=True) / f
-
-    class _Excitation(Signal):
-        unit = "V"
-
-        def __init__(self, lo, hi):
-            self.lo, self.hi = lo, hi
-
-        def evaluate(self, t):
-            t = np.asarray(t, dtype=float)
-            ramp = np.clip(t / T_ramp, 0.0, 1.0)
-            ramp = ramp * ramp * (3 - 2 * ramp)
-            c, a = 0.5 * (self.lo + self.hi), 0.5 * (self.hi - self.lo)
-            tc = np.maximum(t - T_ramp, 0.0)
-            u = np.where(t < T_ramp, self.lo * ramp, c - a * np.cos(2 * np.pi * f * tc))
-            return u, np.zeros_like(t), np.zeros_like(t)
-
-    k_eff = p.k + 0.5 * p.beta0 * p.sigma0
-    static = lambda x: (k_eff * x + float(p.Psi(x))) / p.g_u  # noqa: E731
-    lo, hi = static(x_lo), static(x_hi)
-    n_tail = int(round(fs / f))      # the last period
-    for it in range(3):
-        lo_c = min(max(lo, p.u_min), p.u_max)
-        hi_c = min(max(hi, p.u_min), p.u_max)
-        res = simulate(plant, excitation=_Excitation(lo_c, hi_c), duration=duration, fs=fs, axis=axis, seed=seed)
-        x = res.y[-n_tail:, 0]
-        m_lo, m_hi = float(x.min()), float(x.max())
-        if it == 2:
-            break
-        gain = (m_hi - m_lo) / max(hi_c - lo_c, 1e-9)
-        if not gain > 0:
-            raise DesignError("the open-loop record for the inverse-PI identification does not move the stage")
-        lo = lo_c + (x_lo - m_lo) / gain
-        hi = hi_c + (x_hi - m_hi) / gain
-    return np.array(res.u[:, 0]), np.array(res.y[:, 0]), 1.0 / fs
-
-
-def _span(span):
+def span_of(span) -> tuple[float, float]:
+    """``span`` checked: (x_lo, x_hi) [m] with x_hi > x_lo"""
     try:
         lo, hi = (real("span", v) for v in span)
     except TypeError as exc:
@@ -545,13 +488,13 @@ def _span(span):
 
 def design_smc_pi(model, *, fs: float = 20000.0, span=(10e-6, 40e-6), record=None, n_operators: int = 10,
                   bandwidth: float | None = None, gain_factor: float = 0.3, axis: str = "x") -> SMCPIGains:
-    """B3: B2 with K = ``gain_factor`` x 320 m/s^2 (0.3 by default) and the direct inverse PI operator.
+    """B3: B2 with K = ``gain_factor`` x 320 m/s^2 (0.3 by default) and the direct inverse PI operator fitted
+    to an open-loop ``record = (u [V], y [m], dt [s])``.
 
     The inverse is identified by least squares of u on [w, F_{r_i}[w]] (+ offset) with
-    w = (k x + Psi(x))/g_u built from the measured x of a 1 Hz open-loop ``record = (u [V], y [m],
-    dt [s])`` spanning the operating displacement interval ``span`` [m]; n operators with thresholds
-    r_i = i dw/(2n). Without a record one is made by :func:`pi_record` (simulating the Stage itself,
-    or the nominal model).
+    w = (k x + Psi(x))/g_u built from the measured x of the 1 Hz open-loop record spanning the operating
+    displacement interval ``span`` [m]; n operators with thresholds r_i = i dw/(2n). ``ps.design_smc_pi``
+    (:func:`piezostage.tuning.baselines.design_smc_pi`) makes the record by simulation when none is given.
 
     ``fs`` [Hz]; ``n_operators``: play operators of the inverse; ``bandwidth`` [Hz] of the surface
     (as B2); ``axis`` of a Stage model.
@@ -560,23 +503,23 @@ def design_smc_pi(model, *, fs: float = 20000.0, span=(10e-6, 40e-6), record=Non
 
     fs = _fs(fs)
     dp = design_plant(model, fs=fs, axis=axis)
-    lo, hi = _span(span)
+    lo, hi = span_of(span)
     n = integer("n_operators", n_operators, low=1, high=100)
     smc = design_smc(dp, fs=fs, bandwidth=bandwidth, gain_factor=gain_factor)
     if record is None:
-        u, y, _ = pi_record(dp, fs=fs, span=(lo, hi))
-    else:
-        try:
-            u, y, dt = record
-        except (TypeError, ValueError) as exc:
-            raise ParameterError("record must be a tuple (u [V], y [m], dt [s])") from exc
-        u = np.asarray(u, dtype=float).ravel()
-        y = np.asarray(y, dtype=float).ravel()
-        real("record dt", dt, positive=True)
-        if u.shape != y.shape or u.size < 10 * (n + 2):
-            raise ParameterError(f"record u and y must be 1-D of one length >= {10 * (n + 2)}, got {u.shape} and {y.shape}")
-        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
-            raise ParameterError("record u and y must be finite")
+        raise ParameterError("record must be the open-loop record (u [V], y [m], dt [s]) the inverse PI operator is "
+                             "fitted to; piezostage.design_smc_pi records one on the model when none is given")
+    try:
+        u, y, dt = record
+    except (TypeError, ValueError) as exc:
+        raise ParameterError("record must be a tuple (u [V], y [m], dt [s])") from exc
+    u = np.asarray(u, dtype=float).ravel()
+    y = np.asarray(y, dtype=float).ravel()
+    real("record dt", dt, positive=True)
+    if u.shape != y.shape or u.size < 10 * (n + 2):
+        raise ParameterError(f"record u and y must be 1-D of one length >= {10 * (n + 2)}, got {u.shape} and {y.shape}")
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
+        raise ParameterError("record u and y must be finite")
     p = dp.params
     w = (p.k * y + p.Psi(y)) / p.g_u
     inv, offset = fit_direct_inverse(w, u, n_operators=n)

@@ -1,8 +1,6 @@
-"""Design of the AISMC from a nominal or identified model (METHOD §3.8), with simulation-based
-choice of the bandwidth.
+"""Rule-based design of the AISMC from a nominal or identified model (METHOD §3.8).
 
-``design_aismc(model, fs=...)`` first applies the §3.8 rules at the sampling rate fs
-(T_s = 1/fs):
+:func:`design_aismc_rules` applies the §3.8 rules at the sampling rate fs (T_s = 1/fs):
 
 * a = min(0.25/T_s, 0.72/tau_loop) (boundary-layer gain, a T_s in [0.1, 0.3]; the second bound
   keeps the 20 kHz default's phase margin when analogue lags dominate the loop lag); rho = 0.5;
@@ -45,49 +43,11 @@ and the loop runs bang-bang with a large overshoot. Raising the saturation level
 keeps the s-loop linear (gain a) through the transient; in steady tracking |v0| is a few m/s^2 and
 the layer is the METHOD's.
 
-With ``auto=True`` (default) and no forced ``bandwidth``, the design is then chosen by simulating
-the sampled loop with the compiled simulator on a *design stage*: the nominal model with the
-model's loop lag, sensor noise, quantisation and input saturation, tracking a 0.25 s
-multi-frequency reference. For each boundary-layer gain a in {1, 0.75, 0.55} x the rule and each
-rho_l in {0.5, 0.75, 1} (unless forced), a grid and a bisection find the largest bandwidth f_crit
-whose loop is stable (no divergence, no saturation, K_hat below K_max, no jump of the error); the
-candidate is f_n = f_crit / 1.3, i.e. the loop stays stable at 1.3 x its bandwidth. Among the
-candidates the one with the best rejection of a matched disturbance at 20 Hz by the analytic
-estimate (E1)/(E2) of METHOD §3.7 (|e1/Delta| ~ w^2 / (c_z k1)) is kept. The observer pole follows
-p_o >= 4 w_n; the as-written variant does not push it higher, because the lightly damped modes above
-the first resonance that limit it are not in the model. The robust variant does (ROBUST_PO_FACTOR):
-measured on the twin with its second mode, the faster velocity estimate lowers the worst draw of the
-default uncertainty set (benchmarks/RESULTS.md); on a stage with strong unmodelled modes near 3 kHz
-the as-written pole is the safer choice. If no candidate passes, the rules fall back to a smaller a, a
-softer observer correction and lower bandwidths. :class:`~piezostage.errors.DesignError` is raised,
-naming the rule and by how much, when forced options break p_o T_s <= 1 or a T_s <= 0.3 or give an
-unstable sampled loop, and when no bandwidth at all gives a stable loop on the design model (the
-sampling rate too low for the model's resonance: on the twin below 6 kHz). Between 6 and 8 kHz a
-design can pass the design model and still fail on the full twin (the unmodelled 4.2 kHz mode
-aliases, the true plant differs): measured on the twin's multi-frequency reference, 1259 / 117 /
-3.7 / 2.7 / 1.4 per mille at 6 / 7 / 7.5 / 8 / 10 kHz. Check a low-rate design with
-:func:`~piezostage.simulation.simulate` or :func:`~piezostage.scale.monte_carlo` first.
-
-Why ``purpose="learning"``. With a learned feedforward (:mod:`piezostage.learning`) doing the
-tracking, what is left on the true displacement is the sensor noise n the feedback feeds back,
-x = -T(z) n (T the complementary sensitivity): the feedback should pass little noise, not track
-tightly, and the learning removes the repeated error a softer loop leaves. The tracking design's
-linearised T peaks at about 2.6 near 300-400 Hz on the twin (the LQR pair at zeta = 1/sqrt(2) inside
-the s-loop of gain a, with the dual observer's correction and the lag prediction); the learning
-design keeps the tracking design's bandwidth f_n, boundary-layer gain a and HGO pole and damps that
-peak: zeta = 0.85 (k2 = 1.7 w_n), rho_l = 0.35 (a softer dual-observer correction: the search picks
-the largest rho_l, 1, for the 20 Hz disturbance rejection) and the lag prediction tau_p = 0.85 tau_loop
-(the upper end of the best-decay range above); it is then checked on the design stage as a forced
-design. Measured on the full twin at 20 kHz, multi (benchmarks/RESULTS.md, "Learning feedforward"):
-the part of the true error that changes with the noise draw falls from 0.038 to 0.031 per mille,
-and with learning the error after 10 trials from 0.039 to 0.032. Without learning the loop tracks a
-little less tightly and is still robust (bench_robustness: stiffness x0.7 / x1.3 1.4 / 1.5 against
-0.77 / 1.04 per mille, no trip; the default set's 256 draws: worst 1.98 against 1.63, median 0.98
-against 0.65, no trip). Chosen on those measurements: zeta = 1 passes less noise still (0.029) but trips on plants whose mass and stiffness
-are both low (m x0.72, k x0.77: the stiffness over-cancellation and the larger k2 together); a
-lower bandwidth passes *more* noise on this loop (zeta = 1, rho_l = 1: f_n = 200 / 276 / 350 /
-425 Hz gave 0.045 / 0.037 / 0.033 / 0.034), and an HGO pole of 2-2.4 kHz instead of 2.9 lost the
-stiffness x0.7 case (2.8-5.3 per mille or a trip): the peak, not the bandwidth, carries the noise.
+The rules give the *rule design*; the bandwidth, the boundary-layer gain a and rho_l chosen by
+simulating the sampled loop (``auto=True`` of ``ps.design_aismc``) are design by simulation and live
+above the simulator, in :mod:`piezostage.tuning.aismc`; :func:`aismc_rules` hands it what the rules
+decided (:class:`AISMCRules`). :class:`~piezostage.errors.DesignError` is raised, naming the rule and
+by how much, when forced options break p_o T_s <= 1 or a T_s <= 0.3.
 
 What the design knows about the I/O chain:
 * a :class:`~piezostage.models.twin.Stage`: ``stage.nominal_params(axis)``, and from
@@ -108,21 +68,21 @@ What the design knows about the I/O chain:
 
 from __future__ import annotations
 
+import inspect
 import math
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
-from .._validation import choice, integer, real
-from ..errors import DesignError, IdentificationWarning, ParameterError, SimulationError
+from .._validation import choice, real
+from ..errors import DesignError, IdentificationWarning, ParameterError
 from ..models.params import StageParams
 from ..models.twin import AXES, Realism, Stage
 from ..observers.hgo import hgo_noise_rms
-from .aismc import ADAPTIVE_LAWS, AISMC, HGO_METHODS, PURPOSES, SWITCHING, VELOCITY_OBSERVERS, AISMCGains, check_mode
+from .aismc import ADAPTIVE_LAWS, HGO_METHODS, PURPOSES, SWITCHING, VELOCITY_OBSERVERS, AISMCGains, check_mode
 
-__all__ = ["design_aismc", "DesignModel", "design_model", "loop_check", "error_gain", "rejection_objective",
-           "FS_DESIGN_RANGE", "PURPOSES"]
+__all__ = ["design_aismc_rules", "aismc_rules", "AISMCRules", "DesignModel", "design_model", "error_gain",
+           "rejection_objective", "FS_DESIGN_RANGE", "PURPOSES"]
 
 FS_DESIGN_RANGE = (1e3, 1e5)
 #: boundary-layer gain a T_s of the rules, and the limits a user may force
@@ -170,17 +130,8 @@ LEARNING_LAG_FRACTION = 0.85
 #: resonance assumed in [f_b, RESONANCE_SPREAD f_b]: the model at the geometric middle, the auto-design's loop
 #: stable at both ends (Eq. (7)'s loop gains m (v0 + v1) change with the mass, so by the square of the factor)
 RESONANCE_SPREAD = 2.0
-_AUTO_FACTORS = (0.5, 0.7, 1.0, 1.3, 1.7, 2.2)
-_BISECT = 3
-_JUMP = 2.0
-#: boundary-layer gains tried, relative to the rule
-_A_FACTORS = (1.0, 0.75, 0.55)
-#: dual-observer damping parameters rho_l tried (rule 1, rho_l in (0, 1])
-_RHO_L = (0.5, 0.75, 1.0)
 #: frequency at which the disturbance rejection (E1)/(E2) is compared [Hz]
 _F_OBJECTIVE = 20.0
-_DESIGN_DURATION = 0.25
-_WINDOW_START = 0.1
 
 
 @dataclass(frozen=True)
@@ -308,82 +259,70 @@ def _forced(name, value, **kw):
     return None if value is None else real(name, value, **kw)
 
 
-def loop_check(gains: AISMCGains, stage: Stage, *, seed: int = 0, duration: float = _DESIGN_DURATION) -> dict:
-    """simulate ``gains`` on ``stage`` tracking the multi-frequency reference; returns
-    {"ok", "e_rms" [per mille], "growth", "saturated", "reason"} over the window after 0.1 s"""
-    from ..signals.library import multi_reference
-    from ..simulation.engine import simulate
+@dataclass(frozen=True)
+class AISMCRules:
+    """What the §3.8 rules decided for one design request (:func:`aismc_rules`): the rule design, and
+    what a design by simulation (:mod:`piezostage.tuning.aismc`) may vary from it."""
 
-    try:
-        res = simulate(stage, controller=AISMC(gains), reference=multi_reference(), duration=duration, fs=gains.fs,
-                       seed=seed)
-    except SimulationError as exc:
-        return {"ok": False, "e_rms": math.inf, "growth": math.inf, "saturated": 1.0, "reason": str(exc)}
-    n0 = int(round(_WINDOW_START * gains.fs))
-    e = res.x[n0:, 0] - res.r[n0:, 0]
-    rng = float(np.ptp(res.r[n0:, 0]))
-    h = e.size // 2
-    e_rms = 1000 * float(np.sqrt(np.mean(e**2))) / rng
-    first = float(np.sqrt(np.mean(e[:h] ** 2)))
-    last = float(np.sqrt(np.mean(e[h:] ** 2)))
-    growth = last / max(first, 1e-12)
-    sat = float(np.mean(res.monitors["saturated"][n0:, 0] != 0))
-    kmax_hit = float(np.max(res.monitors["K_hat"][n0:, 0])) >= 0.999 * gains.K_max
-    reason = ""
-    if not np.isfinite(e_rms):
-        reason = "non-finite error"
-    elif sat > 0.002:
-        reason = f"the output saturated on {100 * sat:.2g} % of the samples"
-    elif kmax_hit:
-        reason = "the adaptive gain reached K_max"
-    elif e_rms > 50.0:
-        reason = f"the tracking error is {e_rms:.3g} per mille of range (limit cycle or instability)"
-    return {"ok": not reason, "e_rms": e_rms, "growth": growth, "saturated": sat, "reason": reason}
+    design: AISMCGains
+    """the rule design"""
+    model: DesignModel
+    """the design model (its ``stage`` is the design stage a search simulates)"""
+    f_rule: float
+    """the rule bandwidth f_n [Hz] (w_n tau_loop <= 0.35, f_n <= 0.5 f_1)"""
+    a_rule: float
+    """the rule boundary-layer gain [1/s], min(0.25/T_s, 0.72/tau_loop)"""
+    a: float
+    """the boundary-layer gain of the design [1/s]: the rule's, or the forced one"""
+    rho_l: float
+    """the dual-observer damping rho_l of the design (rule 1)"""
+    w1: float
+    """first resonance sqrt(k/m) of the model [rad/s]"""
+    margin: float
+    """bandwidth margin of a design by simulation: f_n = f_crit / margin"""
+    robust: bool
+    """the "robust" variant (a search applies only to it)"""
+    forced: dict
+    """option -> value of every option the caller forced"""
+    bandwidth_forced: bool
+    a_forced: bool
+    damping_forced: bool
+    """l0 or rho_l forced (rho_l is then not searched)"""
+    make: Callable
+    """``make(f_n [Hz], a [1/s], rho_l) -> AISMCGains``: the rules at another bandwidth, gain and damping"""
 
 
-def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: float | None = None,
-                 zeta: float | None = None, p_o: float | None = None, a: float | None = None,
-                 rho: float | None = None, rho_l: float | None = None, l0: float | None = None,
-                 l1: float | None = None, K0: float | None = None, mu: float | None = None,
-                 K_max: float | None = None, gamma: float | None = None, mu_bar: float | None = None,
-                 adaptive_law: str = "plestan", huang_dead_zone: bool = True, gamma_sigma: float = 0.0,
-                 T_f: float | None = None, tau_min: float | None = None, fixed_time_bandwidth: float | None = None,
-                 velocity_observer: str = "hgo", hgo_method: str = "euler", levant_L: float | None = None,
-                 switching: str = "sat", preview_samples: float = 0.0, notch_freq: float | None = None,
-                 z_bound: float | None = None, lag_compensation: float | None = None,
-                 layer_lag: float | None = None, axis: str = "x", auto: bool = True,
-                 seed: int = 0, variant: str = "robust", k_adapt: float | None = None,
-                 purpose: str = "tracking") -> AISMCGains:
-    """Design the AISMC for ``model`` at the sampling rate ``fs`` [Hz] (see the module docstring).
+def aismc_rules(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: float | None = None,
+                zeta: float | None = None, p_o: float | None = None, a: float | None = None,
+                rho: float | None = None, rho_l: float | None = None, l0: float | None = None,
+                l1: float | None = None, K0: float | None = None, mu: float | None = None,
+                K_max: float | None = None, gamma: float | None = None, mu_bar: float | None = None,
+                adaptive_law: str = "plestan", huang_dead_zone: bool = True, gamma_sigma: float = 0.0,
+                T_f: float | None = None, tau_min: float | None = None, fixed_time_bandwidth: float | None = None,
+                velocity_observer: str = "hgo", hgo_method: str = "euler", levant_L: float | None = None,
+                switching: str = "sat", preview_samples: float = 0.0, notch_freq: float | None = None,
+                z_bound: float | None = None, lag_compensation: float | None = None,
+                layer_lag: float | None = None, axis: str = "x", variant: str = "robust",
+                k_adapt: float | None = None) -> AISMCRules:
+    """The §3.8 rules for ``model`` at the sampling rate ``fs`` [Hz] (see the module docstring):
+    :class:`AISMCRules`, whose ``design`` is the rule design.
 
     ``model``: a :class:`StageParams` (nominal model), a :class:`Stage` (its nominal parameters of
     ``axis`` and its realism as design-time knowledge of lag and noise) or an identified model with
     ``.params``, ``.dead_time`` [s] and ``.noise_rms`` [m]. ``bandwidth`` is the LQR natural
     frequency f_n [Hz]; every other keyword is the :class:`AISMCGains` parameter of the same name
     (``rho_l`` sets l0 by rule 1, ``fixed_time_bandwidth`` is ``fixed_time_f_n``). ``None`` means
-    "from the §3.8 rules". ``auto`` chooses the bandwidth, the boundary-layer gain a and rho_l by
-    simulation (a few seconds, most of it the one-off compilation); ``auto=False`` returns the
-    rule-based design without simulating. ``lag_compensation`` [s] and ``layer_lag`` [s]: None =
-    0.7 tau_loop and tau_loop + 2/p_o (HGO; tau_loop for Levant), 0 = METHOD Eq. (7) / §3.5 as
-    written. ``seed`` fixes the design-time noise.
+    "from the §3.8 rules". ``lag_compensation`` [s] and ``layer_lag`` [s]: None = 0.7 tau_loop and
+    tau_loop + 2/p_o (HGO; tau_loop for Levant), 0 = METHOD Eq. (7) / §3.5 as written.
 
     ``variant``: "robust" (default) switches on the online stiffness estimate (``k_adapt`` =
-    5 1/s unless given, running-mean window 0.15 Hz), keeps the bandwidth at f_crit / 1.65 instead of f_crit / 1.3 (a
-    doubled mass halves the loop gains; measured on the twin: mass x2 unstable at 506 Hz, 0.59 per
-    mille at 400 Hz) and, in LQR mode, places the HGO pole 1.45 x higher (unless ``p_o`` is given);
-    "as-written" is METHOD §3.8 as written: the rule design (``auto`` does not search), ``k_adapt`` = 0
-    and ``lag_compensation`` = ``layer_lag`` = 0 (Eq. (7) and §3.5 literally) unless given. The gains
-    record the variant (``AISMCGains.variant``).
-
-    ``purpose``: "tracking" (default: the feedback tracks the reference) or "learning" (a learned
-    feedforward tracks, :func:`piezostage.learning.learn`): the tracking design's bandwidth and
-    boundary-layer gain with the loop shaped to pass less sensor noise, zeta = 0.85, rho_l = 0.35,
-    tau_p = 0.85 tau_loop unless given (see the module docstring; robust variant only). The gains
-    record it (``AISMCGains.purpose``).
+    5 1/s unless given, running-mean window 0.15 Hz), keeps the bandwidth of a design by simulation at
+    f_crit / 1.65 instead of f_crit / 1.3 (``margin``; a doubled mass halves the loop gains; measured on
+    the twin: mass x2 unstable at 506 Hz, 0.59 per mille at 400 Hz) and, in LQR mode, places the HGO pole
+    1.45 x higher (unless ``p_o`` is given); "as-written" is METHOD §3.8 as written: the rule design,
+    ``k_adapt`` = 0 and ``lag_compensation`` = ``layer_lag`` = 0 (Eq. (7) and §3.5 literally) unless
+    given. The gains record the variant (``AISMCGains.variant``).
     """
-    purpose = choice("purpose", purpose, PURPOSES)
-    if purpose == "learning":
-        return _learning_design(model, {k: v for k, v in locals().items() if k not in ("model", "purpose")})
     variant = choice("variant", variant, VARIANTS)
     robust = variant == "robust"
     if not robust:
@@ -400,9 +339,6 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
     velocity_observer = choice("velocity_observer", velocity_observer, VELOCITY_OBSERVERS)
     hgo_method = choice("hgo_method", hgo_method, HGO_METHODS)
     switching = choice("switching", switching, SWITCHING)
-    seed = integer("seed", seed, low=0)
-    if not isinstance(auto, bool):
-        raise ParameterError(f"auto must be True or False, got {auto!r}")
     dm = design_model(model, fs, axis)
     P = dm.params
     # an identified model's input-side plays: the controller inverts them (the design stage has them)
@@ -484,136 +420,18 @@ def design_aismc(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: fl
 
     a_v = a_rule if a_forced is None else a_forced
     f0 = f_rule if f_forced is None else f_forced
-    rule_design = gains_for(f0, po_for(f0), a_v, rho_l_v)
-    if not auto or not robust:
-        return rule_design
-
-    stage = dm.stage
-
-    def check(g):
-        # the auto-design and the stability checks run the fixed-time mode's steady law (LQR):
-        # the gain table only shapes the first T_f and is checked separately below
-        worst = None
-        for st in dm.check_stages or (stage,):  # an undetermined resonance: both ends of its assumed range
-            r = loop_check(g.replace(mode="lqr"), st, seed=seed)
-            if not r["ok"]:
-                return r if st is stage else dict(r, reason=f"on {st.name}: {r['reason']}")
-            worst = r if worst is None or r["e_rms"] > worst["e_rms"] else worst
-        return worst
-
-    if f_forced is not None:
-        res = check(rule_design)
-        if not res["ok"]:
-            raise DesignError(f"the forced design (f_n = {f_forced:g} Hz{_describe_forced(forced)}) gives an unstable "
-                              f"sampled loop on the design model at fs = {fs:g} Hz: {res['reason']}")
-        _check_fixed_time(rule_design, stage, seed, forced)
-        return rule_design
-
-    def search(a_here, rho_l_here, factors):
-        """largest stable bandwidth f_crit on the design stage (grid, then bisection); the design is
-        f_crit / MARGIN. Returns (objective, f_n, gains) or None if the lowest factor is unstable."""
-        make = lambda f_n: gains_for(f_n, po_for(f_n), a_here, rho_l_here)  # noqa: E731
-        results = {}
-        ref = [math.inf]
-
-        def run(f_n):
-            if f_n not in results:
-                r = check(make(f_n))
-                # a jump of the error above twice the best seen marks the onset of a limit cycle
-                if r["ok"] and r["e_rms"] > _JUMP * ref[0]:
-                    r = dict(r, ok=False, reason=f"the error jumped to {r['e_rms']:.3g} per mille (from {ref[0]:.3g})")
-                if r["ok"]:
-                    ref[0] = min(ref[0], r["e_rms"])
-                results[f_n] = r
-            return results[f_n]
-
-        lo = hi = None
-        for fac in factors:
-            if run(f_rule * fac)["ok"]:
-                lo = f_rule * fac
-            else:
-                hi = f_rule * fac
-                break
-        if lo is None:
-            return None
-        if hi is not None:
-            for _ in range(_BISECT):
-                mid = math.sqrt(lo * hi)
-                if run(mid)["ok"]:
-                    lo = mid
-                else:
-                    hi = mid
-        f_n = lo / margin
-        # the design point itself: stable (the jump rule, relative to higher bandwidths, does not apply:
-        # a lower bandwidth tracks less tightly by design)
-        if not check(make(f_n))["ok"]:
-            return None
-        g = make(f_n)
-        return rejection_objective(g), f_n, g
-
-    best = None
-    combos = [(fa, rl) for fa in ((1.0,) if a_forced is not None else _A_FACTORS)
-              for rl in ((None,) if (l0 is not None or rho_l is not None) else _RHO_L)]
-    for a_fac, rl in combos:
-        cand = search(a_v * a_fac, rho_l_v if rl is None else rl, _AUTO_FACTORS)
-        if cand is not None and (best is None or cand[0] > best[0]):
-            best = cand
-    if best is None and a_forced is None:
-        best = search(0.4 * a_rule, rho_l_v, _AUTO_FACTORS[:4])
-    if best is None and l0 is None and rho_l is None:
-        best = search(0.4 * a_rule if a_forced is None else a_forced, 0.25, (0.25, 0.4, 0.55, 0.7))
-    if best is None:
-        if forced:
-            raise DesignError(f"no stable sampled loop on the design model at fs = {fs:g} Hz with the forced options"
-                              f"{_describe_forced(forced)} (bandwidths from {0.25 * f_rule:.4g} Hz tried)")
-        # nothing passed on the design model: a design that saturates or diverges there is no design
-        f1 = w1 / (2 * math.pi)
-        raise DesignError(
-            f"no stable AISMC design at fs = {fs:g} Hz for this model: every bandwidth from {0.25 * f_rule:.4g} Hz "
-            f"saturated or diverged on the design model. The loop lag tau_loop = {dm.tau_loop * 1e6:.0f} us (1.5 samples "
-            f"+ the model's I/O lag) is {w1 * dm.tau_loop:.2f} rad at the first resonance f1 = {f1:.4g} Hz, too much "
-            f"for the model-based cancellation of the stiffness (on the twin the design works from about 8 kHz, "
-            f"1.55 rad); use a higher sampling rate, or a baseline controller (pid, smc) at this rate")
-    _, f_n, g_best = best
-    _check_fixed_time(g_best, stage, seed, forced)
-    return g_best
+    return AISMCRules(design=gains_for(f0, po_for(f0), a_v, rho_l_v), model=dm, f_rule=f_rule, a_rule=a_rule, a=a_v,
+                      rho_l=rho_l_v, w1=w1, margin=margin, robust=robust, forced=forced,
+                      bandwidth_forced=f_forced is not None, a_forced=a_forced is not None,
+                      damping_forced=l0 is not None or rho_l is not None,
+                      make=lambda f_n, a_here, rho_l_here: gains_for(f_n, po_for(f_n), a_here, rho_l_here))
 
 
-def _learning_design(model, kw: dict) -> AISMCGains:
-    """``design_aismc(model, **kw, purpose="learning")`` (see the module docstring)"""
-    if kw["variant"] != "robust":
-        raise ParameterError(f"purpose='learning' shapes the robust design's loop; got variant={kw['variant']!r} "
-                             "(as-written is METHOD §3.8 literally)")
-    shaped = dict(kw)
-    if kw["zeta"] is None:
-        shaped["zeta"] = LEARNING_ZETA
-    if kw["rho_l"] is None and kw["l0"] is None:
-        shaped["rho_l"] = LEARNING_RHO_L
-    if kw["lag_compensation"] is None:
-        fs = real("fs", kw["fs"], low=FS_DESIGN_RANGE[0], high=FS_DESIGN_RANGE[1])
-        shaped["lag_compensation"] = LEARNING_LAG_FRACTION * design_model(model, fs, kw["axis"]).tau_loop
-    if kw["bandwidth"] is None and kw["auto"] is True:
-        track = design_aismc(model, **kw)   # the tracking design: its bandwidth and boundary-layer gain
-        shaped["bandwidth"] = track.f_n
-        if kw["a"] is None:
-            shaped["a"] = track.a
-    try:
-        g = design_aismc(model, **shaped)
-    except DesignError as exc:
-        raise DesignError(f"purpose='learning' (zeta {shaped['zeta']}, rho_l {shaped['rho_l']}, lag prediction "
-                          f"{shaped['lag_compensation'] * 1e6:.4g} us): {exc}") from None
-    return g.replace(purpose="learning")
+def design_aismc_rules(model, **options) -> AISMCGains:
+    """The rule design of the AISMC (METHOD §3.8, no simulation): ``aismc_rules(model, **options).design``,
+    the options as :func:`aismc_rules` (every keyword the same). ``ps.design_aismc`` (:mod:`piezostage.tuning.aismc`) starts
+    from it and chooses the bandwidth by simulation unless ``auto=False``."""
+    return aismc_rules(model, **options).design
 
 
-def _describe_forced(forced: dict) -> str:
-    return "" if not forced else " and " + ", ".join(f"{k}={v:g}" for k, v in forced.items())
-
-
-def _check_fixed_time(g: AISMCGains, stage: Stage, seed: int, forced: dict) -> None:
-    """the fixed-time mode must not destabilise the start of the run (checked on the design model)"""
-    if g.mode != "fixed-time":
-        return
-    r = loop_check(g, stage, seed=seed)
-    if not r["ok"]:
-        raise DesignError(f"the fixed-time gain table (T_f = {g.T_f * 1e3:g} ms, tau_min = {g.tau_min * 1e3:g} ms) gives an "
-                          f"unstable start on the design model at fs = {g.fs:g} Hz: {r['reason']}; increase tau_min or T_f")
+design_aismc_rules.__signature__ = inspect.signature(aismc_rules).replace(return_annotation="AISMCGains")

@@ -4,6 +4,10 @@ One :func:`~piezostage.controllers.registry.register` call per family; the famil
 gains, controller, kernel and layouts. The summary rows (``piezostage design``, controller files) and
 the derived lines of the C header live here beside the registration.
 
+Each record's design is the family's rule design at this layer; the designs that run the simulator (the
+AISMC's bandwidth search, B3's open-loop record) are provided above it, in :mod:`piezostage.tuning`
+(``tuning.family(name)`` is the record with them in place).
+
 After adding a built-in family here, regenerate the integer dispatch of the cached simulation loop
 with ``python -m piezostage.controllers._dispatch_gen`` (tests/controllers/test_registry.py checks it).
 """
@@ -90,12 +94,6 @@ def _smc_summary(g: smc.SMCGains, model=None) -> list:
             ("p_o T_s", fmt(g.observer_pole / g.fs), "-")]
 
 
-def _smc_pi_record(plant, *, fs, span, seed) -> dict:
-    from .baselines import pi_record
-
-    return {"record": pi_record(plant, fs=fs, span=span, seed=seed)}
-
-
 def _smc_pi_summary(g: smc.SMCPIGains, model=None) -> list:
     return _smc_summary(g.smc, model) + [
         ("inverse PI operators", str(g.n_operators), ""), ("p0'", fmt(g.pi_p0), "-"), ("offset", fmt(g.pi_offset), "V"),
@@ -109,7 +107,7 @@ BUILTIN = (
     register(ControllerFamily(
         name="aismc", label="AISMC (proposed)", gains=aismc.AISMCGains, controller=aismc.AISMC,
         kernel=aismc.aismc_step, params=aismc.PARAMS, state=aismc.STATE, monitors=aismc.MONITORS,
-        design="piezostage.tuning.aismc:design_aismc", color="#d62728", emphasis=True,
+        design="piezostage.controllers.design:design_aismc_rules", color="#d62728", emphasis=True,
         summary=_aismc_summary, c_notes=_aismc_c_notes,
         description="adaptive integral sliding-mode control with dual-observer hysteresis compensation (the paper)")),
     register(ControllerFamily(
@@ -125,7 +123,7 @@ BUILTIN = (
     register(ControllerFamily(
         name="smc-pi", label="SMC + inv. PI (B3)", gains=smc.SMCPIGains, controller=smc.SMCPI,
         kernel=smc.smc_pi_step, params=smc.PI_PARAMS, state=smc.STATE, monitors=smc.MONITORS,
-        design="piezostage.controllers.baselines:design_smc_pi", color="#9467bd", plant_inputs=_smc_pi_record,
+        design="piezostage.controllers.baselines:design_smc_pi", color="#9467bd",
         summary=_smc_pi_summary,
         description="B2 with inverse Prandtl-Ishlinskii feedforward (B3)")),
 )

@@ -68,7 +68,9 @@ class ControllerFamily:
     """monitor name -> state index of the quantities worth recording (as ``KernelBundle.monitors``)"""
     design: Callable | str | None = None
     """``design(model, *, fs, ...) -> gains``, or "module:function" imported on first use (None: the
-    family has no design rule; it is then built from gain sets only)"""
+    family has no design rule; it is then built from gain sets only). The built-in families hold their
+    rule design here; a design that runs the simulator is provided from above it
+    (``piezostage.tuning.provide``; ``piezostage.tuning.family(name)`` is the record with it in place)"""
     color: str = "#7f7f7f"
     """colour of the family in every figure"""
     emphasis: bool = False
@@ -77,8 +79,8 @@ class ControllerFamily:
     """generic design option -> this family's design keyword (PID: {"bandwidth": "crossover"})"""
     plant_inputs: Callable | None = None
     """``plant_inputs(plant, *, fs, span, seed) -> dict``: design keywords measured on the plant before the
-    design, as on the bench (B3: the open-loop record its inverse operator is fitted to); used by the
-    study runner"""
+    design, as on the bench (B3: the open-loop record its inverse operator is fitted to, provided by
+    ``piezostage.tuning``); used by the study runner"""
     summary: Callable | None = None
     """``summary(gains, model=None) -> [(name, value, unit)]`` rows describing a design (CLI, files)"""
     c_notes: Callable | None = None

@@ -95,11 +95,11 @@ def preflight(config: SuiteConfig, out) -> Path:
 
 
 def _controller_api(name: str):
-    """(design function, controller class) of a registered controller family"""
-    from ..controllers import registry
+    """(design function, controller class) of a registered controller family (its design: ``tuning.family``)"""
+    from .. import tuning
 
     try:
-        fam = registry.family(name)
+        fam = tuning.family(name)
         return fam.design_function(), fam.controller
     except (ImportError, AttributeError, PiezostageError) as exc:
         raise ConfigError(f"controller {name!r} is not available in this installation ({exc}); "
@@ -214,10 +214,10 @@ def _config_options(name: str, exp: ExperimentConfig) -> tuple:
 def _design_key(name: str, exp: ExperimentConfig, axis: str) -> tuple:
     """(family, operating span [m] or None, config options): one design per distinct key. The span of the
     reference is a design input of every family whose design function takes ``span`` (B3)."""
-    from ..controllers import registry
+    from .. import tuning
 
     span = None
-    if registry.family(name).accepts("span"):
+    if tuning.family(name).accepts("span"):
         lo, hi = reference_bounds(exp)[axis]
         span = (round(lo, 12), round(hi, 12))
     return (name, span, _config_options(name, exp))
@@ -238,11 +238,11 @@ def _plant_inputs_task(key: tuple, fs: float, plant, seed: int = 0):
     design experiments (``ControllerFamily.plant_inputs``) need no identified model, so a parallel
     study runs them beside the fit; ``{}`` for a family without them. A failure is the design's
     (re-run inside it, where it is reported as a failed design)."""
-    from ..controllers import registry
+    from .. import tuning
 
     t0 = time.perf_counter()
     name, span, _ = key
-    fam = registry.family(name)
+    fam = tuning.family(name)
     try:
         kw = {} if fam.plant_inputs is None else fam.plant_inputs(plant, fs=fs, span=span, seed=seed)
     except PiezostageError:
@@ -257,12 +257,12 @@ def _design_task(key: tuple, model, fs: float, plant=None, seed: int = 0, plant_
     experiments are recorded (the family's ``plant_inputs``, e.g. the 1 Hz record of the SMC +
     inverse-PI design, METHOD §5 B3), unless ``plant_inputs`` holds them already (recorded by
     :func:`_plant_inputs_task`)."""
-    from ..controllers import registry
+    from .. import tuning
 
     t0 = time.perf_counter()
     name, span, options = key
     _controller_api(name)  # a ConfigError for a family that is not available
-    fam = registry.family(name)
+    fam = tuning.family(name)
     try:
         opts = dict(options)
         kw = {arg: opts[k] for k, arg in _AISMC_OPTIONS if k in opts}
@@ -871,10 +871,10 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
 
     try:
         submit(("identification",), _identify_task, config)
-        from ..controllers import registry
+        from .. import tuning
 
         for k in keys:  # the open-loop design records on the plant need no model: beside the fit
-            if registry.family(k[0]).plant_inputs is None:
+            if tuning.family(k[0]).plant_inputs is None:
                 inputs[k] = {}
             else:
                 submit(("inputs", k), _plant_inputs_task, k, config.fs, plant, dseed)

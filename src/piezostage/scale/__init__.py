@@ -5,8 +5,8 @@
 * :func:`monte_carlo`: one controller on N true plants drawn around the nominal model ->
   :class:`MonteCarloResult` (per-draw parameters, e_rms / e_max [per mille, nm], saturation,
   status; summary statistics, worst case, CSV/JSON);
-* :func:`sweep`: a grid of design options or gains (:class:`Designer`), each point over the same
-  draws -> :class:`SweepResult`.
+* :func:`sweep`: a grid of design options or gains (``design(**point) -> controller``, e.g.
+  :class:`piezostage.tuning.Designer`), each point over the same draws -> :class:`SweepResult`.
 
 Draw b's plant and sensor noise depend on (seed, b) only: results do not depend on the chunking,
 the backend or the number of workers. With ``out=`` every completed chunk is written atomically and
@@ -14,7 +14,7 @@ the backend or the number of workers. With ``out=`` every completed chunk is wri
 """
 
 from .montecarlo import MonteCarloResult, monte_carlo
-from .sweep import Designer, SweepResult, grid_points, sweep
+from .sweep import SweepResult, grid_points, sweep
 from .uncertainty import (
            DISTRIBUTIONS,
            MIN_FACTOR,
@@ -24,4 +24,4 @@ from .uncertainty import (
 )
 
 __all__ = ["Uncertainty", "Spread", "UNCERTAIN_FIELDS", "DISTRIBUTIONS", "MIN_FACTOR", "monte_carlo",
-           "MonteCarloResult", "sweep", "SweepResult", "Designer", "grid_points"]
+           "MonteCarloResult", "sweep", "SweepResult", "grid_points"]

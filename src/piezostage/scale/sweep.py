@@ -7,7 +7,6 @@ of the draw.
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +25,7 @@ from ._study import (
 )
 from ._work import METRIC_UNITS, METRICS, STATUS_NAMES
 
-__all__ = ["sweep", "SweepResult", "Designer", "grid_points"]
+__all__ = ["sweep", "SweepResult", "grid_points"]
 
 
 def grid_points(grid) -> list[dict]:
@@ -47,60 +46,6 @@ def grid_points(grid) -> list[dict]:
     if isinstance(grid, (list, tuple)) and grid and all(isinstance(p, dict) for p in grid):
         return [dict(p) for p in grid]
     raise ParameterError(f"grid must be a dict of name -> values or a non-empty list of dicts, got {type(grid).__name__}")
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class Designer:
-    """A picklable ``point -> controller`` for :func:`sweep`.
-
-    ``kind``: a registered controller family, designed by its design function with
-    ``design(model, fs=fs, **fixed, **point)`` ("aismc": ``design_aismc``, e.g. ``bandwidth`` [Hz] and the
-    boundary-layer gain ``a`` [1/s]; "pid", "smc", "smc-pi": ``design_pid`` / ``design_smc`` /
-    ``design_smc_pi`` likewise), or "gains": ``base`` is a gain set (AISMCGains, PIDGains, SMCGains)
-    and each point replaces some of its fields (e.g. PID ``kp``, ``ki`` [V/m, V/(m s)]).
-    """
-
-    kind: str
-    model: object = None
-    """design model (StageParams, Stage or identified model) for the design kinds"""
-    fs: float = 20000.0
-    """design rate [Hz]"""
-    fixed: dict = field(default_factory=dict)
-    """options passed to every design call"""
-    base: object = None
-    """the gain set a "gains" sweep modifies"""
-
-    def __post_init__(self):
-        from ..controllers import registry
-
-        kinds = registry.names() + ("gains",)
-        if self.kind not in kinds:
-            raise ParameterError(f"Designer kind must be one of {', '.join(kinds)}; got {self.kind!r}")
-        if self.kind == "gains":
-            if self.base is None or not dataclasses.is_dataclass(self.base):
-                raise ParameterError(f"a 'gains' Designer needs base= a gain set (e.g. PIDGains), got {self.base!r}")
-        elif self.model is None:
-            raise ParameterError(f"a {self.kind!r} Designer needs model= the design model (StageParams or Stage)")
-
-    def __call__(self, **point):
-        from ..controllers import registry
-        from ..controllers.serialization import controller_from_gains
-
-        if self.kind == "gains":
-            try:
-                gains = dataclasses.replace(self.base, **point)
-            except TypeError as exc:
-                names = [f.name for f in dataclasses.fields(self.base)]
-                raise ParameterError(f"grid names {sorted(point)} but {type(self.base).__name__} has the fields "
-                                     f"{names}") from exc
-            return controller_from_gains(gains)
-        fn = registry.family(self.kind).design_function()
-        try:
-            gains = fn(self.model, fs=self.fs, **{**self.fixed, **point})
-        except TypeError as exc:
-            raise ParameterError(f"{fn.__name__} does not take {sorted(point)} (with fixed {sorted(self.fixed)}): "
-                                 f"{exc}") from exc
-        return controller_from_gains(gains)
 
 
 @dataclass(frozen=True)

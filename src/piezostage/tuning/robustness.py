@@ -37,7 +37,8 @@ STANDARD_CASES = {"nominal": {}, "mass x2": {"m": 2.0}, "stiffness x0.7": {"k": 
 
 
 def as_uncertainty(uncertainty) -> Uncertainty:
-    """an :class:`Uncertainty` from itself, its text (``"m=0.3:uniform,..."``), a dict, or None (the default set)"""
+    """an :class:`Uncertainty` from ``uncertainty``: itself, its text (``"m=0.3:uniform,..."``), a dict, or None
+    (the default set)"""
     if uncertainty is None:
         uncertainty = DEFAULT_UNCERTAINTY
     if isinstance(uncertainty, Uncertainty):
@@ -67,11 +68,17 @@ class CaseResult:
     over the last half, whether the run finished and whether the supervisor tripped"""
 
     name: str
+    """the deviation's name"""
     factors: dict
+    """field -> relative factor"""
     e_rms_permille: float
+    """RMS error [per mille]"""
     e_max_permille: float
+    """largest error [per mille]"""
     ok: bool
+    """the run finished (no divergence)"""
     tripped: bool
+    """the supervisor tripped"""
 
 
 def _scaled(nominal: StageParams, factors: dict) -> StageParams:
@@ -86,7 +93,7 @@ def _scaled(nominal: StageParams, factors: dict) -> StageParams:
 def deviation_cases(controller, plant, cases: dict | None = None, *, reference, duration: float = 0.4,
                     seed: int = 0, axis: str = "x") -> list[CaseResult]:
     """``controller`` on ``plant`` (a Stage: its nominal parameters of ``axis`` and realism without the
-    fixed mismatch) with each case's relative deviations (name -> {field: factor}; default
+    fixed mismatch) with each of ``cases``' relative deviations (name -> {field: factor}; default
     :data:`STANDARD_CASES`), one batched run of ``duration`` [s] at the controller's rate; case b has
     the noise of draw b of ``seed``. ``reference`` [m]: a Signal or samples."""
     cases = dict(STANDARD_CASES if cases is None else cases)
@@ -114,8 +121,11 @@ class StudySummary:
     """a controller over the draws of an uncertainty set (RMS error over the last half, per mille)"""
 
     uncertainty: Uncertainty
+    """the uncertainty set"""
     draws: int
+    """number of draws"""
     seed: int
+    """the seed of the draws"""
     e_rms_permille: np.ndarray
     """(n,) per draw (inf for a draw that did not run to the end)"""
     tripped: np.ndarray
@@ -140,6 +150,7 @@ class StudySummary:
         return int(np.sum(self.tripped))
 
     def quantile(self, q: float) -> float:
+        """the ``q`` quantile (0 to 1) of the per-draw RMS error [per mille]"""
         return float(np.quantile(self.e_rms_permille, q))
 
     def above(self, limit: float) -> int:
@@ -147,13 +158,16 @@ class StudySummary:
         return int(np.sum(self.e_rms_permille > limit))
 
     def worst_draws(self, n: int = 10) -> list[int]:
+        """the indices of the ``n`` draws with the largest RMS error, worst first"""
         return [int(i) for i in np.argsort(-self.e_rms_permille, kind="stable")[:n]]
 
 
 def uncertainty_study(controller, plant, uncertainty=None, *, reference, duration: float = 0.4, draws: int = 256,
                       seed: int = 0, axis: str = "x", threads: int | None = None) -> StudySummary:
     """``controller`` on ``draws`` plants of ``uncertainty`` (default :data:`DEFAULT_UNCERTAINTY`) around
-    ``plant`` (:func:`~piezostage.scale.monte_carlo` with the last half as window)"""
+    ``plant`` (:func:`~piezostage.scale.monte_carlo` with the last half as window): ``reference`` [m] a
+    Signal or samples, ``duration`` [s], ``seed`` of the draws and their noise, ``axis`` of a Stage,
+    ``threads`` of the batched run (None: numba's default)"""
     from ..scale.montecarlo import monte_carlo
 
     unc = as_uncertainty(uncertainty)
