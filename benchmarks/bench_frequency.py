@@ -38,7 +38,8 @@ import control as ct
 import numpy as np
 
 import piezostage as ps
-from piezostage.analysis import estimate_frf, find_resonances, linearize, loop_analysis, measure_loop
+from piezostage.analysis import estimate_frf, find_resonances, linearize, loop_analysis
+from piezostage.deploy import measure_loop
 from piezostage.signals import FRFExcitation, multisine
 
 

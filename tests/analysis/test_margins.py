@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import piezostage as ps
-from piezostage.analysis import loop_analysis, loop_margins, measure_loop
+from piezostage.analysis import loop_analysis, loop_margins
+from piezostage.deploy import measure_loop
 
 
 def test_margins_of_a_known_loop():

@@ -66,7 +66,8 @@ def analyze_cmd(
     import numpy as np
 
     from .. import io as pio
-    from ..analysis import loop_analysis, measure_loop
+    from ..analysis import loop_analysis
+    from ..deploy.measure import measure_loop
     from ..controllers.serialization import load_controller
     from ..models.twin import Stage
     from .design import load_design_model

@@ -1,10 +1,12 @@
 """The loop measured the way one measures a real loop: a small multisine injected, the frequency
 responses estimated from the recorded signals (issue 13, item 3).
 
-:func:`measure_loop` runs the controller against a stage interface through
-:class:`~piezostage.deploy.loop.RealTimeLoop`: in lockstep against the digital twin
-(:class:`~piezostage.deploy.twin.TwinInterface`, the simulator's own plant), or paced against any
-:class:`~piezostage.deploy.base.StageInterface` (real hardware: the same code). The reference
+This module is the experiment and its estimate, with no loop of its own: :func:`loop_experiment` ->
+:class:`LoopExperiment` (the controller to run, with the injection, and the sampled reference) and
+:func:`loop_measurement` (the recorded y and u -> :class:`LoopMeasurement`).
+:func:`piezostage.deploy.measure_loop` runs the experiment through the real-time loop
+(:class:`~piezostage.deploy.loop.RealTimeLoop`): in lockstep against the digital twin, or paced against
+any :class:`~piezostage.deploy.base.StageInterface` (real hardware: the same code). The reference
 ramps smoothly to the operating position y0 (a C2 quintic), holds it while the loop settles, and
 then a periodic multisine d is injected:
 
@@ -34,16 +36,20 @@ import numpy as np
 
 from .._validation import choice, integer, real
 from ..errors import ParameterError
+from ..signals.broadband import multisine
+from ..signals.library import Step
 from .frf import excited_lines, periodic_spectra
 from .margins import Margins, loop_margins
 
-__all__ = ["LoopMeasurement", "measure_loop", "InjectedController"]
+__all__ = ["LoopMeasurement", "LoopExperiment", "loop_experiment", "loop_measurement", "InjectedController"]
 
 
 class InjectedController:
     """A controller with a signal added to its output: ``step()`` returns ``inner.step() + d[k]``
     (k counts the periods since ``reset()``; after the last sample, d = 0). The controller
-    protocol, so it runs in :class:`~piezostage.deploy.loop.RealTimeLoop` like any other."""
+    protocol, so it runs in a real-time loop (:class:`~piezostage.deploy.loop.RealTimeLoop`) like any other.
+
+    ``inner``: the wrapped controller; ``d``: the added signal [V], one sample per period."""
 
     def __init__(self, inner, d):
         self.inner = inner
@@ -103,37 +109,56 @@ class LoopMeasurement:
         return m
 
 
-def _interface(plant, fs, axis, seed):
-    from ..deploy.base import StageInterface
-    from ..deploy.twin import TwinInterface
-    from ..models.twin import Stage, digital_twin
+@dataclass(frozen=True)
+class LoopExperiment:
+    """The loop-measurement experiment of :func:`loop_experiment`: run ``controller`` (the injection added,
+    for ``injection="input"``) against the plant on ``reference`` for ``n`` samples at ``fs``, then hand the
+    record to :func:`loop_measurement`."""
 
-    if plant is None or (isinstance(plant, str) and plant == "twin"):
-        return TwinInterface(digital_twin(), fs=fs, axis=axis, seed=seed), False
-    if isinstance(plant, Stage):
-        return TwinInterface(plant, fs=fs, axis=axis, seed=seed), False
-    if isinstance(plant, TwinInterface):
-        return plant, False
-    if isinstance(plant, StageInterface):
-        return plant, True
-    raise ParameterError(f"plant must be 'twin', a Stage or a StageInterface, got {type(plant).__name__}")
+    controller: object
+    """the controller to run (an :class:`InjectedController` for input injection)"""
+    reference: np.ndarray
+    """(n, 3) reference r, r_dot, r_ddot per sample [m, m/s, m/s^2] (NaN = derived by the controller)"""
+    fs: float
+    """sampling rate [Hz]"""
+    d: np.ndarray
+    """(n,) the injected multisine (zero before ``start - n_transient periods``) [V or m]"""
+    start: int
+    """first sample of the periods averaged"""
+    P: int
+    """samples per multisine period"""
+    n_periods: int
+    """periods averaged"""
+    injection: str
+    """where the multisine enters: "input" or "reference" """
+    y0: float
+    """operating position [m]"""
+    amplitude: float
+    """RMS of the injected multisine [V or m]"""
+    period: float
+    """multisine period [s]"""
+    min_snr: float
+    """lines below this SNR are left out of the margins"""
+
+    @property
+    def n(self) -> int:
+        """number of samples of the run"""
+        return int(self.d.size)
 
 
-def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str = "input",
-                 amplitude: float | None = None, f_min: float = 5.0, f_max: float | None = None,
-                 period: float = 0.4, n_periods: int = 5, n_transient: int = 1, ramp: float = 0.02,
-                 lines: str = "random-odd",
-                 settle: float = 0.2, erase: float = 5e-6, erase_frequency: float = 40.0, seed: int = 0,
-                 axis: str = "x", limits=None, min_snr: float = 10.0) -> LoopMeasurement:
-    """Measure the loop of ``controller`` on ``plant`` about the position ``y0`` [m].
+def loop_experiment(controller, *, y0: float = 20e-6, injection: str = "input", amplitude: float | None = None,
+                    f_min: float = 5.0, f_max: float | None = None, period: float = 0.4, n_periods: int = 5,
+                    n_transient: int = 1, ramp: float = 0.02, lines: str = "random-odd", settle: float = 0.2,
+                    erase: float = 5e-6, erase_frequency: float = 40.0, seed: int = 0,
+                    min_snr: float = 10.0) -> LoopExperiment:
+    """The experiment that measures the loop of ``controller`` about the position ``y0`` [m]:
+    :class:`LoopExperiment` (run it in a loop, then :func:`loop_measurement`; both in
+    :func:`piezostage.deploy.measure_loop`).
 
     Parameters
     ----------
     controller : Controller
         any controller (``dt``, ``reset()``, ``step()``).
-    plant : "twin", Stage or StageInterface
-        the digital twin (default), another Stage (both stepped in lockstep through
-        :class:`TwinInterface`), or a hardware interface (then paced in real time).
     y0 : float
         operating position [m].
     injection : {"input", "reference"}
@@ -162,18 +187,12 @@ def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str 
         at the operating point (otherwise it relaxes during the measurement and its drift leaks
         into every line); 0 = off.
     seed : int
-        sensor-noise seed of the twin.
-    limits : SafetyLimits or None
-        safety limits of the loop (hardware).
+        seed of the multisine's random-odd line choice (and of the twin's sensor noise in
+        :func:`~piezostage.deploy.measure_loop`).
     min_snr : float
         lines whose loop-gain estimate has a lower signal-to-noise power ratio are left out of the
         margins (they stay in the result).
-    axis : str
-        the measured axis of a Stage.
     """
-    from ..deploy.loop import RealTimeLoop
-    from ..signals.broadband import multisine
-    from ..signals.library import Step
 
     injection = choice("injection", injection, ("input", "reference"))
     y0 = real("y0", y0)
@@ -231,13 +250,23 @@ def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str 
         ctrl = controller
     else:
         ctrl = InjectedController(controller, d)
-    iface, paced = _interface(plant, fs, axis, seed)
-    loop = RealTimeLoop(ctrl, iface, R, fs, n / fs, limits=limits, realtime=paced, checkpoint_every=None,
-                        end_voltage="hold")
-    res = loop.run()
-    y = res.y[:, 0]
-    u = res.u[:, 0]
-    start = n0 + n_transient * P
+    return LoopExperiment(controller=ctrl, reference=R, fs=fs, d=d, start=n0 + n_transient * P, P=P,
+                          n_periods=n_periods, injection=injection, y0=y0, amplitude=amplitude, period=period,
+                          min_snr=min_snr)
+
+
+def loop_measurement(experiment: LoopExperiment, t, r, y, u) -> LoopMeasurement:
+    """The loop estimated from the record of ``experiment`` run in a loop: ``t`` [s], ``r`` [m], ``y`` [m]
+    and ``u`` [V] the recorded time, reference, measurement and written voltage of its samples (the
+    injection included in ``u``)."""
+    ex = experiment
+    d, fs, P, n_periods, start, injection = ex.d, ex.fs, ex.P, ex.n_periods, ex.start, ex.injection
+    min_snr = ex.min_snr
+    y = np.asarray(y, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if y.shape != d.shape or u.shape != d.shape:
+        raise ParameterError(f"the record of the loop experiment must hold its {d.size} samples of y and u, got "
+                             f"{y.shape} and {u.shape}")
 
     Dp = np.fft.rfft(d[start:start + P])
     k = excited_lines(d[start:start + P])
@@ -289,8 +318,8 @@ def measure_loop(controller, plant="twin", *, y0: float = 20e-6, injection: str 
         raise ParameterError(f"no line of the measured loop gain reaches snr >= {min_snr:g}; raise the amplitude or "
                              "the number of periods")
     margins = loop_margins(f[good], L[good])
-    rec = {"t": res.t, "r": res.r[:, 0], "y": y, "u": u, "d": d}
-    return LoopMeasurement(f=f, L=L, S=S, T=T, snr=snr, margins=margins, injection=injection, y0=y0,
-                           amplitude=amplitude, n_periods=n_periods, period=period, fs=fs, min_snr=min_snr, record=rec,
-                           notes=tuple(notes))
+    rec = {"t": np.asarray(t), "r": np.asarray(r), "y": y, "u": u, "d": d}
+    return LoopMeasurement(f=f, L=L, S=S, T=T, snr=snr, margins=margins, injection=injection, y0=ex.y0,
+                           amplitude=ex.amplitude, n_periods=n_periods, period=ex.period, fs=fs, min_snr=min_snr,
+                           record=rec, notes=tuple(notes))
 

@@ -6,7 +6,8 @@
   timing).
 * :class:`RealTimeLoop` paces read -> controller.step -> write against ``time.perf_counter`` for a
   :class:`StageInterface` (hardware, or :class:`TwinInterface`, the digital twin stepped one control
-  period per write), records timing and stops safely on :class:`SafetyLimits`.
+  period per write), records timing and stops safely on :class:`SafetyLimits`; :func:`measure_loop` measures
+  a controller's loop through it (the experiment and its estimate: :mod:`piezostage.analysis.measure`).
 * :mod:`~piezostage.deploy.pi` drives PI controllers through PIPython (trials on the wave generator
   and data recorder); :mod:`~piezostage.deploy.gcs` is a virtual GCS controller backed by the twin
   (``piezostage serve-gcs``). Both load on first use (``ps.deploy.pi``, ``ps.deploy.gcs``).
@@ -28,18 +29,22 @@ from .twin import TwinInterface
 
 __all__ = ["export_c", "c_source", "CExport", "EXPORTABLE_KINDS", "KernelTranslationError", "load_c", "find_compiler", "CController",
            "StageInterface", "InterfaceBase", "SafetyLimits", "DeployError", "SafetyStopError", "RealTimeLoop",
-           "LoopResult", "load_recording", "pacing_stats", "TwinInterface"]
+           "LoopResult", "load_recording", "pacing_stats", "TwinInterface", "measure_loop"]
 
 _LAZY = ("pi", "gcs", "fmu")
 
 
 def __getattr__(name):
-    """``ps.deploy.pi`` / ``ps.deploy.gcs`` / ``ps.deploy.fmu`` load on first use; ``EXPORTABLE_KINDS`` is live (every registered
-    controller family is exportable)"""
+    """``ps.deploy.pi`` / ``ps.deploy.gcs`` / ``ps.deploy.fmu`` load on first use, as does ``measure_loop`` (it imports
+    piezostage.analysis); ``EXPORTABLE_KINDS`` is live (every registered controller family is exportable)"""
     if name in _LAZY:
         import importlib
 
         return importlib.import_module(f"{__name__}.{name}")
+    if name == "measure_loop":
+        from .measure import measure_loop
+
+        return measure_loop
     if name == "EXPORTABLE_KINDS":
         from ..controllers import registry
 

@@ -3,7 +3,7 @@
 For the first design of each controller kind (designed from the identified model), on the study's
 plant (the twin, its simulated plant with the mismatch): the linearised sampled loop
 (:func:`~piezostage.analysis.loop_analysis`) and, unless ``reproduce --quick``, the loop measured on
-the plant by a multisine injected at its input (:func:`~piezostage.analysis.measure_loop`), both
+the plant by a multisine injected at its input (:func:`~piezostage.deploy.measure_loop`), both
 about the middle of the study's reference band. Results go to ``metrics.json`` under ``"loops"``,
 the Bode (L, S, T) and Nyquist figures beside the others; the report's "Loop margins" section
 (:mod:`piezostage.reports.loop_sections`) shows them.
@@ -33,7 +33,8 @@ def _margins(m) -> dict:
 
 def loop_phase(designs: dict, plant, folder, *, measure: bool, figures: bool, seed: int, progress=None) -> tuple:
     """(loops, figure files): ``designs`` maps a design label to (controller kind, gains or None)"""
-    from ..analysis import loop_analysis, measure_loop
+    from ..analysis import loop_analysis
+    from ..deploy.measure import measure_loop
     from ..controllers.serialization import controller_from_gains
 
     loops = []

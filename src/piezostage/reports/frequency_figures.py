@@ -183,11 +183,12 @@ def controller_loops(controllers: dict, stage, folder, *, measure: bool = True, 
     ``controllers``: name -> controller; returns name -> {"margins": linearised Margins.as_dict(),
     "measured": measured margins (or None), "stable": bool, "bode": path, "nyquist": path}.
     ``true``: analyse the stage's simulated plant (mismatch applied); ``measure``: also measure each
-    loop on the stage by multisine injection (options to :func:`~piezostage.analysis.measure_loop`).
+    loop on the stage by multisine injection (options to :func:`~piezostage.deploy.measure_loop`).
     """
     from pathlib import Path
 
-    from ..analysis import loop_analysis, measure_loop
+    from ..analysis import loop_analysis
+    from ..deploy.measure import measure_loop
 
     folder = Path(folder)
     out = {}
