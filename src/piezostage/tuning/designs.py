@@ -55,7 +55,7 @@ def families() -> tuple[ControllerFamily, ...]:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Designer:
-    """A picklable ``point -> controller`` for :func:`sweep`.
+    """A picklable ``point -> controller`` for :func:`piezostage.scale.sweep`.
 
     ``kind``: a registered controller family, designed by its design (:func:`family`: tuning's design by
     simulation where it has one) with ``design(model, fs=fs, **fixed, **point)`` ("aismc": ``ps.design_aismc``,
