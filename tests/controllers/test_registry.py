@@ -21,7 +21,7 @@ import piezostage as ps
 from piezostage.cli import main
 from piezostage.controllers import registry
 from piezostage.controllers._common import clip
-from piezostage.controllers._dispatch_gen import render_dispatch
+from piezostage.controllers._dispatch_gen import render_dispatch, render_lanes
 from piezostage.controllers.base import KernelBundle, KernelController
 from piezostage.controllers.layout import Layout
 from piezostage.controllers.supervisor import Supervisor
@@ -227,8 +227,12 @@ def test_the_builtin_dispatch_is_generated_from_the_registry():
     from piezostage.controllers.families import BUILTIN
     from piezostage.controllers.openloop import openloop_step
 
+    from piezostage.controllers import _lanes
+
     assert Path(_dispatch.__file__).read_text() == render_dispatch(), \
         "controllers/_dispatch.py is out of date: run python -m piezostage.controllers._dispatch_gen"
+    assert Path(_lanes.__file__).read_text() == render_lanes(), \
+        "controllers/_lanes.py is out of date: run python -m piezostage.controllers._dispatch_gen"
     kinds = [registry.builtin_kind(f.kernel) for f in BUILTIN]
     assert registry.builtin_kind(openloop_step) == 0 and sorted(kinds) == list(range(1, len(BUILTIN) + 1))
     assert registry.builtin_names() == tuple(f.name for f in BUILTIN) == registry.names()[:len(BUILTIN)]

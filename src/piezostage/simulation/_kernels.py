@@ -17,8 +17,9 @@ import numpy as np
 from numba import types
 from numba.extending import overload
 
+from ..controllers import _lanes
 from ..controllers._dispatch import step_builtin
-from ..controllers.repetitive import repeat
+from ..controllers.repetitive import RC_PARAMS, repeat
 from ..controllers.supervisor import supervise, watched_value
 from ..models._kernels import (N_INPUT_S, N_PLANT_P, N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_SLEW, SC1, SC2, SQ, SX,
                                input_hysteresis, plant_deriv, plant_rhs, quantize, rk4_axis, sensor_out, x_true)
@@ -174,10 +175,9 @@ def _closed_loop(step, C, S, Q, W, G, M, P, Kf, R, noise, dext, ua, buf, X, k0, 
     return OK, k0 + n_steps
 
 
-#: lanes of one vector block of the batched loop (a compile-time constant: with it the block's rows
-#: sit at constant offsets of one array, so that LLVM vectorises the lane loops without runtime alias
-#: checks; 8 measured fastest on AVX2, benchmarks/bench_batch.py)
-LANES = 8
+#: lanes of one vector block of the batched loop (``controllers._lane_gen``)
+LANES = _lanes.LANES
+_RC_ON = RC_PARAMS["ON"]
 #: rows of a vector block: the packed plant column, the plant state, the input voltage the plant
 #: sees, the four RK4 stage derivatives
 _RX = N_PLANT_P
@@ -238,6 +238,52 @@ def _rk4_lanes(L, i, h, substeps):
                                                             + 2.0 * L[i, k3 + j, b] + L[i, k4 + j, b])
 
 
+def _lane_rows(step):  # pragma: no cover - replaced by the overload in compiled code
+    raise NotImplementedError
+
+
+@overload(_lane_rows, inline="always")
+def _lane_rows_overload(step):
+    """the block rows of a built-in kernel's lane form (``controllers._lanes.lane_rows``); none for a function"""
+    if isinstance(step, types.Integer):
+        return lambda step: _lanes.lane_rows(step)
+    return lambda step: (-1, -1, -1, -1, -1, -1, -1, -1)
+
+
+def _step_lanes(step, F, n):  # pragma: no cover - replaced by the overload in compiled code
+    raise NotImplementedError
+
+
+@overload(_step_lanes, inline="always")
+def _step_lanes_overload(step, F, n):
+    if isinstance(step, types.Integer):
+        return lambda step, F, n: _lanes.step_lanes(step, F, n)
+    return lambda step, F, n: None
+
+
+@nb.njit(cache=True, inline="always")
+def _use_lanes(rows, C, S, Q, W, G):
+    """whether the batch runs the lane forms of the controller and the supervisor: the kernel has one,
+    the rows have the sizes it was generated for, no repetitive stage is on"""
+    if rows[0] < 0 or S.shape[1] != rows[0]:
+        return False
+    if Q.shape[1] != _lanes.SUP_NQ or W.shape[1] != _lanes.SUP_NW:
+        return False
+    for g in range(G.shape[0]):
+        if G.shape[1] > _RC_ON and G[g, _RC_ON] != 0.0:
+            return False
+    return True
+
+
+@nb.njit(cache=True, inline="always")
+def _lanes_save(F, ln, n_s, n_w, S, W, g):
+    """lane ln's controller and supervisor states back into the rows S[g], W[g]"""
+    for j in range(n_s):
+        S[g, j] = F[(_lanes.CTRL_S + j) * LANES + ln]
+    for j in range(n_w):
+        W[g, j] = F[(_lanes.SUP_W + j) * LANES + ln]
+
+
 #: per-draw metric accumulators of the batched loop (rows of ``acc``), over the samples k >= w0:
 #: number of samples, Neumaier sum of e^2 (and its compensation), max |e|, samples at a voltage
 #: limit, the previous held voltage, Welford mean and M2 of the voltage increments
@@ -260,10 +306,12 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
     displacement and held voltage (NaN once failed), or 0 rows to record nothing; ``acc``
     (N_ACC, n_b), in place: the metrics over the global steps k >= w0 (w0 < 0: none).
 
-    Threads take chunks of ``chunk`` plants. Per control period, the sampling, the controller, the
-    supervisor and the input chain run lane by lane (scalar kernels, branches and all); the RK4
-    substeps then run with the lanes innermost over the SoA columns, branch-free (selects), so that
-    LLVM vectorises them. Every operation is the scalar path's, in the same order: the results are
+    Threads take chunks of ``chunk`` plants. Per control period, the sampling and the input chain run
+    lane by lane; the controller and the supervisor run block by block in their lane forms
+    (``controllers._lanes``, generated from the scalar kernels' source: selects, vectorised), or lane
+    by lane (scalar kernels) for a kernel without one, a user kernel or an active repetitive stage;
+    the RK4 substeps then run with the lanes innermost over the SoA columns, branch-free (selects),
+    so that LLVM vectorises them. Every operation is the scalar path's, in the same order: the results are
     bitwise those of :func:`closed_loop` (no fastmath; division by zero gives inf instead of raising).
     """
     n_steps = R.shape[0]
@@ -272,6 +320,9 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
     h = dt / substeps
     record = out_x.shape[0] > 0
     n_chunks = (n_b + chunk - 1) // chunk
+    rows = _lane_rows(step)
+    lanes_on = _use_lanes(rows, C, S, Q, W, G)
+    n_s, c_live, c_ret, c_y, c_r, c_rd, c_rdd, c_p = rows
     for c in nb.prange(n_chunks):
         lo = c * chunk
         m = min(n_b, lo + chunk) - lo
@@ -290,41 +341,100 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
         for b in range(m):
             for j in range(n_p):
                 Pc[b, j] = P[j, lo + b]
+        # the lane forms' block of the chunk (controllers._lanes): supervisor, controller state and parameters
+        n_cb = c_p + C.shape[1] if lanes_on else 1
+        CB = np.zeros((n_blk, n_cb * LANES))
+        if lanes_on:
+            for i in range(n_blk):
+                for b in range(LANES):
+                    g = lo + i * LANES + b if i * LANES + b < m else lo
+                    for j in range(_lanes.SUP_NQ):
+                        CB[i, (_lanes.SUP_Q + j) * LANES + b] = Q[g, j]
+                    for j in range(_lanes.SUP_NW):
+                        CB[i, (_lanes.SUP_W + j) * LANES + b] = W[g, j]
+                    for j in range(n_s):
+                        CB[i, (_lanes.CTRL_S + j) * LANES + b] = S[g, j]
+                    for j in range(C.shape[1]):
+                        CB[i, (c_p + j) * LANES + b] = C[g, j]
         xs = np.empty(nx)
+        xtl = np.empty(m)
         for k in range(n_steps):
             kg = k0 + k
-            # sample, control, supervise, hold: lane by lane (scalar kernels)
-            for b in range(m):
-                g = lo + b
-                i, ln = b // LANES, b % LANES
-                if status[0, g] != OK:
+            if lanes_on:
+                # sample lane by lane; control and supervise block by block (the lane forms, vectorised);
+                # hold lane by lane. Every lane runs the kernels (the lanes without a live draw on
+                # values never read back)
+                for b in range(m):
+                    g = lo + b
+                    i, ln = b // LANES, b % LANES
+                    if status[0, g] != OK:
+                        if record:
+                            out_x[k, g] = np.nan
+                            out_u[k, g] = np.nan
+                        continue
+                    xt, y = _sample(L, i, ln, Pc[b], xs, noise[k, g])
+                    xtl[b] = xt
                     if record:
-                        out_x[k, g] = np.nan
-                        out_u[k, g] = np.nan
-                    continue
-                p = Pc[b]
-                for j in range(nx):
-                    xs[j] = L[i, _RX + j, ln]
-                xt = x_true(xs)
-                if record:
-                    out_x[k, g] = xt
-                y = quantize(sensor_out(p, xs) + noise[k, g], p[P_ADC_LSB])
-                rc = repeat(G[g], M[g], y, R[k, 0], R[k, 1], R[k, 2])
-                u = _invoke(step, C[g], S[g], y, rc, R[k, 1], R[k, 2])
-                u = supervise(Q[g], W[g], y, R[k, 0], u, watched_value(Q[g], S[g]))
-                if not math.isfinite(u):
-                    status[0, g] = NONFINITE_CONTROL
-                    status[1, g] = kg
+                        out_x[k, g] = xt
+                    CB[i, c_y * LANES + ln] = y
+                    CB[i, _lanes.SUP_Y * LANES + ln] = y
+                for i in range(n_blk):
+                    F = CB[i]
+                    for b in range(LANES):
+                        F[c_live * LANES + b] = 1.0
+                        F[_lanes.WATCH_LIVE * LANES + b] = 1.0
+                        F[_lanes.SUP_LIVE * LANES + b] = 1.0
+                        F[c_r * LANES + b] = R[k, 0]
+                        F[c_rd * LANES + b] = R[k, 1]
+                        F[c_rdd * LANES + b] = R[k, 2]
+                        F[_lanes.SUP_R * LANES + b] = R[k, 0]
+                    _step_lanes(step, F, LANES)
+                    _lanes.watched_lanes(F, LANES)
+                    for b in range(LANES):
+                        F[_lanes.SUP_U * LANES + b] = F[c_ret * LANES + b]
+                        F[_lanes.SUP_WATCHED * LANES + b] = F[_lanes.WATCH_RET * LANES + b]
+                    _lanes.supervise_lanes(F, LANES)
+                for b in range(m):
+                    g = lo + b
+                    i, ln = b // LANES, b % LANES
+                    if status[0, g] != OK:
+                        continue
+                    p = Pc[b]
+                    u = CB[i, _lanes.SUP_RET * LANES + ln]
+                    if not math.isfinite(u):
+                        status[0, g] = NONFINITE_CONTROL
+                        status[1, g] = kg
+                        if record:
+                            out_u[k, g] = np.nan
+                        _park(L, i, ln)
+                        _lanes_save(CB[i], ln, n_s, _lanes.SUP_NW, S, W, g)
+                        continue
+                    _hold(L, i, ln, p, u, kg, buf, ua, g, dt, record, out_u, k, w0, acc, xtl[b] - R[k, 0], sat_tol)
+            else:
+                # sample, control, supervise, hold: lane by lane (scalar kernels)
+                for b in range(m):
+                    g = lo + b
+                    i, ln = b // LANES, b % LANES
+                    if status[0, g] != OK:
+                        if record:
+                            out_x[k, g] = np.nan
+                            out_u[k, g] = np.nan
+                        continue
+                    p = Pc[b]
+                    xt, y = _sample(L, i, ln, p, xs, noise[k, g])
                     if record:
-                        out_u[k, g] = np.nan
-                    _park(L, i, ln)
-                    continue
-                ua[g] = _input_chain(p, u, kg, buf[g], ua[g], dt)
-                L[i, _RU, ln] = input_hysteresis(p, ua[g], buf[g])
-                if record:
-                    out_u[k, g] = ua[g]
-                if w0 >= 0 and kg >= w0:
-                    _accumulate(acc, g, xt - R[k, 0], ua[g], p[_UMIN], p[_UMAX], sat_tol)
+                        out_x[k, g] = xt
+                    rc = repeat(G[g], M[g], y, R[k, 0], R[k, 1], R[k, 2])
+                    u = _invoke(step, C[g], S[g], y, rc, R[k, 1], R[k, 2])
+                    u = supervise(Q[g], W[g], y, R[k, 0], u, watched_value(Q[g], S[g]))
+                    if not math.isfinite(u):
+                        status[0, g] = NONFINITE_CONTROL
+                        status[1, g] = kg
+                        if record:
+                            out_u[k, g] = np.nan
+                        _park(L, i, ln)
+                        continue
+                    _hold(L, i, ln, p, u, kg, buf, ua, g, dt, record, out_u, k, w0, acc, xt - R[k, 0], sat_tol)
             # the plant over [t_k, t_k+1): RK4 substeps, lanes innermost (vectorised)
             for i in range(n_blk):
                 _rk4_lanes(L, i, h, substeps)
@@ -345,10 +455,34 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                     continue
                 status[1, g] = kg
                 _park(L, i, ln)
+                if lanes_on:
+                    _lanes_save(CB[i], ln, n_s, _lanes.SUP_NW, S, W, g)
         for b in range(m):
             for j in range(nx):
                 X[j, lo + b] = L[b // LANES, _RX + j, b % LANES]
+            if lanes_on and status[0, lo + b] == OK:
+                _lanes_save(CB[b // LANES], b % LANES, n_s, _lanes.SUP_NW, S, W, lo + b)
     return 0
+
+
+@nb.njit(cache=True, inline="always")
+def _sample(L, i, ln, p, xs, nz):
+    """(true displacement [m], measured output [m]) of lane ln of block i (xs: scratch state), sensor noise nz [m]"""
+    for j in range(N_PLANT_X):
+        xs[j] = L[i, _RX + j, ln]
+    return x_true(xs), quantize(sensor_out(p, xs) + nz, p[P_ADC_LSB])
+
+
+@nb.njit(cache=True, inline="always")
+def _hold(L, i, ln, p, u, kg, buf, ua, g, dt, record, out_u, k, w0, acc, e, sat_tol):
+    """the voltage u [V] of draw g (lane ln of block i) through the input chain onto its plant; its
+    record and metrics (tracking error e [m])"""
+    ua[g] = _input_chain(p, u, kg, buf[g], ua[g], dt)
+    L[i, _RU, ln] = input_hysteresis(p, ua[g], buf[g])
+    if record:
+        out_u[k, g] = ua[g]
+    if w0 >= 0 and kg >= w0:
+        _accumulate(acc, g, e, ua[g], p[_UMIN], p[_UMAX], sat_tol)
 
 
 @nb.njit(cache=True, inline="always")
