@@ -1,6 +1,6 @@
 """The exported C code reproduces the numba kernels (compiled with the system C compiler, loaded by ctypes).
 
-The C is generated from the kernels' own Python source (deploy._c_translate); these tests compare it
+The C is generated from the kernels' own Python source (controllers._translate); these tests compare it
 with the numba kernels on stress inputs for every family and every AISMC option.
 
 Contract: outputs agree to 1e-12 V; without tanh (switching="sat", the default) they are bit-identical.

@@ -1,4 +1,4 @@
-"""The Python -> C translation of kernels (deploy._c_translate): what it supports is bit-identical to numba,
+"""The Python -> C translation of kernels (controllers._translate): what it supports is bit-identical to numba,
 what it does not support is an error naming the construct and its line (never wrong C)."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from piezostage.controllers._common import clip
 from piezostage.controllers.base import KernelBundle, KernelController
 from piezostage.controllers.layout import Layout
 from piezostage.deploy import KernelTranslationError, c_source, load_c
-from piezostage.deploy._c_translate import translate_kernel
+from piezostage.controllers._translate import translate_kernel
 
 ZP = Layout("DT GAIN LO HI N", c_prefix="P_", tail="W", bind=globals())
 ZS = Layout("ACC CNT LAST SWAP:2", c_prefix="S_", tail="HIST", bind=globals())
@@ -298,7 +298,7 @@ def test_translate_functions_modulo_and_tuple_locals(tmp_path, c_compiler):
 
     import numba as nb
 
-    from piezostage.deploy._c_translate import translate_functions
+    from piezostage.controllers._translate import translate_functions
 
     @nb.njit
     def _pair(a, b):

@@ -18,7 +18,7 @@ runs it for the n = LANES lanes of the block, reading its arrays and scalar argu
 Every lane computes exactly the scalar kernel's operations, in the same order, on the same values:
 the results are bitwise those of the scalar kernel (the lanes that do not take a branch compute it
 on other values and discard it). The source is read and typed by the C export's machinery
-(``deploy._c_translate``: the same subset of Python). A construct outside it (loops, slices, ...)
+(``controllers._translate``: the same subset of Python). A construct outside it (loops, slices, ...)
 raises :class:`LaneFormError`: the kernel then has no lane form and the batched loop calls it lane
 by lane.
 
@@ -64,7 +64,7 @@ class _Frame:
 
 class _LaneGen:
     def __init__(self, kernel, arrays: dict, home: int):
-        from ..deploy._c_translate import A, F, KernelTranslationError, _Translator
+        from ._translate import A, F, KernelTranslationError, _Translator
 
         self.A, self.F = A, F
         self.arrays = dict(arrays)
@@ -214,7 +214,7 @@ class _LaneGen:
         return out
 
     def _inline(self, frame, call, targets):
-        from ..deploy._c_translate import _unify
+        from ._translate import _unify
 
         helper = self._callee(frame, call)
         hsrc = self.tr._source(helper)

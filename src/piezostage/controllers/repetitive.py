@@ -5,7 +5,7 @@ a tracking error that repeats too. The repetitive stage learns it *online*, peri
 modifies the reference the controller receives (reference modification: it works around any family,
 AISMC, PID, SMC, or a closed servo), in the same compiled kernel :func:`repeat` that runs in
 :meth:`~piezostage.controllers.base.KernelController.step`, in the fused simulation loops and in the
-exported C (translated from this source by ``deploy._c_translate``, bit-identical).
+exported C (translated from this source by ``controllers._translate``, bit-identical).
 
 With N = T fs samples per period, the error e_k = r_s,k - y_k of the reading y [m] against the target
 r_s [m] of the reading (the reference r through the known first-order sensor lag, when

@@ -3,7 +3,7 @@
 Every :class:`~piezostage.controllers.base.KernelController` runs its family's kernel and then the
 compiled :func:`supervise` kernel, in :meth:`~piezostage.controllers.base.KernelController.step`,
 in the fused simulation loops and in the exported C (translated from this source by
-``deploy._c_translate``, bit-identical). Per sample, on a finite measurement y [m] and reference r [m]:
+``controllers._translate``, bit-identical). Per sample, on a finite measurement y [m] and reference r [m]:
 
 * tracking error: |r - y| > ``error_bound`` for ``error_time`` in a row (a loop that does not follow);
 * position: y outside [``y_min``, ``y_max``] for ``range_time`` in a row (a loop that runs away);

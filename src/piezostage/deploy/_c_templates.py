@@ -1,6 +1,6 @@
 """File templates of the C export (``string.Template``, ``$``-placeholders).
 
-The code itself is not written here: ``deploy._c_translate`` generates the controller's C (its layout
+The code itself is not written here: ``controllers._translate`` generates the controller's C (its layout
 enums, the helper functions and ``NAME_step``) from the numba kernel's own Python source.
 """
 
@@ -107,7 +107,7 @@ long ${name}_trip_sample(const ${name}_state *st);
 SOURCE = r"""/* ${name}.c -- ${kind} controller exported by piezostage ${version} (see ${name}.h)
  *
  * Generated from the Python source of the numba kernel ${kernel} and of the helpers it calls
- * (piezostage.deploy._c_translate): the same operations in the same order, so that compiled with
+ * (piezostage.controllers._translate): the same operations in the same order, so that compiled with
  * -ffp-contract=off it computes the same doubles. Index names come from the kernel's layouts.
  */
 #include <math.h>

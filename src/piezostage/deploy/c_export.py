@@ -2,7 +2,7 @@
 
 ``export_c(controller, folder, name="piezo_ctrl")`` writes the controller's kernel (any registered
 controller family: AISMC, PID, SMC, SMC-PI, or one registered at run time) translated to C from the
-numba kernel's own Python source (:mod:`piezostage.deploy._c_translate`), with the packed parameters
+numba kernel's own Python source (:mod:`piezostage.controllers._translate`), with the packed parameters
 and the initial state baked in as ``static const double`` arrays, for real-time targets (dSPACE,
 Speedgoat, NI, microcontrollers) at 10-20 kHz. The index names of the C (``P_DT``, ``S_KH``, ...)
 are the family's :class:`~piezostage.controllers.layout.Layout`, emitted as C enums. The generated
@@ -20,7 +20,7 @@ allocation, no libc beyond ``<math.h>``, ``double`` throughout. Compiled with ``
 the exported code reproduces the numba kernel to the last bit on the same machine (the tests allow
 1e-12 V for libm's tanh); :func:`piezostage.deploy.c_build.load_c` compiles and loads it with ctypes
 for that verification. A kernel construct the translation does not support is a
-:class:`~piezostage.deploy._c_translate.KernelTranslationError` naming the construct and its line.
+:class:`~piezostage.controllers._translate.KernelTranslationError` naming the construct and its line.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from ..controllers.repetitive import RC_PARAMS, RC_STATE, repeat
 from ..controllers.supervisor import SUP_PARAMS, SUP_STATE, supervise
 from ..errors import ParameterError
 from . import _c_templates as src
-from ._c_translate import KernelTranslationError, c_literal, translate_kernel
+from ..controllers._translate import KernelTranslationError, c_literal, translate_kernel
 
 __all__ = ["export_c", "CExport", "c_source", "EXPORTABLE_KINDS", "KernelTranslationError"]
 

@@ -103,6 +103,6 @@ def export_controller_fmu(controller, path, *, identifier: str | None = None, cc
 
 
 def _c(v: float) -> str:
-    from .._c_translate import c_literal
+    from ...controllers._translate import c_literal
 
     return c_literal(v)

@@ -33,7 +33,7 @@ from xml.sax.saxutils import quoteattr
 
 from ..._version import __version__
 from ...errors import ParameterError
-from .._c_translate import c_literal
+from ...controllers._translate import c_literal
 from ..base import DeployError
 from ..c_build import CFLAGS, _compile, find_compiler
 

@@ -1,6 +1,6 @@
 """The plant FMU: one axis of ``simulate``'s plant (the twin, a Stage, StageParams or an identified stage model).
 
-The C is generated from the simulator's own numba kernels by :func:`~piezostage.deploy._c_translate.translate_functions`:
+The C is generated from the simulator's own numba kernels by :func:`~piezostage.controllers._translate.translate_functions`:
 the input chain (saturation, DAC quantisation, delay line, slew limit: ``simulation._kernels._input_chain``;
 input-side play operators: ``models._kernels.input_hysteresis``),
 the RK4 integrator with its substeps over Eq. (6) and the realism items (``models._kernels.rk4_axis``
@@ -34,7 +34,7 @@ from ...errors import ParameterError
 from ...models import _kernels as PK
 from ...models.params import StageParams
 from ...models.twin import AXES, Realism, Stage
-from .._c_translate import c_literal, translate_functions
+from ...controllers._translate import c_literal, translate_functions
 from ._package import Var, build_fmu, dataclass_vars
 
 __all__ = ["export_plant_fmu", "plant_stage"]
@@ -227,7 +227,7 @@ def export_plant_fmu(plant, path, *, fs: float = 20e3, substeps: int | None = No
         f"/* the state at rest (simulation.engine.initial_state): {', '.join(PK.STATE_NAMES)} */",
         f"static const double PLANT_X0[N_PLANT_X] = {{{arr(x0)}}};",
         "",
-        "/* ---- generated from the simulator's numba kernels (deploy._c_translate) ---- */",
+        "/* ---- generated from the simulator's numba kernels (controllers._translate) ---- */",
         text,
         "/* ---- end of the generated code ---- */",
         _template(_RNG, names)])

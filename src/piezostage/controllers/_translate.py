@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..controllers.layout import Layout
+from .layout import Layout
 from ..errors import ParameterError
 
 __all__ = ["KernelTranslationError", "translate_kernel", "translate_functions", "CKernel", "c_literal"]
