@@ -228,7 +228,8 @@ def qs_simulate(kind, q, u, x0, z0, out):
 def rate_play_matrix(thresholds, c, states, u, u_before, dt, out):
     """rate-dependent play outputs along the samples ``u`` [input unit] into ``out`` (len(u), n).
 
-    ``thresholds`` (n,) r_i >= 0 [input unit]; ``beta`` [s] the radius per unit input rate;
+    ``thresholds`` (n,) r_i >= 0 [input unit]; ``c`` [s / input unit] the radii's relative growth
+    per unit input rate;
     ``states`` (n,) the play outputs before u[0] [input unit], updated in place; ``u_before`` the
     sample before u[0] (the rate at u[0] is |u[0] - u_before| / dt); ``dt`` [s] the sample period."""
     n = thresholds.shape[0]

@@ -125,9 +125,10 @@ def _half_cycles(u) -> np.ndarray:
 
 
 def spans_rates(u, *, factor: float = RATE_SPAN) -> bool:
-    """True when the input's half-cycles (between reversals larger than a tenth of its span) last
-    from short to long by more than ``factor`` (10th to 90th percentile of the record's time): the
-    record shows the operator at more than one rate, which a rate-dependent model needs"""
+    """True when the half-cycles of the input ``u`` (1-D, any unit; reversals larger than a tenth of
+    its span) last from short to long by more than ``factor`` (10th to 90th percentile of the
+    record's time): the record shows the operator at more than one rate, which a rate-dependent
+    model needs"""
     h = np.sort(_half_cycles(u))
     if h.size < 2:
         return False

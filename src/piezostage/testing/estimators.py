@@ -46,11 +46,13 @@ def rate_kit_record(segments, *, fs: float = 5_000.0, rate_dependent: bool = Tru
                     noise_rms: float = 2e-9, seed: int = 0):
     """(u [V], y [m], dt [s]) of a simulated actuator whose hysteresis depends on the input's rate,
     from rest: ``segments`` = ((f_hz, periods), ...), one after the other, each a sine 0.5 to 6.5 V
-    at f_hz for a whole number of periods (starting and ending at its minimum), through four play operators whose radii grow in proportion to
-    the rate, r_i (1 + |du/dt| / 2000 V/s) (Ang et al.'s rate-proportional loop width, not the
-    additive form the rate-dependent estimator fits), then a first-order lag of ``lag_s``
-    [s] (the ceramic's relaxation; 0: none), plus white sensor noise ``noise_rms`` [m].
-    ``rate_dependent=False``: fixed radii. A plain-Python loop (the kit's reference)."""
+    at f_hz for a whole number of periods (starting and ending at its minimum), through four
+    play operators whose radii grow in proportion to the rate, r_i (1 + |du/dt| / 2000 V/s) (Ang
+    et al.'s rate-proportional loop width: the form the rate-dependent estimator fits, on other
+    radii and weights), then a first-order lag of ``lag_s``
+    [s] (the ceramic's relaxation; 0: none), plus white sensor noise ``noise_rms`` [m] drawn with
+    ``seed``, sampled at ``fs`` [Hz]. ``rate_dependent=False``: fixed radii. A plain-Python loop (the
+    kit's reference)."""
     dt = 1.0 / fs
     u = np.concatenate([3.5 - 3.0 * np.cos(2.0 * np.pi * f * np.arange(int(round(p * fs / f))) * dt)
                         for f, p in segments])
