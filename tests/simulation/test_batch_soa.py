@@ -2,6 +2,7 @@
 several controller families, the realism items (noise included), a diverging draw and a supervisor
 trip; the metrics-only mode streams the window's metrics in time blocks without trajectories."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -78,6 +79,29 @@ def test_batch_is_bitwise_the_scalar_loop(twin, realism_name):
             assert status == _kernels.OK, (name, b)
             assert np.array_equal(res.x[:, b], x) and np.array_equal(res.u[:, b], u), (name, realism_name, b)
             assert tuple(res.trip[:, b]) == trip
+
+
+def test_batch_with_different_play_counts_is_bitwise_the_scalar_loop(twin):
+    """AISMC and PID draws whose controllers invert different counts of input plays (0 to 8) in the same
+    vector blocks (the plays loop of the lane forms masked per lane), on a plant with input plays"""
+    plays = ((0.6, 0.08), (0.25, 0.10), (2.0, 0.04), (1.2, 0.06), (0.4, 0.03), (0.9, 0.02), (1.6, 0.02), (3.0, 0.01))
+    counts = [0, 2, 8, 1, 4, 0, 3, 5, 8, 2]
+    realism = REALISMS["payload-contact-play"](twin)
+    nom = twin.nominal_params("x")
+    plants = [nom.replace(k=nom.k * (1 + 0.02 * i)) for i in range(len(counts))]
+    ref = ps.multi_reference()
+    n_steps = 400
+    R = ref.sample(n_steps, 1 / FS)
+    a = ps.design_aismc(twin, fs=FS, auto=False)
+    pid = ps.design_pid(nom, fs=FS)
+    for make in (lambda n: ps.AISMC(a.replace(input_play=plays[:n])),
+                 lambda n: ps.PID(dataclasses.replace(pid, input_play=plays[:n]))):
+        ctrls = [make(n) for n in counts]
+        res = ps.simulate_batch(plants, ctrls, reference=ref, duration=n_steps / FS, fs=FS, realism=realism, seed=5)
+        for b, (p, c) in enumerate(zip(plants, ctrls)):
+            x, u, status, _, trip = scalar_reference(p, c, realism, R, 5, b, n_steps)
+            assert status == _kernels.OK and tuple(res.trip[:, b]) == trip
+            assert np.array_equal(res.x[:, b], x) and np.array_equal(res.u[:, b], u), (type(c).__name__, b)
 
 
 def test_failing_draw_and_supervisor_trip_match_the_scalar_loop(twin):

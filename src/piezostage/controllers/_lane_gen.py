@@ -13,13 +13,17 @@ runs it for the n = LANES lanes of the block, reading its arrays and scalar argu
   inside is if-converted in place; any other computes the masks of its two branches in one lane
   loop and runs a branch only when some lane takes it (a branch on a parameter, e.g. tanh or sat,
   costs nothing on the lanes that do not take it); ``return`` clears the lane's running flag;
+* ``for j in range(count)`` with a count that may differ per lane (the AISMC's and the PID's loops
+  over their input plays) runs to the block's largest count, j one value for all lanes, each
+  iteration's stores masked by ``j < count`` of the lane (a mask row, as a branch's): the values the
+  loop hands on keep, on a lane past its count, what its own last iteration left;
 * the kernel's compiled helpers (``numba.njit`` functions it calls) are inlined in the source.
 
 Every lane computes exactly the scalar kernel's operations, in the same order, on the same values:
 the results are bitwise those of the scalar kernel (the lanes that do not take a branch compute it
 on other values and discard it). The source is read and typed by the C export's machinery
-(``controllers._translate``: the same subset of Python). A construct outside it (loops, slices, ...)
-raises :class:`LaneFormError`: the kernel then has no lane form and the batched loop calls it lane
+(``controllers._translate``: the same subset of Python). A construct outside it (slices, ``while``,
+``break``, a return inside a loop, ...) raises :class:`LaneFormError`: the kernel then has no lane form and the batched loop calls it lane
 by lane.
 
 ``python -m piezostage.controllers._dispatch_gen`` writes the lane forms of the built-in families
@@ -171,6 +175,9 @@ class _LaneGen:
                              orelse=self._flatten(frame, st.orelse))
                 out.append(new)
                 continue
+            if isinstance(st, ast.For):
+                out.append(self._loop_node(frame, st))
+                continue
             call = None
             if isinstance(st, ast.Expr) and isinstance(st.value, ast.Call):
                 call, targets = st.value, None
@@ -212,6 +219,38 @@ class _LaneGen:
             else:
                 self.fail(frame.src, st, type(st).__name__)
         return out
+
+    def _loop_node(self, frame, st):
+        """``for j in range(count)``: the loop variable one Python int for all lanes (not a row), the
+        count per lane (each lane's iterations past its own count are masked off)"""
+        it, var = st.iter, st.target
+        if not (isinstance(var, ast.Name) and isinstance(it, ast.Call) and isinstance(it.func, ast.Name)
+                and it.func.id == "range" and len(it.args) == 1 and not st.orelse):
+            self.fail(frame.src, st, "a for loop other than `for name in range(count)`")
+        inside = {id(n) for n in ast.walk(st)}
+        if any(isinstance(n, ast.Name) and n.id == var.id and id(n) not in inside
+               and not any(id(n) in {id(x) for x in ast.walk(f)} for f in ast.walk(frame.src.tree)
+                           if isinstance(f, ast.For) and isinstance(f.target, ast.Name) and f.target.id == var.id)
+               for n in ast.walk(frame.src.tree)):
+            self.fail(frame.src, st, f"the loop variable {var.id!r} used outside its loop")
+        if any(isinstance(n, ast.Name) and n.id == var.id and isinstance(n.ctx, ast.Store)
+               for b in st.body for n in ast.walk(b)):
+            self.fail(frame.src, st, f"an assignment to the loop variable {var.id!r}")
+        self._no_helper_calls(frame, it.args[0])
+        count = self._rename(frame, it.args[0])
+        self.n_inline += 1
+        name = f"j{self.n_inline}_"
+        old = frame.ren.get(var.id)
+        frame.ren[var.id] = ast.Name(id=name, ctx=ast.Load())
+        body = self._flatten(frame, st.body)
+        if old is None:
+            del frame.ren[var.id]
+        else:
+            frame.ren[var.id] = old
+        for n in _walk_body(body):
+            if isinstance(n, (ast.Return, tuple)):
+                self.fail(frame.src, st, "a return inside a loop")
+        return ast.For(target=ast.Name(id=name, ctx=ast.Store()), iter=count, body=body, orelse=[])
 
     def _inline(self, frame, call, targets):
         from ._translate import _unify
@@ -311,6 +350,11 @@ class _LaneGen:
                 seg += 1
                 seg = self._segments(st.body, out, seg)
                 seg = self._segments(st.orelse, out, seg)
+            elif isinstance(st, ast.For):
+                cur = None
+                out.append((seg, st.iter))
+                seg += 1
+                seg = self._segments(st.body, out, seg)
             elif isinstance(st, tuple) or isinstance(st, ast.Return):
                 cur = None
                 out.append((seg, st))
@@ -335,6 +379,24 @@ class _LaneGen:
         keep = {n for n, segs in where.items() if len(segs) == 1}
         keep -= {"v_" + k for k in self.inputs}
         keep -= {n for n in self.types if "__" in n}
+        # a loop: the names one iteration hands to the next (read before the body surely assigns them)
+        # are rows; a name the body surely assigns before reading it and that nothing outside the loop
+        # reads needs no select on the lanes past their count (``private``)
+        for loop in (n for n in _walk_body(self.body) if isinstance(n, ast.For)):
+            carried, assigned = set(), set()
+            for st in loop.body:
+                loads = {n.id for n in _walk_body([st]) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+                carried |= (loads & set(self.types)) - assigned
+                if isinstance(st, ast.Assign) and isinstance(st.targets[0], ast.Name):
+                    assigned.add(st.targets[0].id)
+                elif not isinstance(st, ast.Assign):
+                    carried |= {n.id for n in _walk_body([st]) if isinstance(n, ast.Name)
+                                and isinstance(n.ctx, ast.Store)} - assigned
+            inner = {id(n) for n in _walk_body(loop.body)}
+            outside = {n.id for n in _walk_body(self.body) if isinstance(n, ast.Name) and id(n) not in inner}
+            stored = {n.id for n in _walk_body(loop.body) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+            keep -= carried
+            loop.private = (stored & assigned) - carried - outside
         return keep
 
     # -- emission ----------------------------------------------------------------------------------
@@ -451,6 +513,9 @@ class _LaneGen:
                     self._emit_block(st.orelse, lines, ind + "    ", masks + [me], lives)
                     if len(lines) == n0:
                         lines.append(f"{ind}    pass")
+            elif isinstance(st, ast.For):
+                flush()
+                self._emit_loop(st, lines, ind, masks, lives)
             elif isinstance(st, tuple):
                 flush()
                 kind, live = st
@@ -477,6 +542,27 @@ class _LaneGen:
             else:
                 run.append(st)
         flush()
+
+    def _emit_loop(self, st, lines, ind, masks, lives):
+        """a loop whose count may differ per lane: run to the block's largest count, each iteration's
+        stores masked by ``j < count`` of the lane (a mask row, as a branch's); the lanes past their
+        count keep every value the loop hands on (``_segment_locals``)"""
+        self.n_inline += 1
+        k = self.n_inline
+        cnt, mj = self._row(f"__count{k}"), self._row(f"__mask{k}j")
+        top, j = f"top{k}", st.target.id
+        lines.append(f"{ind}{top} = 0")
+        self._loop(lines, ind)
+        lines.append(f"{ind}    m = {self._mask(masks, lives)}")
+        lines.append(f"{ind}    c = int({self._expr(st.iter, self.segment_locals)}) if m else 0")
+        lines.append(f"{ind}    {self._cell(cnt)} = float(c)")
+        lines.append(f"{ind}    {top} = max({top}, c)")
+        self.defined |= {n.id for n in _walk_body(st.body) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)
+                         and n.id not in st.private}
+        lines.append(f"{ind}for {j} in range({top}):")
+        self._loop(lines, ind + "    ")
+        lines.append(f"{ind}        {self._cell(mj)} = 1.0 if {j} < {self._cell(cnt)} else 0.0")
+        self._emit_block(st.body, lines, ind + "    ", masks + [mj], lives)
 
     _CHEAP = {"abs", "min", "max", "int", "float", "bool", "isfinite", "isnan", "isinf"}
 
@@ -541,6 +627,26 @@ def _mark_returns(body, frame):
         elif isinstance(st, ast.If):
             _mark_returns(st.body, frame)
             _mark_returns(st.orelse, frame)
+
+
+def _walk_body(body):
+    """every node of the statements ``body`` (the generated ifs and loops included; the markers of a
+    helper's returns yielded as they are)"""
+    for st in body:
+        if isinstance(st, tuple):
+            yield st
+        elif isinstance(st, ast.If):
+            yield st
+            yield from ast.walk(st.test)
+            yield from _walk_body(st.body)
+            yield from _walk_body(st.orelse)
+        elif isinstance(st, ast.For):
+            yield st
+            yield from ast.walk(st.target)
+            yield from ast.walk(st.iter)
+            yield from _walk_body(st.body)
+        else:
+            yield from ast.walk(st)
 
 
 def _fold(e):
