@@ -192,6 +192,25 @@ def test_quick_report_first_screen_figures_and_size(quick_study):
         assert f"]({stem}.svg)" in md
 
 
+def test_envelope_keeps_the_first_extreme_of_every_bin():
+    """the vectorised envelope equals np.argmin / np.argmax bin by bin (first of tied extremes; NaN and
+    inf count as 0 for the choice and are kept as they are)"""
+    rng = np.random.default_rng(4)
+    for n in (4001, 10_007, 50_000):
+        t = np.arange(n) * 1e-4
+        for y in (rng.standard_normal(n), np.round(rng.standard_normal(n)),
+                  np.where(rng.random(n) < 0.1, np.nan, rng.standard_normal(n)),
+                  np.where(rng.random(n) < 0.05, np.inf, 1.0)):
+            edges = np.linspace(0, n, 2001).astype(np.int64)
+            f = np.where(np.isfinite(y), y, 0.0)
+            want = {0, n - 1}
+            for a, b in zip(edges[:-1], edges[1:]):
+                want |= {a + int(np.argmin(f[a:b])), a + int(np.argmax(f[a:b]))}
+            want = np.array(sorted(want))
+            ((tt, yy),) = envelope(t, y)
+            assert np.array_equal(tt, t[want]) and np.array_equal(yy, y[want], equal_nan=True)
+
+
 def test_figures_are_reproducible_and_lines_keep_their_extremes(tmp_path):
     from piezostage.reports.experiment_figures import comparison_figure
 

@@ -510,20 +510,19 @@ def _run_study(config: SuiteConfig, out, *, jobs: int, progress, figures: bool) 
     progress.start(n_ident + len(keys) + len(config.experiments) + 1)
 
     if jobs > 1:
-        ident, fig_files, gains, done, loops, learning, outcomes = _parallel_phases(config, folder, keys, jobs,
-                                                                                    progress, figures, timings)
+        (ident, fig_files, gains, done, loops, learning, outcomes, robustness,
+         compare) = _parallel_phases(config, folder, keys, jobs, progress, figures, timings)
         designs = _write_designs(folder, keys, gains, done)
     else:
         ident, fig_files, gains, done, designs, loops, learning, outcomes = _serial_phases(config, folder, keys,
                                                                                            progress, figures, timings)
-
-    # every controller kind on the same uncertain plants (issue 10)
-    robustness = _robustness_task(config, keys, gains, ident.model, folder, figures, fig_files, timings, progress)
-    # METHOD as written, side by side (issue 11 item 8)
-    t0 = time.perf_counter()
-    compare = compare_phase(config, ident, progress)
-    if compare is not None:
-        timings["compare_s"] = time.perf_counter() - t0
+        # every controller kind on the same uncertain plants (issue 10)
+        robustness = _robustness_task(config, keys, gains, ident.model, folder, figures, fig_files, timings, progress)
+        # METHOD as written, side by side (issue 11 item 8)
+        t0 = time.perf_counter()
+        compare = compare_phase(config, ident, progress)
+        if compare is not None:
+            timings["compare_s"] = time.perf_counter() - t0
 
     # 5. report
     t0 = time.perf_counter()
@@ -604,40 +603,72 @@ def compare_phase(config: SuiteConfig, ident, progress=None) -> dict | None:
     and noise draw; its records carry the column id (:data:`VARIANT_COLUMNS`) as ``controller`` and
     ``"family": "aismc"``. ``design_model``: every controller designed from the other design model (the
     plant's nominal parameters, or a model identified as the study does) and run through
-    ``[compare] experiments`` (under --quick: those of the quick suite)."""
+    ``[compare] experiments`` (under --quick: those of the quick suite). The two parts are independent
+    (:func:`_compare_variant`, :func:`_compare_design_model`): ``reproduce --jobs N`` runs them as two
+    tasks."""
+    return _compare_doc(config, _compare_variant(config, ident.model, progress), _compare_design_model(config, progress))
+
+
+def _compare_doc(config: SuiteConfig, variant, design_model) -> dict | None:
+    """metrics.json's "compare" from its two parts (None: the suite asks for neither)"""
     cmp = config.compare
     if cmp.aismc_variant is None and cmp.design_model is None:
         return None
-    progress = progress or NullProgress()
     out = {}
     if cmp.aismc_variant is not None:
-        column, label = VARIANT_COLUMNS[cmp.aismc_variant]
-        exps = tuple(e.model_copy(update={"controllers": ("aismc",),
-                                          "aismc": e.aismc.model_copy(update={"variant": cmp.aismc_variant})})
-                     for e in config.experiments if "aismc" in e.controllers)
-        sub = config.model_copy(update={"experiments": exps})
-        gains, errors = _designed(sub, ident.model, progress, label)
-        records = _run_all(sub, gains, progress, label)
-        for r in records:
-            r.update(controller=column, family="aismc", variant=cmp.aismc_variant)
-        out["aismc_variant"] = {"variant": cmp.aismc_variant, "column": column, "label": label,
-                                "design_model": config.design_model, "records": records,
-                                "designs": {k: {"error": err, "gains": _gains_summary(g)}
-                                            for (k, err), g in zip(errors.items(), gains.values())}}
+        out["aismc_variant"] = variant
     if cmp.design_model is not None:
-        names = set(cmp.experiments or [e.name for e in config.experiments])
-        exps = tuple(e for e in config.experiments if e.name in names)
-        entry = {"design_model": cmp.design_model, "experiments": [e.name for e in exps],
-                 "of": config.design_model, "records": []}
-        if exps:
-            sub = config.model_copy(update={"experiments": exps,
-                                            "study": config.study.model_copy(update={"design_model": cmp.design_model})})
-            other = identify(sub, _Recorder())
-            gains, errors = _designed(sub, other.model, progress, f"designed from the {cmp.design_model} model")
-            entry["records"] = _run_all(sub, gains, progress, f"designed from the {cmp.design_model} model")
-            entry["designs"] = errors
-        out["design_model"] = entry
+        out["design_model"] = design_model
     return out
+
+
+def _compare_variant(config: SuiteConfig, model, progress=None) -> dict | None:
+    """``[compare] aismc_variant``'s entry (None when not asked): the variant designed from ``model``"""
+    cmp = config.compare
+    if cmp.aismc_variant is None:
+        return None
+    progress = progress or NullProgress()
+    column, label = VARIANT_COLUMNS[cmp.aismc_variant]
+    exps = tuple(e.model_copy(update={"controllers": ("aismc",),
+                                      "aismc": e.aismc.model_copy(update={"variant": cmp.aismc_variant})})
+                 for e in config.experiments if "aismc" in e.controllers)
+    sub = config.model_copy(update={"experiments": exps})
+    gains, errors = _designed(sub, model, progress, label)
+    records = _run_all(sub, gains, progress, label)
+    for r in records:
+        r.update(controller=column, family="aismc", variant=cmp.aismc_variant)
+    return {"variant": cmp.aismc_variant, "column": column, "label": label,
+            "design_model": config.design_model, "records": records,
+            "designs": {k: {"error": err, "gains": _gains_summary(g)}
+                        for (k, err), g in zip(errors.items(), gains.values())}}
+
+
+def _compare_design_model(config: SuiteConfig, progress=None) -> dict | None:
+    """``[compare] design_model``'s entry (None when not asked): every controller designed from the other
+    design model (it needs nothing of the study's own identification)"""
+    cmp = config.compare
+    if cmp.design_model is None:
+        return None
+    progress = progress or NullProgress()
+    names = set(cmp.experiments or [e.name for e in config.experiments])
+    exps = tuple(e for e in config.experiments if e.name in names)
+    entry = {"design_model": cmp.design_model, "experiments": [e.name for e in exps],
+             "of": config.design_model, "records": []}
+    if exps:
+        sub = config.model_copy(update={"experiments": exps,
+                                        "study": config.study.model_copy(update={"design_model": cmp.design_model})})
+        other = identify(sub, _Recorder())
+        gains, errors = _designed(sub, other.model, progress, f"designed from the {cmp.design_model} model")
+        entry["records"] = _run_all(sub, gains, progress, f"designed from the {cmp.design_model} model")
+        entry["designs"] = errors
+    return entry
+
+
+def _compare_task(part: str, config: SuiteConfig, model=None):
+    """one part of the compare phase on a worker: (part, entry, progress calls)"""
+    rec = _Recorder()
+    entry = _compare_variant(config, model, rec) if part == "variant" else _compare_design_model(config, rec)
+    return part, entry, rec.calls
 
 
 def _reference_experiment(config: SuiteConfig):
@@ -661,25 +692,55 @@ def _phase_designs(config: SuiteConfig, keys: list, gains: dict, exp=None) -> di
     return out
 
 
+def _robustness_designs(config: SuiteConfig, keys: list, gains: dict) -> dict:
+    """controller kind -> the gains the robustness phase runs (the multi experiment's design of each kind)"""
+    return {kind: g for kind, (_, g) in _phase_designs(config, keys, gains, _reference_experiment(config)).items()}
+
+
+def _robustness_of(config: SuiteConfig, designs: dict, model, progress=None) -> dict:
+    """:func:`~piezostage.experiments.robustness.robustness_phase` of ``designs`` with the suite's set,
+    draws and seed"""
+    from .robustness import robustness_phase
+
+    rc = config.robustness
+    return robustness_phase(designs, config.stage(), uncertainty=rc.uncertainty, design_model=model,
+                            draws=rc.quick_draws if config.quick else rc.draws,
+                            seed=rc.seed if rc.seed is not None else derived_seed(config.seed, "robustness"),
+                            progress=progress)
+
+
+def _robustness_kind_task(config: SuiteConfig, kind: str, gains, model):
+    """the robustness phase of one controller kind on a worker: (kind, its entry, progress calls). The
+    draws depend on (seed, draw) only, so each kind alone meets the plants it meets in the whole phase."""
+    rec = _Recorder()
+    out = _robustness_of(config, {kind: gains}, model, rec)
+    return kind, out, rec.calls
+
+
+def _robustness_merge(parts: dict, order) -> dict:
+    """the phase's entry from the entries of its kinds (``order``: the kinds in the phase's order)"""
+    order = list(order)
+    out = dict(parts[order[0]])
+    out["controllers"] = {kind: parts[kind]["controllers"][kind] for kind in order}
+    return out
+
+
+def _robustness_figure(out: dict, folder: Path) -> Path:
+    from ..reports import experiment_figures as ef
+    from ..reports.robustness_figures import robustness_cdf_figure
+
+    return robustness_cdf_figure(out, ef.figure_path(folder, "robustness-cdf"))
+
+
 def _robustness_task(config, keys, gains, model, folder, figures, fig_files, timings, progress=None):
     """the robustness phase (``[robustness]``, off unless the suite turns it on): metrics.json's
     "robustness" (None when off); its figure is appended to ``fig_files``"""
-    rc = config.robustness
-    if not rc.enabled:
+    if not config.robustness.enabled:
         return None
     t0 = time.perf_counter()
-    from .robustness import robustness_phase
-
-    designs = {kind: g for kind, (_, g) in _phase_designs(config, keys, gains, _reference_experiment(config)).items()}
-    out = robustness_phase(designs, config.stage(), uncertainty=rc.uncertainty, design_model=model,
-                           draws=rc.quick_draws if config.quick else rc.draws,
-                           seed=rc.seed if rc.seed is not None else derived_seed(config.seed, "robustness"),
-                           progress=progress)
+    out = _robustness_of(config, _robustness_designs(config, keys, gains), model, progress)
     if figures:
-        from ..reports import experiment_figures as ef
-        from ..reports.robustness_figures import robustness_cdf_figure
-
-        fig_files.append(robustness_cdf_figure(out, ef.figure_path(folder, "robustness-cdf")))
+        fig_files.append(_robustness_figure(out, folder))
     timings["robustness_s"] = time.perf_counter() - t0
     return out
 
@@ -812,10 +873,12 @@ def _loop_task(label: str, kind: str, gains, plant, folder: Path, measure: bool,
 
 
 def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> tuple:
-    """identification, designs, loops and experiments on ``jobs`` worker processes, each task started
-    as soon as what it needs is done: the plant's design records beside the fit, the identification
-    figures beside the designs, an experiment as soon as its own designs are done, the loops beside
-    the experiments, the learning phase once every design is done. Every task is the function the serial study runs, with the same inputs and
+    """identification, designs, loops, experiments, learning, robustness and compare on ``jobs`` worker
+    processes, each task started as soon as what it needs is done: the plant's design records and the
+    compare phase's other design model beside the fit, the identification figures and the AISMC
+    variant beside the designs, an experiment as soon as its own designs are done, the loops beside
+    the experiments, the learning phase and the robustness phase (one task per controller kind) once
+    every design is done. Every task is the function the serial study runs, with the same inputs and
     seeds, so the numbers are those of ``jobs = 1``."""
     plant = config.stage()
     dseed = derived_seed(config.seed, "design")
@@ -828,11 +891,18 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
     needs = {e.name: list(dict.fromkeys(_design_key(n, e, a) for n in e.controllers for a in e.axes))
              for e in config.experiments}
     submitted, t_phase = set(), {}
+    rob_parts, rob_kinds, cmp_parts = {}, None, {}
     futures = {}
     pool = _pool(jobs)
 
     def submit(tag, fn, *args):
         futures[pool.submit(fn, *args)] = tag
+
+    def rob_designs():
+        nonlocal rob_kinds
+        designs = _robustness_designs(config, keys, gains)
+        rob_kinds = list(designs)
+        return designs
 
     def loops_so_far():
         return [entry for i in sorted(loop_results) for entry in loop_results[i][0]]
@@ -862,6 +932,13 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
             submitted.add("learning")
             t_phase["learning"] = time.perf_counter()
             submit(("learning",), _learning_task, config, keys, gains, ident.model, plant, folder, figures)
+            if config.robustness.enabled:  # the longest tasks: queued before the last experiments
+                t_phase["robustness"] = time.perf_counter()
+                for kind, g in rob_designs().items():
+                    submit(("robustness", kind), _robustness_kind_task, config, kind, g, ident.model)
+        if model_ready and config.compare.aismc_variant is not None and "compare-variant" not in submitted:
+            submitted.add("compare-variant")
+            submit(("compare", "variant"), _compare_task, "variant", config, ident.model)
         for e in config.experiments:
             if ("experiment", e.name) not in submitted and all(k in done for k in needs[e.name]):
                 submitted.add(("experiment", e.name))
@@ -878,6 +955,9 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
                 inputs[k] = {}
             else:
                 submit(("inputs", k), _plant_inputs_task, k, config.fs, plant, dseed)
+        t_phase["compare"] = time.perf_counter()
+        if config.compare.design_model is not None:  # needs nothing of the study's identification
+            submit(("compare", "design_model"), _compare_task, "design_model", config)
         while futures:
             finished, _ = wait(list(futures), return_when=FIRST_COMPLETED)
             for f in finished:
@@ -907,6 +987,12 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
                 elif tag[0] == "learning":
                     learning, learning_figs = result
                     timings["learning_s"] = now - t_phase["learning"]
+                elif tag[0] in ("robustness", "compare"):
+                    part, entry, calls = result
+                    for how, text in calls:
+                        getattr(progress, how)(text)
+                    (rob_parts if tag[0] == "robustness" else cmp_parts)[part] = entry
+                    timings[f"{tag[0]}_s"] = now - t_phase[tag[0]]
                 elif tag[0] == "loop":
                     loop_results[tag[1]] = result
                     for entry in result[0]:
@@ -937,14 +1023,40 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
     for e in config.experiments:
         if e.name in outcomes:
             fig_files.extend(outcomes[e.name].figures)
-    return ident, fig_files, gains, done, loops_so_far(), learning, outcomes
+    robustness = None
+    if config.robustness.enabled:
+        t0 = time.perf_counter()
+        robustness = _robustness_merge(rob_parts, rob_kinds)
+        if figures:
+            fig_files.append(_robustness_figure(robustness, folder))
+        timings["robustness_s"] += time.perf_counter() - t0
+    compare = _compare_doc(config, cmp_parts.get("variant"), cmp_parts.get("design_model"))
+    return ident, fig_files, gains, done, loops_so_far(), learning, outcomes, robustness, compare
+
+
+def _numba_threads_started() -> bool:
+    """whether this process has started numba's parallel threading layer (GNU OpenMP, the usual one,
+    aborts a forked child that runs a parallel kernel after that)"""
+    try:
+        from numba.np.ufunc import parallel
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return False
+    return bool(getattr(parallel, "_is_initialized", True))
 
 
 def _pool(jobs: int) -> ProcessPoolExecutor:
+    """the study's worker processes: forked (they start at once and share the parent's imports), unless
+    this process already runs numba's threads (a Python session that ran a batch before the study):
+    then started by a fork server, whose children never inherit them (the robustness tasks run the
+    batched, threaded kernel on the workers)"""
     import multiprocessing as mp
 
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),))
+    methods = mp.get_all_start_methods()
+    if "fork" in methods and not _numba_threads_started():
+        return ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("fork"), initializer=_worker_init,
+                                   initargs=(os.getpid(),))
+    ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init, initargs=(None,))
 
 
 def _stop_workers(pool: ProcessPoolExecutor) -> None:
@@ -955,10 +1067,12 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
             pass
 
 
-def _worker_init(parent: int) -> None:
+def _worker_init(parent: int | None) -> None:
     """a pool worker ends with the run: killed with its parent (Linux: the parent-death signal), so a
-    killed run leaves no orphan writing figures into the folder after it. Ctrl-C is the parent's to
-    handle: it stops the workers (a worker interrupted on its own would print a traceback)."""
+    killed run leaves no orphan writing figures into the folder after it (``parent``: the run's pid
+    for a forked worker; None for one a fork server started, whose parent, the server, ends with the
+    run). Ctrl-C is the parent's to handle: it stops the workers (a worker interrupted on its own
+    would print a traceback)."""
     import signal
     import sys
 
@@ -970,5 +1084,5 @@ def _worker_init(parent: int) -> None:
             ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
         except (OSError, AttributeError):
             pass
-    if os.getppid() != parent:  # the parent died before the signal was armed
+    if parent is not None and os.getppid() != parent:  # the parent died before the signal was armed
         os._exit(1)

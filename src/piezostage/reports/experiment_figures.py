@@ -93,8 +93,8 @@ def tracking_figure(exp, runs: dict, path) -> Path:
         for ax in (top, bot):
             ax.grid(True, alpha=0.3)
     h, lab = _legend_order(axs[0, 0])
-    _top_legend(fig, h, lab, f"{exp.name}: tracking (shaded: evaluation window) and error over the window")
-    return save_figure(fig, path)
+    rect = _top_legend(fig, h, lab, f"{exp.name}: tracking (shaded: evaluation window) and error over the window")
+    return save_figure(fig, path, tight=rect)
 
 
 def _contact_surface(exp):
@@ -107,12 +107,18 @@ def _contact_surface(exp):
     return real.get("contact_position", Realism().contact_position)
 
 
-def _top_legend(fig, handles, labels, title: str) -> None:
-    """title and one legend row above all panels"""
-    fig.suptitle(title, y=0.995)
-    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.955), ncol=len(labels), frameon=False,
-               handlelength=1.6, columnspacing=1.2)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.9))
+#: the height [in] a top legend (:func:`_top_legend`) takes above the panels: the title and one row
+TOP_LEGEND_HEAD = 0.4
+
+
+def _top_legend(fig, handles, labels, title: str) -> tuple:
+    """title and one legend row above all panels; returns the rect the panels are laid out in
+    (``save_figure``'s ``tight``)"""
+    h = fig.get_figheight()
+    fig.suptitle(title, y=1.0 - 0.02 / h)
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1.0 - 0.2 / h), ncol=len(labels),
+               frameon=False, handlelength=1.6, columnspacing=1.2)
+    return (0.0, 0.0, 1.0, 1.0 - TOP_LEGEND_HEAD / h)
 
 
 def control_figure(exp, runs: dict, path) -> Path:
@@ -150,9 +156,9 @@ def control_figure(exp, runs: dict, path) -> Path:
         ax.grid(True, alpha=0.3)
         if len(exp.axes) > 1:
             ax.legend(loc="best", frameon=False)
-    _top_legend(fig, h, lab, f"{exp.name}: control voltage (axis {a}; piezo voltage = 20 u)"
-                + (" and AISMC adaptive gain" if has_gain else ""))
-    return save_figure(fig, path)
+    rect = _top_legend(fig, h, lab, f"{exp.name}: control voltage (axis {a}; piezo voltage = 20 u)"
+                       + (" and AISMC adaptive gain" if has_gain else ""))
+    return save_figure(fig, path, tight=rect)
 
 
 def experiment_figures(exp, runs: dict, out: Path) -> list:
@@ -198,8 +204,7 @@ def identification_figure(t, u, y, y_model, path, *, title: str = "") -> Path:
              fontsize=8)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    return save_figure(fig, path)
+    return save_figure(fig, path, tight=True)
 
 
 def comparison_figure(records: list, path, *, metric: str = "e_rms_permille", peak: str = "e_max_permille") -> Path:
@@ -249,8 +254,7 @@ def comparison_figure(records: list, path, *, metric: str = "e_rms_permille", pe
     order = sorted(range(len(lab)), key=lambda i: lab[i] == "max (tick)")
     ax.legend([h[i] for i in order], [lab[i] for i in order], loc="lower left", bbox_to_anchor=(-0.02, 1.0), ncol=2,
               frameon=False, handlelength=1.4, columnspacing=1.0)
-    fig.tight_layout()
-    return save_figure(fig, path)
+    return save_figure(fig, path, tight=True)
 
 
 def transient_figure(traces: dict, path, *, band_nm: float = 100.0, T_f: float | None = 2e-3) -> Path:
@@ -278,5 +282,4 @@ def transient_figure(traces: dict, path, *, band_nm: float = 100.0, T_f: float |
     ax.set_title("finite-time transient test: stage at rest at 0, x_d(0) = 20 µm")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
-    fig.tight_layout()
-    return save_figure(fig, path)
+    return save_figure(fig, path, tight=True)

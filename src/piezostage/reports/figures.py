@@ -57,9 +57,13 @@ def figure_path(folder, stem: str) -> Path:
     return Path(folder) / f"{stem}{FIGURE_SUFFIX}"
 
 
-def save_figure(fig, path) -> Path:
+def save_figure(fig, path, *, tight=None) -> Path:
     """render ``fig`` in memory (SVG, or PNG at 2x for a ``.png`` path), then write it atomically.
 
+    ``tight``: None, the saved figure is cropped to what it draws (``bbox_inches="tight"``); True or a
+    rect (left, bottom, right, top in figure fractions), the panels are laid out in the figure's own
+    size by ``fig.tight_layout(rect=...)`` first and the figure is saved at that size, without the
+    second layout pass of the crop (the figure's outer margins are then tight_layout's pad).
     The bytes depend on the figure only: the SVG carries no date and its ids come from a fixed
     salt; text stays text (``svg.fonttype = none``), so it is sharp and searchable."""
     import matplotlib
@@ -68,9 +72,11 @@ def save_figure(fig, path) -> Path:
     path = Path(path)
     fmt = path.suffix.lower() if path.suffix.lower() in _METADATA else FIGURE_SUFFIX
     buf = io.BytesIO()
+    if tight is not None:
+        fig.tight_layout(**({} if tight is True else {"rect": tuple(tight)}))
     with matplotlib.rc_context(_SAVE_RC):
-        fig.savefig(buf, format=fmt[1:], dpi=200 if fmt == ".png" else 100, bbox_inches="tight",
-                    metadata=_METADATA[fmt])
+        fig.savefig(buf, format=fmt[1:], dpi=200 if fmt == ".png" else 100,
+                    bbox_inches="tight" if tight is None else None, metadata=_METADATA[fmt])
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
 
@@ -88,15 +94,22 @@ def envelope(t, *ys, max_points: int = MAX_LINE_POINTS) -> list:
         if n <= max_points:
             out.append((t, y))
             continue
-        edges = np.linspace(0, n, max_points // 2 + 1).astype(np.int64)
+        edges = np.linspace(0, n, max_points // 2 + 1).astype(np.int64)  # bins of >= 2 samples
         finite = np.where(np.isfinite(y), y, 0.0)
-        idx = [0, n - 1]
-        for a, b in zip(edges[:-1], edges[1:]):
-            seg = finite[a:b]
-            idx += [a + int(np.argmin(seg)), a + int(np.argmax(seg))]
-        idx = np.unique(np.asarray(idx, dtype=np.int64))
+        idx = np.unique(np.concatenate(([0, n - 1], _first_in_bins(finite, edges, np.minimum),
+                                        _first_in_bins(finite, edges, np.maximum))))
         out.append((t[idx], y[idx]))
     return out
+
+
+def _first_in_bins(v: np.ndarray, edges: np.ndarray, extreme) -> np.ndarray:
+    """the index of the first sample of each bin [edges[i], edges[i+1]) (none empty) where ``v`` takes
+    the bin's ``extreme`` (np.minimum / np.maximum): np.argmin / np.argmax per bin, without a loop"""
+    starts = edges[:-1]
+    bin_of = np.repeat(np.arange(starts.size), np.diff(edges))
+    hit = np.flatnonzero(v == extreme.reduceat(v, starts)[bin_of])
+    b = bin_of[hit]
+    return hit[np.concatenate(([True], b[1:] != b[:-1]))]
 
 
 def thin(*xs, max_points: int = MAX_LINE_POINTS):

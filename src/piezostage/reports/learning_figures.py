@@ -30,5 +30,4 @@ def learning_figure(series, path, *, title: str = "", ylabel: str = "RMS trackin
     ax.grid(True, which="both", alpha=0.3)
     if drawn:
         ax.legend(frameon=False, fontsize=8)
-    fig.tight_layout()
-    return save_figure(fig, path)
+    return save_figure(fig, path, tight=True)

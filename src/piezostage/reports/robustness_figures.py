@@ -41,8 +41,7 @@ def robustness_cdf_figure(robustness: dict, path) -> Path:
     ax.grid(True, which="minor", alpha=0.1)
     ax.legend(loc="lower right", frameon=False)
     ax.set_title(f"{n} plants drawn from {robustness.get('uncertainty', '')}".replace(":uniform", ""), fontsize=8)
-    fig.tight_layout()
-    return save_figure(fig, path)
+    return save_figure(fig, path, tight=True)
 
 
 def payload_points(records: list) -> dict:
@@ -81,5 +80,4 @@ def payload_sweep_figure(records: list, path) -> Path:
     ax.set_ylabel("tracking error [‰]")
     ax.grid(True, which="major", alpha=0.35)
     ax.legend(loc="upper left", frameon=False, ncol=3)
-    fig.tight_layout()
-    return save_figure(fig, path)
+    return save_figure(fig, path, tight=True)
