@@ -12,7 +12,8 @@ trajectory), tracking the multi-frequency reference:
   3. simulate_batch (time-major SoA, the plant vectorised across draws, threads over chunks)
 
 Per-draw metrics (e_rms, e_max over the last half) are compared bitwise with the loop's, and the
-metrics-only mode (``record="metrics"``) is timed beside them. ``--memory``: a metrics-only
+metrics-only mode (``record="metrics"``) is timed beside them; then bench_simulation.py's batched
+comparison (simulate_batch against its hand-fused SoA anchor, PID+FF at 10 kHz) in the same run. ``--memory``: a metrics-only
 10 000 x 1 s Monte Carlo in a child process, its peak RSS (ru_maxrss).
 
     python benchmarks/bench_batch.py [--draws 256] [--duration 0.2] [--memory]
@@ -183,6 +184,7 @@ def main(argv=None):
     ap.add_argument("--draws", type=int, default=256)
     ap.add_argument("--duration", type=float, default=0.2)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--anchor-plants", type=int, default=64, help="plants of bench_simulation's hand-fused SoA anchor")
     ap.add_argument("--memory", action="store_true", help="also run the 10 000 x 1 s metrics-only study")
     ap.add_argument("--memory-child", nargs=2, type=float, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -250,6 +252,14 @@ def main(argv=None):
               f"{cpu['previous'] / cpu[key]:>13.2f}x  {note}")
     assert same_prev and same_new, "a batched path disagrees with the loop"
     assert dev < 1e-12, f"streamed metrics deviate by {dev:.3g}"
+    # the hand-fused SoA anchor of bench_simulation.py, re-measured in the same run
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import bench_simulation
+
+    thr_ps, thr_fb, err = bench_simulation.batched_comparison(args.anchor_plants, args.repeat)
+    print(f"bench_simulation's batched anchor ({args.anchor_plants} plants x 1 s, PID+FF at 10 kHz): simulate_batch "
+          f"{thr_ps:.1f} plant-s/s, hand-fused SoA {thr_fb:.1f} plant-s/s, ratio {thr_ps / thr_fb:.2f} (target >= 0.6); "
+          f"max |dx| {err:.1e} rel; load average {os.getloadavg()[0]:.1f}")
     if args.memory:
         out = subprocess.run([sys.executable, __file__, "--memory-child", "10000", "1.0"], capture_output=True,
                              text=True, check=True)

@@ -307,6 +307,36 @@ def run_solve_ivp(P, FF, R, n):
     return out
 
 
+def batched_comparison(n_batch, repeat=3):
+    """plant-seconds per wall-second of ``simulate_batch`` and of the hand-fused SoA anchor ``fused_batch``
+    (the 1 s PID+FF closed loop at 10 kHz on ``n_batch`` plants, m and k spread 5 %; warmed up, best of
+    ``repeat`` each, interleaved), and the anchor's largest |dx| relative to the span of x"""
+    stage = ps.digital_twin(noise_rms=0.0, adc_bits=0, dac_bits=0, coupling_xy=0.0)
+    nominal = stage.nominal_params("x")
+    ctrl = ps.PID(ps.PIDGains(fs=FS, ki=KI, feedforward=nominal))
+    ref = ps.sine_reference(10.0)
+    n = int(FS * 1.0)
+    R = ref.sample(n, 1 / FS)
+    _, FF = coefficients(stage, nominal)
+    rng = np.random.default_rng(0)
+    base = stage.true_params("x")
+    plants = [base.replace(m=base.m * (1 + 0.05 * rng.standard_normal()), k=base.k * (1 + 0.05 * rng.standard_normal()))
+              for _ in range(n_batch)]
+    realism = stage.realism.replace(mismatch=None)
+    PB = np.stack([coefficients(Stage(x=p, realism=realism), nominal)[0] for p in plants], axis=1)
+    ps.simulate_batch(plants[:2], ctrl, reference=ref, duration=0.01, fs=FS, substeps=SUB, realism=realism)
+    fused_batch(PB[:, :2].copy(), FF, R, 10, 1 / FS, SUB)
+    t_b, t_fb = math.inf, math.inf
+    for _ in range(repeat):
+        t, bres = best_of(lambda: ps.simulate_batch(plants, ctrl, reference=ref, duration=1.0, fs=FS, substeps=SUB,
+                                                    realism=realism, chunk=max(1, n_batch // (2 * nb.get_num_threads()))), 1)
+        t_b = min(t_b, t)
+        t, xfb = best_of(lambda: fused_batch(PB, FF, ref.sample(n, 1 / FS), n, 1 / FS, SUB), 1)
+        t_fb = min(t_fb, t)
+    err = np.max(np.abs(xfb - bres.x)) / np.ptp(bres.x)
+    return n_batch / t_b, n_batch / t_fb, err
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="shorter anchor runs for python-control and solve_ivp (scaled)")
@@ -372,19 +402,7 @@ def main():
             raise SystemExit(f"the hand-fused anchor disagrees with the CLI's file: {dev}")
         return min(t_c), min(t_a), dev, got["t_s"].shape[0]
 
-    # batched: plant-seconds per wall-second
-    rng = np.random.default_rng(0)
-    base = stage.true_params("x")
-    plants = [base.replace(m=base.m * (1 + 0.05 * rng.standard_normal()), k=base.k * (1 + 0.05 * rng.standard_normal()))
-              for _ in range(args.batch)]
-    realism = stage.realism.replace(mismatch=None)
-    PB = np.stack([coefficients(Stage(x=p, realism=realism), nominal)[0] for p in plants], axis=1)
-    ps.simulate_batch(plants[:2], ctrl, reference=ref, duration=0.01, fs=FS, substeps=SUB, realism=realism)
-    fused_batch(PB[:, :2].copy(), FF, R, 10, 1 / FS, SUB)
-    t_b, bres = best_of(lambda: ps.simulate_batch(plants, ctrl, reference=ref, duration=1.0, fs=FS, substeps=SUB,
-                                                  realism=realism, chunk=max(1, args.batch // (2 * nb.get_num_threads()))), 3)
-    t_fb, xfb = best_of(lambda: fused_batch(PB, FF, ref.sample(n, 1 / FS), n, 1 / FS, SUB), 3)
-    err_b = np.max(np.abs(xfb - bres.x))
+    thr_ps, thr_fb, err_b = batched_comparison(args.batch)
 
     span = np.ptp(res.x[:, 0])
     print(f"bench_simulation  {time.strftime('%Y-%m-%d %H:%M')}  {platform.node()}  {platform.processor() or platform.machine()}  "
@@ -409,10 +427,8 @@ def main():
               f"{t_c / t_a:.2f} (target <= 1.5){extra}; file vs anchor: max |dx| {dev['x']:.1e}, |dy| {dev['y']:.1e} "
               f"of the span, |du| {dev['u']:.1e} of the voltage span")
     print()
-    thr_ps = args.batch * 1.0 / t_b
-    thr_fb = args.batch * 1.0 / t_fb
     print(f"batched, {args.batch} plants x 1 s: piezostage {thr_ps:.1f} plant-s/s, hand-fused SoA {thr_fb:.1f} plant-s/s, "
-          f"ratio {thr_ps / thr_fb:.2f} (target >= 0.6); max |dx| {err_b / span:.1e} rel")
+          f"ratio {thr_ps / thr_fb:.2f} (target >= 0.6); max |dx| {err_b:.1e} rel")
 
 
 if __name__ == "__main__":
