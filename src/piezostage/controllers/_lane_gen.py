@@ -299,6 +299,17 @@ class _LaneGen:
         returns = [n for n in ast.walk(hsrc.tree) if isinstance(n, ast.Return)]
         final = body[-1] if body and isinstance(body[-1], ast.Return) else None
         n_ret = len(ret_t) if isinstance(ret_t, tuple) else (0 if ret_t is None else 1)
+        if returns != [final] and returns and n_ret == 1:
+            # returns at the ends of branches (``if v < lo: return lo`` ...): the branches assign the
+            # result instead (an if with assignments only is if-converted; no running flag)
+            res = "ret__"
+            one = _single_exit([st for st in body if not (isinstance(st, ast.Expr) and isinstance(st.value, ast.Constant))],
+                               res)
+            if one is not None and res not in htypes:
+                ren[res] = ast.Name(id=tag + res, ctx=ast.Load())
+                self.types[tag + res] = ret_t
+                final = ast.Return(value=ast.Name(id=res, ctx=ast.Load()))
+                body, returns = one + [final], [final]
         if returns == [final] or not returns:
             # one return, the last statement: its value is assigned directly
             sub = _Frame(hsrc, ren, htypes, None, None, None)
@@ -627,6 +638,49 @@ def _mark_returns(body, frame):
         elif isinstance(st, ast.If):
             _mark_returns(st.body, frame)
             _mark_returns(st.orelse, frame)
+
+
+def _ends_in_return(body) -> bool:
+    """whether every path through the statements ``body`` ends in a return"""
+    if not body:
+        return False
+    last = body[-1]
+    return isinstance(last, ast.Return) or (isinstance(last, ast.If) and _ends_in_return(last.body)
+                                            and _ends_in_return(last.orelse))
+
+
+def _single_exit(body, res):
+    """``body`` (a helper's statements, every path ending in a return) with each return replaced by an
+    assignment to the name ``res``: the statements after an ``if`` whose one branch returns move into its
+    other branch. None when a return sits elsewhere (inside a loop, before the end of a branch that
+    falls through)"""
+    out = []
+    for i, st in enumerate(body):
+        if isinstance(st, ast.Return):
+            if i != len(body) - 1 or st.value is None:
+                return None
+            out.append(ast.copy_location(ast.Assign(targets=[ast.Name(id=res, ctx=ast.Store())], value=st.value), st))
+            return out
+        if not any(isinstance(n, ast.Return) for n in ast.walk(st)):
+            out.append(st)
+            continue
+        if not isinstance(st, ast.If):
+            return None
+        rest = body[i + 1:]
+        tb, eb = list(st.body), list(st.orelse)
+        te, ee = _ends_in_return(tb), _ends_in_return(eb)
+        if te and not ee:
+            eb += rest
+        elif ee and not te:
+            tb += rest
+        elif not (te and ee and not rest):
+            return None
+        tb, eb = _single_exit(tb, res), _single_exit(eb, res)
+        if tb is None or eb is None:
+            return None
+        out.append(ast.copy_location(ast.If(test=st.test, body=tb, orelse=eb), st))
+        return out
+    return None
 
 
 def _walk_body(body):

@@ -218,21 +218,21 @@ def aismc_step_lanes(F, n):
         m = (F[u + uint64(792)] != 0.0)
         c = bool(not (math.isfinite(F[u + uint64(808)]) and math.isfinite(F[u + uint64(816)])))
         t = m & c
-        F[u + uint64(872)] = 1.0 if t else 0.0
+        F[u + uint64(840)] = 1.0 if t else 0.0
         any12t |= t
     if any12t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(872)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            m = (F[u + uint64(840)] != 0.0) & (F[u + uint64(792)] != 0.0)
             F[u + uint64(800)] = float(F[u + uint64(592)]) if m else F[u + uint64(800)]
             F[u + uint64(792)] = 0.0 if m else F[u + uint64(792)]
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(880)] = float(F[u + uint64(1472)])
-        F[u + uint64(888)] = (1.0 if F[u + uint64(608)] == 0.0 else 0.0)
+        F[u + uint64(848)] = float(F[u + uint64(1472)])
+        F[u + uint64(856)] = (1.0 if F[u + uint64(608)] == 0.0 else 0.0)
         c13 = bool(F[u + uint64(1680)] > 0.0)
-        c14 = bool(F[u + uint64(888)] != 0.0)
+        c14 = bool(F[u + uint64(856)] != 0.0)
         F[u + uint64(640)] = float((F[u + uint64(1696)] - F[u + uint64(1712)] + F[u + uint64(1704)] - F[u + uint64(1720)]) * F[u + uint64(808)]) if ((m & c13) & c14) else F[u + uint64(640)]
         F[u + uint64(648)] = float((F[u + uint64(1704)] - F[u + uint64(1720)]) * F[u + uint64(808)]) if ((m & c13) & c14) else F[u + uint64(648)]
         v_yf = F[u + uint64(1688)] * F[u + uint64(808)] + F[u + uint64(640)]
@@ -246,45 +246,45 @@ def aismc_step_lanes(F, n):
         m = (F[u + uint64(792)] != 0.0)
         c = bool(F[u + uint64(1504)] == 0.0)
         t = m & c
-        F[u + uint64(896)] = 1.0 if t else 0.0
+        F[u + uint64(864)] = 1.0 if t else 0.0
         any15t |= t
         t = m & (not c)
-        F[u + uint64(904)] = 1.0 if t else 0.0
+        F[u + uint64(872)] = 1.0 if t else 0.0
         any15e |= t
     if any15t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(896)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(896)] != 0.0
-            c16 = bool(F[u + uint64(888)] != 0.0)
+            m = (F[u + uint64(864)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            mb = F[u + uint64(864)] != 0.0
+            c16 = bool(F[u + uint64(856)] != 0.0)
             h1_y = F[u + uint64(808)]
             F[u + uint64(520)] = float(h1_y) if (m & c16) else F[u + uint64(520)]
             F[u + uint64(528)] = float(0.0) if (m & c16) else F[u + uint64(528)]
-            F[u + uint64(912)] = float(F[u + uint64(808)])
-            F[u + uint64(920)] = float(F[u + uint64(1520)])
-            F[u + uint64(928)] = float(F[u + uint64(880)])
-            F[u + uint64(936)] = float(F[u + uint64(1512)])
-            F[u + uint64(944)] = float(F[u + uint64(520)])
-            F[u + uint64(952)] = float(F[u + uint64(528)])
-            c17 = bool(F[u + uint64(936)] == 0.0)
-            F[u + uint64(960)] = float(F[u + uint64(912)] - F[u + uint64(944)])
-            F[u + uint64(520)] = float(F[u + uint64(944)] + F[u + uint64(928)] * (F[u + uint64(952)] + 2.0 * F[u + uint64(920)] * F[u + uint64(960)])) if (m & c17) else F[u + uint64(520)]
-            F[u + uint64(952)] = float(F[u + uint64(952)] + F[u + uint64(928)] * F[u + uint64(920)] * F[u + uint64(920)] * F[u + uint64(960)]) if (mb & c17) else F[u + uint64(952)]
-            h2_lam = 1.0 - F[u + uint64(920)] * F[u + uint64(928)]
+            F[u + uint64(880)] = float(F[u + uint64(808)])
+            F[u + uint64(888)] = float(F[u + uint64(1520)])
+            F[u + uint64(896)] = float(F[u + uint64(848)])
+            F[u + uint64(904)] = float(F[u + uint64(1512)])
+            F[u + uint64(912)] = float(F[u + uint64(520)])
+            F[u + uint64(920)] = float(F[u + uint64(528)])
+            c17 = bool(F[u + uint64(904)] == 0.0)
+            F[u + uint64(928)] = float(F[u + uint64(880)] - F[u + uint64(912)])
+            F[u + uint64(520)] = float(F[u + uint64(912)] + F[u + uint64(896)] * (F[u + uint64(920)] + 2.0 * F[u + uint64(888)] * F[u + uint64(928)])) if (m & c17) else F[u + uint64(520)]
+            F[u + uint64(920)] = float(F[u + uint64(920)] + F[u + uint64(896)] * F[u + uint64(888)] * F[u + uint64(888)] * F[u + uint64(928)]) if (mb & c17) else F[u + uint64(920)]
+            h2_lam = 1.0 - F[u + uint64(888)] * F[u + uint64(896)]
             h2_alpha = 1.0 - h2_lam * h2_lam
             h2_beta = (1.0 - h2_lam) * (1.0 - h2_lam)
-            h2_x1m = F[u + uint64(944)] + F[u + uint64(928)] * F[u + uint64(952)]
-            F[u + uint64(960)] = float(F[u + uint64(912)] - h2_x1m) if (mb & (not c17)) else F[u + uint64(960)]
-            F[u + uint64(520)] = float(h2_x1m + h2_alpha * F[u + uint64(960)]) if (m & (not c17)) else F[u + uint64(520)]
-            F[u + uint64(952)] = float(F[u + uint64(952)] + h2_beta / F[u + uint64(928)] * F[u + uint64(960)]) if (mb & (not c17)) else F[u + uint64(952)]
-            F[u + uint64(528)] = float(F[u + uint64(952)]) if m else F[u + uint64(528)]
-            F[u + uint64(968)] = float(F[u + uint64(952)])
+            h2_x1m = F[u + uint64(912)] + F[u + uint64(896)] * F[u + uint64(920)]
+            F[u + uint64(928)] = float(F[u + uint64(880)] - h2_x1m) if (mb & (not c17)) else F[u + uint64(928)]
+            F[u + uint64(520)] = float(h2_x1m + h2_alpha * F[u + uint64(928)]) if (m & (not c17)) else F[u + uint64(520)]
+            F[u + uint64(920)] = float(F[u + uint64(920)] + h2_beta / F[u + uint64(896)] * F[u + uint64(928)]) if (mb & (not c17)) else F[u + uint64(920)]
+            F[u + uint64(528)] = float(F[u + uint64(920)]) if m else F[u + uint64(528)]
+            F[u + uint64(936)] = float(F[u + uint64(920)])
     if any15e:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(904)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(904)] != 0.0
-            c18 = bool(F[u + uint64(888)] != 0.0)
+            m = (F[u + uint64(872)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            mb = F[u + uint64(872)] != 0.0
+            c18 = bool(F[u + uint64(856)] != 0.0)
             h3_y = F[u + uint64(808)]
             F[u + uint64(520)] = float(h3_y) if (m & c18) else F[u + uint64(520)]
             F[u + uint64(528)] = float(0.0) if (m & c18) else F[u + uint64(528)]
@@ -292,7 +292,7 @@ def aismc_step_lanes(F, n):
             h4_L = F[u + uint64(1528)]
             h4_lam1 = F[u + uint64(1536)]
             h4_lam0 = F[u + uint64(1544)]
-            h4_dt = F[u + uint64(880)]
+            h4_dt = F[u + uint64(848)]
             h4_z0 = F[u + uint64(520)]
             h4_z1 = F[u + uint64(528)]
             h4_err = h4_z0 - h4_y
@@ -300,121 +300,121 @@ def aismc_step_lanes(F, n):
             F[u + uint64(520)] = float(h4_z0 + h4_dt * (-h4_lam1 * math.sqrt(h4_L * abs(h4_err)) * h4_sg + h4_z1)) if m else F[u + uint64(520)]
             h4_z1 = h4_z1 - h4_dt * h4_lam0 * h4_L * h4_sg
             F[u + uint64(528)] = float(h4_z1) if m else F[u + uint64(528)]
-            F[u + uint64(968)] = float(h4_z1) if mb else F[u + uint64(968)]
+            F[u + uint64(936)] = float(h4_z1) if mb else F[u + uint64(936)]
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(976)] = float(F[u + uint64(816)])
-        F[u + uint64(984)] = float(F[u + uint64(824)])
-        F[u + uint64(992)] = float(F[u + uint64(832)])
-        F[u + uint64(1000)] = float(F[u + uint64(880)])
-        F[u + uint64(1008)] = float(F[u + uint64(632)])
-        c19 = bool(math.isnan(F[u + uint64(984)]))
-        F[u + uint64(1016)] = float((F[u + uint64(976)] - F[u + uint64(616)]) / F[u + uint64(1000)] if F[u + uint64(1008)] >= 1.0 else 0.0)
-        F[u + uint64(1016)] = float(F[u + uint64(984)]) if ((not c19)) else F[u + uint64(1016)]
-        c20 = bool(math.isnan(F[u + uint64(992)]))
-        F[u + uint64(1024)] = float((F[u + uint64(1016)] - F[u + uint64(624)]) / F[u + uint64(1000)] if F[u + uint64(1008)] >= 2.0 else 0.0)
-        F[u + uint64(1024)] = float(F[u + uint64(992)]) if ((not c20)) else F[u + uint64(1024)]
-        F[u + uint64(616)] = float(F[u + uint64(976)]) if m else F[u + uint64(616)]
-        F[u + uint64(624)] = float(F[u + uint64(1016)]) if m else F[u + uint64(624)]
-        F[u + uint64(632)] = float(F[u + uint64(1008)] + 1.0) if m else F[u + uint64(632)]
-        F[u + uint64(1032)] = float(F[u + uint64(1016)])
-        F[u + uint64(1040)] = float(F[u + uint64(1024)])
+        F[u + uint64(944)] = float(F[u + uint64(816)])
+        F[u + uint64(952)] = float(F[u + uint64(824)])
+        F[u + uint64(960)] = float(F[u + uint64(832)])
+        F[u + uint64(968)] = float(F[u + uint64(848)])
+        F[u + uint64(976)] = float(F[u + uint64(632)])
+        c19 = bool(math.isnan(F[u + uint64(952)]))
+        F[u + uint64(984)] = float((F[u + uint64(944)] - F[u + uint64(616)]) / F[u + uint64(968)] if F[u + uint64(976)] >= 1.0 else 0.0)
+        F[u + uint64(984)] = float(F[u + uint64(952)]) if ((not c19)) else F[u + uint64(984)]
+        c20 = bool(math.isnan(F[u + uint64(960)]))
+        F[u + uint64(992)] = float((F[u + uint64(984)] - F[u + uint64(624)]) / F[u + uint64(968)] if F[u + uint64(976)] >= 2.0 else 0.0)
+        F[u + uint64(992)] = float(F[u + uint64(960)]) if ((not c20)) else F[u + uint64(992)]
+        F[u + uint64(616)] = float(F[u + uint64(944)]) if m else F[u + uint64(616)]
+        F[u + uint64(624)] = float(F[u + uint64(984)]) if m else F[u + uint64(624)]
+        F[u + uint64(632)] = float(F[u + uint64(976)] + 1.0) if m else F[u + uint64(632)]
+        F[u + uint64(1000)] = float(F[u + uint64(984)])
+        F[u + uint64(1008)] = float(F[u + uint64(992)])
         c21 = bool(F[u + uint64(1672)] > 0.0)
-        v_h = F[u + uint64(1672)] * F[u + uint64(880)]
-        F[u + uint64(816)] = float(F[u + uint64(816)] + v_h * F[u + uint64(1032)] + 0.5 * v_h * v_h * F[u + uint64(1040)]) if (c21) else F[u + uint64(816)]
-        F[u + uint64(1032)] = float(F[u + uint64(1032)] + v_h * F[u + uint64(1040)]) if (c21) else F[u + uint64(1032)]
-        F[u + uint64(1048)] = float(F[u + uint64(808)] - F[u + uint64(816)])
-        F[u + uint64(1056)] = float(F[u + uint64(968)] - F[u + uint64(1032)])
-        F[u + uint64(1064)] = float(F[u + uint64(1728)])
-        F[u + uint64(1072)] = float(F[u + uint64(1776)])
-        c22 = bool(F[u + uint64(888)] != 0.0)
-        F[u + uint64(560)] = float(F[u + uint64(1056)]) if (m & c22) else F[u + uint64(560)]
+        v_h = F[u + uint64(1672)] * F[u + uint64(848)]
+        F[u + uint64(816)] = float(F[u + uint64(816)] + v_h * F[u + uint64(1000)] + 0.5 * v_h * v_h * F[u + uint64(1008)]) if (c21) else F[u + uint64(816)]
+        F[u + uint64(1000)] = float(F[u + uint64(1000)] + v_h * F[u + uint64(1008)]) if (c21) else F[u + uint64(1000)]
+        F[u + uint64(1016)] = float(F[u + uint64(808)] - F[u + uint64(816)])
+        F[u + uint64(1024)] = float(F[u + uint64(936)] - F[u + uint64(1000)])
+        F[u + uint64(1032)] = float(F[u + uint64(1728)])
+        F[u + uint64(1040)] = float(F[u + uint64(1776)])
+        c22 = bool(F[u + uint64(856)] != 0.0)
+        F[u + uint64(560)] = float(F[u + uint64(1024)]) if (m & c22) else F[u + uint64(560)]
         F[u + uint64(552)] = float(0.0) if (m & c22) else F[u + uint64(552)]
         v_deficit = F[u + uint64(784)] - F[u + uint64(584)] if F[u + uint64(1840)] > 0.0 else 0.0
-        F[u + uint64(552)] = float(F[u + uint64(552)] + F[u + uint64(880)] * (F[u + uint64(576)] + F[u + uint64(1072)] / F[u + uint64(1064)] * v_deficit)) if (m & (not c22)) else F[u + uint64(552)]
-        F[u + uint64(1080)] = float(F[u + uint64(1056)] - F[u + uint64(560)] - F[u + uint64(552)])
-        h6_v_hat = F[u + uint64(968)]
-        h6_sv = F[u + uint64(1080)]
+        F[u + uint64(552)] = float(F[u + uint64(552)] + F[u + uint64(848)] * (F[u + uint64(576)] + F[u + uint64(1040)] / F[u + uint64(1032)] * v_deficit)) if (m & (not c22)) else F[u + uint64(552)]
+        F[u + uint64(1048)] = float(F[u + uint64(1024)] - F[u + uint64(560)] - F[u + uint64(552)])
+        h6_v_hat = F[u + uint64(936)]
+        h6_sv = F[u + uint64(1048)]
         h6_sigma0 = F[u + uint64(1784)]
         h6_sigma1 = F[u + uint64(1792)]
         h6_l0 = F[u + uint64(1640)]
         h6_l1 = F[u + uint64(1648)]
-        F[u + uint64(1088)] = float(F[u + uint64(1656)])
-        h6_dt = F[u + uint64(880)]
+        F[u + uint64(1056)] = float(F[u + uint64(1656)])
+        h6_dt = F[u + uint64(848)]
         h6_av = abs(h6_v_hat)
         h6_den = 1.0 + h6_dt * h6_sigma1 * h6_av
-        F[u + uint64(1096)] = float((F[u + uint64(536)] + h6_dt * (h6_sigma0 * h6_v_hat - h6_l0 * h6_sv)) / h6_den)
-        F[u + uint64(1104)] = float((F[u + uint64(544)] + h6_dt * (h6_sigma0 * h6_v_hat + h6_l1 * h6_av * h6_sv)) / h6_den)
-        c23 = bool(F[u + uint64(1096)] > F[u + uint64(1088)])
-        F[u + uint64(1096)] = float(F[u + uint64(1088)]) if (c23) else F[u + uint64(1096)]
-        c24 = bool(F[u + uint64(1096)] < -F[u + uint64(1088)])
-        F[u + uint64(1096)] = float(-F[u + uint64(1088)]) if (((not c23)) & c24) else F[u + uint64(1096)]
-        c25 = bool(F[u + uint64(1104)] > F[u + uint64(1088)])
-        F[u + uint64(1104)] = float(F[u + uint64(1088)]) if (c25) else F[u + uint64(1104)]
-        c26 = bool(F[u + uint64(1104)] < -F[u + uint64(1088)])
-        F[u + uint64(1104)] = float(-F[u + uint64(1088)]) if (((not c25)) & c26) else F[u + uint64(1104)]
-        F[u + uint64(536)] = float(F[u + uint64(1096)]) if m else F[u + uint64(536)]
-        F[u + uint64(544)] = float(F[u + uint64(1104)]) if m else F[u + uint64(544)]
-        F[u + uint64(1112)] = float(F[u + uint64(1552)])
-        F[u + uint64(1120)] = float(F[u + uint64(568)])
+        F[u + uint64(1064)] = float((F[u + uint64(536)] + h6_dt * (h6_sigma0 * h6_v_hat - h6_l0 * h6_sv)) / h6_den)
+        F[u + uint64(1072)] = float((F[u + uint64(544)] + h6_dt * (h6_sigma0 * h6_v_hat + h6_l1 * h6_av * h6_sv)) / h6_den)
+        c23 = bool(F[u + uint64(1064)] > F[u + uint64(1056)])
+        F[u + uint64(1064)] = float(F[u + uint64(1056)]) if (c23) else F[u + uint64(1064)]
+        c24 = bool(F[u + uint64(1064)] < -F[u + uint64(1056)])
+        F[u + uint64(1064)] = float(-F[u + uint64(1056)]) if (((not c23)) & c24) else F[u + uint64(1064)]
+        c25 = bool(F[u + uint64(1072)] > F[u + uint64(1056)])
+        F[u + uint64(1072)] = float(F[u + uint64(1056)]) if (c25) else F[u + uint64(1072)]
+        c26 = bool(F[u + uint64(1072)] < -F[u + uint64(1056)])
+        F[u + uint64(1072)] = float(-F[u + uint64(1056)]) if (((not c25)) & c26) else F[u + uint64(1072)]
+        F[u + uint64(536)] = float(F[u + uint64(1064)]) if m else F[u + uint64(536)]
+        F[u + uint64(544)] = float(F[u + uint64(1072)]) if m else F[u + uint64(544)]
+        F[u + uint64(1080)] = float(F[u + uint64(1552)])
+        F[u + uint64(1088)] = float(F[u + uint64(568)])
         c27 = bool(F[u + uint64(600)] == 0.0)
-        F[u + uint64(1128)] = float(abs(F[u + uint64(1080)]))
-        F[u + uint64(1136)] = float(F[u + uint64(1560)] * F[u + uint64(1120)] / F[u + uint64(1112)])
+        F[u + uint64(1096)] = float(abs(F[u + uint64(1048)]))
+        F[u + uint64(1104)] = float(F[u + uint64(1560)] * F[u + uint64(1088)] / F[u + uint64(1080)])
         c28 = bool(F[u + uint64(1608)] == 0.0)
-        c29 = bool(F[u + uint64(1120)] > F[u + uint64(1576)])
-        c30 = bool(F[u + uint64(1128)] > F[u + uint64(1136)])
-        F[u + uint64(1120)] = float(F[u + uint64(1120)] + F[u + uint64(880)] * F[u + uint64(1592)] * F[u + uint64(1128)]) if ((((c27) & c28) & c29) & c30) else F[u + uint64(1120)]
-        c31 = bool(F[u + uint64(1128)] < F[u + uint64(1136)])
-        F[u + uint64(1120)] = float(F[u + uint64(1120)] - F[u + uint64(880)] * F[u + uint64(1592)] * F[u + uint64(1128)]) if (((((c27) & c28) & c29) & (not c30)) & c31) else F[u + uint64(1120)]
-        F[u + uint64(1120)] = float(F[u + uint64(1120)] + F[u + uint64(880)] * F[u + uint64(1600)]) if (((c27) & c28) & (not c29)) else F[u + uint64(1120)]
-        F[u + uint64(1144)] = float(0.0)
-        c32 = bool(F[u + uint64(1616)] == 0.0 or F[u + uint64(1128)] > F[u + uint64(1136)])
-        F[u + uint64(1144)] = float(F[u + uint64(1592)] * F[u + uint64(1128)]) if (((c27) & (not c28)) & c32) else F[u + uint64(1144)]
-        F[u + uint64(1144)] = float(F[u + uint64(1144)] - F[u + uint64(1624)] * (F[u + uint64(1120)] - F[u + uint64(1632)])) if ((c27) & (not c28)) else F[u + uint64(1144)]
-        F[u + uint64(1120)] = float(F[u + uint64(1120)] + F[u + uint64(880)] * F[u + uint64(1144)]) if ((c27) & (not c28)) else F[u + uint64(1120)]
-        c33 = bool(F[u + uint64(1120)] < F[u + uint64(1576)])
-        F[u + uint64(1120)] = float(F[u + uint64(1576)]) if ((c27) & c33) else F[u + uint64(1120)]
-        c34 = bool(F[u + uint64(1120)] > F[u + uint64(1584)])
-        F[u + uint64(1120)] = float(F[u + uint64(1584)]) if (((c27) & (not c33)) & c34) else F[u + uint64(1120)]
-        F[u + uint64(568)] = float(F[u + uint64(1120)]) if (m & c27) else F[u + uint64(568)]
-        F[u + uint64(1152)] = float(int(F[u + uint64(608)]))
+        c29 = bool(F[u + uint64(1088)] > F[u + uint64(1576)])
+        c30 = bool(F[u + uint64(1096)] > F[u + uint64(1104)])
+        F[u + uint64(1088)] = float(F[u + uint64(1088)] + F[u + uint64(848)] * F[u + uint64(1592)] * F[u + uint64(1096)]) if ((((c27) & c28) & c29) & c30) else F[u + uint64(1088)]
+        c31 = bool(F[u + uint64(1096)] < F[u + uint64(1104)])
+        F[u + uint64(1088)] = float(F[u + uint64(1088)] - F[u + uint64(848)] * F[u + uint64(1592)] * F[u + uint64(1096)]) if (((((c27) & c28) & c29) & (not c30)) & c31) else F[u + uint64(1088)]
+        F[u + uint64(1088)] = float(F[u + uint64(1088)] + F[u + uint64(848)] * F[u + uint64(1600)]) if (((c27) & c28) & (not c29)) else F[u + uint64(1088)]
+        F[u + uint64(1112)] = float(0.0)
+        c32 = bool(F[u + uint64(1616)] == 0.0 or F[u + uint64(1096)] > F[u + uint64(1104)])
+        F[u + uint64(1112)] = float(F[u + uint64(1592)] * F[u + uint64(1096)]) if (((c27) & (not c28)) & c32) else F[u + uint64(1112)]
+        F[u + uint64(1112)] = float(F[u + uint64(1112)] - F[u + uint64(1624)] * (F[u + uint64(1088)] - F[u + uint64(1632)])) if ((c27) & (not c28)) else F[u + uint64(1112)]
+        F[u + uint64(1088)] = float(F[u + uint64(1088)] + F[u + uint64(848)] * F[u + uint64(1112)]) if ((c27) & (not c28)) else F[u + uint64(1088)]
+        c33 = bool(F[u + uint64(1088)] < F[u + uint64(1576)])
+        F[u + uint64(1088)] = float(F[u + uint64(1576)]) if ((c27) & c33) else F[u + uint64(1088)]
+        c34 = bool(F[u + uint64(1088)] > F[u + uint64(1584)])
+        F[u + uint64(1088)] = float(F[u + uint64(1584)]) if (((c27) & (not c33)) & c34) else F[u + uint64(1088)]
+        F[u + uint64(568)] = float(F[u + uint64(1088)]) if (m & c27) else F[u + uint64(568)]
+        F[u + uint64(1120)] = float(int(F[u + uint64(608)]))
     any35t = False
     any35e = False
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(792)] != 0.0)
-        c = bool(F[u + uint64(1480)] > 0.0 and int(F[u + uint64(1152)]) < int(F[u + uint64(1848)]))
+        c = bool(F[u + uint64(1480)] > 0.0 and int(F[u + uint64(1120)]) < int(F[u + uint64(1848)]))
         t = m & c
-        F[u + uint64(1160)] = 1.0 if t else 0.0
+        F[u + uint64(1128)] = 1.0 if t else 0.0
         any35t |= t
         t = m & (not c)
-        F[u + uint64(1168)] = 1.0 if t else 0.0
+        F[u + uint64(1136)] = 1.0 if t else 0.0
         any35e |= t
     if any35t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1160)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1160)] != 0.0
-            F[u + uint64(1176)] = float(F[u + uint64(min(max(184 + (100 + 2 * int(F[u + uint64(1152)])), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-            F[u + uint64(1184)] = float(F[u + uint64(min(max(184 + (100 + 2 * int(F[u + uint64(1152)]) + 1), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+            m = (F[u + uint64(1128)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            mb = F[u + uint64(1128)] != 0.0
+            F[u + uint64(1144)] = float(F[u + uint64(min(max(184 + (100 + 2 * int(F[u + uint64(1120)])), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+            F[u + uint64(1152)] = float(F[u + uint64(min(max(184 + (100 + 2 * int(F[u + uint64(1120)]) + 1), 0), F.shape[0] // 8 - 1)) * uint64(8)])
     if any35e:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1168)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1168)] != 0.0
-            F[u + uint64(1176)] = float(F[u + uint64(1488)]) if mb else F[u + uint64(1176)]
-            F[u + uint64(1184)] = float(F[u + uint64(1496)]) if mb else F[u + uint64(1184)]
+            m = (F[u + uint64(1136)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            mb = F[u + uint64(1136)] != 0.0
+            F[u + uint64(1144)] = float(F[u + uint64(1488)]) if mb else F[u + uint64(1144)]
+            F[u + uint64(1152)] = float(F[u + uint64(1496)]) if mb else F[u + uint64(1152)]
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(1192)] = float(-(F[u + uint64(1176)] * F[u + uint64(1048)] + F[u + uint64(1184)] * F[u + uint64(1056)]))
-        F[u + uint64(1200)] = float(F[u + uint64(1120)])
+        F[u + uint64(1160)] = float(-(F[u + uint64(1144)] * F[u + uint64(1016)] + F[u + uint64(1152)] * F[u + uint64(1024)]))
+        F[u + uint64(1168)] = float(F[u + uint64(1088)])
         c36 = bool(F[u + uint64(1864)] > 0.0)
-        F[u + uint64(1200)] = float(F[u + uint64(1120)] + F[u + uint64(1112)] * F[u + uint64(1864)] * abs(F[u + uint64(1192)])) if (c36) else F[u + uint64(1200)]
-        c37 = bool(F[u + uint64(1200)] > F[u + uint64(1584)])
-        F[u + uint64(1200)] = float(max(F[u + uint64(1120)], F[u + uint64(1584)])) if ((c36) & c37) else F[u + uint64(1200)]
-        F[u + uint64(1208)] = float(F[u + uint64(1080)] * F[u + uint64(1112)] / F[u + uint64(1200)])
+        F[u + uint64(1168)] = float(F[u + uint64(1088)] + F[u + uint64(1080)] * F[u + uint64(1864)] * abs(F[u + uint64(1160)])) if (c36) else F[u + uint64(1168)]
+        c37 = bool(F[u + uint64(1168)] > F[u + uint64(1584)])
+        F[u + uint64(1168)] = float(max(F[u + uint64(1088)], F[u + uint64(1584)])) if ((c36) & c37) else F[u + uint64(1168)]
+        F[u + uint64(1176)] = float(F[u + uint64(1048)] * F[u + uint64(1080)] / F[u + uint64(1168)])
     any38t = False
     any38e = False
     for b in range(n):
@@ -422,203 +422,203 @@ def aismc_step_lanes(F, n):
         m = (F[u + uint64(792)] != 0.0)
         c = bool(F[u + uint64(1664)] == 0.0)
         t = m & c
-        F[u + uint64(1216)] = 1.0 if t else 0.0
+        F[u + uint64(1184)] = 1.0 if t else 0.0
         any38t |= t
         t = m & (not c)
-        F[u + uint64(1224)] = 1.0 if t else 0.0
+        F[u + uint64(1192)] = 1.0 if t else 0.0
         any38e |= t
     if any38t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1216)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1216)] != 0.0
-            F[u + uint64(1232)] = float(1.0 if F[u + uint64(1208)] > 1.0 else -1.0 if F[u + uint64(1208)] < -1.0 else F[u + uint64(1208)])
+            m = (F[u + uint64(1184)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            mb = F[u + uint64(1184)] != 0.0
+            F[u + uint64(1200)] = float(1.0 if F[u + uint64(1176)] > 1.0 else -1.0 if F[u + uint64(1176)] < -1.0 else F[u + uint64(1176)])
     if any38e:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1224)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1224)] != 0.0
-            F[u + uint64(1232)] = float(math.tanh(F[u + uint64(1208)])) if mb else F[u + uint64(1232)]
+            m = (F[u + uint64(1192)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            mb = F[u + uint64(1192)] != 0.0
+            F[u + uint64(1200)] = float(math.tanh(F[u + uint64(1176)])) if mb else F[u + uint64(1200)]
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(1240)] = float(-F[u + uint64(1200)] * F[u + uint64(1232)])
+        F[u + uint64(1208)] = float(-F[u + uint64(1168)] * F[u + uint64(1200)])
         c39 = bool(F[u + uint64(1872)] > 0.0)
-        c40 = bool(F[u + uint64(888)] != 0.0)
+        c40 = bool(F[u + uint64(856)] != 0.0)
         F[u + uint64(688)] = float(F[u + uint64(816)]) if ((m & c39) & c40) else F[u + uint64(688)]
         F[u + uint64(696)] = float(0.0) if ((m & c39) & c40) else F[u + uint64(696)]
         F[u + uint64(704)] = float(0.0) if ((m & c39) & c40) else F[u + uint64(704)]
         F[u + uint64(712)] = float(0.0) if ((m & c39) & c40) else F[u + uint64(712)]
-        F[u + uint64(1248)] = float(F[u + uint64(808)] - F[u + uint64(688)])
-        F[u + uint64(688)] = float(F[u + uint64(688)] + F[u + uint64(880)] * F[u + uint64(1904)] * F[u + uint64(1248)]) if (m & c39) else F[u + uint64(688)]
-        F[u + uint64(696)] = float(F[u + uint64(696)] + F[u + uint64(880)] * F[u + uint64(1904)] * (F[u + uint64(1248)] * F[u + uint64(1248)] - F[u + uint64(696)])) if (m & c39) else F[u + uint64(696)]
-        F[u + uint64(704)] = float((F[u + uint64(704)] + F[u + uint64(880)] * F[u + uint64(1080)]) / (1.0 + F[u + uint64(880)] * (F[u + uint64(1912)] + F[u + uint64(1792)] * abs(F[u + uint64(968)])))) if (m & c39) else F[u + uint64(704)]
-        F[u + uint64(1256)] = float(-F[u + uint64(1240)] + F[u + uint64(1800)] * F[u + uint64(1640)] / F[u + uint64(1064)] * F[u + uint64(704)] - F[u + uint64(712)])
-        F[u + uint64(712)] = float(F[u + uint64(712)] + F[u + uint64(880)] * F[u + uint64(1904)] * F[u + uint64(1256)]) if (m & c39) else F[u + uint64(712)]
-        c41 = bool(F[u + uint64(600)] == 0.0 and int(F[u + uint64(1152)]) >= F[u + uint64(1928)])
-        F[u + uint64(1264)] = float(F[u + uint64(680)] - F[u + uint64(880)] * (F[u + uint64(1872)] * F[u + uint64(1064)] * F[u + uint64(1256)] * F[u + uint64(1248)] / (F[u + uint64(696)] + F[u + uint64(1248)] * F[u + uint64(1248)] + F[u + uint64(1920)]) + F[u + uint64(1896)] * F[u + uint64(680)]))
-        c42 = bool(F[u + uint64(1264)] < F[u + uint64(1880)])
-        F[u + uint64(1264)] = float(F[u + uint64(1880)]) if (((c39) & c41) & c42) else F[u + uint64(1264)]
-        c43 = bool(F[u + uint64(1264)] > F[u + uint64(1888)])
-        F[u + uint64(1264)] = float(F[u + uint64(1888)]) if ((((c39) & c41) & (not c42)) & c43) else F[u + uint64(1264)]
-        F[u + uint64(680)] = float(F[u + uint64(1264)]) if ((m & c39) & c41) else F[u + uint64(680)]
-        F[u + uint64(1272)] = float(F[u + uint64(1856)])
-        F[u + uint64(1280)] = float(F[u + uint64(808)] + F[u + uint64(1272)] * F[u + uint64(968)])
-        v_y2 = F[u + uint64(1280)] * F[u + uint64(1280)]
-        F[u + uint64(1288)] = float(F[u + uint64(1280)] * (F[u + uint64(1752)] + v_y2 * (F[u + uint64(1760)] + v_y2 * F[u + uint64(1768)])))
-        F[u + uint64(1296)] = float(F[u + uint64(536)])
-        c44 = bool(F[u + uint64(1272)] > 0.0)
-        F[u + uint64(1296)] = float(F[u + uint64(1296)] + F[u + uint64(1272)] * (F[u + uint64(1784)] * F[u + uint64(968)] - F[u + uint64(1792)] * abs(F[u + uint64(968)]) * F[u + uint64(1296)])) if (c44) else F[u + uint64(1296)]
-        h7_z0 = F[u + uint64(1296)]
+        F[u + uint64(1216)] = float(F[u + uint64(808)] - F[u + uint64(688)])
+        F[u + uint64(688)] = float(F[u + uint64(688)] + F[u + uint64(848)] * F[u + uint64(1904)] * F[u + uint64(1216)]) if (m & c39) else F[u + uint64(688)]
+        F[u + uint64(696)] = float(F[u + uint64(696)] + F[u + uint64(848)] * F[u + uint64(1904)] * (F[u + uint64(1216)] * F[u + uint64(1216)] - F[u + uint64(696)])) if (m & c39) else F[u + uint64(696)]
+        F[u + uint64(704)] = float((F[u + uint64(704)] + F[u + uint64(848)] * F[u + uint64(1048)]) / (1.0 + F[u + uint64(848)] * (F[u + uint64(1912)] + F[u + uint64(1792)] * abs(F[u + uint64(936)])))) if (m & c39) else F[u + uint64(704)]
+        F[u + uint64(1224)] = float(-F[u + uint64(1208)] + F[u + uint64(1800)] * F[u + uint64(1640)] / F[u + uint64(1032)] * F[u + uint64(704)] - F[u + uint64(712)])
+        F[u + uint64(712)] = float(F[u + uint64(712)] + F[u + uint64(848)] * F[u + uint64(1904)] * F[u + uint64(1224)]) if (m & c39) else F[u + uint64(712)]
+        c41 = bool(F[u + uint64(600)] == 0.0 and int(F[u + uint64(1120)]) >= F[u + uint64(1928)])
+        F[u + uint64(1232)] = float(F[u + uint64(680)] - F[u + uint64(848)] * (F[u + uint64(1872)] * F[u + uint64(1032)] * F[u + uint64(1224)] * F[u + uint64(1216)] / (F[u + uint64(696)] + F[u + uint64(1216)] * F[u + uint64(1216)] + F[u + uint64(1920)]) + F[u + uint64(1896)] * F[u + uint64(680)]))
+        c42 = bool(F[u + uint64(1232)] < F[u + uint64(1880)])
+        F[u + uint64(1232)] = float(F[u + uint64(1880)]) if (((c39) & c41) & c42) else F[u + uint64(1232)]
+        c43 = bool(F[u + uint64(1232)] > F[u + uint64(1888)])
+        F[u + uint64(1232)] = float(F[u + uint64(1888)]) if ((((c39) & c41) & (not c42)) & c43) else F[u + uint64(1232)]
+        F[u + uint64(680)] = float(F[u + uint64(1232)]) if ((m & c39) & c41) else F[u + uint64(680)]
+        F[u + uint64(1240)] = float(F[u + uint64(1856)])
+        F[u + uint64(1248)] = float(F[u + uint64(808)] + F[u + uint64(1240)] * F[u + uint64(936)])
+        v_y2 = F[u + uint64(1248)] * F[u + uint64(1248)]
+        F[u + uint64(1256)] = float(F[u + uint64(1248)] * (F[u + uint64(1752)] + v_y2 * (F[u + uint64(1760)] + v_y2 * F[u + uint64(1768)])))
+        F[u + uint64(1264)] = float(F[u + uint64(536)])
+        c44 = bool(F[u + uint64(1240)] > 0.0)
+        F[u + uint64(1264)] = float(F[u + uint64(1264)] + F[u + uint64(1240)] * (F[u + uint64(1784)] * F[u + uint64(936)] - F[u + uint64(1792)] * abs(F[u + uint64(936)]) * F[u + uint64(1264)])) if (c44) else F[u + uint64(1264)]
+        h7_z0 = F[u + uint64(1264)]
         h7_z1 = F[u + uint64(544)]
-        h7_v_hat = F[u + uint64(968)]
+        h7_v_hat = F[u + uint64(936)]
         h7_beta0 = F[u + uint64(1800)]
         h7_beta1 = F[u + uint64(1808)]
         h7_sigma1 = F[u + uint64(1792)]
         v_fz = h7_beta0 * h7_z0 - h7_beta1 * h7_sigma1 * abs(h7_v_hat) * h7_z1
-        F[u + uint64(1304)] = float((F[u + uint64(1064)] * (F[u + uint64(1040)] + F[u + uint64(1192)] + F[u + uint64(1240)]) + F[u + uint64(1736)] * F[u + uint64(968)] + F[u + uint64(1744)] * F[u + uint64(1280)] + F[u + uint64(680)] * (F[u + uint64(1280)] - F[u + uint64(688)]) + F[u + uint64(1288)] + v_fz) / F[u + uint64(1072)])
-        F[u + uint64(1312)] = float(F[u + uint64(1304)])
-    for b in range(n):
-        u = uint64(b)
-        F[u + uint64(840)] = 1.0 if ((F[u + uint64(792)] != 0.0)) else 0.0
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0) & (F[u + uint64(840)] != 0.0)
-        F[u + uint64(1320)] = float(int(F[u + uint64(1936)]))
+        F[u + uint64(1272)] = float((F[u + uint64(1032)] * (F[u + uint64(1008)] + F[u + uint64(1160)] + F[u + uint64(1208)]) + F[u + uint64(1736)] * F[u + uint64(936)] + F[u + uint64(1744)] * F[u + uint64(1248)] + F[u + uint64(680)] * (F[u + uint64(1248)] - F[u + uint64(688)]) + F[u + uint64(1256)] + v_fz) / F[u + uint64(1040)])
+        F[u + uint64(1280)] = float(F[u + uint64(1272)])
+        F[u + uint64(1288)] = float(int(F[u + uint64(1936)]))
     any45t = False
+    any45e = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0) & (F[u + uint64(840)] != 0.0)
-        c = bool(int(F[u + uint64(1320)]) == 0)
+        m = (F[u + uint64(792)] != 0.0)
+        c = bool(int(F[u + uint64(1288)]) == 0)
         t = m & c
-        F[u + uint64(1328)] = 1.0 if t else 0.0
+        F[u + uint64(1296)] = 1.0 if t else 0.0
         any45t |= t
+        t = m & (not c)
+        F[u + uint64(1304)] = 1.0 if t else 0.0
+        any45e |= t
     if any45t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1328)] != 0.0) & (F[u + uint64(792)] != 0.0) & (F[u + uint64(840)] != 0.0)
-            F[u + uint64(848)] = float(F[u + uint64(1312)]) if m else F[u + uint64(848)]
-            F[u + uint64(840)] = 0.0 if m else F[u + uint64(840)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0) & (F[u + uint64(840)] != 0.0)
-        F[u + uint64(1336)] = float(F[u + uint64(1312)] / F[u + uint64(1944)])
-        F[u + uint64(1344)] = float(0.0)
-    top46 = 0
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0) & (F[u + uint64(840)] != 0.0)
-        c = int(int(F[u + uint64(1320)])) if m else 0
-        F[u + uint64(1352)] = float(c)
-        top46 = max(top46, c)
-    for j9_ in range(top46):
+            m = (F[u + uint64(1296)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            mb = F[u + uint64(1296)] != 0.0
+            F[u + uint64(1312)] = float(F[u + uint64(1280)])
+    if any45e:
         for b in range(n):
             u = uint64(b)
-            F[u + uint64(1360)] = 1.0 if j9_ < F[u + uint64(1352)] else 0.0
+            m = (F[u + uint64(1304)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            mb = F[u + uint64(1304)] != 0.0
+            F[u + uint64(1320)] = float(F[u + uint64(1280)] / F[u + uint64(1944)])
+            F[u + uint64(1328)] = float(0.0)
+        top46 = 0
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1360)] != 0.0) & (F[u + uint64(792)] != 0.0) & (F[u + uint64(840)] != 0.0)
-            mb = F[u + uint64(1360)] != 0.0
-            F[u + uint64(1368)] = float(int(F[u + uint64(1320)]) - 1 - j9_)
-            h8_f = F[u + uint64(min(max(65 + (25 + int(F[u + uint64(1368)])), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-            F[u + uint64(1376)] = float(F[u + uint64(min(max(184 + (58 + 18 + int(F[u + uint64(1368)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h8_f + F[u + uint64(1344)])
-            F[u + uint64(1344)] = float(F[u + uint64(1344)] + F[u + uint64(min(max(184 + (58 + 10 + int(F[u + uint64(1368)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h8_f) if mb else F[u + uint64(1344)]
-            F[u + uint64(1384)] = float(F[u + uint64(min(max(184 + (58 + 26 + int(F[u + uint64(1368)])), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-            c47 = bool(F[u + uint64(1312)] - F[u + uint64(1384)] > F[u + uint64(1376)])
-            F[u + uint64(1376)] = float(F[u + uint64(1312)] - F[u + uint64(1384)]) if (mb & c47) else F[u + uint64(1376)]
-            c48 = bool(F[u + uint64(1312)] + F[u + uint64(1384)] < F[u + uint64(1376)])
-            F[u + uint64(1376)] = float(F[u + uint64(1312)] + F[u + uint64(1384)]) if ((mb & (not c47)) & c48) else F[u + uint64(1376)]
-            F[u + uint64(1336)] = float(F[u + uint64(1336)] + F[u + uint64(min(max(184 + (58 + 34 + int(F[u + uint64(1368)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1376)]) if mb else F[u + uint64(1336)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0) & (F[u + uint64(840)] != 0.0)
-        F[u + uint64(848)] = float(F[u + uint64(1336)]) if m else F[u + uint64(848)]
-        F[u + uint64(840)] = 0.0 if m else F[u + uint64(840)]
+            m = (F[u + uint64(1304)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            c = int(int(F[u + uint64(1288)])) if m else 0
+            F[u + uint64(1336)] = float(c)
+            top46 = max(top46, c)
+        for j9_ in range(top46):
+            for b in range(n):
+                u = uint64(b)
+                F[u + uint64(1344)] = 1.0 if j9_ < F[u + uint64(1336)] else 0.0
+            for b in range(n):
+                u = uint64(b)
+                m = (F[u + uint64(1344)] != 0.0) & (F[u + uint64(792)] != 0.0)
+                mb = F[u + uint64(1344)] != 0.0
+                F[u + uint64(1352)] = float(int(F[u + uint64(1288)]) - 1 - j9_)
+                h8_f = F[u + uint64(min(max(65 + (25 + int(F[u + uint64(1352)])), 0), F.shape[0] // 8 - 1)) * uint64(8)]
+                F[u + uint64(1360)] = float(F[u + uint64(min(max(184 + (58 + 18 + int(F[u + uint64(1352)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h8_f + F[u + uint64(1328)])
+                F[u + uint64(1328)] = float(F[u + uint64(1328)] + F[u + uint64(min(max(184 + (58 + 10 + int(F[u + uint64(1352)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h8_f) if mb else F[u + uint64(1328)]
+                F[u + uint64(1368)] = float(F[u + uint64(min(max(184 + (58 + 26 + int(F[u + uint64(1352)])), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+                c47 = bool(F[u + uint64(1280)] - F[u + uint64(1368)] > F[u + uint64(1360)])
+                F[u + uint64(1360)] = float(F[u + uint64(1280)] - F[u + uint64(1368)]) if (mb & c47) else F[u + uint64(1360)]
+                c48 = bool(F[u + uint64(1280)] + F[u + uint64(1368)] < F[u + uint64(1360)])
+                F[u + uint64(1360)] = float(F[u + uint64(1280)] + F[u + uint64(1368)]) if ((mb & (not c47)) & c48) else F[u + uint64(1360)]
+                F[u + uint64(1320)] = float(F[u + uint64(1320)] + F[u + uint64(min(max(184 + (58 + 34 + int(F[u + uint64(1352)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1360)]) if mb else F[u + uint64(1320)]
+        for b in range(n):
+            u = uint64(b)
+            m = (F[u + uint64(1304)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            mb = F[u + uint64(1304)] != 0.0
+            F[u + uint64(1312)] = float(F[u + uint64(1320)]) if mb else F[u + uint64(1312)]
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(1392)] = float(F[u + uint64(848)])
-        c49 = bool(F[u + uint64(1392)] > F[u + uint64(1824)])
-        F[u + uint64(1400)] = float(F[u + uint64(1824)])
+        F[u + uint64(1376)] = float(F[u + uint64(1312)])
+        c49 = bool(F[u + uint64(1376)] > F[u + uint64(1824)])
+        F[u + uint64(1384)] = float(F[u + uint64(1824)])
         F[u + uint64(600)] = float(1.0) if (m & c49) else F[u + uint64(600)]
-        c50 = bool(F[u + uint64(1392)] < F[u + uint64(1816)])
-        F[u + uint64(1400)] = float(F[u + uint64(1816)]) if (((not c49)) & c50) else F[u + uint64(1400)]
+        c50 = bool(F[u + uint64(1376)] < F[u + uint64(1816)])
+        F[u + uint64(1384)] = float(F[u + uint64(1816)]) if (((not c49)) & c50) else F[u + uint64(1384)]
         F[u + uint64(600)] = float(-1.0) if ((m & (not c49)) & c50) else F[u + uint64(600)]
-        c51 = bool(F[u + uint64(1392)] == F[u + uint64(1392)])
-        F[u + uint64(1400)] = float(F[u + uint64(1392)]) if ((((not c49)) & (not c50)) & c51) else F[u + uint64(1400)]
+        c51 = bool(F[u + uint64(1376)] == F[u + uint64(1376)])
+        F[u + uint64(1384)] = float(F[u + uint64(1376)]) if ((((not c49)) & (not c50)) & c51) else F[u + uint64(1384)]
         F[u + uint64(600)] = float(0.0) if (((m & (not c49)) & (not c50)) & c51) else F[u + uint64(600)]
-        F[u + uint64(1400)] = float(F[u + uint64(592)]) if ((((not c49)) & (not c50)) & (not c51)) else F[u + uint64(1400)]
-        F[u + uint64(1304)] = float(F[u + uint64(784)]) if ((((not c49)) & (not c50)) & (not c51)) else F[u + uint64(1304)]
+        F[u + uint64(1384)] = float(F[u + uint64(592)]) if ((((not c49)) & (not c50)) & (not c51)) else F[u + uint64(1384)]
+        F[u + uint64(1272)] = float(F[u + uint64(784)]) if ((((not c49)) & (not c50)) & (not c51)) else F[u + uint64(1272)]
         F[u + uint64(600)] = float(0.0) if (((m & (not c49)) & (not c50)) & (not c51)) else F[u + uint64(600)]
-        F[u + uint64(576)] = float(F[u + uint64(1192)]) if m else F[u + uint64(576)]
-        F[u + uint64(584)] = float(F[u + uint64(1304)]) if m else F[u + uint64(584)]
-        F[u + uint64(592)] = float(F[u + uint64(1400)]) if m else F[u + uint64(592)]
-        F[u + uint64(1408)] = float(F[u + uint64(1400)])
-    for b in range(n):
-        u = uint64(b)
-        F[u + uint64(856)] = 1.0 if ((F[u + uint64(792)] != 0.0)) else 0.0
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0) & (F[u + uint64(856)] != 0.0)
-        F[u + uint64(1416)] = float(int(F[u + uint64(1936)]))
+        F[u + uint64(576)] = float(F[u + uint64(1160)]) if m else F[u + uint64(576)]
+        F[u + uint64(584)] = float(F[u + uint64(1272)]) if m else F[u + uint64(584)]
+        F[u + uint64(592)] = float(F[u + uint64(1384)]) if m else F[u + uint64(592)]
+        F[u + uint64(1392)] = float(F[u + uint64(1384)])
+        F[u + uint64(1400)] = float(int(F[u + uint64(1936)]))
     any52t = False
+    any52e = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0) & (F[u + uint64(856)] != 0.0)
-        c = bool(int(F[u + uint64(1416)]) == 0)
+        m = (F[u + uint64(792)] != 0.0)
+        c = bool(int(F[u + uint64(1400)]) == 0)
         t = m & c
-        F[u + uint64(1424)] = 1.0 if t else 0.0
+        F[u + uint64(1408)] = 1.0 if t else 0.0
         any52t |= t
+        t = m & (not c)
+        F[u + uint64(1416)] = 1.0 if t else 0.0
+        any52e |= t
     if any52t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1424)] != 0.0) & (F[u + uint64(792)] != 0.0) & (F[u + uint64(856)] != 0.0)
-            F[u + uint64(864)] = float(F[u + uint64(1408)]) if m else F[u + uint64(864)]
-            F[u + uint64(856)] = 0.0 if m else F[u + uint64(856)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0) & (F[u + uint64(856)] != 0.0)
-        F[u + uint64(1432)] = float(F[u + uint64(1944)] * F[u + uint64(1408)])
-    top53 = 0
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0) & (F[u + uint64(856)] != 0.0)
-        c = int(int(F[u + uint64(1416)])) if m else 0
-        F[u + uint64(1440)] = float(c)
-        top53 = max(top53, c)
-    for j11_ in range(top53):
+            m = (F[u + uint64(1408)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            mb = F[u + uint64(1408)] != 0.0
+            F[u + uint64(1424)] = float(F[u + uint64(1392)])
+    if any52e:
         for b in range(n):
             u = uint64(b)
-            F[u + uint64(1448)] = 1.0 if j11_ < F[u + uint64(1440)] else 0.0
+            m = (F[u + uint64(1416)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            mb = F[u + uint64(1416)] != 0.0
+            F[u + uint64(1432)] = float(F[u + uint64(1944)] * F[u + uint64(1392)])
+        top53 = 0
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1448)] != 0.0) & (F[u + uint64(792)] != 0.0) & (F[u + uint64(856)] != 0.0)
-            mb = F[u + uint64(1448)] != 0.0
-            F[u + uint64(1456)] = float(F[u + uint64(min(max(184 + (58 + 2 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-            F[u + uint64(1464)] = float(F[u + uint64(min(max(65 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-            c54 = bool(F[u + uint64(1408)] - F[u + uint64(1456)] > F[u + uint64(1464)])
-            F[u + uint64(1464)] = float(F[u + uint64(1408)] - F[u + uint64(1456)]) if (mb & c54) else F[u + uint64(1464)]
-            c55 = bool(F[u + uint64(1408)] + F[u + uint64(1456)] < F[u + uint64(1464)])
-            F[u + uint64(1464)] = float(F[u + uint64(1408)] + F[u + uint64(1456)]) if ((mb & (not c54)) & c55) else F[u + uint64(1464)]
-            F[u + uint64(min(max(65 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)] = float(F[u + uint64(1464)]) if m else F[u + uint64(min(max(65 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-            F[u + uint64(1432)] = float(F[u + uint64(1432)] + F[u + uint64(min(max(184 + (58 + 10 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1464)]) if mb else F[u + uint64(1432)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0) & (F[u + uint64(856)] != 0.0)
-        F[u + uint64(864)] = float(F[u + uint64(1432)]) if m else F[u + uint64(864)]
-        F[u + uint64(856)] = 0.0 if m else F[u + uint64(856)]
+            m = (F[u + uint64(1416)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            c = int(int(F[u + uint64(1400)])) if m else 0
+            F[u + uint64(1440)] = float(c)
+            top53 = max(top53, c)
+        for j11_ in range(top53):
+            for b in range(n):
+                u = uint64(b)
+                F[u + uint64(1448)] = 1.0 if j11_ < F[u + uint64(1440)] else 0.0
+            for b in range(n):
+                u = uint64(b)
+                m = (F[u + uint64(1448)] != 0.0) & (F[u + uint64(792)] != 0.0)
+                mb = F[u + uint64(1448)] != 0.0
+                F[u + uint64(1456)] = float(F[u + uint64(min(max(184 + (58 + 2 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+                F[u + uint64(1464)] = float(F[u + uint64(min(max(65 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+                c54 = bool(F[u + uint64(1392)] - F[u + uint64(1456)] > F[u + uint64(1464)])
+                F[u + uint64(1464)] = float(F[u + uint64(1392)] - F[u + uint64(1456)]) if (mb & c54) else F[u + uint64(1464)]
+                c55 = bool(F[u + uint64(1392)] + F[u + uint64(1456)] < F[u + uint64(1464)])
+                F[u + uint64(1464)] = float(F[u + uint64(1392)] + F[u + uint64(1456)]) if ((mb & (not c54)) & c55) else F[u + uint64(1464)]
+                F[u + uint64(min(max(65 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)] = float(F[u + uint64(1464)]) if m else F[u + uint64(min(max(65 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
+                F[u + uint64(1432)] = float(F[u + uint64(1432)] + F[u + uint64(min(max(184 + (58 + 10 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1464)]) if mb else F[u + uint64(1432)]
+        for b in range(n):
+            u = uint64(b)
+            m = (F[u + uint64(1416)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            mb = F[u + uint64(1416)] != 0.0
+            F[u + uint64(1424)] = float(F[u + uint64(1432)]) if mb else F[u + uint64(1424)]
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(784)] = float(F[u + uint64(864)]) if m else F[u + uint64(784)]
-        F[u + uint64(656)] = float(F[u + uint64(1080)]) if m else F[u + uint64(656)]
-        F[u + uint64(664)] = float(F[u + uint64(1240)]) if m else F[u + uint64(664)]
-        F[u + uint64(672)] = float(F[u + uint64(1048)]) if m else F[u + uint64(672)]
-        F[u + uint64(608)] = float(int(F[u + uint64(1152)]) + 1.0) if m else F[u + uint64(608)]
+        F[u + uint64(784)] = float(F[u + uint64(1424)]) if m else F[u + uint64(784)]
+        F[u + uint64(656)] = float(F[u + uint64(1048)]) if m else F[u + uint64(656)]
+        F[u + uint64(664)] = float(F[u + uint64(1208)]) if m else F[u + uint64(664)]
+        F[u + uint64(672)] = float(F[u + uint64(1016)]) if m else F[u + uint64(672)]
+        F[u + uint64(608)] = float(int(F[u + uint64(1120)]) + 1.0) if m else F[u + uint64(608)]
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(800)] = float(F[u + uint64(1400)]) if m else F[u + uint64(800)]
+        F[u + uint64(800)] = float(F[u + uint64(1384)]) if m else F[u + uint64(800)]
         F[u + uint64(792)] = 0.0 if m else F[u + uint64(792)]
 
 
@@ -627,229 +627,195 @@ def pid_step_lanes(F, n):
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(672)] != 0.0)
-        F[u + uint64(768)] = float(F[u + uint64(1128)])
+        F[u + uint64(720)] = float(F[u + uint64(1104)])
     any8t = False
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(672)] != 0.0)
         c = bool(not math.isfinite(F[u + uint64(688)]) or not math.isfinite(F[u + uint64(696)]))
         t = m & c
-        F[u + uint64(776)] = 1.0 if t else 0.0
+        F[u + uint64(728)] = 1.0 if t else 0.0
         any8t |= t
     if any8t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(776)] != 0.0) & (F[u + uint64(672)] != 0.0)
+            m = (F[u + uint64(728)] != 0.0) & (F[u + uint64(672)] != 0.0)
             F[u + uint64(680)] = float(F[u + uint64(544)]) if m else F[u + uint64(680)]
             F[u + uint64(672)] = 0.0 if m else F[u + uint64(672)]
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(672)] != 0.0)
-        c9 = bool(F[u + uint64(1264)] > 0.0)
-        F[u + uint64(784)] = float(F[u + uint64(688)])
-        F[u + uint64(792)] = (1.0 if F[u + uint64(560)] == 0.0 else 0.0)
-        F[u + uint64(800)] = float(F[u + uint64(1272)])
-        F[u + uint64(808)] = float(F[u + uint64(1280)])
-        F[u + uint64(816)] = float(F[u + uint64(1288)])
-        F[u + uint64(824)] = float(F[u + uint64(1296)])
-        F[u + uint64(832)] = float(F[u + uint64(1304)])
-        c10 = bool(F[u + uint64(792)] != 0.0)
-        F[u + uint64(592)] = float((F[u + uint64(808)] - F[u + uint64(824)] + F[u + uint64(816)] - F[u + uint64(832)]) * F[u + uint64(784)]) if ((m & c9) & c10) else F[u + uint64(592)]
-        F[u + uint64(600)] = float((F[u + uint64(816)] - F[u + uint64(832)]) * F[u + uint64(784)]) if ((m & c9) & c10) else F[u + uint64(600)]
-        h1_xf = F[u + uint64(800)] * F[u + uint64(784)] + F[u + uint64(592)]
-        F[u + uint64(592)] = float(F[u + uint64(808)] * F[u + uint64(784)] - F[u + uint64(824)] * h1_xf + F[u + uint64(600)]) if (m & c9) else F[u + uint64(592)]
-        F[u + uint64(600)] = float(F[u + uint64(816)] * F[u + uint64(784)] - F[u + uint64(832)] * h1_xf) if (m & c9) else F[u + uint64(600)]
+        c9 = bool(F[u + uint64(1240)] > 0.0)
+        F[u + uint64(736)] = float(F[u + uint64(688)])
+        F[u + uint64(744)] = (1.0 if F[u + uint64(560)] == 0.0 else 0.0)
+        F[u + uint64(752)] = float(F[u + uint64(1248)])
+        F[u + uint64(760)] = float(F[u + uint64(1256)])
+        F[u + uint64(768)] = float(F[u + uint64(1264)])
+        F[u + uint64(776)] = float(F[u + uint64(1272)])
+        F[u + uint64(784)] = float(F[u + uint64(1280)])
+        c10 = bool(F[u + uint64(744)] != 0.0)
+        F[u + uint64(592)] = float((F[u + uint64(760)] - F[u + uint64(776)] + F[u + uint64(768)] - F[u + uint64(784)]) * F[u + uint64(736)]) if ((m & c9) & c10) else F[u + uint64(592)]
+        F[u + uint64(600)] = float((F[u + uint64(768)] - F[u + uint64(784)]) * F[u + uint64(736)]) if ((m & c9) & c10) else F[u + uint64(600)]
+        h1_xf = F[u + uint64(752)] * F[u + uint64(736)] + F[u + uint64(592)]
+        F[u + uint64(592)] = float(F[u + uint64(760)] * F[u + uint64(736)] - F[u + uint64(776)] * h1_xf + F[u + uint64(600)]) if (m & c9) else F[u + uint64(592)]
+        F[u + uint64(600)] = float(F[u + uint64(768)] * F[u + uint64(736)] - F[u + uint64(784)] * h1_xf) if (m & c9) else F[u + uint64(600)]
         F[u + uint64(688)] = float(h1_xf) if (c9) else F[u + uint64(688)]
-        F[u + uint64(840)] = float(F[u + uint64(696)])
-        F[u + uint64(848)] = float(F[u + uint64(704)])
-        F[u + uint64(856)] = float(F[u + uint64(712)])
-        F[u + uint64(864)] = float(F[u + uint64(768)])
-        F[u + uint64(872)] = float(F[u + uint64(584)])
-        c11 = bool(math.isnan(F[u + uint64(848)]))
-        F[u + uint64(880)] = float((F[u + uint64(840)] - F[u + uint64(568)]) / F[u + uint64(864)] if F[u + uint64(872)] >= 1.0 else 0.0)
-        F[u + uint64(880)] = float(F[u + uint64(848)]) if ((not c11)) else F[u + uint64(880)]
-        c12 = bool(math.isnan(F[u + uint64(856)]))
-        F[u + uint64(888)] = float((F[u + uint64(880)] - F[u + uint64(576)]) / F[u + uint64(864)] if F[u + uint64(872)] >= 2.0 else 0.0)
-        F[u + uint64(888)] = float(F[u + uint64(856)]) if ((not c12)) else F[u + uint64(888)]
-        F[u + uint64(568)] = float(F[u + uint64(840)]) if m else F[u + uint64(568)]
-        F[u + uint64(576)] = float(F[u + uint64(880)]) if m else F[u + uint64(576)]
-        F[u + uint64(584)] = float(F[u + uint64(872)] + 1.0) if m else F[u + uint64(584)]
-        F[u + uint64(896)] = float(F[u + uint64(880)])
-        F[u + uint64(904)] = float(F[u + uint64(888)])
-        F[u + uint64(912)] = float(F[u + uint64(696)] - F[u + uint64(688)])
+        F[u + uint64(792)] = float(F[u + uint64(696)])
+        F[u + uint64(800)] = float(F[u + uint64(704)])
+        F[u + uint64(808)] = float(F[u + uint64(712)])
+        F[u + uint64(816)] = float(F[u + uint64(720)])
+        F[u + uint64(824)] = float(F[u + uint64(584)])
+        c11 = bool(math.isnan(F[u + uint64(800)]))
+        F[u + uint64(832)] = float((F[u + uint64(792)] - F[u + uint64(568)]) / F[u + uint64(816)] if F[u + uint64(824)] >= 1.0 else 0.0)
+        F[u + uint64(832)] = float(F[u + uint64(800)]) if ((not c11)) else F[u + uint64(832)]
+        c12 = bool(math.isnan(F[u + uint64(808)]))
+        F[u + uint64(840)] = float((F[u + uint64(832)] - F[u + uint64(576)]) / F[u + uint64(816)] if F[u + uint64(824)] >= 2.0 else 0.0)
+        F[u + uint64(840)] = float(F[u + uint64(808)]) if ((not c12)) else F[u + uint64(840)]
+        F[u + uint64(568)] = float(F[u + uint64(792)]) if m else F[u + uint64(568)]
+        F[u + uint64(576)] = float(F[u + uint64(832)]) if m else F[u + uint64(576)]
+        F[u + uint64(584)] = float(F[u + uint64(824)] + 1.0) if m else F[u + uint64(584)]
+        F[u + uint64(848)] = float(F[u + uint64(832)])
+        F[u + uint64(856)] = float(F[u + uint64(840)])
+        F[u + uint64(864)] = float(F[u + uint64(696)] - F[u + uint64(688)])
         c13 = bool(F[u + uint64(560)] == 0.0)
-        F[u + uint64(536)] = float(F[u + uint64(912)]) if (m & c13) else F[u + uint64(536)]
-        F[u + uint64(920)] = float(F[u + uint64(552)])
-        c14 = bool(not (F[u + uint64(1256)] > 0.0 and (F[u + uint64(920)] > 0.0 and F[u + uint64(912)] > 0.0 or (F[u + uint64(920)] < 0.0 and F[u + uint64(912)] < 0.0))))
-        F[u + uint64(520)] = float(F[u + uint64(520)] + F[u + uint64(768)] * F[u + uint64(912)]) if (m & c14) else F[u + uint64(520)]
-        v_wf = F[u + uint64(1160)]
-        F[u + uint64(528)] = float((F[u + uint64(528)] + v_wf * (F[u + uint64(912)] - F[u + uint64(536)])) / (1.0 + v_wf * F[u + uint64(768)])) if m else F[u + uint64(528)]
-        F[u + uint64(536)] = float(F[u + uint64(912)]) if m else F[u + uint64(536)]
-        F[u + uint64(928)] = float(F[u + uint64(1136)] * F[u + uint64(912)] + F[u + uint64(1144)] * F[u + uint64(520)] + F[u + uint64(1152)] * F[u + uint64(528)])
-        c15 = bool(F[u + uint64(1184)] > 0.0)
+        F[u + uint64(536)] = float(F[u + uint64(864)]) if (m & c13) else F[u + uint64(536)]
+        F[u + uint64(872)] = float(F[u + uint64(552)])
+        c14 = bool(not (F[u + uint64(1232)] > 0.0 and (F[u + uint64(872)] > 0.0 and F[u + uint64(864)] > 0.0 or (F[u + uint64(872)] < 0.0 and F[u + uint64(864)] < 0.0))))
+        F[u + uint64(520)] = float(F[u + uint64(520)] + F[u + uint64(720)] * F[u + uint64(864)]) if (m & c14) else F[u + uint64(520)]
+        v_wf = F[u + uint64(1136)]
+        F[u + uint64(528)] = float((F[u + uint64(528)] + v_wf * (F[u + uint64(864)] - F[u + uint64(536)])) / (1.0 + v_wf * F[u + uint64(720)])) if m else F[u + uint64(528)]
+        F[u + uint64(536)] = float(F[u + uint64(864)]) if m else F[u + uint64(536)]
+        F[u + uint64(880)] = float(F[u + uint64(1112)] * F[u + uint64(864)] + F[u + uint64(1120)] * F[u + uint64(520)] + F[u + uint64(1128)] * F[u + uint64(528)])
+        c15 = bool(F[u + uint64(1160)] > 0.0)
         v_r2 = F[u + uint64(696)] * F[u + uint64(696)]
-        v_psi = F[u + uint64(696)] * (F[u + uint64(1216)] + v_r2 * (F[u + uint64(1224)] + v_r2 * F[u + uint64(1232)]))
-        F[u + uint64(928)] = float(F[u + uint64(928)] + (F[u + uint64(1192)] * F[u + uint64(904)] + F[u + uint64(1200)] * F[u + uint64(896)] + F[u + uint64(1208)] * F[u + uint64(696)] + v_psi) / F[u + uint64(1240)]) if (c15) else F[u + uint64(928)]
-        F[u + uint64(936)] = float(F[u + uint64(928)])
-    for b in range(n):
-        u = uint64(b)
-        F[u + uint64(720)] = 1.0 if ((F[u + uint64(672)] != 0.0)) else 0.0
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(720)] != 0.0)
-        F[u + uint64(944)] = float(int(F[u + uint64(1312)]))
+        v_psi = F[u + uint64(696)] * (F[u + uint64(1192)] + v_r2 * (F[u + uint64(1200)] + v_r2 * F[u + uint64(1208)]))
+        F[u + uint64(880)] = float(F[u + uint64(880)] + (F[u + uint64(1168)] * F[u + uint64(856)] + F[u + uint64(1176)] * F[u + uint64(848)] + F[u + uint64(1184)] * F[u + uint64(696)] + v_psi) / F[u + uint64(1216)]) if (c15) else F[u + uint64(880)]
+        F[u + uint64(888)] = float(F[u + uint64(880)])
+        F[u + uint64(896)] = float(int(F[u + uint64(1288)]))
     any16t = False
+    any16e = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(720)] != 0.0)
-        c = bool(int(F[u + uint64(944)]) == 0)
+        m = (F[u + uint64(672)] != 0.0)
+        c = bool(int(F[u + uint64(896)]) == 0)
         t = m & c
-        F[u + uint64(952)] = 1.0 if t else 0.0
+        F[u + uint64(904)] = 1.0 if t else 0.0
         any16t |= t
+        t = m & (not c)
+        F[u + uint64(912)] = 1.0 if t else 0.0
+        any16e |= t
     if any16t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(952)] != 0.0) & (F[u + uint64(672)] != 0.0) & (F[u + uint64(720)] != 0.0)
-            F[u + uint64(728)] = float(F[u + uint64(936)]) if m else F[u + uint64(728)]
-            F[u + uint64(720)] = 0.0 if m else F[u + uint64(720)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(720)] != 0.0)
-        F[u + uint64(960)] = float(F[u + uint64(936)] / F[u + uint64(1320)])
-        F[u + uint64(968)] = float(0.0)
-    top17 = 0
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(720)] != 0.0)
-        c = int(int(F[u + uint64(944)])) if m else 0
-        F[u + uint64(976)] = float(c)
-        top17 = max(top17, c)
-    for j4_ in range(top17):
+            m = (F[u + uint64(904)] != 0.0) & (F[u + uint64(672)] != 0.0)
+            mb = F[u + uint64(904)] != 0.0
+            F[u + uint64(920)] = float(F[u + uint64(888)])
+    if any16e:
         for b in range(n):
             u = uint64(b)
-            F[u + uint64(984)] = 1.0 if j4_ < F[u + uint64(976)] else 0.0
+            m = (F[u + uint64(912)] != 0.0) & (F[u + uint64(672)] != 0.0)
+            mb = F[u + uint64(912)] != 0.0
+            F[u + uint64(928)] = float(F[u + uint64(888)] / F[u + uint64(1296)])
+            F[u + uint64(936)] = float(0.0)
+        top17 = 0
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(984)] != 0.0) & (F[u + uint64(672)] != 0.0) & (F[u + uint64(720)] != 0.0)
-            mb = F[u + uint64(984)] != 0.0
-            F[u + uint64(992)] = float(int(F[u + uint64(944)]) - 1 - j4_)
-            h3_f = F[u + uint64(min(max(65 + (11 + int(F[u + uint64(992)])), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-            F[u + uint64(1000)] = float(F[u + uint64(min(max(141 + (23 + 18 + int(F[u + uint64(992)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h3_f + F[u + uint64(968)])
-            F[u + uint64(968)] = float(F[u + uint64(968)] + F[u + uint64(min(max(141 + (23 + 10 + int(F[u + uint64(992)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h3_f) if mb else F[u + uint64(968)]
-            F[u + uint64(1008)] = float(F[u + uint64(min(max(141 + (23 + 26 + int(F[u + uint64(992)])), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-            c18 = bool(F[u + uint64(936)] - F[u + uint64(1008)] > F[u + uint64(1000)])
-            F[u + uint64(1000)] = float(F[u + uint64(936)] - F[u + uint64(1008)]) if (mb & c18) else F[u + uint64(1000)]
-            c19 = bool(F[u + uint64(936)] + F[u + uint64(1008)] < F[u + uint64(1000)])
-            F[u + uint64(1000)] = float(F[u + uint64(936)] + F[u + uint64(1008)]) if ((mb & (not c18)) & c19) else F[u + uint64(1000)]
-            F[u + uint64(960)] = float(F[u + uint64(960)] + F[u + uint64(min(max(141 + (23 + 34 + int(F[u + uint64(992)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1000)]) if mb else F[u + uint64(960)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(720)] != 0.0)
-        F[u + uint64(728)] = float(F[u + uint64(960)]) if m else F[u + uint64(728)]
-        F[u + uint64(720)] = 0.0 if m else F[u + uint64(720)]
+            m = (F[u + uint64(912)] != 0.0) & (F[u + uint64(672)] != 0.0)
+            c = int(int(F[u + uint64(896)])) if m else 0
+            F[u + uint64(944)] = float(c)
+            top17 = max(top17, c)
+        for j4_ in range(top17):
+            for b in range(n):
+                u = uint64(b)
+                F[u + uint64(952)] = 1.0 if j4_ < F[u + uint64(944)] else 0.0
+            for b in range(n):
+                u = uint64(b)
+                m = (F[u + uint64(952)] != 0.0) & (F[u + uint64(672)] != 0.0)
+                mb = F[u + uint64(952)] != 0.0
+                F[u + uint64(960)] = float(int(F[u + uint64(896)]) - 1 - j4_)
+                h3_f = F[u + uint64(min(max(65 + (11 + int(F[u + uint64(960)])), 0), F.shape[0] // 8 - 1)) * uint64(8)]
+                F[u + uint64(968)] = float(F[u + uint64(min(max(138 + (23 + 18 + int(F[u + uint64(960)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h3_f + F[u + uint64(936)])
+                F[u + uint64(936)] = float(F[u + uint64(936)] + F[u + uint64(min(max(138 + (23 + 10 + int(F[u + uint64(960)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h3_f) if mb else F[u + uint64(936)]
+                F[u + uint64(976)] = float(F[u + uint64(min(max(138 + (23 + 26 + int(F[u + uint64(960)])), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+                c18 = bool(F[u + uint64(888)] - F[u + uint64(976)] > F[u + uint64(968)])
+                F[u + uint64(968)] = float(F[u + uint64(888)] - F[u + uint64(976)]) if (mb & c18) else F[u + uint64(968)]
+                c19 = bool(F[u + uint64(888)] + F[u + uint64(976)] < F[u + uint64(968)])
+                F[u + uint64(968)] = float(F[u + uint64(888)] + F[u + uint64(976)]) if ((mb & (not c18)) & c19) else F[u + uint64(968)]
+                F[u + uint64(928)] = float(F[u + uint64(928)] + F[u + uint64(min(max(138 + (23 + 34 + int(F[u + uint64(960)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(968)]) if mb else F[u + uint64(928)]
+        for b in range(n):
+            u = uint64(b)
+            m = (F[u + uint64(912)] != 0.0) & (F[u + uint64(672)] != 0.0)
+            mb = F[u + uint64(912)] != 0.0
+            F[u + uint64(920)] = float(F[u + uint64(928)]) if mb else F[u + uint64(920)]
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(672)] != 0.0)
-        F[u + uint64(928)] = float(F[u + uint64(728)])
-        F[u + uint64(1016)] = float(F[u + uint64(928)])
-        F[u + uint64(1024)] = float(F[u + uint64(1168)])
-        F[u + uint64(1032)] = float(F[u + uint64(1176)])
+        F[u + uint64(880)] = float(F[u + uint64(920)])
+        F[u + uint64(984)] = float(F[u + uint64(880)])
+        F[u + uint64(992)] = float(F[u + uint64(1144)])
+        F[u + uint64(1000)] = float(F[u + uint64(1152)])
+        c20 = bool(F[u + uint64(984)] < F[u + uint64(992)])
+        F[u + uint64(1008)] = float(F[u + uint64(992)])
+        c21 = bool(F[u + uint64(984)] > F[u + uint64(1000)])
+        F[u + uint64(1008)] = float(F[u + uint64(1000)]) if (((not c20)) & c21) else F[u + uint64(1008)]
+        F[u + uint64(1008)] = float(F[u + uint64(984)]) if (((not c20)) & (not c21)) else F[u + uint64(1008)]
+        F[u + uint64(1016)] = float(F[u + uint64(1008)])
+        F[u + uint64(552)] = float(1.0 if F[u + uint64(880)] > F[u + uint64(1152)] else -1.0 if F[u + uint64(880)] < F[u + uint64(1144)] else 0.0) if m else F[u + uint64(552)]
+        F[u + uint64(544)] = float(F[u + uint64(1016)]) if m else F[u + uint64(544)]
+        F[u + uint64(1024)] = float(F[u + uint64(1016)])
+        F[u + uint64(1032)] = float(int(F[u + uint64(1288)]))
+    any22t = False
+    any22e = False
     for b in range(n):
         u = uint64(b)
-        F[u + uint64(736)] = 1.0 if ((F[u + uint64(672)] != 0.0)) else 0.0
-    any20t = False
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(736)] != 0.0)
-        c = bool(F[u + uint64(1016)] < F[u + uint64(1024)])
+        m = (F[u + uint64(672)] != 0.0)
+        c = bool(int(F[u + uint64(1032)]) == 0)
         t = m & c
         F[u + uint64(1040)] = 1.0 if t else 0.0
-        any20t |= t
-    if any20t:
-        for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1040)] != 0.0) & (F[u + uint64(672)] != 0.0) & (F[u + uint64(736)] != 0.0)
-            F[u + uint64(744)] = float(F[u + uint64(1024)]) if m else F[u + uint64(744)]
-            F[u + uint64(736)] = 0.0 if m else F[u + uint64(736)]
-    any21t = False
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(736)] != 0.0)
-        c = bool(F[u + uint64(1016)] > F[u + uint64(1032)])
-        t = m & c
-        F[u + uint64(1048)] = 1.0 if t else 0.0
-        any21t |= t
-    if any21t:
-        for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1048)] != 0.0) & (F[u + uint64(672)] != 0.0) & (F[u + uint64(736)] != 0.0)
-            F[u + uint64(744)] = float(F[u + uint64(1032)]) if m else F[u + uint64(744)]
-            F[u + uint64(736)] = 0.0 if m else F[u + uint64(736)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(736)] != 0.0)
-        F[u + uint64(744)] = float(F[u + uint64(1016)]) if m else F[u + uint64(744)]
-        F[u + uint64(736)] = 0.0 if m else F[u + uint64(736)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0)
-        F[u + uint64(1056)] = float(F[u + uint64(744)])
-        F[u + uint64(552)] = float(1.0 if F[u + uint64(928)] > F[u + uint64(1176)] else -1.0 if F[u + uint64(928)] < F[u + uint64(1168)] else 0.0) if m else F[u + uint64(552)]
-        F[u + uint64(544)] = float(F[u + uint64(1056)]) if m else F[u + uint64(544)]
-        F[u + uint64(1064)] = float(F[u + uint64(1056)])
-    for b in range(n):
-        u = uint64(b)
-        F[u + uint64(752)] = 1.0 if ((F[u + uint64(672)] != 0.0)) else 0.0
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(752)] != 0.0)
-        F[u + uint64(1072)] = float(int(F[u + uint64(1312)]))
-    any22t = False
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(752)] != 0.0)
-        c = bool(int(F[u + uint64(1072)]) == 0)
-        t = m & c
-        F[u + uint64(1080)] = 1.0 if t else 0.0
         any22t |= t
+        t = m & (not c)
+        F[u + uint64(1048)] = 1.0 if t else 0.0
+        any22e |= t
     if any22t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1080)] != 0.0) & (F[u + uint64(672)] != 0.0) & (F[u + uint64(752)] != 0.0)
-            F[u + uint64(760)] = float(F[u + uint64(1064)]) if m else F[u + uint64(760)]
-            F[u + uint64(752)] = 0.0 if m else F[u + uint64(752)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(752)] != 0.0)
-        F[u + uint64(1088)] = float(F[u + uint64(1320)] * F[u + uint64(1064)])
-    top23 = 0
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(752)] != 0.0)
-        c = int(int(F[u + uint64(1072)])) if m else 0
-        F[u + uint64(1096)] = float(c)
-        top23 = max(top23, c)
-    for j7_ in range(top23):
+            m = (F[u + uint64(1040)] != 0.0) & (F[u + uint64(672)] != 0.0)
+            mb = F[u + uint64(1040)] != 0.0
+            F[u + uint64(1056)] = float(F[u + uint64(1024)])
+    if any22e:
         for b in range(n):
             u = uint64(b)
-            F[u + uint64(1104)] = 1.0 if j7_ < F[u + uint64(1096)] else 0.0
+            m = (F[u + uint64(1048)] != 0.0) & (F[u + uint64(672)] != 0.0)
+            mb = F[u + uint64(1048)] != 0.0
+            F[u + uint64(1064)] = float(F[u + uint64(1296)] * F[u + uint64(1024)])
+        top23 = 0
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1104)] != 0.0) & (F[u + uint64(672)] != 0.0) & (F[u + uint64(752)] != 0.0)
-            mb = F[u + uint64(1104)] != 0.0
-            F[u + uint64(1112)] = float(F[u + uint64(min(max(141 + (23 + 2 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-            F[u + uint64(1120)] = float(F[u + uint64(min(max(65 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-            c24 = bool(F[u + uint64(1064)] - F[u + uint64(1112)] > F[u + uint64(1120)])
-            F[u + uint64(1120)] = float(F[u + uint64(1064)] - F[u + uint64(1112)]) if (mb & c24) else F[u + uint64(1120)]
-            c25 = bool(F[u + uint64(1064)] + F[u + uint64(1112)] < F[u + uint64(1120)])
-            F[u + uint64(1120)] = float(F[u + uint64(1064)] + F[u + uint64(1112)]) if ((mb & (not c24)) & c25) else F[u + uint64(1120)]
-            F[u + uint64(min(max(65 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)] = float(F[u + uint64(1120)]) if m else F[u + uint64(min(max(65 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-            F[u + uint64(1088)] = float(F[u + uint64(1088)] + F[u + uint64(min(max(141 + (23 + 10 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1120)]) if mb else F[u + uint64(1088)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0) & (F[u + uint64(752)] != 0.0)
-        F[u + uint64(760)] = float(F[u + uint64(1088)]) if m else F[u + uint64(760)]
-        F[u + uint64(752)] = 0.0 if m else F[u + uint64(752)]
+            m = (F[u + uint64(1048)] != 0.0) & (F[u + uint64(672)] != 0.0)
+            c = int(int(F[u + uint64(1032)])) if m else 0
+            F[u + uint64(1072)] = float(c)
+            top23 = max(top23, c)
+        for j7_ in range(top23):
+            for b in range(n):
+                u = uint64(b)
+                F[u + uint64(1080)] = 1.0 if j7_ < F[u + uint64(1072)] else 0.0
+            for b in range(n):
+                u = uint64(b)
+                m = (F[u + uint64(1080)] != 0.0) & (F[u + uint64(672)] != 0.0)
+                mb = F[u + uint64(1080)] != 0.0
+                F[u + uint64(1088)] = float(F[u + uint64(min(max(138 + (23 + 2 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+                F[u + uint64(1096)] = float(F[u + uint64(min(max(65 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+                c24 = bool(F[u + uint64(1024)] - F[u + uint64(1088)] > F[u + uint64(1096)])
+                F[u + uint64(1096)] = float(F[u + uint64(1024)] - F[u + uint64(1088)]) if (mb & c24) else F[u + uint64(1096)]
+                c25 = bool(F[u + uint64(1024)] + F[u + uint64(1088)] < F[u + uint64(1096)])
+                F[u + uint64(1096)] = float(F[u + uint64(1024)] + F[u + uint64(1088)]) if ((mb & (not c24)) & c25) else F[u + uint64(1096)]
+                F[u + uint64(min(max(65 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)] = float(F[u + uint64(1096)]) if m else F[u + uint64(min(max(65 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
+                F[u + uint64(1064)] = float(F[u + uint64(1064)] + F[u + uint64(min(max(138 + (23 + 10 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1096)]) if mb else F[u + uint64(1064)]
+        for b in range(n):
+            u = uint64(b)
+            m = (F[u + uint64(1048)] != 0.0) & (F[u + uint64(672)] != 0.0)
+            mb = F[u + uint64(1048)] != 0.0
+            F[u + uint64(1056)] = float(F[u + uint64(1064)]) if mb else F[u + uint64(1056)]
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(672)] != 0.0)
@@ -857,7 +823,7 @@ def pid_step_lanes(F, n):
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(672)] != 0.0)
-        F[u + uint64(680)] = float(F[u + uint64(1056)]) if m else F[u + uint64(680)]
+        F[u + uint64(680)] = float(F[u + uint64(1016)]) if m else F[u + uint64(680)]
         F[u + uint64(672)] = 0.0 if m else F[u + uint64(672)]
 
 
@@ -869,198 +835,105 @@ def smc_step_lanes(F, n):
         m = (F[u + uint64(608)] != 0.0)
         c = bool(not math.isfinite(F[u + uint64(624)]) or not math.isfinite(F[u + uint64(632)]))
         t = m & c
-        F[u + uint64(688)] = 1.0 if t else 0.0
+        F[u + uint64(656)] = 1.0 if t else 0.0
         any9t |= t
     if any9t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(688)] != 0.0) & (F[u + uint64(608)] != 0.0)
+            m = (F[u + uint64(656)] != 0.0) & (F[u + uint64(608)] != 0.0)
             F[u + uint64(616)] = float(F[u + uint64(544)]) if m else F[u + uint64(616)]
             F[u + uint64(608)] = 0.0 if m else F[u + uint64(608)]
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(608)] != 0.0)
-        F[u + uint64(696)] = float(F[u + uint64(624)])
-        F[u + uint64(704)] = float(F[u + uint64(632)])
+        F[u + uint64(664)] = float(F[u + uint64(624)])
+        F[u + uint64(672)] = float(F[u + uint64(632)])
         h1_r_dot = F[u + uint64(640)]
         h1_r_ddot = F[u + uint64(648)]
-        F[u + uint64(712)] = float(F[u + uint64(1024)])
-        F[u + uint64(720)] = float(F[u + uint64(704)])
-        F[u + uint64(728)] = float(h1_r_dot)
-        F[u + uint64(736)] = float(h1_r_ddot)
-        F[u + uint64(744)] = float(F[u + uint64(712)])
-        F[u + uint64(752)] = float(F[u + uint64(584)])
-        c10 = bool(math.isnan(F[u + uint64(728)]))
-        F[u + uint64(760)] = float((F[u + uint64(720)] - F[u + uint64(568)]) / F[u + uint64(744)] if F[u + uint64(752)] >= 1.0 else 0.0)
-        F[u + uint64(760)] = float(F[u + uint64(728)]) if ((not c10)) else F[u + uint64(760)]
-        c11 = bool(math.isnan(F[u + uint64(736)]))
-        F[u + uint64(768)] = float((F[u + uint64(760)] - F[u + uint64(576)]) / F[u + uint64(744)] if F[u + uint64(752)] >= 2.0 else 0.0)
-        F[u + uint64(768)] = float(F[u + uint64(736)]) if ((not c11)) else F[u + uint64(768)]
-        F[u + uint64(568)] = float(F[u + uint64(720)]) if m else F[u + uint64(568)]
-        F[u + uint64(576)] = float(F[u + uint64(760)]) if m else F[u + uint64(576)]
-        F[u + uint64(584)] = float(F[u + uint64(752)] + 1.0) if m else F[u + uint64(584)]
-        F[u + uint64(776)] = float(F[u + uint64(760)])
-        F[u + uint64(784)] = float(F[u + uint64(768)])
+        F[u + uint64(680)] = float(F[u + uint64(960)])
+        F[u + uint64(688)] = float(F[u + uint64(672)])
+        F[u + uint64(696)] = float(h1_r_dot)
+        F[u + uint64(704)] = float(h1_r_ddot)
+        F[u + uint64(712)] = float(F[u + uint64(680)])
+        F[u + uint64(720)] = float(F[u + uint64(584)])
+        c10 = bool(math.isnan(F[u + uint64(696)]))
+        F[u + uint64(728)] = float((F[u + uint64(688)] - F[u + uint64(568)]) / F[u + uint64(712)] if F[u + uint64(720)] >= 1.0 else 0.0)
+        F[u + uint64(728)] = float(F[u + uint64(696)]) if ((not c10)) else F[u + uint64(728)]
+        c11 = bool(math.isnan(F[u + uint64(704)]))
+        F[u + uint64(736)] = float((F[u + uint64(728)] - F[u + uint64(576)]) / F[u + uint64(712)] if F[u + uint64(720)] >= 2.0 else 0.0)
+        F[u + uint64(736)] = float(F[u + uint64(704)]) if ((not c11)) else F[u + uint64(736)]
+        F[u + uint64(568)] = float(F[u + uint64(688)]) if m else F[u + uint64(568)]
+        F[u + uint64(576)] = float(F[u + uint64(728)]) if m else F[u + uint64(576)]
+        F[u + uint64(584)] = float(F[u + uint64(720)] + 1.0) if m else F[u + uint64(584)]
+        F[u + uint64(744)] = float(F[u + uint64(728)])
+        F[u + uint64(752)] = float(F[u + uint64(736)])
         c12 = bool(F[u + uint64(560)] == 0.0)
-        h3_y = F[u + uint64(696)]
+        h3_y = F[u + uint64(664)]
         F[u + uint64(520)] = float(h3_y) if (m & c12) else F[u + uint64(520)]
         F[u + uint64(528)] = float(0.0) if (m & c12) else F[u + uint64(528)]
-        F[u + uint64(792)] = float(F[u + uint64(696)])
-        F[u + uint64(800)] = float(F[u + uint64(1064)])
-        F[u + uint64(808)] = float(F[u + uint64(712)])
-        F[u + uint64(816)] = float(F[u + uint64(1072)])
-        F[u + uint64(824)] = float(F[u + uint64(520)])
-        F[u + uint64(832)] = float(F[u + uint64(528)])
-        c13 = bool(F[u + uint64(816)] == 0.0)
-        F[u + uint64(840)] = float(F[u + uint64(792)] - F[u + uint64(824)])
-        F[u + uint64(520)] = float(F[u + uint64(824)] + F[u + uint64(808)] * (F[u + uint64(832)] + 2.0 * F[u + uint64(800)] * F[u + uint64(840)])) if (m & c13) else F[u + uint64(520)]
-        F[u + uint64(832)] = float(F[u + uint64(832)] + F[u + uint64(808)] * F[u + uint64(800)] * F[u + uint64(800)] * F[u + uint64(840)]) if (c13) else F[u + uint64(832)]
-        h4_lam = 1.0 - F[u + uint64(800)] * F[u + uint64(808)]
+        F[u + uint64(760)] = float(F[u + uint64(664)])
+        F[u + uint64(768)] = float(F[u + uint64(1000)])
+        F[u + uint64(776)] = float(F[u + uint64(680)])
+        F[u + uint64(784)] = float(F[u + uint64(1008)])
+        F[u + uint64(792)] = float(F[u + uint64(520)])
+        F[u + uint64(800)] = float(F[u + uint64(528)])
+        c13 = bool(F[u + uint64(784)] == 0.0)
+        F[u + uint64(808)] = float(F[u + uint64(760)] - F[u + uint64(792)])
+        F[u + uint64(520)] = float(F[u + uint64(792)] + F[u + uint64(776)] * (F[u + uint64(800)] + 2.0 * F[u + uint64(768)] * F[u + uint64(808)])) if (m & c13) else F[u + uint64(520)]
+        F[u + uint64(800)] = float(F[u + uint64(800)] + F[u + uint64(776)] * F[u + uint64(768)] * F[u + uint64(768)] * F[u + uint64(808)]) if (c13) else F[u + uint64(800)]
+        h4_lam = 1.0 - F[u + uint64(768)] * F[u + uint64(776)]
         h4_alpha = 1.0 - h4_lam * h4_lam
         h4_beta = (1.0 - h4_lam) * (1.0 - h4_lam)
-        h4_x1m = F[u + uint64(824)] + F[u + uint64(808)] * F[u + uint64(832)]
-        F[u + uint64(840)] = float(F[u + uint64(792)] - h4_x1m) if ((not c13)) else F[u + uint64(840)]
-        F[u + uint64(520)] = float(h4_x1m + h4_alpha * F[u + uint64(840)]) if (m & (not c13)) else F[u + uint64(520)]
-        F[u + uint64(832)] = float(F[u + uint64(832)] + h4_beta / F[u + uint64(808)] * F[u + uint64(840)]) if ((not c13)) else F[u + uint64(832)]
-        F[u + uint64(528)] = float(F[u + uint64(832)]) if m else F[u + uint64(528)]
-        F[u + uint64(848)] = float(F[u + uint64(832)])
-        F[u + uint64(856)] = float(F[u + uint64(696)] - F[u + uint64(704)])
-        F[u + uint64(864)] = float(F[u + uint64(848)] - F[u + uint64(776)])
-        F[u + uint64(872)] = float(F[u + uint64(552)])
-        c14 = bool(not (F[u + uint64(1104)] > 0.0 and (F[u + uint64(872)] > 0.0 and F[u + uint64(856)] < 0.0 or (F[u + uint64(872)] < 0.0 and F[u + uint64(856)] > 0.0))))
-        F[u + uint64(536)] = float(F[u + uint64(536)] + F[u + uint64(712)] * F[u + uint64(856)]) if (m & c14) else F[u + uint64(536)]
-        F[u + uint64(880)] = float(F[u + uint64(1032)])
-        F[u + uint64(888)] = float(F[u + uint64(1040)])
-        F[u + uint64(896)] = float(F[u + uint64(864)] + F[u + uint64(880)] * F[u + uint64(856)] + F[u + uint64(888)] * F[u + uint64(536)])
-        F[u + uint64(592)] = float(F[u + uint64(896)]) if m else F[u + uint64(592)]
-        F[u + uint64(904)] = float(F[u + uint64(1056)])
-    any15t = False
-    any15e = False
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(608)] != 0.0)
-        c = bool(F[u + uint64(904)] > 0.0)
-        t = m & c
-        F[u + uint64(912)] = 1.0 if t else 0.0
-        any15t |= t
-        t = m & (not c)
-        F[u + uint64(920)] = 1.0 if t else 0.0
-        any15e |= t
-    if any15t:
-        for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(912)] != 0.0) & (F[u + uint64(608)] != 0.0)
-            mb = F[u + uint64(912)] != 0.0
-            F[u + uint64(928)] = float(F[u + uint64(896)] / F[u + uint64(904)])
-            F[u + uint64(936)] = float(-1.0)
-        for b in range(n):
-            u = uint64(b)
-            F[u + uint64(656)] = 1.0 if ((F[u + uint64(912)] != 0.0) & (F[u + uint64(608)] != 0.0)) else 0.0
-        any16t = False
-        for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(912)] != 0.0) & (F[u + uint64(608)] != 0.0) & (F[u + uint64(656)] != 0.0)
-            c = bool(F[u + uint64(928)] < F[u + uint64(936)])
-            t = m & c
-            F[u + uint64(944)] = 1.0 if t else 0.0
-            any16t |= t
-        if any16t:
-            for b in range(n):
-                u = uint64(b)
-                m = (F[u + uint64(944)] != 0.0) & (F[u + uint64(608)] != 0.0) & (F[u + uint64(656)] != 0.0)
-                F[u + uint64(664)] = float(F[u + uint64(936)]) if m else F[u + uint64(664)]
-                F[u + uint64(656)] = 0.0 if m else F[u + uint64(656)]
-        any17t = False
-        for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(912)] != 0.0) & (F[u + uint64(608)] != 0.0) & (F[u + uint64(656)] != 0.0)
-            c = bool(F[u + uint64(928)] > 1.0)
-            t = m & c
-            F[u + uint64(952)] = 1.0 if t else 0.0
-            any17t |= t
-        if any17t:
-            for b in range(n):
-                u = uint64(b)
-                m = (F[u + uint64(952)] != 0.0) & (F[u + uint64(608)] != 0.0) & (F[u + uint64(656)] != 0.0)
-                F[u + uint64(664)] = float(1.0) if m else F[u + uint64(664)]
-                F[u + uint64(656)] = 0.0 if m else F[u + uint64(656)]
-        for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(912)] != 0.0) & (F[u + uint64(608)] != 0.0) & (F[u + uint64(656)] != 0.0)
-            F[u + uint64(664)] = float(F[u + uint64(928)]) if m else F[u + uint64(664)]
-            F[u + uint64(656)] = 0.0 if m else F[u + uint64(656)]
-        for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(912)] != 0.0) & (F[u + uint64(608)] != 0.0)
-            mb = F[u + uint64(912)] != 0.0
-            F[u + uint64(960)] = float(F[u + uint64(664)])
-    if any15e:
-        for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(920)] != 0.0) & (F[u + uint64(608)] != 0.0)
-            mb = F[u + uint64(920)] != 0.0
-            F[u + uint64(960)] = float(1.0 if F[u + uint64(896)] > 0.0 else -1.0 if F[u + uint64(896)] < 0.0 else 0.0) if mb else F[u + uint64(960)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(608)] != 0.0)
-        h1_v = F[u + uint64(784)] - F[u + uint64(880)] * F[u + uint64(864)] - F[u + uint64(888)] * F[u + uint64(856)] - F[u + uint64(1048)] * F[u + uint64(960)]
-        h1_y2 = F[u + uint64(696)] * F[u + uint64(696)]
-        h1_psi = F[u + uint64(696)] * (F[u + uint64(1136)] + h1_y2 * (F[u + uint64(1144)] + h1_y2 * F[u + uint64(1152)]))
-        h1_w = (F[u + uint64(1112)] * h1_v + F[u + uint64(1120)] * F[u + uint64(848)] + F[u + uint64(1128)] * F[u + uint64(696)] + h1_psi) / F[u + uint64(1160)]
+        h4_x1m = F[u + uint64(792)] + F[u + uint64(776)] * F[u + uint64(800)]
+        F[u + uint64(808)] = float(F[u + uint64(760)] - h4_x1m) if ((not c13)) else F[u + uint64(808)]
+        F[u + uint64(520)] = float(h4_x1m + h4_alpha * F[u + uint64(808)]) if (m & (not c13)) else F[u + uint64(520)]
+        F[u + uint64(800)] = float(F[u + uint64(800)] + h4_beta / F[u + uint64(776)] * F[u + uint64(808)]) if ((not c13)) else F[u + uint64(800)]
+        F[u + uint64(528)] = float(F[u + uint64(800)]) if m else F[u + uint64(528)]
+        F[u + uint64(816)] = float(F[u + uint64(800)])
+        F[u + uint64(824)] = float(F[u + uint64(664)] - F[u + uint64(672)])
+        F[u + uint64(832)] = float(F[u + uint64(816)] - F[u + uint64(744)])
+        F[u + uint64(840)] = float(F[u + uint64(552)])
+        c14 = bool(not (F[u + uint64(1040)] > 0.0 and (F[u + uint64(840)] > 0.0 and F[u + uint64(824)] < 0.0 or (F[u + uint64(840)] < 0.0 and F[u + uint64(824)] > 0.0))))
+        F[u + uint64(536)] = float(F[u + uint64(536)] + F[u + uint64(680)] * F[u + uint64(824)]) if (m & c14) else F[u + uint64(536)]
+        F[u + uint64(848)] = float(F[u + uint64(968)])
+        F[u + uint64(856)] = float(F[u + uint64(976)])
+        F[u + uint64(864)] = float(F[u + uint64(832)] + F[u + uint64(848)] * F[u + uint64(824)] + F[u + uint64(856)] * F[u + uint64(536)])
+        F[u + uint64(592)] = float(F[u + uint64(864)]) if m else F[u + uint64(592)]
+        F[u + uint64(872)] = float(F[u + uint64(992)])
+        c15 = bool(F[u + uint64(872)] > 0.0)
+        F[u + uint64(880)] = float(F[u + uint64(864)] / F[u + uint64(872)])
+        F[u + uint64(888)] = float(-1.0)
+        c16 = bool(F[u + uint64(880)] < F[u + uint64(888)])
+        F[u + uint64(896)] = float(F[u + uint64(888)])
+        c17 = bool(F[u + uint64(880)] > 1.0)
+        F[u + uint64(896)] = float(1.0) if (((c15) & (not c16)) & c17) else F[u + uint64(896)]
+        F[u + uint64(896)] = float(F[u + uint64(880)]) if (((c15) & (not c16)) & (not c17)) else F[u + uint64(896)]
+        F[u + uint64(904)] = float(F[u + uint64(896)])
+        F[u + uint64(904)] = float(1.0 if F[u + uint64(864)] > 0.0 else -1.0 if F[u + uint64(864)] < 0.0 else 0.0) if ((not c15)) else F[u + uint64(904)]
+        h1_v = F[u + uint64(752)] - F[u + uint64(848)] * F[u + uint64(832)] - F[u + uint64(856)] * F[u + uint64(824)] - F[u + uint64(984)] * F[u + uint64(904)]
+        h1_y2 = F[u + uint64(664)] * F[u + uint64(664)]
+        h1_psi = F[u + uint64(664)] * (F[u + uint64(1072)] + h1_y2 * (F[u + uint64(1080)] + h1_y2 * F[u + uint64(1088)]))
+        h1_w = (F[u + uint64(1048)] * h1_v + F[u + uint64(1056)] * F[u + uint64(816)] + F[u + uint64(1064)] * F[u + uint64(664)] + h1_psi) / F[u + uint64(1096)]
         F[u + uint64(600)] = float(h1_w) if m else F[u + uint64(600)]
         v_w = h1_w
-        F[u + uint64(968)] = float(v_w)
-        F[u + uint64(976)] = float(F[u + uint64(968)])
-        F[u + uint64(984)] = float(F[u + uint64(1080)])
-        F[u + uint64(992)] = float(F[u + uint64(1088)])
-    for b in range(n):
-        u = uint64(b)
-        F[u + uint64(672)] = 1.0 if ((F[u + uint64(608)] != 0.0)) else 0.0
-    any18t = False
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(608)] != 0.0) & (F[u + uint64(672)] != 0.0)
-        c = bool(F[u + uint64(976)] < F[u + uint64(984)])
-        t = m & c
-        F[u + uint64(1000)] = 1.0 if t else 0.0
-        any18t |= t
-    if any18t:
-        for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1000)] != 0.0) & (F[u + uint64(608)] != 0.0) & (F[u + uint64(672)] != 0.0)
-            F[u + uint64(680)] = float(F[u + uint64(984)]) if m else F[u + uint64(680)]
-            F[u + uint64(672)] = 0.0 if m else F[u + uint64(672)]
-    any19t = False
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(608)] != 0.0) & (F[u + uint64(672)] != 0.0)
-        c = bool(F[u + uint64(976)] > F[u + uint64(992)])
-        t = m & c
-        F[u + uint64(1008)] = 1.0 if t else 0.0
-        any19t |= t
-    if any19t:
-        for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1008)] != 0.0) & (F[u + uint64(608)] != 0.0) & (F[u + uint64(672)] != 0.0)
-            F[u + uint64(680)] = float(F[u + uint64(992)]) if m else F[u + uint64(680)]
-            F[u + uint64(672)] = 0.0 if m else F[u + uint64(672)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(608)] != 0.0) & (F[u + uint64(672)] != 0.0)
-        F[u + uint64(680)] = float(F[u + uint64(976)]) if m else F[u + uint64(680)]
-        F[u + uint64(672)] = 0.0 if m else F[u + uint64(672)]
-    for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(608)] != 0.0)
-        h7_us = F[u + uint64(680)]
-        F[u + uint64(552)] = float(1.0 if F[u + uint64(968)] > F[u + uint64(1088)] else -1.0 if F[u + uint64(968)] < F[u + uint64(1080)] else 0.0) if m else F[u + uint64(552)]
+        F[u + uint64(912)] = float(v_w)
+        F[u + uint64(920)] = float(F[u + uint64(912)])
+        F[u + uint64(928)] = float(F[u + uint64(1016)])
+        F[u + uint64(936)] = float(F[u + uint64(1024)])
+        c18 = bool(F[u + uint64(920)] < F[u + uint64(928)])
+        F[u + uint64(944)] = float(F[u + uint64(928)])
+        c19 = bool(F[u + uint64(920)] > F[u + uint64(936)])
+        F[u + uint64(944)] = float(F[u + uint64(936)]) if (((not c18)) & c19) else F[u + uint64(944)]
+        F[u + uint64(944)] = float(F[u + uint64(920)]) if (((not c18)) & (not c19)) else F[u + uint64(944)]
+        h7_us = F[u + uint64(944)]
+        F[u + uint64(552)] = float(1.0 if F[u + uint64(912)] > F[u + uint64(1024)] else -1.0 if F[u + uint64(912)] < F[u + uint64(1016)] else 0.0) if m else F[u + uint64(552)]
         F[u + uint64(544)] = float(h7_us) if m else F[u + uint64(544)]
         F[u + uint64(560)] = float(F[u + uint64(560)] + 1.0) if m else F[u + uint64(560)]
-        F[u + uint64(1016)] = float(h7_us)
+        F[u + uint64(952)] = float(h7_us)
     for b in range(n):
         u = uint64(b)
         m = (F[u + uint64(608)] != 0.0)
-        F[u + uint64(616)] = float(F[u + uint64(1016)]) if m else F[u + uint64(616)]
+        F[u + uint64(616)] = float(F[u + uint64(952)]) if m else F[u + uint64(616)]
         F[u + uint64(608)] = 0.0 if m else F[u + uint64(608)]
 
 
@@ -1075,9 +948,9 @@ def lane_rows(kind):
     if kind == 1:
         return (34, 99, 100, 101, 102, 103, 104, 184)
     if kind == 2:
-        return (19, 84, 85, 86, 87, 88, 89, 141)
+        return (19, 84, 85, 86, 87, 88, 89, 138)
     if kind == 3:
-        return (11, 76, 77, 78, 79, 80, 81, 128)
+        return (11, 76, 77, 78, 79, 80, 81, 120)
     return (-1, -1, -1, -1, -1, -1, -1, -1)
 
 
