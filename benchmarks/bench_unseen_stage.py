@@ -15,8 +15,8 @@ with two-element creep, a 2.5 kHz second mode, amplifier and sensor lags, a two-
     python benchmarks/bench_unseen_stage.py [--input-plays N] [--creep N] [--save M.json | --model M.json]
 
 prints the identified invariants against the stage's, whether the record determines the fitted
-resonance, and the RMS / max errors [per mille]. ``--input-plays N``: hfm with N input-side play
-operators (``input_hysteresis="play"``; the designed controllers invert them); ``--creep N``: N creep
+resonance, and the RMS / max errors [per mille]. ``--input-plays N``: hfm with at most N input-side
+play operators (``input_hysteresis="play"``: radii and weights fitted; the designed controllers invert them); ``--creep N``: N creep
 lags (displacement-driven); ``--save``: write the identified model; ``--model``: skip the
 identification and design from a saved model (the fit takes minutes). Then, to tell identification
 from design, the same designs from the stage's own linear parameters, without and with its true

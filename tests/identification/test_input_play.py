@@ -1,6 +1,7 @@
-"""Input-side hysteresis of hfm (identification.input_play): play weights and the Eq. (6) invariants
-recovered from a noise-free record of a stage whose hysteresis sits on the input, prediction of a
-fresh input, the JSON round trip, the inverse, and the refusals."""
+"""Input-side hysteresis of hfm (identification.input_play): play radii, weights and the Eq. (6) invariants
+recovered from a noise-free record of a stage whose hysteresis sits on the input (radii off the coarse
+grid), prediction of a fresh input, the JSON round trip, the inverse, the grid fit and merge of the radius
+selection, and the refusals."""
 
 import warnings
 
@@ -17,10 +18,12 @@ FS = 10_000.0
 FAST = dict(n_global=8, n_starts=2, max_nfev=120, max_dead_time=2e-4)
 N_PLAY = 4
 WEIGHTS = (0.10, 0.08, 0.06, 0.04)
+#: the stage's radii, as multiples of the coarse grid's (play_radii): none of them on it, nor on the fine grid
+OFF_GRID = (0.8, 1.15, 0.9, 1.1)
 
 
 def _stage(u_span_source):
-    radii = play_radii(u_span_source, N_PLAY)
+    radii = tuple(r * f for r, f in zip(play_radii(u_span_source, N_PLAY), OFF_GRID))
     st = ps.digital_twin(ideal=True)
     return st.replace(realism=st.realism.replace(input_play=tuple(zip(radii, WEIGHTS)))), radii
 
@@ -43,11 +46,14 @@ def play_fit():
     return stage, radii, u, y, est, plain
 
 
-def test_play_weights_and_invariants_recovered(play_fit):
+def test_play_radii_weights_and_invariants_recovered(play_fit):
+    """radii off the grid are found (before the radius selection they sat on the coarse grid, up to 20 %
+    off here); measured 2026-12-23: radii within 2.3 %, weights within 0.006"""
     stage, radii, u, y, est, plain = play_fit
     m = est.model_
-    assert [r for r, _ in m.input_play] == pytest.approx(radii)
+    assert [r for r, _ in m.input_play] == pytest.approx(radii, rel=0.04)
     assert [w for _, w in m.input_play] == pytest.approx(WEIGHTS, abs=0.01)
+    assert m.provenance["input_play_radii"] == [r for r, _ in m.input_play]
     # the static map and the hysteresis-friction's shape (what 16/20 Hz determine)
     p, q = m.params, stage.true_params("x")
     assert p.g_u / p.k == pytest.approx(q.g_u / q.k, rel=0.005)
@@ -86,6 +92,37 @@ def test_play_input_matches_the_twin_operator_and_its_inverse():
         ref.append((1 - 0.24) * uk + F @ np.array([0.1, 0.08, 0.06]))
     np.testing.assert_allclose(w, ref, rtol=0, atol=1e-12)
     np.testing.assert_allclose(inverse_play(plays).simulate(w), u, rtol=0, atol=1e-12)
+
+
+def test_merge_plays_runs_ward_and_limit():
+    from piezostage.identification.input_play import merge_plays
+
+    r = np.arange(1, 11) * 0.1
+    w = np.array([0, 0.05, 0.05, 0, 0, 0.1, 0, 0.02, 0, 1e-6])
+    # contiguous runs become one play at the weighted radius; a weight below MERGE_TOL x the sum is zero
+    np.testing.assert_allclose(merge_plays(r, w, 6), [(0.25, 0.1), (0.6, 0.1), (0.8, 0.02)], rtol=1e-12)
+    # too many: the merge that moves the least weighted radius (the small 0.02 joins its neighbour)
+    np.testing.assert_allclose(merge_plays(r, w, 2), [(0.25, 0.1), ((0.6 * 0.1 + 0.8 * 0.02) / 0.12, 0.12)], rtol=1e-12)
+    assert merge_plays(r, np.zeros(10), 2) == ()
+    with pytest.raises(ParameterError, match="increasing"):
+        merge_plays(r[::-1], w, 2)
+
+
+def test_fit_play_grid_solves_the_bounded_problem():
+    """a linear output error: the bounded least-squares solution (weights >= 0) in one step, the sum bound held"""
+    from scipy.optimize import lsq_linear
+
+    from piezostage.identification.input_play import fit_play_grid
+
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(200, 8))
+    b = A @ np.array([0.1, 0, 0.05, 0, 0, 0.2, 0, 0.01]) + rng.normal(0, 0.01, 200) - 0.3 * A[:, 1]
+    w, cost, nev = fit_play_grid(lambda w: A @ w - b, 8)
+    ref = lsq_linear(A, b, bounds=(0, np.inf)).x
+    np.testing.assert_allclose(w, ref, atol=1e-6)
+    assert cost == pytest.approx(float(np.sum((A @ ref - b) ** 2)), rel=1e-9) and w[1] == 0.0
+    w2, _, _ = fit_play_grid(lambda w: A @ w - 10 * b, 8, max_sum=0.5)
+    assert w2.sum() <= 0.5 + 1e-12 and np.all(w2 >= 0)
 
 
 def test_refusals():

@@ -38,7 +38,7 @@ def test_identified_model(pipeline):
     """the plays are identified (the validation on a fresh record is far better than without them, RESULTS:
     29 per mille) and the static map is the stage's; the model states what its record says of the resonance"""
     model = pipeline["model"]
-    assert len(model.input_play) == bench.TEST_OPTIONS["n_play"]
+    assert 1 <= len(model.input_play) <= bench.TEST_OPTIONS["n_play"]
     assert pipeline["validation_permille"] < 12.0
     p, q = model.params, bench.PLATFORM
     assert p.g_u / p.k == pytest.approx(q.g_u / q.k, rel=0.06)
@@ -47,24 +47,15 @@ def test_identified_model(pipeline):
 
 
 @pytest.mark.parametrize("label", ["as identified", "+30 % payload"])
-def test_designed_aismc_beats_pid(pipeline, label):
-    """what is met (measured 2026-12-23, benchmarks/RESULTS.md): the default designs from the identified model
-    run on the stage without saturating or tripping, AISMC at 2.98 / 3.21 per mille (as identified / +30 %
-    payload), PID at 9.25 / 9.49: AISMC below 3.5 per mille and at least 2.5x better than PID"""
+def test_must_show(pipeline, label):
+    """issue 10's must-show: the default designs from the identified model run on the stage without saturating
+    or tripping, and the AISMC tracks multi within 2.5 per mille and at least 4x better than PID, with and
+    without the payload (measured 2026-12-23, benchmarks/RESULTS.md: AISMC 0.83 / 0.83 per mille, PID 10.2 /
+    10.2; before the radius selection of the input plays 2.98 / 3.21 and 9.25 / 9.49)"""
     for name in ("aismc", "pid"):
         assert not isinstance(pipeline.get(name), str), pipeline[name]
     a, p = pipeline[("aismc", label)], pipeline[("pid", label)]
     assert isinstance(a, dict) and isinstance(p, dict), (a, p)
     assert a["saturated"] == 0.0 and not a["trip"] and not p["trip"], (a, p)
-    assert a["rms"] <= 3.5, a
-    assert p["rms"] >= 2.5 * a["rms"], (a, p)
-
-
-@pytest.mark.xfail(strict=True, reason="issue 10's must-show is not met yet: AISMC 2.98 / 3.21 per mille (limit 2.5), "
-                   "3.1x / 2.96x better than PID (limit 4x); with a perfect identification (the stage's own linear "
-                   "parameters and plays) 2.15 / 2.12 and 5.1x")
-@pytest.mark.parametrize("label", ["as identified", "+30 % payload"])
-def test_must_show(pipeline, label):
-    """issue 10's must-show: multi <= 2.5 per mille and >= 4x better than PID, with and without the payload"""
-    a, p = pipeline[("aismc", label)], pipeline[("pid", label)]
-    assert a["rms"] <= AISMC_LIMIT and p["rms"] >= PID_RATIO * a["rms"], (a, p)
+    assert a["rms"] <= AISMC_LIMIT, a
+    assert p["rms"] >= PID_RATIO * a["rms"], (a, p)

@@ -85,7 +85,8 @@ def identify_cmd(
     input_hysteresis: str = typer.Option("none", "--input-hysteresis", help="hfm: hysteresis on the input side "
                                          "before the dynamics: none (Eq. (6) alone) or play (--n-play play operators "
                                          "on the voltage, which the designed controllers invert)"),
-    n_play: int = typer.Option(6, "--n-play", help="--input-hysteresis play: number of play operators (1-8)"),
+    n_play: int = typer.Option(6, "--n-play", help="--input-hysteresis play: at most this many play operators "
+                                "(1-8; radii and weights fitted)"),
     rate_dependent: bool = typer.Option(False, "--rate-dependent", help="prandtl-ishlinskii: play radii that grow "
                                         "with the input's rate, r_i (1 + c |du/dt|) (needs a record at more than one "
                                         "rate; --family auto tries it on such a record)"),

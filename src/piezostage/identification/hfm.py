@@ -42,7 +42,8 @@ from ._simulate import NOMINAL, simulate_full, simulate_qs, stage_params_from_js
 from .analysis import band_limit
 from .base import Estimator
 from .delay import split_delay
-from .input_play import INPUT_HYSTERESIS, MAX_WEIGHT_SUM, play_columns, play_radii
+from .input_play import (INPUT_HYSTERESIS, MAX_WEIGHT_SUM, MERGE_TOL, PLAY_GRID_FACTOR, fit_play_grid, merge_plays,
+                         play_columns, play_radii)
 from .model import IdentifiedModel
 from .optimise import ParamSpec, optimise
 from .problem import Problem, eq_signals, path_repeat
@@ -286,9 +287,9 @@ class HFMEstimator(Estimator):
     mass [kg] (default 0.15 kg; the data identify only mass-normalised values), ``substeps`` RK4
     steps per sample (full dynamics; raised automatically when the fitted resonance needs it),
     ``hold`` "zoh" (DAC, default for voltage inputs) or "smooth" (band-limited interpolation),
-    ``input_hysteresis`` None (Eq. (6) alone, the paper's structure) or "play": ``n_play`` play
-    operators on the input before the dynamics (radii on a fixed grid over the input range, weights
-    fitted with the dynamics; full dynamics only), see :mod:`.input_play`. Eq. (6)'s own
+    ``input_hysteresis`` None (Eq. (6) alone, the paper's structure) or "play": at most ``n_play`` play
+    operators on the input before the dynamics (radii selected on a fine grid over the input range, then
+    radii and weights fitted with the dynamics; full dynamics only), see :mod:`.input_play`. Eq. (6)'s own
     hysteresis-friction stays in the model (beta0 may fit to ~0).
 
     >>> est = HFMEstimator(m=0.15, dynamics="full")
@@ -377,25 +378,31 @@ class HFMEstimator(Estimator):
             w_fixed = np.array([sp.value for sp in play_specs])
             self._play_specs = play_specs or None
             self._play_guess = [sp.value for sp in specs] + [sp.value for sp in play_specs]
+            # the radii the simulator uses: the coarse grid during the search, then those selected (_finish)
+            self._play_radii = tuple(radii)
             play_cache: dict = {}
 
-            def sim_input(vals, dd):
-                """the input the dynamics see (after the input-side plays) and the value before it"""
+            def sim_input(vals, dd, rr=None):
+                """the input the dynamics see (after the input-side plays of radii ``rr``, default the
+                current ones, weights vals[7:]) and the value before it"""
                 ui, ub = prob.sim_input(dd), prob.held_before(dd)
-                if not radii:
+                rr = self._play_radii if rr is None else tuple(rr)
+                if not rr:
                     return ui, ub
-                if dd not in play_cache:
-                    play_cache[dd] = play_columns(ui, ub, radii)
-                D, Db = play_cache[dd]
-                w = np.asarray(vals[7:7 + len(radii)], dtype=float) if len(vals) > 7 else w_fixed
+                if (dd, rr) not in play_cache:
+                    if len(play_cache) > 16:  # radii being fitted: the columns change with every evaluation
+                        play_cache.clear()
+                    play_cache[(dd, rr)] = play_columns(ui, ub, rr)
+                D, Db = play_cache[(dd, rr)]
+                w = np.asarray(vals[7:7 + len(rr)], dtype=float) if len(vals) > 7 else w_fixed
                 return ui + D @ w, float(ub + Db @ w)
 
-            def run(vals, delay, ns=substeps):
+            def run(vals, delay, ns=substeps, rr=None):
                 # ``delay`` in samples, fractions allowed: the ZOH switching instant is integrated
                 # exactly (the RK4 step it falls in is split), so the output is smooth in it
                 dd, f = split_delay(delay)
                 row = _row(vals[:7], m)
-                ui, ub = sim_input(vals, dd)
+                ui, ub = sim_input(vals, dd, rr)
                 if hold == "zoh":
                     return simulate_full(row, ui, prob.dt, ns, hold="zoh", frac=f, u_before=ub)
                 if radii:
@@ -479,40 +486,27 @@ class HFMEstimator(Estimator):
 
     def _finish(self, prob, dyn, m, hold, substeps, specs, vals, delay_best, run, max_d, info):
         """the model of the fitted vector ``vals`` and dead time ``delay_best`` [samples]; with
-        input-side plays (``self._play_specs``) the dynamics, the weights and the dead time are
-        first polished together from the fit with the weights held"""
+        input-side plays (``self._play_specs``) the plays are first selected and polished with the
+        dynamics and the dead time (:meth:`_select_plays`)"""
         play_specs = getattr(self, "_play_specs", None)
         if dyn == "full" and play_specs:
-            all_specs = list(specs) + play_specs
-            guess = self._play_guess
-            polished = []
-            # two starts: the search's optimum, and the equation-error guess (the search, with the
-            # weights held, can slide along the weakly determined resonance)
-            for start_vals, start_d in ((list(vals), delay_best), (guess, float(self._play_d0))):
-                for sp, v in zip(all_specs, start_vals):
-                    sp.value = float(v)
-                polished.append(self._local_fit_with_delay(
-                    all_specs, lambda v, dl: prob.residual(run(v, dl))[0], prob, int(round(start_d)), max_d,
-                    start=start_d))
-            vals, delay_best, _, _ = min(polished, key=lambda c: c[2])
-            info = {**info, "n_evaluations": info.get("n_evaluations", 0) + sum(c[3]["n_evaluations"] for c in polished),
-                    "input_play_fit": "weights held at the equation-error guess during the search, then polished "
-                                      "jointly with the dynamics and the dead time (from the search's optimum and "
-                                      "from the equation-error guess, the better kept)"}
-            specs = all_specs
+            vals, delay_best, info = self._select_plays(prob, specs, vals, delay_best, run, max_d, info)
+            specs = list(specs) + self._play_specs
             self._play_specs = None
         x_fit = run(vals, delay_best)
         _, offset = prob.residual(x_fit)
         params, fixed_note = self._stage_params(vals[:len(FIT_NAMES)] if dyn == "full" else vals, dyn, m, prob)
         model = self._base_model(prob, dyn, hold=hold, substeps=substeps)
-        radii = play_radii(prob.u, len(vals) - len(FIT_NAMES)) if dyn == "full" and len(vals) > len(FIT_NAMES) else ()
+        radii = self._play_radii if dyn == "full" and len(vals) > len(FIT_NAMES) else ()
         plays = tuple((r, float(w)) for r, w in zip(radii, vals[len(FIT_NAMES):]))
         model = dataclasses.replace(model, params=params.replace(u_min=model.u_min if model.u_min is not None else -1e9,
                                                                  u_max=model.u_max if model.u_max is not None else 1e9),
                                     dead_time=delay_best * prob.dt, offset=offset, input_play=plays)
         if plays:
             fixed_note = {**fixed_note, "input_play": f"{len(plays)} play operators on the input before the dynamics, "
-                          f"radii fixed on a grid over the input range [{self.input_unit}], weights fitted"}
+                          f"radii selected on a grid of {PLAY_GRID_FACTOR} x {self.n_play} over the input range "
+                          f"[{self.input_unit}] (weights >= 0 fitted there, contiguous runs merged), then radii and "
+                          "weights fitted with the dynamics"}
         if dyn == "full":
             info = {**info, "resonance": resonance_trust(prob, params, float(np.sqrt(cost_of(prob, x_fit))))}
             if not info["resonance"]["determined"]:
@@ -522,6 +516,61 @@ class HFMEstimator(Estimator):
                                       "dead_time [samples]": delay_best},
                 "dead_time_search_samples": [0, max_d]}
         return model, info
+
+    def _select_plays(self, prob, specs, vals, delay_best, run, max_d, info):
+        """the input plays of a full-dynamics fit whose dynamics ``vals`` [:7] were searched with the weights
+        held on the coarse grid: from each of two starts (the search's optimum and the equation-error
+        guess, since the search can slide along a weakly determined resonance), the weights on a grid
+        PLAY_GRID_FACTOR x as fine (:func:`fit_play_grid`, the dynamics held), merged to at most ``n_play``
+        plays (:func:`merge_plays`), then the dynamics, the merged weights and radii and the dead time polished
+        together; the better start is kept and plays of (nearly) zero weight dropped. Sets ``self._play_radii`` /
+        ``self._play_specs`` and returns (vals, delay, info)."""
+        n_play = len(self._play_radii)
+        fine = play_radii(prob.u, PLAY_GRID_FACTOR * n_play)
+        step = fine[1] - fine[0] if len(fine) > 1 else fine[0]
+        coarse = np.asarray(self._play_radii)
+        polished, n_ev = [], 0
+        for start_vals, start_d in ((list(vals), delay_best), (list(self._play_guess), float(self._play_d0))):
+            dyn7 = list(start_vals[:len(FIT_NAMES)])
+            w0 = np.zeros(len(fine))  # the coarse weights at their place in the fine grid
+            for r, w in zip(coarse, start_vals[len(FIT_NAMES):]):
+                w0[int(np.argmin(np.abs(np.asarray(fine) - r)))] += w
+            wf, _, nev = fit_play_grid(lambda w: prob.residual(run(dyn7 + list(w), start_d, rr=fine))[0], len(fine),
+                                       w0)
+            plays = merge_plays(fine, wf, n_play) or tuple(zip(coarse, start_vals[len(FIT_NAMES):]))
+            k = len(plays)
+            # each weight may grow by an equal share of what the sum bound leaves (the sum stays <= MAX_WEIGHT_SUM);
+            # each radius moves within two fine-grid steps of where the merge put it
+            slack = max(MAX_WEIGHT_SUM - sum(w for _, w in plays), 0.0) / k
+            p_specs = [ParamSpec(f"play_w{i}", "-", float(w), 0.0, float(w) + slack, scale=0.05)
+                       for i, (_, w) in enumerate(plays)]
+            r_specs = [ParamSpec(f"play_r{i}", self.input_unit, float(r), max(r - 2 * step, 0.25 * step), r + 2 * step,
+                                 scale=step) for i, (r, _) in enumerate(plays)]
+            all_specs = list(specs) + p_specs + r_specs
+            for sp, v in zip(all_specs, dyn7 + [w for _, w in plays] + [r for r, _ in plays]):
+                sp.value = float(v)
+            n7 = len(FIT_NAMES) + k
+            fit = self._local_fit_with_delay(
+                all_specs, lambda v, dl: prob.residual(run(v[:n7], dl, rr=v[n7:]))[0], prob, int(round(start_d)),
+                max_d, start=start_d)
+            n_ev += nev + fit[3]["n_evaluations"]
+            polished.append((fit, k))
+        (v, delay, _, _), k = min(polished, key=lambda c: c[0][2])
+        n7 = len(FIT_NAMES) + k
+        # plays whose weight the polish took to (nearly) zero are dropped (below MERGE_TOL x the sum: they change
+        # nothing measurable), the rest sorted by radius
+        w, r = np.asarray(v[len(FIT_NAMES):n7]), np.asarray(v[n7:])
+        keep = [i for i in np.argsort(r) if w[i] > MERGE_TOL * max(w.sum(), 1e-300)]
+        self._play_radii = tuple(float(r[i]) for i in keep)
+        self._play_specs = [ParamSpec(f"play_w{j}", "-", float(w[i]), 0.0, 1.0) for j, i in enumerate(keep)]
+        info = {**info, "n_evaluations": info.get("n_evaluations", 0) + n_ev,
+                "input_play_fit": f"weights held on a grid of {n_play} radii during the search; then, from the "
+                                  f"search's optimum and from the equation-error guess, the weights fitted on a grid of "
+                                  f"{len(fine)} radii with the dynamics held, contiguous runs merged into at most "
+                                  f"{n_play} plays, and their radii and weights polished jointly with the dynamics and "
+                                  f"the dead time; the better start kept, plays below {MERGE_TOL:g} x the summed weight dropped",
+                "input_play_radii": list(self._play_radii)}
+        return [*v[:len(FIT_NAMES)], *(w[i] for i in keep)], delay, info
 
     def _stage_params(self, vals, dyn, m, prob):
         if dyn == "quasi-static":
