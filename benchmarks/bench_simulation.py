@@ -307,16 +307,22 @@ def run_solve_ivp(P, FF, R, n):
     return out
 
 
-def batched_comparison(n_batch, repeat=3):
-    """plant-seconds per wall-second of ``simulate_batch`` and of the hand-fused SoA anchor ``fused_batch``
-    (the 1 s PID+FF closed loop at 10 kHz on ``n_batch`` plants, m and k spread 5 %; warmed up, best of
-    ``repeat`` each, interleaved), and the anchor's largest |dx| relative to the span of x"""
+def closed_loop_case():
+    """(stage, nominal X parameters, PID+FF controller, reference, steps, reference samples) of the 1 s
+    closed loop at 10 kHz (the twin with noise, quantisation and X-Y coupling off)"""
     stage = ps.digital_twin(noise_rms=0.0, adc_bits=0, dac_bits=0, coupling_xy=0.0)
     nominal = stage.nominal_params("x")
     ctrl = ps.PID(ps.PIDGains(fs=FS, ki=KI, feedforward=nominal))
     ref = ps.sine_reference(10.0)
     n = int(FS * 1.0)
-    R = ref.sample(n, 1 / FS)
+    return stage, nominal, ctrl, ref, n, ref.sample(n, 1 / FS)
+
+
+def batched_comparison(n_batch, repeat=3):
+    """plant-seconds per wall-second of ``simulate_batch`` and of the hand-fused SoA anchor ``fused_batch``
+    (the 1 s PID+FF closed loop at 10 kHz on ``n_batch`` plants, m and k spread 5 %; warmed up, best of
+    ``repeat`` each, interleaved), and the anchor's largest |dx| relative to the span of x"""
+    stage, nominal, ctrl, ref, n, R = closed_loop_case()
     _, FF = coefficients(stage, nominal)
     rng = np.random.default_rng(0)
     base = stage.true_params("x")
@@ -344,12 +350,7 @@ def main():
     ap.add_argument("--cli-repeat", type=int, default=15, help="interleaved repeats of the CLI and its anchor (1 s run)")
     args = ap.parse_args()
 
-    stage = ps.digital_twin(noise_rms=0.0, adc_bits=0, dac_bits=0, coupling_xy=0.0)
-    nominal = stage.nominal_params("x")
-    ctrl = ps.PID(ps.PIDGains(fs=FS, ki=KI, feedforward=nominal))
-    ref = ps.sine_reference(10.0)
-    n = int(FS * 1.0)
-    R = ref.sample(n, 1 / FS)
+    stage, nominal, ctrl, ref, n, R = closed_loop_case()
     P, FF = coefficients(stage, nominal)
 
     # warm up the compiled code (compile time is not what is measured)
