@@ -103,6 +103,7 @@ class _LaneGen:
         frame = _Frame(src, ren, sp.vars, [self.ret], self.live, [sp.ret])
         self.body = self._flatten(frame, src.tree.body)
         self.segment_locals = self._segment_locals()
+        self.prelude = None         # a line the next lane loop starts with (a loop's iteration mask)
 
     # -- rows -------------------------------------------------------------------------------------
     def _row(self, name):
@@ -355,7 +356,15 @@ class _LaneGen:
         statements share one); returns the next id"""
         cur = None
         for st in body:
-            if isinstance(st, ast.If):
+            if isinstance(st, ast.If) and self._inlineable(st):
+                # if-converted in the lane loop of the statements around it: one segment with them; the
+                # names it assigns keep rows (a segment's locals are stored without select)
+                if cur is None:
+                    cur = seg
+                    seg += 1
+                out.append((cur, st))
+                self.if_assigned |= {n.id for n in ast.walk(st) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+            elif isinstance(st, ast.If):
                 cur = None
                 out.append((seg, st.test))
                 seg += 1
@@ -379,6 +388,7 @@ class _LaneGen:
 
     def _segment_locals(self):
         items = []
+        self.if_assigned = set()
         self._segments(self.body, items, 0)
         where = {}
         for seg, node in items:
@@ -390,6 +400,7 @@ class _LaneGen:
         keep = {n for n, segs in where.items() if len(segs) == 1}
         keep -= {"v_" + k for k in self.inputs}
         keep -= {n for n in self.types if "__" in n}
+        keep -= self.if_assigned
         # a loop: the names one iteration hands to the next (read before the body surely assigns them)
         # are rows; a name the body surely assigns before reading it and that nothing outside the loop
         # reads needs no select on the lanes past their count (``private``)
@@ -421,6 +432,9 @@ class _LaneGen:
         loop vectoriser sees it, and numba leaves the SLP vectoriser off)"""
         lines.append(f"{ind}for b in range(n):")
         lines.append(f"{ind}    u = uint64(b)")
+        if self.prelude is not None:
+            lines.append(f"{ind}    {self.prelude}")
+            self.prelude = None
 
     def _load_row(self, name):
         r = self._row(name)
@@ -571,9 +585,11 @@ class _LaneGen:
         self.defined |= {n.id for n in _walk_body(st.body) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)
                          and n.id not in st.private}
         lines.append(f"{ind}for {j} in range({top}):")
-        self._loop(lines, ind + "    ")
-        lines.append(f"{ind}        {self._cell(mj)} = 1.0 if {j} < {self._cell(cnt)} else 0.0")
+        # the iteration's mask row, stored by the body's first lane loop before it reads it
+        self.prelude = f"{self._cell(mj)} = 1.0 if {j} < {self._cell(cnt)} else 0.0"
         self._emit_block(st.body, lines, ind + "    ", masks + [mj], lives)
+        if self.prelude is not None:
+            self._loop(lines, ind + "    ")
 
     _CHEAP = {"abs", "min", "max", "int", "float", "bool", "isfinite", "isnan", "isinf"}
 

@@ -17,7 +17,7 @@ LANES = 8
 SUP_Q, SUP_W, SUP_LIVE, SUP_RET = 0, 23, 40, 41
 SUP_Y, SUP_R, SUP_U, SUP_WATCHED = 42, 43, 44, 45
 #: rows of watched_value (running flag, result) and the first row of the controller's state
-WATCH_LIVE, WATCH_RET, CTRL_S = 61, 62, 65
+WATCH_LIVE, WATCH_RET, CTRL_S = 60, 61, 64
 #: sizes of the supervisor's parameter and state vectors
 SUP_NQ, SUP_NW = 23, 17
 
@@ -146,21 +146,21 @@ def supervise_lanes(F, n):
         u = uint64(b)
         m = (F[u + uint64(320)] != 0.0)
         F[u + uint64(464)] = float(F[u + uint64(248)])
-        F[u + uint64(472)] = float(F[u + uint64(96)])
-        c24 = bool(F[u + uint64(472)] == 0.0)
-        F[u + uint64(480)] = float(F[u + uint64(112)])
-        c25 = bool(F[u + uint64(464)] > F[u + uint64(104)] + F[u + uint64(480)])
-        F[u + uint64(464)] = float(F[u + uint64(464)] - F[u + uint64(480)]) if ((c24) & c25) else F[u + uint64(464)]
-        c26 = bool(F[u + uint64(464)] < F[u + uint64(104)] - F[u + uint64(480)])
-        F[u + uint64(464)] = float(F[u + uint64(464)] + F[u + uint64(480)]) if (((c24) & (not c25)) & c26) else F[u + uint64(464)]
+        v_act = F[u + uint64(96)]
+        c24 = bool(v_act == 0.0)
+        F[u + uint64(472)] = float(F[u + uint64(112)])
+        c25 = bool(F[u + uint64(464)] > F[u + uint64(104)] + F[u + uint64(472)])
+        F[u + uint64(464)] = float(F[u + uint64(464)] - F[u + uint64(472)]) if ((c24) & c25) else F[u + uint64(464)]
+        c26 = bool(F[u + uint64(464)] < F[u + uint64(104)] - F[u + uint64(472)])
+        F[u + uint64(464)] = float(F[u + uint64(464)] + F[u + uint64(472)]) if (((c24) & (not c25)) & c26) else F[u + uint64(464)]
         F[u + uint64(464)] = float(F[u + uint64(104)]) if (((c24) & (not c25)) & (not c26)) else F[u + uint64(464)]
-        c27 = bool(F[u + uint64(472)] == 2.0 and math.isfinite(F[u + uint64(336)]))
+        c27 = bool(v_act == 2.0 and math.isfinite(F[u + uint64(336)]))
         F[u + uint64(424)] = float(F[u + uint64(168)] * (F[u + uint64(176)] - F[u + uint64(336)])) if (((not c24)) & c27) else F[u + uint64(424)]
-        F[u + uint64(480)] = float(F[u + uint64(112)]) if (((not c24)) & c27) else F[u + uint64(480)]
-        c28 = bool(F[u + uint64(424)] > F[u + uint64(480)])
-        F[u + uint64(424)] = float(F[u + uint64(480)]) if ((((not c24)) & c27) & c28) else F[u + uint64(424)]
-        c29 = bool(F[u + uint64(424)] < -F[u + uint64(480)])
-        F[u + uint64(424)] = float(-F[u + uint64(480)]) if (((((not c24)) & c27) & (not c28)) & c29) else F[u + uint64(424)]
+        F[u + uint64(472)] = float(F[u + uint64(112)]) if (((not c24)) & c27) else F[u + uint64(472)]
+        c28 = bool(F[u + uint64(424)] > F[u + uint64(472)])
+        F[u + uint64(424)] = float(F[u + uint64(472)]) if ((((not c24)) & c27) & c28) else F[u + uint64(424)]
+        c29 = bool(F[u + uint64(424)] < -F[u + uint64(472)])
+        F[u + uint64(424)] = float(-F[u + uint64(472)]) if (((((not c24)) & c27) & (not c28)) & c29) else F[u + uint64(424)]
         F[u + uint64(464)] = float(F[u + uint64(464)] + F[u + uint64(424)]) if (((not c24)) & c27) else F[u + uint64(464)]
         c30 = bool(F[u + uint64(464)] > F[u + uint64(128)])
         F[u + uint64(464)] = float(F[u + uint64(128)]) if ((((not c24)) & c27) & c30) else F[u + uint64(464)]
@@ -178,36 +178,36 @@ def supervise_lanes(F, n):
 def watched_lanes(F, n):
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(488)] != 0.0)
-        F[u + uint64(504)] = float(int(F[u + uint64(72)]))
+        m = (F[u + uint64(480)] != 0.0)
+        F[u + uint64(496)] = float(int(F[u + uint64(72)]))
     any1t = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(488)] != 0.0)
-        c = bool(int(F[u + uint64(504)]) >= 0)
+        m = (F[u + uint64(480)] != 0.0)
+        c = bool(int(F[u + uint64(496)]) >= 0)
         t = m & c
-        F[u + uint64(512)] = 1.0 if t else 0.0
+        F[u + uint64(504)] = 1.0 if t else 0.0
         any1t |= t
     if any1t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(512)] != 0.0) & (F[u + uint64(488)] != 0.0)
-            F[u + uint64(496)] = float(F[u + uint64(min(max(65 + int(F[u + uint64(504)]), 0), F.shape[0] // 8 - 1)) * uint64(8)]) if m else F[u + uint64(496)]
-            F[u + uint64(488)] = 0.0 if m else F[u + uint64(488)]
+            m = (F[u + uint64(504)] != 0.0) & (F[u + uint64(480)] != 0.0)
+            F[u + uint64(488)] = float(F[u + uint64(min(max(64 + int(F[u + uint64(496)]), 0), F.shape[0] // 8 - 1)) * uint64(8)]) if m else F[u + uint64(488)]
+            F[u + uint64(480)] = 0.0 if m else F[u + uint64(480)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(488)] != 0.0)
-        F[u + uint64(496)] = float(0.0) if m else F[u + uint64(496)]
-        F[u + uint64(488)] = 0.0 if m else F[u + uint64(488)]
+        m = (F[u + uint64(480)] != 0.0)
+        F[u + uint64(488)] = float(0.0) if m else F[u + uint64(488)]
+        F[u + uint64(480)] = 0.0 if m else F[u + uint64(480)]
 
 
 @nb.njit(cache=True, error_model="numpy")
 def openloop_step_lanes(F, n):
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(528)] != 0.0)
-        F[u + uint64(536)] = float(F[u + uint64(552)]) if m else F[u + uint64(536)]
-        F[u + uint64(528)] = 0.0 if m else F[u + uint64(528)]
+        m = (F[u + uint64(520)] != 0.0)
+        F[u + uint64(528)] = float(F[u + uint64(544)]) if m else F[u + uint64(528)]
+        F[u + uint64(520)] = 0.0 if m else F[u + uint64(520)]
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -215,36 +215,36 @@ def aismc_step_lanes(F, n):
     any12t = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        c = bool(not (math.isfinite(F[u + uint64(808)]) and math.isfinite(F[u + uint64(816)])))
+        m = (F[u + uint64(784)] != 0.0)
+        c = bool(not (math.isfinite(F[u + uint64(800)]) and math.isfinite(F[u + uint64(808)])))
         t = m & c
-        F[u + uint64(840)] = 1.0 if t else 0.0
+        F[u + uint64(832)] = 1.0 if t else 0.0
         any12t |= t
     if any12t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(840)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            F[u + uint64(800)] = float(F[u + uint64(592)]) if m else F[u + uint64(800)]
-            F[u + uint64(792)] = 0.0 if m else F[u + uint64(792)]
+            m = (F[u + uint64(832)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            F[u + uint64(792)] = float(F[u + uint64(584)]) if m else F[u + uint64(792)]
+            F[u + uint64(784)] = 0.0 if m else F[u + uint64(784)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(848)] = float(F[u + uint64(1472)])
-        F[u + uint64(856)] = (1.0 if F[u + uint64(608)] == 0.0 else 0.0)
-        c13 = bool(F[u + uint64(1680)] > 0.0)
-        c14 = bool(F[u + uint64(856)] != 0.0)
-        F[u + uint64(640)] = float((F[u + uint64(1696)] - F[u + uint64(1712)] + F[u + uint64(1704)] - F[u + uint64(1720)]) * F[u + uint64(808)]) if ((m & c13) & c14) else F[u + uint64(640)]
-        F[u + uint64(648)] = float((F[u + uint64(1704)] - F[u + uint64(1720)]) * F[u + uint64(808)]) if ((m & c13) & c14) else F[u + uint64(648)]
-        v_yf = F[u + uint64(1688)] * F[u + uint64(808)] + F[u + uint64(640)]
-        F[u + uint64(640)] = float(F[u + uint64(1696)] * F[u + uint64(808)] - F[u + uint64(1712)] * v_yf + F[u + uint64(648)]) if (m & c13) else F[u + uint64(640)]
-        F[u + uint64(648)] = float(F[u + uint64(1704)] * F[u + uint64(808)] - F[u + uint64(1720)] * v_yf) if (m & c13) else F[u + uint64(648)]
-        F[u + uint64(808)] = float(v_yf) if (c13) else F[u + uint64(808)]
+        m = (F[u + uint64(784)] != 0.0)
+        F[u + uint64(840)] = float(F[u + uint64(1392)])
+        F[u + uint64(848)] = (1.0 if F[u + uint64(600)] == 0.0 else 0.0)
+        c13 = bool(F[u + uint64(1600)] > 0.0)
+        c14 = bool(F[u + uint64(848)] != 0.0)
+        F[u + uint64(632)] = float((F[u + uint64(1616)] - F[u + uint64(1632)] + F[u + uint64(1624)] - F[u + uint64(1640)]) * F[u + uint64(800)]) if ((m & c13) & c14) else F[u + uint64(632)]
+        F[u + uint64(640)] = float((F[u + uint64(1624)] - F[u + uint64(1640)]) * F[u + uint64(800)]) if ((m & c13) & c14) else F[u + uint64(640)]
+        F[u + uint64(856)] = float(F[u + uint64(1608)] * F[u + uint64(800)] + F[u + uint64(632)])
+        F[u + uint64(632)] = float(F[u + uint64(1616)] * F[u + uint64(800)] - F[u + uint64(1632)] * F[u + uint64(856)] + F[u + uint64(640)]) if (m & c13) else F[u + uint64(632)]
+        F[u + uint64(640)] = float(F[u + uint64(1624)] * F[u + uint64(800)] - F[u + uint64(1640)] * F[u + uint64(856)]) if (m & c13) else F[u + uint64(640)]
+        F[u + uint64(800)] = float(F[u + uint64(856)]) if (c13) else F[u + uint64(800)]
     any15t = False
     any15e = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        c = bool(F[u + uint64(1504)] == 0.0)
+        m = (F[u + uint64(784)] != 0.0)
+        c = bool(F[u + uint64(1424)] == 0.0)
         t = m & c
         F[u + uint64(864)] = 1.0 if t else 0.0
         any15t |= t
@@ -254,577 +254,569 @@ def aismc_step_lanes(F, n):
     if any15t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(864)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            m = (F[u + uint64(864)] != 0.0) & (F[u + uint64(784)] != 0.0)
             mb = F[u + uint64(864)] != 0.0
-            c16 = bool(F[u + uint64(856)] != 0.0)
-            h1_y = F[u + uint64(808)]
-            F[u + uint64(520)] = float(h1_y) if (m & c16) else F[u + uint64(520)]
-            F[u + uint64(528)] = float(0.0) if (m & c16) else F[u + uint64(528)]
-            F[u + uint64(880)] = float(F[u + uint64(808)])
-            F[u + uint64(888)] = float(F[u + uint64(1520)])
-            F[u + uint64(896)] = float(F[u + uint64(848)])
-            F[u + uint64(904)] = float(F[u + uint64(1512)])
-            F[u + uint64(912)] = float(F[u + uint64(520)])
-            F[u + uint64(920)] = float(F[u + uint64(528)])
-            c17 = bool(F[u + uint64(904)] == 0.0)
-            F[u + uint64(928)] = float(F[u + uint64(880)] - F[u + uint64(912)])
-            F[u + uint64(520)] = float(F[u + uint64(912)] + F[u + uint64(896)] * (F[u + uint64(920)] + 2.0 * F[u + uint64(888)] * F[u + uint64(928)])) if (m & c17) else F[u + uint64(520)]
-            F[u + uint64(920)] = float(F[u + uint64(920)] + F[u + uint64(896)] * F[u + uint64(888)] * F[u + uint64(888)] * F[u + uint64(928)]) if (mb & c17) else F[u + uint64(920)]
-            h2_lam = 1.0 - F[u + uint64(888)] * F[u + uint64(896)]
-            h2_alpha = 1.0 - h2_lam * h2_lam
-            h2_beta = (1.0 - h2_lam) * (1.0 - h2_lam)
-            h2_x1m = F[u + uint64(912)] + F[u + uint64(896)] * F[u + uint64(920)]
-            F[u + uint64(928)] = float(F[u + uint64(880)] - h2_x1m) if (mb & (not c17)) else F[u + uint64(928)]
-            F[u + uint64(520)] = float(h2_x1m + h2_alpha * F[u + uint64(928)]) if (m & (not c17)) else F[u + uint64(520)]
-            F[u + uint64(920)] = float(F[u + uint64(920)] + h2_beta / F[u + uint64(896)] * F[u + uint64(928)]) if (mb & (not c17)) else F[u + uint64(920)]
-            F[u + uint64(528)] = float(F[u + uint64(920)]) if m else F[u + uint64(528)]
-            F[u + uint64(936)] = float(F[u + uint64(920)])
+            c16 = bool(F[u + uint64(848)] != 0.0)
+            F[u + uint64(880)] = float(F[u + uint64(800)])
+            F[u + uint64(512)] = float(F[u + uint64(880)]) if (m & c16) else F[u + uint64(512)]
+            F[u + uint64(520)] = float(0.0) if (m & c16) else F[u + uint64(520)]
+            h2_y = F[u + uint64(800)]
+            h2_p_o = F[u + uint64(1440)]
+            h2_dt = F[u + uint64(840)]
+            h2_method = F[u + uint64(1432)]
+            h2_x1 = F[u + uint64(512)]
+            F[u + uint64(888)] = float(F[u + uint64(520)])
+            c17 = bool(h2_method == 0.0)
+            F[u + uint64(896)] = float(h2_y - h2_x1)
+            F[u + uint64(512)] = float(h2_x1 + h2_dt * (F[u + uint64(888)] + 2.0 * h2_p_o * F[u + uint64(896)])) if (m & c17) else F[u + uint64(512)]
+            F[u + uint64(888)] = float(F[u + uint64(888)] + h2_dt * h2_p_o * h2_p_o * F[u + uint64(896)]) if (mb & c17) else F[u + uint64(888)]
+            F[u + uint64(904)] = float(1.0 - h2_p_o * h2_dt)
+            F[u + uint64(912)] = float(1.0 - F[u + uint64(904)] * F[u + uint64(904)])
+            F[u + uint64(920)] = float((1.0 - F[u + uint64(904)]) * (1.0 - F[u + uint64(904)]))
+            F[u + uint64(928)] = float(h2_x1 + h2_dt * F[u + uint64(888)])
+            F[u + uint64(896)] = float(h2_y - F[u + uint64(928)]) if (mb & (not c17)) else F[u + uint64(896)]
+            F[u + uint64(512)] = float(F[u + uint64(928)] + F[u + uint64(912)] * F[u + uint64(896)]) if (m & (not c17)) else F[u + uint64(512)]
+            F[u + uint64(888)] = float(F[u + uint64(888)] + F[u + uint64(920)] / h2_dt * F[u + uint64(896)]) if (mb & (not c17)) else F[u + uint64(888)]
+            F[u + uint64(520)] = float(F[u + uint64(888)]) if m else F[u + uint64(520)]
+            F[u + uint64(936)] = float(F[u + uint64(888)])
     if any15e:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(872)] != 0.0) & (F[u + uint64(792)] != 0.0)
+            m = (F[u + uint64(872)] != 0.0) & (F[u + uint64(784)] != 0.0)
             mb = F[u + uint64(872)] != 0.0
-            c18 = bool(F[u + uint64(856)] != 0.0)
-            h3_y = F[u + uint64(808)]
-            F[u + uint64(520)] = float(h3_y) if (m & c18) else F[u + uint64(520)]
-            F[u + uint64(528)] = float(0.0) if (m & c18) else F[u + uint64(528)]
-            h4_y = F[u + uint64(808)]
-            h4_L = F[u + uint64(1528)]
-            h4_lam1 = F[u + uint64(1536)]
-            h4_lam0 = F[u + uint64(1544)]
-            h4_dt = F[u + uint64(848)]
-            h4_z0 = F[u + uint64(520)]
-            h4_z1 = F[u + uint64(528)]
+            c18 = bool(F[u + uint64(848)] != 0.0)
+            F[u + uint64(944)] = float(F[u + uint64(800)])
+            F[u + uint64(512)] = float(F[u + uint64(944)]) if (m & c18) else F[u + uint64(512)]
+            F[u + uint64(520)] = float(0.0) if (m & c18) else F[u + uint64(520)]
+            h4_y = F[u + uint64(800)]
+            h4_L = F[u + uint64(1448)]
+            h4_lam1 = F[u + uint64(1456)]
+            h4_lam0 = F[u + uint64(1464)]
+            h4_dt = F[u + uint64(840)]
+            h4_z0 = F[u + uint64(512)]
+            h4_z1 = F[u + uint64(520)]
             h4_err = h4_z0 - h4_y
             h4_sg = 1.0 if h4_err > 0.0 else -1.0 if h4_err < 0.0 else 0.0
-            F[u + uint64(520)] = float(h4_z0 + h4_dt * (-h4_lam1 * math.sqrt(h4_L * abs(h4_err)) * h4_sg + h4_z1)) if m else F[u + uint64(520)]
+            F[u + uint64(512)] = float(h4_z0 + h4_dt * (-h4_lam1 * math.sqrt(h4_L * abs(h4_err)) * h4_sg + h4_z1)) if m else F[u + uint64(512)]
             h4_z1 = h4_z1 - h4_dt * h4_lam0 * h4_L * h4_sg
-            F[u + uint64(528)] = float(h4_z1) if m else F[u + uint64(528)]
+            F[u + uint64(520)] = float(h4_z1) if m else F[u + uint64(520)]
             F[u + uint64(936)] = float(h4_z1) if mb else F[u + uint64(936)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(944)] = float(F[u + uint64(816)])
-        F[u + uint64(952)] = float(F[u + uint64(824)])
-        F[u + uint64(960)] = float(F[u + uint64(832)])
-        F[u + uint64(968)] = float(F[u + uint64(848)])
-        F[u + uint64(976)] = float(F[u + uint64(632)])
-        c19 = bool(math.isnan(F[u + uint64(952)]))
-        F[u + uint64(984)] = float((F[u + uint64(944)] - F[u + uint64(616)]) / F[u + uint64(968)] if F[u + uint64(976)] >= 1.0 else 0.0)
-        F[u + uint64(984)] = float(F[u + uint64(952)]) if ((not c19)) else F[u + uint64(984)]
-        c20 = bool(math.isnan(F[u + uint64(960)]))
-        F[u + uint64(992)] = float((F[u + uint64(984)] - F[u + uint64(624)]) / F[u + uint64(968)] if F[u + uint64(976)] >= 2.0 else 0.0)
-        F[u + uint64(992)] = float(F[u + uint64(960)]) if ((not c20)) else F[u + uint64(992)]
-        F[u + uint64(616)] = float(F[u + uint64(944)]) if m else F[u + uint64(616)]
-        F[u + uint64(624)] = float(F[u + uint64(984)]) if m else F[u + uint64(624)]
-        F[u + uint64(632)] = float(F[u + uint64(976)] + 1.0) if m else F[u + uint64(632)]
-        F[u + uint64(1000)] = float(F[u + uint64(984)])
-        F[u + uint64(1008)] = float(F[u + uint64(992)])
-        c21 = bool(F[u + uint64(1672)] > 0.0)
-        v_h = F[u + uint64(1672)] * F[u + uint64(848)]
-        F[u + uint64(816)] = float(F[u + uint64(816)] + v_h * F[u + uint64(1000)] + 0.5 * v_h * v_h * F[u + uint64(1008)]) if (c21) else F[u + uint64(816)]
-        F[u + uint64(1000)] = float(F[u + uint64(1000)] + v_h * F[u + uint64(1008)]) if (c21) else F[u + uint64(1000)]
-        F[u + uint64(1016)] = float(F[u + uint64(808)] - F[u + uint64(816)])
-        F[u + uint64(1024)] = float(F[u + uint64(936)] - F[u + uint64(1000)])
-        F[u + uint64(1032)] = float(F[u + uint64(1728)])
-        F[u + uint64(1040)] = float(F[u + uint64(1776)])
-        c22 = bool(F[u + uint64(856)] != 0.0)
-        F[u + uint64(560)] = float(F[u + uint64(1024)]) if (m & c22) else F[u + uint64(560)]
-        F[u + uint64(552)] = float(0.0) if (m & c22) else F[u + uint64(552)]
-        v_deficit = F[u + uint64(784)] - F[u + uint64(584)] if F[u + uint64(1840)] > 0.0 else 0.0
-        F[u + uint64(552)] = float(F[u + uint64(552)] + F[u + uint64(848)] * (F[u + uint64(576)] + F[u + uint64(1040)] / F[u + uint64(1032)] * v_deficit)) if (m & (not c22)) else F[u + uint64(552)]
-        F[u + uint64(1048)] = float(F[u + uint64(1024)] - F[u + uint64(560)] - F[u + uint64(552)])
+        m = (F[u + uint64(784)] != 0.0)
+        h5_r = F[u + uint64(808)]
+        h5_r_dot = F[u + uint64(816)]
+        h5_r_ddot = F[u + uint64(824)]
+        h5_dt = F[u + uint64(840)]
+        h5_n = F[u + uint64(624)]
+        c19 = bool(math.isnan(h5_r_dot))
+        F[u + uint64(952)] = float((h5_r - F[u + uint64(608)]) / h5_dt if h5_n >= 1.0 else 0.0)
+        F[u + uint64(952)] = float(h5_r_dot) if ((not c19)) else F[u + uint64(952)]
+        c20 = bool(math.isnan(h5_r_ddot))
+        F[u + uint64(960)] = float((F[u + uint64(952)] - F[u + uint64(616)]) / h5_dt if h5_n >= 2.0 else 0.0)
+        F[u + uint64(960)] = float(h5_r_ddot) if ((not c20)) else F[u + uint64(960)]
+        F[u + uint64(608)] = float(h5_r) if m else F[u + uint64(608)]
+        F[u + uint64(616)] = float(F[u + uint64(952)]) if m else F[u + uint64(616)]
+        F[u + uint64(624)] = float(h5_n + 1.0) if m else F[u + uint64(624)]
+        F[u + uint64(968)] = float(F[u + uint64(952)])
+        F[u + uint64(976)] = float(F[u + uint64(960)])
+        c21 = bool(F[u + uint64(1592)] > 0.0)
+        F[u + uint64(984)] = float(F[u + uint64(1592)] * F[u + uint64(840)])
+        F[u + uint64(808)] = float(F[u + uint64(808)] + F[u + uint64(984)] * F[u + uint64(968)] + 0.5 * F[u + uint64(984)] * F[u + uint64(984)] * F[u + uint64(976)]) if (c21) else F[u + uint64(808)]
+        F[u + uint64(968)] = float(F[u + uint64(968)] + F[u + uint64(984)] * F[u + uint64(976)]) if (c21) else F[u + uint64(968)]
+        F[u + uint64(992)] = float(F[u + uint64(800)] - F[u + uint64(808)])
+        F[u + uint64(1000)] = float(F[u + uint64(936)] - F[u + uint64(968)])
+        F[u + uint64(1008)] = float(F[u + uint64(1648)])
+        F[u + uint64(1016)] = float(F[u + uint64(1696)])
+        c22 = bool(F[u + uint64(848)] != 0.0)
+        F[u + uint64(552)] = float(F[u + uint64(1000)]) if (m & c22) else F[u + uint64(552)]
+        F[u + uint64(544)] = float(0.0) if (m & c22) else F[u + uint64(544)]
+        F[u + uint64(1024)] = float(F[u + uint64(776)] - F[u + uint64(576)] if F[u + uint64(1760)] > 0.0 else 0.0)
+        F[u + uint64(544)] = float(F[u + uint64(544)] + F[u + uint64(840)] * (F[u + uint64(568)] + F[u + uint64(1016)] / F[u + uint64(1008)] * F[u + uint64(1024)])) if (m & (not c22)) else F[u + uint64(544)]
+        F[u + uint64(1032)] = float(F[u + uint64(1000)] - F[u + uint64(552)] - F[u + uint64(544)])
         h6_v_hat = F[u + uint64(936)]
-        h6_sv = F[u + uint64(1048)]
-        h6_sigma0 = F[u + uint64(1784)]
-        h6_sigma1 = F[u + uint64(1792)]
-        h6_l0 = F[u + uint64(1640)]
-        h6_l1 = F[u + uint64(1648)]
-        F[u + uint64(1056)] = float(F[u + uint64(1656)])
-        h6_dt = F[u + uint64(848)]
+        h6_sv = F[u + uint64(1032)]
+        h6_sigma0 = F[u + uint64(1704)]
+        h6_sigma1 = F[u + uint64(1712)]
+        h6_l0 = F[u + uint64(1560)]
+        h6_l1 = F[u + uint64(1568)]
+        h6_z_bound = F[u + uint64(1576)]
+        h6_dt = F[u + uint64(840)]
         h6_av = abs(h6_v_hat)
         h6_den = 1.0 + h6_dt * h6_sigma1 * h6_av
-        F[u + uint64(1064)] = float((F[u + uint64(536)] + h6_dt * (h6_sigma0 * h6_v_hat - h6_l0 * h6_sv)) / h6_den)
-        F[u + uint64(1072)] = float((F[u + uint64(544)] + h6_dt * (h6_sigma0 * h6_v_hat + h6_l1 * h6_av * h6_sv)) / h6_den)
-        c23 = bool(F[u + uint64(1064)] > F[u + uint64(1056)])
-        F[u + uint64(1064)] = float(F[u + uint64(1056)]) if (c23) else F[u + uint64(1064)]
-        c24 = bool(F[u + uint64(1064)] < -F[u + uint64(1056)])
-        F[u + uint64(1064)] = float(-F[u + uint64(1056)]) if (((not c23)) & c24) else F[u + uint64(1064)]
-        c25 = bool(F[u + uint64(1072)] > F[u + uint64(1056)])
-        F[u + uint64(1072)] = float(F[u + uint64(1056)]) if (c25) else F[u + uint64(1072)]
-        c26 = bool(F[u + uint64(1072)] < -F[u + uint64(1056)])
-        F[u + uint64(1072)] = float(-F[u + uint64(1056)]) if (((not c25)) & c26) else F[u + uint64(1072)]
-        F[u + uint64(536)] = float(F[u + uint64(1064)]) if m else F[u + uint64(536)]
-        F[u + uint64(544)] = float(F[u + uint64(1072)]) if m else F[u + uint64(544)]
-        F[u + uint64(1080)] = float(F[u + uint64(1552)])
-        F[u + uint64(1088)] = float(F[u + uint64(568)])
-        c27 = bool(F[u + uint64(600)] == 0.0)
-        F[u + uint64(1096)] = float(abs(F[u + uint64(1048)]))
-        F[u + uint64(1104)] = float(F[u + uint64(1560)] * F[u + uint64(1088)] / F[u + uint64(1080)])
-        c28 = bool(F[u + uint64(1608)] == 0.0)
-        c29 = bool(F[u + uint64(1088)] > F[u + uint64(1576)])
-        c30 = bool(F[u + uint64(1096)] > F[u + uint64(1104)])
-        F[u + uint64(1088)] = float(F[u + uint64(1088)] + F[u + uint64(848)] * F[u + uint64(1592)] * F[u + uint64(1096)]) if ((((c27) & c28) & c29) & c30) else F[u + uint64(1088)]
-        c31 = bool(F[u + uint64(1096)] < F[u + uint64(1104)])
-        F[u + uint64(1088)] = float(F[u + uint64(1088)] - F[u + uint64(848)] * F[u + uint64(1592)] * F[u + uint64(1096)]) if (((((c27) & c28) & c29) & (not c30)) & c31) else F[u + uint64(1088)]
-        F[u + uint64(1088)] = float(F[u + uint64(1088)] + F[u + uint64(848)] * F[u + uint64(1600)]) if (((c27) & c28) & (not c29)) else F[u + uint64(1088)]
-        F[u + uint64(1112)] = float(0.0)
-        c32 = bool(F[u + uint64(1616)] == 0.0 or F[u + uint64(1096)] > F[u + uint64(1104)])
-        F[u + uint64(1112)] = float(F[u + uint64(1592)] * F[u + uint64(1096)]) if (((c27) & (not c28)) & c32) else F[u + uint64(1112)]
-        F[u + uint64(1112)] = float(F[u + uint64(1112)] - F[u + uint64(1624)] * (F[u + uint64(1088)] - F[u + uint64(1632)])) if ((c27) & (not c28)) else F[u + uint64(1112)]
-        F[u + uint64(1088)] = float(F[u + uint64(1088)] + F[u + uint64(848)] * F[u + uint64(1112)]) if ((c27) & (not c28)) else F[u + uint64(1088)]
-        c33 = bool(F[u + uint64(1088)] < F[u + uint64(1576)])
-        F[u + uint64(1088)] = float(F[u + uint64(1576)]) if ((c27) & c33) else F[u + uint64(1088)]
-        c34 = bool(F[u + uint64(1088)] > F[u + uint64(1584)])
-        F[u + uint64(1088)] = float(F[u + uint64(1584)]) if (((c27) & (not c33)) & c34) else F[u + uint64(1088)]
-        F[u + uint64(568)] = float(F[u + uint64(1088)]) if (m & c27) else F[u + uint64(568)]
-        F[u + uint64(1120)] = float(int(F[u + uint64(608)]))
+        F[u + uint64(1040)] = float((F[u + uint64(528)] + h6_dt * (h6_sigma0 * h6_v_hat - h6_l0 * h6_sv)) / h6_den)
+        F[u + uint64(1048)] = float((F[u + uint64(536)] + h6_dt * (h6_sigma0 * h6_v_hat + h6_l1 * h6_av * h6_sv)) / h6_den)
+        c23 = bool(F[u + uint64(1040)] > h6_z_bound)
+        F[u + uint64(1040)] = float(h6_z_bound) if (c23) else F[u + uint64(1040)]
+        c24 = bool(F[u + uint64(1040)] < -h6_z_bound)
+        F[u + uint64(1040)] = float(-h6_z_bound) if (((not c23)) & c24) else F[u + uint64(1040)]
+        c25 = bool(F[u + uint64(1048)] > h6_z_bound)
+        F[u + uint64(1048)] = float(h6_z_bound) if (c25) else F[u + uint64(1048)]
+        c26 = bool(F[u + uint64(1048)] < -h6_z_bound)
+        F[u + uint64(1048)] = float(-h6_z_bound) if (((not c25)) & c26) else F[u + uint64(1048)]
+        F[u + uint64(528)] = float(F[u + uint64(1040)]) if m else F[u + uint64(528)]
+        F[u + uint64(536)] = float(F[u + uint64(1048)]) if m else F[u + uint64(536)]
+        F[u + uint64(1056)] = float(F[u + uint64(1472)])
+        F[u + uint64(1064)] = float(F[u + uint64(560)])
+        c27 = bool(F[u + uint64(592)] == 0.0)
+        F[u + uint64(1072)] = float(abs(F[u + uint64(1032)]))
+        F[u + uint64(1080)] = float(F[u + uint64(1480)] * F[u + uint64(1064)] / F[u + uint64(1056)])
+        c28 = bool(F[u + uint64(1528)] == 0.0)
+        c29 = bool(F[u + uint64(1064)] > F[u + uint64(1496)])
+        c30 = bool(F[u + uint64(1072)] > F[u + uint64(1080)])
+        F[u + uint64(1064)] = float(F[u + uint64(1064)] + F[u + uint64(840)] * F[u + uint64(1512)] * F[u + uint64(1072)]) if ((((c27) & c28) & c29) & c30) else F[u + uint64(1064)]
+        c31 = bool(F[u + uint64(1072)] < F[u + uint64(1080)])
+        F[u + uint64(1064)] = float(F[u + uint64(1064)] - F[u + uint64(840)] * F[u + uint64(1512)] * F[u + uint64(1072)]) if (((((c27) & c28) & c29) & (not c30)) & c31) else F[u + uint64(1064)]
+        F[u + uint64(1064)] = float(F[u + uint64(1064)] + F[u + uint64(840)] * F[u + uint64(1520)]) if (((c27) & c28) & (not c29)) else F[u + uint64(1064)]
+        F[u + uint64(1088)] = float(0.0)
+        c32 = bool(F[u + uint64(1536)] == 0.0 or F[u + uint64(1072)] > F[u + uint64(1080)])
+        F[u + uint64(1088)] = float(F[u + uint64(1512)] * F[u + uint64(1072)]) if (((c27) & (not c28)) & c32) else F[u + uint64(1088)]
+        F[u + uint64(1088)] = float(F[u + uint64(1088)] - F[u + uint64(1544)] * (F[u + uint64(1064)] - F[u + uint64(1552)])) if ((c27) & (not c28)) else F[u + uint64(1088)]
+        F[u + uint64(1064)] = float(F[u + uint64(1064)] + F[u + uint64(840)] * F[u + uint64(1088)]) if ((c27) & (not c28)) else F[u + uint64(1064)]
+        c33 = bool(F[u + uint64(1064)] < F[u + uint64(1496)])
+        F[u + uint64(1064)] = float(F[u + uint64(1496)]) if ((c27) & c33) else F[u + uint64(1064)]
+        c34 = bool(F[u + uint64(1064)] > F[u + uint64(1504)])
+        F[u + uint64(1064)] = float(F[u + uint64(1504)]) if (((c27) & (not c33)) & c34) else F[u + uint64(1064)]
+        F[u + uint64(560)] = float(F[u + uint64(1064)]) if (m & c27) else F[u + uint64(560)]
+        F[u + uint64(1096)] = float(int(F[u + uint64(600)]))
     any35t = False
     any35e = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        c = bool(F[u + uint64(1480)] > 0.0 and int(F[u + uint64(1120)]) < int(F[u + uint64(1848)]))
+        m = (F[u + uint64(784)] != 0.0)
+        c = bool(F[u + uint64(1400)] > 0.0 and int(F[u + uint64(1096)]) < int(F[u + uint64(1768)]))
         t = m & c
-        F[u + uint64(1128)] = 1.0 if t else 0.0
+        F[u + uint64(1104)] = 1.0 if t else 0.0
         any35t |= t
         t = m & (not c)
-        F[u + uint64(1136)] = 1.0 if t else 0.0
+        F[u + uint64(1112)] = 1.0 if t else 0.0
         any35e |= t
     if any35t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1128)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1128)] != 0.0
-            F[u + uint64(1144)] = float(F[u + uint64(min(max(184 + (100 + 2 * int(F[u + uint64(1120)])), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-            F[u + uint64(1152)] = float(F[u + uint64(min(max(184 + (100 + 2 * int(F[u + uint64(1120)]) + 1), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+            m = (F[u + uint64(1104)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            mb = F[u + uint64(1104)] != 0.0
+            F[u + uint64(1120)] = float(F[u + uint64(min(max(174 + (100 + 2 * int(F[u + uint64(1096)])), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+            F[u + uint64(1128)] = float(F[u + uint64(min(max(174 + (100 + 2 * int(F[u + uint64(1096)]) + 1), 0), F.shape[0] // 8 - 1)) * uint64(8)])
     if any35e:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1136)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1136)] != 0.0
-            F[u + uint64(1144)] = float(F[u + uint64(1488)]) if mb else F[u + uint64(1144)]
-            F[u + uint64(1152)] = float(F[u + uint64(1496)]) if mb else F[u + uint64(1152)]
+            m = (F[u + uint64(1112)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            mb = F[u + uint64(1112)] != 0.0
+            F[u + uint64(1120)] = float(F[u + uint64(1408)]) if mb else F[u + uint64(1120)]
+            F[u + uint64(1128)] = float(F[u + uint64(1416)]) if mb else F[u + uint64(1128)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(1160)] = float(-(F[u + uint64(1144)] * F[u + uint64(1016)] + F[u + uint64(1152)] * F[u + uint64(1024)]))
-        F[u + uint64(1168)] = float(F[u + uint64(1088)])
-        c36 = bool(F[u + uint64(1864)] > 0.0)
-        F[u + uint64(1168)] = float(F[u + uint64(1088)] + F[u + uint64(1080)] * F[u + uint64(1864)] * abs(F[u + uint64(1160)])) if (c36) else F[u + uint64(1168)]
-        c37 = bool(F[u + uint64(1168)] > F[u + uint64(1584)])
-        F[u + uint64(1168)] = float(max(F[u + uint64(1088)], F[u + uint64(1584)])) if ((c36) & c37) else F[u + uint64(1168)]
-        F[u + uint64(1176)] = float(F[u + uint64(1048)] * F[u + uint64(1080)] / F[u + uint64(1168)])
+        m = (F[u + uint64(784)] != 0.0)
+        F[u + uint64(1136)] = float(-(F[u + uint64(1120)] * F[u + uint64(992)] + F[u + uint64(1128)] * F[u + uint64(1000)]))
+        F[u + uint64(1144)] = float(F[u + uint64(1064)])
+        c36 = bool(F[u + uint64(1784)] > 0.0)
+        F[u + uint64(1144)] = float(F[u + uint64(1064)] + F[u + uint64(1056)] * F[u + uint64(1784)] * abs(F[u + uint64(1136)])) if (c36) else F[u + uint64(1144)]
+        c37 = bool(F[u + uint64(1144)] > F[u + uint64(1504)])
+        F[u + uint64(1144)] = float(max(F[u + uint64(1064)], F[u + uint64(1504)])) if ((c36) & c37) else F[u + uint64(1144)]
+        F[u + uint64(1152)] = float(F[u + uint64(1032)] * F[u + uint64(1056)] / F[u + uint64(1144)])
     any38t = False
     any38e = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        c = bool(F[u + uint64(1664)] == 0.0)
+        m = (F[u + uint64(784)] != 0.0)
+        c = bool(F[u + uint64(1584)] == 0.0)
         t = m & c
-        F[u + uint64(1184)] = 1.0 if t else 0.0
+        F[u + uint64(1160)] = 1.0 if t else 0.0
         any38t |= t
         t = m & (not c)
-        F[u + uint64(1192)] = 1.0 if t else 0.0
+        F[u + uint64(1168)] = 1.0 if t else 0.0
         any38e |= t
     if any38t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1184)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1184)] != 0.0
-            F[u + uint64(1200)] = float(1.0 if F[u + uint64(1176)] > 1.0 else -1.0 if F[u + uint64(1176)] < -1.0 else F[u + uint64(1176)])
+            m = (F[u + uint64(1160)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            mb = F[u + uint64(1160)] != 0.0
+            F[u + uint64(1176)] = float(1.0 if F[u + uint64(1152)] > 1.0 else -1.0 if F[u + uint64(1152)] < -1.0 else F[u + uint64(1152)])
     if any38e:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1192)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1192)] != 0.0
-            F[u + uint64(1200)] = float(math.tanh(F[u + uint64(1176)])) if mb else F[u + uint64(1200)]
+            m = (F[u + uint64(1168)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            mb = F[u + uint64(1168)] != 0.0
+            F[u + uint64(1176)] = float(math.tanh(F[u + uint64(1152)])) if mb else F[u + uint64(1176)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(1208)] = float(-F[u + uint64(1168)] * F[u + uint64(1200)])
-        c39 = bool(F[u + uint64(1872)] > 0.0)
-        c40 = bool(F[u + uint64(856)] != 0.0)
-        F[u + uint64(688)] = float(F[u + uint64(816)]) if ((m & c39) & c40) else F[u + uint64(688)]
+        m = (F[u + uint64(784)] != 0.0)
+        F[u + uint64(1184)] = float(-F[u + uint64(1144)] * F[u + uint64(1176)])
+        c39 = bool(F[u + uint64(1792)] > 0.0)
+        c40 = bool(F[u + uint64(848)] != 0.0)
+        F[u + uint64(680)] = float(F[u + uint64(808)]) if ((m & c39) & c40) else F[u + uint64(680)]
+        F[u + uint64(688)] = float(0.0) if ((m & c39) & c40) else F[u + uint64(688)]
         F[u + uint64(696)] = float(0.0) if ((m & c39) & c40) else F[u + uint64(696)]
         F[u + uint64(704)] = float(0.0) if ((m & c39) & c40) else F[u + uint64(704)]
-        F[u + uint64(712)] = float(0.0) if ((m & c39) & c40) else F[u + uint64(712)]
-        F[u + uint64(1216)] = float(F[u + uint64(808)] - F[u + uint64(688)])
-        F[u + uint64(688)] = float(F[u + uint64(688)] + F[u + uint64(848)] * F[u + uint64(1904)] * F[u + uint64(1216)]) if (m & c39) else F[u + uint64(688)]
-        F[u + uint64(696)] = float(F[u + uint64(696)] + F[u + uint64(848)] * F[u + uint64(1904)] * (F[u + uint64(1216)] * F[u + uint64(1216)] - F[u + uint64(696)])) if (m & c39) else F[u + uint64(696)]
-        F[u + uint64(704)] = float((F[u + uint64(704)] + F[u + uint64(848)] * F[u + uint64(1048)]) / (1.0 + F[u + uint64(848)] * (F[u + uint64(1912)] + F[u + uint64(1792)] * abs(F[u + uint64(936)])))) if (m & c39) else F[u + uint64(704)]
-        F[u + uint64(1224)] = float(-F[u + uint64(1208)] + F[u + uint64(1800)] * F[u + uint64(1640)] / F[u + uint64(1032)] * F[u + uint64(704)] - F[u + uint64(712)])
-        F[u + uint64(712)] = float(F[u + uint64(712)] + F[u + uint64(848)] * F[u + uint64(1904)] * F[u + uint64(1224)]) if (m & c39) else F[u + uint64(712)]
-        c41 = bool(F[u + uint64(600)] == 0.0 and int(F[u + uint64(1120)]) >= F[u + uint64(1928)])
-        F[u + uint64(1232)] = float(F[u + uint64(680)] - F[u + uint64(848)] * (F[u + uint64(1872)] * F[u + uint64(1032)] * F[u + uint64(1224)] * F[u + uint64(1216)] / (F[u + uint64(696)] + F[u + uint64(1216)] * F[u + uint64(1216)] + F[u + uint64(1920)]) + F[u + uint64(1896)] * F[u + uint64(680)]))
-        c42 = bool(F[u + uint64(1232)] < F[u + uint64(1880)])
-        F[u + uint64(1232)] = float(F[u + uint64(1880)]) if (((c39) & c41) & c42) else F[u + uint64(1232)]
-        c43 = bool(F[u + uint64(1232)] > F[u + uint64(1888)])
-        F[u + uint64(1232)] = float(F[u + uint64(1888)]) if ((((c39) & c41) & (not c42)) & c43) else F[u + uint64(1232)]
-        F[u + uint64(680)] = float(F[u + uint64(1232)]) if ((m & c39) & c41) else F[u + uint64(680)]
-        F[u + uint64(1240)] = float(F[u + uint64(1856)])
-        F[u + uint64(1248)] = float(F[u + uint64(808)] + F[u + uint64(1240)] * F[u + uint64(936)])
-        v_y2 = F[u + uint64(1248)] * F[u + uint64(1248)]
-        F[u + uint64(1256)] = float(F[u + uint64(1248)] * (F[u + uint64(1752)] + v_y2 * (F[u + uint64(1760)] + v_y2 * F[u + uint64(1768)])))
-        F[u + uint64(1264)] = float(F[u + uint64(536)])
-        c44 = bool(F[u + uint64(1240)] > 0.0)
-        F[u + uint64(1264)] = float(F[u + uint64(1264)] + F[u + uint64(1240)] * (F[u + uint64(1784)] * F[u + uint64(936)] - F[u + uint64(1792)] * abs(F[u + uint64(936)]) * F[u + uint64(1264)])) if (c44) else F[u + uint64(1264)]
-        h7_z0 = F[u + uint64(1264)]
-        h7_z1 = F[u + uint64(544)]
+        F[u + uint64(1192)] = float(F[u + uint64(800)] - F[u + uint64(680)])
+        F[u + uint64(680)] = float(F[u + uint64(680)] + F[u + uint64(840)] * F[u + uint64(1824)] * F[u + uint64(1192)]) if (m & c39) else F[u + uint64(680)]
+        F[u + uint64(688)] = float(F[u + uint64(688)] + F[u + uint64(840)] * F[u + uint64(1824)] * (F[u + uint64(1192)] * F[u + uint64(1192)] - F[u + uint64(688)])) if (m & c39) else F[u + uint64(688)]
+        F[u + uint64(696)] = float((F[u + uint64(696)] + F[u + uint64(840)] * F[u + uint64(1032)]) / (1.0 + F[u + uint64(840)] * (F[u + uint64(1832)] + F[u + uint64(1712)] * abs(F[u + uint64(936)])))) if (m & c39) else F[u + uint64(696)]
+        F[u + uint64(1200)] = float(-F[u + uint64(1184)] + F[u + uint64(1720)] * F[u + uint64(1560)] / F[u + uint64(1008)] * F[u + uint64(696)] - F[u + uint64(704)])
+        F[u + uint64(704)] = float(F[u + uint64(704)] + F[u + uint64(840)] * F[u + uint64(1824)] * F[u + uint64(1200)]) if (m & c39) else F[u + uint64(704)]
+        c41 = bool(F[u + uint64(592)] == 0.0 and int(F[u + uint64(1096)]) >= F[u + uint64(1848)])
+        F[u + uint64(1208)] = float(F[u + uint64(672)] - F[u + uint64(840)] * (F[u + uint64(1792)] * F[u + uint64(1008)] * F[u + uint64(1200)] * F[u + uint64(1192)] / (F[u + uint64(688)] + F[u + uint64(1192)] * F[u + uint64(1192)] + F[u + uint64(1840)]) + F[u + uint64(1816)] * F[u + uint64(672)]))
+        c42 = bool(F[u + uint64(1208)] < F[u + uint64(1800)])
+        F[u + uint64(1208)] = float(F[u + uint64(1800)]) if (((c39) & c41) & c42) else F[u + uint64(1208)]
+        c43 = bool(F[u + uint64(1208)] > F[u + uint64(1808)])
+        F[u + uint64(1208)] = float(F[u + uint64(1808)]) if ((((c39) & c41) & (not c42)) & c43) else F[u + uint64(1208)]
+        F[u + uint64(672)] = float(F[u + uint64(1208)]) if ((m & c39) & c41) else F[u + uint64(672)]
+        v_tp = F[u + uint64(1776)]
+        v_yc = F[u + uint64(800)] + v_tp * F[u + uint64(936)]
+        v_y2 = v_yc * v_yc
+        v_psi = v_yc * (F[u + uint64(1672)] + v_y2 * (F[u + uint64(1680)] + v_y2 * F[u + uint64(1688)]))
+        F[u + uint64(1216)] = float(F[u + uint64(528)])
+        c44 = bool(v_tp > 0.0)
+        F[u + uint64(1216)] = float(F[u + uint64(1216)] + v_tp * (F[u + uint64(1704)] * F[u + uint64(936)] - F[u + uint64(1712)] * abs(F[u + uint64(936)]) * F[u + uint64(1216)])) if (c44) else F[u + uint64(1216)]
+        h7_z0 = F[u + uint64(1216)]
+        h7_z1 = F[u + uint64(536)]
         h7_v_hat = F[u + uint64(936)]
-        h7_beta0 = F[u + uint64(1800)]
-        h7_beta1 = F[u + uint64(1808)]
-        h7_sigma1 = F[u + uint64(1792)]
+        h7_beta0 = F[u + uint64(1720)]
+        h7_beta1 = F[u + uint64(1728)]
+        h7_sigma1 = F[u + uint64(1712)]
         v_fz = h7_beta0 * h7_z0 - h7_beta1 * h7_sigma1 * abs(h7_v_hat) * h7_z1
-        F[u + uint64(1272)] = float((F[u + uint64(1032)] * (F[u + uint64(1008)] + F[u + uint64(1160)] + F[u + uint64(1208)]) + F[u + uint64(1736)] * F[u + uint64(936)] + F[u + uint64(1744)] * F[u + uint64(1248)] + F[u + uint64(680)] * (F[u + uint64(1248)] - F[u + uint64(688)]) + F[u + uint64(1256)] + v_fz) / F[u + uint64(1040)])
-        F[u + uint64(1280)] = float(F[u + uint64(1272)])
-        F[u + uint64(1288)] = float(int(F[u + uint64(1936)]))
+        F[u + uint64(1224)] = float((F[u + uint64(1008)] * (F[u + uint64(976)] + F[u + uint64(1136)] + F[u + uint64(1184)]) + F[u + uint64(1656)] * F[u + uint64(936)] + F[u + uint64(1664)] * v_yc + F[u + uint64(672)] * (v_yc - F[u + uint64(680)]) + v_psi + v_fz) / F[u + uint64(1016)])
+        F[u + uint64(1232)] = float(F[u + uint64(1224)])
+        F[u + uint64(1240)] = float(int(F[u + uint64(1856)]))
     any45t = False
     any45e = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        c = bool(int(F[u + uint64(1288)]) == 0)
+        m = (F[u + uint64(784)] != 0.0)
+        c = bool(int(F[u + uint64(1240)]) == 0)
         t = m & c
-        F[u + uint64(1296)] = 1.0 if t else 0.0
+        F[u + uint64(1248)] = 1.0 if t else 0.0
         any45t |= t
         t = m & (not c)
-        F[u + uint64(1304)] = 1.0 if t else 0.0
+        F[u + uint64(1256)] = 1.0 if t else 0.0
         any45e |= t
     if any45t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1296)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1296)] != 0.0
-            F[u + uint64(1312)] = float(F[u + uint64(1280)])
+            m = (F[u + uint64(1248)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            mb = F[u + uint64(1248)] != 0.0
+            F[u + uint64(1264)] = float(F[u + uint64(1232)])
     if any45e:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1304)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1304)] != 0.0
-            F[u + uint64(1320)] = float(F[u + uint64(1280)] / F[u + uint64(1944)])
-            F[u + uint64(1328)] = float(0.0)
+            m = (F[u + uint64(1256)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            mb = F[u + uint64(1256)] != 0.0
+            F[u + uint64(1272)] = float(F[u + uint64(1232)] / F[u + uint64(1864)])
+            F[u + uint64(1280)] = float(0.0)
         top46 = 0
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1304)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            c = int(int(F[u + uint64(1288)])) if m else 0
-            F[u + uint64(1336)] = float(c)
+            m = (F[u + uint64(1256)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            c = int(int(F[u + uint64(1240)])) if m else 0
+            F[u + uint64(1288)] = float(c)
             top46 = max(top46, c)
         for j9_ in range(top46):
             for b in range(n):
                 u = uint64(b)
-                F[u + uint64(1344)] = 1.0 if j9_ < F[u + uint64(1336)] else 0.0
-            for b in range(n):
-                u = uint64(b)
-                m = (F[u + uint64(1344)] != 0.0) & (F[u + uint64(792)] != 0.0)
-                mb = F[u + uint64(1344)] != 0.0
-                F[u + uint64(1352)] = float(int(F[u + uint64(1288)]) - 1 - j9_)
-                h8_f = F[u + uint64(min(max(65 + (25 + int(F[u + uint64(1352)])), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-                F[u + uint64(1360)] = float(F[u + uint64(min(max(184 + (58 + 18 + int(F[u + uint64(1352)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h8_f + F[u + uint64(1328)])
-                F[u + uint64(1328)] = float(F[u + uint64(1328)] + F[u + uint64(min(max(184 + (58 + 10 + int(F[u + uint64(1352)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h8_f) if mb else F[u + uint64(1328)]
-                F[u + uint64(1368)] = float(F[u + uint64(min(max(184 + (58 + 26 + int(F[u + uint64(1352)])), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-                c47 = bool(F[u + uint64(1280)] - F[u + uint64(1368)] > F[u + uint64(1360)])
-                F[u + uint64(1360)] = float(F[u + uint64(1280)] - F[u + uint64(1368)]) if (mb & c47) else F[u + uint64(1360)]
-                c48 = bool(F[u + uint64(1280)] + F[u + uint64(1368)] < F[u + uint64(1360)])
-                F[u + uint64(1360)] = float(F[u + uint64(1280)] + F[u + uint64(1368)]) if ((mb & (not c47)) & c48) else F[u + uint64(1360)]
-                F[u + uint64(1320)] = float(F[u + uint64(1320)] + F[u + uint64(min(max(184 + (58 + 34 + int(F[u + uint64(1352)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1360)]) if mb else F[u + uint64(1320)]
+                F[u + uint64(1296)] = 1.0 if j9_ < F[u + uint64(1288)] else 0.0
+                m = (F[u + uint64(1296)] != 0.0) & (F[u + uint64(784)] != 0.0)
+                mb = F[u + uint64(1296)] != 0.0
+                h8_i = int(F[u + uint64(1240)]) - 1 - j9_
+                h8_f = F[u + uint64(min(max(64 + (25 + h8_i), 0), F.shape[0] // 8 - 1)) * uint64(8)]
+                F[u + uint64(1304)] = float(F[u + uint64(min(max(174 + (58 + 18 + h8_i), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h8_f + F[u + uint64(1280)])
+                F[u + uint64(1280)] = float(F[u + uint64(1280)] + F[u + uint64(min(max(174 + (58 + 10 + h8_i), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h8_f) if mb else F[u + uint64(1280)]
+                h8_r = F[u + uint64(min(max(174 + (58 + 26 + h8_i), 0), F.shape[0] // 8 - 1)) * uint64(8)]
+                c47 = bool(F[u + uint64(1232)] - h8_r > F[u + uint64(1304)])
+                F[u + uint64(1304)] = float(F[u + uint64(1232)] - h8_r) if (mb & c47) else F[u + uint64(1304)]
+                c48 = bool(F[u + uint64(1232)] + h8_r < F[u + uint64(1304)])
+                F[u + uint64(1304)] = float(F[u + uint64(1232)] + h8_r) if ((mb & (not c47)) & c48) else F[u + uint64(1304)]
+                F[u + uint64(1272)] = float(F[u + uint64(1272)] + F[u + uint64(min(max(174 + (58 + 34 + h8_i), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1304)]) if mb else F[u + uint64(1272)]
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1304)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1304)] != 0.0
-            F[u + uint64(1312)] = float(F[u + uint64(1320)]) if mb else F[u + uint64(1312)]
+            m = (F[u + uint64(1256)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            mb = F[u + uint64(1256)] != 0.0
+            F[u + uint64(1264)] = float(F[u + uint64(1272)]) if mb else F[u + uint64(1264)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(1376)] = float(F[u + uint64(1312)])
-        c49 = bool(F[u + uint64(1376)] > F[u + uint64(1824)])
-        F[u + uint64(1384)] = float(F[u + uint64(1824)])
-        F[u + uint64(600)] = float(1.0) if (m & c49) else F[u + uint64(600)]
-        c50 = bool(F[u + uint64(1376)] < F[u + uint64(1816)])
-        F[u + uint64(1384)] = float(F[u + uint64(1816)]) if (((not c49)) & c50) else F[u + uint64(1384)]
-        F[u + uint64(600)] = float(-1.0) if ((m & (not c49)) & c50) else F[u + uint64(600)]
-        c51 = bool(F[u + uint64(1376)] == F[u + uint64(1376)])
-        F[u + uint64(1384)] = float(F[u + uint64(1376)]) if ((((not c49)) & (not c50)) & c51) else F[u + uint64(1384)]
-        F[u + uint64(600)] = float(0.0) if (((m & (not c49)) & (not c50)) & c51) else F[u + uint64(600)]
-        F[u + uint64(1384)] = float(F[u + uint64(592)]) if ((((not c49)) & (not c50)) & (not c51)) else F[u + uint64(1384)]
-        F[u + uint64(1272)] = float(F[u + uint64(784)]) if ((((not c49)) & (not c50)) & (not c51)) else F[u + uint64(1272)]
-        F[u + uint64(600)] = float(0.0) if (((m & (not c49)) & (not c50)) & (not c51)) else F[u + uint64(600)]
-        F[u + uint64(576)] = float(F[u + uint64(1160)]) if m else F[u + uint64(576)]
-        F[u + uint64(584)] = float(F[u + uint64(1272)]) if m else F[u + uint64(584)]
-        F[u + uint64(592)] = float(F[u + uint64(1384)]) if m else F[u + uint64(592)]
-        F[u + uint64(1392)] = float(F[u + uint64(1384)])
-        F[u + uint64(1400)] = float(int(F[u + uint64(1936)]))
+        m = (F[u + uint64(784)] != 0.0)
+        v_uc = F[u + uint64(1264)]
+        c49 = bool(v_uc > F[u + uint64(1744)])
+        F[u + uint64(1312)] = float(F[u + uint64(1744)])
+        F[u + uint64(592)] = float(1.0) if (m & c49) else F[u + uint64(592)]
+        c50 = bool(v_uc < F[u + uint64(1736)])
+        F[u + uint64(1312)] = float(F[u + uint64(1736)]) if (((not c49)) & c50) else F[u + uint64(1312)]
+        F[u + uint64(592)] = float(-1.0) if ((m & (not c49)) & c50) else F[u + uint64(592)]
+        c51 = bool(v_uc == v_uc)
+        F[u + uint64(1312)] = float(v_uc) if ((((not c49)) & (not c50)) & c51) else F[u + uint64(1312)]
+        F[u + uint64(592)] = float(0.0) if (((m & (not c49)) & (not c50)) & c51) else F[u + uint64(592)]
+        F[u + uint64(1312)] = float(F[u + uint64(584)]) if ((((not c49)) & (not c50)) & (not c51)) else F[u + uint64(1312)]
+        F[u + uint64(1224)] = float(F[u + uint64(776)]) if ((((not c49)) & (not c50)) & (not c51)) else F[u + uint64(1224)]
+        F[u + uint64(592)] = float(0.0) if (((m & (not c49)) & (not c50)) & (not c51)) else F[u + uint64(592)]
+        F[u + uint64(568)] = float(F[u + uint64(1136)]) if m else F[u + uint64(568)]
+        F[u + uint64(576)] = float(F[u + uint64(1224)]) if m else F[u + uint64(576)]
+        F[u + uint64(584)] = float(F[u + uint64(1312)]) if m else F[u + uint64(584)]
+        F[u + uint64(1320)] = float(F[u + uint64(1312)])
+        F[u + uint64(1328)] = float(int(F[u + uint64(1856)]))
     any52t = False
     any52e = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        c = bool(int(F[u + uint64(1400)]) == 0)
+        m = (F[u + uint64(784)] != 0.0)
+        c = bool(int(F[u + uint64(1328)]) == 0)
         t = m & c
-        F[u + uint64(1408)] = 1.0 if t else 0.0
+        F[u + uint64(1336)] = 1.0 if t else 0.0
         any52t |= t
         t = m & (not c)
-        F[u + uint64(1416)] = 1.0 if t else 0.0
+        F[u + uint64(1344)] = 1.0 if t else 0.0
         any52e |= t
     if any52t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1408)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1408)] != 0.0
-            F[u + uint64(1424)] = float(F[u + uint64(1392)])
+            m = (F[u + uint64(1336)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            mb = F[u + uint64(1336)] != 0.0
+            F[u + uint64(1352)] = float(F[u + uint64(1320)])
     if any52e:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1416)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1416)] != 0.0
-            F[u + uint64(1432)] = float(F[u + uint64(1944)] * F[u + uint64(1392)])
+            m = (F[u + uint64(1344)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            mb = F[u + uint64(1344)] != 0.0
+            F[u + uint64(1360)] = float(F[u + uint64(1864)] * F[u + uint64(1320)])
         top53 = 0
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1416)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            c = int(int(F[u + uint64(1400)])) if m else 0
-            F[u + uint64(1440)] = float(c)
+            m = (F[u + uint64(1344)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            c = int(int(F[u + uint64(1328)])) if m else 0
+            F[u + uint64(1368)] = float(c)
             top53 = max(top53, c)
         for j11_ in range(top53):
             for b in range(n):
                 u = uint64(b)
-                F[u + uint64(1448)] = 1.0 if j11_ < F[u + uint64(1440)] else 0.0
-            for b in range(n):
-                u = uint64(b)
-                m = (F[u + uint64(1448)] != 0.0) & (F[u + uint64(792)] != 0.0)
-                mb = F[u + uint64(1448)] != 0.0
-                F[u + uint64(1456)] = float(F[u + uint64(min(max(184 + (58 + 2 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-                F[u + uint64(1464)] = float(F[u + uint64(min(max(65 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-                c54 = bool(F[u + uint64(1392)] - F[u + uint64(1456)] > F[u + uint64(1464)])
-                F[u + uint64(1464)] = float(F[u + uint64(1392)] - F[u + uint64(1456)]) if (mb & c54) else F[u + uint64(1464)]
-                c55 = bool(F[u + uint64(1392)] + F[u + uint64(1456)] < F[u + uint64(1464)])
-                F[u + uint64(1464)] = float(F[u + uint64(1392)] + F[u + uint64(1456)]) if ((mb & (not c54)) & c55) else F[u + uint64(1464)]
-                F[u + uint64(min(max(65 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)] = float(F[u + uint64(1464)]) if m else F[u + uint64(min(max(65 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-                F[u + uint64(1432)] = float(F[u + uint64(1432)] + F[u + uint64(min(max(184 + (58 + 10 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1464)]) if mb else F[u + uint64(1432)]
+                F[u + uint64(1376)] = 1.0 if j11_ < F[u + uint64(1368)] else 0.0
+                m = (F[u + uint64(1376)] != 0.0) & (F[u + uint64(784)] != 0.0)
+                mb = F[u + uint64(1376)] != 0.0
+                h10_r = F[u + uint64(min(max(174 + (58 + 2 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
+                F[u + uint64(1384)] = float(F[u + uint64(min(max(64 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+                c54 = bool(F[u + uint64(1320)] - h10_r > F[u + uint64(1384)])
+                F[u + uint64(1384)] = float(F[u + uint64(1320)] - h10_r) if (mb & c54) else F[u + uint64(1384)]
+                c55 = bool(F[u + uint64(1320)] + h10_r < F[u + uint64(1384)])
+                F[u + uint64(1384)] = float(F[u + uint64(1320)] + h10_r) if ((mb & (not c54)) & c55) else F[u + uint64(1384)]
+                F[u + uint64(min(max(64 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)] = float(F[u + uint64(1384)]) if m else F[u + uint64(min(max(64 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
+                F[u + uint64(1360)] = float(F[u + uint64(1360)] + F[u + uint64(min(max(174 + (58 + 10 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1384)]) if mb else F[u + uint64(1360)]
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1416)] != 0.0) & (F[u + uint64(792)] != 0.0)
-            mb = F[u + uint64(1416)] != 0.0
-            F[u + uint64(1424)] = float(F[u + uint64(1432)]) if mb else F[u + uint64(1424)]
+            m = (F[u + uint64(1344)] != 0.0) & (F[u + uint64(784)] != 0.0)
+            mb = F[u + uint64(1344)] != 0.0
+            F[u + uint64(1352)] = float(F[u + uint64(1360)]) if mb else F[u + uint64(1352)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(784)] = float(F[u + uint64(1424)]) if m else F[u + uint64(784)]
-        F[u + uint64(656)] = float(F[u + uint64(1048)]) if m else F[u + uint64(656)]
-        F[u + uint64(664)] = float(F[u + uint64(1208)]) if m else F[u + uint64(664)]
-        F[u + uint64(672)] = float(F[u + uint64(1016)]) if m else F[u + uint64(672)]
-        F[u + uint64(608)] = float(int(F[u + uint64(1120)]) + 1.0) if m else F[u + uint64(608)]
+        m = (F[u + uint64(784)] != 0.0)
+        F[u + uint64(776)] = float(F[u + uint64(1352)]) if m else F[u + uint64(776)]
+        F[u + uint64(648)] = float(F[u + uint64(1032)]) if m else F[u + uint64(648)]
+        F[u + uint64(656)] = float(F[u + uint64(1184)]) if m else F[u + uint64(656)]
+        F[u + uint64(664)] = float(F[u + uint64(992)]) if m else F[u + uint64(664)]
+        F[u + uint64(600)] = float(int(F[u + uint64(1096)]) + 1.0) if m else F[u + uint64(600)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(792)] != 0.0)
-        F[u + uint64(800)] = float(F[u + uint64(1384)]) if m else F[u + uint64(800)]
-        F[u + uint64(792)] = 0.0 if m else F[u + uint64(792)]
+        m = (F[u + uint64(784)] != 0.0)
+        F[u + uint64(792)] = float(F[u + uint64(1312)]) if m else F[u + uint64(792)]
+        F[u + uint64(784)] = 0.0 if m else F[u + uint64(784)]
 
 
 @nb.njit(cache=True, error_model="numpy")
 def pid_step_lanes(F, n):
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0)
-        F[u + uint64(720)] = float(F[u + uint64(1104)])
+        m = (F[u + uint64(664)] != 0.0)
+        F[u + uint64(712)] = float(F[u + uint64(1000)])
     any8t = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0)
-        c = bool(not math.isfinite(F[u + uint64(688)]) or not math.isfinite(F[u + uint64(696)]))
+        m = (F[u + uint64(664)] != 0.0)
+        c = bool(not math.isfinite(F[u + uint64(680)]) or not math.isfinite(F[u + uint64(688)]))
         t = m & c
-        F[u + uint64(728)] = 1.0 if t else 0.0
+        F[u + uint64(720)] = 1.0 if t else 0.0
         any8t |= t
     if any8t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(728)] != 0.0) & (F[u + uint64(672)] != 0.0)
-            F[u + uint64(680)] = float(F[u + uint64(544)]) if m else F[u + uint64(680)]
-            F[u + uint64(672)] = 0.0 if m else F[u + uint64(672)]
+            m = (F[u + uint64(720)] != 0.0) & (F[u + uint64(664)] != 0.0)
+            F[u + uint64(672)] = float(F[u + uint64(536)]) if m else F[u + uint64(672)]
+            F[u + uint64(664)] = 0.0 if m else F[u + uint64(664)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0)
-        c9 = bool(F[u + uint64(1240)] > 0.0)
-        F[u + uint64(736)] = float(F[u + uint64(688)])
-        F[u + uint64(744)] = (1.0 if F[u + uint64(560)] == 0.0 else 0.0)
-        F[u + uint64(752)] = float(F[u + uint64(1248)])
-        F[u + uint64(760)] = float(F[u + uint64(1256)])
-        F[u + uint64(768)] = float(F[u + uint64(1264)])
-        F[u + uint64(776)] = float(F[u + uint64(1272)])
-        F[u + uint64(784)] = float(F[u + uint64(1280)])
-        c10 = bool(F[u + uint64(744)] != 0.0)
-        F[u + uint64(592)] = float((F[u + uint64(760)] - F[u + uint64(776)] + F[u + uint64(768)] - F[u + uint64(784)]) * F[u + uint64(736)]) if ((m & c9) & c10) else F[u + uint64(592)]
-        F[u + uint64(600)] = float((F[u + uint64(768)] - F[u + uint64(784)]) * F[u + uint64(736)]) if ((m & c9) & c10) else F[u + uint64(600)]
-        h1_xf = F[u + uint64(752)] * F[u + uint64(736)] + F[u + uint64(592)]
-        F[u + uint64(592)] = float(F[u + uint64(760)] * F[u + uint64(736)] - F[u + uint64(776)] * h1_xf + F[u + uint64(600)]) if (m & c9) else F[u + uint64(592)]
-        F[u + uint64(600)] = float(F[u + uint64(768)] * F[u + uint64(736)] - F[u + uint64(784)] * h1_xf) if (m & c9) else F[u + uint64(600)]
-        F[u + uint64(688)] = float(h1_xf) if (c9) else F[u + uint64(688)]
-        F[u + uint64(792)] = float(F[u + uint64(696)])
-        F[u + uint64(800)] = float(F[u + uint64(704)])
-        F[u + uint64(808)] = float(F[u + uint64(712)])
-        F[u + uint64(816)] = float(F[u + uint64(720)])
-        F[u + uint64(824)] = float(F[u + uint64(584)])
-        c11 = bool(math.isnan(F[u + uint64(800)]))
-        F[u + uint64(832)] = float((F[u + uint64(792)] - F[u + uint64(568)]) / F[u + uint64(816)] if F[u + uint64(824)] >= 1.0 else 0.0)
-        F[u + uint64(832)] = float(F[u + uint64(800)]) if ((not c11)) else F[u + uint64(832)]
-        c12 = bool(math.isnan(F[u + uint64(808)]))
-        F[u + uint64(840)] = float((F[u + uint64(832)] - F[u + uint64(576)]) / F[u + uint64(816)] if F[u + uint64(824)] >= 2.0 else 0.0)
-        F[u + uint64(840)] = float(F[u + uint64(808)]) if ((not c12)) else F[u + uint64(840)]
+        m = (F[u + uint64(664)] != 0.0)
+        c9 = bool(F[u + uint64(1136)] > 0.0)
+        F[u + uint64(728)] = float(F[u + uint64(680)])
+        F[u + uint64(736)] = (1.0 if F[u + uint64(552)] == 0.0 else 0.0)
+        F[u + uint64(744)] = float(F[u + uint64(1144)])
+        F[u + uint64(752)] = float(F[u + uint64(1152)])
+        F[u + uint64(760)] = float(F[u + uint64(1160)])
+        F[u + uint64(768)] = float(F[u + uint64(1168)])
+        F[u + uint64(776)] = float(F[u + uint64(1176)])
+        c10 = bool(F[u + uint64(736)] != 0.0)
+        F[u + uint64(584)] = float((F[u + uint64(752)] - F[u + uint64(768)] + F[u + uint64(760)] - F[u + uint64(776)]) * F[u + uint64(728)]) if ((m & c9) & c10) else F[u + uint64(584)]
+        F[u + uint64(592)] = float((F[u + uint64(760)] - F[u + uint64(776)]) * F[u + uint64(728)]) if ((m & c9) & c10) else F[u + uint64(592)]
+        F[u + uint64(784)] = float(F[u + uint64(744)] * F[u + uint64(728)] + F[u + uint64(584)])
+        F[u + uint64(584)] = float(F[u + uint64(752)] * F[u + uint64(728)] - F[u + uint64(768)] * F[u + uint64(784)] + F[u + uint64(592)]) if (m & c9) else F[u + uint64(584)]
+        F[u + uint64(592)] = float(F[u + uint64(760)] * F[u + uint64(728)] - F[u + uint64(776)] * F[u + uint64(784)]) if (m & c9) else F[u + uint64(592)]
+        F[u + uint64(680)] = float(F[u + uint64(784)]) if (c9) else F[u + uint64(680)]
+        h2_r = F[u + uint64(688)]
+        h2_r_dot = F[u + uint64(696)]
+        h2_r_ddot = F[u + uint64(704)]
+        h2_dt = F[u + uint64(712)]
+        h2_n = F[u + uint64(576)]
+        c11 = bool(math.isnan(h2_r_dot))
+        F[u + uint64(792)] = float((h2_r - F[u + uint64(560)]) / h2_dt if h2_n >= 1.0 else 0.0)
+        F[u + uint64(792)] = float(h2_r_dot) if ((not c11)) else F[u + uint64(792)]
+        c12 = bool(math.isnan(h2_r_ddot))
+        F[u + uint64(800)] = float((F[u + uint64(792)] - F[u + uint64(568)]) / h2_dt if h2_n >= 2.0 else 0.0)
+        F[u + uint64(800)] = float(h2_r_ddot) if ((not c12)) else F[u + uint64(800)]
+        F[u + uint64(560)] = float(h2_r) if m else F[u + uint64(560)]
         F[u + uint64(568)] = float(F[u + uint64(792)]) if m else F[u + uint64(568)]
-        F[u + uint64(576)] = float(F[u + uint64(832)]) if m else F[u + uint64(576)]
-        F[u + uint64(584)] = float(F[u + uint64(824)] + 1.0) if m else F[u + uint64(584)]
-        F[u + uint64(848)] = float(F[u + uint64(832)])
-        F[u + uint64(856)] = float(F[u + uint64(840)])
-        F[u + uint64(864)] = float(F[u + uint64(696)] - F[u + uint64(688)])
-        c13 = bool(F[u + uint64(560)] == 0.0)
-        F[u + uint64(536)] = float(F[u + uint64(864)]) if (m & c13) else F[u + uint64(536)]
-        F[u + uint64(872)] = float(F[u + uint64(552)])
-        c14 = bool(not (F[u + uint64(1232)] > 0.0 and (F[u + uint64(872)] > 0.0 and F[u + uint64(864)] > 0.0 or (F[u + uint64(872)] < 0.0 and F[u + uint64(864)] < 0.0))))
-        F[u + uint64(520)] = float(F[u + uint64(520)] + F[u + uint64(720)] * F[u + uint64(864)]) if (m & c14) else F[u + uint64(520)]
-        v_wf = F[u + uint64(1136)]
-        F[u + uint64(528)] = float((F[u + uint64(528)] + v_wf * (F[u + uint64(864)] - F[u + uint64(536)])) / (1.0 + v_wf * F[u + uint64(720)])) if m else F[u + uint64(528)]
-        F[u + uint64(536)] = float(F[u + uint64(864)]) if m else F[u + uint64(536)]
-        F[u + uint64(880)] = float(F[u + uint64(1112)] * F[u + uint64(864)] + F[u + uint64(1120)] * F[u + uint64(520)] + F[u + uint64(1128)] * F[u + uint64(528)])
-        c15 = bool(F[u + uint64(1160)] > 0.0)
-        v_r2 = F[u + uint64(696)] * F[u + uint64(696)]
-        v_psi = F[u + uint64(696)] * (F[u + uint64(1192)] + v_r2 * (F[u + uint64(1200)] + v_r2 * F[u + uint64(1208)]))
-        F[u + uint64(880)] = float(F[u + uint64(880)] + (F[u + uint64(1168)] * F[u + uint64(856)] + F[u + uint64(1176)] * F[u + uint64(848)] + F[u + uint64(1184)] * F[u + uint64(696)] + v_psi) / F[u + uint64(1216)]) if (c15) else F[u + uint64(880)]
-        F[u + uint64(888)] = float(F[u + uint64(880)])
-        F[u + uint64(896)] = float(int(F[u + uint64(1288)]))
+        F[u + uint64(576)] = float(h2_n + 1.0) if m else F[u + uint64(576)]
+        v_rd = F[u + uint64(792)]
+        v_rdd = F[u + uint64(800)]
+        v_e = F[u + uint64(688)] - F[u + uint64(680)]
+        c13 = bool(F[u + uint64(552)] == 0.0)
+        F[u + uint64(528)] = float(v_e) if (m & c13) else F[u + uint64(528)]
+        v_sat = F[u + uint64(544)]
+        c14 = bool(not (F[u + uint64(1128)] > 0.0 and (v_sat > 0.0 and v_e > 0.0 or (v_sat < 0.0 and v_e < 0.0))))
+        F[u + uint64(512)] = float(F[u + uint64(512)] + F[u + uint64(712)] * v_e) if (m & c14) else F[u + uint64(512)]
+        v_wf = F[u + uint64(1032)]
+        F[u + uint64(520)] = float((F[u + uint64(520)] + v_wf * (v_e - F[u + uint64(528)])) / (1.0 + v_wf * F[u + uint64(712)])) if m else F[u + uint64(520)]
+        F[u + uint64(528)] = float(v_e) if m else F[u + uint64(528)]
+        F[u + uint64(808)] = float(F[u + uint64(1008)] * v_e + F[u + uint64(1016)] * F[u + uint64(512)] + F[u + uint64(1024)] * F[u + uint64(520)])
+        c15 = bool(F[u + uint64(1056)] > 0.0)
+        F[u + uint64(816)] = float(F[u + uint64(688)] * F[u + uint64(688)])
+        F[u + uint64(824)] = float(F[u + uint64(688)] * (F[u + uint64(1088)] + F[u + uint64(816)] * (F[u + uint64(1096)] + F[u + uint64(816)] * F[u + uint64(1104)])))
+        F[u + uint64(808)] = float(F[u + uint64(808)] + (F[u + uint64(1064)] * v_rdd + F[u + uint64(1072)] * v_rd + F[u + uint64(1080)] * F[u + uint64(688)] + F[u + uint64(824)]) / F[u + uint64(1112)]) if (c15) else F[u + uint64(808)]
+        F[u + uint64(832)] = float(F[u + uint64(808)])
+        F[u + uint64(840)] = float(int(F[u + uint64(1184)]))
     any16t = False
     any16e = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0)
-        c = bool(int(F[u + uint64(896)]) == 0)
+        m = (F[u + uint64(664)] != 0.0)
+        c = bool(int(F[u + uint64(840)]) == 0)
         t = m & c
-        F[u + uint64(904)] = 1.0 if t else 0.0
+        F[u + uint64(848)] = 1.0 if t else 0.0
         any16t |= t
         t = m & (not c)
-        F[u + uint64(912)] = 1.0 if t else 0.0
+        F[u + uint64(856)] = 1.0 if t else 0.0
         any16e |= t
     if any16t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(904)] != 0.0) & (F[u + uint64(672)] != 0.0)
-            mb = F[u + uint64(904)] != 0.0
-            F[u + uint64(920)] = float(F[u + uint64(888)])
+            m = (F[u + uint64(848)] != 0.0) & (F[u + uint64(664)] != 0.0)
+            mb = F[u + uint64(848)] != 0.0
+            F[u + uint64(864)] = float(F[u + uint64(832)])
     if any16e:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(912)] != 0.0) & (F[u + uint64(672)] != 0.0)
-            mb = F[u + uint64(912)] != 0.0
-            F[u + uint64(928)] = float(F[u + uint64(888)] / F[u + uint64(1296)])
-            F[u + uint64(936)] = float(0.0)
+            m = (F[u + uint64(856)] != 0.0) & (F[u + uint64(664)] != 0.0)
+            mb = F[u + uint64(856)] != 0.0
+            F[u + uint64(872)] = float(F[u + uint64(832)] / F[u + uint64(1192)])
+            F[u + uint64(880)] = float(0.0)
         top17 = 0
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(912)] != 0.0) & (F[u + uint64(672)] != 0.0)
-            c = int(int(F[u + uint64(896)])) if m else 0
-            F[u + uint64(944)] = float(c)
+            m = (F[u + uint64(856)] != 0.0) & (F[u + uint64(664)] != 0.0)
+            c = int(int(F[u + uint64(840)])) if m else 0
+            F[u + uint64(888)] = float(c)
             top17 = max(top17, c)
         for j4_ in range(top17):
             for b in range(n):
                 u = uint64(b)
-                F[u + uint64(952)] = 1.0 if j4_ < F[u + uint64(944)] else 0.0
-            for b in range(n):
-                u = uint64(b)
-                m = (F[u + uint64(952)] != 0.0) & (F[u + uint64(672)] != 0.0)
-                mb = F[u + uint64(952)] != 0.0
-                F[u + uint64(960)] = float(int(F[u + uint64(896)]) - 1 - j4_)
-                h3_f = F[u + uint64(min(max(65 + (11 + int(F[u + uint64(960)])), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-                F[u + uint64(968)] = float(F[u + uint64(min(max(138 + (23 + 18 + int(F[u + uint64(960)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h3_f + F[u + uint64(936)])
-                F[u + uint64(936)] = float(F[u + uint64(936)] + F[u + uint64(min(max(138 + (23 + 10 + int(F[u + uint64(960)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h3_f) if mb else F[u + uint64(936)]
-                F[u + uint64(976)] = float(F[u + uint64(min(max(138 + (23 + 26 + int(F[u + uint64(960)])), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-                c18 = bool(F[u + uint64(888)] - F[u + uint64(976)] > F[u + uint64(968)])
-                F[u + uint64(968)] = float(F[u + uint64(888)] - F[u + uint64(976)]) if (mb & c18) else F[u + uint64(968)]
-                c19 = bool(F[u + uint64(888)] + F[u + uint64(976)] < F[u + uint64(968)])
-                F[u + uint64(968)] = float(F[u + uint64(888)] + F[u + uint64(976)]) if ((mb & (not c18)) & c19) else F[u + uint64(968)]
-                F[u + uint64(928)] = float(F[u + uint64(928)] + F[u + uint64(min(max(138 + (23 + 34 + int(F[u + uint64(960)])), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(968)]) if mb else F[u + uint64(928)]
+                F[u + uint64(896)] = 1.0 if j4_ < F[u + uint64(888)] else 0.0
+                m = (F[u + uint64(896)] != 0.0) & (F[u + uint64(664)] != 0.0)
+                mb = F[u + uint64(896)] != 0.0
+                h3_i = int(F[u + uint64(840)]) - 1 - j4_
+                h3_f = F[u + uint64(min(max(64 + (11 + h3_i), 0), F.shape[0] // 8 - 1)) * uint64(8)]
+                F[u + uint64(904)] = float(F[u + uint64(min(max(125 + (23 + 18 + h3_i), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h3_f + F[u + uint64(880)])
+                F[u + uint64(880)] = float(F[u + uint64(880)] + F[u + uint64(min(max(125 + (23 + 10 + h3_i), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h3_f) if mb else F[u + uint64(880)]
+                h3_r = F[u + uint64(min(max(125 + (23 + 26 + h3_i), 0), F.shape[0] // 8 - 1)) * uint64(8)]
+                c18 = bool(F[u + uint64(832)] - h3_r > F[u + uint64(904)])
+                F[u + uint64(904)] = float(F[u + uint64(832)] - h3_r) if (mb & c18) else F[u + uint64(904)]
+                c19 = bool(F[u + uint64(832)] + h3_r < F[u + uint64(904)])
+                F[u + uint64(904)] = float(F[u + uint64(832)] + h3_r) if ((mb & (not c18)) & c19) else F[u + uint64(904)]
+                F[u + uint64(872)] = float(F[u + uint64(872)] + F[u + uint64(min(max(125 + (23 + 34 + h3_i), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(904)]) if mb else F[u + uint64(872)]
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(912)] != 0.0) & (F[u + uint64(672)] != 0.0)
-            mb = F[u + uint64(912)] != 0.0
-            F[u + uint64(920)] = float(F[u + uint64(928)]) if mb else F[u + uint64(920)]
+            m = (F[u + uint64(856)] != 0.0) & (F[u + uint64(664)] != 0.0)
+            mb = F[u + uint64(856)] != 0.0
+            F[u + uint64(864)] = float(F[u + uint64(872)]) if mb else F[u + uint64(864)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0)
-        F[u + uint64(880)] = float(F[u + uint64(920)])
-        F[u + uint64(984)] = float(F[u + uint64(880)])
-        F[u + uint64(992)] = float(F[u + uint64(1144)])
-        F[u + uint64(1000)] = float(F[u + uint64(1152)])
-        c20 = bool(F[u + uint64(984)] < F[u + uint64(992)])
-        F[u + uint64(1008)] = float(F[u + uint64(992)])
-        c21 = bool(F[u + uint64(984)] > F[u + uint64(1000)])
-        F[u + uint64(1008)] = float(F[u + uint64(1000)]) if (((not c20)) & c21) else F[u + uint64(1008)]
-        F[u + uint64(1008)] = float(F[u + uint64(984)]) if (((not c20)) & (not c21)) else F[u + uint64(1008)]
-        F[u + uint64(1016)] = float(F[u + uint64(1008)])
-        F[u + uint64(552)] = float(1.0 if F[u + uint64(880)] > F[u + uint64(1152)] else -1.0 if F[u + uint64(880)] < F[u + uint64(1144)] else 0.0) if m else F[u + uint64(552)]
-        F[u + uint64(544)] = float(F[u + uint64(1016)]) if m else F[u + uint64(544)]
-        F[u + uint64(1024)] = float(F[u + uint64(1016)])
-        F[u + uint64(1032)] = float(int(F[u + uint64(1288)]))
+        m = (F[u + uint64(664)] != 0.0)
+        F[u + uint64(808)] = float(F[u + uint64(864)])
+        h5_v = F[u + uint64(808)]
+        h5_lo = F[u + uint64(1040)]
+        h5_hi = F[u + uint64(1048)]
+        c20 = bool(h5_v < h5_lo)
+        F[u + uint64(912)] = float(h5_lo)
+        c21 = bool(h5_v > h5_hi)
+        F[u + uint64(912)] = float(h5_hi) if (((not c20)) & c21) else F[u + uint64(912)]
+        F[u + uint64(912)] = float(h5_v) if (((not c20)) & (not c21)) else F[u + uint64(912)]
+        F[u + uint64(920)] = float(F[u + uint64(912)])
+        F[u + uint64(544)] = float(1.0 if F[u + uint64(808)] > F[u + uint64(1048)] else -1.0 if F[u + uint64(808)] < F[u + uint64(1040)] else 0.0) if m else F[u + uint64(544)]
+        F[u + uint64(536)] = float(F[u + uint64(920)]) if m else F[u + uint64(536)]
+        F[u + uint64(928)] = float(F[u + uint64(920)])
+        F[u + uint64(936)] = float(int(F[u + uint64(1184)]))
     any22t = False
     any22e = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0)
-        c = bool(int(F[u + uint64(1032)]) == 0)
+        m = (F[u + uint64(664)] != 0.0)
+        c = bool(int(F[u + uint64(936)]) == 0)
         t = m & c
-        F[u + uint64(1040)] = 1.0 if t else 0.0
+        F[u + uint64(944)] = 1.0 if t else 0.0
         any22t |= t
         t = m & (not c)
-        F[u + uint64(1048)] = 1.0 if t else 0.0
+        F[u + uint64(952)] = 1.0 if t else 0.0
         any22e |= t
     if any22t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1040)] != 0.0) & (F[u + uint64(672)] != 0.0)
-            mb = F[u + uint64(1040)] != 0.0
-            F[u + uint64(1056)] = float(F[u + uint64(1024)])
+            m = (F[u + uint64(944)] != 0.0) & (F[u + uint64(664)] != 0.0)
+            mb = F[u + uint64(944)] != 0.0
+            F[u + uint64(960)] = float(F[u + uint64(928)])
     if any22e:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1048)] != 0.0) & (F[u + uint64(672)] != 0.0)
-            mb = F[u + uint64(1048)] != 0.0
-            F[u + uint64(1064)] = float(F[u + uint64(1296)] * F[u + uint64(1024)])
+            m = (F[u + uint64(952)] != 0.0) & (F[u + uint64(664)] != 0.0)
+            mb = F[u + uint64(952)] != 0.0
+            F[u + uint64(968)] = float(F[u + uint64(1192)] * F[u + uint64(928)])
         top23 = 0
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1048)] != 0.0) & (F[u + uint64(672)] != 0.0)
-            c = int(int(F[u + uint64(1032)])) if m else 0
-            F[u + uint64(1072)] = float(c)
+            m = (F[u + uint64(952)] != 0.0) & (F[u + uint64(664)] != 0.0)
+            c = int(int(F[u + uint64(936)])) if m else 0
+            F[u + uint64(976)] = float(c)
             top23 = max(top23, c)
         for j7_ in range(top23):
             for b in range(n):
                 u = uint64(b)
-                F[u + uint64(1080)] = 1.0 if j7_ < F[u + uint64(1072)] else 0.0
-            for b in range(n):
-                u = uint64(b)
-                m = (F[u + uint64(1080)] != 0.0) & (F[u + uint64(672)] != 0.0)
-                mb = F[u + uint64(1080)] != 0.0
-                F[u + uint64(1088)] = float(F[u + uint64(min(max(138 + (23 + 2 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-                F[u + uint64(1096)] = float(F[u + uint64(min(max(65 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-                c24 = bool(F[u + uint64(1024)] - F[u + uint64(1088)] > F[u + uint64(1096)])
-                F[u + uint64(1096)] = float(F[u + uint64(1024)] - F[u + uint64(1088)]) if (mb & c24) else F[u + uint64(1096)]
-                c25 = bool(F[u + uint64(1024)] + F[u + uint64(1088)] < F[u + uint64(1096)])
-                F[u + uint64(1096)] = float(F[u + uint64(1024)] + F[u + uint64(1088)]) if ((mb & (not c24)) & c25) else F[u + uint64(1096)]
-                F[u + uint64(min(max(65 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)] = float(F[u + uint64(1096)]) if m else F[u + uint64(min(max(65 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-                F[u + uint64(1064)] = float(F[u + uint64(1064)] + F[u + uint64(min(max(138 + (23 + 10 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1096)]) if mb else F[u + uint64(1064)]
+                F[u + uint64(984)] = 1.0 if j7_ < F[u + uint64(976)] else 0.0
+                m = (F[u + uint64(984)] != 0.0) & (F[u + uint64(664)] != 0.0)
+                mb = F[u + uint64(984)] != 0.0
+                h6_r = F[u + uint64(min(max(125 + (23 + 2 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
+                F[u + uint64(992)] = float(F[u + uint64(min(max(64 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+                c24 = bool(F[u + uint64(928)] - h6_r > F[u + uint64(992)])
+                F[u + uint64(992)] = float(F[u + uint64(928)] - h6_r) if (mb & c24) else F[u + uint64(992)]
+                c25 = bool(F[u + uint64(928)] + h6_r < F[u + uint64(992)])
+                F[u + uint64(992)] = float(F[u + uint64(928)] + h6_r) if ((mb & (not c24)) & c25) else F[u + uint64(992)]
+                F[u + uint64(min(max(64 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)] = float(F[u + uint64(992)]) if m else F[u + uint64(min(max(64 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
+                F[u + uint64(968)] = float(F[u + uint64(968)] + F[u + uint64(min(max(125 + (23 + 10 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(992)]) if mb else F[u + uint64(968)]
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(1048)] != 0.0) & (F[u + uint64(672)] != 0.0)
-            mb = F[u + uint64(1048)] != 0.0
-            F[u + uint64(1056)] = float(F[u + uint64(1064)]) if mb else F[u + uint64(1056)]
+            m = (F[u + uint64(952)] != 0.0) & (F[u + uint64(664)] != 0.0)
+            mb = F[u + uint64(952)] != 0.0
+            F[u + uint64(960)] = float(F[u + uint64(968)]) if mb else F[u + uint64(960)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0)
-        F[u + uint64(560)] = float(F[u + uint64(560)] + 1.0) if m else F[u + uint64(560)]
+        m = (F[u + uint64(664)] != 0.0)
+        F[u + uint64(552)] = float(F[u + uint64(552)] + 1.0) if m else F[u + uint64(552)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(672)] != 0.0)
-        F[u + uint64(680)] = float(F[u + uint64(1016)]) if m else F[u + uint64(680)]
-        F[u + uint64(672)] = 0.0 if m else F[u + uint64(672)]
+        m = (F[u + uint64(664)] != 0.0)
+        F[u + uint64(672)] = float(F[u + uint64(920)]) if m else F[u + uint64(672)]
+        F[u + uint64(664)] = 0.0 if m else F[u + uint64(664)]
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -832,109 +824,109 @@ def smc_step_lanes(F, n):
     any9t = False
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(608)] != 0.0)
-        c = bool(not math.isfinite(F[u + uint64(624)]) or not math.isfinite(F[u + uint64(632)]))
+        m = (F[u + uint64(600)] != 0.0)
+        c = bool(not math.isfinite(F[u + uint64(616)]) or not math.isfinite(F[u + uint64(624)]))
         t = m & c
-        F[u + uint64(656)] = 1.0 if t else 0.0
+        F[u + uint64(648)] = 1.0 if t else 0.0
         any9t |= t
     if any9t:
         for b in range(n):
             u = uint64(b)
-            m = (F[u + uint64(656)] != 0.0) & (F[u + uint64(608)] != 0.0)
-            F[u + uint64(616)] = float(F[u + uint64(544)]) if m else F[u + uint64(616)]
-            F[u + uint64(608)] = 0.0 if m else F[u + uint64(608)]
+            m = (F[u + uint64(648)] != 0.0) & (F[u + uint64(600)] != 0.0)
+            F[u + uint64(608)] = float(F[u + uint64(536)]) if m else F[u + uint64(608)]
+            F[u + uint64(600)] = 0.0 if m else F[u + uint64(600)]
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(608)] != 0.0)
-        F[u + uint64(664)] = float(F[u + uint64(624)])
-        F[u + uint64(672)] = float(F[u + uint64(632)])
-        h1_r_dot = F[u + uint64(640)]
-        h1_r_ddot = F[u + uint64(648)]
-        F[u + uint64(680)] = float(F[u + uint64(960)])
-        F[u + uint64(688)] = float(F[u + uint64(672)])
-        F[u + uint64(696)] = float(h1_r_dot)
-        F[u + uint64(704)] = float(h1_r_ddot)
-        F[u + uint64(712)] = float(F[u + uint64(680)])
-        F[u + uint64(720)] = float(F[u + uint64(584)])
-        c10 = bool(math.isnan(F[u + uint64(696)]))
-        F[u + uint64(728)] = float((F[u + uint64(688)] - F[u + uint64(568)]) / F[u + uint64(712)] if F[u + uint64(720)] >= 1.0 else 0.0)
-        F[u + uint64(728)] = float(F[u + uint64(696)]) if ((not c10)) else F[u + uint64(728)]
-        c11 = bool(math.isnan(F[u + uint64(704)]))
-        F[u + uint64(736)] = float((F[u + uint64(728)] - F[u + uint64(576)]) / F[u + uint64(712)] if F[u + uint64(720)] >= 2.0 else 0.0)
-        F[u + uint64(736)] = float(F[u + uint64(704)]) if ((not c11)) else F[u + uint64(736)]
-        F[u + uint64(568)] = float(F[u + uint64(688)]) if m else F[u + uint64(568)]
-        F[u + uint64(576)] = float(F[u + uint64(728)]) if m else F[u + uint64(576)]
-        F[u + uint64(584)] = float(F[u + uint64(720)] + 1.0) if m else F[u + uint64(584)]
-        F[u + uint64(744)] = float(F[u + uint64(728)])
-        F[u + uint64(752)] = float(F[u + uint64(736)])
-        c12 = bool(F[u + uint64(560)] == 0.0)
-        h3_y = F[u + uint64(664)]
-        F[u + uint64(520)] = float(h3_y) if (m & c12) else F[u + uint64(520)]
-        F[u + uint64(528)] = float(0.0) if (m & c12) else F[u + uint64(528)]
-        F[u + uint64(760)] = float(F[u + uint64(664)])
-        F[u + uint64(768)] = float(F[u + uint64(1000)])
-        F[u + uint64(776)] = float(F[u + uint64(680)])
-        F[u + uint64(784)] = float(F[u + uint64(1008)])
-        F[u + uint64(792)] = float(F[u + uint64(520)])
-        F[u + uint64(800)] = float(F[u + uint64(528)])
-        c13 = bool(F[u + uint64(784)] == 0.0)
-        F[u + uint64(808)] = float(F[u + uint64(760)] - F[u + uint64(792)])
-        F[u + uint64(520)] = float(F[u + uint64(792)] + F[u + uint64(776)] * (F[u + uint64(800)] + 2.0 * F[u + uint64(768)] * F[u + uint64(808)])) if (m & c13) else F[u + uint64(520)]
-        F[u + uint64(800)] = float(F[u + uint64(800)] + F[u + uint64(776)] * F[u + uint64(768)] * F[u + uint64(768)] * F[u + uint64(808)]) if (c13) else F[u + uint64(800)]
-        h4_lam = 1.0 - F[u + uint64(768)] * F[u + uint64(776)]
-        h4_alpha = 1.0 - h4_lam * h4_lam
-        h4_beta = (1.0 - h4_lam) * (1.0 - h4_lam)
-        h4_x1m = F[u + uint64(792)] + F[u + uint64(776)] * F[u + uint64(800)]
-        F[u + uint64(808)] = float(F[u + uint64(760)] - h4_x1m) if ((not c13)) else F[u + uint64(808)]
-        F[u + uint64(520)] = float(h4_x1m + h4_alpha * F[u + uint64(808)]) if (m & (not c13)) else F[u + uint64(520)]
-        F[u + uint64(800)] = float(F[u + uint64(800)] + h4_beta / F[u + uint64(776)] * F[u + uint64(808)]) if ((not c13)) else F[u + uint64(800)]
-        F[u + uint64(528)] = float(F[u + uint64(800)]) if m else F[u + uint64(528)]
-        F[u + uint64(816)] = float(F[u + uint64(800)])
-        F[u + uint64(824)] = float(F[u + uint64(664)] - F[u + uint64(672)])
-        F[u + uint64(832)] = float(F[u + uint64(816)] - F[u + uint64(744)])
-        F[u + uint64(840)] = float(F[u + uint64(552)])
-        c14 = bool(not (F[u + uint64(1040)] > 0.0 and (F[u + uint64(840)] > 0.0 and F[u + uint64(824)] < 0.0 or (F[u + uint64(840)] < 0.0 and F[u + uint64(824)] > 0.0))))
-        F[u + uint64(536)] = float(F[u + uint64(536)] + F[u + uint64(680)] * F[u + uint64(824)]) if (m & c14) else F[u + uint64(536)]
-        F[u + uint64(848)] = float(F[u + uint64(968)])
-        F[u + uint64(856)] = float(F[u + uint64(976)])
-        F[u + uint64(864)] = float(F[u + uint64(832)] + F[u + uint64(848)] * F[u + uint64(824)] + F[u + uint64(856)] * F[u + uint64(536)])
-        F[u + uint64(592)] = float(F[u + uint64(864)]) if m else F[u + uint64(592)]
-        F[u + uint64(872)] = float(F[u + uint64(992)])
-        c15 = bool(F[u + uint64(872)] > 0.0)
-        F[u + uint64(880)] = float(F[u + uint64(864)] / F[u + uint64(872)])
-        F[u + uint64(888)] = float(-1.0)
-        c16 = bool(F[u + uint64(880)] < F[u + uint64(888)])
-        F[u + uint64(896)] = float(F[u + uint64(888)])
-        c17 = bool(F[u + uint64(880)] > 1.0)
-        F[u + uint64(896)] = float(1.0) if (((c15) & (not c16)) & c17) else F[u + uint64(896)]
-        F[u + uint64(896)] = float(F[u + uint64(880)]) if (((c15) & (not c16)) & (not c17)) else F[u + uint64(896)]
-        F[u + uint64(904)] = float(F[u + uint64(896)])
-        F[u + uint64(904)] = float(1.0 if F[u + uint64(864)] > 0.0 else -1.0 if F[u + uint64(864)] < 0.0 else 0.0) if ((not c15)) else F[u + uint64(904)]
-        h1_v = F[u + uint64(752)] - F[u + uint64(848)] * F[u + uint64(832)] - F[u + uint64(856)] * F[u + uint64(824)] - F[u + uint64(984)] * F[u + uint64(904)]
-        h1_y2 = F[u + uint64(664)] * F[u + uint64(664)]
-        h1_psi = F[u + uint64(664)] * (F[u + uint64(1072)] + h1_y2 * (F[u + uint64(1080)] + h1_y2 * F[u + uint64(1088)]))
-        h1_w = (F[u + uint64(1048)] * h1_v + F[u + uint64(1056)] * F[u + uint64(816)] + F[u + uint64(1064)] * F[u + uint64(664)] + h1_psi) / F[u + uint64(1096)]
-        F[u + uint64(600)] = float(h1_w) if m else F[u + uint64(600)]
+        m = (F[u + uint64(600)] != 0.0)
+        h1_y = F[u + uint64(616)]
+        h1_r = F[u + uint64(624)]
+        h1_r_dot = F[u + uint64(632)]
+        h1_r_ddot = F[u + uint64(640)]
+        h1_dt = F[u + uint64(776)]
+        h2_r = h1_r
+        h2_r_dot = h1_r_dot
+        h2_r_ddot = h1_r_ddot
+        h2_dt = h1_dt
+        h2_n = F[u + uint64(576)]
+        c10 = bool(math.isnan(h2_r_dot))
+        F[u + uint64(656)] = float((h2_r - F[u + uint64(560)]) / h2_dt if h2_n >= 1.0 else 0.0)
+        F[u + uint64(656)] = float(h2_r_dot) if ((not c10)) else F[u + uint64(656)]
+        c11 = bool(math.isnan(h2_r_ddot))
+        F[u + uint64(664)] = float((F[u + uint64(656)] - F[u + uint64(568)]) / h2_dt if h2_n >= 2.0 else 0.0)
+        F[u + uint64(664)] = float(h2_r_ddot) if ((not c11)) else F[u + uint64(664)]
+        F[u + uint64(560)] = float(h2_r) if m else F[u + uint64(560)]
+        F[u + uint64(568)] = float(F[u + uint64(656)]) if m else F[u + uint64(568)]
+        F[u + uint64(576)] = float(h2_n + 1.0) if m else F[u + uint64(576)]
+        h1_rd = F[u + uint64(656)]
+        h1_rdd = F[u + uint64(664)]
+        c12 = bool(F[u + uint64(552)] == 0.0)
+        F[u + uint64(672)] = float(h1_y)
+        F[u + uint64(512)] = float(F[u + uint64(672)]) if (m & c12) else F[u + uint64(512)]
+        F[u + uint64(520)] = float(0.0) if (m & c12) else F[u + uint64(520)]
+        h4_y = h1_y
+        h4_p_o = F[u + uint64(816)]
+        h4_dt = h1_dt
+        h4_method = F[u + uint64(824)]
+        h4_x1 = F[u + uint64(512)]
+        F[u + uint64(680)] = float(F[u + uint64(520)])
+        c13 = bool(h4_method == 0.0)
+        F[u + uint64(688)] = float(h4_y - h4_x1)
+        F[u + uint64(512)] = float(h4_x1 + h4_dt * (F[u + uint64(680)] + 2.0 * h4_p_o * F[u + uint64(688)])) if (m & c13) else F[u + uint64(512)]
+        F[u + uint64(680)] = float(F[u + uint64(680)] + h4_dt * h4_p_o * h4_p_o * F[u + uint64(688)]) if (c13) else F[u + uint64(680)]
+        F[u + uint64(696)] = float(1.0 - h4_p_o * h4_dt)
+        F[u + uint64(704)] = float(1.0 - F[u + uint64(696)] * F[u + uint64(696)])
+        F[u + uint64(712)] = float((1.0 - F[u + uint64(696)]) * (1.0 - F[u + uint64(696)]))
+        F[u + uint64(720)] = float(h4_x1 + h4_dt * F[u + uint64(680)])
+        F[u + uint64(688)] = float(h4_y - F[u + uint64(720)]) if ((not c13)) else F[u + uint64(688)]
+        F[u + uint64(512)] = float(F[u + uint64(720)] + F[u + uint64(704)] * F[u + uint64(688)]) if (m & (not c13)) else F[u + uint64(512)]
+        F[u + uint64(680)] = float(F[u + uint64(680)] + F[u + uint64(712)] / h4_dt * F[u + uint64(688)]) if ((not c13)) else F[u + uint64(680)]
+        F[u + uint64(520)] = float(F[u + uint64(680)]) if m else F[u + uint64(520)]
+        h1_x2 = F[u + uint64(680)]
+        h1_e = h1_y - h1_r
+        h1_ed = h1_x2 - h1_rd
+        h1_sat = F[u + uint64(544)]
+        c14 = bool(not (F[u + uint64(856)] > 0.0 and (h1_sat > 0.0 and h1_e < 0.0 or (h1_sat < 0.0 and h1_e > 0.0))))
+        F[u + uint64(528)] = float(F[u + uint64(528)] + h1_dt * h1_e) if (m & c14) else F[u + uint64(528)]
+        h1_l1 = F[u + uint64(784)]
+        h1_l0 = F[u + uint64(792)]
+        h1_sv = h1_ed + h1_l1 * h1_e + h1_l0 * F[u + uint64(528)]
+        F[u + uint64(584)] = float(h1_sv) if m else F[u + uint64(584)]
+        h1_phi = F[u + uint64(808)]
+        c15 = bool(h1_phi > 0.0)
+        F[u + uint64(728)] = float(h1_sv / h1_phi)
+        F[u + uint64(736)] = float(-1.0)
+        c16 = bool(F[u + uint64(728)] < F[u + uint64(736)])
+        F[u + uint64(744)] = float(F[u + uint64(736)])
+        c17 = bool(F[u + uint64(728)] > 1.0)
+        F[u + uint64(744)] = float(1.0) if (((c15) & (not c16)) & c17) else F[u + uint64(744)]
+        F[u + uint64(744)] = float(F[u + uint64(728)]) if (((c15) & (not c16)) & (not c17)) else F[u + uint64(744)]
+        F[u + uint64(752)] = float(F[u + uint64(744)])
+        F[u + uint64(752)] = float(1.0 if h1_sv > 0.0 else -1.0 if h1_sv < 0.0 else 0.0) if ((not c15)) else F[u + uint64(752)]
+        h1_v = h1_rdd - h1_l1 * h1_ed - h1_l0 * h1_e - F[u + uint64(800)] * F[u + uint64(752)]
+        h1_y2 = h1_y * h1_y
+        h1_psi = h1_y * (F[u + uint64(888)] + h1_y2 * (F[u + uint64(896)] + h1_y2 * F[u + uint64(904)]))
+        h1_w = (F[u + uint64(864)] * h1_v + F[u + uint64(872)] * h1_x2 + F[u + uint64(880)] * h1_y + h1_psi) / F[u + uint64(912)]
+        F[u + uint64(592)] = float(h1_w) if m else F[u + uint64(592)]
         v_w = h1_w
-        F[u + uint64(912)] = float(v_w)
-        F[u + uint64(920)] = float(F[u + uint64(912)])
-        F[u + uint64(928)] = float(F[u + uint64(1016)])
-        F[u + uint64(936)] = float(F[u + uint64(1024)])
-        c18 = bool(F[u + uint64(920)] < F[u + uint64(928)])
-        F[u + uint64(944)] = float(F[u + uint64(928)])
-        c19 = bool(F[u + uint64(920)] > F[u + uint64(936)])
-        F[u + uint64(944)] = float(F[u + uint64(936)]) if (((not c18)) & c19) else F[u + uint64(944)]
-        F[u + uint64(944)] = float(F[u + uint64(920)]) if (((not c18)) & (not c19)) else F[u + uint64(944)]
-        h7_us = F[u + uint64(944)]
-        F[u + uint64(552)] = float(1.0 if F[u + uint64(912)] > F[u + uint64(1024)] else -1.0 if F[u + uint64(912)] < F[u + uint64(1016)] else 0.0) if m else F[u + uint64(552)]
-        F[u + uint64(544)] = float(h7_us) if m else F[u + uint64(544)]
-        F[u + uint64(560)] = float(F[u + uint64(560)] + 1.0) if m else F[u + uint64(560)]
-        F[u + uint64(952)] = float(h7_us)
+        h7_u = v_w
+        h8_v = h7_u
+        h8_lo = F[u + uint64(832)]
+        h8_hi = F[u + uint64(840)]
+        c18 = bool(h8_v < h8_lo)
+        F[u + uint64(760)] = float(h8_lo)
+        c19 = bool(h8_v > h8_hi)
+        F[u + uint64(760)] = float(h8_hi) if (((not c18)) & c19) else F[u + uint64(760)]
+        F[u + uint64(760)] = float(h8_v) if (((not c18)) & (not c19)) else F[u + uint64(760)]
+        h7_us = F[u + uint64(760)]
+        F[u + uint64(544)] = float(1.0 if h7_u > F[u + uint64(840)] else -1.0 if h7_u < F[u + uint64(832)] else 0.0) if m else F[u + uint64(544)]
+        F[u + uint64(536)] = float(h7_us) if m else F[u + uint64(536)]
+        F[u + uint64(552)] = float(F[u + uint64(552)] + 1.0) if m else F[u + uint64(552)]
+        F[u + uint64(768)] = float(h7_us)
     for b in range(n):
         u = uint64(b)
-        m = (F[u + uint64(608)] != 0.0)
-        F[u + uint64(616)] = float(F[u + uint64(952)]) if m else F[u + uint64(616)]
-        F[u + uint64(608)] = 0.0 if m else F[u + uint64(608)]
+        m = (F[u + uint64(600)] != 0.0)
+        F[u + uint64(608)] = float(F[u + uint64(768)]) if m else F[u + uint64(608)]
+        F[u + uint64(600)] = 0.0 if m else F[u + uint64(600)]
 
 
 # smc_pi_step: no lane form (an array argument that is not one of the kernel's arrays (piezostage/controllers/smc.py, line 116, in smc_pi_step: `u = pi_step(p[_PI_P0], p[_PI_W0:_PI_W0 + n], p[_PI_W0 + n:_PI_W0 + 2 * n], s[_PLAY0:_PLAY0 + n], w)`))
@@ -944,13 +936,13 @@ def lane_rows(kind):
     """(state rows, running flag, result, y, r, r_dot, r_ddot, first parameter row) of the controller
     kernel number ``kind`` in the block, or a tuple of -1 when it has no lane form"""
     if kind == 0:
-        return (1, 66, 67, 68, 69, 70, 71, 72)
+        return (1, 65, 66, 67, 68, 69, 70, 71)
     if kind == 1:
-        return (34, 99, 100, 101, 102, 103, 104, 184)
+        return (34, 98, 99, 100, 101, 102, 103, 174)
     if kind == 2:
-        return (19, 84, 85, 86, 87, 88, 89, 138)
+        return (19, 83, 84, 85, 86, 87, 88, 125)
     if kind == 3:
-        return (11, 76, 77, 78, 79, 80, 81, 120)
+        return (11, 75, 76, 77, 78, 79, 80, 97)
     return (-1, -1, -1, -1, -1, -1, -1, -1)
 
 
