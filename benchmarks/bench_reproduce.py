@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -25,20 +26,24 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 CLI = "import sys; from piezostage.cli import main; sys.exit(main())"
-PHASES = ("identification_s", "identification_fit_s", "design_s", "loops_s", "experiments_s", "figures_report_s")
+PHASES = ("identification_s", "identification_fit_s", "design_s", "loops_s", "experiments_s", "learning_s",
+          "robustness_s", "compare_s", "figures_report_s")
 
 
-def run(tree: Path, jobs: int, out: Path, quick: bool) -> float:
+def run(tree: Path, jobs: int, out: Path, quick: bool) -> tuple[float, float]:
+    """(wall [s], CPU [s] of the run's processes: the study's and its workers')"""
     env = dict(os.environ, PYTHONPATH=str(tree / "src"))
     cmd = [sys.executable, "-c", CLI, "reproduce", "--quiet", "--jobs", str(jobs), "--out", str(out)]
     if quick:
         cmd.append("--quick")
+    c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run(cmd, env=env, capture_output=True, text=True)
     dt = time.perf_counter() - t0
+    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise SystemExit(f"reproduce --jobs {jobs} ({tree}) failed with exit {r.returncode}:\n{r.stderr[-2000:]}")
-    return dt
+    return dt, (c1.ru_utime + c1.ru_stime) - (c0.ru_utime + c0.ru_stime)
 
 
 def main() -> None:
@@ -55,25 +60,27 @@ def main() -> None:
         run(REPO, 1, d / "warm", a.quick)  # compile / load numba's cache once
         if a.other:
             run(trees["other tree"], 1, d / "warm-other", a.quick)
-        best, timings = {}, {}
+        best, timings, cpu = {}, {}, {}
         for i in range(a.repeat):
             for tree, jobs in rows:
                 out = d / f"{tree.replace(' ', '-')}-{jobs}-{i}"
-                t = run(trees[tree], jobs, out, a.quick)
+                t, c = run(trees[tree], jobs, out, a.quick)
+                cpu[tree, jobs] = min(c, cpu.get((tree, jobs), float("inf")))
                 if t < best.get((tree, jobs), float("inf")):
                     best[tree, jobs] = t
                     timings[tree, jobs] = (json.loads((out / "run.json").read_text())["timings"], out)
         ref_out = timings[rows[0]][1]
         print(f"reproduce{' --quick' if a.quick else ''}, best of {a.repeat}, {os.cpu_count()} cores; "
               + ", ".join(f"{k}: {v}" for k, v in trees.items()))
-        print("| tree | --jobs | wall [s] | vs first row | total_s | " + " | ".join(p[:-2] for p in PHASES)
+        print("| tree | --jobs | wall [s] | vs first row | CPU [s] | total_s | " + " | ".join(p[:-2] for p in PHASES)
               + " | results |")
-        print("|" + " --- |" * (6 + len(PHASES)))
+        print("|" + " --- |" * (7 + len(PHASES)))
         base = best[rows[0]]
         for tree, jobs in rows:
             tm, out = timings[tree, jobs]
             same = all((out / f).read_bytes() == (ref_out / f).read_bytes() for f in ("metrics.json", "designs.json"))
-            print(f"| {tree} | {jobs} | {best[tree, jobs]:.1f} | {base / best[tree, jobs]:.2f}x | {tm['total_s']:.1f} | "
+            print(f"| {tree} | {jobs} | {best[tree, jobs]:.1f} | {base / best[tree, jobs]:.2f}x | {cpu[tree, jobs]:.1f} | "
+                  f"{tm['total_s']:.1f} | "
                   + " | ".join(f"{tm.get(p, float('nan')):.1f}" for p in PHASES)
                   + f" | {'identical' if same else 'DIFFERENT'} |")
 

@@ -52,9 +52,12 @@ def _root(version: bool = typer.Option(False, "--version", help="print the versi
 
 
 def main(argv=None) -> int:
-    """entry point of the ``piezostage`` script"""
+    """entry point of the ``piezostage`` script (one BLAS thread unless the environment says otherwise:
+    :mod:`piezostage._threads`, set before numpy is loaded)"""
     from ._cli.common import run_app
+    from ._threads import default_blas_env
 
+    default_blas_env()
     return run_app(app, argv)
 
 

@@ -491,7 +491,9 @@ def run_study(config: SuiteConfig, out, *, jobs: int = 1, progress=None, figures
     jobs = int(jobs)
     if jobs < 1:
         raise ConfigError(f"jobs must be >= 1, got {jobs}")
-    with pio.folder_lock(out, what="output folder"):
+    from .._threads import one_blas_thread
+
+    with pio.folder_lock(out, what="output folder"), one_blas_thread():  # small problems: one BLAS thread
         return _run_study(config, out, jobs=jobs, progress=progress, figures=figures)
 
 
@@ -1077,6 +1079,9 @@ def _worker_init(parent: int | None) -> None:
     import sys
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from .._threads import limit_blas_threads
+
+    limit_blas_threads()  # as the study's own process (a fork-server worker does not inherit it)
     if sys.platform.startswith("linux"):
         import ctypes
 

@@ -49,6 +49,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from .._threads import one_blas_thread
 from .._validation import choice, finite_array, integer, real
 from .._version import __version__
 from ..errors import DataError, IdentificationError, ParameterError
@@ -209,7 +210,8 @@ class Estimator:
         max_d = 10 if self.max_dead_time is None else int(round(real("max_dead_time", self.max_dead_time,
                                                                         nonnegative=True) / dt))
         self._prob = prob
-        model, fit_info = self._fit(prob, dyn, max_d)
+        with one_blas_thread():  # many small least-squares problems: faster on one thread (_threads)
+            model, fit_info = self._fit(prob, dyn, max_d)
         if creep is not None:  # the creep gains and the offset for the fitted family part
             if initial == "warm":
                 prob, n_warm = self._creep_history(model, prob, n_warm)
