@@ -1082,6 +1082,9 @@ def _worker_init(parent: int | None) -> None:
     from .._threads import limit_blas_threads
 
     limit_blas_threads()  # as the study's own process (a fork-server worker does not inherit it)
+    import numba
+
+    numba.set_num_threads(1)  # the workers are the parallelism: a batch's threads would only contend with them
     if sys.platform.startswith("linux"):
         import ctypes
 
