@@ -1031,7 +1031,7 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
         robustness = _robustness_merge(rob_parts, rob_kinds)
         if figures:
             fig_files.append(_robustness_figure(robustness, folder))
-        timings["robustness_s"] += time.perf_counter() - t0
+        timings["robustness_s"] = timings.get("robustness_s", 0.0) + time.perf_counter() - t0
     compare = _compare_doc(config, cmp_parts.get("variant"), cmp_parts.get("design_model"))
     return ident, fig_files, gains, done, loops_so_far(), learning, outcomes, robustness, compare
 
