@@ -1049,16 +1049,14 @@ def _numba_threads_started() -> bool:
 def _pool(jobs: int) -> ProcessPoolExecutor:
     """the study's worker processes: forked (they start at once and share the parent's imports), unless
     this process already runs numba's threads (a Python session that ran a batch before the study):
-    then started by a fork server, whose children never inherit them (the robustness tasks run the
-    batched, threaded kernel on the workers)"""
+    then spawned, so they never inherit them (the robustness tasks run the batched, threaded kernel on
+    the workers). Not a fork server: its socket lives in the temporary directory, whose path can be
+    longer than a Unix socket's address allows."""
     import multiprocessing as mp
 
-    methods = mp.get_all_start_methods()
-    if "fork" in methods and not _numba_threads_started():
-        return ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("fork"), initializer=_worker_init,
-                                   initargs=(os.getpid(),))
-    ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init, initargs=(None,))
+    fork = "fork" in mp.get_all_start_methods() and not _numba_threads_started()
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("fork" if fork else "spawn"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
 
 
 def _stop_workers(pool: ProcessPoolExecutor) -> None:
@@ -1071,17 +1069,16 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
 
 def _worker_init(parent: int | None) -> None:
     """a pool worker ends with the run: killed with its parent (Linux: the parent-death signal), so a
-    killed run leaves no orphan writing figures into the folder after it (``parent``: the run's pid
-    for a forked worker; None for one a fork server started, whose parent, the server, ends with the
-    run). Ctrl-C is the parent's to handle: it stops the workers (a worker interrupted on its own
-    would print a traceback)."""
+    killed run leaves no orphan writing figures into the folder after it (``parent``: the run's pid,
+    None to skip the check). Ctrl-C is the parent's to handle: it stops the workers (a worker
+    interrupted on its own would print a traceback)."""
     import signal
     import sys
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     from .._threads import limit_blas_threads
 
-    limit_blas_threads()  # as the study's own process (a fork-server worker does not inherit it)
+    limit_blas_threads()  # as the study's own process (a spawned worker does not inherit it)
     import numba
 
     numba.set_num_threads(1)  # the workers are the parallelism: a batch's threads would only contend with them
