@@ -26,6 +26,15 @@ def python_env(base: dict | None = None, **extra: str) -> dict:
     return env
 
 
+def default_sigint() -> None:
+    """``preexec_fn`` of a subprocess a test interrupts with SIGINT: the default disposition, so that
+    Python installs its KeyboardInterrupt handler even when the test run itself was started with SIGINT
+    ignored (a shell's background job without job control passes that on to every descendant)"""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def hold_folder(folder):
     """a subprocess that holds ``folder`` (:func:`piezostage.io.folder_lock`) until its stdin closes;
     returned once it holds it (close ``proc.stdin`` and wait to let go)"""

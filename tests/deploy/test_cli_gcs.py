@@ -18,7 +18,7 @@ import piezostage as ps
 from piezostage import io as pio
 from piezostage.cli import main
 from piezostage.deploy import pi
-from runenv import python_env
+from runenv import default_sigint, python_env
 
 pipython = pytest.importorskip("pipython")
 from pipython import GCSDevice  # noqa: E402
@@ -46,7 +46,8 @@ def test_serve_gcs_subprocess_serves_pipython(twin):
     """the command itself: a trial through it is the twin's record; PIPython's servo, move, on target"""
     env = python_env()
     proc = subprocess.Popen([sys.executable, "-m", "piezostage.cli", "serve-gcs", "--port", "0", "--lockstep"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO,
+                            preexec_fn=default_sigint)
     try:
         port = _read_port(proc)
         with pi.PIStage(f"pi://127.0.0.1:{port}", axis="1", timeout=600.0) as stage:   # from rest: lockstep, no time yet

@@ -16,7 +16,7 @@ import pytest
 from piezostage import io as pio
 from piezostage.cli import main
 from piezostage.reports.provenance import study_fingerprint
-from runenv import hold_folder, python_env
+from runenv import default_sigint, hold_folder, python_env
 
 
 #: a small suite: three experiments for two processes, so a kill lands while workers run
@@ -108,7 +108,7 @@ def _start(cfg: Path, out: Path) -> subprocess.Popen:
     env = python_env()
     return subprocess.Popen([sys.executable, "-m", "piezostage.cli", "reproduce", "--config", str(cfg), "--jobs", "2",
                              "--out", str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, start_new_session=True)
+                            env=env, start_new_session=True, preexec_fn=default_sigint)
 
 
 def _run_until_first_experiment(proc: subprocess.Popen, out: Path) -> list[int]:
