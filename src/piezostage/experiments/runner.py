@@ -1067,10 +1067,10 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
             pass
 
 
-def _worker_init(parent: int | None) -> None:
+def _worker_init(parent: int) -> None:
     """a pool worker ends with the run: killed with its parent (Linux: the parent-death signal), so a
-    killed run leaves no orphan writing figures into the folder after it (``parent``: the run's pid,
-    None to skip the check). Ctrl-C is the parent's to handle: it stops the workers (a worker
+    killed run leaves no orphan writing figures into the folder after it (``parent``: the run's pid).
+    Ctrl-C is the parent's to handle: it stops the workers (a worker
     interrupted on its own would print a traceback)."""
     import signal
     import sys
@@ -1089,5 +1089,5 @@ def _worker_init(parent: int | None) -> None:
             ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
         except (OSError, AttributeError):
             pass
-    if parent is not None and os.getppid() != parent:  # the parent died before the signal was armed
+    if os.getppid() != parent:  # the parent died before the signal was armed
         os._exit(1)
