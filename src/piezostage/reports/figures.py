@@ -74,6 +74,10 @@ def save_figure(fig, path, *, tight=None) -> Path:
     buf = io.BytesIO()
     if tight is not None:
         fig.tight_layout(**({} if tight is True else {"rect": tuple(tight)}))
+        # tight_layout leaves a placeholder layout engine behind, for which savefig would lay out (draw)
+        # the whole figure once more before drawing it: the layout is done, so no engine at all
+        with matplotlib.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+            fig.set_layout_engine(None)
     with matplotlib.rc_context(_SAVE_RC):
         fig.savefig(buf, format=fmt[1:], dpi=200 if fmt == ".png" else 100,
                     bbox_inches="tight" if tight is None else None, metadata=_METADATA[fmt])
