@@ -6,7 +6,11 @@
 
 from __future__ import annotations
 
-from ..analysis.measure import LoopMeasurement, loop_experiment, loop_measurement
+import numpy as np
+
+from ..analysis.measure import InjectedController, LoopMeasurement, loop_experiment, loop_measurement
+from ..controllers.base import KernelController
+from ..controllers.registry import builtin_kind
 from ..errors import ParameterError
 from ..models.twin import Stage, digital_twin
 from .base import StageInterface
@@ -45,8 +49,29 @@ def measure_loop(controller, plant="twin", *, axis: str = "x", limits=None, seed
     iface, paced = _interface(plant, exp.fs, axis, seed)
     loop = RealTimeLoop(exp.controller, iface, exp.reference, exp.fs, exp.n / exp.fs, limits=limits, realtime=paced,
                         checkpoint_every=None, end_voltage="hold")
-    res = loop.run()
-    return loop_measurement(exp, res.t, res.r[:, 0], res.y[:, 0], res.u[:, 0])
+    rec = None if paced else _lockstep(exp, iface, loop)
+    if rec is None:
+        res = loop.run()
+        rec = (res.y[:, 0], res.u[:, 0])
+    # t and r as the loop records them
+    return loop_measurement(exp, np.arange(loop.n_steps) * loop.dt, loop._R[:, 0, 0].copy(), *rec)
+
+
+def _lockstep(exp, iface, loop):
+    """(y, u) of ``loop`` (lockstep on the twin) in one compiled call (:meth:`TwinInterface.lockstep`), the
+    same numbers as ``loop.run()``; None where that does not apply (a loop of several axes, a controller
+    that is not a built-in kernel) or when the loop would stop on a limit (``loop.run()`` then stops as it does)"""
+    ctrl, added = exp.controller, None
+    if isinstance(ctrl, InjectedController):
+        ctrl, added = ctrl.inner, exp.d
+    if (type(iface) is not TwinInterface or iface.n_axes != 1 or len(loop.controllers) != 1
+            or not isinstance(ctrl, KernelController) or builtin_kind(ctrl.kernel.step) < 0):
+        return None
+    iface.open()
+    try:
+        return iface.lockstep(ctrl, loop._R[:, 0, :], added, bounds=loop.limits.bounds())
+    finally:
+        iface.close()
 
 
 def _signature():

@@ -10,6 +10,9 @@ same controller, plant, seed and reference sample for sample, including the cros
 several axes. :meth:`TwinInterface.run` advances many periods in one call of the same compiled loop,
 open loop (voltages) or closed loop under built-in controller kernels, with the same result as as many
 ``read()``/``write()`` periods (a virtual controller's servo, :mod:`piezostage.deploy.gcs`).
+:meth:`TwinInterface.lockstep` runs the periods of a lockstep
+:class:`~piezostage.deploy.loop.RealTimeLoop` of one built-in controller (plus an added voltage, the
+injection of a loop measurement) in one compiled call, with the loop's record (the written voltages).
 """
 
 from __future__ import annotations
@@ -17,13 +20,15 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numba as nb
 import numpy as np
 
 from .._validation import integer, real
+from ..controllers._dispatch import step_builtin
 from ..controllers.registry import builtin_kind
 from ..controllers.openloop import openloop_step
-from ..controllers.repetitive import off_kernel
-from ..controllers.supervisor import Supervisor
+from ..controllers.repetitive import off_kernel, repeat
+from ..controllers.supervisor import Supervisor, supervise, watched_value
 from ..errors import SimulationError
 from ..models._kernels import (
     N_PLANT_X,
@@ -57,6 +62,41 @@ __all__ = ["TwinInterface", "TwinBlock"]
 
 _OPEN_LOOP = builtin_kind(openloop_step)
 _NOISE_BLOCK = 4096
+#: what :func:`_lockstep` returns when a period leaves the normal course of the Python loop it replaces
+#: (a non-finite or out-of-range measurement or voltage, a failed plant period)
+_LOCKSTEP_OFF = -1
+
+
+@nb.njit(cache=True)
+def _lockstep(kind, c, s, q, w, g, m, R, d, y_lo, y_hi, u_lo, u_hi, C, S, Q, W, G, M, P, Kf, RW, noise, dext, ua,
+              buf, X, k0, dt, substeps, x_limit, oy, ou, ox, mon_idx, omon, out_y, out_u):
+    """n = R.shape[0] periods of one axis in lockstep, as ``RealTimeLoop(realtime=False).run()`` does them
+    with :meth:`TwinInterface.read` / :meth:`TwinInterface.write`: y_k = read(); u_k = the controller's
+    step (repetitive stage, built-in kernel ``kind``, supervisor: ``KernelController.step``) + d[k]; write(u_k)
+    (``RW``, ``C`` ... ``omon``: write's one-period arrays of the open-loop kernel). ``c, s, q, w, g, m``:
+    the controller's parameter and state rows (states in place); ``R`` (n, 3) the reference and its
+    derivatives, ``d`` (n,) the added voltage [V]; ``noise`` (n, 1) the twin's sensor noise of the periods.
+    Returns (0, n), or (_LOCKSTEP_OFF, k) at the first period k that the Python loop would not run
+    through as usual (it then stops on a limit, or the twin raises)."""
+    n = R.shape[0]
+    for k in range(n):
+        y = quantize(sensor_out(P[0], X[0]) + noise[k, 0], P[0, P_ADC_LSB])
+        out_y[k] = y
+        if not math.isfinite(y) or y < y_lo or y > y_hi:
+            return _LOCKSTEP_OFF, k
+        r, rd, rdd = R[k, 0], R[k, 1], R[k, 2]
+        rc = repeat(g, m, y, r, rd, rdd)
+        u = step_builtin(kind, c, s, y, rc, rd, rdd)
+        u = supervise(q, w, y, r, u, watched_value(q, s)) + d[k]
+        if not (u_lo <= u <= u_hi):
+            return _LOCKSTEP_OFF, k
+        out_u[k] = u
+        RW[0, 0, 0] = u
+        status, _ = _sk.closed_loop(_OPEN_LOOP, C, S, Q, W, G, M, P, Kf, RW, noise[k:k + 1], dext, ua, buf, X, k0 + k,
+                                    dt, substeps, x_limit, oy, ou, ox, mon_idx, omon)
+        if status != _sk.OK:
+            return _LOCKSTEP_OFF, k
+    return 0, n
 
 
 class TwinBlock(NamedTuple):
@@ -266,6 +306,51 @@ class TwinInterface(InterfaceBase):
                                   f"{_sk.STATUS_TEXT[status]}")
         x = out_x[:, :, SX] + out_x[:, :, SQ] + out_x[:, :, SC1] + out_x[:, :, SC2]
         return TwinBlock(out_y, out_u, x)
+
+    # -- a lockstep loop in one call ---------------------------------------------------------------
+    def lockstep(self, controller, reference, added=None, *, bounds=None):
+        """The record of ``RealTimeLoop(controller, self, reference, fs, n / fs, realtime=False).run()``
+        (after ``open()``): (y, u) (n,) [m] and [V], the measurements and the written voltages, computed
+        in one compiled call, or None when that loop would leave its usual course (a safety limit, a
+        non-finite value, a failed period: run the loop itself then; the twin is left in an undefined
+        state).
+
+        ``controller``: a :class:`~piezostage.controllers.base.KernelController` of a built-in kernel,
+        one axis, at the twin's rate (else a DeployError); it is reset first and left in its final
+        state. ``reference`` (n, 3): r [m] and its derivatives (NaN: derived by the kernel), as
+        :class:`~piezostage.deploy.loop.RealTimeLoop` samples it; ``added`` (n,): a voltage [V] added to
+        the controller's output (:class:`~piezostage.analysis.measure.InjectedController`), None for 0;
+        ``bounds``: the loop's ``SafetyLimits.bounds()`` (None: no limits).
+        """
+        if not self._open:
+            raise DeployError("TwinInterface.lockstep() before open()")
+        kind = builtin_kind(getattr(getattr(controller, "kernel", None), "step", None))
+        if self.n_axes != 1 or kind < 0 or not hasattr(controller, "_load_state"):
+            raise DeployError("lockstep needs one axis and a controller of a built-in kernel")
+        if abs(controller.dt - self.dt) > 1e-9 * self.dt:
+            raise DeployError(f"the controller runs at {1 / controller.dt:g} Hz but the twin at {self.fs:g} Hz")
+        R = np.ascontiguousarray(reference, dtype=float)
+        n = R.shape[0]
+        if R.shape != (n, 3):
+            raise DeployError(f"reference must be (n, 3) (r, r_dot, r_ddot), got shape {R.shape}")
+        d = np.zeros(n) if added is None else np.ascontiguousarray(added, dtype=float)
+        if d.shape != (n,):
+            raise DeployError(f"added must be ({n},), got shape {d.shape}")
+        y_lo, y_hi, u_lo, u_hi = (-math.inf, math.inf, -math.inf, math.inf) if bounds is None else bounds
+        controller.reset()
+        s, w, m = controller._state.copy(), controller._w.copy(), controller._m.copy()
+        q, g = np.array(controller.supervisor_kernel[0]), np.array(controller.repetitive_kernel[0])  # writable
+        out_y, out_u = np.empty(n), np.empty(n)
+        status, k = _lockstep(kind, np.array(controller.kernel.params, dtype=float), s, q, w, g, m, R, d,
+                              float(y_lo), float(y_hi), float(u_lo), float(u_hi), self._C, self._S, self._Q, self._W,
+                              self._G, self._M, self._P, self._Kf, self._R, self._noise_rows(self._k, n), self._dext,
+                              self._ua, self._buf, self._X, self._k, self.dt, self.substeps, X_LIMIT, self._out_y,
+                              self._out_u, self._out_x, self._mon_idx, self._out_mon, out_y, out_u)
+        self._k += k
+        if status != 0:
+            return None
+        controller._load_state(s, w, m)
+        return out_y, out_u
 
     # -- inspection ---------------------------------------------------------------------------------
     @property
