@@ -21,6 +21,8 @@ so an interrupted run leaves complete, valid files.
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 import os
 import tempfile
@@ -532,17 +534,9 @@ def _run_study(config: SuiteConfig, out, *, jobs: int, progress, figures: bool) 
     metrics_path = pio.write_json(folder / "metrics.json",
                                   _metrics_doc(config, records, ident.summary, "complete", loops, learning=learning,
                                                robustness=robustness, compare=compare))
-    traces = {name: oc.trace for name, oc in outcomes.items() if oc.trace}
-    if figures:
-        from ..reports import experiment_figures as ef
-
-        fig_files.append(ef.comparison_figure(records, ef.figure_path(folder, "comparison")))
-        if traces:
-            fig_files.append(ef.transient_figure(traces, ef.figure_path(folder, "transient")))
-        from ..reports.robustness_figures import payload_points, payload_sweep_figure
-
-        if any(len(v) > 1 for v in payload_points(records).values()):
-            fig_files.append(payload_sweep_figure(records, ef.figure_path(folder, "payload-sweep")))
+    if figures and jobs == 1:  # a parallel study drew them on the workers
+        fig_files.extend(_summary_figure(which, records, _traces(outcomes), folder)
+                         for which in _summary_figures(records, outcomes))
     timings["figures_report_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_all
     from ..reports.provenance import run_environment
@@ -758,6 +752,34 @@ def _write_designs(folder: Path, keys: list, gains: dict, done: dict) -> dict:
     return designs
 
 
+def _traces(outcomes: dict) -> dict:
+    """experiment -> controller -> its transient trace (the experiments that keep one)"""
+    return {name: oc.trace for name, oc in outcomes.items() if oc.trace}
+
+
+def _summary_figures(records: list, outcomes: dict) -> list:
+    """the figures over all experiments the study draws, in the report's order"""
+    from ..reports.robustness_figures import payload_points
+
+    return (["comparison"] + (["transient"] if _traces(outcomes) else [])
+            + (["payload-sweep"] if any(len(v) > 1 for v in payload_points(records).values()) else []))
+
+
+def _summary_figure(which: str, records: list, traces: dict, folder: Path) -> Path:
+    """one figure over all experiments (``which``: one of :func:`_summary_figures`) from the study's records
+    and transient traces"""
+    from ..reports import experiment_figures as ef
+
+    path = ef.figure_path(folder, which)
+    if which == "comparison":
+        return ef.comparison_figure(records, path)
+    if which == "transient":
+        return ef.transient_figure(traces, path)
+    from ..reports.robustness_figures import payload_sweep_figure
+
+    return payload_sweep_figure(records, path)
+
+
 def _identification_figures(config: SuiteConfig, records: dict, folder: Path) -> list:
     """the paper's Figs. 2-3: each record measured vs the identified model"""
     from ..reports import experiment_figures as ef
@@ -874,14 +896,30 @@ def _loop_task(label: str, kind: str, gains, plant, folder: Path, measure: bool,
     return loop_phase({label: (kind, gains)}, plant, folder, measure=measure, figures=figures, seed=seed)
 
 
+#: the order in which a parallel study runs the tasks that are ready (lower first): what the other tasks wait
+#: for, then the long tasks, the short ones last; the figures over all experiments as soon as they are ready
+#: (the last experiment is what they wait for), the figures nothing waits for at the very end (they fill the
+#: workers while those run)
+_TASK_RANKS = {"identification": 0, "inputs": 1, "design": 2, ("compare", "design_model"): 3, "learning": 4,
+               "figures": 4, "loop": 5, "robustness": 6, ("compare", "variant"): 6, "experiment": 7,
+               ("figures", "identification"): 9, ("figures", "robustness"): 9}
+
+
+def _task_rank(tag: tuple) -> int:
+    return _TASK_RANKS[tag[:2]] if tag[:2] in _TASK_RANKS else _TASK_RANKS[tag[0]]
+
+
 def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> tuple:
     """identification, designs, loops, experiments, learning, robustness and compare on ``jobs`` worker
     processes, each task started as soon as what it needs is done: the plant's design records and the
     compare phase's other design model beside the fit, the identification figures and the AISMC
     variant beside the designs, an experiment as soon as its own designs are done, the loops beside
     the experiments, the learning phase and the robustness phase (one task per controller kind) once
-    every design is done. Every task is the function the serial study runs, with the same inputs and
-    seeds, so the numbers are those of ``jobs = 1``."""
+    every design is done (queued after the experiments whose designs are done), the figures over all
+    experiments once they are done (beside the robustness tasks) and the robustness figure once its
+    kinds are done: the study's process only schedules and writes the report. Every task is the
+    function the serial study runs, with the same inputs and seeds, so the numbers are those of
+    ``jobs = 1``."""
     plant = config.stage()
     dseed = derived_seed(config.seed, "design")
     lseed = derived_seed(config.seed, "loops")
@@ -894,11 +932,20 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
              for e in config.experiments}
     submitted, t_phase = set(), {}
     rob_parts, rob_kinds, cmp_parts = {}, None, {}
-    futures = {}
+    robustness, summary_figs, rob_fig = None, {}, []
+    futures, ready, order = {}, [], itertools.count()
     pool = _pool(jobs)
 
     def submit(tag, fn, *args):
-        futures[pool.submit(fn, *args)] = tag
+        """queue a task whose inputs are ready (:func:`feed` hands it to a worker in rank order)"""
+        heapq.heappush(ready, (_task_rank(tag), next(order), tag, fn, args))
+
+    def feed():
+        """a task for every idle worker, the first by rank: only ``jobs`` tasks are in the pool at a time, so
+        a task that becomes ready runs before lower-ranked ones queued earlier"""
+        while ready and len(futures) < jobs:
+            _, _, tag, fn, args = heapq.heappop(ready)
+            futures[pool.submit(fn, *args)] = tag
 
     def rob_designs():
         nonlocal rob_kinds
@@ -930,23 +977,23 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
                     submit(("loop", i), _loop_task, _design_label(k), kind, gains[k], plant, folder,
                            not config.quick, figures, lseed + i)
                     break
-        if model_ready and len(done) == len(keys) and "learning" not in submitted:
-            submitted.add("learning")
-            t_phase["learning"] = time.perf_counter()
-            submit(("learning",), _learning_task, config, keys, gains, ident.model, plant, folder, figures)
-            if config.robustness.enabled:  # the longest tasks: queued before the last experiments
-                t_phase["robustness"] = time.perf_counter()
-                for kind, g in rob_designs().items():
-                    submit(("robustness", kind), _robustness_kind_task, config, kind, g, ident.model)
-        if model_ready and config.compare.aismc_variant is not None and "compare-variant" not in submitted:
-            submitted.add("compare-variant")
-            submit(("compare", "variant"), _compare_task, "variant", config, ident.model)
         for e in config.experiments:
             if ("experiment", e.name) not in submitted and all(k in done for k in needs[e.name]):
                 submitted.add(("experiment", e.name))
                 t_phase.setdefault("experiments", time.perf_counter())
                 submit(("experiment", e.name), run_experiment, config, e, {k: gains[k] for k in needs[e.name]},
                        folder, figures)
+        if model_ready and len(done) == len(keys) and "learning" not in submitted:
+            submitted.add("learning")
+            t_phase["learning"] = time.perf_counter()
+            submit(("learning",), _learning_task, config, keys, gains, ident.model, plant, folder, figures)
+            if config.robustness.enabled:  # after the experiments: the figures over them run beside these
+                t_phase["robustness"] = time.perf_counter()
+                for kind, g in rob_designs().items():
+                    submit(("robustness", kind), _robustness_kind_task, config, kind, g, ident.model)
+        if model_ready and config.compare.aismc_variant is not None and "compare-variant" not in submitted:
+            submitted.add("compare-variant")
+            submit(("compare", "variant"), _compare_task, "variant", config, ident.model)
 
     try:
         submit(("identification",), _identify_task, config)
@@ -960,6 +1007,7 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
         t_phase["compare"] = time.perf_counter()
         if config.compare.design_model is not None:  # needs nothing of the study's identification
             submit(("compare", "design_model"), _compare_task, "design_model", config)
+        feed()
         while futures:
             finished, _ = wait(list(futures), return_when=FIRST_COMPLETED)
             for f in finished:
@@ -974,7 +1022,8 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
                     timings["identification_s"] = now - t_start
                     timings["identification_fit_s"] = ident.fit_s
                     if figures and ident.records:
-                        submit(("figures",), _identification_figures, config, ident.records, folder)
+                        submit(("figures", "identification"), _identification_figures, config, ident.records,
+                               folder)
                 elif tag[0] == "inputs":
                     inputs[result[0]] = result[1]
                 elif tag[0] == "design":
@@ -984,8 +1033,13 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
                     progress.advance(f"designed {key[0]}" + (f" (failed: {err})" if err else ""))
                     if len(done) == len(keys):
                         timings["design_s"] = now - t_start - timings["identification_s"]
-                elif tag[0] == "figures":
+                elif tag == ("figures", "identification"):
                     ident_figs = result
+                elif tag == ("figures", "robustness"):
+                    rob_fig = [result]
+                    timings["robustness_s"] = now - t_phase["robustness"]
+                elif tag[0] == "figures":
+                    summary_figs[tag[1]] = result
                 elif tag[0] == "learning":
                     learning, learning_figs = result
                     timings["learning_s"] = now - t_phase["learning"]
@@ -995,6 +1049,10 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
                         getattr(progress, how)(text)
                     (rob_parts if tag[0] == "robustness" else cmp_parts)[part] = entry
                     timings[f"{tag[0]}_s"] = now - t_phase[tag[0]]
+                    if tag[0] == "robustness" and len(rob_parts) == len(rob_kinds):
+                        robustness = _robustness_merge(rob_parts, rob_kinds)
+                        if figures:
+                            submit(("figures", "robustness"), _robustness_figure, robustness, folder)
                 elif tag[0] == "loop":
                     loop_results[tag[1]] = result
                     for entry in result[0]:
@@ -1007,7 +1065,12 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
                                                                          learning=learning))
                     progress.advance(_experiment_note(result))
                     timings["experiments_s"] = now - t_phase["experiments"]
+                    if figures and len(outcomes) == len(config.experiments):
+                        records = _sorted_records(config, outcomes)
+                        for which in _summary_figures(records, outcomes):
+                            submit(("figures", which), _summary_figure, which, records, _traces(outcomes), folder)
             schedule()
+            feed()
     except BaseException:  # Ctrl-C or an error: the workers stop now (their files are complete or absent)
         _stop_workers(pool)
         raise
@@ -1025,13 +1088,9 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
     for e in config.experiments:
         if e.name in outcomes:
             fig_files.extend(outcomes[e.name].figures)
-    robustness = None
-    if config.robustness.enabled:
-        t0 = time.perf_counter()
-        robustness = _robustness_merge(rob_parts, rob_kinds)
-        if figures:
-            fig_files.append(_robustness_figure(robustness, folder))
-        timings["robustness_s"] = timings.get("robustness_s", 0.0) + time.perf_counter() - t0
+    fig_files.extend(rob_fig)
+    if figures and outcomes:
+        fig_files.extend(summary_figs[which] for which in _summary_figures(_sorted_records(config, outcomes), outcomes))
     compare = _compare_doc(config, cmp_parts.get("variant"), cmp_parts.get("design_model"))
     return ident, fig_files, gains, done, loops_so_far(), learning, outcomes, robustness, compare
 
