@@ -934,7 +934,21 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
     rob_parts, rob_kinds, cmp_parts = {}, None, {}
     robustness, summary_figs, rob_fig = None, {}, []
     futures, ready, order = {}, [], itertools.count()
-    pool = _pool(jobs)
+    # the fit first, in a process of its own forked now: it needs nothing of what _preload imports, which the
+    # workers forked after it then share instead of each importing it again (about 2 s of CPU each)
+    first = _pool(1)
+    pools = [first]
+    try:
+        fit = first.submit(_identify_task, config)
+        futures[fit] = ("identification",)
+        _preload(figures)
+        pool = _pool(jobs)
+        pools.append(pool)
+    except BaseException:
+        for p in pools:
+            _stop_workers(p)
+            p.shutdown(wait=True, cancel_futures=True)
+        raise
 
     def submit(tag, fn, *args):
         """queue a task whose inputs are ready (:func:`feed` hands it to a worker in rank order)"""
@@ -943,7 +957,7 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
     def feed():
         """a task for every idle worker, the first by rank: only ``jobs`` tasks are in the pool at a time, so
         a task that becomes ready runs before lower-ranked ones queued earlier"""
-        while ready and len(futures) < jobs:
+        while ready and len(futures) - (fit in futures) < jobs:
             _, _, tag, fn, args = heapq.heappop(ready)
             futures[pool.submit(fn, *args)] = tag
 
@@ -996,7 +1010,6 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
             submit(("compare", "variant"), _compare_task, "variant", config, ident.model)
 
     try:
-        submit(("identification",), _identify_task, config)
         from .. import tuning
 
         for k in keys:  # the open-loop design records on the plant need no model: beside the fit
@@ -1015,6 +1028,7 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
                 result = f.result()
                 now = time.perf_counter()
                 if tag[0] == "identification":
+                    first.shutdown(wait=False)
                     ident, calls = result
                     for how, text in calls:
                         getattr(progress, how)(text)
@@ -1072,10 +1086,12 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
             schedule()
             feed()
     except BaseException:  # Ctrl-C or an error: the workers stop now (their files are complete or absent)
-        _stop_workers(pool)
+        for p in pools:
+            _stop_workers(p)
         raise
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        for p in pools:
+            p.shutdown(wait=True, cancel_futures=True)
     timings.setdefault("design_s", 0.0)
     timings.setdefault("loops_s", 0.0)
     timings.setdefault("learning_s", 0.0)
@@ -1093,6 +1109,24 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
         fig_files.extend(summary_figs[which] for which in _summary_figures(_sorted_records(config, outcomes), outcomes))
     compare = _compare_doc(config, cmp_parts.get("variant"), cmp_parts.get("design_model"))
     return ident, fig_files, gains, done, loops_so_far(), learning, outcomes, robustness, compare
+
+
+def _preload(figures: bool) -> None:
+    """import what the study's tasks import on first use (the study's sub-packages, python-control for the
+    PID design and the loop linearisation, matplotlib when there are figures) into this process, so that the
+    workers forked after it start with them"""
+    import control  # noqa: F401 - python-control, imported on first use by the PID design and linearize
+
+    from .. import analysis, identification, learning, scale, tuning  # noqa: F401
+    from ..deploy import measure  # noqa: F401
+    from . import learning_phase, loops, robustness  # noqa: F401
+
+    if figures:
+        from ..reports import experiment_figures, frequency_figures, learning_figures, report  # noqa: F401
+        from ..reports import robustness_figures  # noqa: F401
+        from ..reports.figures import _plt
+
+        _plt()
 
 
 def _numba_threads_started() -> bool:
