@@ -227,3 +227,36 @@ def test_figures_are_reproducible_and_lines_keep_their_extremes(tmp_path):
     assert envelope(t[:100], y[:100])[0][1] is not None and len(envelope(t[:100], y[:100])[0][1]) == 100
     u, v = thin(t, y, max_points=1000)
     assert len(u) <= 1001 and u[-1] == t[-1]
+
+
+@pytest.mark.parametrize("tight", [True, (0.0, 0.0, 1.0, 0.9)])
+def test_a_laid_out_figure_is_saved_as_matplotlib_lays_it_out(tmp_path, tight):
+    """save_figure's tight layout (each axes' box computed once, no layout engine left for savefig) gives
+    the bytes of matplotlib's own tight_layout + savefig, and leaves the axes as they were"""
+    import io
+
+    import matplotlib
+
+    from piezostage.reports.figures import _SAVE_RC, _plt, save_figure
+
+    def figure():
+        plt = _plt()
+        fig, axs = plt.subplots(2, 2, figsize=(6.0, 4.0))
+        for i, ax in enumerate(axs.flat):
+            ax.plot(np.arange(10.0), np.arange(10.0) ** (i + 1), label=f"line {i}")
+            ax.set_ylabel(f"quantity {i} [unit]")
+            ax.set_title(f"panel {i}")
+        fig.suptitle("four panels")
+        return fig
+
+    fig = figure()
+    fig.tight_layout(**({} if tight is True else {"rect": tight}))
+    want = io.BytesIO()
+    with matplotlib.rc_context(_SAVE_RC):
+        fig.savefig(want, format="svg", dpi=100, metadata={"Date": None})
+    _plt().close(fig)
+    fig = figure()
+    axes = list(fig.axes)
+    got = save_figure(fig, tmp_path / "f.svg", tight=tight).read_bytes()
+    assert got == want.getvalue()
+    assert all("get_tightbbox" not in vars(ax) for ax in axes)

@@ -941,7 +941,7 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
     try:
         fit = first.submit(_identify_task, config)
         futures[fit] = ("identification",)
-        _preload(figures)
+        _preload(config, figures)
         pool = _pool(jobs)
         pools.append(pool)
     except BaseException:
@@ -1111,15 +1111,19 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
     return ident, fig_files, gains, done, loops_so_far(), learning, outcomes, robustness, compare
 
 
-def _preload(figures: bool) -> None:
+def _preload(config: SuiteConfig, figures: bool) -> None:
     """import what the study's tasks import on first use (the study's sub-packages, python-control for the
-    PID design and the loop linearisation, matplotlib when there are figures) into this process, so that the
-    workers forked after it start with them"""
+    PID design and the loop linearisation, matplotlib when there are figures) and load the simulator's
+    compiled loop from numba's cache (one period of the plant) into this process, so that the workers
+    forked after it start with them"""
     import control  # noqa: F401 - python-control, imported on first use by the PID design and linearize
 
     from .. import analysis, identification, learning, scale, tuning  # noqa: F401
     from ..deploy import measure  # noqa: F401
+    from ..simulation import simulate
     from . import learning_phase, loops, robustness  # noqa: F401
+
+    simulate(config.stage(), excitation=0.0, duration=1.0 / config.fs, fs=config.fs, substeps=config.substeps)
 
     if figures:
         from ..reports import experiment_figures, frequency_figures, learning_figures, report  # noqa: F401

@@ -7,6 +7,7 @@ byte-for-byte reproducible: no date in the metadata, a fixed salt for the SVG el
 
 from __future__ import annotations
 
+import contextlib
 import io
 from pathlib import Path
 
@@ -73,7 +74,8 @@ def save_figure(fig, path, *, tight=None) -> Path:
     fmt = path.suffix.lower() if path.suffix.lower() in _METADATA else FIGURE_SUFFIX
     buf = io.BytesIO()
     if tight is not None:
-        fig.tight_layout(**({} if tight is True else {"rect": tuple(tight)}))
+        with _tight_bboxes_once(fig):
+            fig.tight_layout(**({} if tight is True else {"rect": tuple(tight)}))
         # tight_layout leaves a placeholder layout engine behind, for which savefig would lay out (draw)
         # the whole figure once more before drawing it: the layout is done, so no engine at all
         with matplotlib.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
@@ -83,6 +85,30 @@ def save_figure(fig, path, *, tight=None) -> Path:
                     bbox_inches="tight" if tight is None else None, metadata=_METADATA[fmt])
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+@contextlib.contextmanager
+def _tight_bboxes_once(fig):
+    """within: each Axes' tight bounding box for the layout computed once per renderer. ``tight_layout``
+    with a rect lays the figure out twice over the same axes (the subplot parameters change only after
+    the second pass), so the second pass's boxes are those of the first."""
+    axes = list(fig.axes)
+    memo = {}
+    for ax in axes:
+        def once(renderer=None, *args, _ax=ax, _box=ax.get_tightbbox, **kwargs):
+            if renderer is None or args or kwargs != {"for_layout_only": True}:
+                return _box(renderer, *args, **kwargs)
+            key = (id(_ax), id(renderer))
+            if key not in memo:
+                memo[key] = _box(renderer, for_layout_only=True)
+            return memo[key]
+
+        ax.get_tightbbox = once  # an instance attribute: the method again once it is deleted
+    try:
+        yield
+    finally:
+        for ax in axes:
+            del ax.get_tightbbox
 
 
 def envelope(t, *ys, max_points: int = MAX_LINE_POINTS) -> list:
