@@ -21,9 +21,11 @@ from ..controllers import _lanes
 from ..controllers._dispatch import step_builtin
 from ..controllers.repetitive import RC_PARAMS, repeat
 from ..controllers.supervisor import supervise, watched_value
-from ..models._kernels import (N_INPUT_S, N_PLANT_P, N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_SLEW, SC1, SC2, SQ, SX,
-                               input_hysteresis, plant_deriv, plant_rhs, quantize, rk4_axis, sensor_out, x_true)
+from ..models._kernels import (N_DELAY, N_INPUT_S, N_PLANT_P, N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_NPLAY, P_PLAY_R,
+                               P_PLAY_W, P_PLAY_W0, P_SENS_W, P_SLEW, SC1, SC2, SQ, SX, SYS,
+                               input_hysteresis, plant_deriv, plant_rhs, quantize, rk4_axis, sensor_out)
 from ..models.params import IDX
+from ..models.twin import MAX_PLAY
 
 OK = 0
 NONFINITE_CONTROL = 1
@@ -178,64 +180,241 @@ def _closed_loop(step, C, S, Q, W, G, M, P, Kf, R, noise, dext, ua, buf, X, k0, 
 #: lanes of one vector block of the batched loop (``controllers._lane_gen``)
 LANES = _lanes.LANES
 _RC_ON = RC_PARAMS["ON"]
-#: rows of a vector block: the packed plant column, the plant state, the input voltage the plant
-#: sees, the four RK4 stage derivatives
+
+#: per-draw metric accumulators of the batched loop (rows of ``acc``), over the samples k >= w0:
+#: number of samples, Neumaier sum of e^2 (and its compensation), max |e|, samples at a voltage
+#: limit, the previous held voltage, Welford mean and M2 of the voltage increments
+A_N, A_SE2, A_CE2, A_EMAX, A_NSAT, A_UPREV, A_DMEAN, A_DM2 = range(8)
+N_ACC = 8
+
+#: rows of a vector block of the batched loop, ``B[row * LANES + lane]`` (every row at a constant offset:
+#: LLVM then sees the lane loops' accesses apart and vectorises them without runtime checks): the packed
+#: plant column, the plant state, the voltage the plant sees, the four RK4 stage derivatives; the input
+#: chain: held DAC voltage, its state (delay line, play outputs), the delay [samples] and this period's
+#: slot, the play count; the period's values: sensor noise, true and measured displacement, the
+#: supervised controller output (then saturated and quantised), the voltage out of the delay line, the
+#: plays' weighted sum; the lane's run flag (1.0 while its draw runs; 0.0 failed or padding), the status
+#: it fails with in this period (0: none), the metric accumulators (``A_N`` ..)
 _RX = N_PLANT_P
 _RU = _RX + N_PLANT_X
 _RK = _RU + 1
-N_BLOCK_ROWS = _RK + 4 * N_PLANT_X
+_RUA = _RK + 4 * N_PLANT_X
+_RBUF = _RUA + 1
+_RD = _RBUF + N_INPUT_S
+_RJ = _RD + 1
+_RNP = _RJ + 1
+_RNZ = _RNP + 1
+_RXT = _RNZ + 1
+_RY = _RXT + 1
+_RUC = _RY + 1
+_RUN = _RUC + 1
+_RHY = _RUN + 1
+_RLIVE = _RHY + 1
+_RBAD = _RLIVE + 1
+_RACC = _RBAD + 1
+N_BLOCK_ROWS = _RACC + N_ACC
 
-# ``_column(L, i, b)``: the packed plant column of lane b of block i as a tuple (register values, no array
+
+@nb.njit(cache=True, inline="always")
+def _o(row):
+    """the flat offset of block row ``row`` (a uint64 constant: signed indices add wraparound branches)"""
+    return nb.uint64(row * LANES)
+
+
+# ``_column(B, u)``: the packed plant column of lane u of block B as a tuple (register values, no array
 # view: a view inside the lane loop costs reference counting calls that stop the vectoriser); generated
 # for N_PLANT_P entries
-_ns: dict = {}
-exec("def _column(L, i, b):\n    return (" + ", ".join(f"L[i, {j}, b]" for j in range(N_PLANT_P)) + ",)\n", _ns)
+_ns: dict = {"uint64": nb.uint64}
+exec("def _column(B, u):\n    return (" + ", ".join(f"B[u + uint64({j * LANES})]" for j in range(N_PLANT_P)) + ",)\n", _ns)
 _column = nb.njit(inline="always")(_ns.pop("_column"))  # inlined into the cached loop
 
 
 @nb.njit(cache=True, inline="always")
-def _stage0(L, i, b, dst):
-    """the first RK4 stage of lane b: the derivative at the state into rows dst.."""
-    a = plant_deriv(_column(L, i, b), L[i, _RX, b], L[i, _RX + 1, b], L[i, _RX + 2, b], L[i, _RX + 3, b],
-                    L[i, _RX + 4, b], L[i, _RX + 5, b], L[i, _RX + 6, b], L[i, _RX + 7, b], L[i, _RX + 8, b],
-                    L[i, _RU, b], 0.0)
+def _store(B, u, dst, a):
+    """the tuple a (N_PLANT_X values) into rows dst.. of lane u"""
     for j in range(N_PLANT_X):
-        L[i, dst + j, b] = a[j]
+        B[u + dst + nb.uint64(j * LANES)] = a[j]
 
 
 @nb.njit(cache=True, inline="always")
-def _stage(L, i, b, co, src, dst):
-    """one RK4 stage of lane b: the derivative at state + co * (the derivative in rows src..) into rows dst.."""
-    a = plant_deriv(_column(L, i, b), L[i, _RX, b] + co * L[i, src, b], L[i, _RX + 1, b] + co * L[i, src + 1, b],
-                    L[i, _RX + 2, b] + co * L[i, src + 2, b], L[i, _RX + 3, b] + co * L[i, src + 3, b],
-                    L[i, _RX + 4, b] + co * L[i, src + 4, b], L[i, _RX + 5, b] + co * L[i, src + 5, b],
-                    L[i, _RX + 6, b] + co * L[i, src + 6, b], L[i, _RX + 7, b] + co * L[i, src + 7, b],
-                    L[i, _RX + 8, b] + co * L[i, src + 8, b], L[i, _RU, b], 0.0)
-    for j in range(N_PLANT_X):
-        L[i, dst + j, b] = a[j]
+def _stage(B, u, co, src):
+    """the plant derivative of lane u at its state + co * (the derivative in rows src..)"""
+    x0 = _o(_RX)
+    return plant_deriv(_column(B, u), B[u + x0] + co * B[u + src], B[u + x0 + _o(1)] + co * B[u + src + _o(1)],
+                       B[u + x0 + _o(2)] + co * B[u + src + _o(2)], B[u + x0 + _o(3)] + co * B[u + src + _o(3)],
+                       B[u + x0 + _o(4)] + co * B[u + src + _o(4)], B[u + x0 + _o(5)] + co * B[u + src + _o(5)],
+                       B[u + x0 + _o(6)] + co * B[u + src + _o(6)], B[u + x0 + _o(7)] + co * B[u + src + _o(7)],
+                       B[u + x0 + _o(8)] + co * B[u + src + _o(8)], B[u + _o(_RU)], 0.0)
 
 
-@nb.njit(cache=True, inline="always")
-def _rk4_lanes(L, i, h, substeps):
-    """``substeps`` RK4 steps of length h [s] of the LANES plants of vector block i: stage by stage, the
+@nb.njit(cache=True, error_model="numpy")
+def _rk4_block(B, n, h, substeps):
+    """``substeps`` RK4 steps of length h [s] of the n = LANES plants of block B: stage by stage, the
     lanes innermost (short independent bodies, vectorised and overlapped), branch-free; the arithmetic
     of ``models._kernels.rk4_axis`` (bitwise the same)"""
     hh = 0.5 * h
     h6 = h / 6.0
-    k1, k2, k3, k4 = _RK, _RK + N_PLANT_X, _RK + 2 * N_PLANT_X, _RK + 3 * N_PLANT_X
+    x0 = _o(_RX)
+    k1, k2, k3, k4 = _o(_RK), _o(_RK + N_PLANT_X), _o(_RK + 2 * N_PLANT_X), _o(_RK + 3 * N_PLANT_X)
     for _ in range(substeps):
-        for b in range(LANES):
-            _stage0(L, i, b, k1)
-        for b in range(LANES):
-            _stage(L, i, b, hh, k1, k2)
-        for b in range(LANES):
-            _stage(L, i, b, hh, k2, k3)
-        for b in range(LANES):
-            _stage(L, i, b, h, k3, k4)
-        for b in range(LANES):
+        for b in range(n):
+            u = nb.uint64(b)
+            _store(B, u, k1, plant_deriv(_column(B, u), B[u + x0], B[u + x0 + _o(1)], B[u + x0 + _o(2)],
+                                         B[u + x0 + _o(3)], B[u + x0 + _o(4)], B[u + x0 + _o(5)], B[u + x0 + _o(6)],
+                                         B[u + x0 + _o(7)], B[u + x0 + _o(8)], B[u + _o(_RU)], 0.0))
+        for b in range(n):
+            u = nb.uint64(b)
+            _store(B, u, k2, _stage(B, u, hh, k1))
+        for b in range(n):
+            u = nb.uint64(b)
+            _store(B, u, k3, _stage(B, u, hh, k2))
+        for b in range(n):
+            u = nb.uint64(b)
+            _store(B, u, k4, _stage(B, u, h, k3))
+        for b in range(n):
+            u = nb.uint64(b)
             for j in range(N_PLANT_X):
-                L[i, _RX + j, b] = L[i, _RX + j, b] + h6 * (L[i, k1 + j, b] + 2.0 * L[i, k2 + j, b]
-                                                            + 2.0 * L[i, k3 + j, b] + L[i, k4 + j, b])
+                o = nb.uint64(j * LANES)
+                B[u + x0 + o] = B[u + x0 + o] + h6 * (B[u + k1 + o] + 2.0 * B[u + k2 + o] + 2.0 * B[u + k3 + o]
+                                                      + B[u + k4 + o])
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _sample_block(B, n):
+    """the true displacement and the measured output [m] of the n lanes of block B (``x_true``, ``sensor_out``
+    and the ADC's ``quantize`` as selects: the same operations)"""
+    x0 = _o(_RX)
+    for b in range(n):
+        u = nb.uint64(b)
+        xt = B[u + x0 + _o(SX)] + B[u + x0 + _o(SQ)] + B[u + x0 + _o(SC1)] + B[u + x0 + _o(SC2)]
+        v = (B[u + x0 + _o(SYS)] if B[u + _o(P_SENS_W)] > 0.0 else xt) + B[u + _o(_RNZ)]
+        lsb = B[u + _o(P_ADC_LSB)]
+        B[u + _o(_RXT)] = xt
+        B[u + _o(_RY)] = math.floor(v / lsb + 0.5) * lsb if lsb > 0.0 else v
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _hold_block(B, n, dt, n_delay, n_play):
+    """the supervised controller outputs [V] of the n lanes of block B through their input chains onto the
+    plants (``_input_chain`` and ``input_hysteresis`` as selects, the same operations; n_delay, n_play: the
+    block's largest delay and play count). A running lane whose output is not finite gets the status
+    NONFINITE_CONTROL in its failure row (its chain then holds meaningless values); returns whether one did."""
+    bad = False
+    for b in range(n):
+        u = nb.uint64(b)
+        v = B[u + _o(_RUC)]
+        fail = (B[u + _o(_RLIVE)] != 0.0) & (not math.isfinite(v))
+        B[u + _o(_RBAD)] = float(NONFINITE_CONTROL) if fail else 0.0
+        bad |= fail
+        lo, hi = B[u + _o(_UMIN)], B[u + _o(_UMAX)]
+        v = lo if v < lo else (hi if v > hi else v)
+        lsb = B[u + _o(P_DAC_LSB)]
+        v = math.floor(v / lsb + 0.5) * lsb if lsb > 0.0 else v
+        B[u + _o(_RUC)] = v
+        B[u + _o(_RUN)] = v
+    # the delay line: the lanes with a delay take the voltage of their slot this period and store the new one
+    for s in range(n_delay):
+        os = _o(_RBUF) + nb.uint64(s * LANES)
+        fs = float(s)
+        for b in range(n):
+            u = nb.uint64(b)
+            hit = (B[u + _o(_RJ)] == fs) & (B[u + _o(_RD)] > fs)
+            old = B[u + os]
+            B[u + os] = B[u + _o(_RUC)] if hit else old
+            B[u + _o(_RUN)] = old if hit else B[u + _o(_RUN)]
+    for b in range(n):
+        u = nb.uint64(b)
+        j = B[u + _o(_RJ)] + 1.0
+        B[u + _o(_RJ)] = 0.0 if j >= B[u + _o(_RD)] else j
+        # the slew limit about the voltage held in the previous period
+        v = B[u + _o(_RUN)]
+        slew = B[u + _o(P_SLEW)]
+        hold = B[u + _o(_RUA)]
+        lim = slew * dt
+        s = hold + lim if v > hold + lim else (hold - lim if v < hold - lim else v)
+        v = s if slew > 0.0 else v
+        B[u + _o(_RUA)] = v
+        B[u + _o(_RHY)] = B[u + _o(P_PLAY_W0)] * v
+    # the input plays (the lanes past their count keep their outputs)
+    for i in range(n_play):
+        orr = _o(P_PLAY_R) + nb.uint64(i * LANES)
+        ow = _o(P_PLAY_W) + nb.uint64(i * LANES)
+        oy = _o(_RBUF + N_DELAY) + nb.uint64(i * LANES)
+        fi = float(i)
+        for b in range(n):
+            u = nb.uint64(b)
+            v = B[u + _o(_RUA)]
+            r = B[u + orr]
+            y = B[u + oy]
+            y2 = v - r if v - r > y else (v + r if v + r < y else y)
+            on = fi < B[u + _o(_RNP)]
+            B[u + oy] = y2 if on else y
+            B[u + _o(_RHY)] = B[u + _o(_RHY)] + B[u + ow] * y2 if on else B[u + _o(_RHY)]
+    for b in range(n):
+        u = nb.uint64(b)
+        ue = B[u + _o(_RUA)] if B[u + _o(_RNP)] == 0.0 else B[u + _o(_RHY)]
+        B[u + _o(_RU)] = ue if B[u + _o(_RLIVE)] != 0.0 else 0.0
+    return bad
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _accumulate_block(B, n, r, sat_tol):
+    """one sample of the streamed metrics (``A_N`` ..) of the running lanes of block B: tracking error
+    (true displacement - r [m]), held voltage [V]; the branches of a Neumaier sum, a max and Welford's
+    update as selects (the same operations)"""
+    a = _o(_RACC)
+    for b in range(n):
+        u = nb.uint64(b)
+        live = B[u + _o(_RLIVE)] != 0.0
+        e = B[u + _o(_RXT)] - r
+        uh = B[u + _o(_RUA)]
+        cnt = B[u + a + _o(A_N)]
+        # Neumaier-compensated sum of e^2
+        v = e * e
+        s = B[u + a + _o(A_SE2)]
+        t = s + v
+        c = (s - t) + v if abs(s) >= abs(v) else (v - t) + s
+        B[u + a + _o(A_CE2)] = B[u + a + _o(A_CE2)] + c if live else B[u + a + _o(A_CE2)]
+        B[u + a + _o(A_SE2)] = t if live else s
+        ae = abs(e)
+        B[u + a + _o(A_EMAX)] = ae if live & ((ae > B[u + a + _o(A_EMAX)]) | (cnt == 0.0)) else B[u + a + _o(A_EMAX)]
+        sat = (uh <= B[u + _o(_UMIN)] + sat_tol) | (uh >= B[u + _o(_UMAX)] - sat_tol)
+        B[u + a + _o(A_NSAT)] = B[u + a + _o(A_NSAT)] + 1.0 if live & sat else B[u + a + _o(A_NSAT)]
+        # Welford: mean and M2 of the increments u_k - u_{k-1}
+        d = uh - B[u + a + _o(A_UPREV)]
+        mean = B[u + a + _o(A_DMEAN)]
+        mean_new = mean + (d - mean) / cnt
+        w = live & (cnt > 0.0)
+        B[u + a + _o(A_DM2)] = B[u + a + _o(A_DM2)] + (d - mean) * (d - mean_new) if w else B[u + a + _o(A_DM2)]
+        B[u + a + _o(A_DMEAN)] = mean_new if w else mean
+        B[u + a + _o(A_UPREV)] = uh if live else B[u + a + _o(A_UPREV)]
+        B[u + a + _o(A_N)] = cnt + 1.0 if live else cnt
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _check_block(B, n, x_limit):
+    """the running lanes of block B whose plant state is not finite (NONFINITE_STATE) or beyond x_limit [m]
+    (DIVERGED) get that status in their failure row; returns whether one did"""
+    bad = False
+    x0 = _o(_RX)
+    for b in range(n):
+        u = nb.uint64(b)
+        fin = True
+        for j in range(N_PLANT_X):
+            fin = fin & math.isfinite(B[u + x0 + nb.uint64(j * LANES)])
+        code = float(NONFINITE_STATE) if not fin else (float(DIVERGED) if abs(B[u + x0 + _o(SX)]) > x_limit else 0.0)
+        code = code if B[u + _o(_RLIVE)] != 0.0 else 0.0
+        B[u + _o(_RBAD)] = code
+        bad |= code != 0.0
+    return bad
+
+
+@nb.njit(cache=True, inline="always")
+def _park(B, b):
+    """a failed lane: its plant at rest under 0 V, so that its (ignored) integration stays finite; not running"""
+    for j in range(N_PLANT_X + 1):
+        B[(_RX + j) * LANES + b] = 0.0
+    B[_RLIVE * LANES + b] = 0.0
 
 
 def _lane_rows(step):  # pragma: no cover - replaced by the overload in compiled code
@@ -284,11 +463,18 @@ def _lanes_save(F, ln, n_s, n_w, S, W, g):
         W[g, j] = F[(_lanes.SUP_W + j) * LANES + ln]
 
 
-#: per-draw metric accumulators of the batched loop (rows of ``acc``), over the samples k >= w0:
-#: number of samples, Neumaier sum of e^2 (and its compensation), max |e|, samples at a voltage
-#: limit, the previous held voltage, Welford mean and M2 of the voltage increments
-A_N, A_SE2, A_CE2, A_EMAX, A_NSAT, A_UPREV, A_DMEAN, A_DM2 = range(8)
-N_ACC = 8
+@nb.njit(cache=True, inline="always")
+def _fail(B, F, lanes_on, n_s, S, W, g0, nv, status, kg):
+    """the lanes of block B (draws g0..g0+nv) with a status in their failure row: the status and step kg
+    recorded, the lane parked, its controller and supervisor states (lane forms: in F) saved"""
+    for b in range(nv):
+        code = B[_RBAD * LANES + b]
+        if code != 0.0:
+            status[0, g0 + b] = int(code)
+            status[1, g0 + b] = kg
+            _park(B, b)
+            if lanes_on:
+                _lanes_save(F, b, n_s, _lanes.SUP_NW, S, W, g0 + b)
 
 
 def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, substeps, x_limit, chunk,
@@ -306,13 +492,16 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
     displacement and held voltage (NaN once failed), or 0 rows to record nothing; ``acc``
     (N_ACC, n_b), in place: the metrics over the global steps k >= w0 (w0 < 0: none).
 
-    Threads take chunks of ``chunk`` plants. Per control period, the sampling and the input chain run
-    lane by lane; the controller and the supervisor run block by block in their lane forms
-    (``controllers._lanes``, generated from the scalar kernels' source: selects, vectorised), or lane
-    by lane (scalar kernels) for a kernel without one, a user kernel or an active repetitive stage;
-    the RK4 substeps then run with the lanes innermost over the SoA columns, branch-free (selects),
-    so that LLVM vectorises them. Every operation is the scalar path's, in the same order: the results are
-    bitwise those of :func:`closed_loop` (no fastmath; division by zero gives inf instead of raising).
+    Threads take chunks of ``chunk`` plants, held in vector blocks of LANES lanes (``_RX`` ..: a
+    structure of arrays). Per control period and block: the sampling (``_sample_block``), the
+    controller and the supervisor in their lane forms (``controllers._lanes``, generated from the
+    scalar kernels' source) or, for a kernel without one, a user kernel or an active repetitive stage,
+    lane by lane (scalar kernels); the input chain and the metrics (``_hold_block``,
+    ``_accumulate_block``), the RK4 substeps (``_rk4_block``) and the failure check (``_check_block``):
+    every one a loop across the lanes, branch-free (selects), so that LLVM vectorises it; a lane that
+    fails is parked and its values are never read back. Every operation is the scalar path's, in the same
+    order: the results are bitwise those of :func:`closed_loop` (no fastmath; division by zero gives inf
+    instead of raising).
     """
     n_steps = R.shape[0]
     n_p, n_b = P.shape
@@ -327,20 +516,33 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
         lo = c * chunk
         m = min(n_b, lo + chunk) - lo
         n_blk = (m + LANES - 1) // LANES
-        # the chunk's lanes in vector blocks (padding lanes: copies of the chunk's first plant, never read)
-        L = np.empty((n_blk, N_BLOCK_ROWS, LANES))
-        Pc = np.empty((m, n_p))
+        # the chunk's lanes in vector blocks (padding lanes: copies of the chunk's first plant, not running)
+        L = np.zeros((n_blk, N_BLOCK_ROWS * LANES))
+        n_delay = np.zeros(n_blk, dtype=np.int64)
+        n_play = np.zeros(n_blk, dtype=np.int64)
         for i in range(n_blk):
+            B = L[i]
             for b in range(LANES):
                 g = lo + i * LANES + b if i * LANES + b < m else lo
                 for j in range(n_p):
-                    L[i, j, b] = P[j, g]
+                    B[j * LANES + b] = P[j, g]
                 for j in range(nx):
-                    L[i, _RX + j, b] = X[j, g]
-                L[i, _RU, b] = 0.0
-        for b in range(m):
-            for j in range(n_p):
-                Pc[b, j] = P[j, lo + b]
+                    B[(_RX + j) * LANES + b] = X[j, g]
+                B[_RUA * LANES + b] = ua[g]
+                for j in range(N_INPUT_S):
+                    B[(_RBUF + j) * LANES + b] = buf[g, j]
+                d = int(P[P_DELAY, g])
+                B[_RD * LANES + b] = d
+                B[_RJ * LANES + b] = k0 % d if d > 0 else 0
+                n_delay[i] = max(n_delay[i], min(d, N_INPUT_S))
+                npl = int(P[P_NPLAY, g])
+                B[_RNP * LANES + b] = npl
+                n_play[i] = max(n_play[i], min(npl, MAX_PLAY))
+                for j in range(N_ACC):
+                    B[(_RACC + j) * LANES + b] = acc[j, g]
+                B[_RLIVE * LANES + b] = 1.0
+                if i * LANES + b >= m or status[0, g] != OK:
+                    _park(B, b)
         # the lane forms' block of the chunk (controllers._lanes): supervisor, controller state and parameters
         n_cb = c_p + C.shape[1] if lanes_on else 1
         CB = np.zeros((n_blk, n_cb * LANES))
@@ -356,31 +558,27 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                         CB[i, (_lanes.CTRL_S + j) * LANES + b] = S[g, j]
                     for j in range(C.shape[1]):
                         CB[i, (c_p + j) * LANES + b] = C[g, j]
-        xs = np.empty(nx)
-        xtl = np.empty(m)
         for k in range(n_steps):
             kg = k0 + k
-            if lanes_on:
-                # sample lane by lane; control and supervise block by block (the lane forms, vectorised);
-                # hold lane by lane. Every lane runs the kernels (the lanes without a live draw on
-                # values never read back)
-                for b in range(m):
-                    g = lo + b
-                    i, ln = b // LANES, b % LANES
-                    if status[0, g] != OK:
-                        if record:
-                            out_x[k, g] = np.nan
-                            out_u[k, g] = np.nan
-                        continue
-                    xt, y = _sample(L, i, ln, Pc[b], xs, noise[k, g])
-                    xtl[b] = xt
-                    if record:
-                        out_x[k, g] = xt
-                    CB[i, c_y * LANES + ln] = y
-                    CB[i, _lanes.SUP_Y * LANES + ln] = y
-                for i in range(n_blk):
-                    F = CB[i]
+            for i in range(n_blk):
+                B = L[i]
+                F = CB[i]
+                g0 = lo + i * LANES
+                nv = min(LANES, m - i * LANES)
+                # sample
+                for b in range(nv):
+                    B[_RNZ * LANES + b] = noise[k, g0 + b]
+                _sample_block(B, LANES)
+                if record:
+                    for b in range(nv):
+                        out_x[k, g0 + b] = B[_RXT * LANES + b] if B[_RLIVE * LANES + b] != 0.0 else np.nan
+                # control and supervise: the lane forms (vectorised; every lane runs them, the lanes without a
+                # running draw on values never read back), or lane by lane (scalar kernels)
+                if lanes_on:
                     for b in range(LANES):
+                        y = B[_RY * LANES + b]
+                        F[c_y * LANES + b] = y
+                        F[_lanes.SUP_Y * LANES + b] = y
                         F[c_live * LANES + b] = 1.0
                         F[_lanes.WATCH_LIVE * LANES + b] = 1.0
                         F[_lanes.SUP_LIVE * LANES + b] = 1.0
@@ -394,131 +592,42 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                         F[_lanes.SUP_U * LANES + b] = F[c_ret * LANES + b]
                         F[_lanes.SUP_WATCHED * LANES + b] = F[_lanes.WATCH_RET * LANES + b]
                     _lanes.supervise_lanes(F, LANES)
-                for b in range(m):
-                    g = lo + b
-                    i, ln = b // LANES, b % LANES
-                    if status[0, g] != OK:
-                        continue
-                    p = Pc[b]
-                    u = CB[i, _lanes.SUP_RET * LANES + ln]
-                    if not math.isfinite(u):
-                        status[0, g] = NONFINITE_CONTROL
-                        status[1, g] = kg
-                        if record:
-                            out_u[k, g] = np.nan
-                        _park(L, i, ln)
-                        _lanes_save(CB[i], ln, n_s, _lanes.SUP_NW, S, W, g)
-                        continue
-                    _hold(L, i, ln, p, u, kg, buf, ua, g, dt, record, out_u, k, w0, acc, xtl[b] - R[k, 0], sat_tol)
-            else:
-                # sample, control, supervise, hold: lane by lane (scalar kernels)
-                for b in range(m):
-                    g = lo + b
-                    i, ln = b // LANES, b % LANES
-                    if status[0, g] != OK:
-                        if record:
-                            out_x[k, g] = np.nan
-                            out_u[k, g] = np.nan
-                        continue
-                    p = Pc[b]
-                    xt, y = _sample(L, i, ln, p, xs, noise[k, g])
-                    if record:
-                        out_x[k, g] = xt
-                    rc = repeat(G[g], M[g], y, R[k, 0], R[k, 1], R[k, 2])
-                    u = _invoke(step, C[g], S[g], y, rc, R[k, 1], R[k, 2])
-                    u = supervise(Q[g], W[g], y, R[k, 0], u, watched_value(Q[g], S[g]))
-                    if not math.isfinite(u):
-                        status[0, g] = NONFINITE_CONTROL
-                        status[1, g] = kg
-                        if record:
-                            out_u[k, g] = np.nan
-                        _park(L, i, ln)
-                        continue
-                    _hold(L, i, ln, p, u, kg, buf, ua, g, dt, record, out_u, k, w0, acc, xt - R[k, 0], sat_tol)
-            # the plant over [t_k, t_k+1): RK4 substeps, lanes innermost (vectorised)
-            for i in range(n_blk):
-                _rk4_lanes(L, i, h, substeps)
-            for b in range(m):
-                g = lo + b
-                i, ln = b // LANES, b % LANES
-                if status[0, g] != OK:
-                    continue
-                bad = False
-                for j in range(nx):
-                    if not math.isfinite(L[i, _RX + j, ln]):
-                        bad = True
-                if bad:
-                    status[0, g] = NONFINITE_STATE
-                elif abs(L[i, _RX + SX, ln]) > x_limit:
-                    status[0, g] = DIVERGED
+                    for b in range(LANES):
+                        B[_RUC * LANES + b] = F[_lanes.SUP_RET * LANES + b]
                 else:
-                    continue
-                status[1, g] = kg
-                _park(L, i, ln)
-                if lanes_on:
-                    _lanes_save(CB[i], ln, n_s, _lanes.SUP_NW, S, W, g)
+                    for b in range(nv):
+                        if B[_RLIVE * LANES + b] != 0.0:
+                            g = g0 + b
+                            y = B[_RY * LANES + b]
+                            rc = repeat(G[g], M[g], y, R[k, 0], R[k, 1], R[k, 2])
+                            u = _invoke(step, C[g], S[g], y, rc, R[k, 1], R[k, 2])
+                            B[_RUC * LANES + b] = supervise(Q[g], W[g], y, R[k, 0], u, watched_value(Q[g], S[g]))
+                # hold: the input chain onto the plant; the record and the metrics
+                if _hold_block(B, LANES, dt, n_delay[i], n_play[i]):
+                    _fail(B, F, lanes_on, n_s, S, W, g0, nv, status, kg)
+                if record:
+                    for b in range(nv):
+                        out_u[k, g0 + b] = B[_RUA * LANES + b] if B[_RLIVE * LANES + b] != 0.0 else np.nan
+                if w0 >= 0 and kg >= w0:
+                    _accumulate_block(B, LANES, R[k, 0], sat_tol)
+                # the plant over [t_k, t_k+1): RK4 substeps, lanes innermost (vectorised)
+                _rk4_block(B, LANES, h, substeps)
+                if _check_block(B, LANES, x_limit):
+                    _fail(B, F, lanes_on, n_s, S, W, g0, nv, status, kg)
         for b in range(m):
+            B = L[b // LANES]
+            ln = b % LANES
+            g = lo + b
             for j in range(nx):
-                X[j, lo + b] = L[b // LANES, _RX + j, b % LANES]
-            if lanes_on and status[0, lo + b] == OK:
-                _lanes_save(CB[b // LANES], b % LANES, n_s, _lanes.SUP_NW, S, W, lo + b)
+                X[j, g] = B[(_RX + j) * LANES + ln]
+            ua[g] = B[_RUA * LANES + ln]
+            for j in range(N_INPUT_S):
+                buf[g, j] = B[(_RBUF + j) * LANES + ln]
+            for j in range(N_ACC):
+                acc[j, g] = B[(_RACC + j) * LANES + ln]
+            if lanes_on and status[0, g] == OK:
+                _lanes_save(CB[b // LANES], ln, n_s, _lanes.SUP_NW, S, W, g)
     return 0
-
-
-@nb.njit(cache=True, inline="always")
-def _sample(L, i, ln, p, xs, nz):
-    """(true displacement [m], measured output [m]) of lane ln of block i (xs: scratch state), sensor noise nz [m]"""
-    for j in range(N_PLANT_X):
-        xs[j] = L[i, _RX + j, ln]
-    return x_true(xs), quantize(sensor_out(p, xs) + nz, p[P_ADC_LSB])
-
-
-@nb.njit(cache=True, inline="always")
-def _hold(L, i, ln, p, u, kg, buf, ua, g, dt, record, out_u, k, w0, acc, e, sat_tol):
-    """the voltage u [V] of draw g (lane ln of block i) through the input chain onto its plant; its
-    record and metrics (tracking error e [m])"""
-    ua[g] = _input_chain(p, u, kg, buf[g], ua[g], dt)
-    L[i, _RU, ln] = input_hysteresis(p, ua[g], buf[g])
-    if record:
-        out_u[k, g] = ua[g]
-    if w0 >= 0 and kg >= w0:
-        _accumulate(acc, g, e, ua[g], p[_UMIN], p[_UMAX], sat_tol)
-
-
-@nb.njit(cache=True, inline="always")
-def _park(L, i, b):
-    """a failed lane: its plant at rest under 0 V, so that its (ignored) integration stays finite"""
-    for j in range(N_PLANT_X + 1):
-        L[i, _RX + j, b] = 0.0
-
-
-@nb.njit(cache=True, inline="always")
-def _accumulate(acc, g, e, u, u_min, u_max, sat_tol):
-    """one sample of the streamed metrics of lane g (see ``A_N`` ..): tracking error e [m], held voltage u [V]"""
-    n = acc[A_N, g]
-    # Neumaier-compensated sum of e^2
-    v = e * e
-    s = acc[A_SE2, g]
-    t = s + v
-    if abs(s) >= abs(v):
-        acc[A_CE2, g] += (s - t) + v
-    else:
-        acc[A_CE2, g] += (v - t) + s
-    acc[A_SE2, g] = t
-    ae = abs(e)
-    if ae > acc[A_EMAX, g] or n == 0.0:
-        acc[A_EMAX, g] = ae
-    if u <= u_min + sat_tol or u >= u_max - sat_tol:
-        acc[A_NSAT, g] += 1.0
-    if n > 0.0:
-        # Welford: mean and M2 of the increments u_k - u_{k-1}
-        d = u - acc[A_UPREV, g]
-        mean = acc[A_DMEAN, g]
-        mean_new = mean + (d - mean) / n
-        acc[A_DM2, g] += (d - mean) * (d - mean_new)
-        acc[A_DMEAN, g] = mean_new
-    acc[A_UPREV, g] = u
-    acc[A_N, g] = n + 1.0
 
 
 #: the loops for built-in kernels (``step`` = integer kind): compiled once, cached on disk
