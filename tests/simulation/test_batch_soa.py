@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import piezostage as ps
+from piezostage.controllers.pid import PARAMS as PID_PARAMS
 from piezostage.controllers.registry import builtin_kind
 from piezostage.models import StageParams
 from piezostage.models._kernels import N_PLANT_X, input_state, pack_plant
@@ -173,3 +174,100 @@ def test_bad_batch_options():
         ps.simulate_batch([p], ctrl, reference=1e-6, duration=0.01, fs=FS, record="all")
     with pytest.raises(ps.ParameterError, match="window"):
         ps.simulate_batch([p], ctrl, reference=1e-6, duration=0.01, fs=FS, record="metrics", window=0.01)
+
+
+def _direct_batch(kind, ctrls, P, R, noise, u_init, splits, chunk, nan_kp):
+    """``_kernels.closed_loop_batch`` called directly on the packed columns P (n_p, n_b), which may differ
+    per draw in every realism item (simulate_batch shares them), over the time blocks ``splits``"""
+    n_steps, n_b = noise.shape
+    C = engine._stack_padded([c.kernel.params for c in ctrls])
+    C[nan_kp, PID_PARAMS["KP"]] = np.nan  # a NaN voltage from the first step
+    S = engine._stack_padded([c.kernel.state0 for c in ctrls])
+    Q, W = engine._supervisors(ctrls)
+    G, M = engine._repetitive_rows(ctrls)
+    X = np.ascontiguousarray(engine.initial_state(P.T, u_init).T)
+    ua, buf = u_init.copy(), input_state(P.T, u_init)
+    status = np.zeros((2, n_b), dtype=np.int64)
+    status[1] = n_steps
+    acc = np.zeros((_kernels.N_ACC, n_b))
+    out_x, out_u = np.empty((n_steps, n_b)), np.empty((n_steps, n_b))
+    for lo, hi in zip((0,) + splits, splits + (n_steps,)):
+        _kernels.closed_loop_batch(kind, C, S, Q, W, G, M, P, R[lo:hi], noise[lo:hi], ua, buf, X, lo, 1 / FS, 10,
+                                   engine.X_LIMIT, chunk, out_x[lo:hi], out_u[lo:hi], status, 0, 1e-4, acc)
+    return out_x, out_u, status, acc
+
+
+def _scalar_column(kind, ctrl, p_row, R, noise_col, u_init, nan_kp=False):
+    """one draw on the scalar loop with its packed column and noise: (x, u, status, step)"""
+    n_steps = R.shape[0]
+    P = p_row[None, :].copy()
+    ctrl.reset()
+    k = ctrl.kernel
+    C = k.params[None, :].copy()
+    if nan_kp:
+        C[0, PID_PARAMS["KP"]] = np.nan
+    Q, W = engine._supervisors([ctrl])
+    G, M = engine._repetitive_rows([ctrl])
+    out_y, out_u = np.zeros((n_steps, 1)), np.zeros((n_steps, 1))
+    out_x = np.zeros((n_steps, 1, N_PLANT_X))
+    u0 = np.array([u_init])
+    status, step = _kernels.closed_loop(kind, C, k.state0[None, :].copy(), Q, W, G, M, P,
+                                        np.zeros((1, 1)), np.ascontiguousarray(R[:, None, :]),
+                                        np.ascontiguousarray(noise_col[:, None]), np.zeros((n_steps, 1)), u0.copy(),
+                                        input_state(P, u0), engine.initial_state(P, u0), 0, 1 / FS, 10, engine.X_LIMIT,
+                                        out_y, out_u, out_x, np.zeros(0, dtype=np.int64), np.empty((n_steps, 1, 0)))
+    x = out_x[:, 0, 0] + out_x[:, 0, 3] + out_x[:, 0, 7] + out_x[:, 0, 8]
+    return x, out_u[:, 0], status, step
+
+
+def test_vector_block_with_per_draw_input_chains_and_failures_mid_block(twin):
+    """the vectorised sampling, input chain, metrics and failure check of a block: draws whose columns differ in
+    every input-chain item (delay 0-7 with the delay line's slot carried across time blocks that do not start at a
+    multiple of it, slew, DAC/ADC on and off, 0-3 input plays, creep and contact in some lanes only), sensor noise,
+    and draws that fail (a non-finite controller output at the first step, divergences later) while the others of
+    their block go on: every draw's trajectory, status, step and metrics are the scalar loop's"""
+    nom = twin.nominal_params("x")
+    base = twin.realism.replace(mismatch=None, noise_rms=0.0)
+    realisms = [base, base.replace(delay_samples=0, dac_bits=0, adc_bits=0, slew_rate=2e4),
+                base.replace(delay_samples=3, input_play=((0.2, 0.1), (0.6, 0.1))),
+                base.replace(delay_samples=7, creep_amplitude=0.02, sensor_bandwidth=0.0),
+                base.replace(delay_samples=2, contact_stiffness=0.5, contact_position=8e-6, contact_damping=5.0,
+                             input_play=((0.3, 0.05),), slew_rate=5e4),
+                base.replace(delay_samples=5, input_play=((0.1, 0.05), (0.4, 0.05), (0.9, 0.05)), adc_bits=12)]
+    good = ps.PID(ps.design_pid(nom, fs=FS))
+    big = StageParams(u_min=-1e6, u_max=1e6)
+    unstable = lambda kp: ps.PID(ps.PIDGains(fs=FS, kp=kp, u_min=-1e6, u_max=1e6))  # noqa: E731
+    draws = [(nom.replace(k=nom.k * (1 + 0.01 * i)), realisms[i % len(realisms)], good) for i in range(13)]
+    # unstable loops that fail in the first, second and third time block
+    draws[2] = (big, ps.Realism.ideal(), unstable(2.8e5))
+    draws[5] = (nom, realisms[1], ps.PID(ps.PIDGains(fs=FS, kp=1.0)))  # its kp set to NaN below
+    draws[8] = (big.replace(m=big.m * 0.9), ps.Realism.ideal(), unstable(2.5e5))
+    draws[11] = (big.replace(m=big.m * 0.9), ps.Realism.ideal(), unstable(2.8e5))
+    P = np.ascontiguousarray(np.stack([pack_plant(p, r) for p, r, _ in draws], axis=1))
+    u_init = np.array([0.0 if p is big or p.u_min < -1e5 else p.u_min for p, _, _ in draws])
+    n_steps = 500
+    R = ps.multi_reference().sample(n_steps, 1 / FS)
+    noise = np.random.default_rng(11).standard_normal((n_steps, len(draws))) * 2e-9
+    kind = builtin_kind(good.kernel.step)
+    refs = [_scalar_column(kind, c, P[:, b], R, noise[:, b], u_init[b], b == 5) for b, (_, _, c) in enumerate(draws)]
+    assert refs[5][2] == _kernels.NONFINITE_CONTROL and refs[5][3] == 0
+    assert {refs[b][2] for b in (2, 8, 11)} == {_kernels.NONFINITE_STATE, _kernels.DIVERGED}
+    assert 0 < refs[11][3] < 137 < refs[8][3] < 330 < refs[2][3] < n_steps
+    assert all(r[2] == _kernels.OK for b, r in enumerate(refs) if b not in (2, 5, 8, 11))
+    for chunk in (8, 16):  # 2 chunks of 1 and 1 chunk of 2 blocks (the last one partly filled)
+        for _, _, c in draws:
+            c.reset()
+        out_x, out_u, status, acc = _direct_batch(kind, [c for _, _, c in draws], P, R, noise, u_init, (137, 330),
+                                                  chunk, 5)
+        for b, (x, u, st, step) in enumerate(refs):
+            assert (status[0, b], status[1, b]) == (st, step), b
+            n = step + 1 if st != _kernels.OK else n_steps
+            assert np.array_equal(out_x[:n, b], x[:n]) and np.all(np.isnan(out_x[n:, b])), b
+            if st == _kernels.NONFINITE_CONTROL:
+                assert np.array_equal(out_u[:step, b], u[:step]) and np.all(np.isnan(out_u[step:, b]))
+            else:
+                assert np.array_equal(out_u[:n, b], u[:n]) and np.all(np.isnan(out_u[n:, b])), b
+            if st == _kernels.OK:
+                e = x - R[:, 0]
+                assert acc[_kernels.A_N, b] == n_steps and acc[_kernels.A_EMAX, b] == np.max(np.abs(e))
+                assert acc[_kernels.A_SE2, b] + acc[_kernels.A_CE2, b] == pytest.approx(np.sum(e * e), rel=1e-12)

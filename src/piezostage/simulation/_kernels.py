@@ -21,9 +21,10 @@ from ..controllers import _lanes
 from ..controllers._dispatch import step_builtin
 from ..controllers.repetitive import RC_PARAMS, repeat
 from ..controllers.supervisor import supervise, watched_value
-from ..models._kernels import (N_DELAY, N_INPUT_S, N_PLANT_P, N_PLANT_X, P_ADC_LSB, P_DAC_LSB, P_DELAY, P_NPLAY, P_PLAY_R,
-                               P_PLAY_W, P_PLAY_W0, P_SENS_W, P_SLEW, SC1, SC2, SQ, SX, SYS,
-                               input_hysteresis, plant_deriv, plant_rhs, quantize, rk4_axis, sensor_out)
+from ..models._kernels import (N_DELAY, N_INPUT_S, N_PLANT_P, N_PLANT_X, P_ADC_LSB, P_CA1, P_CA2, P_CC, P_CR1, P_CR2,
+                               P_DAC_LSB, P_DELAY, P_KC, P_NPLAY, P_PLAY_R, P_PLAY_W, P_PLAY_W0, P_SENS_W, P_SLEW, SC1, SC2,
+                               SQ, SX, SYS, input_hysteresis, plant_deriv_items, plant_rhs, quantize, rk4_axis,
+                               sensor_out)
 from ..models.params import IDX
 from ..models.twin import MAX_PLAY
 
@@ -237,46 +238,80 @@ def _store(B, u, dst, a):
 
 
 @nb.njit(cache=True, inline="always")
-def _stage(B, u, co, src):
-    """the plant derivative of lane u at its state + co * (the derivative in rows src..)"""
+def _stage(B, u, co, src, creep, contact):
+    """the plant derivative of lane u at its state + co * (the derivative in rows src..); src < 0: at its state"""
     x0 = _o(_RX)
-    return plant_deriv(_column(B, u), B[u + x0] + co * B[u + src], B[u + x0 + _o(1)] + co * B[u + src + _o(1)],
-                       B[u + x0 + _o(2)] + co * B[u + src + _o(2)], B[u + x0 + _o(3)] + co * B[u + src + _o(3)],
-                       B[u + x0 + _o(4)] + co * B[u + src + _o(4)], B[u + x0 + _o(5)] + co * B[u + src + _o(5)],
-                       B[u + x0 + _o(6)] + co * B[u + src + _o(6)], B[u + x0 + _o(7)] + co * B[u + src + _o(7)],
-                       B[u + x0 + _o(8)] + co * B[u + src + _o(8)], B[u + _o(_RU)], 0.0)
+    if src < 0:
+        return plant_deriv_items(_column(B, u), B[u + x0], B[u + x0 + _o(1)], B[u + x0 + _o(2)], B[u + x0 + _o(3)],
+                                 B[u + x0 + _o(4)], B[u + x0 + _o(5)], B[u + x0 + _o(6)], B[u + x0 + _o(7)],
+                                 B[u + x0 + _o(8)], B[u + _o(_RU)], 0.0, creep, contact)
+    s = nb.uint64(src)
+    return plant_deriv_items(_column(B, u), B[u + x0] + co * B[u + s], B[u + x0 + _o(1)] + co * B[u + s + _o(1)],
+                             B[u + x0 + _o(2)] + co * B[u + s + _o(2)], B[u + x0 + _o(3)] + co * B[u + s + _o(3)],
+                             B[u + x0 + _o(4)] + co * B[u + s + _o(4)], B[u + x0 + _o(5)] + co * B[u + s + _o(5)],
+                             B[u + x0 + _o(6)] + co * B[u + s + _o(6)], B[u + x0 + _o(7)] + co * B[u + s + _o(7)],
+                             B[u + x0 + _o(8)] + co * B[u + s + _o(8)], B[u + _o(_RU)], 0.0, creep, contact)
 
 
-@nb.njit(cache=True, error_model="numpy")
-def _rk4_block(B, n, h, substeps):
-    """``substeps`` RK4 steps of length h [s] of the n = LANES plants of block B: stage by stage, the
-    lanes innermost (short independent bodies, vectorised and overlapped), branch-free; the arithmetic
-    of ``models._kernels.rk4_axis`` (bitwise the same)"""
+@nb.njit(cache=True, inline="always")
+def _rk4_items(B, n, h, substeps, creep, contact):
+    """``_rk4_block`` with the creep / contact terms of the plant (``plant_deriv_items``) or without"""
     hh = 0.5 * h
     h6 = h / 6.0
     x0 = _o(_RX)
-    k1, k2, k3, k4 = _o(_RK), _o(_RK + N_PLANT_X), _o(_RK + 2 * N_PLANT_X), _o(_RK + 3 * N_PLANT_X)
+    k1, k2, k3, k4 = _RK * LANES, (_RK + N_PLANT_X) * LANES, (_RK + 2 * N_PLANT_X) * LANES, (_RK + 3 * N_PLANT_X) * LANES
     for _ in range(substeps):
         for b in range(n):
             u = nb.uint64(b)
-            _store(B, u, k1, plant_deriv(_column(B, u), B[u + x0], B[u + x0 + _o(1)], B[u + x0 + _o(2)],
-                                         B[u + x0 + _o(3)], B[u + x0 + _o(4)], B[u + x0 + _o(5)], B[u + x0 + _o(6)],
-                                         B[u + x0 + _o(7)], B[u + x0 + _o(8)], B[u + _o(_RU)], 0.0))
+            _store(B, u, nb.uint64(k1), _stage(B, u, 0.0, -1, creep, contact))
         for b in range(n):
             u = nb.uint64(b)
-            _store(B, u, k2, _stage(B, u, hh, k1))
+            _store(B, u, nb.uint64(k2), _stage(B, u, hh, k1, creep, contact))
         for b in range(n):
             u = nb.uint64(b)
-            _store(B, u, k3, _stage(B, u, hh, k2))
+            _store(B, u, nb.uint64(k3), _stage(B, u, hh, k2, creep, contact))
         for b in range(n):
             u = nb.uint64(b)
-            _store(B, u, k4, _stage(B, u, h, k3))
+            _store(B, u, nb.uint64(k4), _stage(B, u, h, k3, creep, contact))
         for b in range(n):
             u = nb.uint64(b)
             for j in range(N_PLANT_X):
                 o = nb.uint64(j * LANES)
-                B[u + x0 + o] = B[u + x0 + o] + h6 * (B[u + k1 + o] + 2.0 * B[u + k2 + o] + 2.0 * B[u + k3 + o]
-                                                      + B[u + k4 + o])
+                B[u + x0 + o] = B[u + x0 + o] + h6 * (B[u + nb.uint64(k1) + o] + 2.0 * B[u + nb.uint64(k2) + o]
+                                                      + 2.0 * B[u + nb.uint64(k3) + o] + B[u + nb.uint64(k4) + o])
+
+
+#: the plant items a block's RK4 computes (``_rk4_block``): bits, set when some lane of the block has the item on
+RK_CREEP, RK_CONTACT = 1, 2
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _rk4_block(B, n, h, substeps, items):
+    """``substeps`` RK4 steps of length h [s] of the n = LANES plants of block B: stage by stage, the
+    lanes innermost (short independent bodies, vectorised and overlapped), branch-free; the arithmetic
+    of ``models._kernels.rk4_axis`` (bitwise the same), without the terms of the items (``RK_CREEP``,
+    ``RK_CONTACT``) switched off in every lane of the block (``plant_deriv_items``: exact zeros)"""
+    if items == RK_CREEP | RK_CONTACT:
+        _rk4_items(B, n, h, substeps, True, True)
+    elif items == RK_CREEP:
+        _rk4_items(B, n, h, substeps, True, False)
+    elif items == RK_CONTACT:
+        _rk4_items(B, n, h, substeps, False, True)
+    else:
+        _rk4_items(B, n, h, substeps, False, False)
+
+
+@nb.njit(cache=True, inline="always")
+def _block_items(B):
+    """the plant items (``RK_CREEP`` ..) some lane of block B has on (non-zero coefficients in its column)"""
+    items = 0
+    for b in range(LANES):
+        if B[P_CA1 * LANES + b] != 0.0 or B[P_CA2 * LANES + b] != 0.0 or B[P_CR1 * LANES + b] != 0.0 \
+                or B[P_CR2 * LANES + b] != 0.0:
+            items |= RK_CREEP
+        if B[P_KC * LANES + b] != 0.0 or B[P_CC * LANES + b] != 0.0:
+            items |= RK_CONTACT
+    return items
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -520,6 +555,7 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
         L = np.zeros((n_blk, N_BLOCK_ROWS * LANES))
         n_delay = np.zeros(n_blk, dtype=np.int64)
         n_play = np.zeros(n_blk, dtype=np.int64)
+        items = np.zeros(n_blk, dtype=np.int64)
         for i in range(n_blk):
             B = L[i]
             for b in range(LANES):
@@ -543,6 +579,7 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                 B[_RLIVE * LANES + b] = 1.0
                 if i * LANES + b >= m or status[0, g] != OK:
                     _park(B, b)
+            items[i] = _block_items(B)
         # the lane forms' block of the chunk (controllers._lanes): supervisor, controller state and parameters
         n_cb = c_p + C.shape[1] if lanes_on else 1
         CB = np.zeros((n_blk, n_cb * LANES))
@@ -611,7 +648,7 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                 if w0 >= 0 and kg >= w0:
                     _accumulate_block(B, LANES, R[k, 0], sat_tol)
                 # the plant over [t_k, t_k+1): RK4 substeps, lanes innermost (vectorised)
-                _rk4_block(B, LANES, h, substeps)
+                _rk4_block(B, LANES, h, substeps, items[i])
                 if _check_block(B, LANES, x_limit):
                     _fail(B, F, lanes_on, n_s, S, W, g0, nv, status, kg)
         for b in range(m):
