@@ -29,18 +29,23 @@ import subprocess
 import sys
 import time
 
-import numba as nb
-import numpy as np
+# one BLAS thread, as the CLI sets it: no BLAS worker spinning beside numba's threads after the design's
+# linear algebra (it took ~9 % of the CPU samples of a batch run)
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-import piezostage as ps
-from piezostage.controllers.registry import builtin_kind
-from piezostage.controllers.supervisor import supervise, watched_value
-from piezostage.models._kernels import (N_INPUT_S, N_PLANT_X, P_ADC_LSB, SC1, SC2, SQ, SUA, SX, input_hysteresis, pack_plant,
+import numba as nb  # noqa: E402
+import numpy as np  # noqa: E402
+
+import piezostage as ps  # noqa: E402
+from piezostage.controllers.registry import builtin_kind  # noqa: E402
+from piezostage.controllers.supervisor import supervise, watched_value  # noqa: E402
+from piezostage.models._kernels import (N_INPUT_S, N_PLANT_X, P_ADC_LSB, SC1, SC2, SQ, SUA, SX, input_hysteresis, pack_plant,  # noqa: E402
                                         quantize, rk4_axis, sensor_out)
-from piezostage.scale import Uncertainty
-from piezostage.simulation import _kernels as K
-from piezostage.simulation._kernels import _invoke
-from piezostage.simulation.engine import _stack_padded, _supervisors
+from piezostage.scale import Uncertainty  # noqa: E402
+from piezostage.simulation import _kernels as K  # noqa: E402
+from piezostage.simulation._kernels import _invoke  # noqa: E402
+from piezostage.simulation.engine import _stack_padded, _supervisors  # noqa: E402
 
 FS = 20e3
 SPREAD = "m=0.1,k=0.1,T=0.05:uniform,beta0=0.2,sigma1=0.2,psi3=0.2"

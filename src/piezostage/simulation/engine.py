@@ -305,13 +305,14 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
 
 
 def _auto_chunk(n_b: int) -> int:
-    """lanes per thread task: every thread busy, whole vector blocks (``_kernels.LANES``), at most 4 blocks
-    (the chunk's plant rows and states stay in the core's caches)"""
+    """lanes per thread task: whole vector blocks (``_kernels.LANES``), at most 2 (the threads take the tasks
+    one at a time, so that a thread slowed down by another process leaves the rest to the others), fewer
+    tasks than threads only when there are fewer blocks"""
     import numba
 
     w = _kernels.LANES
     per = -(-n_b // max(1, numba.get_num_threads()))
-    return int(min(4 * w, max(w, -(-per // w) * w)))
+    return int(min(2 * w, max(w, -(-per // w) * w)))
 
 
 #: steps per time block of a metrics-only batch: about 2**21 noise samples in memory at a time
@@ -369,7 +370,8 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     check_rate(fs, substeps, rows)
     P = np.ascontiguousarray(np.stack(rows, axis=1))
     R = np.ascontiguousarray(_sample("reference", reference, n_steps, dt))
-    rngs = [np.random.default_rng([seed, first_draw + b]) for b in range(n_b)]
+    # the draws' noise generators (none without noise)
+    rngs = [np.random.default_rng([seed, first_draw + b]) for b in range(n_b)] if realism.noise_rms > 0 else []
     u_init = np.array([p.u_min for p in plants])
     X = np.zeros((N_PLANT_X, n_b))
     X[SUA] = u_init
@@ -391,14 +393,22 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
         out_u = np.empty((n_steps, n_b))
         block = n_steps
     noise = np.zeros((block, n_b))
+    import numba
+
     for lo in range(0, n_steps, block):
         hi = min(n_steps, lo + block)
-        for b, g in enumerate(rngs if realism.noise_rms > 0 else ()):
+        for b, g in enumerate(rngs):
             # drawn block by block: the same stream as one draw of n_steps samples
             noise[: hi - lo, b] = g.standard_normal(hi - lo) * realism.noise_rms
         ox, ou = (out_x, out_u) if metrics else (out_x[lo:hi], out_u[lo:hi])
-        loop(step, C, S, Q, W, G, M, P, R[lo:hi], noise[: hi - lo], ua, buf, X, lo, dt, substeps, X_LIMIT, chunk,
-             ox, ou, status, w0 if metrics else -1, sat_tol, acc)
+        # the threads take the chunks one at a time (dynamic schedule: a thread that another process slows
+        # down leaves the remaining chunks to the others)
+        schedule = numba.set_parallel_chunksize(1)
+        try:
+            loop(step, C, S, Q, W, G, M, P, R[lo:hi], noise[: hi - lo], ua, buf, X, lo, dt, substeps, X_LIMIT, chunk,
+                 ox, ou, status, w0 if metrics else -1, sat_tol, acc)
+        finally:
+            numba.set_parallel_chunksize(schedule)
         if np.all(status[0] != _kernels.OK):
             break
     if raise_on_failure and np.any(status[0] != _kernels.OK):
