@@ -1114,16 +1114,22 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
 def _preload(config: SuiteConfig, figures: bool) -> None:
     """import what the study's tasks import on first use (the study's sub-packages, python-control for the
     PID design and the loop linearisation, matplotlib when there are figures) and load the simulator's
-    compiled loop from numba's cache (one period of the plant) into this process, so that the workers
-    forked after it start with them"""
+    compiled loops from numba's cache (one period of the plant each) into this process, so that the
+    workers forked after it start with them"""
     import control  # noqa: F401 - python-control, imported on first use by the PID design and linearize
 
     from .. import analysis, identification, learning, scale, tuning  # noqa: F401
+    from ..controllers.openloop import OpenLoop
     from ..deploy import measure  # noqa: F401
+    from ..deploy.twin import TwinInterface
     from ..simulation import simulate
     from . import learning_phase, loops, robustness  # noqa: F401
 
-    simulate(config.stage(), excitation=0.0, duration=1.0 / config.fs, fs=config.fs, substeps=config.substeps)
+    stage = config.stage()
+    simulate(stage, excitation=0.0, duration=1.0 / config.fs, fs=config.fs, substeps=config.substeps)
+    twin = TwinInterface(stage, fs=config.fs)  # and the measured loops' periods (TwinInterface.lockstep)
+    twin.open()
+    twin.lockstep(OpenLoop(1.0 / config.fs), np.zeros((1, 3)))
 
     if figures:
         from ..reports import experiment_figures, frequency_figures, learning_figures, report  # noqa: F401
