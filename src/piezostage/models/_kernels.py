@@ -138,22 +138,17 @@ def plant_deriv(p, x, v, z, q, qd, ua, ys, c1, c2, u, d):
     """time derivative of the plant state (x, v, z, q, qd, ua, ys, c1, c2) as a tuple, under DAC
     voltage ``u`` [V] and external force ``d`` [N]; Eq. (6) plus the realism items (scalar form,
     so that the integrator keeps the state in registers)"""
-    w2 = p[P_W2]
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = plant_deriv_items(p, x, v, z, q, qd, ua, ys, c1, c2, u, d, p[_b1] * p[_s1],
-                                                           p[P_KAPPA2] * w2 * w2, 2.0 * p[P_ZETA2] * w2, w2 * w2,
-                                                           True, True)
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = plant_deriv_items(p, x, v, z, q, qd, ua, ys, c1, c2, u, d, True, True)
     return a0, a1, a2, a3, a4, a5, a6, a7, a8
 
 
 @nb.njit(cache=True, inline="always")
-def plant_deriv_items(p, x, v, z, q, qd, ua, ys, c1, c2, u, d, b1s1, kw2w2, zw2, w2w2, creep, contact):
-    """:func:`plant_deriv` given the products of row entries it needs (b1s1 = beta1 sigma1, kw2w2 =
-    kappa2 w2 w2, zw2 = 2 zeta2 w2, w2w2 = w2 w2, in that order of operations: a caller that keeps them
-    across calls gets the same values), with the creep and the contact terms left out when ``creep`` /
-    ``contact`` is False (constants: the compiler drops them). Bitwise :func:`plant_deriv` when the item
-    is switched off in the row (zeros, ``pack_plant``): its terms are then exact zeros that leave every
-    state as it is (+0.0 where it matters), except on a non-finite state, which fails the run in the same
-    step either way."""
+def plant_deriv_items(p, x, v, z, q, qd, ua, ys, c1, c2, u, d, creep, contact):
+    """:func:`plant_deriv` with the creep and the contact terms left out when ``creep`` / ``contact`` is
+    False (constants: the compiler drops them). Bitwise :func:`plant_deriv` when the item is switched
+    off in the row (zeros, ``pack_plant``) and, for creep, c1 = c2 = +0.0: its terms are then exact
+    zeros (+0.0 whatever the signs; creep's derivatives keep c1, c2 at +0.0), except on a non-finite
+    state, which fails the run in the same step either way."""
     ue = ua if p[P_AMP_W] > 0.0 else u
     F = p[_gu] * ue
     av = abs(v)
@@ -161,7 +156,7 @@ def plant_deriv_items(p, x, v, z, q, qd, ua, ys, c1, c2, u, d, b1s1, kw2w2, zw2,
     psi = x * (p[_p1] + x2 * (p[_p3] + x2 * p[_p5]))
     # the contact: a spring-damper that only pushes, while the sensor point is beyond x_c (all
     # zero when off: the force is then exactly 0 whatever the branch)
-    dv = F - p[_c] * v - p[_k] * x - psi - p[_b0] * z + b1s1 * av * z
+    dv = F - p[_c] * v - p[_k] * x - psi - p[_b0] * z + p[_b1] * p[_s1] * av * z
     if contact:
         pen = x + q + c1 + c2 - p[P_XC]
         fc = p[P_KC] * pen + p[P_CC] * (v + qd)
@@ -173,8 +168,9 @@ def plant_deriv_items(p, x, v, z, q, qd, ua, ys, c1, c2, u, d, b1s1, kw2w2, zw2,
     # the realism items without branches: a switched-off item has zero coefficients in the row
     # (pack_plant), so that its derivatives are exactly zero and its states stay where they are
     # (q, qd of a switched-off mode: the simulator starts them at rest)
+    w2 = p[P_W2]
     fk = F / p[_k]
-    dqd = kw2w2 * fk - zw2 * qd - w2w2 * q
+    dqd = p[P_KAPPA2] * w2 * w2 * fk - 2.0 * p[P_ZETA2] * w2 * qd - w2 * w2 * q
     dua = p[P_AMP_W] * (u - ua)
     dc1 = 0.0
     dc2 = 0.0

@@ -22,9 +22,9 @@ from ..controllers._dispatch import step_builtin
 from ..controllers.repetitive import RC_PARAMS, repeat
 from ..controllers.supervisor import supervise, watched_value
 from ..models._kernels import (N_DELAY, N_INPUT_S, N_PLANT_P, N_PLANT_X, P_ADC_LSB, P_CA1, P_CA2, P_CC, P_CR1, P_CR2,
-                               P_DAC_LSB, P_DELAY, P_KAPPA2, P_KC, P_NPLAY, P_PLAY_R, P_PLAY_W, P_PLAY_W0, P_SENS_W,
-                               P_SLEW, P_W2, P_ZETA2, SC1, SC2, SQ, SX, SYS, input_hysteresis, plant_deriv_items,
-                               plant_rhs, quantize, rk4_axis, sensor_out)
+                               P_DAC_LSB, P_DELAY, P_KC, P_NPLAY, P_PLAY_R, P_PLAY_W, P_PLAY_W0, P_SENS_W, P_SLEW, SC1, SC2,
+                               SQ, SX, SYS, input_hysteresis, plant_deriv_items, plant_rhs, quantize, rk4_axis,
+                               sensor_out)
 from ..models.params import IDX
 from ..models.twin import MAX_PLAY
 
@@ -40,7 +40,6 @@ STATUS_TEXT = {
 }
 
 _UMIN, _UMAX = IDX["u_min"], IDX["u_max"]
-_B1, _S1 = IDX["beta1"], IDX["sigma1"]
 
 
 @nb.njit(cache=True, inline="always")
@@ -196,8 +195,7 @@ N_ACC = 8
 #: slot, the play count; the period's values: sensor noise, true and measured displacement, the
 #: supervised controller output (then saturated and quantised), the voltage out of the delay line, the
 #: plays' weighted sum; the lane's run flag (1.0 while its draw runs; 0.0 failed or padding), the status
-#: it fails with in this period (0: none), the metric accumulators (``A_N`` ..), the products of plant
-#: entries the RK4 stages need (computed once: ``plant_deriv_items``)
+#: it fails with in this period (0: none), the metric accumulators (``A_N`` ..)
 _RX = N_PLANT_P
 _RU = _RX + N_PLANT_X
 _RK = _RU + 1
@@ -215,8 +213,7 @@ _RHY = _RUN + 1
 _RLIVE = _RHY + 1
 _RBAD = _RLIVE + 1
 _RACC = _RBAD + 1
-_RPRE = _RACC + N_ACC           # the products of plant entries the RK4 stages need (plant_deriv_items)
-N_BLOCK_ROWS = _RPRE + 4
+N_BLOCK_ROWS = _RACC + N_ACC
 
 
 @nb.njit(cache=True, inline="always")
@@ -247,15 +244,13 @@ def _stage(B, u, co, src, creep, contact):
     if src < 0:
         return plant_deriv_items(_column(B, u), B[u + x0], B[u + x0 + _o(1)], B[u + x0 + _o(2)], B[u + x0 + _o(3)],
                                  B[u + x0 + _o(4)], B[u + x0 + _o(5)], B[u + x0 + _o(6)], B[u + x0 + _o(7)],
-                                 B[u + x0 + _o(8)], B[u + _o(_RU)], 0.0, B[u + _o(_RPRE)], B[u + _o(_RPRE + 1)],
-                                 B[u + _o(_RPRE + 2)], B[u + _o(_RPRE + 3)], creep, contact)
+                                 B[u + x0 + _o(8)], B[u + _o(_RU)], 0.0, creep, contact)
     s = nb.uint64(src)
     return plant_deriv_items(_column(B, u), B[u + x0] + co * B[u + s], B[u + x0 + _o(1)] + co * B[u + s + _o(1)],
                              B[u + x0 + _o(2)] + co * B[u + s + _o(2)], B[u + x0 + _o(3)] + co * B[u + s + _o(3)],
                              B[u + x0 + _o(4)] + co * B[u + s + _o(4)], B[u + x0 + _o(5)] + co * B[u + s + _o(5)],
                              B[u + x0 + _o(6)] + co * B[u + s + _o(6)], B[u + x0 + _o(7)] + co * B[u + s + _o(7)],
-                             B[u + x0 + _o(8)] + co * B[u + s + _o(8)], B[u + _o(_RU)], 0.0, B[u + _o(_RPRE)],
-                             B[u + _o(_RPRE + 1)], B[u + _o(_RPRE + 2)], B[u + _o(_RPRE + 3)], creep, contact)
+                             B[u + x0 + _o(8)] + co * B[u + s + _o(8)], B[u + _o(_RU)], 0.0, creep, contact)
 
 
 @nb.njit(cache=True, inline="always")
@@ -294,9 +289,8 @@ RK_CREEP, RK_CONTACT = 1, 2
 def _rk4_block(B, n, h, substeps, items):
     """``substeps`` RK4 steps of length h [s] of the n = LANES plants of block B: stage by stage, the
     lanes innermost (short independent bodies, vectorised and overlapped), branch-free; the arithmetic
-    of ``models._kernels.rk4_axis`` (bitwise the same), the products of plant entries it needs computed once
-    (rows ``_RPRE``..), without the terms of the items (``RK_CREEP``, ``RK_CONTACT``) switched off in every
-    lane of the block (``plant_deriv_items``: exact zeros)"""
+    of ``models._kernels.rk4_axis`` (bitwise the same), without the terms of the items (``RK_CREEP``,
+    ``RK_CONTACT``) switched off in every lane of the block (``plant_deriv_items``: exact zeros)"""
     if items == RK_CREEP | RK_CONTACT:
         _rk4_items(B, n, h, substeps, True, True)
     elif items == RK_CREEP:
@@ -582,12 +576,6 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                 n_play[i] = max(n_play[i], min(npl, MAX_PLAY))
                 for j in range(N_ACC):
                     B[(_RACC + j) * LANES + b] = acc[j, g]
-                # as plant_deriv computes them
-                w2 = P[P_W2, g]
-                B[_RPRE * LANES + b] = P[_B1, g] * P[_S1, g]
-                B[(_RPRE + 1) * LANES + b] = P[P_KAPPA2, g] * w2 * w2
-                B[(_RPRE + 2) * LANES + b] = 2.0 * P[P_ZETA2, g] * w2
-                B[(_RPRE + 3) * LANES + b] = w2 * w2
                 B[_RLIVE * LANES + b] = 1.0
                 if i * LANES + b >= m or status[0, g] != OK:
                     _park(B, b)
