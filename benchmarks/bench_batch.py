@@ -29,10 +29,11 @@ import subprocess
 import sys
 import time
 
-# one BLAS thread, as the CLI sets it: no BLAS worker spinning beside numba's threads after the design's
-# linear algebra (it took ~9 % of the CPU samples of a batch run)
-for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+from piezostage._threads import default_blas_env  # imports no numpy
+
+# one BLAS thread, as the CLI sets it (before numpy loads): no BLAS worker spinning beside numba's threads
+# after the design's linear algebra (it took ~9 % of the CPU samples of a batch run)
+default_blas_env()
 
 import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
