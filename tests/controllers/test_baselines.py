@@ -293,3 +293,17 @@ def test_sign_variant_chatters(twin, smc_gains):
     w = sign.window(t0)
     assert _metrics(sign, t0)[0] > 5 * _metrics(smooth, t0)[0]   # METHOD: about 275 per mille
     assert np.std(np.diff(sign.u[w, 0])) > 20 * np.std(np.diff(smooth.u[w, 0]))
+
+
+def test_stacked_frequency_response_is_python_controls_bit_for_bit(twin):
+    """the design grid evaluates the sampled plant at every point in one stacked solve: the numbers of
+    python-control's own per-point evaluation (``StateSpace.__call__``), bit for bit"""
+    dp = design_plant(twin, fs=FS)
+    grid = baselines._LoopGrid(dp, FS, n=1500)
+    for kk, P in zip(baselines._stiffnesses(dp.params), grid.P):
+        G = baselines.plant_discrete(dp, FS, kk)
+        assert G.nstates > 1
+        assert P.tobytes() == np.asarray(G(grid.z)).reshape(-1).tobytes()
+    one = ct.ss(ct.tf([1.0], [1.0, -0.5], 1.0 / FS))  # python-control's closed form for one state
+    z = grid.z[:50]
+    assert baselines._frequency_response(one, z).tobytes() == np.asarray(one(z)).reshape(-1).tobytes()

@@ -90,3 +90,21 @@ def test_fixed_time_law_reaches_zero_at_T_f(Q):
     k1, k2 = lqr_gains(150.0)
     sl = solve_ivp(lambda t, x: [x[1], -(k1 * x[0] + k2 * x[1])], (0.0, T_f), x0, rtol=1e-10, atol=1e-16)
     assert abs(sl.y[0, -1]) > 100 * e_end
+
+
+def test_memoised_riccati_solve_is_the_solve_bit_for_bit():
+    """the gains of the same weights are solved once per process: the same numbers as scipy's solve each time,
+    and a caller that changes its array does not change what the next caller gets"""
+    import scipy.linalg
+
+    for f_n, zeta in ((310.0, 0.7071067811865476), (310.0, 0.9), (123.4, 1.0)):
+        Q, r = lqr_weights(f_n, zeta)
+        P = scipy.linalg.solve_continuous_are(A_ERR, B_ERR, Q, np.array([[r]]))
+        expected = (B_ERR.T @ P / r).ravel()
+        first = lqr_gains_from_weights(Q, r)
+        assert first.tobytes() == expected.tobytes()
+        first[:] = -1.0
+        again = lqr_gains_from_weights(Q.copy(), r)
+        assert again.tobytes() == expected.tobytes() and again.flags.writeable
+    # a different weight is a different solve
+    assert lqr_gains_from_weights(np.diag([4.0, 1.0]))[0] != lqr_gains_from_weights(np.diag([9.0, 1.0]))[0]

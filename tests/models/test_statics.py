@@ -27,3 +27,16 @@ def test_reachable_band_of_the_nominal_model():
     assert p.k * hi + float(p.Psi(hi)) == pytest.approx(p.g_u * p.u_max - p.beta0 * p.z_sat, rel=1e-9)
     assert 78e-6 < hi < 84e-6
     assert reachable_band(p.replace(beta0=0.0)) == (0.0, pytest.approx(hi, rel=0.1))
+
+
+def test_reachable_band_memo_gives_the_computed_band():
+    """the band is memoised on the (hashable) parameters: the same numbers as the bisection itself, a changed
+    parameter set gets its own band"""
+    from piezostage.models import statics
+
+    p = StageParams()
+    assert reachable_band(p) == statics._band.__wrapped__(p)
+    assert reachable_band(p) == reachable_band(StageParams())
+    wider = p.replace(u_max=p.u_max * 1.2)
+    assert reachable_band(wider)[1] > reachable_band(p)[1]
+    assert reachable_band(wider) == statics._band.__wrapped__(wider)

@@ -187,8 +187,7 @@ class _LoopGrid:
         self.z = np.exp(1j * w * Ts)
         self.P = []
         for kk in _stiffnesses(dp.params):
-            G = plant_discrete(dp, fs, kk)
-            self.P.append(np.asarray(G(self.z)).reshape(-1))
+            self.P.append(_frequency_response(plant_discrete(dp, fs, kk), self.z))
 
     def controller(self, kp, ki, kd, wf, notch=None):
         """C(z) N(z) on the grid; ``notch`` the notch's biquad coefficients or None"""
@@ -209,6 +208,21 @@ class _LoopGrid:
             gm, pm, ms = min(gm, g), min(pm, p_), max(ms, m_)
             wc.append(c)
         return gm, pm, ms, wc
+
+
+def _frequency_response(G, z):
+    """the SISO state-space system ``G``'s response C (zI - A)^-1 B + D at the points ``z``, one LU solve per
+    point as python-control's own evaluation without slycot (``StateSpace.horner``), stacked into one call: the
+    same LAPACK operations per point, so the same numbers bit for bit, without a Python loop over the points.
+    A point on a pole (a singular solve) falls back to python-control's evaluation, which reports it."""
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (G.A, G.B, G.C, G.D))
+    if A.shape[0] < 2:  # python-control's closed forms for 0 and 1 states
+        return np.asarray(G(z)).reshape(-1)
+    try:
+        x = np.linalg.solve(z[:, None, None] * np.eye(A.shape[0]) - A, np.broadcast_to(B, (len(z),) + B.shape))
+    except np.linalg.LinAlgError:
+        return np.asarray(G(z)).reshape(-1)
+    return (C @ x + D)[:, 0, 0]
 
 
 def _grid_margins(w, L):

@@ -17,6 +17,7 @@ eps = [e1, e2] (e = x - x_d, in m and m/s); v0 [m/s^2] = -K eps with K = [k1 (1/
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -61,8 +62,17 @@ def lqr_gains_from_weights(Q, r: float = 1.0) -> np.ndarray:
     r = real("r", r, positive=True)
     if Q[0, 0] <= 0:
         raise ParameterError(f"q1 = Q[0, 0] must be > 0 (otherwise e1 is not penalised), got {Q[0, 0]!r}")
+    return np.array(_riccati_gains(Q.tobytes(), r))
+
+
+@functools.lru_cache(maxsize=512)
+def _riccati_gains(q: bytes, r: float) -> tuple:
+    """r^-1 B^T P of the Riccati solution for the weights ``q`` (the bytes of the float 2x2 Q) and ``r``, as a
+    tuple. Memoised on the exact inputs: a design search builds many gain sets with the same f_n and zeta,
+    and the same inputs give the same numbers, so each distinct solve is done once per process."""
+    Q = np.frombuffer(q, dtype=float).reshape(2, 2)
     P = scipy.linalg.solve_continuous_are(A_ERR, B_ERR, Q, np.array([[r]]))
-    return (B_ERR.T @ P / r).ravel()
+    return tuple((B_ERR.T @ P / r).ravel().tolist())
 
 
 def lqr_gains(f_n: float, zeta: float = _ZETA_MIN, *, r: float = 1.0) -> np.ndarray:

@@ -3,6 +3,8 @@ for a held voltage, and the band of displacements it can hold at all (METHOD §1
 
 from __future__ import annotations
 
+import functools
+
 from .params import StageParams
 
 __all__ = ["static_displacement", "reachable_band"]
@@ -46,6 +48,16 @@ def reachable_band(params: StageParams) -> tuple[float, float]:
 
     ``params``: the axis's nominal :class:`StageParams`.
     """
+    try:
+        return _band(params)
+    except TypeError:  # parameters that cannot be a memo key (not hashable)
+        return _band.__wrapped__(params)
+
+
+@functools.lru_cache(maxsize=64)
+def _band(params) -> tuple[float, float]:
+    """:func:`reachable_band`, memoised on the (frozen, hashable) parameters: every controller built from the
+    same nominal model (a design search builds many) asks for the same band, 400 bisection steps each"""
     zf = params.beta0 * params.z_sat if params.sigma1 > 0 else 0.0
     low = static_displacement(params, zf + params.g_u * params.u_min)
     high = static_displacement(params, params.g_u * params.u_max - zf)
