@@ -110,7 +110,7 @@ def render_lanes(fams=None) -> str:
              "(``controllers._lane_gen``); do not edit (tests/controllers/test_registry.py fails when it is out",
              "of date). ``F[row * LANES + lane]``: one block of LANES draws (``n`` = LANES, given at run time);",
              "the rows are listed by ``lane_rows``.",
-             '"""', "", "import math", "", "import numba as nb", "from numba import uint64", "",
+             '"""', "", "import math", "", "import numba as nb", "import numpy as np", "",
              "#: lanes of one vector block (a compile-time constant: 8 measured fastest on AVX2)",
              f"LANES = {LANES}",
              f"#: rows of the supervisor: parameters q, state w; its running flag, result, inputs y, r, u, watched",
@@ -120,6 +120,11 @@ def render_lanes(fams=None) -> str:
              f"WATCH_LIVE, WATCH_RET, CTRL_S = {w_live}, {w_ret}, {s0}",
              "#: sizes of the supervisor's parameter and state vectors",
              f"SUP_NQ, SUP_NW = {sv.SUP_PARAMS.size}, {sv.SUP_STATE.size}", "", "",
+             '@nb.njit(inline="always")',
+             "def _sel(m, a, b):",
+             '    """a if m else b, both already evaluated: a select (vectorised), no conditional load"""',
+             "    return a if m else b",
+             "",
              ]
     deco = '@nb.njit(cache=True, error_model="numpy")'
     for src in [sup_src, w_src] + funcs:

@@ -423,15 +423,15 @@ class _LaneGen:
 
     # -- emission ----------------------------------------------------------------------------------
     def _cell(self, row):
-        """lane b of row ``row`` (the rows LANES apart: known distances, no alias checks; unsigned
-        indices: no wraparound branches)"""
-        return f"F[u + uint64({row * LANES})]"
+        """lane b of row ``row`` (the rows LANES apart: known distances, no alias checks; a signed index
+        b + constant: LLVM proves it non-negative, drops numba's wraparound select and sees the distances,
+        which an unsigned sum, that may wrap, hides from its dependence analysis)"""
+        return f"F[b + {row * LANES}]"
 
     def _loop(self, lines, ind):
         """the head of a lane loop (a runtime trip count: a constant one is unrolled before LLVM's
         loop vectoriser sees it, and numba leaves the SLP vectoriser off)"""
         lines.append(f"{ind}for b in range(n):")
-        lines.append(f"{ind}    u = uint64(b)")
         if self.prelude is not None:
             lines.append(f"{ind}    {self.prelude}")
             self.prelude = None
@@ -442,8 +442,8 @@ class _LaneGen:
         cell = self._cell(r)
         if t == "bool":
             return f"({cell} != 0.0)"
-        if t == "int":
-            return f"int({cell})"
+        # an int is loaded as the float it is stored as (exact): a float <-> int conversion stops the
+        # vectoriser (AVX2 has none for 64-bit ints); indices and loop counts convert it where they need it
         return cell
 
     def _store_value(self, name, value):
@@ -453,12 +453,42 @@ class _LaneGen:
         return f"float({value})"
 
     def _expr(self, e, seg_locals):
+        return ast.unparse(self._expr_node(e, seg_locals))
+
+    def _expr_node(self, e, seg_locals):
+        """expression ``e`` in the block's rows. Ints are exact floats (``int(x)``: ``trunc(x) + 0.0``, the
+        same value, +0.0 for -0.0); a conditional expression, ``and`` / ``or`` of conditions whose operands
+        are safe to evaluate on every lane (``_speculable``) evaluate both sides and select (a lazy side
+        is a conditional load: LLVM then leaves the loop scalar)"""
         gen = self
 
         class E(ast.NodeTransformer):
             def visit_Name(self, n):
                 if n.id in gen.types and n.id not in seg_locals:
                     return ast.parse(gen._load_row(n.id), mode="eval").body
+                return n
+
+            def visit_Call(self, n):
+                self.generic_visit(n)
+                if isinstance(n.func, ast.Name) and n.func.id == "int" and len(n.args) == 1:
+                    return ast.parse(f"(np.trunc({ast.unparse(n.args[0])}) + 0.0)", mode="eval").body
+                return n
+
+            def visit_IfExp(self, n):
+                self.generic_visit(n)
+                if _speculable(n.body) and _speculable(n.orelse) and _speculable(n.test):
+                    return ast.Call(func=ast.Name(id="_sel", ctx=ast.Load()), args=[n.test, n.body, n.orelse],
+                                    keywords=[])
+                return n
+
+            def visit_BoolOp(self, n):
+                self.generic_visit(n)
+                if all(_speculable(v) and gen._boolean(v) for v in n.values):
+                    op = ast.BitAnd() if isinstance(n.op, ast.And) else ast.BitOr()
+                    out = n.values[0]
+                    for v in n.values[1:]:
+                        out = ast.BinOp(left=out, op=op, right=v)
+                    return out
                 return n
 
             def visit_Subscript(self, n):
@@ -470,10 +500,33 @@ class _LaneGen:
                 if isinstance(idx, ast.Constant):
                     return ast.parse(gen._cell(base + idx.value), mode="eval").body
                 # a computed index: clamped into the block (only lanes that discard it read out of range)
-                row = f"uint64(min(max({base} + ({ast.unparse(idx)}), 0), F.shape[0] // {LANES} - 1)) * uint64({LANES})"
-                return ast.parse(f"F[u + {row}]", mode="eval").body
+                row = f"min(max(int({base} + ({ast.unparse(idx)})), 0), F.shape[0] // {LANES} - 1) * {LANES}"
+                return ast.parse(f"F[b + {row}]", mode="eval").body
 
-        return ast.unparse(E().visit(copy.deepcopy(e)))
+        return E().visit(copy.deepcopy(e))
+
+    def _boolean(self, e) -> bool:
+        """whether the (emitted) expression ``e`` is a bool: ``&`` / ``|`` then mean ``and`` / ``or``"""
+        if isinstance(e, ast.Compare) or (isinstance(e, ast.Constant) and isinstance(e.value, bool)):
+            return True
+        if isinstance(e, ast.UnaryOp) and isinstance(e.op, ast.Not):
+            return True
+        if isinstance(e, ast.BinOp) and isinstance(e.op, (ast.BitAnd, ast.BitOr)):
+            return self._boolean(e.left) and self._boolean(e.right)
+        if isinstance(e, ast.BoolOp):
+            return all(self._boolean(v) for v in e.values)
+        if isinstance(e, ast.Call):
+            f = e.func
+            name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+            return name in ("isfinite", "isnan", "isinf", "bool")
+        return isinstance(e, ast.Name) and self.types.get(e.id) == "bool"
+
+    def _select(self, mask, value, old):
+        """the store ``value if mask else old`` (emitted text); both sides evaluated (a select) when
+        ``value`` is safe to evaluate on every lane"""
+        if _speculable(ast.parse(value, mode="eval").body):
+            return f"_sel({mask}, {value}, {old})"
+        return f"{value} if {mask} else {old}"
 
     def emit(self, name: str) -> str:
         lines = [f"def {name}(F, n):"]
@@ -562,8 +615,8 @@ class _LaneGen:
                 for r, nm, v in zip(rets, names, vals):
                     val = self._expr(v, self.segment_locals)
                     sv = f"float({val})" if frame is None else self._store_value(nm, val)
-                    lines.append(f"{ind}    {self._cell(r)} = {sv} if m else {self._cell(r)}")
-                lines.append(f"{ind}    {self._cell(live)} = 0.0 if m else {self._cell(live)}")
+                    lines.append(f"{ind}    {self._cell(r)} = {self._select('m', sv, self._cell(r))}")
+                lines.append(f"{ind}    {self._cell(live)} = {self._select('m', '0.0', self._cell(live))}")
             else:
                 run.append(st)
         flush()
@@ -637,13 +690,13 @@ class _LaneGen:
                 return
             cell = self._cell(self._row(tgt.id))
             if bexpr is not None and tgt.id in self.defined:
-                lines.append(f"{ind}{cell} = {self._store_value(tgt.id, val)} if {bexpr} else {cell}")
+                lines.append(f"{ind}{cell} = {self._select(bexpr, self._store_value(tgt.id, val), cell)}")
             else:
                 lines.append(f"{ind}{cell} = {self._store_value(tgt.id, val)}")
             self.defined.add(tgt.id)
             return
         cell = self._expr(tgt, self.segment_locals)
-        lines.append(f"{ind}{cell} = float({val}) if {mexpr} else {cell}")
+        lines.append(f"{ind}{cell} = {self._select(mexpr, f'float({val})', cell)}")
 
 
 def _mark_returns(body, frame):
@@ -697,6 +750,25 @@ def _single_exit(body, res):
         out.append(ast.copy_location(ast.If(test=st.test, body=tb, orelse=eb), st))
         return out
     return None
+
+
+_SPECULABLE_CALLS = {"abs", "min", "max", "float", "bool", "isfinite", "isnan", "isinf", "trunc", "sqrt", "_sel"}
+
+
+def _speculable(e) -> bool:
+    """whether the emitted expression ``e`` may be evaluated on every lane: arithmetic (no exception under
+    numpy's error model), cheap intrinsics and loads (every computed row is clamped into the block); a
+    call such as ``tanh`` stays under its mask"""
+    if isinstance(e, ast.Subscript):
+        return True
+    if isinstance(e, ast.Call):
+        f = e.func
+        name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+        if name not in _SPECULABLE_CALLS:
+            return False
+    if isinstance(e, (ast.Lambda, ast.Await, ast.Yield, ast.NamedExpr)):
+        return False
+    return all(_speculable(c) for c in ast.iter_child_nodes(e))
 
 
 def _walk_body(body):

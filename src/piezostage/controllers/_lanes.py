@@ -9,7 +9,7 @@ the rows are listed by ``lane_rows``.
 import math
 
 import numba as nb
-from numba import uint64
+import numpy as np
 
 #: lanes of one vector block (a compile-time constant: 8 measured fastest on AVX2)
 LANES = 8
@@ -22,911 +22,847 @@ WATCH_LIVE, WATCH_RET, CTRL_S = 60, 61, 64
 SUP_NQ, SUP_NW = 23, 17
 
 
+@nb.njit(inline="always")
+def _sel(m, a, b):
+    """a if m else b, both already evaluated: a select (vectorised), no conditional load"""
+    return a if m else b
+
 
 @nb.njit(cache=True, error_model="numpy")
 def supervise_lanes(F, n):
     any1t = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(320)] != 0.0)
-        c = bool(F[u + uint64(0)] == 0.0)
+        m = (F[b + 320] != 0.0)
+        c = bool(F[b + 0] == 0.0)
         t = m & c
-        F[u + uint64(368)] = 1.0 if t else 0.0
+        F[b + 368] = 1.0 if t else 0.0
         any1t |= t
     if any1t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(368)] != 0.0) & (F[u + uint64(320)] != 0.0)
-            F[u + uint64(328)] = float(F[u + uint64(352)]) if m else F[u + uint64(328)]
-            F[u + uint64(320)] = 0.0 if m else F[u + uint64(320)]
+            m = (F[b + 368] != 0.0) & (F[b + 320] != 0.0)
+            F[b + 328] = _sel(m, float(F[b + 352]), F[b + 328])
+            F[b + 320] = _sel(m, 0.0, F[b + 320])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(320)] != 0.0)
-        F[u + uint64(376)] = float(F[u + uint64(200)])
-        F[u + uint64(200)] = float(F[u + uint64(376)] + 1.0) if m else F[u + uint64(200)]
+        m = (F[b + 320] != 0.0)
+        F[b + 376] = float(F[b + 200])
+        F[b + 200] = _sel(m, float(F[b + 376] + 1.0), F[b + 200])
     any2t = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(320)] != 0.0)
-        c = bool(F[u + uint64(184)] == 0.0)
+        m = (F[b + 320] != 0.0)
+        c = bool(F[b + 184] == 0.0)
         t = m & c
-        F[u + uint64(384)] = 1.0 if t else 0.0
+        F[b + 384] = 1.0 if t else 0.0
         any2t |= t
     if any2t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(384)] != 0.0) & (F[u + uint64(320)] != 0.0)
-            mb = F[u + uint64(384)] != 0.0
-            F[u + uint64(392)] = (1.0 if False else 0.0)
-            c3 = bool(math.isfinite(F[u + uint64(336)]) and math.isfinite(F[u + uint64(344)]))
-            F[u + uint64(400)] = float(F[u + uint64(344)] - F[u + uint64(336)])
-            F[u + uint64(408)] = float(abs(F[u + uint64(400)]))
-            c4 = bool(F[u + uint64(408)] > F[u + uint64(8)])
-            F[u + uint64(208)] = float(F[u + uint64(208)] + 1.0) if ((m & c3) & c4) else F[u + uint64(208)]
-            F[u + uint64(208)] = float(0.0) if ((m & c3) & (not c4)) else F[u + uint64(208)]
-            c5 = bool(F[u + uint64(336)] < F[u + uint64(24)] or F[u + uint64(336)] > F[u + uint64(32)])
-            F[u + uint64(216)] = float(F[u + uint64(216)] + 1.0) if ((m & c3) & c5) else F[u + uint64(216)]
-            F[u + uint64(216)] = float(0.0) if ((m & c3) & (not c5)) else F[u + uint64(216)]
-            c6 = bool(abs(F[u + uint64(360)]) > F[u + uint64(80)])
-            F[u + uint64(224)] = float(F[u + uint64(224)] + 1.0) if ((m & c3) & c6) else F[u + uint64(224)]
-            F[u + uint64(224)] = float(0.0) if ((m & c3) & (not c6)) else F[u + uint64(224)]
-            F[u + uint64(416)] = float(0.0)
-            c7 = bool(F[u + uint64(352)] <= F[u + uint64(136)])
-            F[u + uint64(416)] = float(-1.0) if ((mb & c3) & c7) else F[u + uint64(416)]
-            c8 = bool(F[u + uint64(352)] >= F[u + uint64(144)])
-            F[u + uint64(416)] = float(1.0) if (((mb & c3) & (not c7)) & c8) else F[u + uint64(416)]
-            c9 = bool(F[u + uint64(416)] == 0.0)
-            F[u + uint64(296)] = float(0.0) if ((m & c3) & c9) else F[u + uint64(296)]
-            c10 = bool(F[u + uint64(416)] == F[u + uint64(304)] and F[u + uint64(296)] > 0.0)
-            F[u + uint64(296)] = float(F[u + uint64(296)] + 1.0) if (((m & c3) & (not c9)) & c10) else F[u + uint64(296)]
-            F[u + uint64(296)] = float(1.0) if (((m & c3) & (not c9)) & (not c10)) else F[u + uint64(296)]
-            F[u + uint64(312)] = float(F[u + uint64(408)]) if (((m & c3) & (not c9)) & (not c10)) else F[u + uint64(312)]
-            F[u + uint64(304)] = float(F[u + uint64(416)]) if (m & c3) else F[u + uint64(304)]
-            c11 = bool(F[u + uint64(416)] != 0.0 and (F[u + uint64(416)] * F[u + uint64(400)] < -F[u + uint64(160)] or F[u + uint64(408)] > F[u + uint64(312)] + F[u + uint64(160)]))
-            F[u + uint64(392)] = (1.0 if True else 0.0) if ((mb & c3) & c11) else F[u + uint64(392)]
-            c12 = bool(math.isfinite(F[u + uint64(352)]))
-            c13 = bool(F[u + uint64(376)] > 0.0)
-            F[u + uint64(424)] = float(F[u + uint64(352)] - F[u + uint64(240)])
-            F[u + uint64(432)] = float(0.0)
-            c14 = bool(F[u + uint64(424)] * F[u + uint64(256)] < 0.0)
-            F[u + uint64(432)] = float(min(F[u + uint64(264)], F[u + uint64(272)])) if (((mb & c12) & c13) & c14) else F[u + uint64(432)]
-            F[u + uint64(440)] = float(max(F[u + uint64(280)], F[u + uint64(288)]))
-            c15 = bool(F[u + uint64(440)] > F[u + uint64(64)])
-            F[u + uint64(432)] = float(F[u + uint64(432)] * (F[u + uint64(64)] / F[u + uint64(440)])) if ((((mb & c12) & c13) & c14) & c15) else F[u + uint64(432)]
-            F[u + uint64(272)] = float(F[u + uint64(264)]) if (((m & c12) & c13) & c14) else F[u + uint64(272)]
-            F[u + uint64(264)] = float(abs(F[u + uint64(424)])) if (((m & c12) & c13) & c14) else F[u + uint64(264)]
-            F[u + uint64(288)] = float(F[u + uint64(280)]) if (((m & c12) & c13) & c14) else F[u + uint64(288)]
-            F[u + uint64(280)] = float(1.0) if (((m & c12) & c13) & c14) else F[u + uint64(280)]
-            F[u + uint64(256)] = float(-F[u + uint64(256)]) if (((m & c12) & c13) & c14) else F[u + uint64(256)]
-            F[u + uint64(280)] = float(F[u + uint64(280)] + 1.0) if (((m & c12) & c13) & (not c14)) else F[u + uint64(280)]
-            c16 = bool(F[u + uint64(424)] != 0.0)
-            F[u + uint64(264)] = float(F[u + uint64(264)] + abs(F[u + uint64(424)])) if ((((m & c12) & c13) & (not c14)) & c16) else F[u + uint64(264)]
-            c17 = bool(F[u + uint64(424)] > 0.0)
-            F[u + uint64(256)] = float(1.0) if (((((m & c12) & c13) & (not c14)) & c16) & c17) else F[u + uint64(256)]
-            F[u + uint64(256)] = float(-1.0) if (((((m & c12) & c13) & (not c14)) & c16) & (not c17)) else F[u + uint64(256)]
-            F[u + uint64(232)] = float(F[u + uint64(232)] + F[u + uint64(56)] * (F[u + uint64(432)] - F[u + uint64(232)])) if ((m & c12) & c13) else F[u + uint64(232)]
-            F[u + uint64(240)] = float(F[u + uint64(352)]) if (m & c12) else F[u + uint64(240)]
-            F[u + uint64(448)] = float(0.0)
-            c18 = bool(F[u + uint64(16)] > 0.0 and F[u + uint64(208)] >= F[u + uint64(16)])
-            F[u + uint64(448)] = float(1.0) if (mb & c18) else F[u + uint64(448)]
-            c19 = bool(F[u + uint64(40)] > 0.0 and F[u + uint64(216)] >= F[u + uint64(40)])
-            F[u + uint64(448)] = float(2.0) if ((mb & (not c18)) & c19) else F[u + uint64(448)]
-            c20 = bool(F[u + uint64(64)] > 0.0 and F[u + uint64(232)] > F[u + uint64(48)])
-            F[u + uint64(448)] = float(3.0) if (((mb & (not c18)) & (not c19)) & c20) else F[u + uint64(448)]
-            c21 = bool(F[u + uint64(88)] > 0.0 and F[u + uint64(224)] >= F[u + uint64(88)])
-            F[u + uint64(448)] = float(4.0) if ((((mb & (not c18)) & (not c19)) & (not c20)) & c21) else F[u + uint64(448)]
-            c22 = bool(F[u + uint64(152)] > 0.0 and F[u + uint64(296)] >= F[u + uint64(152)] and (F[u + uint64(392)] != 0.0))
-            F[u + uint64(448)] = float(5.0) if (((((mb & (not c18)) & (not c19)) & (not c20)) & (not c21)) & c22) else F[u + uint64(448)]
+            m = (F[b + 384] != 0.0) & (F[b + 320] != 0.0)
+            mb = F[b + 384] != 0.0
+            F[b + 392] = (1.0 if False else 0.0)
+            c3 = bool(math.isfinite(F[b + 336]) & math.isfinite(F[b + 344]))
+            F[b + 400] = float(F[b + 344] - F[b + 336])
+            F[b + 408] = float(abs(F[b + 400]))
+            c4 = bool(F[b + 408] > F[b + 8])
+            F[b + 208] = _sel(((m & c3) & c4), float(F[b + 208] + 1.0), F[b + 208])
+            F[b + 208] = _sel(((m & c3) & (not c4)), float(0.0), F[b + 208])
+            c5 = bool((F[b + 336] < F[b + 24]) | (F[b + 336] > F[b + 32]))
+            F[b + 216] = _sel(((m & c3) & c5), float(F[b + 216] + 1.0), F[b + 216])
+            F[b + 216] = _sel(((m & c3) & (not c5)), float(0.0), F[b + 216])
+            c6 = bool(abs(F[b + 360]) > F[b + 80])
+            F[b + 224] = _sel(((m & c3) & c6), float(F[b + 224] + 1.0), F[b + 224])
+            F[b + 224] = _sel(((m & c3) & (not c6)), float(0.0), F[b + 224])
+            F[b + 416] = float(0.0)
+            c7 = bool(F[b + 352] <= F[b + 136])
+            F[b + 416] = _sel(((mb & c3) & c7), float(-1.0), F[b + 416])
+            c8 = bool(F[b + 352] >= F[b + 144])
+            F[b + 416] = _sel((((mb & c3) & (not c7)) & c8), float(1.0), F[b + 416])
+            c9 = bool(F[b + 416] == 0.0)
+            F[b + 296] = _sel(((m & c3) & c9), float(0.0), F[b + 296])
+            c10 = bool((F[b + 416] == F[b + 304]) & (F[b + 296] > 0.0))
+            F[b + 296] = _sel((((m & c3) & (not c9)) & c10), float(F[b + 296] + 1.0), F[b + 296])
+            F[b + 296] = _sel((((m & c3) & (not c9)) & (not c10)), float(1.0), F[b + 296])
+            F[b + 312] = _sel((((m & c3) & (not c9)) & (not c10)), float(F[b + 408]), F[b + 312])
+            F[b + 304] = _sel((m & c3), float(F[b + 416]), F[b + 304])
+            c11 = bool((F[b + 416] != 0.0) & ((F[b + 416] * F[b + 400] < -F[b + 160]) | (F[b + 408] > F[b + 312] + F[b + 160])))
+            F[b + 392] = _sel(((mb & c3) & c11), (1.0 if True else 0.0), F[b + 392])
+            c12 = bool(math.isfinite(F[b + 352]))
+            c13 = bool(F[b + 376] > 0.0)
+            F[b + 424] = float(F[b + 352] - F[b + 240])
+            F[b + 432] = float(0.0)
+            c14 = bool(F[b + 424] * F[b + 256] < 0.0)
+            F[b + 432] = _sel((((mb & c12) & c13) & c14), float(min(F[b + 264], F[b + 272])), F[b + 432])
+            F[b + 440] = float(max(F[b + 280], F[b + 288]))
+            c15 = bool(F[b + 440] > F[b + 64])
+            F[b + 432] = _sel(((((mb & c12) & c13) & c14) & c15), float(F[b + 432] * (F[b + 64] / F[b + 440])), F[b + 432])
+            F[b + 272] = _sel((((m & c12) & c13) & c14), float(F[b + 264]), F[b + 272])
+            F[b + 264] = _sel((((m & c12) & c13) & c14), float(abs(F[b + 424])), F[b + 264])
+            F[b + 288] = _sel((((m & c12) & c13) & c14), float(F[b + 280]), F[b + 288])
+            F[b + 280] = _sel((((m & c12) & c13) & c14), float(1.0), F[b + 280])
+            F[b + 256] = _sel((((m & c12) & c13) & c14), float(-F[b + 256]), F[b + 256])
+            F[b + 280] = _sel((((m & c12) & c13) & (not c14)), float(F[b + 280] + 1.0), F[b + 280])
+            c16 = bool(F[b + 424] != 0.0)
+            F[b + 264] = _sel(((((m & c12) & c13) & (not c14)) & c16), float(F[b + 264] + abs(F[b + 424])), F[b + 264])
+            c17 = bool(F[b + 424] > 0.0)
+            F[b + 256] = _sel((((((m & c12) & c13) & (not c14)) & c16) & c17), float(1.0), F[b + 256])
+            F[b + 256] = _sel((((((m & c12) & c13) & (not c14)) & c16) & (not c17)), float(-1.0), F[b + 256])
+            F[b + 232] = _sel(((m & c12) & c13), float(F[b + 232] + F[b + 56] * (F[b + 432] - F[b + 232])), F[b + 232])
+            F[b + 240] = _sel((m & c12), float(F[b + 352]), F[b + 240])
+            F[b + 448] = float(0.0)
+            c18 = bool((F[b + 16] > 0.0) & (F[b + 208] >= F[b + 16]))
+            F[b + 448] = _sel((mb & c18), float(1.0), F[b + 448])
+            c19 = bool((F[b + 40] > 0.0) & (F[b + 216] >= F[b + 40]))
+            F[b + 448] = _sel(((mb & (not c18)) & c19), float(2.0), F[b + 448])
+            c20 = bool((F[b + 64] > 0.0) & (F[b + 232] > F[b + 48]))
+            F[b + 448] = _sel((((mb & (not c18)) & (not c19)) & c20), float(3.0), F[b + 448])
+            c21 = bool((F[b + 88] > 0.0) & (F[b + 224] >= F[b + 88]))
+            F[b + 448] = _sel(((((mb & (not c18)) & (not c19)) & (not c20)) & c21), float(4.0), F[b + 448])
+            c22 = bool((F[b + 152] > 0.0) & (F[b + 296] >= F[b + 152]) & (F[b + 392] != 0.0))
+            F[b + 448] = _sel((((((mb & (not c18)) & (not c19)) & (not c20)) & (not c21)) & c22), float(5.0), F[b + 448])
         any23t = False
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(384)] != 0.0) & (F[u + uint64(320)] != 0.0)
-            c = bool(F[u + uint64(448)] == 0.0)
+            m = (F[b + 384] != 0.0) & (F[b + 320] != 0.0)
+            c = bool(F[b + 448] == 0.0)
             t = m & c
-            F[u + uint64(456)] = 1.0 if t else 0.0
+            F[b + 456] = 1.0 if t else 0.0
             any23t |= t
         if any23t:
             for b in range(n):
-                u = uint64(b)
-                m = (F[u + uint64(456)] != 0.0) & (F[u + uint64(320)] != 0.0)
-                mb = F[u + uint64(456)] != 0.0
-                F[u + uint64(248)] = float(F[u + uint64(352)]) if m else F[u + uint64(248)]
+                m = (F[b + 456] != 0.0) & (F[b + 320] != 0.0)
+                mb = F[b + 456] != 0.0
+                F[b + 248] = _sel(m, float(F[b + 352]), F[b + 248])
             for b in range(n):
-                u = uint64(b)
-                m = (F[u + uint64(456)] != 0.0) & (F[u + uint64(320)] != 0.0)
-                F[u + uint64(328)] = float(F[u + uint64(352)]) if m else F[u + uint64(328)]
-                F[u + uint64(320)] = 0.0 if m else F[u + uint64(320)]
+                m = (F[b + 456] != 0.0) & (F[b + 320] != 0.0)
+                F[b + 328] = _sel(m, float(F[b + 352]), F[b + 328])
+                F[b + 320] = _sel(m, 0.0, F[b + 320])
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(384)] != 0.0) & (F[u + uint64(320)] != 0.0)
-            mb = F[u + uint64(384)] != 0.0
-            F[u + uint64(184)] = float(F[u + uint64(448)]) if m else F[u + uint64(184)]
-            F[u + uint64(192)] = float(F[u + uint64(376)]) if m else F[u + uint64(192)]
+            m = (F[b + 384] != 0.0) & (F[b + 320] != 0.0)
+            mb = F[b + 384] != 0.0
+            F[b + 184] = _sel(m, float(F[b + 448]), F[b + 184])
+            F[b + 192] = _sel(m, float(F[b + 376]), F[b + 192])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(320)] != 0.0)
-        F[u + uint64(464)] = float(F[u + uint64(248)])
-        v_act = F[u + uint64(96)]
+        m = (F[b + 320] != 0.0)
+        F[b + 464] = float(F[b + 248])
+        v_act = F[b + 96]
         c24 = bool(v_act == 0.0)
-        F[u + uint64(472)] = float(F[u + uint64(112)])
-        c25 = bool(F[u + uint64(464)] > F[u + uint64(104)] + F[u + uint64(472)])
-        F[u + uint64(464)] = float(F[u + uint64(464)] - F[u + uint64(472)]) if ((c24) & c25) else F[u + uint64(464)]
-        c26 = bool(F[u + uint64(464)] < F[u + uint64(104)] - F[u + uint64(472)])
-        F[u + uint64(464)] = float(F[u + uint64(464)] + F[u + uint64(472)]) if (((c24) & (not c25)) & c26) else F[u + uint64(464)]
-        F[u + uint64(464)] = float(F[u + uint64(104)]) if (((c24) & (not c25)) & (not c26)) else F[u + uint64(464)]
-        c27 = bool(v_act == 2.0 and math.isfinite(F[u + uint64(336)]))
-        F[u + uint64(424)] = float(F[u + uint64(168)] * (F[u + uint64(176)] - F[u + uint64(336)])) if (((not c24)) & c27) else F[u + uint64(424)]
-        F[u + uint64(472)] = float(F[u + uint64(112)]) if (((not c24)) & c27) else F[u + uint64(472)]
-        c28 = bool(F[u + uint64(424)] > F[u + uint64(472)])
-        F[u + uint64(424)] = float(F[u + uint64(472)]) if ((((not c24)) & c27) & c28) else F[u + uint64(424)]
-        c29 = bool(F[u + uint64(424)] < -F[u + uint64(472)])
-        F[u + uint64(424)] = float(-F[u + uint64(472)]) if (((((not c24)) & c27) & (not c28)) & c29) else F[u + uint64(424)]
-        F[u + uint64(464)] = float(F[u + uint64(464)] + F[u + uint64(424)]) if (((not c24)) & c27) else F[u + uint64(464)]
-        c30 = bool(F[u + uint64(464)] > F[u + uint64(128)])
-        F[u + uint64(464)] = float(F[u + uint64(128)]) if ((((not c24)) & c27) & c30) else F[u + uint64(464)]
-        c31 = bool(F[u + uint64(464)] < F[u + uint64(120)])
-        F[u + uint64(464)] = float(F[u + uint64(120)]) if (((((not c24)) & c27) & (not c30)) & c31) else F[u + uint64(464)]
-        F[u + uint64(248)] = float(F[u + uint64(464)]) if m else F[u + uint64(248)]
+        F[b + 472] = float(F[b + 112])
+        c25 = bool(F[b + 464] > F[b + 104] + F[b + 472])
+        F[b + 464] = _sel(((c24) & c25), float(F[b + 464] - F[b + 472]), F[b + 464])
+        c26 = bool(F[b + 464] < F[b + 104] - F[b + 472])
+        F[b + 464] = _sel((((c24) & (not c25)) & c26), float(F[b + 464] + F[b + 472]), F[b + 464])
+        F[b + 464] = _sel((((c24) & (not c25)) & (not c26)), float(F[b + 104]), F[b + 464])
+        c27 = bool((v_act == 2.0) & math.isfinite(F[b + 336]))
+        F[b + 424] = _sel((((not c24)) & c27), float(F[b + 168] * (F[b + 176] - F[b + 336])), F[b + 424])
+        F[b + 472] = _sel((((not c24)) & c27), float(F[b + 112]), F[b + 472])
+        c28 = bool(F[b + 424] > F[b + 472])
+        F[b + 424] = _sel(((((not c24)) & c27) & c28), float(F[b + 472]), F[b + 424])
+        c29 = bool(F[b + 424] < -F[b + 472])
+        F[b + 424] = _sel((((((not c24)) & c27) & (not c28)) & c29), float(-F[b + 472]), F[b + 424])
+        F[b + 464] = _sel((((not c24)) & c27), float(F[b + 464] + F[b + 424]), F[b + 464])
+        c30 = bool(F[b + 464] > F[b + 128])
+        F[b + 464] = _sel(((((not c24)) & c27) & c30), float(F[b + 128]), F[b + 464])
+        c31 = bool(F[b + 464] < F[b + 120])
+        F[b + 464] = _sel((((((not c24)) & c27) & (not c30)) & c31), float(F[b + 120]), F[b + 464])
+        F[b + 248] = _sel(m, float(F[b + 464]), F[b + 248])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(320)] != 0.0)
-        F[u + uint64(328)] = float(F[u + uint64(464)]) if m else F[u + uint64(328)]
-        F[u + uint64(320)] = 0.0 if m else F[u + uint64(320)]
+        m = (F[b + 320] != 0.0)
+        F[b + 328] = _sel(m, float(F[b + 464]), F[b + 328])
+        F[b + 320] = _sel(m, 0.0, F[b + 320])
 
 
 @nb.njit(cache=True, error_model="numpy")
 def watched_lanes(F, n):
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(480)] != 0.0)
-        F[u + uint64(496)] = float(int(F[u + uint64(72)]))
+        m = (F[b + 480] != 0.0)
+        F[b + 496] = float(np.trunc(F[b + 72]) + 0.0)
     any1t = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(480)] != 0.0)
-        c = bool(int(F[u + uint64(496)]) >= 0)
+        m = (F[b + 480] != 0.0)
+        c = bool(F[b + 496] >= 0)
         t = m & c
-        F[u + uint64(504)] = 1.0 if t else 0.0
+        F[b + 504] = 1.0 if t else 0.0
         any1t |= t
     if any1t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(504)] != 0.0) & (F[u + uint64(480)] != 0.0)
-            F[u + uint64(488)] = float(F[u + uint64(min(max(64 + int(F[u + uint64(496)]), 0), F.shape[0] // 8 - 1)) * uint64(8)]) if m else F[u + uint64(488)]
-            F[u + uint64(480)] = 0.0 if m else F[u + uint64(480)]
+            m = (F[b + 504] != 0.0) & (F[b + 480] != 0.0)
+            F[b + 488] = _sel(m, float(F[b + min(max(int(64 + F[b + 496]), 0), F.shape[0] // 8 - 1) * 8]), F[b + 488])
+            F[b + 480] = _sel(m, 0.0, F[b + 480])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(480)] != 0.0)
-        F[u + uint64(488)] = float(0.0) if m else F[u + uint64(488)]
-        F[u + uint64(480)] = 0.0 if m else F[u + uint64(480)]
+        m = (F[b + 480] != 0.0)
+        F[b + 488] = _sel(m, float(0.0), F[b + 488])
+        F[b + 480] = _sel(m, 0.0, F[b + 480])
 
 
 @nb.njit(cache=True, error_model="numpy")
 def openloop_step_lanes(F, n):
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(520)] != 0.0)
-        F[u + uint64(528)] = float(F[u + uint64(544)]) if m else F[u + uint64(528)]
-        F[u + uint64(520)] = 0.0 if m else F[u + uint64(520)]
+        m = (F[b + 520] != 0.0)
+        F[b + 528] = _sel(m, float(F[b + 544]), F[b + 528])
+        F[b + 520] = _sel(m, 0.0, F[b + 520])
 
 
 @nb.njit(cache=True, error_model="numpy")
 def aismc_step_lanes(F, n):
     any12t = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        c = bool(not (math.isfinite(F[u + uint64(800)]) and math.isfinite(F[u + uint64(808)])))
+        m = (F[b + 784] != 0.0)
+        c = bool(not math.isfinite(F[b + 800]) & math.isfinite(F[b + 808]))
         t = m & c
-        F[u + uint64(832)] = 1.0 if t else 0.0
+        F[b + 832] = 1.0 if t else 0.0
         any12t |= t
     if any12t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(832)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            F[u + uint64(792)] = float(F[u + uint64(584)]) if m else F[u + uint64(792)]
-            F[u + uint64(784)] = 0.0 if m else F[u + uint64(784)]
+            m = (F[b + 832] != 0.0) & (F[b + 784] != 0.0)
+            F[b + 792] = _sel(m, float(F[b + 584]), F[b + 792])
+            F[b + 784] = _sel(m, 0.0, F[b + 784])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        F[u + uint64(840)] = float(F[u + uint64(1392)])
-        F[u + uint64(848)] = (1.0 if F[u + uint64(600)] == 0.0 else 0.0)
-        c13 = bool(F[u + uint64(1600)] > 0.0)
-        c14 = bool(F[u + uint64(848)] != 0.0)
-        F[u + uint64(632)] = float((F[u + uint64(1616)] - F[u + uint64(1632)] + F[u + uint64(1624)] - F[u + uint64(1640)]) * F[u + uint64(800)]) if ((m & c13) & c14) else F[u + uint64(632)]
-        F[u + uint64(640)] = float((F[u + uint64(1624)] - F[u + uint64(1640)]) * F[u + uint64(800)]) if ((m & c13) & c14) else F[u + uint64(640)]
-        F[u + uint64(856)] = float(F[u + uint64(1608)] * F[u + uint64(800)] + F[u + uint64(632)])
-        F[u + uint64(632)] = float(F[u + uint64(1616)] * F[u + uint64(800)] - F[u + uint64(1632)] * F[u + uint64(856)] + F[u + uint64(640)]) if (m & c13) else F[u + uint64(632)]
-        F[u + uint64(640)] = float(F[u + uint64(1624)] * F[u + uint64(800)] - F[u + uint64(1640)] * F[u + uint64(856)]) if (m & c13) else F[u + uint64(640)]
-        F[u + uint64(800)] = float(F[u + uint64(856)]) if (c13) else F[u + uint64(800)]
+        m = (F[b + 784] != 0.0)
+        F[b + 840] = float(F[b + 1392])
+        F[b + 848] = (1.0 if F[b + 600] == 0.0 else 0.0)
+        c13 = bool(F[b + 1600] > 0.0)
+        c14 = bool(F[b + 848] != 0.0)
+        F[b + 632] = _sel(((m & c13) & c14), float((F[b + 1616] - F[b + 1632] + F[b + 1624] - F[b + 1640]) * F[b + 800]), F[b + 632])
+        F[b + 640] = _sel(((m & c13) & c14), float((F[b + 1624] - F[b + 1640]) * F[b + 800]), F[b + 640])
+        F[b + 856] = float(F[b + 1608] * F[b + 800] + F[b + 632])
+        F[b + 632] = _sel((m & c13), float(F[b + 1616] * F[b + 800] - F[b + 1632] * F[b + 856] + F[b + 640]), F[b + 632])
+        F[b + 640] = _sel((m & c13), float(F[b + 1624] * F[b + 800] - F[b + 1640] * F[b + 856]), F[b + 640])
+        F[b + 800] = _sel((c13), float(F[b + 856]), F[b + 800])
     any15t = False
     any15e = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        c = bool(F[u + uint64(1424)] == 0.0)
+        m = (F[b + 784] != 0.0)
+        c = bool(F[b + 1424] == 0.0)
         t = m & c
-        F[u + uint64(864)] = 1.0 if t else 0.0
+        F[b + 864] = 1.0 if t else 0.0
         any15t |= t
         t = m & (not c)
-        F[u + uint64(872)] = 1.0 if t else 0.0
+        F[b + 872] = 1.0 if t else 0.0
         any15e |= t
     if any15t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(864)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            mb = F[u + uint64(864)] != 0.0
-            c16 = bool(F[u + uint64(848)] != 0.0)
-            F[u + uint64(880)] = float(F[u + uint64(800)])
-            F[u + uint64(512)] = float(F[u + uint64(880)]) if (m & c16) else F[u + uint64(512)]
-            F[u + uint64(520)] = float(0.0) if (m & c16) else F[u + uint64(520)]
-            h2_y = F[u + uint64(800)]
-            h2_p_o = F[u + uint64(1440)]
-            h2_dt = F[u + uint64(840)]
-            h2_method = F[u + uint64(1432)]
-            h2_x1 = F[u + uint64(512)]
-            F[u + uint64(888)] = float(F[u + uint64(520)])
+            m = (F[b + 864] != 0.0) & (F[b + 784] != 0.0)
+            mb = F[b + 864] != 0.0
+            c16 = bool(F[b + 848] != 0.0)
+            F[b + 880] = float(F[b + 800])
+            F[b + 512] = _sel((m & c16), float(F[b + 880]), F[b + 512])
+            F[b + 520] = _sel((m & c16), float(0.0), F[b + 520])
+            h2_y = F[b + 800]
+            h2_p_o = F[b + 1440]
+            h2_dt = F[b + 840]
+            h2_method = F[b + 1432]
+            h2_x1 = F[b + 512]
+            F[b + 888] = float(F[b + 520])
             c17 = bool(h2_method == 0.0)
-            F[u + uint64(896)] = float(h2_y - h2_x1)
-            F[u + uint64(512)] = float(h2_x1 + h2_dt * (F[u + uint64(888)] + 2.0 * h2_p_o * F[u + uint64(896)])) if (m & c17) else F[u + uint64(512)]
-            F[u + uint64(888)] = float(F[u + uint64(888)] + h2_dt * h2_p_o * h2_p_o * F[u + uint64(896)]) if (mb & c17) else F[u + uint64(888)]
-            F[u + uint64(904)] = float(1.0 - h2_p_o * h2_dt)
-            F[u + uint64(912)] = float(1.0 - F[u + uint64(904)] * F[u + uint64(904)])
-            F[u + uint64(920)] = float((1.0 - F[u + uint64(904)]) * (1.0 - F[u + uint64(904)]))
-            F[u + uint64(928)] = float(h2_x1 + h2_dt * F[u + uint64(888)])
-            F[u + uint64(896)] = float(h2_y - F[u + uint64(928)]) if (mb & (not c17)) else F[u + uint64(896)]
-            F[u + uint64(512)] = float(F[u + uint64(928)] + F[u + uint64(912)] * F[u + uint64(896)]) if (m & (not c17)) else F[u + uint64(512)]
-            F[u + uint64(888)] = float(F[u + uint64(888)] + F[u + uint64(920)] / h2_dt * F[u + uint64(896)]) if (mb & (not c17)) else F[u + uint64(888)]
-            F[u + uint64(520)] = float(F[u + uint64(888)]) if m else F[u + uint64(520)]
-            F[u + uint64(936)] = float(F[u + uint64(888)])
+            F[b + 896] = float(h2_y - h2_x1)
+            F[b + 512] = _sel((m & c17), float(h2_x1 + h2_dt * (F[b + 888] + 2.0 * h2_p_o * F[b + 896])), F[b + 512])
+            F[b + 888] = _sel((mb & c17), float(F[b + 888] + h2_dt * h2_p_o * h2_p_o * F[b + 896]), F[b + 888])
+            F[b + 904] = float(1.0 - h2_p_o * h2_dt)
+            F[b + 912] = float(1.0 - F[b + 904] * F[b + 904])
+            F[b + 920] = float((1.0 - F[b + 904]) * (1.0 - F[b + 904]))
+            F[b + 928] = float(h2_x1 + h2_dt * F[b + 888])
+            F[b + 896] = _sel((mb & (not c17)), float(h2_y - F[b + 928]), F[b + 896])
+            F[b + 512] = _sel((m & (not c17)), float(F[b + 928] + F[b + 912] * F[b + 896]), F[b + 512])
+            F[b + 888] = _sel((mb & (not c17)), float(F[b + 888] + F[b + 920] / h2_dt * F[b + 896]), F[b + 888])
+            F[b + 520] = _sel(m, float(F[b + 888]), F[b + 520])
+            F[b + 936] = float(F[b + 888])
     if any15e:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(872)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            mb = F[u + uint64(872)] != 0.0
-            c18 = bool(F[u + uint64(848)] != 0.0)
-            F[u + uint64(944)] = float(F[u + uint64(800)])
-            F[u + uint64(512)] = float(F[u + uint64(944)]) if (m & c18) else F[u + uint64(512)]
-            F[u + uint64(520)] = float(0.0) if (m & c18) else F[u + uint64(520)]
-            h4_y = F[u + uint64(800)]
-            h4_L = F[u + uint64(1448)]
-            h4_lam1 = F[u + uint64(1456)]
-            h4_lam0 = F[u + uint64(1464)]
-            h4_dt = F[u + uint64(840)]
-            h4_z0 = F[u + uint64(512)]
-            h4_z1 = F[u + uint64(520)]
+            m = (F[b + 872] != 0.0) & (F[b + 784] != 0.0)
+            mb = F[b + 872] != 0.0
+            c18 = bool(F[b + 848] != 0.0)
+            F[b + 944] = float(F[b + 800])
+            F[b + 512] = _sel((m & c18), float(F[b + 944]), F[b + 512])
+            F[b + 520] = _sel((m & c18), float(0.0), F[b + 520])
+            h4_y = F[b + 800]
+            h4_L = F[b + 1448]
+            h4_lam1 = F[b + 1456]
+            h4_lam0 = F[b + 1464]
+            h4_dt = F[b + 840]
+            h4_z0 = F[b + 512]
+            h4_z1 = F[b + 520]
             h4_err = h4_z0 - h4_y
-            h4_sg = 1.0 if h4_err > 0.0 else -1.0 if h4_err < 0.0 else 0.0
-            F[u + uint64(512)] = float(h4_z0 + h4_dt * (-h4_lam1 * math.sqrt(h4_L * abs(h4_err)) * h4_sg + h4_z1)) if m else F[u + uint64(512)]
+            h4_sg = _sel(h4_err > 0.0, 1.0, _sel(h4_err < 0.0, -1.0, 0.0))
+            F[b + 512] = _sel(m, float(h4_z0 + h4_dt * (-h4_lam1 * math.sqrt(h4_L * abs(h4_err)) * h4_sg + h4_z1)), F[b + 512])
             h4_z1 = h4_z1 - h4_dt * h4_lam0 * h4_L * h4_sg
-            F[u + uint64(520)] = float(h4_z1) if m else F[u + uint64(520)]
-            F[u + uint64(936)] = float(h4_z1) if mb else F[u + uint64(936)]
+            F[b + 520] = _sel(m, float(h4_z1), F[b + 520])
+            F[b + 936] = _sel(mb, float(h4_z1), F[b + 936])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        h5_r = F[u + uint64(808)]
-        h5_r_dot = F[u + uint64(816)]
-        h5_r_ddot = F[u + uint64(824)]
-        h5_dt = F[u + uint64(840)]
-        h5_n = F[u + uint64(624)]
+        m = (F[b + 784] != 0.0)
+        h5_r = F[b + 808]
+        h5_r_dot = F[b + 816]
+        h5_r_ddot = F[b + 824]
+        h5_dt = F[b + 840]
+        h5_n = F[b + 624]
         c19 = bool(math.isnan(h5_r_dot))
-        F[u + uint64(952)] = float((h5_r - F[u + uint64(608)]) / h5_dt if h5_n >= 1.0 else 0.0)
-        F[u + uint64(952)] = float(h5_r_dot) if ((not c19)) else F[u + uint64(952)]
+        F[b + 952] = float(_sel(h5_n >= 1.0, (h5_r - F[b + 608]) / h5_dt, 0.0))
+        F[b + 952] = _sel(((not c19)), float(h5_r_dot), F[b + 952])
         c20 = bool(math.isnan(h5_r_ddot))
-        F[u + uint64(960)] = float((F[u + uint64(952)] - F[u + uint64(616)]) / h5_dt if h5_n >= 2.0 else 0.0)
-        F[u + uint64(960)] = float(h5_r_ddot) if ((not c20)) else F[u + uint64(960)]
-        F[u + uint64(608)] = float(h5_r) if m else F[u + uint64(608)]
-        F[u + uint64(616)] = float(F[u + uint64(952)]) if m else F[u + uint64(616)]
-        F[u + uint64(624)] = float(h5_n + 1.0) if m else F[u + uint64(624)]
-        F[u + uint64(968)] = float(F[u + uint64(952)])
-        F[u + uint64(976)] = float(F[u + uint64(960)])
-        c21 = bool(F[u + uint64(1592)] > 0.0)
-        F[u + uint64(984)] = float(F[u + uint64(1592)] * F[u + uint64(840)])
-        F[u + uint64(808)] = float(F[u + uint64(808)] + F[u + uint64(984)] * F[u + uint64(968)] + 0.5 * F[u + uint64(984)] * F[u + uint64(984)] * F[u + uint64(976)]) if (c21) else F[u + uint64(808)]
-        F[u + uint64(968)] = float(F[u + uint64(968)] + F[u + uint64(984)] * F[u + uint64(976)]) if (c21) else F[u + uint64(968)]
-        F[u + uint64(992)] = float(F[u + uint64(800)] - F[u + uint64(808)])
-        F[u + uint64(1000)] = float(F[u + uint64(936)] - F[u + uint64(968)])
-        F[u + uint64(1008)] = float(F[u + uint64(1648)])
-        F[u + uint64(1016)] = float(F[u + uint64(1696)])
-        c22 = bool(F[u + uint64(848)] != 0.0)
-        F[u + uint64(552)] = float(F[u + uint64(1000)]) if (m & c22) else F[u + uint64(552)]
-        F[u + uint64(544)] = float(0.0) if (m & c22) else F[u + uint64(544)]
-        F[u + uint64(1024)] = float(F[u + uint64(776)] - F[u + uint64(576)] if F[u + uint64(1760)] > 0.0 else 0.0)
-        F[u + uint64(544)] = float(F[u + uint64(544)] + F[u + uint64(840)] * (F[u + uint64(568)] + F[u + uint64(1016)] / F[u + uint64(1008)] * F[u + uint64(1024)])) if (m & (not c22)) else F[u + uint64(544)]
-        F[u + uint64(1032)] = float(F[u + uint64(1000)] - F[u + uint64(552)] - F[u + uint64(544)])
-        h6_v_hat = F[u + uint64(936)]
-        h6_sv = F[u + uint64(1032)]
-        h6_sigma0 = F[u + uint64(1704)]
-        h6_sigma1 = F[u + uint64(1712)]
-        h6_l0 = F[u + uint64(1560)]
-        h6_l1 = F[u + uint64(1568)]
-        h6_z_bound = F[u + uint64(1576)]
-        h6_dt = F[u + uint64(840)]
+        F[b + 960] = float(_sel(h5_n >= 2.0, (F[b + 952] - F[b + 616]) / h5_dt, 0.0))
+        F[b + 960] = _sel(((not c20)), float(h5_r_ddot), F[b + 960])
+        F[b + 608] = _sel(m, float(h5_r), F[b + 608])
+        F[b + 616] = _sel(m, float(F[b + 952]), F[b + 616])
+        F[b + 624] = _sel(m, float(h5_n + 1.0), F[b + 624])
+        F[b + 968] = float(F[b + 952])
+        F[b + 976] = float(F[b + 960])
+        c21 = bool(F[b + 1592] > 0.0)
+        F[b + 984] = float(F[b + 1592] * F[b + 840])
+        F[b + 808] = _sel((c21), float(F[b + 808] + F[b + 984] * F[b + 968] + 0.5 * F[b + 984] * F[b + 984] * F[b + 976]), F[b + 808])
+        F[b + 968] = _sel((c21), float(F[b + 968] + F[b + 984] * F[b + 976]), F[b + 968])
+        F[b + 992] = float(F[b + 800] - F[b + 808])
+        F[b + 1000] = float(F[b + 936] - F[b + 968])
+        F[b + 1008] = float(F[b + 1648])
+        F[b + 1016] = float(F[b + 1696])
+        c22 = bool(F[b + 848] != 0.0)
+        F[b + 552] = _sel((m & c22), float(F[b + 1000]), F[b + 552])
+        F[b + 544] = _sel((m & c22), float(0.0), F[b + 544])
+        F[b + 1024] = float(_sel(F[b + 1760] > 0.0, F[b + 776] - F[b + 576], 0.0))
+        F[b + 544] = _sel((m & (not c22)), float(F[b + 544] + F[b + 840] * (F[b + 568] + F[b + 1016] / F[b + 1008] * F[b + 1024])), F[b + 544])
+        F[b + 1032] = float(F[b + 1000] - F[b + 552] - F[b + 544])
+        h6_v_hat = F[b + 936]
+        h6_sv = F[b + 1032]
+        h6_sigma0 = F[b + 1704]
+        h6_sigma1 = F[b + 1712]
+        h6_l0 = F[b + 1560]
+        h6_l1 = F[b + 1568]
+        h6_z_bound = F[b + 1576]
+        h6_dt = F[b + 840]
         h6_av = abs(h6_v_hat)
         h6_den = 1.0 + h6_dt * h6_sigma1 * h6_av
-        F[u + uint64(1040)] = float((F[u + uint64(528)] + h6_dt * (h6_sigma0 * h6_v_hat - h6_l0 * h6_sv)) / h6_den)
-        F[u + uint64(1048)] = float((F[u + uint64(536)] + h6_dt * (h6_sigma0 * h6_v_hat + h6_l1 * h6_av * h6_sv)) / h6_den)
-        c23 = bool(F[u + uint64(1040)] > h6_z_bound)
-        F[u + uint64(1040)] = float(h6_z_bound) if (c23) else F[u + uint64(1040)]
-        c24 = bool(F[u + uint64(1040)] < -h6_z_bound)
-        F[u + uint64(1040)] = float(-h6_z_bound) if (((not c23)) & c24) else F[u + uint64(1040)]
-        c25 = bool(F[u + uint64(1048)] > h6_z_bound)
-        F[u + uint64(1048)] = float(h6_z_bound) if (c25) else F[u + uint64(1048)]
-        c26 = bool(F[u + uint64(1048)] < -h6_z_bound)
-        F[u + uint64(1048)] = float(-h6_z_bound) if (((not c25)) & c26) else F[u + uint64(1048)]
-        F[u + uint64(528)] = float(F[u + uint64(1040)]) if m else F[u + uint64(528)]
-        F[u + uint64(536)] = float(F[u + uint64(1048)]) if m else F[u + uint64(536)]
-        F[u + uint64(1056)] = float(F[u + uint64(1472)])
-        F[u + uint64(1064)] = float(F[u + uint64(560)])
-        c27 = bool(F[u + uint64(592)] == 0.0)
-        F[u + uint64(1072)] = float(abs(F[u + uint64(1032)]))
-        F[u + uint64(1080)] = float(F[u + uint64(1480)] * F[u + uint64(1064)] / F[u + uint64(1056)])
-        c28 = bool(F[u + uint64(1528)] == 0.0)
-        c29 = bool(F[u + uint64(1064)] > F[u + uint64(1496)])
-        c30 = bool(F[u + uint64(1072)] > F[u + uint64(1080)])
-        F[u + uint64(1064)] = float(F[u + uint64(1064)] + F[u + uint64(840)] * F[u + uint64(1512)] * F[u + uint64(1072)]) if ((((c27) & c28) & c29) & c30) else F[u + uint64(1064)]
-        c31 = bool(F[u + uint64(1072)] < F[u + uint64(1080)])
-        F[u + uint64(1064)] = float(F[u + uint64(1064)] - F[u + uint64(840)] * F[u + uint64(1512)] * F[u + uint64(1072)]) if (((((c27) & c28) & c29) & (not c30)) & c31) else F[u + uint64(1064)]
-        F[u + uint64(1064)] = float(F[u + uint64(1064)] + F[u + uint64(840)] * F[u + uint64(1520)]) if (((c27) & c28) & (not c29)) else F[u + uint64(1064)]
-        F[u + uint64(1088)] = float(0.0)
-        c32 = bool(F[u + uint64(1536)] == 0.0 or F[u + uint64(1072)] > F[u + uint64(1080)])
-        F[u + uint64(1088)] = float(F[u + uint64(1512)] * F[u + uint64(1072)]) if (((c27) & (not c28)) & c32) else F[u + uint64(1088)]
-        F[u + uint64(1088)] = float(F[u + uint64(1088)] - F[u + uint64(1544)] * (F[u + uint64(1064)] - F[u + uint64(1552)])) if ((c27) & (not c28)) else F[u + uint64(1088)]
-        F[u + uint64(1064)] = float(F[u + uint64(1064)] + F[u + uint64(840)] * F[u + uint64(1088)]) if ((c27) & (not c28)) else F[u + uint64(1064)]
-        c33 = bool(F[u + uint64(1064)] < F[u + uint64(1496)])
-        F[u + uint64(1064)] = float(F[u + uint64(1496)]) if ((c27) & c33) else F[u + uint64(1064)]
-        c34 = bool(F[u + uint64(1064)] > F[u + uint64(1504)])
-        F[u + uint64(1064)] = float(F[u + uint64(1504)]) if (((c27) & (not c33)) & c34) else F[u + uint64(1064)]
-        F[u + uint64(560)] = float(F[u + uint64(1064)]) if (m & c27) else F[u + uint64(560)]
-        F[u + uint64(1096)] = float(int(F[u + uint64(600)]))
+        F[b + 1040] = float((F[b + 528] + h6_dt * (h6_sigma0 * h6_v_hat - h6_l0 * h6_sv)) / h6_den)
+        F[b + 1048] = float((F[b + 536] + h6_dt * (h6_sigma0 * h6_v_hat + h6_l1 * h6_av * h6_sv)) / h6_den)
+        c23 = bool(F[b + 1040] > h6_z_bound)
+        F[b + 1040] = _sel((c23), float(h6_z_bound), F[b + 1040])
+        c24 = bool(F[b + 1040] < -h6_z_bound)
+        F[b + 1040] = _sel((((not c23)) & c24), float(-h6_z_bound), F[b + 1040])
+        c25 = bool(F[b + 1048] > h6_z_bound)
+        F[b + 1048] = _sel((c25), float(h6_z_bound), F[b + 1048])
+        c26 = bool(F[b + 1048] < -h6_z_bound)
+        F[b + 1048] = _sel((((not c25)) & c26), float(-h6_z_bound), F[b + 1048])
+        F[b + 528] = _sel(m, float(F[b + 1040]), F[b + 528])
+        F[b + 536] = _sel(m, float(F[b + 1048]), F[b + 536])
+        F[b + 1056] = float(F[b + 1472])
+        F[b + 1064] = float(F[b + 560])
+        c27 = bool(F[b + 592] == 0.0)
+        F[b + 1072] = float(abs(F[b + 1032]))
+        F[b + 1080] = float(F[b + 1480] * F[b + 1064] / F[b + 1056])
+        c28 = bool(F[b + 1528] == 0.0)
+        c29 = bool(F[b + 1064] > F[b + 1496])
+        c30 = bool(F[b + 1072] > F[b + 1080])
+        F[b + 1064] = _sel(((((c27) & c28) & c29) & c30), float(F[b + 1064] + F[b + 840] * F[b + 1512] * F[b + 1072]), F[b + 1064])
+        c31 = bool(F[b + 1072] < F[b + 1080])
+        F[b + 1064] = _sel((((((c27) & c28) & c29) & (not c30)) & c31), float(F[b + 1064] - F[b + 840] * F[b + 1512] * F[b + 1072]), F[b + 1064])
+        F[b + 1064] = _sel((((c27) & c28) & (not c29)), float(F[b + 1064] + F[b + 840] * F[b + 1520]), F[b + 1064])
+        F[b + 1088] = float(0.0)
+        c32 = bool((F[b + 1536] == 0.0) | (F[b + 1072] > F[b + 1080]))
+        F[b + 1088] = _sel((((c27) & (not c28)) & c32), float(F[b + 1512] * F[b + 1072]), F[b + 1088])
+        F[b + 1088] = _sel(((c27) & (not c28)), float(F[b + 1088] - F[b + 1544] * (F[b + 1064] - F[b + 1552])), F[b + 1088])
+        F[b + 1064] = _sel(((c27) & (not c28)), float(F[b + 1064] + F[b + 840] * F[b + 1088]), F[b + 1064])
+        c33 = bool(F[b + 1064] < F[b + 1496])
+        F[b + 1064] = _sel(((c27) & c33), float(F[b + 1496]), F[b + 1064])
+        c34 = bool(F[b + 1064] > F[b + 1504])
+        F[b + 1064] = _sel((((c27) & (not c33)) & c34), float(F[b + 1504]), F[b + 1064])
+        F[b + 560] = _sel((m & c27), float(F[b + 1064]), F[b + 560])
+        F[b + 1096] = float(np.trunc(F[b + 600]) + 0.0)
     any35t = False
     any35e = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        c = bool(F[u + uint64(1400)] > 0.0 and int(F[u + uint64(1096)]) < int(F[u + uint64(1768)]))
+        m = (F[b + 784] != 0.0)
+        c = bool((F[b + 1400] > 0.0) & (F[b + 1096] < np.trunc(F[b + 1768]) + 0.0))
         t = m & c
-        F[u + uint64(1104)] = 1.0 if t else 0.0
+        F[b + 1104] = 1.0 if t else 0.0
         any35t |= t
         t = m & (not c)
-        F[u + uint64(1112)] = 1.0 if t else 0.0
+        F[b + 1112] = 1.0 if t else 0.0
         any35e |= t
     if any35t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1104)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            mb = F[u + uint64(1104)] != 0.0
-            F[u + uint64(1120)] = float(F[u + uint64(min(max(174 + (100 + 2 * int(F[u + uint64(1096)])), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-            F[u + uint64(1128)] = float(F[u + uint64(min(max(174 + (100 + 2 * int(F[u + uint64(1096)]) + 1), 0), F.shape[0] // 8 - 1)) * uint64(8)])
+            m = (F[b + 1104] != 0.0) & (F[b + 784] != 0.0)
+            mb = F[b + 1104] != 0.0
+            F[b + 1120] = float(F[b + min(max(int(174 + (100 + 2 * F[b + 1096])), 0), F.shape[0] // 8 - 1) * 8])
+            F[b + 1128] = float(F[b + min(max(int(174 + (100 + 2 * F[b + 1096] + 1)), 0), F.shape[0] // 8 - 1) * 8])
     if any35e:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1112)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            mb = F[u + uint64(1112)] != 0.0
-            F[u + uint64(1120)] = float(F[u + uint64(1408)]) if mb else F[u + uint64(1120)]
-            F[u + uint64(1128)] = float(F[u + uint64(1416)]) if mb else F[u + uint64(1128)]
+            m = (F[b + 1112] != 0.0) & (F[b + 784] != 0.0)
+            mb = F[b + 1112] != 0.0
+            F[b + 1120] = _sel(mb, float(F[b + 1408]), F[b + 1120])
+            F[b + 1128] = _sel(mb, float(F[b + 1416]), F[b + 1128])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        F[u + uint64(1136)] = float(-(F[u + uint64(1120)] * F[u + uint64(992)] + F[u + uint64(1128)] * F[u + uint64(1000)]))
-        F[u + uint64(1144)] = float(F[u + uint64(1064)])
-        c36 = bool(F[u + uint64(1784)] > 0.0)
-        F[u + uint64(1144)] = float(F[u + uint64(1064)] + F[u + uint64(1056)] * F[u + uint64(1784)] * abs(F[u + uint64(1136)])) if (c36) else F[u + uint64(1144)]
-        c37 = bool(F[u + uint64(1144)] > F[u + uint64(1504)])
-        F[u + uint64(1144)] = float(max(F[u + uint64(1064)], F[u + uint64(1504)])) if ((c36) & c37) else F[u + uint64(1144)]
-        F[u + uint64(1152)] = float(F[u + uint64(1032)] * F[u + uint64(1056)] / F[u + uint64(1144)])
+        m = (F[b + 784] != 0.0)
+        F[b + 1136] = float(-(F[b + 1120] * F[b + 992] + F[b + 1128] * F[b + 1000]))
+        F[b + 1144] = float(F[b + 1064])
+        c36 = bool(F[b + 1784] > 0.0)
+        F[b + 1144] = _sel((c36), float(F[b + 1064] + F[b + 1056] * F[b + 1784] * abs(F[b + 1136])), F[b + 1144])
+        c37 = bool(F[b + 1144] > F[b + 1504])
+        F[b + 1144] = _sel(((c36) & c37), float(max(F[b + 1064], F[b + 1504])), F[b + 1144])
+        F[b + 1152] = float(F[b + 1032] * F[b + 1056] / F[b + 1144])
     any38t = False
     any38e = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        c = bool(F[u + uint64(1584)] == 0.0)
+        m = (F[b + 784] != 0.0)
+        c = bool(F[b + 1584] == 0.0)
         t = m & c
-        F[u + uint64(1160)] = 1.0 if t else 0.0
+        F[b + 1160] = 1.0 if t else 0.0
         any38t |= t
         t = m & (not c)
-        F[u + uint64(1168)] = 1.0 if t else 0.0
+        F[b + 1168] = 1.0 if t else 0.0
         any38e |= t
     if any38t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1160)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            mb = F[u + uint64(1160)] != 0.0
-            F[u + uint64(1176)] = float(1.0 if F[u + uint64(1152)] > 1.0 else -1.0 if F[u + uint64(1152)] < -1.0 else F[u + uint64(1152)])
+            m = (F[b + 1160] != 0.0) & (F[b + 784] != 0.0)
+            mb = F[b + 1160] != 0.0
+            F[b + 1176] = float(_sel(F[b + 1152] > 1.0, 1.0, _sel(F[b + 1152] < -1.0, -1.0, F[b + 1152])))
     if any38e:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1168)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            mb = F[u + uint64(1168)] != 0.0
-            F[u + uint64(1176)] = float(math.tanh(F[u + uint64(1152)])) if mb else F[u + uint64(1176)]
+            m = (F[b + 1168] != 0.0) & (F[b + 784] != 0.0)
+            mb = F[b + 1168] != 0.0
+            F[b + 1176] = float(math.tanh(F[b + 1152])) if mb else F[b + 1176]
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        F[u + uint64(1184)] = float(-F[u + uint64(1144)] * F[u + uint64(1176)])
-        c39 = bool(F[u + uint64(1792)] > 0.0)
-        c40 = bool(F[u + uint64(848)] != 0.0)
-        F[u + uint64(680)] = float(F[u + uint64(808)]) if ((m & c39) & c40) else F[u + uint64(680)]
-        F[u + uint64(688)] = float(0.0) if ((m & c39) & c40) else F[u + uint64(688)]
-        F[u + uint64(696)] = float(0.0) if ((m & c39) & c40) else F[u + uint64(696)]
-        F[u + uint64(704)] = float(0.0) if ((m & c39) & c40) else F[u + uint64(704)]
-        F[u + uint64(1192)] = float(F[u + uint64(800)] - F[u + uint64(680)])
-        F[u + uint64(680)] = float(F[u + uint64(680)] + F[u + uint64(840)] * F[u + uint64(1824)] * F[u + uint64(1192)]) if (m & c39) else F[u + uint64(680)]
-        F[u + uint64(688)] = float(F[u + uint64(688)] + F[u + uint64(840)] * F[u + uint64(1824)] * (F[u + uint64(1192)] * F[u + uint64(1192)] - F[u + uint64(688)])) if (m & c39) else F[u + uint64(688)]
-        F[u + uint64(696)] = float((F[u + uint64(696)] + F[u + uint64(840)] * F[u + uint64(1032)]) / (1.0 + F[u + uint64(840)] * (F[u + uint64(1832)] + F[u + uint64(1712)] * abs(F[u + uint64(936)])))) if (m & c39) else F[u + uint64(696)]
-        F[u + uint64(1200)] = float(-F[u + uint64(1184)] + F[u + uint64(1720)] * F[u + uint64(1560)] / F[u + uint64(1008)] * F[u + uint64(696)] - F[u + uint64(704)])
-        F[u + uint64(704)] = float(F[u + uint64(704)] + F[u + uint64(840)] * F[u + uint64(1824)] * F[u + uint64(1200)]) if (m & c39) else F[u + uint64(704)]
-        c41 = bool(F[u + uint64(592)] == 0.0 and int(F[u + uint64(1096)]) >= F[u + uint64(1848)])
-        F[u + uint64(1208)] = float(F[u + uint64(672)] - F[u + uint64(840)] * (F[u + uint64(1792)] * F[u + uint64(1008)] * F[u + uint64(1200)] * F[u + uint64(1192)] / (F[u + uint64(688)] + F[u + uint64(1192)] * F[u + uint64(1192)] + F[u + uint64(1840)]) + F[u + uint64(1816)] * F[u + uint64(672)]))
-        c42 = bool(F[u + uint64(1208)] < F[u + uint64(1800)])
-        F[u + uint64(1208)] = float(F[u + uint64(1800)]) if (((c39) & c41) & c42) else F[u + uint64(1208)]
-        c43 = bool(F[u + uint64(1208)] > F[u + uint64(1808)])
-        F[u + uint64(1208)] = float(F[u + uint64(1808)]) if ((((c39) & c41) & (not c42)) & c43) else F[u + uint64(1208)]
-        F[u + uint64(672)] = float(F[u + uint64(1208)]) if ((m & c39) & c41) else F[u + uint64(672)]
-        v_tp = F[u + uint64(1776)]
-        v_yc = F[u + uint64(800)] + v_tp * F[u + uint64(936)]
+        m = (F[b + 784] != 0.0)
+        F[b + 1184] = float(-F[b + 1144] * F[b + 1176])
+        c39 = bool(F[b + 1792] > 0.0)
+        c40 = bool(F[b + 848] != 0.0)
+        F[b + 680] = _sel(((m & c39) & c40), float(F[b + 808]), F[b + 680])
+        F[b + 688] = _sel(((m & c39) & c40), float(0.0), F[b + 688])
+        F[b + 696] = _sel(((m & c39) & c40), float(0.0), F[b + 696])
+        F[b + 704] = _sel(((m & c39) & c40), float(0.0), F[b + 704])
+        F[b + 1192] = float(F[b + 800] - F[b + 680])
+        F[b + 680] = _sel((m & c39), float(F[b + 680] + F[b + 840] * F[b + 1824] * F[b + 1192]), F[b + 680])
+        F[b + 688] = _sel((m & c39), float(F[b + 688] + F[b + 840] * F[b + 1824] * (F[b + 1192] * F[b + 1192] - F[b + 688])), F[b + 688])
+        F[b + 696] = _sel((m & c39), float((F[b + 696] + F[b + 840] * F[b + 1032]) / (1.0 + F[b + 840] * (F[b + 1832] + F[b + 1712] * abs(F[b + 936])))), F[b + 696])
+        F[b + 1200] = float(-F[b + 1184] + F[b + 1720] * F[b + 1560] / F[b + 1008] * F[b + 696] - F[b + 704])
+        F[b + 704] = _sel((m & c39), float(F[b + 704] + F[b + 840] * F[b + 1824] * F[b + 1200]), F[b + 704])
+        c41 = bool((F[b + 592] == 0.0) & (F[b + 1096] >= F[b + 1848]))
+        F[b + 1208] = float(F[b + 672] - F[b + 840] * (F[b + 1792] * F[b + 1008] * F[b + 1200] * F[b + 1192] / (F[b + 688] + F[b + 1192] * F[b + 1192] + F[b + 1840]) + F[b + 1816] * F[b + 672]))
+        c42 = bool(F[b + 1208] < F[b + 1800])
+        F[b + 1208] = _sel((((c39) & c41) & c42), float(F[b + 1800]), F[b + 1208])
+        c43 = bool(F[b + 1208] > F[b + 1808])
+        F[b + 1208] = _sel(((((c39) & c41) & (not c42)) & c43), float(F[b + 1808]), F[b + 1208])
+        F[b + 672] = _sel(((m & c39) & c41), float(F[b + 1208]), F[b + 672])
+        v_tp = F[b + 1776]
+        v_yc = F[b + 800] + v_tp * F[b + 936]
         v_y2 = v_yc * v_yc
-        v_psi = v_yc * (F[u + uint64(1672)] + v_y2 * (F[u + uint64(1680)] + v_y2 * F[u + uint64(1688)]))
-        F[u + uint64(1216)] = float(F[u + uint64(528)])
+        v_psi = v_yc * (F[b + 1672] + v_y2 * (F[b + 1680] + v_y2 * F[b + 1688]))
+        F[b + 1216] = float(F[b + 528])
         c44 = bool(v_tp > 0.0)
-        F[u + uint64(1216)] = float(F[u + uint64(1216)] + v_tp * (F[u + uint64(1704)] * F[u + uint64(936)] - F[u + uint64(1712)] * abs(F[u + uint64(936)]) * F[u + uint64(1216)])) if (c44) else F[u + uint64(1216)]
-        h7_z0 = F[u + uint64(1216)]
-        h7_z1 = F[u + uint64(536)]
-        h7_v_hat = F[u + uint64(936)]
-        h7_beta0 = F[u + uint64(1720)]
-        h7_beta1 = F[u + uint64(1728)]
-        h7_sigma1 = F[u + uint64(1712)]
+        F[b + 1216] = _sel((c44), float(F[b + 1216] + v_tp * (F[b + 1704] * F[b + 936] - F[b + 1712] * abs(F[b + 936]) * F[b + 1216])), F[b + 1216])
+        h7_z0 = F[b + 1216]
+        h7_z1 = F[b + 536]
+        h7_v_hat = F[b + 936]
+        h7_beta0 = F[b + 1720]
+        h7_beta1 = F[b + 1728]
+        h7_sigma1 = F[b + 1712]
         v_fz = h7_beta0 * h7_z0 - h7_beta1 * h7_sigma1 * abs(h7_v_hat) * h7_z1
-        F[u + uint64(1224)] = float((F[u + uint64(1008)] * (F[u + uint64(976)] + F[u + uint64(1136)] + F[u + uint64(1184)]) + F[u + uint64(1656)] * F[u + uint64(936)] + F[u + uint64(1664)] * v_yc + F[u + uint64(672)] * (v_yc - F[u + uint64(680)]) + v_psi + v_fz) / F[u + uint64(1016)])
-        F[u + uint64(1232)] = float(F[u + uint64(1224)])
-        F[u + uint64(1240)] = float(int(F[u + uint64(1856)]))
+        F[b + 1224] = float((F[b + 1008] * (F[b + 976] + F[b + 1136] + F[b + 1184]) + F[b + 1656] * F[b + 936] + F[b + 1664] * v_yc + F[b + 672] * (v_yc - F[b + 680]) + v_psi + v_fz) / F[b + 1016])
+        F[b + 1232] = float(F[b + 1224])
+        F[b + 1240] = float(np.trunc(F[b + 1856]) + 0.0)
     any45t = False
     any45e = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        c = bool(int(F[u + uint64(1240)]) == 0)
+        m = (F[b + 784] != 0.0)
+        c = bool(F[b + 1240] == 0)
         t = m & c
-        F[u + uint64(1248)] = 1.0 if t else 0.0
+        F[b + 1248] = 1.0 if t else 0.0
         any45t |= t
         t = m & (not c)
-        F[u + uint64(1256)] = 1.0 if t else 0.0
+        F[b + 1256] = 1.0 if t else 0.0
         any45e |= t
     if any45t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1248)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            mb = F[u + uint64(1248)] != 0.0
-            F[u + uint64(1264)] = float(F[u + uint64(1232)])
+            m = (F[b + 1248] != 0.0) & (F[b + 784] != 0.0)
+            mb = F[b + 1248] != 0.0
+            F[b + 1264] = float(F[b + 1232])
     if any45e:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1256)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            mb = F[u + uint64(1256)] != 0.0
-            F[u + uint64(1272)] = float(F[u + uint64(1232)] / F[u + uint64(1864)])
-            F[u + uint64(1280)] = float(0.0)
+            m = (F[b + 1256] != 0.0) & (F[b + 784] != 0.0)
+            mb = F[b + 1256] != 0.0
+            F[b + 1272] = float(F[b + 1232] / F[b + 1864])
+            F[b + 1280] = float(0.0)
         top46 = 0
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1256)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            c = int(int(F[u + uint64(1240)])) if m else 0
-            F[u + uint64(1288)] = float(c)
+            m = (F[b + 1256] != 0.0) & (F[b + 784] != 0.0)
+            c = int(F[b + 1240]) if m else 0
+            F[b + 1288] = float(c)
             top46 = max(top46, c)
         for j9_ in range(top46):
             for b in range(n):
-                u = uint64(b)
-                F[u + uint64(1296)] = 1.0 if j9_ < F[u + uint64(1288)] else 0.0
-                m = (F[u + uint64(1296)] != 0.0) & (F[u + uint64(784)] != 0.0)
-                mb = F[u + uint64(1296)] != 0.0
-                h8_i = int(F[u + uint64(1240)]) - 1 - j9_
-                h8_f = F[u + uint64(min(max(64 + (25 + h8_i), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-                F[u + uint64(1304)] = float(F[u + uint64(min(max(174 + (58 + 18 + h8_i), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h8_f + F[u + uint64(1280)])
-                F[u + uint64(1280)] = float(F[u + uint64(1280)] + F[u + uint64(min(max(174 + (58 + 10 + h8_i), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h8_f) if mb else F[u + uint64(1280)]
-                h8_r = F[u + uint64(min(max(174 + (58 + 26 + h8_i), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-                c47 = bool(F[u + uint64(1232)] - h8_r > F[u + uint64(1304)])
-                F[u + uint64(1304)] = float(F[u + uint64(1232)] - h8_r) if (mb & c47) else F[u + uint64(1304)]
-                c48 = bool(F[u + uint64(1232)] + h8_r < F[u + uint64(1304)])
-                F[u + uint64(1304)] = float(F[u + uint64(1232)] + h8_r) if ((mb & (not c47)) & c48) else F[u + uint64(1304)]
-                F[u + uint64(1272)] = float(F[u + uint64(1272)] + F[u + uint64(min(max(174 + (58 + 34 + h8_i), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1304)]) if mb else F[u + uint64(1272)]
+                F[b + 1296] = 1.0 if j9_ < F[b + 1288] else 0.0
+                m = (F[b + 1296] != 0.0) & (F[b + 784] != 0.0)
+                mb = F[b + 1296] != 0.0
+                h8_i = F[b + 1240] - 1 - j9_
+                h8_f = F[b + min(max(int(64 + (25 + h8_i)), 0), F.shape[0] // 8 - 1) * 8]
+                F[b + 1304] = float(F[b + min(max(int(174 + (58 + 18 + h8_i)), 0), F.shape[0] // 8 - 1) * 8] * h8_f + F[b + 1280])
+                F[b + 1280] = _sel(mb, float(F[b + 1280] + F[b + min(max(int(174 + (58 + 10 + h8_i)), 0), F.shape[0] // 8 - 1) * 8] * h8_f), F[b + 1280])
+                h8_r = F[b + min(max(int(174 + (58 + 26 + h8_i)), 0), F.shape[0] // 8 - 1) * 8]
+                c47 = bool(F[b + 1232] - h8_r > F[b + 1304])
+                F[b + 1304] = _sel((mb & c47), float(F[b + 1232] - h8_r), F[b + 1304])
+                c48 = bool(F[b + 1232] + h8_r < F[b + 1304])
+                F[b + 1304] = _sel(((mb & (not c47)) & c48), float(F[b + 1232] + h8_r), F[b + 1304])
+                F[b + 1272] = _sel(mb, float(F[b + 1272] + F[b + min(max(int(174 + (58 + 34 + h8_i)), 0), F.shape[0] // 8 - 1) * 8] * F[b + 1304]), F[b + 1272])
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1256)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            mb = F[u + uint64(1256)] != 0.0
-            F[u + uint64(1264)] = float(F[u + uint64(1272)]) if mb else F[u + uint64(1264)]
+            m = (F[b + 1256] != 0.0) & (F[b + 784] != 0.0)
+            mb = F[b + 1256] != 0.0
+            F[b + 1264] = _sel(mb, float(F[b + 1272]), F[b + 1264])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        v_uc = F[u + uint64(1264)]
-        c49 = bool(v_uc > F[u + uint64(1744)])
-        F[u + uint64(1312)] = float(F[u + uint64(1744)])
-        F[u + uint64(592)] = float(1.0) if (m & c49) else F[u + uint64(592)]
-        c50 = bool(v_uc < F[u + uint64(1736)])
-        F[u + uint64(1312)] = float(F[u + uint64(1736)]) if (((not c49)) & c50) else F[u + uint64(1312)]
-        F[u + uint64(592)] = float(-1.0) if ((m & (not c49)) & c50) else F[u + uint64(592)]
+        m = (F[b + 784] != 0.0)
+        v_uc = F[b + 1264]
+        c49 = bool(v_uc > F[b + 1744])
+        F[b + 1312] = float(F[b + 1744])
+        F[b + 592] = _sel((m & c49), float(1.0), F[b + 592])
+        c50 = bool(v_uc < F[b + 1736])
+        F[b + 1312] = _sel((((not c49)) & c50), float(F[b + 1736]), F[b + 1312])
+        F[b + 592] = _sel(((m & (not c49)) & c50), float(-1.0), F[b + 592])
         c51 = bool(v_uc == v_uc)
-        F[u + uint64(1312)] = float(v_uc) if ((((not c49)) & (not c50)) & c51) else F[u + uint64(1312)]
-        F[u + uint64(592)] = float(0.0) if (((m & (not c49)) & (not c50)) & c51) else F[u + uint64(592)]
-        F[u + uint64(1312)] = float(F[u + uint64(584)]) if ((((not c49)) & (not c50)) & (not c51)) else F[u + uint64(1312)]
-        F[u + uint64(1224)] = float(F[u + uint64(776)]) if ((((not c49)) & (not c50)) & (not c51)) else F[u + uint64(1224)]
-        F[u + uint64(592)] = float(0.0) if (((m & (not c49)) & (not c50)) & (not c51)) else F[u + uint64(592)]
-        F[u + uint64(568)] = float(F[u + uint64(1136)]) if m else F[u + uint64(568)]
-        F[u + uint64(576)] = float(F[u + uint64(1224)]) if m else F[u + uint64(576)]
-        F[u + uint64(584)] = float(F[u + uint64(1312)]) if m else F[u + uint64(584)]
-        F[u + uint64(1320)] = float(F[u + uint64(1312)])
-        F[u + uint64(1328)] = float(int(F[u + uint64(1856)]))
+        F[b + 1312] = _sel(((((not c49)) & (not c50)) & c51), float(v_uc), F[b + 1312])
+        F[b + 592] = _sel((((m & (not c49)) & (not c50)) & c51), float(0.0), F[b + 592])
+        F[b + 1312] = _sel(((((not c49)) & (not c50)) & (not c51)), float(F[b + 584]), F[b + 1312])
+        F[b + 1224] = _sel(((((not c49)) & (not c50)) & (not c51)), float(F[b + 776]), F[b + 1224])
+        F[b + 592] = _sel((((m & (not c49)) & (not c50)) & (not c51)), float(0.0), F[b + 592])
+        F[b + 568] = _sel(m, float(F[b + 1136]), F[b + 568])
+        F[b + 576] = _sel(m, float(F[b + 1224]), F[b + 576])
+        F[b + 584] = _sel(m, float(F[b + 1312]), F[b + 584])
+        F[b + 1320] = float(F[b + 1312])
+        F[b + 1328] = float(np.trunc(F[b + 1856]) + 0.0)
     any52t = False
     any52e = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        c = bool(int(F[u + uint64(1328)]) == 0)
+        m = (F[b + 784] != 0.0)
+        c = bool(F[b + 1328] == 0)
         t = m & c
-        F[u + uint64(1336)] = 1.0 if t else 0.0
+        F[b + 1336] = 1.0 if t else 0.0
         any52t |= t
         t = m & (not c)
-        F[u + uint64(1344)] = 1.0 if t else 0.0
+        F[b + 1344] = 1.0 if t else 0.0
         any52e |= t
     if any52t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1336)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            mb = F[u + uint64(1336)] != 0.0
-            F[u + uint64(1352)] = float(F[u + uint64(1320)])
+            m = (F[b + 1336] != 0.0) & (F[b + 784] != 0.0)
+            mb = F[b + 1336] != 0.0
+            F[b + 1352] = float(F[b + 1320])
     if any52e:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1344)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            mb = F[u + uint64(1344)] != 0.0
-            F[u + uint64(1360)] = float(F[u + uint64(1864)] * F[u + uint64(1320)])
+            m = (F[b + 1344] != 0.0) & (F[b + 784] != 0.0)
+            mb = F[b + 1344] != 0.0
+            F[b + 1360] = float(F[b + 1864] * F[b + 1320])
         top53 = 0
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1344)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            c = int(int(F[u + uint64(1328)])) if m else 0
-            F[u + uint64(1368)] = float(c)
+            m = (F[b + 1344] != 0.0) & (F[b + 784] != 0.0)
+            c = int(F[b + 1328]) if m else 0
+            F[b + 1368] = float(c)
             top53 = max(top53, c)
         for j11_ in range(top53):
             for b in range(n):
-                u = uint64(b)
-                F[u + uint64(1376)] = 1.0 if j11_ < F[u + uint64(1368)] else 0.0
-                m = (F[u + uint64(1376)] != 0.0) & (F[u + uint64(784)] != 0.0)
-                mb = F[u + uint64(1376)] != 0.0
-                h10_r = F[u + uint64(min(max(174 + (58 + 2 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-                F[u + uint64(1384)] = float(F[u + uint64(min(max(64 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-                c54 = bool(F[u + uint64(1320)] - h10_r > F[u + uint64(1384)])
-                F[u + uint64(1384)] = float(F[u + uint64(1320)] - h10_r) if (mb & c54) else F[u + uint64(1384)]
-                c55 = bool(F[u + uint64(1320)] + h10_r < F[u + uint64(1384)])
-                F[u + uint64(1384)] = float(F[u + uint64(1320)] + h10_r) if ((mb & (not c54)) & c55) else F[u + uint64(1384)]
-                F[u + uint64(min(max(64 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)] = float(F[u + uint64(1384)]) if m else F[u + uint64(min(max(64 + (25 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-                F[u + uint64(1360)] = float(F[u + uint64(1360)] + F[u + uint64(min(max(174 + (58 + 10 + j11_), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(1384)]) if mb else F[u + uint64(1360)]
+                F[b + 1376] = 1.0 if j11_ < F[b + 1368] else 0.0
+                m = (F[b + 1376] != 0.0) & (F[b + 784] != 0.0)
+                mb = F[b + 1376] != 0.0
+                h10_r = F[b + min(max(int(174 + (58 + 2 + j11_)), 0), F.shape[0] // 8 - 1) * 8]
+                F[b + 1384] = float(F[b + min(max(int(64 + (25 + j11_)), 0), F.shape[0] // 8 - 1) * 8])
+                c54 = bool(F[b + 1320] - h10_r > F[b + 1384])
+                F[b + 1384] = _sel((mb & c54), float(F[b + 1320] - h10_r), F[b + 1384])
+                c55 = bool(F[b + 1320] + h10_r < F[b + 1384])
+                F[b + 1384] = _sel(((mb & (not c54)) & c55), float(F[b + 1320] + h10_r), F[b + 1384])
+                F[b + min(max(int(64 + (25 + j11_)), 0), F.shape[0] // 8 - 1) * 8] = _sel(m, float(F[b + 1384]), F[b + min(max(int(64 + (25 + j11_)), 0), F.shape[0] // 8 - 1) * 8])
+                F[b + 1360] = _sel(mb, float(F[b + 1360] + F[b + min(max(int(174 + (58 + 10 + j11_)), 0), F.shape[0] // 8 - 1) * 8] * F[b + 1384]), F[b + 1360])
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(1344)] != 0.0) & (F[u + uint64(784)] != 0.0)
-            mb = F[u + uint64(1344)] != 0.0
-            F[u + uint64(1352)] = float(F[u + uint64(1360)]) if mb else F[u + uint64(1352)]
+            m = (F[b + 1344] != 0.0) & (F[b + 784] != 0.0)
+            mb = F[b + 1344] != 0.0
+            F[b + 1352] = _sel(mb, float(F[b + 1360]), F[b + 1352])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        F[u + uint64(776)] = float(F[u + uint64(1352)]) if m else F[u + uint64(776)]
-        F[u + uint64(648)] = float(F[u + uint64(1032)]) if m else F[u + uint64(648)]
-        F[u + uint64(656)] = float(F[u + uint64(1184)]) if m else F[u + uint64(656)]
-        F[u + uint64(664)] = float(F[u + uint64(992)]) if m else F[u + uint64(664)]
-        F[u + uint64(600)] = float(int(F[u + uint64(1096)]) + 1.0) if m else F[u + uint64(600)]
+        m = (F[b + 784] != 0.0)
+        F[b + 776] = _sel(m, float(F[b + 1352]), F[b + 776])
+        F[b + 648] = _sel(m, float(F[b + 1032]), F[b + 648])
+        F[b + 656] = _sel(m, float(F[b + 1184]), F[b + 656])
+        F[b + 664] = _sel(m, float(F[b + 992]), F[b + 664])
+        F[b + 600] = _sel(m, float(F[b + 1096] + 1.0), F[b + 600])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(784)] != 0.0)
-        F[u + uint64(792)] = float(F[u + uint64(1312)]) if m else F[u + uint64(792)]
-        F[u + uint64(784)] = 0.0 if m else F[u + uint64(784)]
+        m = (F[b + 784] != 0.0)
+        F[b + 792] = _sel(m, float(F[b + 1312]), F[b + 792])
+        F[b + 784] = _sel(m, 0.0, F[b + 784])
 
 
 @nb.njit(cache=True, error_model="numpy")
 def pid_step_lanes(F, n):
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(664)] != 0.0)
-        F[u + uint64(712)] = float(F[u + uint64(1000)])
+        m = (F[b + 664] != 0.0)
+        F[b + 712] = float(F[b + 1000])
     any8t = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(664)] != 0.0)
-        c = bool(not math.isfinite(F[u + uint64(680)]) or not math.isfinite(F[u + uint64(688)]))
+        m = (F[b + 664] != 0.0)
+        c = bool((not math.isfinite(F[b + 680])) | (not math.isfinite(F[b + 688])))
         t = m & c
-        F[u + uint64(720)] = 1.0 if t else 0.0
+        F[b + 720] = 1.0 if t else 0.0
         any8t |= t
     if any8t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(720)] != 0.0) & (F[u + uint64(664)] != 0.0)
-            F[u + uint64(672)] = float(F[u + uint64(536)]) if m else F[u + uint64(672)]
-            F[u + uint64(664)] = 0.0 if m else F[u + uint64(664)]
+            m = (F[b + 720] != 0.0) & (F[b + 664] != 0.0)
+            F[b + 672] = _sel(m, float(F[b + 536]), F[b + 672])
+            F[b + 664] = _sel(m, 0.0, F[b + 664])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(664)] != 0.0)
-        c9 = bool(F[u + uint64(1136)] > 0.0)
-        F[u + uint64(728)] = float(F[u + uint64(680)])
-        F[u + uint64(736)] = (1.0 if F[u + uint64(552)] == 0.0 else 0.0)
-        F[u + uint64(744)] = float(F[u + uint64(1144)])
-        F[u + uint64(752)] = float(F[u + uint64(1152)])
-        F[u + uint64(760)] = float(F[u + uint64(1160)])
-        F[u + uint64(768)] = float(F[u + uint64(1168)])
-        F[u + uint64(776)] = float(F[u + uint64(1176)])
-        c10 = bool(F[u + uint64(736)] != 0.0)
-        F[u + uint64(584)] = float((F[u + uint64(752)] - F[u + uint64(768)] + F[u + uint64(760)] - F[u + uint64(776)]) * F[u + uint64(728)]) if ((m & c9) & c10) else F[u + uint64(584)]
-        F[u + uint64(592)] = float((F[u + uint64(760)] - F[u + uint64(776)]) * F[u + uint64(728)]) if ((m & c9) & c10) else F[u + uint64(592)]
-        F[u + uint64(784)] = float(F[u + uint64(744)] * F[u + uint64(728)] + F[u + uint64(584)])
-        F[u + uint64(584)] = float(F[u + uint64(752)] * F[u + uint64(728)] - F[u + uint64(768)] * F[u + uint64(784)] + F[u + uint64(592)]) if (m & c9) else F[u + uint64(584)]
-        F[u + uint64(592)] = float(F[u + uint64(760)] * F[u + uint64(728)] - F[u + uint64(776)] * F[u + uint64(784)]) if (m & c9) else F[u + uint64(592)]
-        F[u + uint64(680)] = float(F[u + uint64(784)]) if (c9) else F[u + uint64(680)]
-        h2_r = F[u + uint64(688)]
-        h2_r_dot = F[u + uint64(696)]
-        h2_r_ddot = F[u + uint64(704)]
-        h2_dt = F[u + uint64(712)]
-        h2_n = F[u + uint64(576)]
+        m = (F[b + 664] != 0.0)
+        c9 = bool(F[b + 1136] > 0.0)
+        F[b + 728] = float(F[b + 680])
+        F[b + 736] = (1.0 if F[b + 552] == 0.0 else 0.0)
+        F[b + 744] = float(F[b + 1144])
+        F[b + 752] = float(F[b + 1152])
+        F[b + 760] = float(F[b + 1160])
+        F[b + 768] = float(F[b + 1168])
+        F[b + 776] = float(F[b + 1176])
+        c10 = bool(F[b + 736] != 0.0)
+        F[b + 584] = _sel(((m & c9) & c10), float((F[b + 752] - F[b + 768] + F[b + 760] - F[b + 776]) * F[b + 728]), F[b + 584])
+        F[b + 592] = _sel(((m & c9) & c10), float((F[b + 760] - F[b + 776]) * F[b + 728]), F[b + 592])
+        F[b + 784] = float(F[b + 744] * F[b + 728] + F[b + 584])
+        F[b + 584] = _sel((m & c9), float(F[b + 752] * F[b + 728] - F[b + 768] * F[b + 784] + F[b + 592]), F[b + 584])
+        F[b + 592] = _sel((m & c9), float(F[b + 760] * F[b + 728] - F[b + 776] * F[b + 784]), F[b + 592])
+        F[b + 680] = _sel((c9), float(F[b + 784]), F[b + 680])
+        h2_r = F[b + 688]
+        h2_r_dot = F[b + 696]
+        h2_r_ddot = F[b + 704]
+        h2_dt = F[b + 712]
+        h2_n = F[b + 576]
         c11 = bool(math.isnan(h2_r_dot))
-        F[u + uint64(792)] = float((h2_r - F[u + uint64(560)]) / h2_dt if h2_n >= 1.0 else 0.0)
-        F[u + uint64(792)] = float(h2_r_dot) if ((not c11)) else F[u + uint64(792)]
+        F[b + 792] = float(_sel(h2_n >= 1.0, (h2_r - F[b + 560]) / h2_dt, 0.0))
+        F[b + 792] = _sel(((not c11)), float(h2_r_dot), F[b + 792])
         c12 = bool(math.isnan(h2_r_ddot))
-        F[u + uint64(800)] = float((F[u + uint64(792)] - F[u + uint64(568)]) / h2_dt if h2_n >= 2.0 else 0.0)
-        F[u + uint64(800)] = float(h2_r_ddot) if ((not c12)) else F[u + uint64(800)]
-        F[u + uint64(560)] = float(h2_r) if m else F[u + uint64(560)]
-        F[u + uint64(568)] = float(F[u + uint64(792)]) if m else F[u + uint64(568)]
-        F[u + uint64(576)] = float(h2_n + 1.0) if m else F[u + uint64(576)]
-        v_rd = F[u + uint64(792)]
-        v_rdd = F[u + uint64(800)]
-        v_e = F[u + uint64(688)] - F[u + uint64(680)]
-        c13 = bool(F[u + uint64(552)] == 0.0)
-        F[u + uint64(528)] = float(v_e) if (m & c13) else F[u + uint64(528)]
-        v_sat = F[u + uint64(544)]
-        c14 = bool(not (F[u + uint64(1128)] > 0.0 and (v_sat > 0.0 and v_e > 0.0 or (v_sat < 0.0 and v_e < 0.0))))
-        F[u + uint64(512)] = float(F[u + uint64(512)] + F[u + uint64(712)] * v_e) if (m & c14) else F[u + uint64(512)]
-        v_wf = F[u + uint64(1032)]
-        F[u + uint64(520)] = float((F[u + uint64(520)] + v_wf * (v_e - F[u + uint64(528)])) / (1.0 + v_wf * F[u + uint64(712)])) if m else F[u + uint64(520)]
-        F[u + uint64(528)] = float(v_e) if m else F[u + uint64(528)]
-        F[u + uint64(808)] = float(F[u + uint64(1008)] * v_e + F[u + uint64(1016)] * F[u + uint64(512)] + F[u + uint64(1024)] * F[u + uint64(520)])
-        c15 = bool(F[u + uint64(1056)] > 0.0)
-        F[u + uint64(816)] = float(F[u + uint64(688)] * F[u + uint64(688)])
-        F[u + uint64(824)] = float(F[u + uint64(688)] * (F[u + uint64(1088)] + F[u + uint64(816)] * (F[u + uint64(1096)] + F[u + uint64(816)] * F[u + uint64(1104)])))
-        F[u + uint64(808)] = float(F[u + uint64(808)] + (F[u + uint64(1064)] * v_rdd + F[u + uint64(1072)] * v_rd + F[u + uint64(1080)] * F[u + uint64(688)] + F[u + uint64(824)]) / F[u + uint64(1112)]) if (c15) else F[u + uint64(808)]
-        F[u + uint64(832)] = float(F[u + uint64(808)])
-        F[u + uint64(840)] = float(int(F[u + uint64(1184)]))
+        F[b + 800] = float(_sel(h2_n >= 2.0, (F[b + 792] - F[b + 568]) / h2_dt, 0.0))
+        F[b + 800] = _sel(((not c12)), float(h2_r_ddot), F[b + 800])
+        F[b + 560] = _sel(m, float(h2_r), F[b + 560])
+        F[b + 568] = _sel(m, float(F[b + 792]), F[b + 568])
+        F[b + 576] = _sel(m, float(h2_n + 1.0), F[b + 576])
+        v_rd = F[b + 792]
+        v_rdd = F[b + 800]
+        v_e = F[b + 688] - F[b + 680]
+        c13 = bool(F[b + 552] == 0.0)
+        F[b + 528] = _sel((m & c13), float(v_e), F[b + 528])
+        v_sat = F[b + 544]
+        c14 = bool(not (F[b + 1128] > 0.0) & ((v_sat > 0.0) & (v_e > 0.0) | (v_sat < 0.0) & (v_e < 0.0)))
+        F[b + 512] = _sel((m & c14), float(F[b + 512] + F[b + 712] * v_e), F[b + 512])
+        v_wf = F[b + 1032]
+        F[b + 520] = _sel(m, float((F[b + 520] + v_wf * (v_e - F[b + 528])) / (1.0 + v_wf * F[b + 712])), F[b + 520])
+        F[b + 528] = _sel(m, float(v_e), F[b + 528])
+        F[b + 808] = float(F[b + 1008] * v_e + F[b + 1016] * F[b + 512] + F[b + 1024] * F[b + 520])
+        c15 = bool(F[b + 1056] > 0.0)
+        F[b + 816] = float(F[b + 688] * F[b + 688])
+        F[b + 824] = float(F[b + 688] * (F[b + 1088] + F[b + 816] * (F[b + 1096] + F[b + 816] * F[b + 1104])))
+        F[b + 808] = _sel((c15), float(F[b + 808] + (F[b + 1064] * v_rdd + F[b + 1072] * v_rd + F[b + 1080] * F[b + 688] + F[b + 824]) / F[b + 1112]), F[b + 808])
+        F[b + 832] = float(F[b + 808])
+        F[b + 840] = float(np.trunc(F[b + 1184]) + 0.0)
     any16t = False
     any16e = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(664)] != 0.0)
-        c = bool(int(F[u + uint64(840)]) == 0)
+        m = (F[b + 664] != 0.0)
+        c = bool(F[b + 840] == 0)
         t = m & c
-        F[u + uint64(848)] = 1.0 if t else 0.0
+        F[b + 848] = 1.0 if t else 0.0
         any16t |= t
         t = m & (not c)
-        F[u + uint64(856)] = 1.0 if t else 0.0
+        F[b + 856] = 1.0 if t else 0.0
         any16e |= t
     if any16t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(848)] != 0.0) & (F[u + uint64(664)] != 0.0)
-            mb = F[u + uint64(848)] != 0.0
-            F[u + uint64(864)] = float(F[u + uint64(832)])
+            m = (F[b + 848] != 0.0) & (F[b + 664] != 0.0)
+            mb = F[b + 848] != 0.0
+            F[b + 864] = float(F[b + 832])
     if any16e:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(856)] != 0.0) & (F[u + uint64(664)] != 0.0)
-            mb = F[u + uint64(856)] != 0.0
-            F[u + uint64(872)] = float(F[u + uint64(832)] / F[u + uint64(1192)])
-            F[u + uint64(880)] = float(0.0)
+            m = (F[b + 856] != 0.0) & (F[b + 664] != 0.0)
+            mb = F[b + 856] != 0.0
+            F[b + 872] = float(F[b + 832] / F[b + 1192])
+            F[b + 880] = float(0.0)
         top17 = 0
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(856)] != 0.0) & (F[u + uint64(664)] != 0.0)
-            c = int(int(F[u + uint64(840)])) if m else 0
-            F[u + uint64(888)] = float(c)
+            m = (F[b + 856] != 0.0) & (F[b + 664] != 0.0)
+            c = int(F[b + 840]) if m else 0
+            F[b + 888] = float(c)
             top17 = max(top17, c)
         for j4_ in range(top17):
             for b in range(n):
-                u = uint64(b)
-                F[u + uint64(896)] = 1.0 if j4_ < F[u + uint64(888)] else 0.0
-                m = (F[u + uint64(896)] != 0.0) & (F[u + uint64(664)] != 0.0)
-                mb = F[u + uint64(896)] != 0.0
-                h3_i = int(F[u + uint64(840)]) - 1 - j4_
-                h3_f = F[u + uint64(min(max(64 + (11 + h3_i), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-                F[u + uint64(904)] = float(F[u + uint64(min(max(125 + (23 + 18 + h3_i), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h3_f + F[u + uint64(880)])
-                F[u + uint64(880)] = float(F[u + uint64(880)] + F[u + uint64(min(max(125 + (23 + 10 + h3_i), 0), F.shape[0] // 8 - 1)) * uint64(8)] * h3_f) if mb else F[u + uint64(880)]
-                h3_r = F[u + uint64(min(max(125 + (23 + 26 + h3_i), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-                c18 = bool(F[u + uint64(832)] - h3_r > F[u + uint64(904)])
-                F[u + uint64(904)] = float(F[u + uint64(832)] - h3_r) if (mb & c18) else F[u + uint64(904)]
-                c19 = bool(F[u + uint64(832)] + h3_r < F[u + uint64(904)])
-                F[u + uint64(904)] = float(F[u + uint64(832)] + h3_r) if ((mb & (not c18)) & c19) else F[u + uint64(904)]
-                F[u + uint64(872)] = float(F[u + uint64(872)] + F[u + uint64(min(max(125 + (23 + 34 + h3_i), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(904)]) if mb else F[u + uint64(872)]
+                F[b + 896] = 1.0 if j4_ < F[b + 888] else 0.0
+                m = (F[b + 896] != 0.0) & (F[b + 664] != 0.0)
+                mb = F[b + 896] != 0.0
+                h3_i = F[b + 840] - 1 - j4_
+                h3_f = F[b + min(max(int(64 + (11 + h3_i)), 0), F.shape[0] // 8 - 1) * 8]
+                F[b + 904] = float(F[b + min(max(int(125 + (23 + 18 + h3_i)), 0), F.shape[0] // 8 - 1) * 8] * h3_f + F[b + 880])
+                F[b + 880] = _sel(mb, float(F[b + 880] + F[b + min(max(int(125 + (23 + 10 + h3_i)), 0), F.shape[0] // 8 - 1) * 8] * h3_f), F[b + 880])
+                h3_r = F[b + min(max(int(125 + (23 + 26 + h3_i)), 0), F.shape[0] // 8 - 1) * 8]
+                c18 = bool(F[b + 832] - h3_r > F[b + 904])
+                F[b + 904] = _sel((mb & c18), float(F[b + 832] - h3_r), F[b + 904])
+                c19 = bool(F[b + 832] + h3_r < F[b + 904])
+                F[b + 904] = _sel(((mb & (not c18)) & c19), float(F[b + 832] + h3_r), F[b + 904])
+                F[b + 872] = _sel(mb, float(F[b + 872] + F[b + min(max(int(125 + (23 + 34 + h3_i)), 0), F.shape[0] // 8 - 1) * 8] * F[b + 904]), F[b + 872])
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(856)] != 0.0) & (F[u + uint64(664)] != 0.0)
-            mb = F[u + uint64(856)] != 0.0
-            F[u + uint64(864)] = float(F[u + uint64(872)]) if mb else F[u + uint64(864)]
+            m = (F[b + 856] != 0.0) & (F[b + 664] != 0.0)
+            mb = F[b + 856] != 0.0
+            F[b + 864] = _sel(mb, float(F[b + 872]), F[b + 864])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(664)] != 0.0)
-        F[u + uint64(808)] = float(F[u + uint64(864)])
-        h5_v = F[u + uint64(808)]
-        h5_lo = F[u + uint64(1040)]
-        h5_hi = F[u + uint64(1048)]
+        m = (F[b + 664] != 0.0)
+        F[b + 808] = float(F[b + 864])
+        h5_v = F[b + 808]
+        h5_lo = F[b + 1040]
+        h5_hi = F[b + 1048]
         c20 = bool(h5_v < h5_lo)
-        F[u + uint64(912)] = float(h5_lo)
+        F[b + 912] = float(h5_lo)
         c21 = bool(h5_v > h5_hi)
-        F[u + uint64(912)] = float(h5_hi) if (((not c20)) & c21) else F[u + uint64(912)]
-        F[u + uint64(912)] = float(h5_v) if (((not c20)) & (not c21)) else F[u + uint64(912)]
-        F[u + uint64(920)] = float(F[u + uint64(912)])
-        F[u + uint64(544)] = float(1.0 if F[u + uint64(808)] > F[u + uint64(1048)] else -1.0 if F[u + uint64(808)] < F[u + uint64(1040)] else 0.0) if m else F[u + uint64(544)]
-        F[u + uint64(536)] = float(F[u + uint64(920)]) if m else F[u + uint64(536)]
-        F[u + uint64(928)] = float(F[u + uint64(920)])
-        F[u + uint64(936)] = float(int(F[u + uint64(1184)]))
+        F[b + 912] = _sel((((not c20)) & c21), float(h5_hi), F[b + 912])
+        F[b + 912] = _sel((((not c20)) & (not c21)), float(h5_v), F[b + 912])
+        F[b + 920] = float(F[b + 912])
+        F[b + 544] = _sel(m, float(_sel(F[b + 808] > F[b + 1048], 1.0, _sel(F[b + 808] < F[b + 1040], -1.0, 0.0))), F[b + 544])
+        F[b + 536] = _sel(m, float(F[b + 920]), F[b + 536])
+        F[b + 928] = float(F[b + 920])
+        F[b + 936] = float(np.trunc(F[b + 1184]) + 0.0)
     any22t = False
     any22e = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(664)] != 0.0)
-        c = bool(int(F[u + uint64(936)]) == 0)
+        m = (F[b + 664] != 0.0)
+        c = bool(F[b + 936] == 0)
         t = m & c
-        F[u + uint64(944)] = 1.0 if t else 0.0
+        F[b + 944] = 1.0 if t else 0.0
         any22t |= t
         t = m & (not c)
-        F[u + uint64(952)] = 1.0 if t else 0.0
+        F[b + 952] = 1.0 if t else 0.0
         any22e |= t
     if any22t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(944)] != 0.0) & (F[u + uint64(664)] != 0.0)
-            mb = F[u + uint64(944)] != 0.0
-            F[u + uint64(960)] = float(F[u + uint64(928)])
+            m = (F[b + 944] != 0.0) & (F[b + 664] != 0.0)
+            mb = F[b + 944] != 0.0
+            F[b + 960] = float(F[b + 928])
     if any22e:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(952)] != 0.0) & (F[u + uint64(664)] != 0.0)
-            mb = F[u + uint64(952)] != 0.0
-            F[u + uint64(968)] = float(F[u + uint64(1192)] * F[u + uint64(928)])
+            m = (F[b + 952] != 0.0) & (F[b + 664] != 0.0)
+            mb = F[b + 952] != 0.0
+            F[b + 968] = float(F[b + 1192] * F[b + 928])
         top23 = 0
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(952)] != 0.0) & (F[u + uint64(664)] != 0.0)
-            c = int(int(F[u + uint64(936)])) if m else 0
-            F[u + uint64(976)] = float(c)
+            m = (F[b + 952] != 0.0) & (F[b + 664] != 0.0)
+            c = int(F[b + 936]) if m else 0
+            F[b + 976] = float(c)
             top23 = max(top23, c)
         for j7_ in range(top23):
             for b in range(n):
-                u = uint64(b)
-                F[u + uint64(984)] = 1.0 if j7_ < F[u + uint64(976)] else 0.0
-                m = (F[u + uint64(984)] != 0.0) & (F[u + uint64(664)] != 0.0)
-                mb = F[u + uint64(984)] != 0.0
-                h6_r = F[u + uint64(min(max(125 + (23 + 2 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-                F[u + uint64(992)] = float(F[u + uint64(min(max(64 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)])
-                c24 = bool(F[u + uint64(928)] - h6_r > F[u + uint64(992)])
-                F[u + uint64(992)] = float(F[u + uint64(928)] - h6_r) if (mb & c24) else F[u + uint64(992)]
-                c25 = bool(F[u + uint64(928)] + h6_r < F[u + uint64(992)])
-                F[u + uint64(992)] = float(F[u + uint64(928)] + h6_r) if ((mb & (not c24)) & c25) else F[u + uint64(992)]
-                F[u + uint64(min(max(64 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)] = float(F[u + uint64(992)]) if m else F[u + uint64(min(max(64 + (11 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)]
-                F[u + uint64(968)] = float(F[u + uint64(968)] + F[u + uint64(min(max(125 + (23 + 10 + j7_), 0), F.shape[0] // 8 - 1)) * uint64(8)] * F[u + uint64(992)]) if mb else F[u + uint64(968)]
+                F[b + 984] = 1.0 if j7_ < F[b + 976] else 0.0
+                m = (F[b + 984] != 0.0) & (F[b + 664] != 0.0)
+                mb = F[b + 984] != 0.0
+                h6_r = F[b + min(max(int(125 + (23 + 2 + j7_)), 0), F.shape[0] // 8 - 1) * 8]
+                F[b + 992] = float(F[b + min(max(int(64 + (11 + j7_)), 0), F.shape[0] // 8 - 1) * 8])
+                c24 = bool(F[b + 928] - h6_r > F[b + 992])
+                F[b + 992] = _sel((mb & c24), float(F[b + 928] - h6_r), F[b + 992])
+                c25 = bool(F[b + 928] + h6_r < F[b + 992])
+                F[b + 992] = _sel(((mb & (not c24)) & c25), float(F[b + 928] + h6_r), F[b + 992])
+                F[b + min(max(int(64 + (11 + j7_)), 0), F.shape[0] // 8 - 1) * 8] = _sel(m, float(F[b + 992]), F[b + min(max(int(64 + (11 + j7_)), 0), F.shape[0] // 8 - 1) * 8])
+                F[b + 968] = _sel(mb, float(F[b + 968] + F[b + min(max(int(125 + (23 + 10 + j7_)), 0), F.shape[0] // 8 - 1) * 8] * F[b + 992]), F[b + 968])
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(952)] != 0.0) & (F[u + uint64(664)] != 0.0)
-            mb = F[u + uint64(952)] != 0.0
-            F[u + uint64(960)] = float(F[u + uint64(968)]) if mb else F[u + uint64(960)]
+            m = (F[b + 952] != 0.0) & (F[b + 664] != 0.0)
+            mb = F[b + 952] != 0.0
+            F[b + 960] = _sel(mb, float(F[b + 968]), F[b + 960])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(664)] != 0.0)
-        F[u + uint64(552)] = float(F[u + uint64(552)] + 1.0) if m else F[u + uint64(552)]
+        m = (F[b + 664] != 0.0)
+        F[b + 552] = _sel(m, float(F[b + 552] + 1.0), F[b + 552])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(664)] != 0.0)
-        F[u + uint64(672)] = float(F[u + uint64(920)]) if m else F[u + uint64(672)]
-        F[u + uint64(664)] = 0.0 if m else F[u + uint64(664)]
+        m = (F[b + 664] != 0.0)
+        F[b + 672] = _sel(m, float(F[b + 920]), F[b + 672])
+        F[b + 664] = _sel(m, 0.0, F[b + 664])
 
 
 @nb.njit(cache=True, error_model="numpy")
 def smc_step_lanes(F, n):
     any9t = False
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(600)] != 0.0)
-        c = bool(not math.isfinite(F[u + uint64(616)]) or not math.isfinite(F[u + uint64(624)]))
+        m = (F[b + 600] != 0.0)
+        c = bool((not math.isfinite(F[b + 616])) | (not math.isfinite(F[b + 624])))
         t = m & c
-        F[u + uint64(648)] = 1.0 if t else 0.0
+        F[b + 648] = 1.0 if t else 0.0
         any9t |= t
     if any9t:
         for b in range(n):
-            u = uint64(b)
-            m = (F[u + uint64(648)] != 0.0) & (F[u + uint64(600)] != 0.0)
-            F[u + uint64(608)] = float(F[u + uint64(536)]) if m else F[u + uint64(608)]
-            F[u + uint64(600)] = 0.0 if m else F[u + uint64(600)]
+            m = (F[b + 648] != 0.0) & (F[b + 600] != 0.0)
+            F[b + 608] = _sel(m, float(F[b + 536]), F[b + 608])
+            F[b + 600] = _sel(m, 0.0, F[b + 600])
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(600)] != 0.0)
-        h1_y = F[u + uint64(616)]
-        h1_r = F[u + uint64(624)]
-        h1_r_dot = F[u + uint64(632)]
-        h1_r_ddot = F[u + uint64(640)]
-        h1_dt = F[u + uint64(776)]
+        m = (F[b + 600] != 0.0)
+        h1_y = F[b + 616]
+        h1_r = F[b + 624]
+        h1_r_dot = F[b + 632]
+        h1_r_ddot = F[b + 640]
+        h1_dt = F[b + 776]
         h2_r = h1_r
         h2_r_dot = h1_r_dot
         h2_r_ddot = h1_r_ddot
         h2_dt = h1_dt
-        h2_n = F[u + uint64(576)]
+        h2_n = F[b + 576]
         c10 = bool(math.isnan(h2_r_dot))
-        F[u + uint64(656)] = float((h2_r - F[u + uint64(560)]) / h2_dt if h2_n >= 1.0 else 0.0)
-        F[u + uint64(656)] = float(h2_r_dot) if ((not c10)) else F[u + uint64(656)]
+        F[b + 656] = float(_sel(h2_n >= 1.0, (h2_r - F[b + 560]) / h2_dt, 0.0))
+        F[b + 656] = _sel(((not c10)), float(h2_r_dot), F[b + 656])
         c11 = bool(math.isnan(h2_r_ddot))
-        F[u + uint64(664)] = float((F[u + uint64(656)] - F[u + uint64(568)]) / h2_dt if h2_n >= 2.0 else 0.0)
-        F[u + uint64(664)] = float(h2_r_ddot) if ((not c11)) else F[u + uint64(664)]
-        F[u + uint64(560)] = float(h2_r) if m else F[u + uint64(560)]
-        F[u + uint64(568)] = float(F[u + uint64(656)]) if m else F[u + uint64(568)]
-        F[u + uint64(576)] = float(h2_n + 1.0) if m else F[u + uint64(576)]
-        h1_rd = F[u + uint64(656)]
-        h1_rdd = F[u + uint64(664)]
-        c12 = bool(F[u + uint64(552)] == 0.0)
-        F[u + uint64(672)] = float(h1_y)
-        F[u + uint64(512)] = float(F[u + uint64(672)]) if (m & c12) else F[u + uint64(512)]
-        F[u + uint64(520)] = float(0.0) if (m & c12) else F[u + uint64(520)]
+        F[b + 664] = float(_sel(h2_n >= 2.0, (F[b + 656] - F[b + 568]) / h2_dt, 0.0))
+        F[b + 664] = _sel(((not c11)), float(h2_r_ddot), F[b + 664])
+        F[b + 560] = _sel(m, float(h2_r), F[b + 560])
+        F[b + 568] = _sel(m, float(F[b + 656]), F[b + 568])
+        F[b + 576] = _sel(m, float(h2_n + 1.0), F[b + 576])
+        h1_rd = F[b + 656]
+        h1_rdd = F[b + 664]
+        c12 = bool(F[b + 552] == 0.0)
+        F[b + 672] = float(h1_y)
+        F[b + 512] = _sel((m & c12), float(F[b + 672]), F[b + 512])
+        F[b + 520] = _sel((m & c12), float(0.0), F[b + 520])
         h4_y = h1_y
-        h4_p_o = F[u + uint64(816)]
+        h4_p_o = F[b + 816]
         h4_dt = h1_dt
-        h4_method = F[u + uint64(824)]
-        h4_x1 = F[u + uint64(512)]
-        F[u + uint64(680)] = float(F[u + uint64(520)])
+        h4_method = F[b + 824]
+        h4_x1 = F[b + 512]
+        F[b + 680] = float(F[b + 520])
         c13 = bool(h4_method == 0.0)
-        F[u + uint64(688)] = float(h4_y - h4_x1)
-        F[u + uint64(512)] = float(h4_x1 + h4_dt * (F[u + uint64(680)] + 2.0 * h4_p_o * F[u + uint64(688)])) if (m & c13) else F[u + uint64(512)]
-        F[u + uint64(680)] = float(F[u + uint64(680)] + h4_dt * h4_p_o * h4_p_o * F[u + uint64(688)]) if (c13) else F[u + uint64(680)]
-        F[u + uint64(696)] = float(1.0 - h4_p_o * h4_dt)
-        F[u + uint64(704)] = float(1.0 - F[u + uint64(696)] * F[u + uint64(696)])
-        F[u + uint64(712)] = float((1.0 - F[u + uint64(696)]) * (1.0 - F[u + uint64(696)]))
-        F[u + uint64(720)] = float(h4_x1 + h4_dt * F[u + uint64(680)])
-        F[u + uint64(688)] = float(h4_y - F[u + uint64(720)]) if ((not c13)) else F[u + uint64(688)]
-        F[u + uint64(512)] = float(F[u + uint64(720)] + F[u + uint64(704)] * F[u + uint64(688)]) if (m & (not c13)) else F[u + uint64(512)]
-        F[u + uint64(680)] = float(F[u + uint64(680)] + F[u + uint64(712)] / h4_dt * F[u + uint64(688)]) if ((not c13)) else F[u + uint64(680)]
-        F[u + uint64(520)] = float(F[u + uint64(680)]) if m else F[u + uint64(520)]
-        h1_x2 = F[u + uint64(680)]
+        F[b + 688] = float(h4_y - h4_x1)
+        F[b + 512] = _sel((m & c13), float(h4_x1 + h4_dt * (F[b + 680] + 2.0 * h4_p_o * F[b + 688])), F[b + 512])
+        F[b + 680] = _sel((c13), float(F[b + 680] + h4_dt * h4_p_o * h4_p_o * F[b + 688]), F[b + 680])
+        F[b + 696] = float(1.0 - h4_p_o * h4_dt)
+        F[b + 704] = float(1.0 - F[b + 696] * F[b + 696])
+        F[b + 712] = float((1.0 - F[b + 696]) * (1.0 - F[b + 696]))
+        F[b + 720] = float(h4_x1 + h4_dt * F[b + 680])
+        F[b + 688] = _sel(((not c13)), float(h4_y - F[b + 720]), F[b + 688])
+        F[b + 512] = _sel((m & (not c13)), float(F[b + 720] + F[b + 704] * F[b + 688]), F[b + 512])
+        F[b + 680] = _sel(((not c13)), float(F[b + 680] + F[b + 712] / h4_dt * F[b + 688]), F[b + 680])
+        F[b + 520] = _sel(m, float(F[b + 680]), F[b + 520])
+        h1_x2 = F[b + 680]
         h1_e = h1_y - h1_r
         h1_ed = h1_x2 - h1_rd
-        h1_sat = F[u + uint64(544)]
-        c14 = bool(not (F[u + uint64(856)] > 0.0 and (h1_sat > 0.0 and h1_e < 0.0 or (h1_sat < 0.0 and h1_e > 0.0))))
-        F[u + uint64(528)] = float(F[u + uint64(528)] + h1_dt * h1_e) if (m & c14) else F[u + uint64(528)]
-        h1_l1 = F[u + uint64(784)]
-        h1_l0 = F[u + uint64(792)]
-        h1_sv = h1_ed + h1_l1 * h1_e + h1_l0 * F[u + uint64(528)]
-        F[u + uint64(584)] = float(h1_sv) if m else F[u + uint64(584)]
-        h1_phi = F[u + uint64(808)]
+        h1_sat = F[b + 544]
+        c14 = bool(not (F[b + 856] > 0.0) & ((h1_sat > 0.0) & (h1_e < 0.0) | (h1_sat < 0.0) & (h1_e > 0.0)))
+        F[b + 528] = _sel((m & c14), float(F[b + 528] + h1_dt * h1_e), F[b + 528])
+        h1_l1 = F[b + 784]
+        h1_l0 = F[b + 792]
+        h1_sv = h1_ed + h1_l1 * h1_e + h1_l0 * F[b + 528]
+        F[b + 584] = _sel(m, float(h1_sv), F[b + 584])
+        h1_phi = F[b + 808]
         c15 = bool(h1_phi > 0.0)
-        F[u + uint64(728)] = float(h1_sv / h1_phi)
-        F[u + uint64(736)] = float(-1.0)
-        c16 = bool(F[u + uint64(728)] < F[u + uint64(736)])
-        F[u + uint64(744)] = float(F[u + uint64(736)])
-        c17 = bool(F[u + uint64(728)] > 1.0)
-        F[u + uint64(744)] = float(1.0) if (((c15) & (not c16)) & c17) else F[u + uint64(744)]
-        F[u + uint64(744)] = float(F[u + uint64(728)]) if (((c15) & (not c16)) & (not c17)) else F[u + uint64(744)]
-        F[u + uint64(752)] = float(F[u + uint64(744)])
-        F[u + uint64(752)] = float(1.0 if h1_sv > 0.0 else -1.0 if h1_sv < 0.0 else 0.0) if ((not c15)) else F[u + uint64(752)]
-        h1_v = h1_rdd - h1_l1 * h1_ed - h1_l0 * h1_e - F[u + uint64(800)] * F[u + uint64(752)]
+        F[b + 728] = float(h1_sv / h1_phi)
+        F[b + 736] = float(-1.0)
+        c16 = bool(F[b + 728] < F[b + 736])
+        F[b + 744] = float(F[b + 736])
+        c17 = bool(F[b + 728] > 1.0)
+        F[b + 744] = _sel((((c15) & (not c16)) & c17), float(1.0), F[b + 744])
+        F[b + 744] = _sel((((c15) & (not c16)) & (not c17)), float(F[b + 728]), F[b + 744])
+        F[b + 752] = float(F[b + 744])
+        F[b + 752] = _sel(((not c15)), float(_sel(h1_sv > 0.0, 1.0, _sel(h1_sv < 0.0, -1.0, 0.0))), F[b + 752])
+        h1_v = h1_rdd - h1_l1 * h1_ed - h1_l0 * h1_e - F[b + 800] * F[b + 752]
         h1_y2 = h1_y * h1_y
-        h1_psi = h1_y * (F[u + uint64(888)] + h1_y2 * (F[u + uint64(896)] + h1_y2 * F[u + uint64(904)]))
-        h1_w = (F[u + uint64(864)] * h1_v + F[u + uint64(872)] * h1_x2 + F[u + uint64(880)] * h1_y + h1_psi) / F[u + uint64(912)]
-        F[u + uint64(592)] = float(h1_w) if m else F[u + uint64(592)]
+        h1_psi = h1_y * (F[b + 888] + h1_y2 * (F[b + 896] + h1_y2 * F[b + 904]))
+        h1_w = (F[b + 864] * h1_v + F[b + 872] * h1_x2 + F[b + 880] * h1_y + h1_psi) / F[b + 912]
+        F[b + 592] = _sel(m, float(h1_w), F[b + 592])
         v_w = h1_w
         h7_u = v_w
         h8_v = h7_u
-        h8_lo = F[u + uint64(832)]
-        h8_hi = F[u + uint64(840)]
+        h8_lo = F[b + 832]
+        h8_hi = F[b + 840]
         c18 = bool(h8_v < h8_lo)
-        F[u + uint64(760)] = float(h8_lo)
+        F[b + 760] = float(h8_lo)
         c19 = bool(h8_v > h8_hi)
-        F[u + uint64(760)] = float(h8_hi) if (((not c18)) & c19) else F[u + uint64(760)]
-        F[u + uint64(760)] = float(h8_v) if (((not c18)) & (not c19)) else F[u + uint64(760)]
-        h7_us = F[u + uint64(760)]
-        F[u + uint64(544)] = float(1.0 if h7_u > F[u + uint64(840)] else -1.0 if h7_u < F[u + uint64(832)] else 0.0) if m else F[u + uint64(544)]
-        F[u + uint64(536)] = float(h7_us) if m else F[u + uint64(536)]
-        F[u + uint64(552)] = float(F[u + uint64(552)] + 1.0) if m else F[u + uint64(552)]
-        F[u + uint64(768)] = float(h7_us)
+        F[b + 760] = _sel((((not c18)) & c19), float(h8_hi), F[b + 760])
+        F[b + 760] = _sel((((not c18)) & (not c19)), float(h8_v), F[b + 760])
+        h7_us = F[b + 760]
+        F[b + 544] = _sel(m, float(_sel(h7_u > F[b + 840], 1.0, _sel(h7_u < F[b + 832], -1.0, 0.0))), F[b + 544])
+        F[b + 536] = _sel(m, float(h7_us), F[b + 536])
+        F[b + 552] = _sel(m, float(F[b + 552] + 1.0), F[b + 552])
+        F[b + 768] = float(h7_us)
     for b in range(n):
-        u = uint64(b)
-        m = (F[u + uint64(600)] != 0.0)
-        F[u + uint64(608)] = float(F[u + uint64(768)]) if m else F[u + uint64(608)]
-        F[u + uint64(600)] = 0.0 if m else F[u + uint64(600)]
+        m = (F[b + 600] != 0.0)
+        F[b + 608] = _sel(m, float(F[b + 768]), F[b + 608])
+        F[b + 600] = _sel(m, 0.0, F[b + 600])
 
 
 # smc_pi_step: no lane form (an array argument that is not one of the kernel's arrays (piezostage/controllers/smc.py, line 116, in smc_pi_step: `u = pi_step(p[_PI_P0], p[_PI_W0:_PI_W0 + n], p[_PI_W0 + n:_PI_W0 + 2 * n], s[_PLAY0:_PLAY0 + n], w)`))
