@@ -260,3 +260,45 @@ def test_a_laid_out_figure_is_saved_as_matplotlib_lays_it_out(tmp_path, tight):
     got = save_figure(fig, tmp_path / "f.svg", tight=tight).read_bytes()
     assert got == want.getvalue()
     assert all("get_tightbbox" not in vars(ax) for ax in axes)
+
+
+@pytest.mark.parametrize("fmt", [".svg", ".png"])
+def test_a_cropped_figure_is_saved_as_matplotlibs_crop_with_one_draw(tmp_path, fmt):
+    """save_figure's crop (``tight=None``) leaves out matplotlib's layout-only draw before the tight box:
+    the bytes of matplotlib's own ``bbox_inches="tight"``, one draw instead of two, and the figure's draw
+    is the class's again afterwards (log axes, a legend at "best", a title and a text box: what the
+    layout-only draw could have placed)"""
+    import io
+
+    import matplotlib
+    import matplotlib.figure as mfigure
+
+    from piezostage.reports.figures import _METADATA, _SAVE_RC, _plt, save_figure
+
+    def figure():
+        plt = _plt()
+        fig, (a, b) = plt.subplots(2, 1, figsize=(5.0, 5.0), sharex=True)
+        f = np.geomspace(1.0, 1e4, 300)
+        a.semilogx(f, 20 * np.log10(1.0 / f), label="|L|")
+        b.semilogx(f, -90.0 - f / 100.0, label="arg L")
+        a.legend(loc="best", frameon=False)
+        b.text(0.99, 0.95, "a note", transform=b.transAxes, ha="right", va="top")
+        a.set_title("a loop")
+        return fig
+
+    fig = figure()
+    want = io.BytesIO()
+    with matplotlib.rc_context(_SAVE_RC):
+        fig.savefig(want, format=fmt[1:], dpi=200 if fmt == ".png" else 100, bbox_inches="tight",
+                    metadata=_METADATA[fmt])
+    _plt().close(fig)
+    fig = figure()
+    draws = []
+    real = mfigure.Figure.draw
+    try:
+        mfigure.Figure.draw = lambda self, renderer: draws.append(1) or real(self, renderer)
+        got = save_figure(fig, tmp_path / f"f{fmt}").read_bytes()
+    finally:
+        mfigure.Figure.draw = real
+    assert got == want.getvalue()
+    assert len(draws) == 1 and "draw" not in vars(fig)

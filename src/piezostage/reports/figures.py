@@ -80,11 +80,42 @@ def save_figure(fig, path, *, tight=None) -> Path:
         # the whole figure once more before drawing it: the layout is done, so no engine at all
         with matplotlib.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
             fig.set_layout_engine(None)
-    with matplotlib.rc_context(_SAVE_RC):
+    with matplotlib.rc_context(_SAVE_RC), _no_layout_draw(fig, tight is None):
         fig.savefig(buf, format=fmt[1:], dpi=200 if fmt == ".png" else 100,
                     bbox_inches="tight" if tight is None else None, metadata=_METADATA[fmt])
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+@contextlib.contextmanager
+def _no_layout_draw(fig, crop: bool):
+    """within: the crop of ``bbox_inches="tight"`` takes the figure's tight box without the draw matplotlib
+    makes first with drawing disabled (a renderer whose ``draw_*`` methods are no-ops): that draw only lays
+    out what the tight box computes itself for a figure without a layout engine (the ticks, the text, the
+    legends' offsets), so the crop is the same and one of the save's two passes over every tick and label
+    is left out (the bytes are those of matplotlib's own crop, tests/reports/test_report_shape.py)"""
+    if not crop or fig.get_layout_engine() is not None:
+        yield
+        return
+    draw = fig.draw
+
+    def once(renderer, *args, **kwargs):
+        if _drawing_disabled(renderer):
+            return None
+        return draw(renderer, *args, **kwargs)
+
+    fig.draw = once  # an instance attribute: the method again once it is deleted
+    try:
+        yield
+    finally:
+        del fig.draw
+
+
+def _drawing_disabled(renderer) -> bool:
+    """whether ``renderer`` (or the renderer a vector backend's MixedModeRenderer draws through) is in
+    ``RendererBase._draw_disabled``, which sets its ``draw_*`` methods to no-ops on the instance"""
+    inner = getattr(renderer, "__dict__", {}).get("_renderer", renderer)
+    return any("draw_path" in getattr(r, "__dict__", {}) for r in (renderer, inner))
 
 
 @contextlib.contextmanager
