@@ -17,7 +17,10 @@ from runenv import python_env
 
 distributed = pytest.importorskip("distributed")
 
-DURATION = 0.04
+# long enough (~0.2 s of work per one-draw chunk) that a worker still has a chunk in hand when the first
+# chunk comes back, and the client is still running when its second chunk file appears; the workers load
+# the cached compiled loop (a pickled controller keeps its built-in kernel), so this is what decides
+DURATION = 4.0
 UNC = Uncertainty({"m": 0.1, "k": 0.1, "beta0": 0.2})
 DRAWS = 6
 

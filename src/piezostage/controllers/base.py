@@ -27,7 +27,9 @@ kernel gets (the supervisor still checks the unmodified reference).
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
+import sys
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -87,6 +89,36 @@ class KernelBundle:
         s.setflags(write=False)
         object.__setattr__(self, "params", p)
         object.__setattr__(self, "state0", s)
+
+    def __reduce__(self):
+        # numba pickles a dispatcher by value: in another process (a Dask worker, a process pool) it
+        # would come back as a new dispatcher, which is not the built-in kernel the cached compiled
+        # loops know, and every such process would compile an uncached loop for minutes. A step that
+        # its module holds goes by reference (with the by-value dispatcher as the fallback, for a
+        # module the other process cannot import).
+        return _rebuild_bundle, (_step_reference(self.step), self.step, self.params, self.state0, self.monitors)
+
+
+def _step_reference(step) -> tuple[str, str] | None:
+    """(module, name) under which ``step`` is importable as the same object, or None"""
+    f = getattr(step, "py_func", step)
+    mod, name = getattr(f, "__module__", None), getattr(f, "__qualname__", "")
+    if not mod or mod == "__main__" or "." in name or "<" in name:
+        return None
+    m = sys.modules.get(mod)
+    return (mod, name) if m is not None and getattr(m, name, None) is step else None
+
+
+def _rebuild_bundle(ref, step, params, state0, monitors) -> KernelBundle:
+    """unpickle a :class:`KernelBundle`: its step by reference when it resolves to the same kernel"""
+    if ref is not None:
+        try:
+            found = getattr(importlib.import_module(ref[0]), ref[1])
+        except (ImportError, AttributeError):
+            found = None
+        if found is not None and getattr(found, "py_func", None) is not None:
+            step = found
+    return KernelBundle(step, params, state0, monitors)
 
 
 class KernelController:
