@@ -12,7 +12,8 @@ that every path computes the same trajectory), tracking the multi-frequency refe
 
 Every path's e_rms / e_max per draw is checked against the anchor's before its speed is reported.
 Warm-up runs (compilation, worker start-up) are excluded; the pool and the cluster are started
-once and timed on a second study.
+once and timed on a second study. The first study on the fresh cluster is timed and printed on its
+own: it is what loading the cached compiled loop costs a new worker.
 
     python benchmarks/bench_scale.py [--draws N]
 """
@@ -87,7 +88,9 @@ def main(argv=None):
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as client:
+        t = time.perf_counter()
         monte_carlo(ctrl, unc, draws=4, chunk_draws=2, backend=client, threads=1, **common)   # warm the workers
+        cold = time.perf_counter() - t
         t = time.perf_counter()
         res = monte_carlo(ctrl, unc, draws=n, chunk_draws=max(1, n // 8), backend=client, threads=1, **common)
         rows.append(("monte_carlo dask LocalCluster 2 workers", time.perf_counter() - t, agree(res, ref)))
@@ -95,6 +98,8 @@ def main(argv=None):
     print(f"{'path':<48}{'time [s]':>10}{'draws/s':>10}{'vs anchor':>11}{'max rel. diff':>15}")
     for name, dt, diff in rows:
         print(f"{name:<48}{dt:>10.3f}{n / dt:>10.1f}{t_anchor / dt:>10.2f}x{diff:>15.2e}")
+    print(f"first 4-draw study on the fresh cluster (workers started, their compiled loops not yet loaded): "
+          f"{cold:.2f} s")
     worst = max(d for _, _, d in rows)
     assert worst < 1e-9, f"a path disagrees with the anchor by {worst:.3g} (relative)"
     print("all paths agree with the anchor (max relative difference of e_rms/e_max < 1e-9)")
