@@ -302,3 +302,42 @@ def test_a_cropped_figure_is_saved_as_matplotlibs_crop_with_one_draw(tmp_path, f
         mfigure.Figure.draw = real
     assert got == want.getvalue()
     assert len(draws) == 1 and "draw" not in vars(fig)
+
+
+def test_text_extents_shared_across_figures_give_matplotlibs_bytes(tmp_path):
+    """the figures of a process share their text measurements (keyed by renderer, font rc, text, font and dpi):
+    a figure saved after others that measured the same labels (at another font size, as PNG and as SVG) has
+    the bytes of matplotlib's own measurement, and matplotlib's function is its own again afterwards"""
+    import io
+
+    import matplotlib
+    import matplotlib.text as mtext
+
+    from piezostage.reports import figures
+    from piezostage.reports.figures import _METADATA, _SAVE_RC, _plt, save_figure
+
+    def figure(size=9.0):
+        plt = _plt()
+        with matplotlib.rc_context({"font.size": size, "xtick.labelsize": size, "ytick.labelsize": size}):
+            fig, ax = plt.subplots(figsize=(4.0, 3.0))
+            ax.loglog(np.geomspace(1.0, 1e4, 50), np.geomspace(1.0, 1e-3, 50), label="a line")
+            ax.set_xlabel("frequency [Hz]")
+            ax.set_title("µm and ‰")
+            ax.legend()
+        return fig
+
+    own = mtext._get_text_metrics_with_cache
+    figures._TEXT_METRICS.clear()
+    fig = figure()
+    want = io.BytesIO()
+    with matplotlib.rc_context(_SAVE_RC):
+        fig.savefig(want, format="svg", dpi=100, bbox_inches="tight", metadata=_METADATA[".svg"])
+    _plt().close(fig)
+    save_figure(figure(14.0), tmp_path / "big.svg")
+    save_figure(figure(), tmp_path / "same.png")
+    n = len(figures._TEXT_METRICS)
+    assert n > 0
+    assert save_figure(figure(), tmp_path / "f.svg").read_bytes() == want.getvalue()
+    assert save_figure(figure(), tmp_path / "g.svg").read_bytes() == want.getvalue()
+    assert len(figures._TEXT_METRICS) > n  # the SVG renderer's extents are its own, not the PNG's
+    assert mtext._get_text_metrics_with_cache is own

@@ -67,12 +67,20 @@ def save_figure(fig, path, *, tight=None) -> Path:
     second layout pass of the crop (the figure's outer margins are then tight_layout's pad).
     The bytes depend on the figure only: the SVG carries no date and its ids come from a fixed
     salt; text stays text (``svg.fonttype = none``), so it is sharp and searchable."""
-    import matplotlib
-
     plt = _plt()
     path = Path(path)
     fmt = path.suffix.lower() if path.suffix.lower() in _METADATA else FIGURE_SUFFIX
     buf = io.BytesIO()
+    with _shared_text_metrics():
+        _render(fig, buf, fmt, tight)
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def _render(fig, buf, fmt: str, tight) -> None:
+    """:func:`save_figure`'s layout and drawing of ``fig`` into ``buf``"""
+    import matplotlib
+
     if tight is not None:
         with _tight_bboxes_once(fig):
             fig.tight_layout(**({} if tight is True else {"rect": tuple(tight)}))
@@ -83,8 +91,53 @@ def save_figure(fig, path, *, tight=None) -> Path:
     with matplotlib.rc_context(_SAVE_RC), _no_layout_draw(fig, tight is None):
         fig.savefig(buf, format=fmt[1:], dpi=200 if fmt == ".png" else 100,
                     bbox_inches="tight" if tight is None else None, metadata=_METADATA[fmt])
-    plt.close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+
+
+#: text extents measured by the figures of this process: (renderer kind, rc of the fonts, text, font, math, dpi)
+#: -> (width, height, descent); matplotlib keeps them per renderer, and every figure (and each of its layout
+#: and drawing passes) has renderers of its own, which measure the same tick labels again
+_TEXT_METRICS: dict = {}
+_TEXT_METRICS_MAX = 20000
+
+
+@contextlib.contextmanager
+def _shared_text_metrics():
+    """within: matplotlib's text measurement (``matplotlib.text._get_text_metrics_with_cache``) shared by
+    the renderers of every figure this process saves. A measurement is a function of the renderer's class
+    (and the class it draws through), its dpi, the font rc, the text, its font properties, whether it is math
+    and the figure dpi, which the key holds: the same numbers as a measurement of its own, so the same bytes.
+    Without that private function (another matplotlib) nothing is shared."""
+    import matplotlib
+    import matplotlib.text as mtext
+
+    measure = getattr(mtext, "_get_text_metrics_with_cache", None)
+    if measure is None or getattr(measure, "_piezostage_shared", False):
+        yield
+        return
+    rc = matplotlib.rcParams
+    fonts = tuple((k, repr(rc[k])) for k in sorted(rc) if k.startswith(("font.", "mathtext.", "text.")))
+
+    def shared(renderer, text, fontprop, ismath, dpi):
+        inner = getattr(renderer, "__dict__", {}).get("_renderer", renderer)
+        key = (type(renderer), type(inner), getattr(renderer, "dpi", None), fonts, text, fontprop.copy(), ismath, dpi)
+        try:
+            return _TEXT_METRICS[key]
+        except KeyError:
+            pass
+        except TypeError:  # an unhashable property: measured as matplotlib does
+            return measure(renderer, text, fontprop, ismath, dpi)
+        out = measure(renderer, text, fontprop, ismath, dpi)
+        if len(_TEXT_METRICS) >= _TEXT_METRICS_MAX:
+            _TEXT_METRICS.clear()
+        _TEXT_METRICS[key] = out
+        return out
+
+    shared._piezostage_shared = True
+    mtext._get_text_metrics_with_cache = shared
+    try:
+        yield
+    finally:
+        mtext._get_text_metrics_with_cache = measure
 
 
 @contextlib.contextmanager
