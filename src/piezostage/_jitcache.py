@@ -19,12 +19,15 @@ __all__ = ["drop_stale_kernel_caches"]
 
 #: sub-packages whose modules define compiled kernels or the constants frozen into them
 KERNEL_PACKAGES = ("models", "controllers", "observers", "identification", "simulation", "signals")
+#: modules outside those sub-packages that hold cached kernels (which inline the packages' kernels)
+KERNEL_MODULES = ("deploy/twin.py",)
 _STAMP = "kernel-sources.sha256"
 
 
 def _digest(root: Path) -> str:
     h = hashlib.sha256()
-    for f in sorted(p for d in KERNEL_PACKAGES for p in (root / d).rglob("*.py")):
+    files = [p for d in KERNEL_PACKAGES for p in (root / d).rglob("*.py")] + [root / m for m in KERNEL_MODULES]
+    for f in sorted(files):
         h.update(str(f.relative_to(root)).encode())
         try:
             h.update(f.read_bytes())
@@ -44,12 +47,15 @@ def drop_stale_kernel_caches(root: Path | None = None) -> bool:
     except OSError:
         pass
     try:
-        for d in KERNEL_PACKAGES:
-            for f in (root / d).rglob("__pycache__/*.nb[ic]"):
-                try:
-                    f.unlink()
-                except FileNotFoundError:  # another process got there first
-                    pass
+        cached = [f for d in KERNEL_PACKAGES for f in (root / d).rglob("__pycache__/*.nb[ic]")]
+        for m in KERNEL_MODULES:
+            mod = root / m
+            cached += list((mod.parent / "__pycache__").glob(f"{mod.stem}.*.nb[ic]"))
+        for f in cached:
+            try:
+                f.unlink()
+            except FileNotFoundError:  # another process got there first
+                pass
         stamp.parent.mkdir(exist_ok=True)
         tmp = stamp.with_suffix(f".{id(digest)}.tmp")
         tmp.write_text(digest)

@@ -24,11 +24,10 @@ import numba as nb
 import numpy as np
 
 from .._validation import integer, real
-from ..controllers._dispatch import step_builtin
 from ..controllers.registry import builtin_kind
 from ..controllers.openloop import openloop_step
-from ..controllers.repetitive import off_kernel, repeat
-from ..controllers.supervisor import Supervisor, supervise, watched_value
+from ..controllers.repetitive import off_kernel
+from ..controllers.supervisor import Supervisor
 from ..errors import SimulationError
 from ..models._kernels import (
     N_PLANT_X,
@@ -85,9 +84,7 @@ def _lockstep(kind, c, s, q, w, g, m, R, d, y_lo, y_hi, u_lo, u_hi, C, S, Q, W, 
         if not math.isfinite(y) or y < y_lo or y > y_hi:
             return _LOCKSTEP_OFF, k
         r, rd, rdd = R[k, 0], R[k, 1], R[k, 2]
-        rc = repeat(g, m, y, r, rd, rdd)
-        u = step_builtin(kind, c, s, y, rc, rd, rdd)
-        u = supervise(q, w, y, r, u, watched_value(q, s)) + d[k]
+        u = _sk.controller_period(kind, c, s, q, w, g, m, y, r, rd, rdd, False, 0.0) + d[k]
         if not (u_lo <= u <= u_hi):
             return _LOCKSTEP_OFF, k
         out_u[k] = u

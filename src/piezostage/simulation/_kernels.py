@@ -79,6 +79,20 @@ def _invoke_overload(step, p, s, y, r, r_dot, r_ddot):
     return lambda step, p, s, y, r, r_dot, r_ddot: step(p, s, y, r, r_dot, r_ddot)
 
 
+@nb.njit(cache=True, inline="always")
+def controller_period(step, p, s, q, w, g, m, y, r, r_dot, r_ddot, has_ff, u_ff):
+    """one period of a controller in compiled code, as :meth:`KernelController.step` runs it: the repetitive
+    stage (rows ``g``, ``m``) modifies the reference ``r`` [m], the controller's kernel (``step``: a built-in's
+    integer kind or a compiled function; rows ``p``, ``s``) gives the voltage [V], ``u_ff`` [V] is added when
+    ``has_ff``, and the supervisor (rows ``q``, ``w``) checks the unmodified reference; returns the voltage [V]
+    (the one home of this sequence for the simulator's loops and the twin's lockstep)"""
+    rc = repeat(g, m, y, r, r_dot, r_ddot)
+    u = _invoke(step, p, s, y, rc, r_dot, r_ddot)
+    if has_ff:
+        u += u_ff  # a voltage feedforward added to the controller's output
+    return supervise(q, w, y, r, u, watched_value(q, s))
+
+
 def _closed_loop(step, C, S, Q, W, G, M, P, Kf, R, noise, dext, ua, buf, X, k0, dt, substeps, x_limit,
                 out_y, out_u, out_x, mon_idx, out_mon):
     """Run n_steps = R.shape[0] control periods for n_ax = P.shape[0] coupled axes.
@@ -109,6 +123,7 @@ def _closed_loop(step, C, S, Q, W, G, M, P, Kf, R, noise, dext, ua, buf, X, k0, 
     force = np.empty(n_ax)
     ue = np.empty(n_ax)
     coupled = False
+    has_ff = R.shape[2] > 3
     for i in range(n_ax):
         for j in range(n_ax):
             if Kf[i, j] != 0.0:
@@ -120,11 +135,8 @@ def _closed_loop(step, C, S, Q, W, G, M, P, Kf, R, noise, dext, ua, buf, X, k0, 
             out_y[k, i] = y
             for j in range(nx):
                 out_x[k, i, j] = X[i, j]
-            rc = repeat(G[i], M[i], y, R[k, i, 0], R[k, i, 1], R[k, i, 2])
-            u = _invoke(step, C[i], S[i], y, rc, R[k, i, 1], R[k, i, 2])
-            if R.shape[2] > 3:
-                u += R[k, i, 3]  # a voltage feedforward added to the controller's output
-            u = supervise(Q[i], W[i], y, R[k, i, 0], u, watched_value(Q[i], S[i]))
+            u = controller_period(step, C[i], S[i], Q[i], W[i], G[i], M[i], y, R[k, i, 0], R[k, i, 1], R[k, i, 2],
+                                  has_ff, R[k, i, 3] if has_ff else 0.0)
             if not math.isfinite(u):
                 return NONFINITE_CONTROL, k0 + k
             ua[i] = _input_chain(P[i], u, k0 + k, buf[i], ua[i], dt)
@@ -636,9 +648,8 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                         if B[_RLIVE * LANES + b] != 0.0:
                             g = g0 + b
                             y = B[_RY * LANES + b]
-                            rc = repeat(G[g], M[g], y, R[k, 0], R[k, 1], R[k, 2])
-                            u = _invoke(step, C[g], S[g], y, rc, R[k, 1], R[k, 2])
-                            B[_RUC * LANES + b] = supervise(Q[g], W[g], y, R[k, 0], u, watched_value(Q[g], S[g]))
+                            B[_RUC * LANES + b] = controller_period(step, C[g], S[g], Q[g], W[g], G[g], M[g], y, R[k, 0],
+                                                                    R[k, 1], R[k, 2], False, 0.0)
                 # hold: the input chain onto the plant; the record and the metrics
                 if _hold_block(B, LANES, dt, n_delay[i], n_play[i]):
                     _fail(B, F, lanes_on, n_s, S, W, g0, nv, status, kg)
