@@ -516,9 +516,7 @@ class _LaneGen:
         if isinstance(e, ast.BoolOp):
             return all(self._boolean(v) for v in e.values)
         if isinstance(e, ast.Call):
-            f = e.func
-            name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
-            return name in ("isfinite", "isnan", "isinf", "bool")
+            return _call_name(e) in ("isfinite", "isnan", "isinf", "bool")
         return isinstance(e, ast.Name) and self.types.get(e.id) == "bool"
 
     def _select(self, mask, value, old):
@@ -654,9 +652,7 @@ class _LaneGen:
             if isinstance(n, ast.stmt) and not isinstance(n, (ast.If, ast.Assign)):
                 return False
             if isinstance(n, ast.Call):
-                f = n.func
-                name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
-                if name not in self._CHEAP:
+                if _call_name(n) not in self._CHEAP:
                     return False
             if isinstance(n, ast.Subscript) and not isinstance(_fold(n.slice), ast.Constant):
                 return False
@@ -752,6 +748,12 @@ def _single_exit(body, res):
     return None
 
 
+def _call_name(call) -> str:
+    """the called function's name of ``call`` (``math.tanh(x)`` and ``tanh(x)``: "tanh"; "" for another callee)"""
+    f = call.func
+    return f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+
+
 _SPECULABLE_CALLS = {"abs", "min", "max", "float", "bool", "isfinite", "isnan", "isinf", "trunc", "sqrt", "_sel"}
 
 
@@ -761,11 +763,8 @@ def _speculable(e) -> bool:
     call such as ``tanh`` stays under its mask"""
     if isinstance(e, ast.Subscript):
         return True
-    if isinstance(e, ast.Call):
-        f = e.func
-        name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
-        if name not in _SPECULABLE_CALLS:
-            return False
+    if isinstance(e, ast.Call) and _call_name(e) not in _SPECULABLE_CALLS:
+        return False
     if isinstance(e, (ast.Lambda, ast.Await, ast.Yield, ast.NamedExpr)):
         return False
     return all(_speculable(c) for c in ast.iter_child_nodes(e))

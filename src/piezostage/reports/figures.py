@@ -118,8 +118,7 @@ def _shared_text_metrics():
     fonts = tuple((k, repr(rc[k])) for k in sorted(rc) if k.startswith(("font.", "mathtext.", "text.")))
 
     def shared(renderer, text, fontprop, ismath, dpi):
-        inner = getattr(renderer, "__dict__", {}).get("_renderer", renderer)
-        key = (type(renderer), type(inner), getattr(renderer, "dpi", None), fonts, text, fontprop.copy(), ismath, dpi)
+        key = (type(renderer), type(_inner_renderer(renderer)), getattr(renderer, "dpi", None), fonts, text, fontprop.copy(), ismath, dpi)
         try:
             return _TEXT_METRICS[key]
         except KeyError:
@@ -167,8 +166,12 @@ def _no_layout_draw(fig, crop: bool):
 def _drawing_disabled(renderer) -> bool:
     """whether ``renderer`` (or the renderer a vector backend's MixedModeRenderer draws through) is in
     ``RendererBase._draw_disabled``, which sets its ``draw_*`` methods to no-ops on the instance"""
-    inner = getattr(renderer, "__dict__", {}).get("_renderer", renderer)
-    return any("draw_path" in getattr(r, "__dict__", {}) for r in (renderer, inner))
+    return any("draw_path" in getattr(r, "__dict__", {}) for r in (renderer, _inner_renderer(renderer)))
+
+
+def _inner_renderer(renderer):
+    """the renderer a vector backend's MixedModeRenderer draws through (``renderer`` itself otherwise)"""
+    return getattr(renderer, "__dict__", {}).get("_renderer", renderer)
 
 
 @contextlib.contextmanager
