@@ -25,7 +25,8 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-CLI = "import sys; from piezostage.cli import main; sys.exit(main())"
+# the console script, as `piezostage` runs it (a tree without `script` runs `main` and the interpreter's exit)
+CLI = "import sys; from piezostage import cli; sys.exit(getattr(cli, \"script\", cli.main)())"
 PHASES = ("identification_s", "identification_fit_s", "design_s", "loops_s", "experiments_s", "learning_s",
           "robustness_s", "compare_s", "figures_report_s")
 

@@ -8,7 +8,7 @@ modules (numba, scipy, matplotlib, dask, control) each one imports.
                                                            # side by side (e.g. a worktree of the old main)
 
 Every row runs in a fresh interpreter of this tree (``PYTHONPATH=src``), the CLI as its console
-script does (``from piezostage.cli import main``); the rounds alternate the rows so that a busy
+script does (``piezostage.cli.script``); the rounds alternate the rows so that a busy
 machine slows all of them alike. Goal: ``--help`` and ``import piezostage`` <= 0.3 s.
 The modules are read from ``python -X importtime`` of one extra run.
 """
@@ -24,7 +24,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 HEAVY = ("numba", "scipy", "matplotlib", "dask", "distributed", "control", "llvmlite", "pandas", "pydantic")
-CLI = "import sys; from piezostage.cli import main; sys.exit(main())"
+# the console script, as `piezostage` runs it (a tree without `script` runs `main` and the interpreter's exit)
+CLI = "import sys; from piezostage import cli; sys.exit(getattr(cli, \"script\", cli.main)())"
 
 
 def rows(tmp: Path) -> list[tuple[str, list[str]]]:

@@ -6,6 +6,7 @@ one-paragraph message, never a traceback.
 
 from __future__ import annotations
 
+import os
 import sys
 
 import typer
@@ -42,13 +43,19 @@ _learn.register(app)
 # -----------------------------------------------------------------------------------------------
 
 
-@app.callback()
-def _root(version: bool = typer.Option(False, "--version", help="print the version and exit", is_eager=True)):
+def _print_version(version: bool) -> None:
+    """``--version``: print it and exit, as soon as the option is read (with or without a command)"""
     if version:
         from . import __version__
 
         typer.echo(f"piezostage {__version__}")
         raise typer.Exit(0)
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", help="print the version and exit", is_eager=True,
+                                       callback=_print_version)):
+    pass
 
 
 def main(argv=None) -> int:
@@ -61,5 +68,38 @@ def main(argv=None) -> int:
     return run_app(app, argv)
 
 
+def script() -> None:
+    """the ``piezostage`` console script: :func:`main`, then the process ends as soon as what it holds is
+    released, without tearing down its modules. Python's own finalisation frees every object of every
+    imported module one by one, which after a study (python-control, scipy.signal, matplotlib, numba: about
+    2000 modules) takes 0.3-1 s of a run that has finished. What finalisation does that matters is done
+    first, in its order: the non-daemon threads are joined and threading's exit hooks run
+    (``concurrent.futures``), then the ``atexit`` functions (multiprocessing, logging, coverage), then the
+    standard streams are flushed. Every file the package writes is closed by then (written atomically
+    within a ``with``). Any failure in that sequence falls back on the interpreter's full exit."""
+    _exit_now(main())
+
+
+def _exit_now(rc: int) -> None:
+    """end the process with exit status ``rc`` after the steps of :func:`script`"""
+    import atexit
+    import threading
+
+    try:
+        shutdown = getattr(threading, "_shutdown", None)  # what Py_Finalize calls first
+        if shutdown is not None and threading.current_thread() is threading.main_thread():
+            shutdown()
+        atexit._run_exitfuncs()
+    except BaseException:  # an exit hook failed or was interrupted: the interpreter's own exit reports it
+        sys.exit(rc)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            if stream is not None:
+                stream.flush()
+        except (OSError, ValueError):  # a closed pipe (``piezostage ... | head``) or a closed stream
+            pass
+    os._exit(rc)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    script()

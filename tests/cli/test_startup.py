@@ -62,3 +62,11 @@ def test_import_is_lazy_and_names_load_on_first_use():
             "print(before, 'numba' in after, callable(f), set(ps.__all__) <= set(dir(ps)))" % (HEAVY,))
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.split() == ["[]", "True", "True", "True"]
+
+
+def test_version_prints_and_exits_without_a_command():
+    rc, heavy, out = _cli("--version")
+    from piezostage import __version__
+
+    assert rc == 0 and f"piezostage {__version__}" in out and "Missing command" not in out
+    assert heavy == []
