@@ -128,6 +128,26 @@ def test_parallel_equals_serial_and_reruns_are_identical(tmp_path):
     assert a != (tmp_path / "d" / "metrics.json").read_bytes()
 
 
+def test_parallel_compare_design_model_equals_serial(tmp_path):
+    """jobs = 2 designs the [compare] design_model controllers as tasks of their own, beside the fit:
+    the entry is the serial one's, byte for byte, its designs in the serial order"""
+    raw = {"study": {"name": "tiny", "controllers": ["aismc", "pid"], "design_model": "nominal"},
+           "compare": {"design_model": "identified", "experiments": ["multi"]},
+           "experiment": [
+               {"name": "sine-50hz", "reference": {"kind": "sine", "frequency_hz": 50.0}, "duration_s": 0.06,
+                "window_s": 0.04},
+               {"name": "multi", "reference": {"kind": "multi"}, "duration_s": 0.1, "window_s": 0.05}]}
+    cfg = parse_config(raw)
+    runner.run_study(cfg, tmp_path / "a", jobs=1, figures=False)
+    runner.run_study(cfg, tmp_path / "b", jobs=2, figures=False)
+    a = (tmp_path / "a" / "metrics.json").read_bytes()
+    assert a == (tmp_path / "b" / "metrics.json").read_bytes()
+    entry = json.loads(a)["compare"]["design_model"]
+    assert entry["design_model"] == "identified" and entry["experiments"] == ["multi"]
+    assert [d.split(" ")[0] for d in entry["designs"]] == ["aismc", "pid"]
+    assert {r["controller"] for r in entry["records"]} == {"aismc", "pid"}
+
+
 def test_parallel_study_equals_serial_file_for_file(tmp_path):
     """jobs = 2 schedules the plant's design records, the designs, the loops and the experiments as
     their inputs are ready: every result file (figures and report included) is the serial one's"""

@@ -642,22 +642,54 @@ def _compare_variant(config: SuiteConfig, model, progress=None) -> dict | None:
 def _compare_design_model(config: SuiteConfig, progress=None) -> dict | None:
     """``[compare] design_model``'s entry (None when not asked): every controller designed from the other
     design model (it needs nothing of the study's own identification)"""
-    cmp = config.compare
-    if cmp.design_model is None:
+    if config.compare.design_model is None:
         return None
     progress = progress or NullProgress()
+    sub = _compare_design_model_suite(config)
+    if sub is None:
+        return _compare_design_model_entry(config, None, {}, {}, progress)
+    other = identify(sub, _Recorder())
+    gains, errors = _designed(sub, other.model, progress, _compare_design_model_what(config))
+    return _compare_design_model_entry(config, sub, gains, errors, progress)
+
+
+def _compare_design_model_suite(config: SuiteConfig) -> SuiteConfig | None:
+    """the suite ``[compare] design_model`` runs: its experiments, with the other design model (None: no
+    experiment to run)"""
+    cmp = config.compare
     names = set(cmp.experiments or [e.name for e in config.experiments])
     exps = tuple(e for e in config.experiments if e.name in names)
-    entry = {"design_model": cmp.design_model, "experiments": [e.name for e in exps],
+    if not exps:
+        return None
+    return config.model_copy(update={"experiments": exps,
+                                     "study": config.study.model_copy(update={"design_model": cmp.design_model})})
+
+
+def _compare_design_model_what(config: SuiteConfig) -> str:
+    return f"designed from the {config.compare.design_model} model"
+
+
+def _compare_design_model_entry(config: SuiteConfig, sub, gains: dict, errors: dict, progress) -> dict:
+    """the entry of ``[compare] design_model`` from its designs (``gains``, ``errors`` in design-key order):
+    their experiments run on ``sub`` (:func:`_compare_design_model_suite`)"""
+    cmp = config.compare
+    entry = {"design_model": cmp.design_model, "experiments": [e.name for e in (sub.experiments if sub else ())],
              "of": config.design_model, "records": []}
-    if exps:
-        sub = config.model_copy(update={"experiments": exps,
-                                        "study": config.study.model_copy(update={"design_model": cmp.design_model})})
-        other = identify(sub, _Recorder())
-        gains, errors = _designed(sub, other.model, progress, f"designed from the {cmp.design_model} model")
-        entry["records"] = _run_all(sub, gains, progress, f"designed from the {cmp.design_model} model")
+    if sub is not None:
+        entry["records"] = _run_all(sub, gains, progress, _compare_design_model_what(config))
         entry["designs"] = errors
     return entry
+
+
+def _compare_model_task(sub: SuiteConfig):
+    """the design model of ``[compare] design_model`` on a worker (its designs then run as design tasks)"""
+    return identify(sub, _Recorder()).model
+
+
+def _compare_run_task(config: SuiteConfig, sub: SuiteConfig, gains: dict, errors: dict):
+    """the experiments of ``[compare] design_model`` once its designs are done: (part, entry, progress calls)"""
+    rec = _Recorder()
+    return "design_model", _compare_design_model_entry(config, sub, gains, errors, rec), rec.calls
 
 
 def _compare_task(part: str, config: SuiteConfig, model=None):
@@ -900,7 +932,8 @@ def _loop_task(label: str, kind: str, gains, plant, folder: Path, measure: bool,
 #: for, then the long tasks, the short ones last; the figures over all experiments as soon as they are ready
 #: (the last experiment is what they wait for), the figures nothing waits for at the very end (they fill the
 #: workers while those run)
-_TASK_RANKS = {"identification": 0, "inputs": 1, "design": 2, ("compare", "design_model"): 3, "learning": 4,
+_TASK_RANKS = {"identification": 0, "inputs": 1, ("compare", "model"): 1, "design": 2, "compare-design": 3,
+               ("compare", "design_model"): 3, "learning": 4,
                "figures": 4, "loop": 5, "robustness": 6, ("compare", "variant"): 6, "experiment": 7,
                ("figures", "identification"): 9, ("figures", "robustness"): 9}
 
@@ -912,7 +945,7 @@ def _task_rank(tag: tuple) -> int:
 def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> tuple:
     """identification, designs, loops, experiments, learning, robustness and compare on ``jobs`` worker
     processes, each task started as soon as what it needs is done: the plant's design records and the
-    compare phase's other design model beside the fit, the identification figures and the AISMC
+    compare phase's other design model and its designs (one task each) beside the fit, the identification figures and the AISMC
     variant beside the designs, an experiment as soon as its own designs are done, the loops beside
     the experiments, the learning phase and the robustness phase (one task per controller kind) once
     every design is done (queued after the experiments whose designs are done), the figures over all
@@ -934,6 +967,12 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
     rob_parts, rob_kinds, cmp_parts = {}, None, {}
     robustness, summary_figs, rob_fig = None, {}, []
     futures, ready, order = {}, [], itertools.count()
+    # [compare] design_model: its model, then each of its designs as a task (they fill the workers while the
+    # fit runs), then its experiments
+    cmp_sub = _compare_design_model_suite(config) if config.compare.design_model is not None else None
+    cmp_keys = [] if cmp_sub is None else list(dict.fromkeys(
+        _design_key(n, e, a) for e in cmp_sub.experiments for n in e.controllers for a in e.axes))
+    cmp_designs = {}
     # the fit first, in a process of its own forked now: it needs nothing of what _preload imports, which the
     # workers forked after it then share instead of each importing it again (about 2 s of CPU each)
     first = _pool(1)
@@ -1019,7 +1058,10 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
                 submit(("inputs", k), _plant_inputs_task, k, config.fs, plant, dseed)
         t_phase["compare"] = time.perf_counter()
         if config.compare.design_model is not None:  # needs nothing of the study's identification
-            submit(("compare", "design_model"), _compare_task, "design_model", config)
+            if cmp_keys:
+                submit(("compare", "model"), _compare_model_task, cmp_sub)
+            else:
+                submit(("compare", "design_model"), _compare_task, "design_model", config)
         feed()
         while futures:
             finished, _ = wait(list(futures), return_when=FIRST_COMPLETED)
@@ -1057,6 +1099,19 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
                 elif tag[0] == "learning":
                     learning, learning_figs = result
                     timings["learning_s"] = now - t_phase["learning"]
+                elif tag == ("compare", "model"):
+                    cseed = derived_seed(cmp_sub.seed, "design")
+                    for k in cmp_keys:
+                        submit(("compare-design", k), _design_task, k, result, cmp_sub.fs, cmp_sub.stage(), cseed)
+                elif tag[0] == "compare-design":
+                    key, g, _, err = result
+                    cmp_designs[key] = (g, err)
+                    progress.note(f"{_compare_design_model_what(config)}: designed {key[0]}"
+                                  + (f" (failed: {err})" if err else ""))
+                    if len(cmp_designs) == len(cmp_keys):  # in the order the serial study designs them
+                        submit(("compare", "design_model"), _compare_run_task, config, cmp_sub,
+                               {k: cmp_designs[k][0] for k in cmp_keys},
+                               {_design_label(k): cmp_designs[k][1] for k in cmp_keys})
                 elif tag[0] in ("robustness", "compare"):
                     part, entry, calls = result
                     for how, text in calls:
