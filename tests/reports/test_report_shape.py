@@ -231,7 +231,8 @@ def test_figures_are_reproducible_and_lines_keep_their_extremes(tmp_path):
 
 @pytest.mark.parametrize("tight", [True, (0.0, 0.0, 1.0, 0.9)])
 def test_a_laid_out_figure_is_saved_as_matplotlib_lays_it_out(tmp_path, tight):
-    """save_figure's tight layout (each axes' box computed once, no layout engine left for savefig) gives
+    """save_figure's tight layout (each axes' box computed once, each axis's ticks placed once per state, no
+    layout engine left for savefig) gives
     the bytes of matplotlib's own tight_layout + savefig, and leaves the axes as they were"""
     import io
 
@@ -260,11 +261,13 @@ def test_a_laid_out_figure_is_saved_as_matplotlib_lays_it_out(tmp_path, tight):
     got = save_figure(fig, tmp_path / "f.svg", tight=tight).read_bytes()
     assert got == want.getvalue()
     assert all("get_tightbbox" not in vars(ax) for ax in axes)
+    assert all("_update_ticks" not in vars(a) for ax in axes for a in (ax.xaxis, ax.yaxis))  # its own again
 
 
 @pytest.mark.parametrize("fmt", [".svg", ".png"])
 def test_a_cropped_figure_is_saved_as_matplotlibs_crop_with_one_draw(tmp_path, fmt):
-    """save_figure's crop (``tight=None``) leaves out matplotlib's layout-only draw before the tight box:
+    """save_figure's crop (``tight=None``) leaves out matplotlib's layout-only draw before the tight box, and
+    places the ticks of the two panels' shared axis once per state:
     the bytes of matplotlib's own ``bbox_inches="tight"``, one draw instead of two, and the figure's draw
     is the class's again afterwards (log axes, a legend at "best", a title and a text box: what the
     layout-only draw could have placed)"""
@@ -302,6 +305,7 @@ def test_a_cropped_figure_is_saved_as_matplotlibs_crop_with_one_draw(tmp_path, f
         mfigure.Figure.draw = real
     assert got == want.getvalue()
     assert len(draws) == 1 and "draw" not in vars(fig)
+    assert all("_update_ticks" not in vars(a) for ax in fig.axes for a in (ax.xaxis, ax.yaxis))
 
 
 def test_text_extents_shared_across_figures_give_matplotlibs_bytes(tmp_path):

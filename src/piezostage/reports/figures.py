@@ -71,7 +71,7 @@ def save_figure(fig, path, *, tight=None) -> Path:
     path = Path(path)
     fmt = path.suffix.lower() if path.suffix.lower() in _METADATA else FIGURE_SUFFIX
     buf = io.BytesIO()
-    with _shared_text_metrics():
+    with _shared_text_metrics(), _ticks_once_per_state(fig):
         _render(fig, buf, fmt, tight)
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
@@ -137,6 +137,45 @@ def _shared_text_metrics():
         yield
     finally:
         mtext._get_text_metrics_with_cache = measure
+
+
+@contextlib.contextmanager
+def _ticks_once_per_state(fig):
+    """within: each axis of ``fig`` places and labels its ticks (matplotlib's ``Axis._update_ticks``) once per
+    state, not on every call. A save calls it many times over an unchanged axis: the layout, the draw, and
+    for axes that share an axis every sibling's label placement (three Bode panels on one frequency axis:
+    about nine calls per axis). The ticks are a function of what the key holds: the view interval, the axes'
+    box in pixels (the tick space of the locators), the figure's dpi, the scale, the locators, the
+    formatters and the ticks made so far; when any of these changes (the layout moves an axes, the crop
+    shifts the figure), the ticks are placed again. The same ticks, so the same bytes
+    (tests/reports/test_report_shape.py). Without that private method (another matplotlib) nothing changes."""
+    axes = [axis for ax in fig.axes for axis in getattr(ax, "_axis_map", {}).values()
+            if callable(getattr(axis, "_update_ticks", None)) and "_update_ticks" not in vars(axis)]
+    for axis in axes:
+        memo = []
+
+        def once(_axis=axis, _update=axis._update_ticks, _memo=memo):
+            key = _tick_state(_axis)
+            if _memo and _memo[0] == key:
+                return list(_memo[1])
+            ticks = _update()
+            _memo[:] = [_tick_state(_axis), ticks]  # the state after: the call may have made ticks
+            return list(ticks)
+
+        axis._update_ticks = once  # an instance attribute: the method again once it is deleted
+    try:
+        yield
+    finally:
+        for axis in axes:
+            vars(axis).pop("_update_ticks", None)
+
+
+def _tick_state(axis) -> tuple:
+    """what an axis's tick placement depends on (:func:`_ticks_once_per_state`)"""
+    ax = axis.axes
+    return (tuple(axis.get_view_interval()), tuple(ax.bbox.bounds), ax.figure.dpi, axis.get_scale(),
+            id(axis.major.locator), id(axis.minor.locator), id(axis.major.formatter), id(axis.minor.formatter),
+            len(axis.majorTicks), len(axis.minorTicks))
 
 
 @contextlib.contextmanager
