@@ -945,10 +945,10 @@ def _task_rank(tag: tuple) -> int:
 def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> tuple:
     """identification, designs, loops, experiments, learning, robustness and compare on ``jobs`` worker
     processes, each task started as soon as what it needs is done: the plant's design records and the
-    compare phase's other design model and its designs (one task each) beside the fit, the identification figures and the AISMC
-    variant beside the designs, an experiment as soon as its own designs are done, the loops beside
-    the experiments, the learning phase and the robustness phase (one task per controller kind) once
-    every design is done (queued after the experiments whose designs are done), the figures over all
+    compare phase's other design model and its designs (one task each) beside the fit, the identification
+    figures and the AISMC variant beside the designs, an experiment as soon as its own designs are done, the
+    loops beside the experiments, the learning phase and the robustness phase (one task per controller kind)
+    once every design is done (queued after the experiments whose designs are done), the figures over all
     experiments once they are done (beside the robustness tasks) and the robustness figure once its
     kinds are done: the study's process only schedules and writes the report. Every task is the
     function the serial study runs, with the same inputs and seeds, so the numbers are those of

@@ -171,10 +171,12 @@ def _ticks_once_per_state(fig):
 
 
 def _tick_state(axis) -> tuple:
-    """what an axis's tick placement depends on (:func:`_ticks_once_per_state`)"""
+    """what an axis's tick placement depends on (:func:`_ticks_once_per_state`); the locators and formatters
+    themselves, compared by identity (they define no equality) and held by the memo, so that a replaced one
+    never passes for the old one"""
     ax = axis.axes
     return (tuple(axis.get_view_interval()), tuple(ax.bbox.bounds), ax.figure.dpi, axis.get_scale(),
-            id(axis.major.locator), id(axis.minor.locator), id(axis.major.formatter), id(axis.minor.formatter),
+            axis.major.locator, axis.minor.locator, axis.major.formatter, axis.minor.formatter,
             len(axis.majorTicks), len(axis.minorTicks))
 
 
