@@ -232,8 +232,8 @@ def test_figures_are_reproducible_and_lines_keep_their_extremes(tmp_path):
 @pytest.mark.parametrize("tight", [True, (0.0, 0.0, 1.0, 0.9)])
 def test_a_laid_out_figure_is_saved_as_matplotlib_lays_it_out(tmp_path, tight):
     """save_figure's tight layout (each axes' box computed once, each axis's ticks placed once per state, no
-    layout engine left for savefig) gives
-    the bytes of matplotlib's own tight_layout + savefig, and leaves the axes as they were"""
+    layout engine left for savefig) gives the bytes of matplotlib's own tight_layout + savefig, and leaves
+    the axes as they were"""
     import io
 
     import matplotlib
