@@ -70,3 +70,10 @@ def test_version_prints_and_exits_without_a_command():
 
     assert rc == 0 and f"piezostage {__version__}" in out and "Missing command" not in out
     assert heavy == []
+
+
+def test_a_missing_record_is_told_before_the_identification_loads(tmp_path):
+    rc, heavy, out = _cli("identify", str(tmp_path / "no-such.csv"), "--family", "hfm", "--input", "u",
+                          "--output", "y", "--out", str(tmp_path / "m.json"))
+    assert rc == 2 and "does not exist" in out and "no-such.csv" in out and "Traceback" not in out
+    assert not {"numba", "scipy", "matplotlib"} & set(heavy)

@@ -105,10 +105,6 @@ def identify_cmd(
     old_model: str = typer.Option(None, "--model", hidden=True),  # the old name of --family (--model is a file elsewhere)
 ):
     """Identify a model from a voltage (or force) / displacement record and save MODEL.json + MODEL.png."""
-    from ..identification import estimator, load_record
-    from ..identification import evaluate_model
-    from ..identification.data import OUTPUT_UNITS
-
     model = renamed("--model", "--family", old_model, family)
     if model is None:
         raise fail(f"missing option --family: the model family, one of {', '.join(_FAMILIES)} or auto")
@@ -165,6 +161,14 @@ def identify_cmd(
     elif record is None or input is None or output is None:
         raise fail("give a RECORD file with --input and --output, or --device pi://HOST:PORT")
     else:
+        for f in (record, validate):  # the commonest mistake, told before the identification is loaded
+            if f is not None and not f.exists():
+                raise fail(f"record file {str(f)!r} does not exist")
+    # after the cheap checks: these load the kernels
+    from ..identification import estimator, evaluate_model, load_record
+    from ..identification.data import OUTPUT_UNITS
+
+    if device is None:
         rec = load_record(record, input=input, output=output, time=time, fs=fs, input_unit=input_unit,
                           output_unit=output_unit)
     val = None
