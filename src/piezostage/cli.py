@@ -85,11 +85,13 @@ def _exit_now(rc: int) -> None:
     import atexit
     import threading
 
+    shutdown = getattr(threading, "_shutdown", None)  # what Py_Finalize calls first
+    run_hooks = getattr(atexit, "_run_exitfuncs", None)
+    if shutdown is None or run_hooks is None or threading.current_thread() is not threading.main_thread():
+        sys.exit(rc)  # another Python, or not the main thread: the interpreter's own exit
     try:
-        shutdown = getattr(threading, "_shutdown", None)  # what Py_Finalize calls first
-        if shutdown is not None and threading.current_thread() is threading.main_thread():
-            shutdown()
-        atexit._run_exitfuncs()
+        shutdown()
+        run_hooks()
     except BaseException:  # an exit hook failed or was interrupted: the interpreter's own exit reports it
         sys.exit(rc)
     for stream in (sys.stdout, sys.stderr):

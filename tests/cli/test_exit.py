@@ -46,3 +46,11 @@ def test_a_closed_pipe_is_not_an_error():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     rc, traceback = r.stdout.split()
     assert traceback == "False" and rc == "1"
+
+
+def test_without_the_private_hooks_the_interpreter_exits_as_usual():
+    # another Python without atexit._run_exitfuncs: script() leaves the exit to the interpreter (sys.exit)
+    r = subprocess.run([sys.executable, "-c", "import atexit; del atexit._run_exitfuncs" + _SCRIPT, "--version"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and "piezostage " in r.stdout and "atexit ran" in r.stdout
+    assert "never reached" not in r.stdout and "Traceback" not in r.stderr
