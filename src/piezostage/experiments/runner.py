@@ -284,6 +284,11 @@ def _design_task(key: tuple, model, fs: float, plant=None, seed: int = 0, plant_
     return key, gains, time.perf_counter() - t0, None
 
 
+def _designed_note(key: tuple, err) -> str:
+    """the progress line of a finished design (:func:`_design_task`'s key and error message)"""
+    return f"designed {key[0]}" + (f" (failed: {err})" if err else "")
+
+
 def _gains_summary(gains) -> dict:
     if gains is None:
         return {}
@@ -579,7 +584,7 @@ def _designed(config: SuiteConfig, model, progress, what: str) -> tuple[dict, di
         key, g, _, err = _design_task(k, model, config.fs, plant, dseed)
         gains[key] = g
         errors[_design_label(key)] = err
-        progress.note(f"{what}: designed {key[0]}" + (f" (failed: {err})" if err else ""))
+        progress.note(f"{what}: {_designed_note(key, err)}")
     return gains, errors
 
 
@@ -849,7 +854,7 @@ def _serial_phases(config, folder, keys, progress, figures, timings) -> tuple:
         key, g, secs, err = _design_task(k, ident.model, config.fs, plant, dseed)
         gains[key] = g
         done[key] = (secs, err)
-        progress.advance(f"designed {key[0]}" + (f" (failed: {err})" if err else ""))
+        progress.advance(_designed_note(key, err))
     designs = _write_designs(folder, keys, gains, done)
     timings["design_s"] = time.perf_counter() - t0
 
@@ -1086,7 +1091,7 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
                     key, g, secs, err = result
                     gains[key] = g
                     done[key] = (secs, err)
-                    progress.advance(f"designed {key[0]}" + (f" (failed: {err})" if err else ""))
+                    progress.advance(_designed_note(key, err))
                     if len(done) == len(keys):
                         timings["design_s"] = now - t_start - timings["identification_s"]
                 elif tag == ("figures", "identification"):
@@ -1106,8 +1111,7 @@ def _parallel_phases(config, folder, keys, jobs, progress, figures, timings) -> 
                 elif tag[0] == "compare-design":
                     key, g, _, err = result
                     cmp_designs[key] = (g, err)
-                    progress.note(f"{_compare_design_model_what(config)}: designed {key[0]}"
-                                  + (f" (failed: {err})" if err else ""))
+                    progress.note(f"{_compare_design_model_what(config)}: {_designed_note(key, err)}")
                     if len(cmp_designs) == len(cmp_keys):  # in the order the serial study designs them
                         submit(("compare", "design_model"), _compare_run_task, config, cmp_sub,
                                {k: cmp_designs[k][0] for k in cmp_keys},
