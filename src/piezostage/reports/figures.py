@@ -151,23 +151,20 @@ def _ticks_once_per_state(fig):
     (tests/reports/test_report_shape.py). Without that private method (another matplotlib) nothing changes."""
     axes = [axis for ax in fig.axes for axis in getattr(ax, "_axis_map", {}).values()
             if callable(getattr(axis, "_update_ticks", None)) and "_update_ticks" not in vars(axis)]
-    for axis in axes:
-        memo = []
 
-        def once(_axis=axis, _update=axis._update_ticks, _memo=memo):
-            key = _tick_state(_axis)
-            if _memo and _memo[0] == key:
-                return list(_memo[1])
-            ticks = _update()
-            _memo[:] = [_tick_state(_axis), ticks]  # the state after: the call may have made ticks
+    def once(axis, update, memo):
+        def placed():
+            key = _tick_state(axis)
+            if memo and memo[0] == key:
+                return list(memo[1])
+            ticks = update()
+            memo[:] = [_tick_state(axis), ticks]  # the state after: the call may have made ticks
             return list(ticks)
 
-        axis._update_ticks = once  # an instance attribute: the method again once it is deleted
-    try:
+        return placed
+
+    with _own_methods([(axis, "_update_ticks", once(axis, axis._update_ticks, [])) for axis in axes]):
         yield
-    finally:
-        for axis in axes:
-            vars(axis).pop("_update_ticks", None)
 
 
 def _tick_state(axis) -> tuple:
@@ -197,11 +194,8 @@ def _no_layout_draw(fig, crop: bool):
             return None
         return draw(renderer, *args, **kwargs)
 
-    fig.draw = once  # an instance attribute: the method again once it is deleted
-    try:
+    with _own_methods([(fig, "draw", once)]):
         yield
-    finally:
-        del fig.draw
 
 
 def _drawing_disabled(renderer) -> bool:
@@ -220,23 +214,34 @@ def _tight_bboxes_once(fig):
     """within: each Axes' tight bounding box for the layout computed once per renderer. ``tight_layout``
     with a rect lays the figure out twice over the same axes (the subplot parameters change only after
     the second pass), so the second pass's boxes are those of the first."""
-    axes = list(fig.axes)
     memo = {}
-    for ax in axes:
-        def once(renderer=None, *args, _ax=ax, _box=ax.get_tightbbox, **kwargs):
+
+    def once(ax, box):
+        def tight(renderer=None, *args, **kwargs):
             if renderer is None or args or kwargs != {"for_layout_only": True}:
-                return _box(renderer, *args, **kwargs)
-            key = (id(_ax), id(renderer))
+                return box(renderer, *args, **kwargs)
+            key = (id(ax), id(renderer))
             if key not in memo:
-                memo[key] = _box(renderer, for_layout_only=True)
+                memo[key] = box(renderer, for_layout_only=True)
             return memo[key]
 
-        ax.get_tightbbox = once  # an instance attribute: the method again once it is deleted
+        return tight
+
+    with _own_methods([(ax, "get_tightbbox", once(ax, ax.get_tightbbox)) for ax in fig.axes]):
+        yield
+
+
+@contextlib.contextmanager
+def _own_methods(patches):
+    """within: each ``(obj, name, function)`` of ``patches`` is ``obj``'s own attribute ``name``, which
+    shadows its class's method; afterwards the attribute is gone and the method is the class's again"""
+    for obj, name, function in patches:
+        setattr(obj, name, function)
     try:
         yield
     finally:
-        for ax in axes:
-            del ax.get_tightbbox
+        for obj, name, _ in patches:
+            vars(obj).pop(name, None)
 
 
 def envelope(t, *ys, max_points: int = MAX_LINE_POINTS) -> list:
