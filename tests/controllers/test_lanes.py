@@ -35,33 +35,37 @@ def _block(ctrl_rows, sup_rows, rows):
 
 
 def _check_lanes(kernel, ctrls, sups, y, R):
-    """the lane form of ``kernel`` and of the supervisor, 8 lanes of controllers ``ctrls`` watched by
-    ``sups``, against the scalar kernels on the measurements y (n_steps, L) and reference samples R:
+    """the lane form of ``kernel`` and of the supervisor, the first len(ctrls) lanes of a block: controllers ``ctrls`` watched by
+    ``sups``, against the scalar kernels on the measurements y (n_steps, >= 8) and reference samples R:
     outputs and states bitwise equal at every step; returns the supervisors' final states"""
     C = [c.kernel.params.copy() for c in ctrls]
     S = [c.kernel.state0.copy() for c in ctrls]
     Q = [s.pack(20e3, ctrls[0].kernel.monitors) for s in sups]
     W = [s.state0() for s in sups]
+    n = len(ctrls)  # the lanes the block runs (a multiple of 8: simulation._kernels.used_lanes), of L
+    assert n % 8 == 0 and n <= L
     rows = _lanes.lane_rows(builtin_kind(kernel))
     assert rows[0] == S[0].size
     n_s, live, ret, iy, ir, ird, irdd, _ = rows
     F = _block(list(zip(C, S)), list(zip(Q, W)), rows)
     for k in range(y.shape[0]):
-        us = [kernel(C[b], S[b], y[k, b], R[k, 0], R[k, 1], R[k, 2]) for b in range(L)]
-        uo = [supervise(Q[b], W[b], y[k, b], R[k, 0], us[b], watched_value(Q[b], S[b])) for b in range(L)]
+        us = [kernel(C[b], S[b], y[k, b], R[k, 0], R[k, 1], R[k, 2]) for b in range(n)]
+        uo = [supervise(Q[b], W[b], y[k, b], R[k, 0], us[b], watched_value(Q[b], S[b])) for b in range(n)]
         for r in (live, _lanes.WATCH_LIVE, _lanes.SUP_LIVE):
-            F[r * L:(r + 1) * L] = 1.0
+            F[r * L:r * L + n] = 1.0
         for r, v in ((iy, y[k]), (ir, R[k, 0]), (ird, R[k, 1]), (irdd, R[k, 2]), (_lanes.SUP_Y, y[k]),
                      (_lanes.SUP_R, R[k, 0])):
-            F[r * L:(r + 1) * L] = v
-        _lanes.step_lanes(builtin_kind(kernel), F, L)
-        _lanes.watched_lanes(F, L)
-        F[_lanes.SUP_U * L:(_lanes.SUP_U + 1) * L] = F[ret * L:(ret + 1) * L]
-        F[_lanes.SUP_WATCHED * L:(_lanes.SUP_WATCHED + 1) * L] = F[_lanes.WATCH_RET * L:(_lanes.WATCH_RET + 1) * L]
-        _lanes.supervise_lanes(F, L)
-        np.testing.assert_array_equal(F[ret * L:(ret + 1) * L], us, err_msg=f"controller output, step {k}")
-        np.testing.assert_array_equal(F[_lanes.SUP_RET * L:(_lanes.SUP_RET + 1) * L], uo, err_msg=f"step {k}")
-        for b in range(L):
+            F[r * L:r * L + n] = v if np.ndim(v) == 0 else v[:n]
+        _lanes.step_lanes(builtin_kind(kernel), F, n)
+        _lanes.watched_lanes(F, n)
+        F[_lanes.SUP_U * L:_lanes.SUP_U * L + n] = F[ret * L:ret * L + n]
+        F[_lanes.SUP_WATCHED * L:_lanes.SUP_WATCHED * L + n] = F[_lanes.WATCH_RET * L:_lanes.WATCH_RET * L + n]
+        _lanes.supervise_lanes(F, n)
+        np.testing.assert_array_equal(F[ret * L:ret * L + n], us, err_msg=f"controller output, step {k}")
+        np.testing.assert_array_equal(F[_lanes.SUP_RET * L:_lanes.SUP_RET * L + n], uo, err_msg=f"step {k}")
+        # the lanes past n (a block that runs only its first n lanes) are never touched
+        assert not np.any(F.reshape(-1, L)[:, n:]), f"a lane past n written, step {k}"
+        for b in range(n):
             np.testing.assert_array_equal(F[(_lanes.CTRL_S + np.arange(n_s)) * L + b], S[b], err_msg=f"state {b}, {k}")
             np.testing.assert_array_equal(F[(_lanes.SUP_W + np.arange(W[b].size)) * L + b], W[b])
     return W

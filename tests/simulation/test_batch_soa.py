@@ -66,15 +66,16 @@ def test_batch_is_bitwise_the_scalar_loop(twin, realism_name):
     realism = REALISMS[realism_name](twin)
     nom = twin.nominal_params("x")
     rng = np.random.default_rng(3)
-    # 11 draws: more than one vector block, the last one partly filled
+    # 19 draws in one chunk: a full vector block of 16 lanes, then a block that runs 8 of its lanes (3 draws)
+    assert _kernels.LANES == 16 and _kernels.LANE_STEP == 8
     plants = [nom.replace(m=nom.m * (1 + 0.1 * rng.uniform(-1, 1)), k=nom.k * (1 + 0.1 * rng.uniform(-1, 1)))
-              for _ in range(11)]
+              for _ in range(19)]
     ref = ps.multi_reference()
     n_steps = 600
     R = ref.sample(n_steps, 1 / FS)
     for name, ctrl in _controllers(twin).items():
         res = ps.simulate_batch(plants, ctrl, reference=ref, duration=n_steps / FS, fs=FS, realism=realism, seed=7,
-                                chunk=8)
+                                chunk=24)
         for b, p in enumerate(plants):
             x, u, status, step, trip = scalar_reference(p, ctrl, realism, R, 7, b, n_steps)
             assert status == _kernels.OK, (name, b)
@@ -254,7 +255,7 @@ def test_vector_block_with_per_draw_input_chains_and_failures_mid_block(twin):
     assert {refs[b][2] for b in (2, 8, 11)} == {_kernels.NONFINITE_STATE, _kernels.DIVERGED}
     assert 0 < refs[11][3] < 137 < refs[8][3] < 330 < refs[2][3] < n_steps
     assert all(r[2] == _kernels.OK for b, r in enumerate(refs) if b not in (2, 5, 8, 11))
-    for chunk in (8, 16):  # 2 chunks of 1 and 1 chunk of 2 blocks (the last one partly filled)
+    for chunk in (8, 16):  # 2 chunks of a block that runs 8 lanes, 1 chunk of a block that runs 16 (13 draws)
         for _, _, c in draws:
             c.reset()
         out_x, out_u, status, acc = _direct_batch(kind, [c for _, _, c in draws], P, R, noise, u_init, (137, 330),

@@ -3,7 +3,7 @@
 The batched loop (``simulation._kernels``) keeps the draws of a vector block in a structure of arrays
 ``F[row * LANES + lane]``. :func:`lane_form` rewrites the Python source of a scalar kernel (a
 controller's ``step(p, s, y, r, r_dot, r_ddot)``, the supervisor) into a function ``f(F, n)`` that
-runs it for the n = LANES lanes of the block, reading its arrays and scalar arguments from rows of F:
+runs it for the first n lanes of the block (n <= LANES), reading its arrays and scalar arguments from rows of F:
 
 * the kernel's array parameters live at fixed rows (``arrays``: name -> first row), its scalar
   parameters, locals, the branch masks, the "still running" flags and the result each get a row of
@@ -43,8 +43,11 @@ __all__ = ["LANES", "LaneFormError", "lane_form"]
 
 #: lanes of one vector block of the batched loop (a compile-time constant: with it the block's rows
 #: sit at constant offsets of one array, so that LLVM vectorises the lane loops without runtime alias
-#: checks; 8 measured fastest on AVX2, benchmarks/bench_batch.py)
-LANES = 8
+#: checks). 16 (four AVX2 vectors): the lane forms are chains of dependent operations, and 16 lanes
+#: keep twice as many of them in flight as 8; the batch ran 22 % faster than with 8
+#: (benchmarks/bench_batch.py). A block runs only its first n lanes (n given at run time, a
+#: multiple of 8: ``simulation._kernels.used_lanes``)
+LANES = 16
 
 
 class LaneFormError(Exception):

@@ -190,8 +190,19 @@ def _closed_loop(step, C, S, Q, W, G, M, P, Kf, R, noise, dext, ua, buf, X, k0, 
     return OK, k0 + n_steps
 
 
-#: lanes of one vector block of the batched loop (``controllers._lane_gen``)
+#: lanes of one vector block of the batched loop (``controllers._lane_gen``: the stride of its rows)
 LANES = _lanes.LANES
+#: a block runs its first ``used_lanes(n)`` lanes, n its draws rounded up to a multiple of LANE_STEP (two
+#: AVX2 vectors): a block of few draws costs what an 8-lane block did, a full one 16 lanes' worth of
+#: overlapped work (benchmarks/bench_batch.py)
+LANE_STEP = 8
+
+
+@nb.njit(cache=True, inline="always")
+def used_lanes(n):
+    """the lanes a block of n draws runs: n rounded up to a multiple of LANE_STEP, at most LANES"""
+    return min(LANES, (n + LANE_STEP - 1) // LANE_STEP * LANE_STEP)
+
 _RC_ON = RC_PARAMS["ON"]
 
 #: per-draw metric accumulators of the batched loop (rows of ``acc``), over the samples k >= w0:
@@ -299,7 +310,7 @@ RK_CREEP, RK_CONTACT = 1, 2
 
 @nb.njit(cache=True, error_model="numpy")
 def _rk4_block(B, n, h, substeps, items):
-    """``substeps`` RK4 steps of length h [s] of the n = LANES plants of block B: stage by stage, the
+    """``substeps`` RK4 steps of length h [s] of the first n plants of block B: stage by stage, the
     lanes innermost (short independent bodies, vectorised and overlapped), branch-free; the arithmetic
     of ``models._kernels.rk4_axis`` (bitwise the same), without the terms of the items (``RK_CREEP``,
     ``RK_CONTACT``) switched off in every lane of the block (``plant_deriv_items``: exact zeros)"""
@@ -539,7 +550,7 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
     displacement and held voltage (NaN once failed), or 0 rows to record nothing; ``acc``
     (N_ACC, n_b), in place: the metrics over the global steps k >= w0 (w0 < 0: none).
 
-    Threads take chunks of ``chunk`` plants (the caller sets numba's schedule), held in vector blocks of LANES lanes (``_RX`` ..: a
+    Threads take chunks of ``chunk`` plants (the caller sets numba's schedule), held in vector blocks of LANES lanes, of which each runs its first ``used_lanes`` (``_RX`` ..: a
     structure of arrays). Per control period and block: the sampling (``_sample_block``), the
     controller and the supervisor in their lane forms (``controllers._lanes``, generated from the
     scalar kernels' source) or, for a kernel without one, a user kernel or an active repetitive stage,
@@ -614,17 +625,18 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                 F = CB[i]
                 g0 = lo + i * LANES
                 nv = min(LANES, m - i * LANES)
+                nu = used_lanes(nv)
                 # sample
                 for b in range(nv):
                     B[_RNZ * LANES + b] = noise[k, g0 + b]
-                _sample_block(B, LANES)
+                _sample_block(B, nu)
                 if record:
                     for b in range(nv):
                         out_x[k, g0 + b] = B[_RXT * LANES + b] if B[_RLIVE * LANES + b] != 0.0 else np.nan
                 # control and supervise: the lane forms (vectorised; every lane runs them, the lanes without a
                 # running draw on values never read back), or lane by lane (scalar kernels)
                 if lanes_on:
-                    for b in range(LANES):
+                    for b in range(nu):
                         y = B[_RY * LANES + b]
                         F[c_y * LANES + b] = y
                         F[_lanes.SUP_Y * LANES + b] = y
@@ -635,13 +647,13 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                         F[c_rd * LANES + b] = R[k, 1]
                         F[c_rdd * LANES + b] = R[k, 2]
                         F[_lanes.SUP_R * LANES + b] = R[k, 0]
-                    _step_lanes(step, F, LANES)
-                    _lanes.watched_lanes(F, LANES)
-                    for b in range(LANES):
+                    _step_lanes(step, F, nu)
+                    _lanes.watched_lanes(F, nu)
+                    for b in range(nu):
                         F[_lanes.SUP_U * LANES + b] = F[c_ret * LANES + b]
                         F[_lanes.SUP_WATCHED * LANES + b] = F[_lanes.WATCH_RET * LANES + b]
-                    _lanes.supervise_lanes(F, LANES)
-                    for b in range(LANES):
+                    _lanes.supervise_lanes(F, nu)
+                    for b in range(nu):
                         B[_RUC * LANES + b] = F[_lanes.SUP_RET * LANES + b]
                 else:
                     for b in range(nv):
@@ -651,16 +663,16 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                             B[_RUC * LANES + b] = controller_period(step, C[g], S[g], Q[g], W[g], G[g], M[g], y, R[k, 0],
                                                                     R[k, 1], R[k, 2], False, 0.0)
                 # hold: the input chain onto the plant; the record and the metrics
-                if _hold_block(B, LANES, dt, n_delay[i], n_play[i]):
+                if _hold_block(B, nu, dt, n_delay[i], n_play[i]):
                     _fail(B, F, lanes_on, n_s, S, W, g0, nv, status, kg)
                 if record:
                     for b in range(nv):
                         out_u[k, g0 + b] = B[_RUA * LANES + b] if B[_RLIVE * LANES + b] != 0.0 else np.nan
                 if w0 >= 0 and kg >= w0:
-                    _accumulate_block(B, LANES, R[k, 0], sat_tol)
+                    _accumulate_block(B, nu, R[k, 0], sat_tol)
                 # the plant over [t_k, t_k+1): RK4 substeps, lanes innermost (vectorised)
-                _rk4_block(B, LANES, h, substeps, items[i])
-                if _check_block(B, LANES, x_limit):
+                _rk4_block(B, nu, h, substeps, items[i])
+                if _check_block(B, nu, x_limit):
                     _fail(B, F, lanes_on, n_s, S, W, g0, nv, status, kg)
         for b in range(m):
             B = L[b // LANES]

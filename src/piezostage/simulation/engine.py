@@ -305,14 +305,15 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
 
 
 def _auto_chunk(n_b: int) -> int:
-    """lanes per thread task: whole vector blocks (``_kernels.LANES``), at most 2 (the threads take the tasks
-    one at a time, so that a thread slowed down by another process leaves the rest to the others), fewer
-    tasks than threads only when there are fewer blocks"""
+    """lanes per thread task: multiples of ``_kernels.LANE_STEP`` (a block runs its used lanes in those
+    steps), at most 2 whole vector blocks (``_kernels.LANES``; the threads take the tasks one at a time, so
+    that a thread slowed down by another process leaves the rest to the others), fewer tasks than threads
+    only when there are fewer steps of lanes"""
     import numba
 
-    w = _kernels.LANES
+    w = _kernels.LANE_STEP
     per = -(-n_b // max(1, numba.get_num_threads()))
-    return int(min(2 * w, max(w, -(-per // w) * w)))
+    return int(min(2 * _kernels.LANES, max(w, -(-per // w) * w)))
 
 
 #: steps per time block of a metrics-only batch: about 2**21 noise samples in memory at a time
