@@ -35,8 +35,9 @@ def _block(ctrl_rows, sup_rows, rows):
 
 
 def _check_lanes(kernel, ctrls, sups, y, R):
-    """the lane form of ``kernel`` and of the supervisor, the first len(ctrls) lanes of a block: controllers ``ctrls`` watched by
-    ``sups``, against the scalar kernels on the measurements y (n_steps, >= 8) and reference samples R:
+    """the lane form of ``kernel`` and of the supervisor in the first len(ctrls) lanes of a block:
+    controllers ``ctrls`` watched by ``sups``, against the scalar kernels on the measurements y
+    (n_steps, >= len(ctrls)) and reference samples R:
     outputs and states bitwise equal at every step; returns the supervisors' final states"""
     C = [c.kernel.params.copy() for c in ctrls]
     S = [c.kernel.state0.copy() for c in ctrls]

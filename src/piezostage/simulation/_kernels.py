@@ -550,8 +550,9 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
     displacement and held voltage (NaN once failed), or 0 rows to record nothing; ``acc``
     (N_ACC, n_b), in place: the metrics over the global steps k >= w0 (w0 < 0: none).
 
-    Threads take chunks of ``chunk`` plants (the caller sets numba's schedule), held in vector blocks of LANES lanes, of which each runs its first ``used_lanes`` (``_RX`` ..: a
-    structure of arrays). Per control period and block: the sampling (``_sample_block``), the
+    Threads take chunks of ``chunk`` plants (the caller sets numba's schedule), held in vector blocks of
+    LANES lanes (``_RX`` ..: a structure of arrays), each of which runs its first ``used_lanes`` lanes
+    (its draws rounded up to LANE_STEP). Per control period and block: the sampling (``_sample_block``), the
     controller and the supervisor in their lane forms (``controllers._lanes``, generated from the
     scalar kernels' source) or, for a kernel without one, a user kernel or an active repetitive stage,
     lane by lane (scalar kernels); the input chain and the metrics (``_hold_block``,
