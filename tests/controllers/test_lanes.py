@@ -18,6 +18,7 @@ from piezostage.controllers.registry import builtin_kind
 from piezostage.controllers.smc import smc_pi_step, smc_step
 from piezostage.controllers.supervisor import Supervisor, supervise, watched_value
 from piezostage.identification import IdentifiedModel
+from piezostage.simulation._kernels import LANE_STEP
 
 L = _lanes.LANES
 _rep = dataclasses.replace
@@ -43,8 +44,8 @@ def _check_lanes(kernel, ctrls, sups, y, R):
     S = [c.kernel.state0.copy() for c in ctrls]
     Q = [s.pack(20e3, ctrls[0].kernel.monitors) for s in sups]
     W = [s.state0() for s in sups]
-    n = len(ctrls)  # the lanes the block runs (a multiple of 8: simulation._kernels.used_lanes), of L
-    assert n % 8 == 0 and n <= L
+    n = len(ctrls)  # the lanes the block runs (as simulation._kernels.used_lanes gives them), of L
+    assert n % LANE_STEP == 0 and n <= L
     rows = _lanes.lane_rows(builtin_kind(kernel))
     assert rows[0] == S[0].size
     n_s, live, ret, iy, ir, ird, irdd, _ = rows
