@@ -14,8 +14,10 @@ import math
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
 from numba import types
-from numba.extending import overload
+from numba.core import cgutils
+from numba.extending import intrinsic, overload
 
 from ..controllers import _lanes
 from ..controllers._dispatch import step_builtin
@@ -237,6 +239,62 @@ _RLIVE = _RHY + 1
 _RBAD = _RLIVE + 1
 _RACC = _RBAD + 1
 N_BLOCK_ROWS = _RACC + N_ACC
+
+
+def _prefetcher(write):
+    @intrinsic
+    def prefetch(typingctx, arr, i, j):
+        """a hint to the CPU: bring the cache line of the 2-d array element arr[i, j] in (``llvm.prefetch``:
+        no load, never faults, no effect on the values)"""
+        sig = types.void(arr, i, j)
+
+        def codegen(context, builder, signature, args):
+            aryty = signature.args[0]
+            ary = context.make_array(aryty)(context, builder, args[0])
+            ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1], args[2]], wraparound=False,
+                                           boundscheck=False)
+            i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
+                                                "llvm.prefetch.p0")
+            builder.call(fn, [builder.bitcast(ptr, i8p), i32(int(write)), i32(3), i32(1)])
+            return context.get_dummy_value()
+
+        return sig, codegen
+
+    return prefetch
+
+
+#: prefetch hints for reading and for writing (``_prefetcher``)
+_prefetch_read = _prefetcher(False)
+_prefetch_write = _prefetcher(True)
+
+
+@nb.njit(cache=True, inline="always")
+def _prefetch_row(A, k, g0, nv, write):
+    """the cache lines of A[k, g0 : g0 + nv] (nv <= LANES: at most 3 lines of 64 bytes) asked for in advance"""
+    for b in range(0, nv, 8):
+        if write:
+            _prefetch_write(A, k, g0 + b)
+        else:
+            _prefetch_read(A, k, g0 + b)
+    if write:
+        _prefetch_write(A, k, g0 + nv - 1)
+    else:
+        _prefetch_read(A, k, g0 + nv - 1)
+
+
+@nb.njit(cache=True, inline="always")
+def _fill(F, o, n, v):
+    """F[o : o + n] = v (o: a uint64 offset; a loop of its own, vectorised)"""
+    for b in range(n):
+        F[o + b] = v
+
+
+@nb.njit(cache=True, inline="always")
+def _copy(D, od, S, os, n):
+    """D[od : od + n] = S[os : os + n] (uint64 offsets; a loop of its own, vectorised)"""
+    for b in range(n):
+        D[od + b] = S[os + b]
 
 
 @nb.njit(cache=True, inline="always")
@@ -544,7 +602,7 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
     and buf (n_b, N_INPUT_S) input chain state, all carried in place across calls (a run may be
     split in time blocks; k0 is the global index of the block's first step); controllers C, S and
     supervisors Q, W and repetitive stages G, M (in place) are (n_b, .) rows. R (n_steps, 3) reference,
-    noise (n_steps, n_b).
+    noise (n_steps, n_b) [m], or (0, n_b): no noise.
     ``status`` (2, n_b), in place: (code, step) per plant; a plant whose code is not OK is not
     simulated any more (its state is then meaningless). Outputs: out_x / out_u (n_steps, n_b) true
     displacement and held voltage (NaN once failed), or 0 rows to record nothing; ``acc``
@@ -571,6 +629,13 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
     rows = _lane_rows(step)
     lanes_on = _use_lanes(rows, C, S, Q, W, G)
     n_s, c_live, c_ret, c_y, c_r, c_rd, c_rdd, c_p = rows
+    has_noise = noise.shape[0] > 0
+    # the flat offsets of the lane forms' input and result rows (uint64: no wraparound code in the lane loops)
+    o_y, o_live, o_ret = nb.uint64(max(c_y, 0) * LANES), nb.uint64(max(c_live, 0) * LANES), nb.uint64(max(c_ret, 0) * LANES)
+    o_r, o_rd, o_rdd = nb.uint64(max(c_r, 0) * LANES), nb.uint64(max(c_rd, 0) * LANES), nb.uint64(max(c_rdd, 0) * LANES)
+    o_sy, o_sr, o_su = _o(_lanes.SUP_Y), _o(_lanes.SUP_R), _o(_lanes.SUP_U)
+    o_slive, o_sret, o_sw = _o(_lanes.SUP_LIVE), _o(_lanes.SUP_RET), _o(_lanes.SUP_WATCHED)
+    o_wlive, o_wret = _o(_lanes.WATCH_LIVE), _o(_lanes.WATCH_RET)
     for c in nb.prange(n_chunks):
         lo = c * chunk
         m = min(n_b, lo + chunk) - lo
@@ -627,9 +692,17 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                 g0 = lo + i * LANES
                 nv = min(LANES, m - i * LANES)
                 nu = used_lanes(nv)
-                # sample
-                for b in range(nv):
-                    B[_RNZ * LANES + b] = noise[k, g0 + b]
+                # sample (the noise rows stay 0.0 without noise); the next period's noise and record lines asked
+                # for now (the arrays are (n_steps, n_b): a block reads 1-3 lines of a new row each period)
+                if k + 1 < n_steps:
+                    if has_noise:
+                        _prefetch_row(noise, k + 1, g0, nv, False)
+                    if record:
+                        _prefetch_row(out_x, k + 1, g0, nv, True)
+                        _prefetch_row(out_u, k + 1, g0, nv, True)
+                if has_noise:
+                    for b in range(nv):
+                        B[_RNZ * LANES + b] = noise[k, g0 + b]
                 _sample_block(B, nu)
                 if record:
                     for b in range(nv):
@@ -637,25 +710,22 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                 # control and supervise: the lane forms (vectorised; every lane runs them, the lanes without a
                 # running draw on values never read back), or lane by lane (scalar kernels)
                 if lanes_on:
-                    for b in range(nu):
-                        y = B[_RY * LANES + b]
-                        F[c_y * LANES + b] = y
-                        F[_lanes.SUP_Y * LANES + b] = y
-                        F[c_live * LANES + b] = 1.0
-                        F[_lanes.WATCH_LIVE * LANES + b] = 1.0
-                        F[_lanes.SUP_LIVE * LANES + b] = 1.0
-                        F[c_r * LANES + b] = R[k, 0]
-                        F[c_rd * LANES + b] = R[k, 1]
-                        F[c_rdd * LANES + b] = R[k, 2]
-                        F[_lanes.SUP_R * LANES + b] = R[k, 0]
+                    # the inputs, row by row (loops of their own: vectorised, whatever the kernel's rows)
+                    _copy(F, o_sy, B, _o(_RY), nu)
+                    _copy(F, o_y, F, o_sy, nu)
+                    _fill(F, o_live, nu, 1.0)
+                    _fill(F, o_wlive, nu, 1.0)
+                    _fill(F, o_slive, nu, 1.0)
+                    _fill(F, o_r, nu, R[k, 0])
+                    _fill(F, o_rd, nu, R[k, 1])
+                    _fill(F, o_rdd, nu, R[k, 2])
+                    _fill(F, o_sr, nu, R[k, 0])
                     _step_lanes(step, F, nu)
                     _lanes.watched_lanes(F, nu)
-                    for b in range(nu):
-                        F[_lanes.SUP_U * LANES + b] = F[c_ret * LANES + b]
-                        F[_lanes.SUP_WATCHED * LANES + b] = F[_lanes.WATCH_RET * LANES + b]
+                    _copy(F, o_su, F, o_ret, nu)
+                    _copy(F, o_sw, F, o_wret, nu)
                     _lanes.supervise_lanes(F, nu)
-                    for b in range(nu):
-                        B[_RUC * LANES + b] = F[_lanes.SUP_RET * LANES + b]
+                    _copy(B, _o(_RUC), F, o_sret, nu)
                 else:
                     for b in range(nv):
                         if B[_RLIVE * LANES + b] != 0.0:

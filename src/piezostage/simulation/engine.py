@@ -393,7 +393,8 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
         out_x = np.empty((n_steps, n_b))
         out_u = np.empty((n_steps, n_b))
         block = n_steps
-    noise = np.zeros((block, n_b))
+    # no noise: no rows (the loop then adds 0.0, as the scalar path adds its zero noise)
+    noise = np.zeros((block if rngs else 0, n_b))
     import numba
 
     for lo in range(0, n_steps, block):
@@ -406,7 +407,7 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
         # down leaves the remaining chunks to the others)
         schedule = numba.set_parallel_chunksize(1)
         try:
-            loop(step, C, S, Q, W, G, M, P, R[lo:hi], noise[: hi - lo], ua, buf, X, lo, dt, substeps, X_LIMIT, chunk,
+            loop(step, C, S, Q, W, G, M, P, R[lo:hi], noise[: hi - lo] if rngs else noise, ua, buf, X, lo, dt, substeps, X_LIMIT, chunk,
                  ox, ou, status, w0 if metrics else -1, sat_tol, acc)
         finally:
             numba.set_parallel_chunksize(schedule)
