@@ -98,18 +98,21 @@ def input_state(P: np.ndarray, u_init: np.ndarray) -> np.ndarray:
     return np.repeat(np.asarray(u_init, dtype=float).reshape(n_ax, 1), N_INPUT_S, axis=1)
 
 
+def fastest_rates(P: np.ndarray) -> np.ndarray:
+    """the largest magnitude eigenvalue [rad/s] the RK4 integrator must resolve, for each packed row of P
+    (n_rows, N_PLANT_P): the platform mode, its damping rate and the realism items' corners that are on"""
+    P = np.atleast_2d(np.asarray(P, dtype=float))
+    m, k = P[:, _m], P[:, _k]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rates = [np.sqrt((k + P[:, P_KC] + 2 * P[:, _b0] * P[:, _s0]) / m), (P[:, _c] + P[:, P_CC]) / m,
+                 np.where(P[:, P_AMP_W] > 0, P[:, P_AMP_W], 0.0), np.where(P[:, P_SENS_W] > 0, P[:, P_SENS_W], 0.0),
+                 np.where(P[:, P_KAPPA2] > 0, P[:, P_W2], 0.0)]
+    return np.max(rates, axis=0)
+
+
 def fastest_rate(row: np.ndarray) -> float:
     """largest magnitude eigenvalue (rad/s) the RK4 integrator must resolve for this plant row"""
-    m, k = row[_m], row[_k]
-    w1 = math.sqrt((k + row[P_KC] + 2 * row[_b0] * row[_s0]) / m)
-    rates = [w1, (row[_c] + row[P_CC]) / m]
-    if row[P_AMP_W] > 0:
-        rates.append(row[P_AMP_W])
-    if row[P_SENS_W] > 0:
-        rates.append(row[P_SENS_W])
-    if row[P_KAPPA2] > 0:
-        rates.append(row[P_W2])
-    return max(rates)
+    return float(fastest_rates(row)[0])
 
 
 @nb.njit(cache=True, inline="always")
@@ -143,12 +146,29 @@ def plant_deriv(p, x, v, z, q, qd, ua, ys, c1, c2, u, d):
 
 
 @nb.njit(cache=True, inline="always")
+def plant_products(p):
+    """the products of coefficients of a packed row that :func:`plant_deriv_items` uses, in its order of
+    operations: beta1 sigma1, kappa2 w2 w2, 2 zeta2 w2, w2 w2 (the batched RK4 computes them once per run)"""
+    w2 = p[P_W2]
+    return p[_b1] * p[_s1], p[P_KAPPA2] * w2 * w2, 2.0 * p[P_ZETA2] * w2, w2 * w2
+
+
+@nb.njit(cache=True, inline="always")
 def plant_deriv_items(p, x, v, z, q, qd, ua, ys, c1, c2, u, d, creep, contact):
     """:func:`plant_deriv` with the creep and the contact terms left out when ``creep`` / ``contact`` is
     False (constants: the compiler drops them). Bitwise :func:`plant_deriv` when the item is switched
     off in the row (zeros, ``pack_plant``) and, for creep, c1 = c2 = +0.0: its terms are then exact
     zeros (+0.0 whatever the signs; creep's derivatives keep c1, c2 at +0.0), except on a non-finite
     state, which fails the run in the same step either way."""
+    b1s1, k2w2w2, z2w2, w2w2 = plant_products(p)
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = plant_deriv_with(p, b1s1, k2w2w2, z2w2, w2w2, x, v, z, q, qd, ua, ys, c1, c2, u,
+                                                          d, creep, contact)
+    return a0, a1, a2, a3, a4, a5, a6, a7, a8
+
+
+@nb.njit(cache=True, inline="always")
+def plant_deriv_with(p, b1s1, k2w2w2, z2w2, w2w2, x, v, z, q, qd, ua, ys, c1, c2, u, d, creep, contact):
+    """:func:`plant_deriv_items` with the row's products (:func:`plant_products`) given"""
     ue = ua if p[P_AMP_W] > 0.0 else u
     F = p[_gu] * ue
     av = abs(v)
@@ -156,7 +176,7 @@ def plant_deriv_items(p, x, v, z, q, qd, ua, ys, c1, c2, u, d, creep, contact):
     psi = x * (p[_p1] + x2 * (p[_p3] + x2 * p[_p5]))
     # the contact: a spring-damper that only pushes, while the sensor point is beyond x_c (all
     # zero when off: the force is then exactly 0 whatever the branch)
-    dv = F - p[_c] * v - p[_k] * x - psi - p[_b0] * z + p[_b1] * p[_s1] * av * z
+    dv = F - p[_c] * v - p[_k] * x - psi - p[_b0] * z + b1s1 * av * z
     if contact:
         pen = x + q + c1 + c2 - p[P_XC]
         fc = p[P_KC] * pen + p[P_CC] * (v + qd)
@@ -168,9 +188,8 @@ def plant_deriv_items(p, x, v, z, q, qd, ua, ys, c1, c2, u, d, creep, contact):
     # the realism items without branches: a switched-off item has zero coefficients in the row
     # (pack_plant), so that its derivatives are exactly zero and its states stay where they are
     # (q, qd of a switched-off mode: the simulator starts them at rest)
-    w2 = p[P_W2]
     fk = F / p[_k]
-    dqd = p[P_KAPPA2] * w2 * w2 * fk - 2.0 * p[P_ZETA2] * w2 * qd - w2 * w2 * q
+    dqd = k2w2w2 * fk - z2w2 * qd - w2w2 * q
     dua = p[P_AMP_W] * (u - ua)
     dc1 = 0.0
     dc2 = 0.0

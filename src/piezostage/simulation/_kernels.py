@@ -25,7 +25,7 @@ from ..controllers.repetitive import RC_PARAMS, repeat
 from ..controllers.supervisor import supervise, watched_value
 from ..models._kernels import (N_DELAY, N_INPUT_S, N_PLANT_P, N_PLANT_X, P_ADC_LSB, P_CA1, P_CA2, P_CC, P_CR1, P_CR2,
                                P_DAC_LSB, P_DELAY, P_KC, P_NPLAY, P_PLAY_R, P_PLAY_W, P_PLAY_W0, P_SENS_W, P_SLEW, SC1, SC2,
-                               SQ, SX, SYS, input_hysteresis, plant_deriv_items, plant_rhs, quantize, rk4_axis,
+                               SQ, SX, SYS, input_hysteresis, plant_deriv_with, plant_products, plant_rhs, quantize, rk4_axis,
                                sensor_out)
 from ..models.params import IDX
 from ..models.twin import MAX_PLAY
@@ -238,7 +238,8 @@ _RHY = _RUN + 1
 _RLIVE = _RHY + 1
 _RBAD = _RLIVE + 1
 _RACC = _RBAD + 1
-N_BLOCK_ROWS = _RACC + N_ACC
+_RPP = _RACC + N_ACC
+N_BLOCK_ROWS = _RPP + 4
 
 
 def _prefetcher(write):
@@ -322,12 +323,13 @@ def _store(B, u, dst, a):
 def _stage(B, u, co, src, creep, contact):
     """the plant derivative of lane u at its state + co * (the derivative in rows src..); src < 0: at its state"""
     x0 = _o(_RX)
+    b1s1, k2w2w2, z2w2, w2w2 = B[u + _o(_RPP)], B[u + _o(_RPP + 1)], B[u + _o(_RPP + 2)], B[u + _o(_RPP + 3)]
     if src < 0:
-        return plant_deriv_items(_column(B, u), B[u + x0], B[u + x0 + _o(1)], B[u + x0 + _o(2)], B[u + x0 + _o(3)],
-                                 B[u + x0 + _o(4)], B[u + x0 + _o(5)], B[u + x0 + _o(6)], B[u + x0 + _o(7)],
-                                 B[u + x0 + _o(8)], B[u + _o(_RU)], 0.0, creep, contact)
+        return plant_deriv_with(_column(B, u), b1s1, k2w2w2, z2w2, w2w2, B[u + x0], B[u + x0 + _o(1)], B[u + x0 + _o(2)], B[u + x0 + _o(3)],
+                                B[u + x0 + _o(4)], B[u + x0 + _o(5)], B[u + x0 + _o(6)], B[u + x0 + _o(7)],
+                                B[u + x0 + _o(8)], B[u + _o(_RU)], 0.0, creep, contact)
     s = nb.uint64(src)
-    return plant_deriv_items(_column(B, u), B[u + x0] + co * B[u + s], B[u + x0 + _o(1)] + co * B[u + s + _o(1)],
+    return plant_deriv_with(_column(B, u), b1s1, k2w2w2, z2w2, w2w2, B[u + x0] + co * B[u + s], B[u + x0 + _o(1)] + co * B[u + s + _o(1)],
                              B[u + x0 + _o(2)] + co * B[u + s + _o(2)], B[u + x0 + _o(3)] + co * B[u + s + _o(3)],
                              B[u + x0 + _o(4)] + co * B[u + s + _o(4)], B[u + x0 + _o(5)] + co * B[u + s + _o(5)],
                              B[u + x0 + _o(6)] + co * B[u + s + _o(6)], B[u + x0 + _o(7)] + co * B[u + s + _o(7)],
@@ -666,6 +668,9 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                 for j in range(N_ACC):
                     B[(_RACC + j) * LANES + b] = acc[j, g]
                 B[_RLIVE * LANES + b] = 1.0
+                pp = plant_products(P[:, g])
+                for j in range(4):
+                    B[(_RPP + j) * LANES + b] = pp[j]
                 if i * LANES + b >= m or status[0, g] != OK:
                     _park(B, b)
             items[i] = _block_items(B)

@@ -14,7 +14,7 @@ from ..controllers.openloop import OpenLoop
 from ..controllers.supervisor import status_of
 from ..errors import ParameterError, SimulationError
 from ..models._kernels import (N_PLANT_X, P_AMP_W, P_KAPPA2, SC1, SC2, SQ, SQD, STATE_NAMES, SUA, SX, SYS,
-                               fastest_rate, input_state, pack_plant)
+                               fastest_rates, input_state, pack_plant)
 from ..models.params import StageParams
 from ..models.twin import AXES, Realism, Stage
 from ..signals.base import Signal
@@ -124,16 +124,22 @@ def _stack_padded(rows) -> np.ndarray:
     return out
 
 
+def _rows(ctrls, get) -> tuple[np.ndarray, ...]:
+    """the arrays of the tuple ``get(c)`` of every controller, each as one zero-padded row per controller
+    (``get`` called once when all are the same object, as for a batch of draws under one controller)"""
+    if len(ctrls) > 1 and all(c is ctrls[0] for c in ctrls):
+        return tuple(np.repeat(_stack_padded([a]), len(ctrls), axis=0) for a in get(ctrls[0]))
+    return tuple(_stack_padded(list(rows)) for rows in zip(*(get(c) for c in ctrls)))
+
+
 def _supervisors(ctrls) -> tuple[np.ndarray, np.ndarray]:
     """(Q, W): the supervisors' packed parameters and initial states, one row per controller"""
-    rows = [c.supervisor_kernel for c in ctrls]
-    return (np.ascontiguousarray(np.stack([q for q, _ in rows])), np.ascontiguousarray(np.stack([w for _, w in rows])))
+    return _rows(ctrls, lambda c: c.supervisor_kernel)
 
 
 def _repetitive_rows(ctrls) -> tuple[np.ndarray, np.ndarray]:
     """(G, M): the repetitive stages' packed parameters and initial states, one zero-padded row per controller"""
-    rows = [c.repetitive_kernel for c in ctrls]
-    return _stack_padded([g for g, _ in rows]), _stack_padded([m for _, m in rows])
+    return _rows(ctrls, lambda c: c.repetitive_kernel)
 
 
 def _loop_for(step, builtin_loop, custom_loop):
@@ -170,7 +176,10 @@ def initial_state(P: np.ndarray, u_init: np.ndarray, x0=None) -> np.ndarray:
 def check_rate(fs, substeps, rows) -> None:
     """raise if the RK4 step dt/substeps cannot resolve the fastest plant dynamics"""
     h = 1.0 / fs / substeps
-    rate = max(fastest_rate(r) for r in rows)
+    rate = float(np.max(fastest_rates(np.asarray(rows))))
+    if not math.isfinite(rate):
+        raise ParameterError(f"the plant's fastest dynamics are not finite ({rate}): its mass, stiffness, damping or friction "
+                             "coefficients give no real rate")
     if h * rate > _RK4_MARGIN:
         need = math.ceil(rate / fs / _RK4_MARGIN)
         raise ParameterError(f"substeps={substeps} at fs={fs:g} Hz gives an RK4 step of {h * 1e6:.3g} us, too long for the "
@@ -378,8 +387,7 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     X[SUA] = u_init
     ua = u_init.copy()
     buf = input_state(P.T, u_init)
-    C = _stack_padded([c.kernel.params for c in ctrls])
-    S = _stack_padded([c.kernel.state0 for c in ctrls])
+    C, S = _rows(ctrls, lambda c: (c.kernel.params, c.kernel.state0))
     Q, W = _supervisors(ctrls)
     G, M = _repetitive_rows(ctrls)
     status = np.zeros((2, n_b), dtype=np.int64)
