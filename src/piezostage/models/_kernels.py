@@ -18,7 +18,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .params import IDX, N_STAGE_P, StageParams, pack_stage
+from .params import IDX, N_STAGE_P, StageParams, stage_values
 from .twin import MAX_PLAY, Realism
 
 # realism block of the plant row
@@ -60,35 +60,41 @@ _s0, _s1, _b0, _b1 = IDX["sigma0"], IDX["sigma1"], IDX["beta0"], IDX["beta1"]
 
 def pack_plant(p: StageParams, realism: Realism) -> np.ndarray:
     """one packed plant row for the true parameters ``p`` and the realism items ``realism``"""
-    row = np.zeros(N_PLANT_P)
-    row[:N_STAGE_P] = pack_stage(p)
-    row[_m] += realism.payload_mass
-    row[P_AMP_W] = 2 * np.pi * realism.amp_bandwidth
-    row[P_SENS_W] = 2 * np.pi * realism.sensor_bandwidth
+    return pack_plants([p], realism)[0]
+
+
+def pack_plants(plants, realism: Realism) -> np.ndarray:
+    """the packed plant rows (len(plants), N_PLANT_P) of the true parameters ``plants`` (a sequence of
+    StageParams) under one set of realism items ``realism``"""
+    rows = np.zeros((len(plants), N_PLANT_P))
+    rows[:, :N_STAGE_P] = [stage_values(p) for p in plants]
+    rows[:, _m] += realism.payload_mass
+    rows[:, P_AMP_W] = 2 * np.pi * realism.amp_bandwidth
+    rows[:, P_SENS_W] = 2 * np.pi * realism.sensor_bandwidth
     # a switched-off item is all zeros: the kernel then computes exact zero derivatives for its
     # states without a branch (branches in the RK4 stages cost ~8 % of the run time)
     if realism.mode2_kappa > 0:
-        row[P_W2] = 2 * np.pi * realism.mode2_freq
-        row[P_ZETA2] = realism.mode2_zeta
-        row[P_KAPPA2] = realism.mode2_kappa
+        rows[:, P_W2] = 2 * np.pi * realism.mode2_freq
+        rows[:, P_ZETA2] = realism.mode2_zeta
+        rows[:, P_KAPPA2] = realism.mode2_kappa
     if realism.creep_amplitude > 0:
-        row[P_CA1] = row[P_CA2] = 0.5 * realism.creep_amplitude
-        row[P_CR1], row[P_CR2] = (1.0 / tau for tau in realism.creep_tau)
-    row[P_DAC_LSB] = realism.dac_range / 2.0 ** realism.dac_bits if realism.dac_bits > 0 else 0.0
-    row[P_ADC_LSB] = realism.adc_range / 2.0 ** realism.adc_bits if realism.adc_bits > 0 else 0.0
-    row[P_SLEW] = realism.slew_rate
-    row[P_DELAY] = realism.delay_samples
-    row[P_NOISE] = realism.noise_rms
-    row[P_KC] = realism.contact_stiffness * p.k
-    row[P_CC] = realism.contact_damping if realism.contact_stiffness > 0 else 0.0
-    row[P_XC] = realism.contact_position
+        rows[:, P_CA1] = rows[:, P_CA2] = 0.5 * realism.creep_amplitude
+        rows[:, P_CR1], rows[:, P_CR2] = (1.0 / tau for tau in realism.creep_tau)
+    rows[:, P_DAC_LSB] = realism.dac_range / 2.0 ** realism.dac_bits if realism.dac_bits > 0 else 0.0
+    rows[:, P_ADC_LSB] = realism.adc_range / 2.0 ** realism.adc_bits if realism.adc_bits > 0 else 0.0
+    rows[:, P_SLEW] = realism.slew_rate
+    rows[:, P_DELAY] = realism.delay_samples
+    rows[:, P_NOISE] = realism.noise_rms
+    rows[:, P_KC] = realism.contact_stiffness * rows[:, _k]
+    rows[:, P_CC] = realism.contact_damping if realism.contact_stiffness > 0 else 0.0
+    rows[:, P_XC] = realism.contact_position
     n = len(realism.input_play)
-    row[P_NPLAY] = n
-    row[P_PLAY_W0] = 1.0 - sum(w for _, w in realism.input_play)
+    rows[:, P_NPLAY] = n
+    rows[:, P_PLAY_W0] = 1.0 - sum(w for _, w in realism.input_play)
     for i, (radius, weight) in enumerate(realism.input_play):
-        row[P_PLAY_R + i] = radius
-        row[P_PLAY_W + i] = weight
-    return row
+        rows[:, P_PLAY_R + i] = radius
+        rows[:, P_PLAY_W + i] = weight
+    return rows
 
 
 def input_state(P: np.ndarray, u_init: np.ndarray) -> np.ndarray:

@@ -178,18 +178,12 @@ IDX = dict(m=0, c=1, k=2, g_u=3, psi1=4, psi3=5, psi5=6, sigma0=7, sigma1=8, bet
 N_STAGE_P = 13
 
 
+def stage_values(p: StageParams) -> tuple:
+    """the Eq. (6) coefficients of ``p`` in the kernel row layout :data:`IDX` (a tuple of N_STAGE_P floats)"""
+    psi1, psi3, psi5 = p.psi
+    return (p.m, p.c, p.k, p.g_u, psi1, psi3, psi5, p.sigma0, p.sigma1, p.beta0, p.beta1, p.u_min, p.u_max)
+
+
 def pack_stage(p: StageParams) -> np.ndarray:
     """pack the Eq. (6) coefficients of ``p`` into the kernel row layout :data:`IDX`"""
-    row = np.empty(N_STAGE_P)
-    row[IDX["m"]] = p.m
-    row[IDX["c"]] = p.c
-    row[IDX["k"]] = p.k
-    row[IDX["g_u"]] = p.g_u
-    row[IDX["psi1"]], row[IDX["psi3"]], row[IDX["psi5"]] = p.psi
-    row[IDX["sigma0"]] = p.sigma0
-    row[IDX["sigma1"]] = p.sigma1
-    row[IDX["beta0"]] = p.beta0
-    row[IDX["beta1"]] = p.beta1
-    row[IDX["u_min"]] = p.u_min
-    row[IDX["u_max"]] = p.u_max
-    return row
+    return np.array(stage_values(p), dtype=float)

@@ -215,16 +215,17 @@ N_ACC = 8
 
 #: rows of a vector block of the batched loop, ``B[row * LANES + lane]`` (every row at a constant offset:
 #: LLVM then sees the lane loops' accesses apart and vectorises them without runtime checks): the packed
-#: plant column, the plant state, the voltage the plant sees, the four RK4 stage derivatives; the input
-#: chain: held DAC voltage, its state (delay line, play outputs), the delay [samples] and this period's
-#: slot, the play count; the period's values: sensor noise, true and measured displacement, the
-#: supervised controller output (then saturated and quantised), the voltage out of the delay line, the
-#: plays' weighted sum; the lane's run flag (1.0 while its draw runs; 0.0 failed or padding), the status
-#: it fails with in this period (0: none), the metric accumulators (``A_N`` ..)
+#: plant column, the plant state, the voltage the plant sees, the first three RK4 stage derivatives (the
+#: fourth goes straight into the step); the input chain: held DAC voltage, its state (delay line, play
+#: outputs), the delay [samples] and this period's slot, the play count; the period's values: sensor
+#: noise, true and measured displacement, the supervised controller output (then saturated and
+#: quantised), the voltage out of the delay line, the plays' weighted sum; the lane's run flag (1.0 while
+#: its draw runs; 0.0 failed or padding), the status it fails with in this period (0: none), the metric
+#: accumulators (``A_N`` ..), the plant's coefficient products (``plant_products``)
 _RX = N_PLANT_P
 _RU = _RX + N_PLANT_X
 _RK = _RU + 1
-_RUA = _RK + 4 * N_PLANT_X
+_RUA = _RK + 3 * N_PLANT_X
 _RBUF = _RUA + 1
 _RD = _RBUF + N_INPUT_S
 _RJ = _RD + 1
@@ -337,12 +338,19 @@ def _stage(B, u, co, src, creep, contact):
 
 
 @nb.njit(cache=True, inline="always")
+def _advance(B, u, j, d4, h6):
+    """state j of lane u advanced by one RK4 step: + h6 (k1 + 2 k2 + 2 k3 + k4), k1..k3 from their rows, k4 = d4"""
+    o = nb.uint64(j * LANES)
+    B[u + _o(_RX) + o] = B[u + _o(_RX) + o] + h6 * (B[u + _o(_RK) + o] + 2.0 * B[u + _o(_RK + N_PLANT_X) + o]
+                                                    + 2.0 * B[u + _o(_RK + 2 * N_PLANT_X) + o] + d4)
+
+
+@nb.njit(cache=True, inline="always")
 def _rk4_items(B, n, h, substeps, creep, contact):
     """``_rk4_block`` with the creep / contact terms of the plant (``plant_deriv_items``) or without"""
     hh = 0.5 * h
     h6 = h / 6.0
-    x0 = _o(_RX)
-    k1, k2, k3, k4 = _RK * LANES, (_RK + N_PLANT_X) * LANES, (_RK + 2 * N_PLANT_X) * LANES, (_RK + 3 * N_PLANT_X) * LANES
+    k1, k2, k3 = _RK * LANES, (_RK + N_PLANT_X) * LANES, (_RK + 2 * N_PLANT_X) * LANES
     for _ in range(substeps):
         for b in range(n):
             u = nb.uint64(b)
@@ -353,15 +361,19 @@ def _rk4_items(B, n, h, substeps, creep, contact):
         for b in range(n):
             u = nb.uint64(b)
             _store(B, u, nb.uint64(k3), _stage(B, u, hh, k2, creep, contact))
+        # the last stage and the step in one lane loop (its derivative straight into the sum, not stored)
         for b in range(n):
             u = nb.uint64(b)
-            _store(B, u, nb.uint64(k4), _stage(B, u, h, k3, creep, contact))
-        for b in range(n):
-            u = nb.uint64(b)
-            for j in range(N_PLANT_X):
-                o = nb.uint64(j * LANES)
-                B[u + x0 + o] = B[u + x0 + o] + h6 * (B[u + nb.uint64(k1) + o] + 2.0 * B[u + nb.uint64(k2) + o]
-                                                      + 2.0 * B[u + nb.uint64(k3) + o] + B[u + nb.uint64(k4) + o])
+            d0, d1, d2, d3, d4, d5, d6, d7, d8 = _stage(B, u, h, k3, creep, contact)
+            _advance(B, u, 0, d0, h6)
+            _advance(B, u, 1, d1, h6)
+            _advance(B, u, 2, d2, h6)
+            _advance(B, u, 3, d3, h6)
+            _advance(B, u, 4, d4, h6)
+            _advance(B, u, 5, d5, h6)
+            _advance(B, u, 6, d6, h6)
+            _advance(B, u, 7, d7, h6)
+            _advance(B, u, 8, d8, h6)
 
 
 #: the plant items a block's RK4 computes (``_rk4_block``): bits, set when some lane of the block has the item on

@@ -14,7 +14,7 @@ from ..controllers.openloop import OpenLoop
 from ..controllers.supervisor import status_of
 from ..errors import ParameterError, SimulationError
 from ..models._kernels import (N_PLANT_X, P_AMP_W, P_KAPPA2, SC1, SC2, SQ, SQD, STATE_NAMES, SUA, SX, SYS,
-                               fastest_rates, input_state, pack_plant)
+                               fastest_rates, input_state, pack_plant, pack_plants)
 from ..models.params import StageParams
 from ..models.twin import AXES, Realism, Stage
 from ..signals.base import Signal
@@ -376,9 +376,9 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     if len(ctrls) != n_b:
         raise ParameterError(f"got {len(ctrls)} controllers for {n_b} plants")
     _check_controllers(ctrls, dt, "draws")
-    rows = [pack_plant(p, realism) for p in plants]
+    rows = pack_plants(plants, realism)
     check_rate(fs, substeps, rows)
-    P = np.ascontiguousarray(np.stack(rows, axis=1))
+    P = np.ascontiguousarray(rows.T)
     R = np.ascontiguousarray(_sample("reference", reference, n_steps, dt))
     # the draws' noise generators (none without noise)
     rngs = [np.random.default_rng([seed, first_draw + b]) for b in range(n_b)] if realism.noise_rms > 0 else []
