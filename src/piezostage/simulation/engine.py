@@ -401,15 +401,19 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
         out_x = np.empty((n_steps, n_b))
         out_u = np.empty((n_steps, n_b))
         block = n_steps
-    # no noise: no rows (the loop then adds 0.0, as the scalar path adds its zero noise)
+    # no noise: no rows (the loop then adds 0.0, as the scalar path adds its zero noise); the draws' streams
+    # are drawn into rows of their own (contiguous), then scaled and transposed into the loop's (steps, draws)
     noise = np.zeros((block if rngs else 0, n_b))
+    drawn = np.empty((n_b, block)) if rngs else None
     import numba
 
     for lo in range(0, n_steps, block):
         hi = min(n_steps, lo + block)
-        for b, g in enumerate(rngs):
-            # drawn block by block: the same stream as one draw of n_steps samples
-            noise[: hi - lo, b] = g.standard_normal(hi - lo) * realism.noise_rms
+        if rngs:
+            for b, g in enumerate(rngs):
+                # drawn block by block: the same stream as one draw of n_steps samples
+                g.standard_normal(out=drawn[b, : hi - lo])
+            np.multiply(drawn[:, : hi - lo].T, realism.noise_rms, out=noise[: hi - lo])
         ox, ou = (out_x, out_u) if metrics else (out_x[lo:hi], out_u[lo:hi])
         # the threads take the chunks one at a time (dynamic schedule: a thread that another process slows
         # down leaves the remaining chunks to the others)
