@@ -25,8 +25,8 @@ from ..controllers.repetitive import RC_PARAMS, repeat
 from ..controllers.supervisor import supervise, watched_value
 from ..models._kernels import (N_DELAY, N_INPUT_S, N_PLANT_P, N_PLANT_X, P_ADC_LSB, P_CA1, P_CA2, P_CC, P_CR1, P_CR2,
                                P_DAC_LSB, P_DELAY, P_KC, P_NPLAY, P_PLAY_R, P_PLAY_W, P_PLAY_W0, P_SENS_W, P_SLEW, SC1, SC2,
-                               SQ, SX, SYS, input_hysteresis, plant_deriv_with, plant_products, plant_rhs, quantize, rk4_axis,
-                               sensor_out)
+                               SQ, SX, SYS, input_hysteresis, plant_deriv_with, plant_products, plant_rhs, quantize,
+                               rk4_axis, sensor_out)
 from ..models.params import IDX
 from ..models.twin import MAX_PLAY
 
@@ -322,19 +322,23 @@ def _store(B, u, dst, a):
 
 @nb.njit(cache=True, inline="always")
 def _stage(B, u, co, src, creep, contact):
-    """the plant derivative of lane u at its state + co * (the derivative in rows src..); src < 0: at its state"""
+    """the plant derivative of lane u at its state + co * (the derivative in rows src..); src < 0: at its state
+    (``plant_deriv_with``, the row's coefficient products from the block's rows ``_RPP``..)"""
     x0 = _o(_RX)
-    b1s1, k2w2w2, z2w2, w2w2 = B[u + _o(_RPP)], B[u + _o(_RPP + 1)], B[u + _o(_RPP + 2)], B[u + _o(_RPP + 3)]
+    pp = _o(_RPP)
+    b1s1, k2w2w2, z2w2, w2w2 = B[u + pp], B[u + pp + _o(1)], B[u + pp + _o(2)], B[u + pp + _o(3)]
     if src < 0:
-        return plant_deriv_with(_column(B, u), b1s1, k2w2w2, z2w2, w2w2, B[u + x0], B[u + x0 + _o(1)], B[u + x0 + _o(2)], B[u + x0 + _o(3)],
-                                B[u + x0 + _o(4)], B[u + x0 + _o(5)], B[u + x0 + _o(6)], B[u + x0 + _o(7)],
-                                B[u + x0 + _o(8)], B[u + _o(_RU)], 0.0, creep, contact)
+        return plant_deriv_with(_column(B, u), b1s1, k2w2w2, z2w2, w2w2, B[u + x0], B[u + x0 + _o(1)],
+                                B[u + x0 + _o(2)], B[u + x0 + _o(3)], B[u + x0 + _o(4)], B[u + x0 + _o(5)],
+                                B[u + x0 + _o(6)], B[u + x0 + _o(7)], B[u + x0 + _o(8)], B[u + _o(_RU)], 0.0, creep,
+                                contact)
     s = nb.uint64(src)
-    return plant_deriv_with(_column(B, u), b1s1, k2w2w2, z2w2, w2w2, B[u + x0] + co * B[u + s], B[u + x0 + _o(1)] + co * B[u + s + _o(1)],
-                             B[u + x0 + _o(2)] + co * B[u + s + _o(2)], B[u + x0 + _o(3)] + co * B[u + s + _o(3)],
-                             B[u + x0 + _o(4)] + co * B[u + s + _o(4)], B[u + x0 + _o(5)] + co * B[u + s + _o(5)],
-                             B[u + x0 + _o(6)] + co * B[u + s + _o(6)], B[u + x0 + _o(7)] + co * B[u + s + _o(7)],
-                             B[u + x0 + _o(8)] + co * B[u + s + _o(8)], B[u + _o(_RU)], 0.0, creep, contact)
+    return plant_deriv_with(_column(B, u), b1s1, k2w2w2, z2w2, w2w2, B[u + x0] + co * B[u + s],
+                            B[u + x0 + _o(1)] + co * B[u + s + _o(1)], B[u + x0 + _o(2)] + co * B[u + s + _o(2)],
+                            B[u + x0 + _o(3)] + co * B[u + s + _o(3)], B[u + x0 + _o(4)] + co * B[u + s + _o(4)],
+                            B[u + x0 + _o(5)] + co * B[u + s + _o(5)], B[u + x0 + _o(6)] + co * B[u + s + _o(6)],
+                            B[u + x0 + _o(7)] + co * B[u + s + _o(7)], B[u + x0 + _o(8)] + co * B[u + s + _o(8)],
+                            B[u + _o(_RU)], 0.0, creep, contact)
 
 
 @nb.njit(cache=True, inline="always")
@@ -645,8 +649,8 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
     n_s, c_live, c_ret, c_y, c_r, c_rd, c_rdd, c_p = rows
     has_noise = noise.shape[0] > 0
     # the flat offsets of the lane forms' input and result rows (uint64: no wraparound code in the lane loops)
-    o_y, o_live, o_ret = nb.uint64(max(c_y, 0) * LANES), nb.uint64(max(c_live, 0) * LANES), nb.uint64(max(c_ret, 0) * LANES)
-    o_r, o_rd, o_rdd = nb.uint64(max(c_r, 0) * LANES), nb.uint64(max(c_rd, 0) * LANES), nb.uint64(max(c_rdd, 0) * LANES)
+    o_y, o_live, o_ret = _o(max(c_y, 0)), _o(max(c_live, 0)), _o(max(c_ret, 0))
+    o_r, o_rd, o_rdd = _o(max(c_r, 0)), _o(max(c_rd, 0)), _o(max(c_rdd, 0))
     o_sy, o_sr, o_su = _o(_lanes.SUP_Y), _o(_lanes.SUP_R), _o(_lanes.SUP_U)
     o_slive, o_sret, o_sw = _o(_lanes.SUP_LIVE), _o(_lanes.SUP_RET), _o(_lanes.SUP_WATCHED)
     o_wlive, o_wret = _o(_lanes.WATCH_LIVE), _o(_lanes.WATCH_RET)

@@ -178,8 +178,8 @@ def check_rate(fs, substeps, rows) -> None:
     h = 1.0 / fs / substeps
     rate = float(np.max(fastest_rates(np.asarray(rows))))
     if not math.isfinite(rate):
-        raise ParameterError(f"the plant's fastest dynamics are not finite ({rate}): its mass, stiffness, damping or friction "
-                             "coefficients give no real rate")
+        raise ParameterError(f"the plant's fastest dynamics are not finite ({rate}): its mass, stiffness, damping or "
+                             "friction coefficients give no real rate")
     if h * rate > _RK4_MARGIN:
         need = math.ceil(rate / fs / _RK4_MARGIN)
         raise ParameterError(f"substeps={substeps} at fs={fs:g} Hz gives an RK4 step of {h * 1e6:.3g} us, too long for the "
@@ -419,8 +419,8 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
         # down leaves the remaining chunks to the others)
         schedule = numba.set_parallel_chunksize(1)
         try:
-            loop(step, C, S, Q, W, G, M, P, R[lo:hi], noise[: hi - lo] if rngs else noise, ua, buf, X, lo, dt, substeps, X_LIMIT, chunk,
-                 ox, ou, status, w0 if metrics else -1, sat_tol, acc)
+            loop(step, C, S, Q, W, G, M, P, R[lo:hi], noise[: hi - lo] if rngs else noise, ua, buf, X, lo, dt, substeps,
+                 X_LIMIT, chunk, ox, ou, status, w0 if metrics else -1, sat_tol, acc)
         finally:
             numba.set_parallel_chunksize(schedule)
         if np.all(status[0] != _kernels.OK):
