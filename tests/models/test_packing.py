@@ -1,5 +1,6 @@
 """The packed plant rows (``models._kernels.pack_plants``) against the layout written out by hand, and the
-RK4 rate check (``fastest_rates``, ``simulation.engine.check_rate``) against a per-row reference."""
+RK4 rate check (``fastest_rates``, ``simulation.engine.check_rate``) against a per-row reference, and the
+converters' quantiser (``quantize``)."""
 
 import math
 
@@ -96,3 +97,18 @@ def test_check_rate_says_what_is_wrong():
     bad[3, IDX["m"]] = 0.0              # no mass: no finite rate
     with pytest.raises(ParameterError, match="not finite"):
         check_rate(fs, 10, bad)
+
+
+def test_quantize_rounds_to_the_step_and_keeps_non_finite_values():
+    rng = np.random.default_rng(5)
+    lsb = 2.0 ** -14 * 20.0                       # a 14-bit converter over 20 units
+    v = rng.uniform(-12.0, 12.0, 2000)
+    got = np.array([K.quantize(x, lsb) for x in v])
+    # the reference: Python's round half up on the grid
+    np.testing.assert_array_equal(got, [math.floor(x / lsb + 0.5) * lsb for x in v])
+    assert K.quantize(0.5 * lsb, lsb) == lsb and K.quantize(-0.5 * lsb, lsb) == 0.0
+    assert K.quantize(0.3, 0.0) == 0.3           # no converter: the value itself
+    # a non-finite or huge value is not turned into a finite one (an int64 round trip would)
+    assert math.isnan(K.quantize(math.nan, lsb))
+    assert K.quantize(math.inf, lsb) == math.inf and K.quantize(-math.inf, lsb) == -math.inf
+    assert K.quantize(1e30, 1e-9) == pytest.approx(1e30, rel=1e-15)

@@ -13,8 +13,6 @@ N_INPUT_S (:func:`input_state`): the delay line, then the play operators' output
 
 from __future__ import annotations
 
-import math
-
 import numba as nb
 import numpy as np
 
@@ -264,6 +262,10 @@ def input_hysteresis(p, u, st):
 
 @nb.njit(cache=True, inline="always")
 def quantize(v, lsb):
+    """v rounded to the nearest multiple of the step lsb (halves up; a DAC's or an ADC's quantisation);
+    v itself when lsb <= 0"""
     if lsb > 0.0:
-        return math.floor(v / lsb + 0.5) * lsb
+        # the floor in floating point (np.floor): a non-finite v stays non-finite (math.floor would go
+        # through an int64, which turns NaN and |v / lsb| >= 2**63 into a finite wrong value)
+        return np.floor(v / lsb + 0.5) * lsb
     return v

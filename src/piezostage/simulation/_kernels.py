@@ -424,7 +424,7 @@ def _sample_block(B, n):
         v = (B[u + x0 + _o(SYS)] if B[u + _o(P_SENS_W)] > 0.0 else xt) + B[u + _o(_RNZ)]
         lsb = B[u + _o(P_ADC_LSB)]
         B[u + _o(_RXT)] = xt
-        B[u + _o(_RY)] = math.floor(v / lsb + 0.5) * lsb if lsb > 0.0 else v
+        B[u + _o(_RY)] = np.floor(v / lsb + 0.5) * lsb if lsb > 0.0 else v
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -443,7 +443,7 @@ def _hold_block(B, n, dt, n_delay, n_play):
         lo, hi = B[u + _o(_UMIN)], B[u + _o(_UMAX)]
         v = lo if v < lo else (hi if v > hi else v)
         lsb = B[u + _o(P_DAC_LSB)]
-        v = math.floor(v / lsb + 0.5) * lsb if lsb > 0.0 else v
+        v = np.floor(v / lsb + 0.5) * lsb if lsb > 0.0 else v
         B[u + _o(_RUC)] = v
         B[u + _o(_RUN)] = v
     # the delay line: the lanes with a delay take the voltage of their slot this period and store the new one
