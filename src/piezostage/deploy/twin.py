@@ -36,9 +36,9 @@ from ..models._kernels import (
     SC2,
     SQ,
     SX,
-    fastest_rate,
+    fastest_rates,
     input_state,
-    pack_plant,
+    pack_plants,
     quantize,
     sensor_out,
 )
@@ -130,15 +130,15 @@ class TwinInterface(InterfaceBase):
         self.dt = 1.0 / self.fs
         self.axes = _axes(axis)
         true = {a: self.stage.true_params(a) for a in self.axes}
-        self._P = np.ascontiguousarray(np.stack([pack_plant(true[a], self.stage.realism) for a in self.axes]))
+        self._P = pack_plants([true[a] for a in self.axes], self.stage.realism)
         if substeps is None:  # simulate's default, raised where the plant is too fast for it at a low fs
-            rate = max(fastest_rate(row) for row in self._P)
+            rate = float(np.max(fastest_rates(self._P)))
             substeps = max(DEFAULT_SUBSTEPS, math.ceil(rate / self.fs / _RK4_MARGIN))
         self.substeps = integer("substeps", substeps, low=1, high=1000)
         self.n_axes = len(self.axes)
         self.seed = integer("seed", seed, low=0)
         self._single = isinstance(axis, str)
-        check_rate(self.fs, self.substeps, list(self._P))
+        check_rate(self.fs, self.substeps, self._P)
         self._Kf = coupling_gains(self.stage, self.axes, true)
         self._u_init = np.array([true[a].u_min if u0 is None else real("u0", u0) for a in self.axes])
         self._x0 = x0

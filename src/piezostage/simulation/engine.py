@@ -14,7 +14,7 @@ from ..controllers.openloop import OpenLoop
 from ..controllers.supervisor import status_of
 from ..errors import ParameterError, SimulationError
 from ..models._kernels import (N_PLANT_X, P_AMP_W, P_KAPPA2, SC1, SC2, SQ, SQD, STATE_NAMES, SUA, SX, SYS,
-                               fastest_rates, input_state, pack_plant, pack_plants)
+                               fastest_rates, input_state, pack_plants)
 from ..models.params import StageParams
 from ..models.twin import AXES, Realism, Stage
 from ..signals.base import Signal
@@ -230,9 +230,8 @@ def simulate(plant, *, duration: float, fs: float = DEFAULT_FS, substeps: int | 
         refs = _per_axis("excitation", excitation, axes)
 
     true = {a: stage.true_params(a) for a in axes}
-    rows = [pack_plant(true[a], stage.realism) for a in axes]
-    check_rate(fs, substeps, rows)
-    P = np.ascontiguousarray(np.stack(rows))
+    P = pack_plants([true[a] for a in axes], stage.realism)
+    check_rate(fs, substeps, P)
     R = np.ascontiguousarray(np.stack([_sample("reference" if closed else "excitation", s, n_steps, dt,
                                                value_only=not closed) for s in refs], axis=1))
     if feedforward is not None:
@@ -403,7 +402,7 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
         block = n_steps
     # no noise: no rows (the loop then adds 0.0, as the scalar path adds its zero noise); the draws' streams
     # are drawn into rows of their own (contiguous), then scaled and transposed into the loop's (steps, draws)
-    noise = np.zeros((block if rngs else 0, n_b))
+    noise = np.empty((block if rngs else 0, n_b))
     drawn = np.empty((n_b, block)) if rngs else None
     import numba
 
