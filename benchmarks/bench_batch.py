@@ -11,8 +11,9 @@ trajectory), tracking the multi-frequency reference:
      chunks of draws, each draw's RK4 substeps in turn; copied below as it was)
   3. simulate_batch (time-major SoA, the plant vectorised across draws, threads over chunks)
 
-Per-draw metrics (e_rms, e_max over the last half) are compared bitwise with the loop's, and the
-metrics-only mode (``record="metrics"``) is timed beside them; then bench_simulation.py's batched
+Per-draw metrics (e_rms, e_max over the last half) are compared bitwise with the loop's, those of the
+trajectories and those the metrics-only mode (``record="metrics"``, no trajectory: the sums streamed in
+numpy's pairwise order) computes; then bench_simulation.py's batched
 comparison (simulate_batch against its hand-fused SoA anchor, PID+FF at 10 kHz) in the same run. ``--memory``: a metrics-only
 10 000 x 1 s Monte Carlo in a child process, its peak RSS (ru_maxrss).
 
@@ -244,6 +245,7 @@ def main(argv=None):
     same_prev = np.array_equal(metrics(xs_prev, R[:, 0], w0), ref_m)
     same_new = np.array_equal(metrics(np.asarray(res.x), R[:, 0], w0), ref_m) and np.array_equal(res.x, xs_loop)
     streamed = np.column_stack([met.metrics["e_rms"], met.metrics["e_max"]])
+    same_met = np.array_equal(streamed, ref_m)
     dev = float(np.max(np.abs(streamed - ref_m) / ref_m))
     plant_s = n * dur
     print(f"{'path':<52}{'wall [s]':>9}{'plant-s/s':>11}{'vs loop':>9}{'vs previous':>13}{'CPU vs prev.':>14}"
@@ -251,13 +253,13 @@ def main(argv=None):
     rows = [("loop", "Python loop of simulate() (scalar path, anchor)", "—"),
             ("previous", "previous simulate_batch (per-draw loop, threads)", "bitwise" if same_prev else "DIFFER"),
             ("soa", "simulate_batch (SoA, vectorised plant, threads)", "bitwise" if same_new else "DIFFER"),
-            ("metrics", "simulate_batch record='metrics' (streamed)", f"max rel. diff {dev:.1e}")]
+            ("metrics", "simulate_batch record='metrics' (streamed)",
+             "bitwise" if same_met else f"DIFFER (max rel. {dev:.1e})")]
     for key, name, note in rows:
         t = wall[key]
         print(f"{name:<52}{t:>9.3f}{plant_s / t:>11.1f}{wall['loop'] / t:>8.2f}x{wall['previous'] / t:>12.2f}x"
               f"{cpu['previous'] / cpu[key]:>13.2f}x  {note}")
-    assert same_prev and same_new, "a batched path disagrees with the loop"
-    assert dev < 1e-12, f"streamed metrics deviate by {dev:.3g}"
+    assert same_prev and same_new and same_met, "a batched path disagrees with the loop"
     # the hand-fused SoA anchor of bench_simulation.py, re-measured in the same run
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     import bench_simulation

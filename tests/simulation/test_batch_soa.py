@@ -158,7 +158,8 @@ def test_metrics_only_streams_the_windows_metrics(twin, monkeypatch):
         u = full.u[w0:, b]
         assert met.metrics["e_max"][b] == np.max(np.abs(e))
         assert met.metrics["sat_frac"][b] == np.mean((u <= nom.u_min + 1e-4) | (u >= nom.u_max - 1e-4))
-        assert met.metrics["e_rms"][b] == pytest.approx(math.sqrt(np.mean(e * e)), rel=1e-12, abs=0)
+        # bit for bit: the sum of e^2 streamed in numpy's pairwise order, across the blocks
+        assert met.metrics["e_rms"][b] == math.sqrt(np.mean(e * e))
         assert met.metrics["du_std"][b] == pytest.approx(np.std(np.diff(u)), rel=1e-12, abs=0)
         assert met.metrics["e_rms"][b] > 0 and met.metrics["du_std"][b] > 0
     # a failed draw has no metrics
@@ -166,6 +167,41 @@ def test_metrics_only_streams_the_windows_metrics(twin, monkeypatch):
     big = StageParams(u_min=-1e6, u_max=1e6)
     res = ps.simulate_batch([big], bad, reference=1e-6, duration=0.06, fs=FS, record="metrics", raise_on_failure=False)
     assert res.status[0, 0] != _kernels.OK and np.isnan(res.metrics["e_rms"][0])
+
+
+@pytest.mark.parametrize("n", [2, 7, 8, 13, 128, 129, 300, 1000, 4097, 10000, 123457])
+def test_pairwise_plan_is_numpys_summation_order(n):
+    """the leaves tile the window; each leaf's sum onto its stack row, the folds as documented, gives
+    np.sum bit for bit (a leaf of <= 128 values is one of numpy's 8-accumulator blocks)"""
+    w0 = 17
+    plan = _kernels.pairwise_plan(w0, n)
+    assert plan[0, 0] == w0 and np.array_equal(plan[1:, 0], plan[:-1, 0] + plan[:-1, 1])
+    assert plan[-1, 0] + plan[-1, 1] == w0 + n and np.all(plan[:, 1] <= _kernels.PW_BLOCK)
+    v = np.random.default_rng(n).standard_normal(n) ** 2 * 1e-14
+    stack = np.zeros(_kernels.n_stack_rows(plan))
+    for first, m, row, folds in plan:
+        stack[row] = np.sum(v[first - w0: first - w0 + m])
+        for j in range(folds):
+            stack[row - j - 1] = stack[row - j - 1] + stack[row - j]
+    assert stack[0] == np.sum(v) and stack[0] / n == np.mean(v)
+    # a sum in another order differs (the test can tell the orders apart)
+    if n >= 300:
+        assert math.fsum(v) != np.sum(v) or sum(v.tolist()) != np.sum(v)
+
+
+@pytest.mark.parametrize("left", [2, 5, 8, 133])
+def test_metrics_only_e_rms_is_bitwise_for_short_windows(twin, left):
+    """windows of fewer than 8, exactly 8 and 133 samples (a leaf's 8-way part and its remainder)"""
+    nom = twin.nominal_params("x")
+    ctrl = ps.AISMC(ps.design_aismc(twin, fs=FS))
+    kw = dict(reference=ps.multi_reference(), duration=0.01, fs=FS, realism=twin.realism.replace(mismatch=None), seed=2)
+    full = ps.simulate_batch([nom, nom.replace(m=nom.m * 1.2)], ctrl, **kw)
+    n_steps = full.x.shape[0]
+    met = ps.simulate_batch([nom, nom.replace(m=nom.m * 1.2)], ctrl, record="metrics",
+                            window=(n_steps - left) / FS, **kw)
+    for b in range(2):
+        e = full.x[n_steps - left:, b] - full.r[n_steps - left:]
+        assert e.size == left and met.metrics["e_rms"][b] == math.sqrt(np.mean(e * e))
 
 
 def test_bad_batch_options():
@@ -190,11 +226,13 @@ def _direct_batch(kind, ctrls, P, R, noise, u_init, splits, chunk, nan_kp):
     ua, buf = u_init.copy(), input_state(P.T, u_init)
     status = np.zeros((2, n_b), dtype=np.int64)
     status[1] = n_steps
-    acc = np.zeros((_kernels.N_ACC, n_b))
+    plan = _kernels.pairwise_plan(0, n_steps)
+    acc = np.zeros((_kernels.N_ACC + _kernels.n_stack_rows(plan), n_b))
     out_x, out_u = np.empty((n_steps, n_b)), np.empty((n_steps, n_b))
     for lo, hi in zip((0,) + splits, splits + (n_steps,)):
         _kernels.closed_loop_batch(kind, C, S, Q, W, G, M, P, R[lo:hi], noise[lo:hi], ua, buf, X, lo, 1 / FS, 10,
-                                   engine.X_LIMIT, chunk, out_x[lo:hi], out_u[lo:hi], status, 0, 1e-4, acc)
+                                   engine.X_LIMIT, chunk, out_x[lo:hi], out_u[lo:hi], status, 0, 1e-4, acc,
+                                   plan)
     return out_x, out_u, status, acc
 
 
@@ -271,4 +309,4 @@ def test_vector_block_with_per_draw_input_chains_and_failures_mid_block(twin):
             if st == _kernels.OK:
                 e = x - R[:, 0]
                 assert acc[_kernels.A_N, b] == n_steps and acc[_kernels.A_EMAX, b] == np.max(np.abs(e))
-                assert acc[_kernels.A_SE2, b] + acc[_kernels.A_CE2, b] == pytest.approx(np.sum(e * e), rel=1e-12)
+                assert acc[_kernels.N_ACC, b] == np.sum(e * e)

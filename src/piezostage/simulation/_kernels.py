@@ -208,10 +208,16 @@ def used_lanes(n):
 _RC_ON = RC_PARAMS["ON"]
 
 #: per-draw metric accumulators of the batched loop (rows of ``acc``), over the samples k >= w0:
-#: number of samples, Neumaier sum of e^2 (and its compensation), max |e|, samples at a voltage
-#: limit, the previous held voltage, Welford mean and M2 of the voltage increments
-A_N, A_SE2, A_CE2, A_EMAX, A_NSAT, A_UPREV, A_DMEAN, A_DM2 = range(8)
-N_ACC = 8
+#: number of samples, max |e|, samples at a voltage limit, the previous held voltage, Welford mean and
+#: M2 of the voltage increments; the sum of e^2 in numpy's pairwise order (``pairwise_plan``): the
+#: eight accumulators of a leaf (``A_PW`` ..), its result, then (rows N_ACC ..) the stack of partial sums,
+#: whose first row ends as the sum
+A_N, A_EMAX, A_NSAT, A_UPREV, A_DMEAN, A_DM2, A_RES = range(7)
+A_PW = 7
+N_ACC = A_PW + 8
+#: numpy's pairwise summation (``@TYPE@_pairwise_sum``, numpy/_core/src/umath/loops_utils.h.src): a run
+#: of at most PW_BLOCK values is a leaf, summed with 8 accumulators; a longer one is split in two
+PW_BLOCK = 128
 
 #: rows of a vector block of the batched loop, ``B[row * LANES + lane]`` (every row at a constant offset:
 #: LLVM then sees the lane loops' accesses apart and vectorises them without runtime checks): the packed
@@ -240,7 +246,37 @@ _RLIVE = _RHY + 1
 _RBAD = _RLIVE + 1
 _RACC = _RBAD + 1
 _RPP = _RACC + N_ACC
+#: the fixed rows; a block of a metrics run has the pairwise stack's rows after them
 N_BLOCK_ROWS = _RPP + 4
+
+
+def pairwise_plan(w0, n):
+    """the leaves of numpy's pairwise sum of the n samples from global step w0 on, in order, as rows
+    (first step, length, stack row, folds): a leaf's sum goes to its stack row, then ``folds`` times
+    the row above takes the sum of itself and the row below (left + right, as numpy adds the halves).
+    ``np.sum`` of the n values (and so ``np.mean``, the sum over n) is then the first stack row, bit for
+    bit. E.g. ``pairwise_plan(0, 300)``: [[0, 72, 0, 0], [72, 72, 1, 1], [144, 72, 1, 0], [216, 84, 2, 2]]
+    (int64, (n_leaves, 4)): 300 = 144 + 156, 144 = 72 + 72, 156 = 72 + 84."""
+    leaves = []
+
+    def walk(first, m, row):
+        if m <= PW_BLOCK:
+            leaves.append([first, m, row, 0])
+            return
+        half = m // 2
+        half -= half % 8
+        walk(first, half, row)
+        walk(first + half, m - half, row + 1)
+        leaves[-1][3] += 1
+
+    # the recursion is log2(n / PW_BLOCK) deep: no stack limit in sight
+    walk(w0, n, 0)
+    return np.array(leaves, dtype=np.int64).reshape(-1, 4)
+
+
+def n_stack_rows(plan):
+    """the stack rows a pairwise plan uses"""
+    return int(plan[:, 2].max()) + 1 if plan.shape[0] else 0
 
 
 def _prefetcher(write):
@@ -492,24 +528,23 @@ def _hold_block(B, n, dt, n_delay, n_play):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _accumulate_block(B, n, r, sat_tol):
+def _accumulate_block(B, n, r, sat_tol, slot, add):
     """one sample of the streamed metrics (``A_N`` ..) of the running lanes of block B: tracking error
-    (true displacement - r [m]), held voltage [V]; the branches of a Neumaier sum, a max and Welford's
-    update as selects (the same operations)"""
+    (true displacement - r [m]), held voltage [V]; e^2 into the pairwise row ``slot`` (``add``: onto it,
+    else it starts there); the branches of a max and of Welford's update as selects (the same operations)"""
     a = _o(_RACC)
+    o_s = _o(_RACC + slot)
     for b in range(n):
         u = nb.uint64(b)
         live = B[u + _o(_RLIVE)] != 0.0
         e = B[u + _o(_RXT)] - r
         uh = B[u + _o(_RUA)]
         cnt = B[u + a + _o(A_N)]
-        # Neumaier-compensated sum of e^2
+        # e^2 in numpy's pairwise order (a leaf's first value in a row: numpy assigns it, or adds it to 0.0,
+        # which gives the same e^2 >= 0)
         v = e * e
-        s = B[u + a + _o(A_SE2)]
-        t = s + v
-        c = (s - t) + v if abs(s) >= abs(v) else (v - t) + s
-        B[u + a + _o(A_CE2)] = B[u + a + _o(A_CE2)] + c if live else B[u + a + _o(A_CE2)]
-        B[u + a + _o(A_SE2)] = t if live else s
+        s = B[u + o_s]
+        B[u + o_s] = (s + v if add else v) if live else s
         ae = abs(e)
         B[u + a + _o(A_EMAX)] = ae if live & ((ae > B[u + a + _o(A_EMAX)]) | (cnt == 0.0)) else B[u + a + _o(A_EMAX)]
         sat = (uh <= B[u + _o(_UMIN)] + sat_tol) | (uh >= B[u + _o(_UMAX)] - sat_tol)
@@ -523,6 +558,34 @@ def _accumulate_block(B, n, r, sat_tol):
         B[u + a + _o(A_DMEAN)] = mean_new if w else mean
         B[u + a + _o(A_UPREV)] = uh if live else B[u + a + _o(A_UPREV)]
         B[u + a + _o(A_N)] = cnt + 1.0 if live else cnt
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _fold8_block(B, n):
+    """the end of a leaf's 8-way part: its accumulators added as numpy adds them, into ``A_RES``"""
+    a = _o(_RACC + A_PW)
+    for b in range(n):
+        u = nb.uint64(b)
+        r = (((B[u + a] + B[u + a + _o(1)]) + (B[u + a + _o(2)] + B[u + a + _o(3)]))
+             + ((B[u + a + _o(4)] + B[u + a + _o(5)]) + (B[u + a + _o(6)] + B[u + a + _o(7)])))
+        B[u + _o(_RACC + A_RES)] = r if B[u + _o(_RLIVE)] != 0.0 else B[u + _o(_RACC + A_RES)]
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _push_block(B, n, row, folds):
+    """the end of a leaf: its sum onto the stack (block row N_BLOCK_ROWS + ``row``), then ``folds`` halves
+    added (the row above += this one)"""
+    for b in range(n):
+        u = nb.uint64(b)
+        if B[u + _o(_RLIVE)] != 0.0:
+            B[u + _o(N_BLOCK_ROWS + row)] = B[u + _o(_RACC + A_RES)]
+    for j in range(folds):
+        top = _o(N_BLOCK_ROWS + row - j)
+        below = _o(N_BLOCK_ROWS + row - j - 1)
+        for b in range(n):
+            u = nb.uint64(b)
+            if B[u + _o(_RLIVE)] != 0.0:
+                B[u + below] = B[u + below] + B[u + top]
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -612,7 +675,7 @@ def _fail(B, F, lanes_on, n_s, S, W, g0, nv, status, kg):
 
 
 def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, substeps, x_limit, chunk,
-                       out_x, out_u, status, w0, sat_tol, acc):
+                       out_x, out_u, status, w0, sat_tol, acc, plan):
     """Batched single-axis loop over n_b plants (no cross-coupling), shared reference: time-major,
     structure of arrays, the draws innermost.
 
@@ -624,7 +687,8 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
     ``status`` (2, n_b), in place: (code, step) per plant; a plant whose code is not OK is not
     simulated any more (its state is then meaningless). Outputs: out_x / out_u (n_steps, n_b) true
     displacement and held voltage (NaN once failed), or 0 rows to record nothing; ``acc``
-    (N_ACC, n_b), in place: the metrics over the global steps k >= w0 (w0 < 0: none).
+    (N_ACC + stack rows, n_b), in place: the metrics over the global steps k >= w0 (w0 < 0: none), the sum
+    of e^2 by the leaves of ``plan`` (``pairwise_plan(w0, n)``, n the samples from w0 to the run's end).
 
     Threads take chunks of ``chunk`` plants (the caller sets numba's schedule), held in vector blocks of
     LANES lanes (``_RX`` ..: a structure of arrays), each of which runs its first ``used_lanes`` lanes
@@ -644,6 +708,8 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
     h = dt / substeps
     record = out_x.shape[0] > 0
     n_chunks = (n_b + chunk - 1) // chunk
+    n_stk = acc.shape[0] - N_ACC
+    n_leaves = plan.shape[0]
     rows = _lane_rows(step)
     lanes_on = _use_lanes(rows, C, S, Q, W, G)
     n_s, c_live, c_ret, c_y, c_r, c_rd, c_rdd, c_p = rows
@@ -659,7 +725,7 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
         m = min(n_b, lo + chunk) - lo
         n_blk = (m + LANES - 1) // LANES
         # the chunk's lanes in vector blocks (padding lanes: copies of the chunk's first plant, not running)
-        L = np.zeros((n_blk, N_BLOCK_ROWS * LANES))
+        L = np.zeros((n_blk, (N_BLOCK_ROWS + n_stk) * LANES))
         n_delay = np.zeros(n_blk, dtype=np.int64)
         n_play = np.zeros(n_blk, dtype=np.int64)
         items = np.zeros(n_blk, dtype=np.int64)
@@ -683,6 +749,8 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                 n_play[i] = max(n_play[i], min(npl, MAX_PLAY))
                 for j in range(N_ACC):
                     B[(_RACC + j) * LANES + b] = acc[j, g]
+                for j in range(n_stk):
+                    B[(N_BLOCK_ROWS + j) * LANES + b] = acc[N_ACC + j, g]
                 B[_RLIVE * LANES + b] = 1.0
                 pp = plant_products(P[:, g])
                 for j in range(4):
@@ -705,8 +773,28 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                         CB[i, (_lanes.CTRL_S + j) * LANES + b] = S[g, j]
                     for j in range(C.shape[1]):
                         CB[i, (c_p + j) * LANES + b] = C[g, j]
+        leaf = 0
         for k in range(n_steps):
             kg = k0 + k
+            # the metrics' pairwise sum: this sample's row in its leaf (the same for every lane)
+            on = w0 >= 0 and kg >= w0 and n_leaves > 0
+            slot, add, fold8, end = A_RES, False, False, False
+            if on:
+                while leaf + 1 < n_leaves and plan[leaf + 1, 0] <= kg:
+                    leaf += 1
+                q = kg - plan[leaf, 0]
+                n_l = plan[leaf, 1]
+                n_8 = n_l - n_l % 8
+                if n_l < 8:
+                    add = q > 0
+                elif q < 8:
+                    slot = A_PW + q
+                elif q < n_8:
+                    slot, add = A_PW + q % 8, True
+                else:
+                    add = True
+                fold8 = n_l >= 8 and q == n_8 - 1
+                end = q == n_l - 1
             for i in range(n_blk):
                 B = L[i]
                 F = CB[i]
@@ -760,8 +848,12 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                 if record:
                     for b in range(nv):
                         out_u[k, g0 + b] = B[_RUA * LANES + b] if B[_RLIVE * LANES + b] != 0.0 else np.nan
-                if w0 >= 0 and kg >= w0:
-                    _accumulate_block(B, nu, R[k, 0], sat_tol)
+                if on:
+                    _accumulate_block(B, nu, R[k, 0], sat_tol, slot, add)
+                    if fold8:
+                        _fold8_block(B, nu)
+                    if end:
+                        _push_block(B, nu, plan[leaf, 2], plan[leaf, 3])
                 # the plant over [t_k, t_k+1): RK4 substeps, lanes innermost (vectorised)
                 _rk4_block(B, nu, h, substeps, items[i])
                 if _check_block(B, nu, x_limit):
@@ -777,6 +869,8 @@ def _closed_loop_batch(step, C, S, Q, W, G, M, P, R, noise, ua, buf, X, k0, dt, 
                 buf[g, j] = B[(_RBUF + j) * LANES + ln]
             for j in range(N_ACC):
                 acc[j, g] = B[(_RACC + j) * LANES + ln]
+            for j in range(n_stk):
+                acc[N_ACC + j, g] = B[(N_BLOCK_ROWS + j) * LANES + ln]
             if lanes_on and status[0, g] == OK:
                 _lanes_save(CB[b // LANES], ln, n_s, _lanes.SUP_NW, S, W, g)
     return 0

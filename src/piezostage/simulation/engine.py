@@ -346,9 +346,10 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     stores no trajectory: the run is streamed in time blocks (memory independent of the duration) and
     ``BatchResult.metrics`` holds per draw, over the samples t >= ``window`` [s] (default: the last
     half): ``e_rms`` and ``e_max`` [m] of x - r, ``sat_frac`` (share of samples with u within
-    ``sat_tol`` [V] of a limit) and ``du_std`` [V] (std of the voltage increments). e_max and
-    sat_frac equal the numpy values from the trajectories exactly, e_rms and du_std to a few ulp
-    (streamed sums: compensated, Welford; relative difference < 1e-12, tests/simulation/test_batch_soa.py).
+    ``sat_tol`` [V] of a limit) and ``du_std`` [V] (std of the voltage increments). e_rms, e_max and
+    sat_frac equal the numpy values from the trajectories bit for bit (``sqrt(mean(e * e))``: the sum
+    streamed in numpy's pairwise order), du_std to a few ulp (Welford's one-pass update: numpy's std
+    takes two passes; relative difference < 1e-12, tests/simulation/test_batch_soa.py).
 
     ``reference``: the reference Signal [m]; ``fs`` [Hz] and ``substeps`` (RK4 steps per period, default the
     simulator's) of the loop; ``raise_on_failure``: raise on a diverged draw (False: its status says so).
@@ -391,7 +392,9 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     G, M = _repetitive_rows(ctrls)
     status = np.zeros((2, n_b), dtype=np.int64)
     status[1] = n_steps
-    acc = np.zeros((_kernels.N_ACC, n_b))
+    # the metrics' sum of e^2 in numpy's pairwise order (no plan: no metrics)
+    plan = _kernels.pairwise_plan(w0, n_steps - w0) if metrics else np.zeros((0, 4), dtype=np.int64)
+    acc = np.zeros((_kernels.N_ACC + _kernels.n_stack_rows(plan), n_b))
     step, loop = _loop_for(ctrls[0].kernel.step, _kernels.closed_loop_batch, _kernels.closed_loop_batch_custom)
     if metrics:
         out_x = out_u = np.empty((0, n_b))
@@ -419,7 +422,7 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
         schedule = numba.set_parallel_chunksize(1)
         try:
             loop(step, C, S, Q, W, G, M, P, R[lo:hi], noise[: hi - lo] if rngs else noise, ua, buf, X, lo, dt, substeps,
-                 X_LIMIT, chunk, ox, ou, status, w0 if metrics else -1, sat_tol, acc)
+                 X_LIMIT, chunk, ox, ou, status, w0 if metrics else -1, sat_tol, acc, plan)
         finally:
             numba.set_parallel_chunksize(schedule)
         if np.all(status[0] != _kernels.OK):
@@ -433,7 +436,7 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
         n = acc[_kernels.A_N]
         ok = status[0] == _kernels.OK
         with np.errstate(invalid="ignore", divide="ignore"):
-            mets = {"e_rms": np.sqrt((acc[_kernels.A_SE2] + acc[_kernels.A_CE2]) / n),
+            mets = {"e_rms": np.sqrt(acc[_kernels.N_ACC] / n),
                     "e_max": acc[_kernels.A_EMAX].copy(), "sat_frac": acc[_kernels.A_NSAT] / n,
                     "du_std": np.sqrt(acc[_kernels.A_DM2] / (n - 1))}
         for v in mets.values():
