@@ -62,7 +62,9 @@ REALISMS = {
 
 
 @pytest.mark.parametrize("realism_name", sorted(REALISMS))
-def test_batch_is_bitwise_the_scalar_loop(twin, realism_name):
+def test_batch_is_bitwise_the_scalar_loop(twin, realism_name, monkeypatch):
+    # the noise drawn in threads however few the samples
+    monkeypatch.setattr(engine, "_THREADED_NOISE", 1)
     realism = REALISMS[realism_name](twin)
     nom = twin.nominal_params("x")
     rng = np.random.default_rng(3)
@@ -211,6 +213,23 @@ def test_bad_batch_options():
         ps.simulate_batch([p], ctrl, reference=1e-6, duration=0.01, fs=FS, record="all")
     with pytest.raises(ps.ParameterError, match="window"):
         ps.simulate_batch([p], ctrl, reference=1e-6, duration=0.01, fs=FS, record="metrics", window=0.01)
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3, 40])
+def test_noise_drawn_in_threads_is_each_draws_stream(threads, monkeypatch):
+    """column b of the noise is rms times the stream of generator b, in one thread or several, for a block
+    shorter than the buffers and across blocks"""
+    monkeypatch.setattr(engine, "_THREADED_NOISE", 1)
+    n_b, rms = 7, 3e-9
+    rngs = [np.random.default_rng([5, b]) for b in range(n_b)]
+    drawn, noise = np.empty((n_b, 50)), np.empty((50, n_b))
+    got = []
+    for n in (50, 30):
+        engine._draw_noise(rngs, drawn, noise, n, rms, threads)
+        got.append(noise[:n].copy())
+    for b in range(n_b):
+        want = np.random.default_rng([5, b]).standard_normal(80) * rms
+        assert np.array_equal(np.concatenate([g[:, b] for g in got]), want), b
 
 
 def _direct_batch(kind, ctrls, P, R, noise, u_init, splits, chunk, nan_kp):

@@ -326,6 +326,32 @@ def _auto_chunk(n_b: int) -> int:
 
 #: steps per time block of a metrics-only batch: about 2**21 noise samples in memory at a time
 _BLOCK_SAMPLES = 1 << 21
+#: noise samples per block from which a batch draws them in several threads
+_THREADED_NOISE = 1 << 16
+
+
+def _draw_noise(rngs, drawn, noise, n, rms, threads) -> None:
+    """noise[:n] = the next n samples [m] of each draw's stream (column b: ``rngs[b]``): each stream drawn into
+    its row of ``drawn`` (contiguous), then scaled by ``rms`` [m] and transposed into its column; the draws
+    split over ``threads`` threads (numpy lets go of the GIL while it fills and multiplies): the same values
+    as in one thread, whatever the split"""
+    n_b = len(rngs)
+
+    def part(lo, hi):
+        for b in range(lo, hi):
+            rngs[b].standard_normal(out=drawn[b, :n])
+        np.multiply(drawn[lo:hi, :n].T, rms, out=noise[:n, lo:hi])
+
+    k = min(threads, n_b)
+    if k < 2 or n * n_b < _THREADED_NOISE:
+        part(0, n_b)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    cuts = [round(i * n_b / k) for i in range(k + 1)]
+    with ThreadPoolExecutor(k) as pool:
+        for job in [pool.submit(part, lo, hi) for lo, hi in zip(cuts[:-1], cuts[1:])]:
+            job.result()
 
 
 def simulate_batch(plants, controllers, *, reference, duration: float, fs: float = DEFAULT_FS,
@@ -412,10 +438,8 @@ def simulate_batch(plants, controllers, *, reference, duration: float, fs: float
     for lo in range(0, n_steps, block):
         hi = min(n_steps, lo + block)
         if rngs:
-            for b, g in enumerate(rngs):
-                # drawn block by block: the same stream as one draw of n_steps samples
-                g.standard_normal(out=drawn[b, : hi - lo])
-            np.multiply(drawn[:, : hi - lo].T, realism.noise_rms, out=noise[: hi - lo])
+            # drawn block by block: the same stream as one draw of n_steps samples
+            _draw_noise(rngs, drawn, noise, hi - lo, realism.noise_rms, numba.get_num_threads())
         ox, ou = (out_x, out_u) if metrics else (out_x[lo:hi], out_u[lo:hi])
         # the threads take the chunks one at a time (dynamic schedule: a thread that another process slows
         # down leaves the remaining chunks to the others)
