@@ -95,8 +95,11 @@ A_TAU = 0.72
 PO_TS_MAX = 1.0
 PO_DEFAULT = 2 * math.pi * 2000.0
 PO_TS_DEFAULT_CAP = 0.63
-#: f_n rule: w_n tau_loop <= 0.35, f_n <= 0.5 f_1
+#: f_n rule: w_n tau_loop <= 0.35, f_n <= 0.5 f_1 (F1_FRACTION); the auto-design may go past the lag
+#: bound (it simulates the lag), but not, for an identified model, past the resonance bound (it simulates
+#: the model's own resonance, whose damping a record far below it does not pin down: tuning.aismc)
 WN_TAU = 0.35
+F1_FRACTION = 0.5
 #: lag compensation: prediction horizon of the model cancellation as a fraction of the loop lag
 LAG_FRACTION = 0.7
 #: bandwidth margin of the auto-design: the chosen f_n must also be stable at this multiple
@@ -372,7 +375,7 @@ def aismc_rules(model, *, fs: float = 20000.0, mode: str = "lqr", bandwidth: flo
     a_rule = min(A_TS_RULE / Ts, A_TAU / dm.tau_loop)
     zeta_v = 1 / math.sqrt(2) if zeta is None else real("zeta", zeta)
     w1 = math.sqrt(P.k / P.m)
-    wn_rule = min(WN_TAU / dm.tau_loop, 0.5 * w1)
+    wn_rule = min(WN_TAU / dm.tau_loop, F1_FRACTION * w1)
     f_rule = wn_rule / (2 * math.pi)
     rho_v = 0.5 if rho is None else real("rho", rho, positive=True)
     rho_l_v = 0.5 if rho_l is None else real("rho_l", rho_l, positive=True, high=1.0)

@@ -8,7 +8,16 @@ model's loop lag, sensor noise, quantisation and input saturation, tracking a 0.
 multi-frequency reference. For each boundary-layer gain a in {1, 0.75, 0.55} x the rule and each
 rho_l in {0.5, 0.75, 1} (unless forced), a grid and a bisection find the largest bandwidth f_crit
 whose loop is stable (no divergence, no saturation, K_hat below K_max, no jump of the error); the
-candidate is f_n = f_crit / 1.3, i.e. the loop stays stable at 1.3 x its bandwidth. Among the
+candidate is f_n = f_crit / 1.3, i.e. the loop stays stable at 1.3 x its bandwidth (1.65 in the robust
+variant); for an identified model, at most 0.5 f_1 (``F1_FRACTION``, f_1 the model's first resonance: the
+rules' resonance bound). The search may go past the rules' lag bound, since the design stage simulates the
+lag, but an identified model's design not past the resonance bound: the design stage simulates the
+model's own resonance, so it cannot show what an error in it does, and a record far below the resonance
+pins down its damping and the dead time poorly (``benchmarks/bench_unseen_stage.py``: a model identified
+with 5x the stage's modal damping and a seventh of its dead time passed the design stage up to 455 Hz;
+designed at 276 Hz = 0.57 f_1 it went unstable on the stage; at the bound, 243 Hz, it tracks at 0.81 per
+mille). A Stage or StageParams is taken as the truth the user states and is not capped (the ideal twin's
+fixed-time design needs its bandwidth for the finite-time transient). Among the
 candidates the one with the best rejection of a matched disturbance at 20 Hz by the analytic
 estimate (E1)/(E2) of METHOD §3.7 (|e1/Delta| ~ w^2 / (c_z k1)) is kept. The observer pole follows
 p_o >= 4 w_n; the as-written variant does not push it higher, because the lightly damped modes above
@@ -72,6 +81,7 @@ import inspect
 from .._validation import choice, integer, real
 from ..controllers.aismc import AISMC, AISMCGains
 from ..controllers.design import (
+    F1_FRACTION,
     FS_DESIGN_RANGE,
     LEARNING_LAG_FRACTION,
     LEARNING_RHO_L,
@@ -218,7 +228,7 @@ def _search_design(model, *, auto: bool = True, seed: int = 0, purpose: str = "t
                     lo = mid
                 else:
                     hi = mid
-        f_n = lo / r.margin
+        f_n = min(lo / r.margin, f_cap)
         # the design point itself: stable (the jump rule, relative to higher bandwidths, does not apply:
         # a lower bandwidth tracks less tightly by design)
         if not check(make(f_n))["ok"]:
@@ -226,6 +236,8 @@ def _search_design(model, *, auto: bool = True, seed: int = 0, purpose: str = "t
         g = make(f_n)
         return rejection_objective(g), f_n, g
 
+    # an identified model: not past the rules' resonance bound (module docstring)
+    f_cap = F1_FRACTION * r.w1 / (2 * math.pi) if dm.source == "identified" else math.inf
     best = None
     combos = [(fa, rl) for fa in ((1.0,) if r.a_forced else _A_FACTORS)
               for rl in ((None,) if r.damping_forced else _RHO_L)]
@@ -366,8 +378,11 @@ def robust_aismc(model, *, uncertainty=None, draws: int = 32, scenario_seed: int
     nom_ref = _errors(base, [nominal], realism, noise_seed)[0][0]
     searched = base.k_adapt > 0 and design_kw.get("k_adapt") is None and design_kw.get("bandwidth") is None
     best = None
+    f_cap = F1_FRACTION * math.sqrt(nominal.k / nominal.m) / (2 * math.pi) if dm.source == "identified" else math.inf
     if searched:
         for f_fac in F_FACTORS:
+            if f_fac > 1.0 and base.f_n * f_fac > f_cap:
+                continue  # not past the rules' resonance bound (module docstring)
             for kw in K_WINDOWS_HZ:
                 for ka in K_ADAPTS:
                     g = base.replace(k_window=2 * math.pi * kw, k_adapt=ka, f_n=base.f_n * f_fac)
