@@ -121,6 +121,32 @@ def perfect_model(plays: bool):
                            input_play=REALISM.input_play if plays else ())
 
 
+#: the set of stages around the unseen one for ``--draws`` (relative spreads, uniform)
+SPREAD = "m=0.2:uniform,k=0.2:uniform,b=0.5:uniform,T=0.1:uniform"
+
+
+def spread(model, draws: int, seed: int = 0) -> None:
+    """the default AISMC and PID designed from ``model`` (and AISMC at a forced 200 Hz), each on ``draws``
+    stages of SPREAD around the unseen one (its full realism), multi, 0.75 s, RMS over the last 0.25 s:
+    median, q90, draws over 2.5 per mille and supervisor trips, and the correlation of a bad draw with the
+    stage's force per volt per mass T/m (the loop gain)"""
+    cands = {"aismc (default)": ps.AISMC(ps.design_aismc(model, fs=FS)),
+             "aismc f_n 200 Hz": ps.AISMC(ps.design_aismc(model, fs=FS, bandwidth=200.0)),
+             "pid (default)": ps.PID(ps.design_pid(model, fs=FS))}
+    print(f"on {draws} stages of {SPREAD} (seed {seed}), multi 0.75 s, RMS over the last 0.25 s [per mille]:")
+    for name, ctrl in cands.items():
+        res = ps.scale.monte_carlo(ctrl, SPREAD, reference=ps.multi_reference(), duration=0.75, window=0.25,
+                                   draws=draws, plant=STAGE, fs=FS, seed=seed)
+        v = np.asarray(res.metrics["e_rms_permille"])
+        bad = ~(v <= 2.5)
+        gain = np.asarray(res.params["T"]) / np.asarray(res.params["m"]) / (PLATFORM.T / PLATFORM.m)
+        corr = float(np.corrcoef(gain, bad)[0, 1]) if 0 < bad.sum() < bad.size else float("nan")
+        f_n = f"f_n {ctrl.gains.f_n:.0f} Hz" if hasattr(ctrl.gains, "f_n") else ""
+        print(f"  {name:18s}{f_n:14s} median {np.nanmedian(v):7.3g}  q90 {np.nanquantile(v, 0.9):7.3g}  "
+              f"> 2.5: {int(bad.sum()):3d}/{draws}  tripped {int(np.sum(res.tripped)):3d}  "
+              f"corr(bad, T/m) {corr:.2f}")
+
+
 def _table(out: dict) -> None:
     print(f"  {'controller':10s} {'plant':16s} {'RMS [permille]':>15s} {'max [permille]':>15s} {'saturated':>10s}")
     for name in ("aismc", "pid"):
@@ -151,6 +177,8 @@ def main() -> None:
     ap.add_argument("--creep", type=int, default=0, help="creep lags of the hfm fit (0: none)")
     ap.add_argument("--save", default=None, help="write the identified model to this MODEL.json")
     ap.add_argument("--model", default=None, help="design from this saved MODEL.json instead of identifying")
+    ap.add_argument("--draws", type=int, default=0,
+                    help=f"also run the designs on this many stages of the set {SPREAD} (0: none)")
     a = ap.parse_args()
     options = {}
     if a.input_plays:
@@ -181,6 +209,8 @@ def main() -> None:
         print(f"  resonance: {res['statement']}")
     print("designed from the identified model:")
     _table(out)
+    if a.draws:
+        spread(model, a.draws)
     # the same designs from the stage's own parameters (no hysteresis in the model: what a perfect
     # identification of the linear part would give), to tell identification from design
     for plays in (False, True):
