@@ -7,7 +7,7 @@ import math
 import piezostage as ps
 from piezostage.controllers.design import F1_FRACTION
 from piezostage.identification import IdentifiedModel
-from piezostage.tuning import aismc
+from piezostage.controllers import design
 
 FS = 20e3
 
@@ -28,7 +28,7 @@ def test_the_auto_bandwidth_of_an_identified_model_is_capped_at_half_the_first_r
     assert F1_FRACTION == 0.5 and math.isclose(g.f_n, F1_FRACTION * f1, rel_tol=1e-12)
     # the design stage alone would take it further: the cap is what bounds it
     assert ps.design_aismc(stage, fs=FS).f_n > 1.02 * F1_FRACTION * f1
-    monkeypatch.setattr(aismc, "F1_FRACTION", 10.0)
+    monkeypatch.setattr(design.DesignModel, "f_cap", property(lambda self: math.inf))
     assert ps.design_aismc(model, fs=FS).f_n > 1.02 * F1_FRACTION * f1
 
 
@@ -39,5 +39,5 @@ def test_a_design_below_the_cap_is_unchanged(twin, monkeypatch):
                             dead_time=twin.realism.io_lag_s(FS) - 1.5 / FS, noise_rms=twin.realism.noise_rms)
     g = ps.design_aismc(model, fs=FS)
     assert g.f_n < F1_FRACTION * math.sqrt(p.k / p.m) / (2 * math.pi)
-    monkeypatch.setattr(aismc, "F1_FRACTION", 10.0)
+    monkeypatch.setattr(design.DesignModel, "f_cap", property(lambda self: math.inf))
     assert ps.design_aismc(model, fs=FS) == g

@@ -158,6 +158,14 @@ class DesignModel:
     determine: the resonance at the two ends of its assumed range, f_b and RESONANCE_SPREAD x f_b, where
     the loop must be stable; empty otherwise)"""
 
+    @property
+    def f_cap(self) -> float:
+        """the highest bandwidth f_n [Hz] the auto-design may choose: F1_FRACTION x the first resonance for an
+        identified model (the rules' resonance bound, see :mod:`piezostage.tuning.aismc`), none otherwise"""
+        if self.source != "identified":
+            return math.inf
+        return F1_FRACTION * math.sqrt(self.params.k / self.params.m) / (2 * math.pi)
+
 
 def _realism_from_lag(lag: float, fs: float, noise: float, base: Realism) -> Realism:
     """design realism: one-sample computation delay, plus the analogue lag ``lag`` as whole

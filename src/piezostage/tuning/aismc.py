@@ -81,7 +81,6 @@ import inspect
 from .._validation import choice, integer, real
 from ..controllers.aismc import AISMC, AISMCGains
 from ..controllers.design import (
-    F1_FRACTION,
     FS_DESIGN_RANGE,
     LEARNING_LAG_FRACTION,
     LEARNING_RHO_L,
@@ -236,8 +235,7 @@ def _search_design(model, *, auto: bool = True, seed: int = 0, purpose: str = "t
         g = make(f_n)
         return rejection_objective(g), f_n, g
 
-    # an identified model: not past the rules' resonance bound (module docstring)
-    f_cap = F1_FRACTION * r.w1 / (2 * math.pi) if dm.source == "identified" else math.inf
+    f_cap = dm.f_cap  # an identified model: not past the rules' resonance bound (module docstring)
     best = None
     combos = [(fa, rl) for fa in ((1.0,) if r.a_forced else _A_FACTORS)
               for rl in ((None,) if r.damping_forced else _RHO_L)]
@@ -378,10 +376,9 @@ def robust_aismc(model, *, uncertainty=None, draws: int = 32, scenario_seed: int
     nom_ref = _errors(base, [nominal], realism, noise_seed)[0][0]
     searched = base.k_adapt > 0 and design_kw.get("k_adapt") is None and design_kw.get("bandwidth") is None
     best = None
-    f_cap = F1_FRACTION * math.sqrt(nominal.k / nominal.m) / (2 * math.pi) if dm.source == "identified" else math.inf
     if searched:
         for f_fac in F_FACTORS:
-            if f_fac > 1.0 and base.f_n * f_fac > f_cap:
+            if f_fac > 1.0 and base.f_n * f_fac > dm.f_cap:
                 continue  # not past the rules' resonance bound (module docstring)
             for kw in K_WINDOWS_HZ:
                 for ka in K_ADAPTS:
